@@ -1,0 +1,143 @@
+"""Benchmark planning.plan() against a bare skfmm.distance call on house-like maps.
+
+    python benchmarks/bench_plan.py [--repeats N] [--json PATH]
+
+Maps are seeded houses (rooms split recursively, 0.1 m walls with 0.9-1.2 m door gaps, a few
+furniture boxes) of 240, 480 and 960 cells a side at 0.05 m. "bare" times one skfmm.distance on
+the same masked (inflated) obstacles from a one-cell source; "plan" times the whole plan():
+inflation, the field, the path and the next action. The planner targets plan <= 1.3 x bare.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import skfmm
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from client.grid import OccupancyGrid  # noqa: E402
+from service.planning import plan, traversible_mask  # noqa: E402
+
+RES = 0.05
+WALL = 2  # cells: 0.1 m walls
+
+
+def house_map(size: int, seed: int = 0) -> OccupancyGrid:
+    """A (size, size) grid of rooms with door gaps and furniture, at RES metres a cell."""
+    rng = np.random.default_rng(seed)
+    data = np.zeros((size, size), dtype=np.int8)
+    data[:WALL, :] = data[-WALL:, :] = data[:, :WALL] = data[:, -WALL:] = 100
+    min_room = round(2.5 / RES)
+
+    def split(r0: int, c0: int, r1: int, c1: int) -> None:
+        h, w = r1 - r0, c1 - c0
+        if max(h, w) < 2 * min_room:
+            for _ in range(rng.integers(0, 3)):  # furniture: boxes away from the walls
+                bh, bw = rng.integers(8, 24, size=2)
+                if h - bh > 30 and w - bw > 30:
+                    i = rng.integers(r0 + 15, r1 - bh - 15)
+                    j = rng.integers(c0 + 15, c1 - bw - 15)
+                    data[i : i + bh, j : j + bw] = 100
+            return
+        door = rng.integers(round(0.9 / RES), round(1.2 / RES) + 1)
+        if h >= w:
+            cut = rng.integers(r0 + min_room, r1 - min_room + 1)
+            gap = rng.integers(c0 + 5, c1 - door - 5)
+            data[cut : cut + WALL, c0:c1] = 100
+            data[cut : cut + WALL, gap : gap + door] = 0
+            split(r0, c0, cut, c1)
+            split(cut + WALL, c0, r1, c1)
+        else:
+            cut = rng.integers(c0 + min_room, c1 - min_room + 1)
+            gap = rng.integers(r0 + 5, r1 - door - 5)
+            data[r0:r1, cut : cut + WALL] = 100
+            data[gap : gap + door, cut : cut + WALL] = 0
+            split(r0, c0, r1, cut)
+            split(r0, cut + WALL, r1, c1)
+
+    split(WALL, WALL, size - WALL, size - WALL)
+    return OccupancyGrid(data, RES)
+
+
+def far_apart_points(traversible: np.ndarray) -> tuple[tuple[int, int], tuple[int, int]]:
+    """Traversible cells nearest two opposite corners: a long path across the house."""
+    rows, cols = np.nonzero(traversible)
+    h, w = traversible.shape
+    a = int(np.argmin(rows + cols))
+    b = int(np.argmin((h - rows) + (w - cols)))
+    return (int(rows[a]), int(cols[a])), (int(rows[b]), int(cols[b]))
+
+
+def median_ms(fn, repeats: int) -> float:
+    fn()  # warm-up: first-touch allocation, imports
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return float(np.median(times) * 1e3)
+
+
+def run_in_process(sizes: list[int], repeats: int) -> list[dict]:
+    """One row per grid size: bare skfmm ms, plan() ms (medians) and their ratio."""
+    rows = []
+    for size in sizes:
+        grid = house_map(size, seed=size)
+        traversible = traversible_mask(grid, 0.1)
+        start, goal = far_apart_points(traversible)
+        start_xy = grid.cell_to_world(*start)
+        goal_xy = grid.cell_to_world(*goal)
+
+        phi = np.ones(grid.shape)
+        phi[goal] = -1.0
+        masked = np.ma.MaskedArray(phi, mask=~traversible)
+        bare = median_ms(lambda masked=masked: skfmm.distance(masked, dx=1.0), repeats)
+
+        def run_plan(grid=grid, start_xy=start_xy, goal_xy=goal_xy):
+            return plan(grid, start_xy, [goal_xy], heading_rad=0.0)
+
+        planned = median_ms(run_plan, repeats)
+        result = run_plan()
+        rows.append(
+            {
+                "grid": f"{size}x{size}",
+                "cells": size * size,
+                "resolution_m": RES,
+                "distance_m": round(result.distance_m, 3),
+                "straight_m": round(math.dist(start_xy, goal_xy), 3),
+                "waypoints": len(result.path_xy),
+                "bare_fmm_ms": round(bare, 2),
+                "plan_ms": round(planned, 2),
+                "ratio": round(planned / bare, 3),
+            }
+        )
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--sizes", type=int, nargs="+", default=[240, 480, 960])
+    parser.add_argument("--json", type=Path, default=None, help="write the rows here")
+    args = parser.parse_args()
+
+    rows = run_in_process(args.sizes, args.repeats)
+    print(f"{'grid':>9} {'path m':>7} {'bare ms':>9} {'plan ms':>9} {'ratio':>6}")
+    for row in rows:
+        print(
+            f"{row['grid']:>9} {row['distance_m']:>7.2f} {row['bare_fmm_ms']:>9.2f} "
+            f"{row['plan_ms']:>9.2f} {row['ratio']:>6.2f}"
+        )
+    if args.json is not None:
+        args.json.write_text(json.dumps({"repeats": args.repeats, "rows": rows}, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

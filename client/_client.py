@@ -1,0 +1,247 @@
+"""Sync and async HTTP clients over httpx; both share the request builders and parsers."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import httpx
+import numpy as np
+
+from client._errors import ApiError
+from client._models import ModelInfo, PlanResult, ValueResult
+from client.grid import OccupancyGrid
+from client.wire import encode_grid, encode_image
+
+#: An image as the caller has it: RGB uint8 (H, W, 3), PNG/JPEG file bytes, or base64 text.
+ImageLike = np.ndarray | bytes | str
+#: A start as (x, y) or (x, y, heading_rad).
+StartLike = Sequence[float]
+
+DEFAULT_TIMEOUT = httpx.Timeout(30.0, connect=5.0)
+
+
+def _image_b64(image: ImageLike, fmt: str) -> str:
+    if isinstance(image, str):
+        return image
+    if isinstance(image, bytes | bytearray):
+        import base64
+
+        return base64.b64encode(bytes(image)).decode("ascii")
+    return encode_image(np.asarray(image), fmt)
+
+
+def _value_body(images: Sequence[ImageLike], fmt: str) -> dict[str, Any]:
+    return {"images": [_image_b64(im, fmt) for im in images]}
+
+
+def _plan_body(
+    grid: OccupancyGrid | dict[str, Any],
+    start: StartLike,
+    goal: Sequence[float] | None,
+    goals: Sequence[Sequence[float]] | None,
+    agent_radius_m: float,
+    goal_tolerance_m: float,
+    unknown: str,
+    grid_encoding: str,
+) -> dict[str, Any]:
+    if (goal is None) == (goals is None):
+        raise ValueError("give exactly one of goal or goals")
+    start = [float(v) for v in start]
+    if len(start) not in (2, 3):
+        raise ValueError("start must be (x, y) or (x, y, heading_rad)")
+    body: dict[str, Any] = {
+        "map": grid if isinstance(grid, dict) else encode_grid(grid, grid_encoding),
+        "start": dict(zip(("x", "y", "heading_rad"), start, strict=False)),
+        "agent_radius_m": agent_radius_m,
+        "goal_tolerance_m": goal_tolerance_m,
+        "unknown": unknown,
+    }
+    if goal is not None:
+        body["goal_xy"] = [float(v) for v in goal]
+    else:
+        body["goals_xy"] = [[float(v) for v in g] for g in goals or []]
+    return body
+
+
+def _check(response: httpx.Response) -> Any:
+    if response.is_success:
+        return response.json() if response.content else None
+    try:
+        body = response.json()
+    except ValueError:
+        body = None
+    raise ApiError.from_response(response.status_code, body, response.text)
+
+
+def _value_result(data: dict[str, Any]) -> ValueResult:
+    return ValueResult(
+        classes=tuple(data["classes"]),
+        values=np.asarray(data["values"], dtype=np.float32).reshape(-1, len(data["classes"])),
+        q_values=np.asarray(data["q_values"], dtype=np.float32),
+    )
+
+
+def _plan_result(data: dict[str, Any]) -> PlanResult:
+    return PlanResult(
+        distance_m=float(data["distance_m"]),
+        path_xy=np.asarray(data["path_xy"], dtype=np.float64).reshape(-1, 2),
+        next_action=data["next_action"],
+        planning_ms=float(data["planning_ms"]),
+        goal_index=int(data["goal_index"]),
+        reached=bool(data["reached"]),
+    )
+
+
+def _model_info(data: dict[str, Any]) -> ModelInfo:
+    return ModelInfo(
+        classes=tuple(data["classes"]),
+        actions=tuple(data["actions"]),
+        input_size=(int(data["input_size"][0]), int(data["input_size"][1])),
+        architecture=data["architecture"],
+        checkpoint=data["checkpoint"],
+        trained=bool(data["trained"]),
+        runtime=data["runtime"],
+        metadata=dict(data.get("metadata", {})),
+    )
+
+
+class Client:
+    """Blocking client. ``Client("http://127.0.0.1:8000")``; use as a context manager."""
+
+    def __init__(
+        self,
+        base_url: str,
+        *,
+        timeout: httpx.Timeout | float = DEFAULT_TIMEOUT,
+        image_format: str = "png",
+        grid_encoding: str = "png",
+        transport: httpx.BaseTransport | None = None,
+    ) -> None:
+        self.image_format = image_format
+        self.grid_encoding = grid_encoding
+        self._http = httpx.Client(base_url=base_url, timeout=timeout, transport=transport)
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._http.close()
+
+    def _get(self, path: str) -> Any:
+        return _check(self._http.get(path))
+
+    def _post(self, path: str, body: dict[str, Any]) -> Any:
+        return _check(self._http.post(path, json=body))
+
+    def health(self) -> bool:
+        """True when /healthz answers 200."""
+        return self._get("/healthz")["status"] == "ok"
+
+    def ready(self) -> bool:
+        """True once the model is loaded (/readyz 200), False on 503."""
+        try:
+            self._get("/readyz")
+        except ApiError as exc:
+            if exc.status == 503:
+                return False
+            raise
+        return True
+
+    def model(self) -> ModelInfo:
+        """GET /v1/model."""
+        return _model_info(self._get("/v1/model"))
+
+    def value(self, images: Sequence[ImageLike]) -> ValueResult:
+        """POST /v1/value: per-class values of each image, in order."""
+        return _value_result(self._post("/v1/value", _value_body(images, self.image_format)))
+
+    def plan(
+        self,
+        grid: OccupancyGrid | dict[str, Any],
+        start: StartLike,
+        goal: Sequence[float] | None = None,
+        *,
+        goals: Sequence[Sequence[float]] | None = None,
+        agent_radius_m: float = 0.1,
+        goal_tolerance_m: float = 0.25,
+        unknown: str = "free",
+    ) -> PlanResult:
+        """POST /v1/plan from start (x, y[, heading_rad]) to a goal or the nearest of goals."""
+        body = _plan_body(
+            grid, start, goal, goals, agent_radius_m, goal_tolerance_m, unknown, self.grid_encoding
+        )
+        return _plan_result(self._post("/v1/plan", body))
+
+
+class AsyncClient:
+    """The same calls as :class:`Client`, awaitable. Use ``async with AsyncClient(url) as c``."""
+
+    def __init__(
+        self,
+        base_url: str,
+        *,
+        timeout: httpx.Timeout | float = DEFAULT_TIMEOUT,
+        image_format: str = "png",
+        grid_encoding: str = "png",
+        transport: httpx.AsyncBaseTransport | None = None,
+        max_connections: int = 100,
+    ) -> None:
+        self.image_format = image_format
+        self.grid_encoding = grid_encoding
+        limits = httpx.Limits(max_connections=max_connections)
+        self._http = httpx.AsyncClient(
+            base_url=base_url, timeout=timeout, transport=transport, limits=limits
+        )
+
+    async def __aenter__(self) -> AsyncClient:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.aclose()
+
+    async def aclose(self) -> None:
+        await self._http.aclose()
+
+    async def _get(self, path: str) -> Any:
+        return _check(await self._http.get(path))
+
+    async def _post(self, path: str, body: dict[str, Any]) -> Any:
+        return _check(await self._http.post(path, json=body))
+
+    async def health(self) -> bool:
+        return (await self._get("/healthz"))["status"] == "ok"
+
+    async def ready(self) -> bool:
+        try:
+            await self._get("/readyz")
+        except ApiError as exc:
+            if exc.status == 503:
+                return False
+            raise
+        return True
+
+    async def model(self) -> ModelInfo:
+        return _model_info(await self._get("/v1/model"))
+
+    async def value(self, images: Sequence[ImageLike]) -> ValueResult:
+        return _value_result(await self._post("/v1/value", _value_body(images, self.image_format)))
+
+    async def plan(
+        self,
+        grid: OccupancyGrid | dict[str, Any],
+        start: StartLike,
+        goal: Sequence[float] | None = None,
+        *,
+        goals: Sequence[Sequence[float]] | None = None,
+        agent_radius_m: float = 0.1,
+        goal_tolerance_m: float = 0.25,
+        unknown: str = "free",
+    ) -> PlanResult:
+        body = _plan_body(
+            grid, start, goal, goals, agent_radius_m, goal_tolerance_m, unknown, self.grid_encoding
+        )
+        return _plan_result(await self._post("/v1/plan", body))

@@ -1,0 +1,47 @@
+"""Typed results of the client's calls."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ValueResult:
+    """Scores of N images: values (N, C) = max over actions of q_values (N, C, A)."""
+
+    classes: tuple[str, ...]
+    values: np.ndarray
+    q_values: np.ndarray
+
+    def for_class(self, category: str) -> np.ndarray:
+        """(N,) values of one category."""
+        return self.values[:, self.classes.index(category)]
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """A planned path: distance (m), waypoints (N, 2) world metres, next action (or None)."""
+
+    distance_m: float
+    path_xy: np.ndarray
+    next_action: str | None
+    planning_ms: float
+    goal_index: int
+    reached: bool
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """What the server serves (GET /v1/model)."""
+
+    classes: tuple[str, ...]
+    actions: tuple[str, ...]
+    input_size: tuple[int, int]
+    architecture: str
+    checkpoint: str
+    trained: bool
+    runtime: str
+    metadata: dict[str, Any] = field(default_factory=dict)

@@ -1,0 +1,223 @@
+"""Wire codecs: images and occupancy grids as the HTTP contract carries them (API.md).
+
+Images are base64 PNG or JPEG strings (a ``data:image/...;base64,`` prefix is accepted).
+Grids are ``{"encoding": "png" | "npy", "data": b64, "resolution_m": r, "origin_xy": [x0, y0]}``:
+a PNG is 8-bit grey with 255 for unknown, an .npy is int8 with -1 for unknown. PNG row i is grid
+row i (no vertical flip).
+
+Decoders raise :class:`WireError` with an API error code; the server turns it into a 422.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import io
+import math
+from typing import Any
+
+import cv2
+import numpy as np
+
+from client.grid import OccupancyGrid
+
+_PNG_UNKNOWN = 255
+
+
+class WireError(ValueError):
+    """A payload that does not decode; ``code`` is the API error code."""
+
+    def __init__(self, code: str, message: str, details: Any = None) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+        self.details = details
+
+
+def b64decode(text: str, *, what: str = "data") -> bytes:
+    """Strict base64 (a data-URL prefix is accepted) -> bytes; raises WireError INVALID_BASE64."""
+    if text.startswith("data:"):
+        _, sep, text = text.partition(",")
+        if not sep:
+            raise WireError("INVALID_BASE64", f"{what}: data URL without a comma")
+    try:
+        return base64.b64decode(text, validate=True)
+    except (binascii.Error, ValueError) as exc:
+        raise WireError("INVALID_BASE64", f"{what}: not valid base64 ({exc})") from None
+
+
+def b64encode(data: bytes) -> str:
+    """Bytes -> base64 ASCII text."""
+    return base64.b64encode(data).decode("ascii")
+
+
+# --- images -------------------------------------------------------------------------------------
+
+
+def encode_image(rgb: np.ndarray, fmt: str = "png", jpeg_quality: int = 95) -> str:
+    """(H, W, 3) uint8 RGB -> base64 PNG or JPEG."""
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"expected (H, W, 3) uint8 RGB, got {rgb.shape} {rgb.dtype}")
+    bgr = np.ascontiguousarray(rgb[:, :, ::-1])
+    if fmt == "png":
+        ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    elif fmt in ("jpg", "jpeg"):
+        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
+    else:
+        raise ValueError(f"unknown image format {fmt!r}; use 'png' or 'jpeg'")
+    if not ok:
+        raise ValueError("image encoding failed")
+    return b64encode(buf.tobytes())
+
+
+def decode_image(text: str, *, max_side: int = 4096, index: int | None = None) -> np.ndarray:
+    """Base64 PNG/JPEG -> (H, W, 3) uint8 RGB; grey and alpha images are converted.
+
+    Raises WireError INVALID_BASE64, INVALID_IMAGE or IMAGE_TOO_LARGE.
+    """
+    what = "image" if index is None else f"images[{index}]"
+    raw = b64decode(text, what=what)
+    if not (raw.startswith(b"\x89PNG\r\n\x1a\n") or raw.startswith(b"\xff\xd8")):
+        raise WireError("INVALID_IMAGE", f"{what}: not a PNG or JPEG file", {"index": index})
+    # Read the header before decoding so a huge image is refused without allocating it.
+    side = _image_side(raw)
+    if side is not None and max(side) > max_side:
+        raise WireError(
+            "IMAGE_TOO_LARGE",
+            f"{what}: {side[1]}x{side[0]} exceeds the {max_side}-pixel side limit",
+            {"index": index, "height": side[0], "width": side[1], "max_side": max_side},
+        )
+    img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
+    if img is None or img.size == 0:
+        raise WireError(
+            "INVALID_IMAGE", f"{what}: the image data does not decode", {"index": index}
+        )
+    return img[:, :, ::-1]
+
+
+def _image_side(raw: bytes) -> tuple[int, int] | None:
+    """(height, width) from a PNG IHDR or a JPEG SOF header, None when not found."""
+    if raw.startswith(b"\x89PNG"):
+        if len(raw) < 24 or raw[12:16] != b"IHDR":
+            return None
+        return int.from_bytes(raw[20:24], "big"), int.from_bytes(raw[16:20], "big")
+    i = 2
+    while i + 9 < len(raw):
+        if raw[i] != 0xFF:
+            return None
+        marker = raw[i + 1]
+        seg_len = int.from_bytes(raw[i + 2 : i + 4], "big")
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+            height = int.from_bytes(raw[i + 5 : i + 7], "big")
+            return height, int.from_bytes(raw[i + 7 : i + 9], "big")
+        i += 2 + seg_len
+    return None
+
+
+# --- grids --------------------------------------------------------------------------------------
+
+
+def encode_grid(grid: OccupancyGrid, encoding: str = "png") -> dict[str, Any]:
+    """OccupancyGrid -> the JSON Grid object of API.md."""
+    if encoding == "png":
+        img = grid.data.astype(np.int16)
+        img = np.where(img < 0, _PNG_UNKNOWN, img).astype(np.uint8)
+        ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        if not ok:
+            raise ValueError("grid PNG encoding failed")
+        data = buf.tobytes()
+    elif encoding == "npy":
+        out = io.BytesIO()
+        np.save(out, np.ascontiguousarray(grid.data), allow_pickle=False)
+        data = out.getvalue()
+    else:
+        raise ValueError(f"unknown grid encoding {encoding!r}; use 'png' or 'npy'")
+    return {
+        "encoding": encoding,
+        "data": b64encode(data),
+        "resolution_m": float(grid.resolution_m),
+        "origin_xy": [float(grid.origin_xy[0]), float(grid.origin_xy[1])],
+    }
+
+
+def decode_grid(
+    encoding: str,
+    data: str,
+    resolution_m: float,
+    origin_xy: tuple[float, float],
+    *,
+    max_cells: int = 4096 * 4096,
+) -> OccupancyGrid:
+    """The JSON Grid's fields -> OccupancyGrid.
+
+    Raises WireError INVALID_BASE64, INVALID_MAP or GRID_TOO_LARGE.
+    """
+    if not (math.isfinite(resolution_m) and resolution_m > 0):
+        raise WireError(
+            "INVALID_MAP", f"map.resolution_m must be finite and > 0, got {resolution_m}"
+        )
+    if len(origin_xy) != 2 or not all(math.isfinite(v) for v in origin_xy):
+        raise WireError("INVALID_MAP", f"map.origin_xy must be two finite numbers, got {origin_xy}")
+    raw = b64decode(data, what="map.data")
+    if encoding == "png":
+        cells = _decode_png_grid(raw, max_cells)
+    elif encoding == "npy":
+        cells = _decode_npy_grid(raw, max_cells)
+    else:
+        raise WireError("INVALID_MAP", f"map.encoding must be 'png' or 'npy', got {encoding!r}")
+    if cells.shape[0] == 0 or cells.shape[1] == 0:
+        raise WireError("INVALID_MAP", f"map is empty (shape {cells.shape})")
+    return OccupancyGrid(cells, float(resolution_m), (float(origin_xy[0]), float(origin_xy[1])))
+
+
+def _check_cells(shape: tuple[int, ...], max_cells: int) -> None:
+    if len(shape) != 2:
+        raise WireError("INVALID_MAP", f"map must be a 2-D grid, got shape {list(shape)}")
+    if shape[0] * shape[1] > max_cells:
+        raise WireError(
+            "GRID_TOO_LARGE",
+            f"map has {shape[0]}x{shape[1]} cells, more than the limit of {max_cells}",
+            {"shape": list(shape), "max_cells": max_cells},
+        )
+
+
+def _decode_png_grid(raw: bytes, max_cells: int) -> np.ndarray:
+    if not raw.startswith(b"\x89PNG\r\n\x1a\n"):
+        raise WireError("INVALID_MAP", "map.data is not a PNG file")
+    side = _image_side(raw)
+    if side is not None:
+        _check_cells(side, max_cells)
+    img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise WireError("INVALID_MAP", "map PNG does not decode")
+    if img.dtype != np.uint8 or img.ndim != 2:
+        raise WireError(
+            "INVALID_MAP",
+            f"map PNG must be 8-bit greyscale, got {img.dtype} with shape {list(img.shape)}",
+        )
+    bad = (img > 100) & (img != _PNG_UNKNOWN)
+    if bad.any():
+        raise WireError(
+            "INVALID_MAP",
+            f"map PNG values must be 0-100 or 255 (unknown); found {int(img[bad][0])}",
+        )
+    # 255 wraps to -1 in int8, which is exactly UNKNOWN.
+    return img.astype(np.int8)
+
+
+def _decode_npy_grid(raw: bytes, max_cells: int) -> np.ndarray:
+    try:
+        arr = np.load(io.BytesIO(raw), allow_pickle=False)
+    except Exception as exc:  # np.load raises many types on garbage input
+        raise WireError("INVALID_MAP", f"map.data is not a .npy array ({exc})") from None
+    if not isinstance(arr, np.ndarray):
+        raise WireError("INVALID_MAP", "map.data is not a single .npy array")
+    _check_cells(arr.shape, max_cells)
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise WireError("INVALID_MAP", f"map .npy must hold integers (int8), got {arr.dtype}")
+    if arr.size and (arr.min() < -1 or arr.max() > 100):
+        raise WireError(
+            "INVALID_MAP",
+            f"map values must be -1 (unknown) or 0-100, found range [{arr.min()}, {arr.max()}]",
+        )
+    return arr.astype(np.int8)

@@ -1,0 +1,1 @@
+"""The HTTP layer: routes decode, validate, call the algorithms and encode; nothing more."""

@@ -1,0 +1,49 @@
+"""Shared route dependencies, as named ``Annotated`` aliases."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated
+
+from fastapi import Depends, Request
+
+from service.config import Settings
+from service.errors import ApiError
+from service.metrics import Metrics
+from service.value_model import ValueModel
+
+
+@dataclass
+class AppState:
+    """What the routes share: settings, metrics, and the model once it has loaded."""
+
+    settings: Settings
+    metrics: Metrics
+    value_model: ValueModel | None = None
+    load_error: str | None = None
+
+
+def get_state(request: Request) -> AppState:
+    return request.app.state.vlv
+
+
+def get_settings(request: Request) -> Settings:
+    return get_state(request).settings
+
+
+def get_metrics(request: Request) -> Metrics:
+    return get_state(request).metrics
+
+
+def get_value_model(request: Request) -> ValueModel:
+    state = get_state(request)
+    if state.value_model is None:
+        reason = state.load_error or "the model is still loading"
+        raise ApiError(503, "MODEL_NOT_READY", f"the value model is not available: {reason}")
+    return state.value_model
+
+
+StateDep = Annotated[AppState, Depends(get_state)]
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+MetricsDep = Annotated[Metrics, Depends(get_metrics)]
+ValueModelDep = Annotated[ValueModel, Depends(get_value_model)]

@@ -1,0 +1,26 @@
+"""What model is being served."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from service.api.deps import ValueModelDep
+from service.api.schemas import ModelInfo
+from service.errors import error_responses
+
+router = APIRouter(tags=["model"])
+
+
+@router.get("/v1/model", response_model=ModelInfo, responses=error_responses(503))
+async def model_info(model: ValueModelDep) -> ModelInfo:
+    m = model.metadata
+    return ModelInfo(
+        classes=list(m.classes),
+        actions=list(m.actions),
+        input_size=list(m.input_size),
+        architecture=m.architecture,
+        checkpoint=model.checkpoint,
+        trained=m.trained,
+        runtime=model.runtime.name,
+        metadata=m.to_dict(),
+    )

@@ -1,0 +1,38 @@
+"""POST /v1/value: score images with the learned value function."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+from fastapi import APIRouter
+
+from client.wire import decode_image
+from service.api.deps import SettingsDep, ValueModelDep
+from service.api.schemas import ValueRequest, ValueResponse
+from service.errors import ApiError, error_responses
+
+router = APIRouter(tags=["value"])
+
+
+@router.post("/v1/value", response_model=ValueResponse, responses=error_responses(413, 422, 503))
+async def value(body: ValueRequest, model: ValueModelDep, settings: SettingsDep) -> ValueResponse:
+    """One row of per-class values (max over actions) per image, in request order."""
+    if len(body.images) > settings.max_images:
+        raise ApiError(
+            422,
+            "TOO_MANY_IMAGES",
+            f"{len(body.images)} images exceed the limit of {settings.max_images} per request",
+            {"count": len(body.images), "max_images": settings.max_images},
+        )
+    images = await asyncio.to_thread(_decode_all, body.images, settings.max_image_side)
+    q = await model.predict(images)  # (N, classes, actions)
+    return ValueResponse(
+        classes=list(model.metadata.classes),
+        values=q.max(axis=2).tolist(),
+        q_values=q.tolist(),
+    )
+
+
+def _decode_all(images: list[str], max_side: int) -> list[np.ndarray]:
+    return [decode_image(text, max_side=max_side, index=i) for i, text in enumerate(images)]

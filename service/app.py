@@ -1,0 +1,104 @@
+"""The FastAPI application: ``create_app(settings)``."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager, suppress
+
+from fastapi import FastAPI
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from service import __version__
+from service.api.deps import AppState
+from service.api.routes import health, model, plan, value
+from service.config import Settings
+from service.errors import BodySizeLimit, install_error_handlers
+from service.metrics import Metrics
+from service.value_model import build_value_model
+
+log = logging.getLogger("service")
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The server's app; the model loads in the background and /readyz says when it is in."""
+    settings = settings or Settings()
+    state = AppState(settings=settings, metrics=Metrics())
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        loader = asyncio.create_task(_load_model(state), name="load-model")
+        try:
+            yield
+        finally:
+            loader.cancel()
+            with suppress(asyncio.CancelledError, Exception):
+                await loader
+            if state.value_model is not None:
+                await state.value_model.batcher.stop()
+
+    app = FastAPI(
+        title="VLV semantic navigation",
+        version=__version__,
+        summary="Value scoring, topological high-level policy and FMM planning for ObjectGoal.",
+        lifespan=lifespan,
+    )
+    app.state.vlv = state
+    install_error_handlers(app)
+    for router in (health.router, model.router, value.router, plan.router):
+        app.include_router(router)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(RequestMetrics, metrics=state.metrics)
+    return app
+
+
+async def _load_model(state: AppState) -> None:
+    t0 = time.perf_counter()
+    try:
+        value_model = await asyncio.to_thread(build_value_model, state.settings, state.metrics)
+    except Exception as exc:
+        state.load_error = f"{type(exc).__name__}: {exc}"
+        log.error("model failed to load: %s", state.load_error)
+        return
+    await value_model.batcher.start()
+    state.value_model = value_model
+    state.metrics.model_ready.set(1)
+    log.info(
+        "model ready in %.2f s: %s, input %s, runtime %s",
+        time.perf_counter() - t0,
+        value_model.checkpoint,
+        value_model.metadata.input_size,
+        value_model.runtime.name,
+    )
+
+
+class RequestMetrics:
+    """ASGI middleware: request count and latency per route template."""
+
+    def __init__(self, app: ASGIApp, metrics: Metrics) -> None:
+        self.app = app
+        self.metrics = metrics
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        t0 = time.perf_counter()
+        status = 500
+
+        async def send_with_status(message: Message) -> None:
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = message["status"]
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_with_status)
+        finally:
+            # The router writes the matched route into the shared scope.
+            route = scope.get("route")
+            template = getattr(route, "path", "unmatched")
+            self.metrics.requests.labels(template, scope["method"], str(status)).inc()
+            self.metrics.request_latency.labels(template).observe(time.perf_counter() - t0)

@@ -1,0 +1,176 @@
+"""A server-side dynamic batcher: concurrent requests share model forward passes.
+
+Like Triton's dynamic batcher and Ray Serve's ``@serve.batch``: a request waits at most
+``max_wait_s`` (counted from the oldest waiting request) for others to join, and a forward pass
+holds at most ``max_batch_size`` images. Forward passes run one at a time on a dedicated worker
+thread, so the event loop stays free to decode and queue the next batch meanwhile.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+Predict = Callable[[np.ndarray], np.ndarray]
+#: Called after each forward pass with (images, requests, seconds).
+OnBatch = Callable[[int, int, float], None]
+
+
+@dataclass
+class _Item:
+    batch: np.ndarray  # (n, ...) inputs of one request (or one chunk of it)
+    future: asyncio.Future[np.ndarray]
+    enqueued: float = field(default_factory=time.monotonic)
+
+
+class DynamicBatcher:
+    """Merge concurrent ``submit`` calls into forward passes of ``predict``.
+
+    predict: (B, ...) float32 -> (B, ...) outputs, row i for input row i; called on one thread.
+    enabled=False runs every request as its own forward pass (on the same worker thread), the
+    baseline the benchmark compares against.
+    """
+
+    def __init__(
+        self,
+        predict: Predict,
+        max_batch_size: int = 64,
+        max_wait_s: float = 0.005,
+        *,
+        enabled: bool = True,
+        on_batch: OnBatch | None = None,
+        on_queue: Callable[[int], None] | None = None,
+    ) -> None:
+        if max_batch_size < 1:
+            raise ValueError("max_batch_size must be >= 1")
+        self.predict = predict
+        self.max_batch_size = max_batch_size
+        self.max_wait_s = max_wait_s
+        self.enabled = enabled
+        self._on_batch = on_batch
+        self._on_queue = on_queue
+        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="forward")
+        self._pending: deque[_Item] = deque()
+        self._queued_rows = 0
+        self._wakeup: asyncio.Event | None = None
+        self._worker: asyncio.Task[None] | None = None
+
+    async def start(self) -> None:
+        """Start the batching loop on the running event loop."""
+        self._wakeup = asyncio.Event()
+        if self.enabled and self._worker is None:
+            self._worker = asyncio.create_task(self._run(), name="dynamic-batcher")
+
+    async def stop(self) -> None:
+        """Finish queued work, then stop the loop and the worker thread."""
+        if self._worker is not None:
+            while self._pending:
+                await asyncio.sleep(0.001)
+            self._worker.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._worker
+            self._worker = None
+        self._executor.shutdown(wait=True)
+
+    async def submit(self, batch: np.ndarray) -> np.ndarray:
+        """Run ``predict`` on ``batch`` (n >= 1 rows), sharing forward passes with other callers."""
+        if len(batch) == 0:
+            raise ValueError("empty batch")
+        if self._wakeup is None:
+            raise RuntimeError("DynamicBatcher.start() was not called")
+        if not self.enabled:
+            return await self._forward_alone(batch)
+        loop = asyncio.get_running_loop()
+        # A request larger than one forward pass is cut into chunks that batch independently.
+        chunks = [
+            batch[i : i + self.max_batch_size] for i in range(0, len(batch), self.max_batch_size)
+        ]
+        futures = []
+        for chunk in chunks:
+            item = _Item(chunk, loop.create_future())
+            self._pending.append(item)
+            self._queued_rows += len(chunk)
+            futures.append(item.future)
+        self._report_queue()
+        self._wakeup.set()
+        results = await asyncio.gather(*futures)
+        return results[0] if len(results) == 1 else np.concatenate(results)
+
+    async def _forward_alone(self, batch: np.ndarray) -> np.ndarray:
+        loop = asyncio.get_running_loop()
+        out, seconds = await loop.run_in_executor(self._executor, self._timed_predict, batch)
+        if self._on_batch:
+            self._on_batch(len(batch), 1, seconds)
+        return out
+
+    def _timed_predict(self, batch: np.ndarray) -> tuple[np.ndarray, float]:
+        t0 = time.perf_counter()
+        out = self.predict(batch)
+        return out, time.perf_counter() - t0
+
+    def _report_queue(self) -> None:
+        if self._on_queue:
+            self._on_queue(self._queued_rows)
+
+    async def _run(self) -> None:
+        assert self._wakeup is not None
+        loop = asyncio.get_running_loop()
+        while True:
+            if not self._pending:
+                self._wakeup.clear()
+                await self._wakeup.wait()
+                continue
+            # Wait for the batch to fill, up to max_wait after the oldest request arrived.
+            deadline = self._pending[0].enqueued + self.max_wait_s
+            while self._queued_rows < self.max_batch_size:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                self._wakeup.clear()
+                try:
+                    await asyncio.wait_for(self._wakeup.wait(), remaining)
+                except TimeoutError:
+                    break
+            items = self._take_batch()
+            if not items:  # every waiting request was cancelled
+                continue
+            inputs = items[0].batch if len(items) == 1 else np.concatenate([i.batch for i in items])
+            try:
+                out, seconds = await loop.run_in_executor(
+                    self._executor, self._timed_predict, inputs
+                )
+            except Exception as exc:  # a failed forward fails its requests, not the loop
+                for item in items:
+                    if not item.future.done():
+                        item.future.set_exception(exc)
+                continue
+            if self._on_batch:
+                self._on_batch(len(inputs), len(items), seconds)
+            start = 0
+            for item in items:
+                n = len(item.batch)
+                if not item.future.done():  # the caller may have gone (cancelled)
+                    item.future.set_result(out[start : start + n])
+                start += n
+
+    def _take_batch(self) -> list[_Item]:
+        """Pop whole requests, oldest first, while they fit in one forward pass."""
+        items: list[_Item] = []
+        rows = 0
+        while self._pending and rows + len(self._pending[0].batch) <= self.max_batch_size:
+            item = self._pending.popleft()
+            if item.future.cancelled():
+                self._queued_rows -= len(item.batch)
+                continue
+            items.append(item)
+            rows += len(item.batch)
+        self._queued_rows -= rows
+        self._report_queue()
+        return items

@@ -1,0 +1,43 @@
+"""Server settings: one pydantic-settings class, read from ``VLV_*`` environment variables."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Every knob of the server; each field is the environment variable ``VLV_<NAME>``."""
+
+    model_config = SettingsConfigDict(env_prefix="VLV_", env_file=None, extra="ignore")
+
+    host: str = Field("127.0.0.1", description="Interface to bind.")
+    port: int = Field(8000, ge=0, le=65535, description="TCP port (0 picks a free one).")
+    log_level: Literal["debug", "info", "warning", "error"] = "info"
+
+    checkpoint: Path | None = Field(
+        None, description="Q-network checkpoint; unset: an explicitly untrained model."
+    )
+    untrained_input_size: int = Field(
+        128, ge=32, le=512, description="Input side of the untrained model (no checkpoint)."
+    )
+    runtime: Literal["torch", "onnx"] = Field("torch", description="Model runtime.")
+    torch_threads: int | None = Field(None, ge=1, description="Intra-op threads (torch's default).")
+
+    batching: bool = Field(True, description="Share forward passes between concurrent requests.")
+    max_batch_size: int = Field(64, ge=1, le=1024, description="Images per forward pass, at most.")
+    max_wait_ms: float = Field(
+        5.0, ge=0, le=1000, description="How long a forward pass waits to fill up."
+    )
+
+    max_images: int = Field(64, ge=1, le=4096, description="Images per /v1/value request, at most.")
+    max_image_side: int = Field(2048, ge=16, description="Largest image width or height, pixels.")
+    max_grid_cells: int = Field(
+        2048 * 2048, ge=1, description="Largest occupancy grid (rows x columns)."
+    )
+    max_body_bytes: int = Field(
+        32 * 1024 * 1024, ge=1024, description="Largest request body (413 above it)."
+    )

@@ -1,0 +1,199 @@
+"""Checkpoints that carry their metadata: one torch.save'd dict, loadable with weights_only.
+
+File layout (a plain dict, so ``torch.load(weights_only=True)`` can read it without unpickling
+code)::
+
+    {"format": "vlv-qnet", "format_version": 1,
+     "metadata": ModelMetadata.to_dict(),   # JSON-able
+     "state_dict": QNetwork.state_dict()}
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from service.model.qnetwork import ACTIONS, CLASSES, IMAGENET_MEAN, IMAGENET_STD, QNetwork
+
+FORMAT = "vlv-qnet"
+FORMAT_VERSION = 1
+ARCHITECTURE = "qnet-resnet18"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint cannot be read or does not describe the network it holds."""
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+@dataclass(frozen=True)
+class ModelMetadata:
+    """What a checkpoint's network expects and how it was made.
+
+    input_size is (h, w) in pixels; mean/std are per RGB channel of images scaled to [0, 1];
+    training is free-form and JSON-able (data, steps, seed, commit, wall time, ...); created is
+    an ISO 8601 time.
+    """
+
+    classes: tuple[str, ...] = CLASSES
+    actions: tuple[str, ...] = ACTIONS
+    input_size: tuple[int, int] = (128, 128)
+    mean: tuple[float, float, float] = IMAGENET_MEAN
+    std: tuple[float, float, float] = IMAGENET_STD
+    architecture: str = ARCHITECTURE
+    trained: bool = False
+    training: dict[str, Any] = field(default_factory=dict)
+    created: str = field(default_factory=_now)
+
+    def __post_init__(self) -> None:
+        # Normalise lists (from JSON or torch.load) to tuples, and reject what the server
+        # could not use, here rather than at the first request.
+        def put(name: str, value: object) -> None:
+            object.__setattr__(self, name, value)
+
+        try:
+            put("classes", tuple(str(c) for c in self.classes))
+            put("actions", tuple(str(a) for a in self.actions))
+            put("input_size", tuple(int(v) for v in self.input_size))
+            put("mean", tuple(float(v) for v in self.mean))
+            put("std", tuple(float(v) for v in self.std))
+        except (TypeError, ValueError) as exc:
+            raise CheckpointError(f"malformed model metadata: {exc}") from exc
+        if len(self.input_size) != 2 or min(self.input_size) < 1:
+            raise CheckpointError(f"input_size must be (h, w) > 0, got {self.input_size}")
+        if len(self.mean) != 3 or len(self.std) != 3 or min(self.std) <= 0:
+            raise CheckpointError(f"mean/std must be 3 values, std > 0: {self.mean}, {self.std}")
+        if not isinstance(self.trained, bool):
+            raise CheckpointError(f"trained must be a bool, got {self.trained!r}")
+        if not isinstance(self.training, dict):
+            raise CheckpointError(f"training must be a dict, got {type(self.training).__name__}")
+        try:
+            json.dumps(self.training)
+        except (TypeError, ValueError) as exc:
+            raise CheckpointError(f"training metadata must be JSON-able: {exc}") from exc
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-able dict (tuples become lists)."""
+        return json.loads(json.dumps(asdict(self)))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> ModelMetadata:
+        """Inverse of to_dict. Unknown keys are ignored so newer writers stay readable."""
+        if not isinstance(data, Mapping):
+            raise CheckpointError(f"metadata must be a dict, got {type(data).__name__}")
+        known = {f.name for f in fields(cls)}
+        required = known - {"training", "created"}
+        missing = sorted(required - data.keys())
+        if missing:
+            raise CheckpointError(f"metadata lacks {', '.join(missing)}")
+        return cls(**{k: v for k, v in data.items() if k in known})
+
+
+def check_compatible(model: QNetwork, metadata: ModelMetadata) -> None:
+    """Raise CheckpointError unless metadata describes this network (classes, actions, size)."""
+    if metadata.architecture != ARCHITECTURE:
+        raise CheckpointError(
+            f"architecture {metadata.architecture!r} is not supported (expected {ARCHITECTURE!r})"
+        )
+    # The output rows are indexed by position, so the order matters as much as the names.
+    if metadata.classes != CLASSES:
+        raise CheckpointError(
+            f"metadata classes {list(metadata.classes)} disagree with the network's {list(CLASSES)}"
+        )
+    if metadata.actions != ACTIONS:
+        raise CheckpointError(
+            f"metadata actions {list(metadata.actions)} disagree with the network's {list(ACTIONS)}"
+        )
+    if metadata.input_size != model.input_size:
+        raise CheckpointError(
+            f"metadata input_size {metadata.input_size} disagrees with the network's "
+            f"{model.input_size}"
+        )
+
+
+def save_checkpoint(path: str | os.PathLike[str], model: QNetwork, metadata: ModelMetadata) -> Path:
+    """Write model and metadata to one file atomically (a reader never sees a partial file)."""
+    check_compatible(model, metadata)
+    path = Path(path)
+    payload = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "metadata": metadata.to_dict(),
+        # Contiguous CPU copies: a channels_last or GPU model still saves a portable file.
+        "state_dict": {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(payload, f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike[str]) -> tuple[QNetwork, ModelMetadata]:
+    """Read a checkpoint on the CPU -> (QNetwork in eval mode, ModelMetadata).
+
+    Raises CheckpointError for a missing file, a file that is not a vlv-qnet checkpoint, an
+    unsupported format version, or metadata that disagrees with the weights.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint not found: {path}")
+    try:
+        payload = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as exc:  # torch raises several types for foreign or corrupt files
+        raise CheckpointError(f"{path} is not a readable torch checkpoint: {exc}") from exc
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a {FORMAT} checkpoint (no format={FORMAT!r} key)")
+    version = payload.get("format_version")
+    if version != FORMAT_VERSION:
+        raise CheckpointError(
+            f"{path} has format_version {version!r}; this build reads {FORMAT_VERSION}"
+        )
+    state_dict = payload.get("state_dict")
+    if not isinstance(state_dict, dict):
+        raise CheckpointError(f"{path} has no state_dict")
+    metadata = ModelMetadata.from_dict(payload.get("metadata"))
+
+    model = QNetwork(metadata.input_size)
+    check_compatible(model, metadata)
+    try:
+        model.load_state_dict(state_dict, strict=True)
+    except RuntimeError as exc:
+        detail = " ".join(str(exc).split())  # torch's message spans lines
+        raise CheckpointError(
+            f"{path}: weights do not fit the metadata's network: {detail}"
+        ) from exc
+    return model.eval(), metadata
+
+
+def untrained_model(
+    input_size: tuple[int, int] = (128, 128), seed: int = 0
+) -> tuple[QNetwork, ModelMetadata]:
+    """A deterministically initialised, explicitly untrained network and its metadata.
+
+    The same seed gives the same weights; the global torch RNG is left as it was.
+    """
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        model = QNetwork(input_size)
+    metadata = ModelMetadata(
+        input_size=model.input_size,
+        trained=False,
+        training={"note": "untrained: random initialisation, values are meaningless", "seed": seed},
+    )
+    return model.eval(), metadata

@@ -1,0 +1,134 @@
+"""The Q-network of Value Learning from Videos (seed S2.4 item 4).
+
+ResNet-18 conv trunk -> conv 3x3 (64) -> FC 512 -> FC 256 -> FC 15, reshaped to 5 classes x 3
+actions. The value of an image for a class is the max over actions: f(I, c) = max_a Q(I, a, c).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TypeVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from service.model.resnet import TRUNK_CHANNELS, ResNet18Trunk
+
+CLASSES: tuple[str, ...] = ("bed", "chair", "couch", "dining_table", "toilet")
+ACTIONS: tuple[str, ...] = ("move_forward", "turn_left", "turn_right")
+# ImageNet statistics of RGB in [0, 1]: what the torchvision trunk was trained with.
+IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
+IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
+
+HEAD_CHANNELS = 64
+
+ArrayT = TypeVar("ArrayT", np.ndarray, torch.Tensor)
+
+
+class TrunkStateDictError(ValueError):
+    """A state dict does not fit the ResNet-18 trunk (missing/unexpected keys, wrong shapes)."""
+
+
+class QNetwork(nn.Module):
+    """Q(I, a, c) for the 5 classes x 3 actions.
+
+    forward: x (B, 3, H, W) float32, ImageNet-normalised RGB, (H, W) == input_size
+    -> q (B, 5, 3), q[b, c, a] with c indexing CLASSES and a indexing ACTIONS.
+    """
+
+    def __init__(self, input_size: tuple[int, int] = (128, 128)) -> None:
+        super().__init__()
+        h, w = (int(v) for v in input_size)
+        if h < 1 or w < 1:
+            raise ValueError(f"input_size must be positive (h, w), got {input_size!r}")
+        self.input_size = (h, w)
+        self.num_classes = len(CLASSES)
+        self.num_actions = len(ACTIONS)
+
+        self.trunk = ResNet18Trunk()
+        # The 3x3 conv keeps the stride-32 grid (padding 1); the FC layers then see where in the
+        # image features are, which a global pool would throw away.
+        self.feature_size = self.trunk.output_size(self.input_size)  # (h/32, w/32), rounded up
+        fh, fw = self.feature_size
+        self.conv = nn.Conv2d(TRUNK_CHANNELS, HEAD_CHANNELS, kernel_size=3, padding=1)
+        self.fc1 = nn.Linear(HEAD_CHANNELS * fh * fw, 512)
+        self.fc2 = nn.Linear(512, 256)
+        self.fc3 = nn.Linear(256, self.num_classes * self.num_actions)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # A wrong size would otherwise surface as an opaque matmul error in fc1. Tracing (ONNX
+        # export) sees symbolic shapes, so the check is skipped there.
+        if not torch.jit.is_tracing() and tuple(x.shape[-2:]) != self.input_size:
+            raise ValueError(
+                f"expected images of size {self.input_size} (h, w), got {tuple(x.shape[-2:])}"
+            )
+        x = self.trunk(x)  # (B, 512, h/32, w/32)
+        x = torch.relu(self.conv(x))  # (B, 64, h/32, w/32)
+        x = x.flatten(1)  # (B, 64 * h/32 * w/32)
+        x = torch.relu(self.fc1(x))  # (B, 512)
+        x = torch.relu(self.fc2(x))  # (B, 256)
+        x = self.fc3(x)  # (B, 15)
+        return x.unflatten(1, (self.num_classes, self.num_actions))  # (B, 5, 3)
+
+    @staticmethod
+    def values(q: torch.Tensor) -> torch.Tensor:
+        """Values f(I, c) = max over actions: q (B, 5, 3) -> (B, 5)."""
+        return values(q)
+
+    def load_torchvision_trunk(self, state_dict: Mapping[str, torch.Tensor]) -> None:
+        """Load a torchvision ResNet-18 state dict into the trunk (fc.* and `module.` ignored).
+
+        Raises TrunkStateDictError naming the missing, unexpected or mis-shaped keys. A state
+        dict without `num_batches_tracked` buffers (as older torchvision releases saved) is
+        accepted: those counters do not affect inference.
+        """
+        own = self.trunk.state_dict()
+        given: dict[str, torch.Tensor] = {}
+        for key, value in state_dict.items():
+            name = key.removeprefix("module.")  # saved from nn.DataParallel / DDP
+            if name.startswith("fc."):  # the ImageNet classifier is not part of the trunk
+                continue
+            given[name] = value
+
+        missing = sorted(
+            k for k in own.keys() - given.keys() if not k.endswith(".num_batches_tracked")
+        )
+        unexpected = sorted(given.keys() - own.keys())
+        mis_shaped = [
+            f"{k}: expected {tuple(own[k].shape)}, got {tuple(_shape(given[k]))}"
+            for k in sorted(own.keys() & given.keys())
+            if tuple(_shape(given[k])) != tuple(own[k].shape)
+        ]
+        if missing or unexpected or mis_shaped:
+            problems = []
+            if missing:
+                problems.append(f"{len(missing)} missing key(s): {_first(missing)}")
+            if unexpected:
+                problems.append(f"{len(unexpected)} unexpected key(s): {_first(unexpected)}")
+            if mis_shaped:
+                problems.append(f"{len(mis_shaped)} shape mismatch(es): {_first(mis_shaped)}")
+            raise TrunkStateDictError(
+                "not a torchvision ResNet-18 state dict: " + "; ".join(problems)
+            )
+        for k in own.keys() - given.keys():  # only num_batches_tracked can be absent here
+            given[k] = own[k]
+        self.trunk.load_state_dict(given, strict=True)
+
+
+def values(q: ArrayT) -> ArrayT:
+    """Values f(I, c) = max over actions: q (..., 5, 3) -> (..., 5); numpy or torch."""
+    if isinstance(q, torch.Tensor):
+        return q.amax(dim=-1)
+    return np.asarray(q).max(axis=-1)
+
+
+def _shape(value: object) -> tuple[int, ...]:
+    if not isinstance(value, torch.Tensor):
+        raise TrunkStateDictError(f"state dict values must be tensors, got {type(value).__name__}")
+    return tuple(value.shape)
+
+
+def _first(items: list[str], n: int = 5) -> str:
+    shown = ", ".join(items[:n])
+    return shown + (f", ... ({len(items) - n} more)" if len(items) > n else "")

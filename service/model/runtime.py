@@ -1,0 +1,157 @@
+"""The model runtime seam: a normalised batch in, Q-values out, on torch or onnxruntime.
+
+The server's batcher calls ``predict`` from one worker thread; each runtime also serialises
+calls with a lock so a second caller waits instead of corrupting shared state. Nothing is traced
+or compiled per call: the ONNX graph is exported once, at construction.
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+import threading
+import warnings
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import torch
+
+from service.model.checkpoint import ModelMetadata, check_compatible
+from service.model.qnetwork import QNetwork
+
+RUNTIMES = ("torch", "onnx")
+
+
+class RuntimeUnavailableError(ImportError):
+    """The requested runtime's optional dependency is not installed."""
+
+
+@runtime_checkable
+class ModelRuntime(Protocol):
+    """Runs the Q-network: predict (B, 3, h, w) float32 normalised -> q (B, 5, 3) float32."""
+
+    name: str
+    metadata: ModelMetadata
+
+    def predict(self, batch: np.ndarray) -> np.ndarray: ...
+
+
+class TorchRuntime:
+    """The Q-network in eval mode under torch.inference_mode, channels_last on the CPU.
+
+    threads, if given, sets torch's intra-op thread count, which is process-wide.
+    """
+
+    name = "torch"
+
+    def __init__(
+        self, model: QNetwork, metadata: ModelMetadata, threads: int | None = None
+    ) -> None:
+        check_compatible(model, metadata)
+        self.metadata = metadata
+        if threads is not None:
+            torch.set_num_threads(threads)
+        # A private copy: eval() and channels_last must not change the caller's (maybe
+        # training) model, and the caller's later updates must not leak into serving.
+        self._model = copy.deepcopy(model).cpu().eval().to(memory_format=torch.channels_last)
+        self._lock = threading.Lock()
+        self.predict(np.zeros((1, 3, *metadata.input_size), np.float32))  # warm up oneDNN
+
+    def predict(self, batch: np.ndarray) -> np.ndarray:
+        """q-values: (B, 3, h, w) float32 normalised -> (B, 5, 3) float32."""
+        batch = _check_batch(batch, self.metadata)
+        if len(batch) == 0:
+            return _empty(self.metadata)
+        if not batch.flags.writeable:  # torch.from_numpy warns on read-only memory
+            batch = batch.copy()
+        x = torch.from_numpy(batch).contiguous(memory_format=torch.channels_last)
+        with self._lock, torch.inference_mode():
+            q = self._model(x)
+        return q.numpy()
+
+
+class OnnxRuntime:
+    """The Q-network exported once to ONNX (in memory, dynamic batch) on onnxruntime's CPU EP.
+
+    threads, if given, is onnxruntime's intra-op thread count for this session only.
+    """
+
+    name = "onnx"
+
+    def __init__(
+        self, model: QNetwork, metadata: ModelMetadata, threads: int | None = None
+    ) -> None:
+        try:
+            import onnxruntime as ort
+        except ImportError as exc:
+            raise RuntimeUnavailableError(
+                "the 'onnx' runtime needs onnxruntime (pip install 'vlv-nav[onnx]')"
+            ) from exc
+        check_compatible(model, metadata)
+        self.metadata = metadata
+        options = ort.SessionOptions()
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        if threads is not None:
+            options.intra_op_num_threads = threads
+        self._session = ort.InferenceSession(
+            _export_onnx(model, metadata.input_size), options, providers=["CPUExecutionProvider"]
+        )
+        self._input = self._session.get_inputs()[0].name
+        self._lock = threading.Lock()
+        self.predict(np.zeros((1, 3, *metadata.input_size), np.float32))  # warm up allocations
+
+    def predict(self, batch: np.ndarray) -> np.ndarray:
+        """q-values: (B, 3, h, w) float32 normalised -> (B, 5, 3) float32."""
+        batch = _check_batch(batch, self.metadata)
+        if len(batch) == 0:
+            return _empty(self.metadata)
+        with self._lock:
+            (q,) = self._session.run(None, {self._input: batch})
+        return q
+
+
+def make_runtime(
+    name: str, model: QNetwork, metadata: ModelMetadata, threads: int | None = None
+) -> ModelRuntime:
+    """Build the runtime called name ("torch" or "onnx") for model."""
+    if name == "torch":
+        return TorchRuntime(model, metadata, threads)
+    if name == "onnx":
+        return OnnxRuntime(model, metadata, threads)
+    raise ValueError(f"unknown model runtime {name!r}; choose one of {', '.join(RUNTIMES)}")
+
+
+def _export_onnx(model: QNetwork, input_size: tuple[int, int]) -> bytes:
+    model = copy.deepcopy(model).cpu().eval().to(memory_format=torch.contiguous_format)
+    buffer = io.BytesIO()
+    with warnings.catch_warnings():
+        # The TorchScript exporter is deprecated in favour of the dynamo one, which needs
+        # onnxscript (not a dependency); the legacy path is exact for this plain CNN.
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.onnx.export(
+            model,
+            (torch.zeros(2, 3, *input_size),),
+            buffer,
+            dynamo=False,
+            input_names=["image"],
+            output_names=["q"],
+            dynamic_axes={"image": {0: "batch"}, "q": {0: "batch"}},
+            opset_version=17,
+            do_constant_folding=True,
+        )
+    return buffer.getvalue()
+
+
+def _check_batch(batch: np.ndarray, metadata: ModelMetadata) -> np.ndarray:
+    batch = np.ascontiguousarray(batch, dtype=np.float32)
+    expected = (3, *metadata.input_size)
+    if batch.ndim != 4 or batch.shape[1:] != expected:
+        raise ValueError(
+            f"expected a batch of shape (B, {', '.join(map(str, expected))}), got {batch.shape}"
+        )
+    return batch
+
+
+def _empty(metadata: ModelMetadata) -> np.ndarray:
+    return np.zeros((0, len(metadata.classes), len(metadata.actions)), np.float32)

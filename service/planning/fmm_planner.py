@@ -1,0 +1,353 @@
+"""Plan on an occupancy grid: one fast-marching field from the goals, a path, the next action.
+
+This is the low-level policy of map-plan-baseline: inflate obstacles by the agent's radius,
+march a geodesic distance field out from the goals, descend it from the start, and choose the
+next discrete action by simulating short action sequences against the field.
+
+Inside, points are continuous (row, col) in the grid frame (cell (i, j) spans [i, i+1) x
+[j, j+1), row grows with world y); the public API speaks world metres.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from client.grid import OccupancyGrid
+from service.planning.field import distance_field, sample_field
+from service.planning.traversible import segment_is_traversible, traversible_mask
+
+ACTIONS = ("move_forward", "turn_left", "turn_right", "stop")
+
+# Nav2's planner error codes.
+ERROR_CODES = (
+    "START_OUTSIDE_MAP",
+    "GOAL_OUTSIDE_MAP",
+    "START_OCCUPIED",
+    "GOAL_OCCUPIED",
+    "NO_VALID_PATH",
+    "INVALID_MAP",
+)
+
+
+class PlanningError(Exception):
+    """A plan that cannot be made; code is one of ERROR_CODES (Nav2's planner error codes)."""
+
+    def __init__(self, code: str, message: str, details: dict | None = None):
+        super().__init__(f"{code}: {message}")
+        self.code = code
+        self.message = message
+        self.details = details
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A plan from a start to the nearest of some goals.
+
+    distance_m: geodesic start -> nearest goal, metres.
+    path_xy: (N, 2) world waypoints in metres; first = start, last within tolerance of the goal.
+    next_action: one of ACTIONS; None when no heading was given and the goal is not reached.
+    goal_index: index of the nearest goal in the goals given.
+    reached: the start is already within the goal tolerance of that goal.
+    """
+
+    distance_m: float
+    path_xy: np.ndarray
+    next_action: str | None
+    goal_index: int
+    reached: bool
+
+
+def next_action(
+    field: np.ndarray,
+    traversible: np.ndarray,
+    start_rc: tuple[float, float],
+    heading_rad: float,
+    step_cells: float,
+    turn_rad: float = math.radians(30),
+    *,
+    max_turns: int = 6,
+    stop_distance_m: float | None = None,
+    toward_rc: tuple[float, float] | None = None,
+) -> str:
+    """The first action of the best short action sequence against a distance field.
+
+    field: (H, W) distance to the goal (any unit, e.g. metres from distance_field);
+    traversible: (H, W) bool; start_rc: continuous (row, col); heading_rad: radians CCW from +x
+    (world), which is CCW from +col in the grid since rows grow with y; step_cells: length of
+    move_forward in cells. Tries [F], [L, F], [R, F], [L, L, F], ... up to max_turns turns: a
+    sequence is valid when its forward segment stays on traversible cells and scores the field
+    at its end point; the lowest score wins, ties to the shorter sequence. "stop" when the
+    field at the start is within stop_distance_m. When no valid sequence gets closer (against
+    a wall), turns toward toward_rc (default: the start cell's lowest neighbour).
+    """
+    here = sample_field(field, start_rc)
+    if stop_distance_m is not None and here <= stop_distance_m:
+        return "stop"
+
+    best_score, best_action = here, None
+    for turns in range(max_turns + 1):
+        for sign, action in ((1, "turn_left"), (-1, "turn_right")):
+            if turns == 0 and sign < 0:
+                continue  # [F] is tried once
+            heading = heading_rad + sign * turns * turn_rad
+            end = (
+                start_rc[0] + step_cells * math.sin(heading),
+                start_rc[1] + step_cells * math.cos(heading),
+            )
+            score = sample_field(field, end)
+            # Strictly lower only, so ties go to the shorter sequence tried first.
+            if score < best_score and segment_is_traversible(traversible, start_rc, end):
+                best_score, best_action = score, "move_forward" if turns == 0 else action
+    if best_action is not None:
+        return best_action
+
+    if toward_rc is None:
+        toward_rc = _lowest_neighbour(field, start_rc)
+    angle = math.atan2(toward_rc[0] - start_rc[0], toward_rc[1] - start_rc[1]) - heading_rad
+    angle = math.atan2(math.sin(angle), math.cos(angle))  # wrap to (-pi, pi]
+    return "turn_left" if angle > 0 else "turn_right"
+
+
+def _lowest_neighbour(field: np.ndarray, point_rc: tuple[float, float]) -> tuple[float, float]:
+    """Centre of the lowest of the 8 neighbours of the cell holding a point (or that cell)."""
+    h, w = field.shape
+    r, c = math.floor(point_rc[0]), math.floor(point_rc[1])
+    best, best_rc = field[r, c], (r, c)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            i, j = r + dr, c + dc
+            if 0 <= i < h and 0 <= j < w and field[i, j] < best:
+                best, best_rc = field[i, j], (i, j)
+    return best_rc[0] + 0.5, best_rc[1] + 0.5
+
+
+_ORTHOGONAL = ((-1, 0), (1, 0), (0, -1), (0, 1))
+_DIAGONAL = ((-1, -1), (-1, 1), (1, -1), (1, 1))
+
+
+def descend(field: np.ndarray, start_cell: tuple[int, int]) -> list[tuple[int, int]]:
+    """Cells from start_cell down the field to a cell with no lower neighbour.
+
+    field: (H, W) with inf on blocked cells. Steps to the lowest of the 8 neighbours; a
+    diagonal step only when both cells beside it are finite, so the path never cuts the
+    corner of an obstacle. At most H * W steps (a strictly decreasing walk cannot repeat a
+    cell, so the bound never binds; it guards against NaN).
+    """
+    h, w = field.shape
+    r, c = start_cell
+    cells = [(r, c)]
+    for _ in range(h * w):
+        here = field[r, c]
+        best, step = here, None
+        for dr, dc in _ORTHOGONAL:
+            i, j = r + dr, c + dc
+            if 0 <= i < h and 0 <= j < w and field[i, j] < best:
+                best, step = field[i, j], (i, j)
+        for dr, dc in _DIAGONAL:
+            i, j = r + dr, c + dc
+            if not (0 <= i < h and 0 <= j < w) or not field[i, j] < best:
+                continue
+            if math.isfinite(field[r, j]) and math.isfinite(field[i, c]):
+                best, step = field[i, j], (i, j)
+        if step is None:
+            break
+        r, c = step
+        cells.append(step)
+    return cells
+
+
+def shorten(points: list[tuple[float, float]], traversible: np.ndarray) -> list[tuple[float, float]]:
+    """A polyline with the same ends whose segments all stay on traversible cells.
+
+    points: continuous (row, col), each segment already traversible. From each kept point,
+    jump to the farthest later point in straight view (doubling the jump, then bisecting), so
+    the cost is a few segment checks per corner of the result, not one per input point.
+    """
+    kept = [points[0]]
+    i, n = 0, len(points)
+    while i < n - 1:
+        seen, probe = i + 1, i + 2
+        while probe < n and segment_is_traversible(traversible, points[i], points[probe]):
+            seen, probe = probe, i + 2 * (probe - i)
+        if probe >= n:
+            if seen < n - 1 and segment_is_traversible(traversible, points[i], points[n - 1]):
+                seen = n - 1
+            probe = n
+        while probe - seen > 1:
+            mid = (seen + probe) // 2
+            if segment_is_traversible(traversible, points[i], points[mid]):
+                seen = mid
+            else:
+                probe = mid
+        kept.append(points[seen])
+        i = seen
+    return kept
+
+
+def plan(
+    grid: OccupancyGrid,
+    start_xy: tuple[float, float],
+    goals_xy: np.ndarray | Sequence[tuple[float, float]],
+    *,
+    heading_rad: float | None = None,
+    agent_radius_m: float = 0.1,
+    goal_tolerance_m: float = 0.25,
+    unknown: Literal["free", "occupied"] = "free",
+    step_m: float = 0.25,
+    turn_rad: float = math.radians(30),
+) -> Plan:
+    """Plan from start_xy to the nearest of goals_xy over the traversible cells of a grid.
+
+    start_xy: world (x, y) metres; goals_xy: (K, 2) world metres; heading_rad: radians CCW from
+    +x, needed for next_action. A goal on a blocked cell is replaced by the nearest traversible
+    cell centre within goal_tolerance_m (Nav2 NavFn's tolerance); the distance and path then
+    lead there. Goals off the grid or blocked beyond the tolerance are dropped. Raises
+    PlanningError (INVALID_MAP, START_OUTSIDE_MAP, GOAL_OUTSIDE_MAP, START_OCCUPIED,
+    GOAL_OCCUPIED, NO_VALID_PATH).
+    """
+    h, w = grid.shape
+    res = grid.resolution_m
+    if h == 0 or w == 0:
+        raise PlanningError("INVALID_MAP", f"the map is empty ({h} x {w} cells)", {"shape": [h, w]})
+    x0, y0 = grid.origin_xy
+
+    def to_rc(x: float, y: float) -> tuple[float, float]:
+        return (y - y0) / res, (x - x0) / res
+
+    def to_xy(points: list[tuple[float, float]]) -> np.ndarray:
+        rc = np.asarray(points, dtype=np.float64)
+        return np.column_stack([x0 + rc[:, 1] * res, y0 + rc[:, 0] * res])
+
+    def on_grid(r: float, c: float) -> bool:
+        # NaN fails every comparison, so a non-finite point is simply off the grid.
+        return 0.0 <= r < h and 0.0 <= c < w
+
+    sx, sy = float(start_xy[0]), float(start_xy[1])
+    start = to_rc(sx, sy)
+    if not on_grid(*start):
+        raise PlanningError(
+            "START_OUTSIDE_MAP",
+            f"start ({sx:.3f}, {sy:.3f}) m is outside the map, which spans x in "
+            f"[{x0:.3f}, {x0 + w * res:.3f}) and y in [{y0:.3f}, {y0 + h * res:.3f}) m",
+            {"start_xy": [sx, sy], "shape": [h, w], "origin_xy": [x0, y0], "resolution_m": res},
+        )
+
+    goals = np.asarray(goals_xy, dtype=np.float64).reshape(-1, 2)
+    inside = [k for k, (gx, gy) in enumerate(goals) if on_grid(*to_rc(gx, gy))]
+    if not inside:
+        raise PlanningError(
+            "GOAL_OUTSIDE_MAP",
+            f"no goal lies on the map ({len(goals)} given); the map spans x in "
+            f"[{x0:.3f}, {x0 + w * res:.3f}) and y in [{y0:.3f}, {y0 + h * res:.3f}) m",
+            {"goals_xy": goals.tolist(), "shape": [h, w], "origin_xy": [x0, y0]},
+        )
+
+    traversible = traversible_mask(grid, agent_radius_m, unknown)
+    si, sj = math.floor(start[0]), math.floor(start[1])
+    if not traversible[si, sj]:
+        raise PlanningError(
+            "START_OCCUPIED",
+            f"start ({sx:.3f}, {sy:.3f}) m is in cell (row {si}, col {sj}), which is occupied "
+            f"or within the agent radius {agent_radius_m} m of an obstacle",
+            {"start_xy": [sx, sy], "cell": [si, sj], "agent_radius_m": agent_radius_m},
+        )
+
+    # Each kept goal gets a source point: the goal itself, or the nearest traversible cell
+    # centre within the tolerance when the goal's own cell is blocked.
+    tol_cells = max(goal_tolerance_m, 0.0) / res
+    kept, sources = [], []
+    for k in inside:
+        g = to_rc(*goals[k])
+        source = g if traversible[math.floor(g[0]), math.floor(g[1])] else None
+        if source is None:
+            source = _nearest_traversible(traversible, g, tol_cells)
+        if source is not None:
+            kept.append(k)
+            sources.append(source)
+    if not kept:
+        k = inside[0]
+        gi, gj = grid.world_to_cell(*goals[k])
+        raise PlanningError(
+            "GOAL_OCCUPIED",
+            f"goal ({goals[k][0]:.3f}, {goals[k][1]:.3f}) m is in cell (row {gi}, col {gj}), "
+            f"which is occupied or within the agent radius {agent_radius_m} m of an obstacle, "
+            f"and no traversible cell lies within the goal tolerance {goal_tolerance_m} m"
+            + (f" (nor for the other {len(inside) - 1} goals on the map)" if len(inside) > 1 else ""),
+            {"goals_xy": goals[inside].tolist(), "cell": [gi, gj], "goal_tolerance_m": goal_tolerance_m},
+        )
+
+    field = distance_field(traversible, np.asarray(sources), res)
+    distance = sample_field(field, start)
+    if not math.isfinite(field[si, sj]):
+        raise PlanningError(
+            "NO_VALID_PATH",
+            f"no goal can be reached from start ({sx:.3f}, {sy:.3f}) m: obstacles or unknown "
+            f"space (counted as {unknown}) cut it off",
+            {"start_xy": [sx, sy], "goals_xy": goals[kept].tolist()},
+        )
+
+    # Down the field to the bottom of the nearest goal's basin, then onto the goal point.
+    cells = descend(field, (si, sj))
+    end = (cells[-1][0] + 0.5, cells[-1][1] + 0.5)
+    gaps = [math.dist(end, s) for s in sources]
+    nearest = int(np.argmin(gaps))
+    goal_rc = to_rc(*goals[kept[nearest]])
+    points = [start] + [(i + 0.5, j + 0.5) for i, j in cells]
+    if sources[nearest] != end and segment_is_traversible(traversible, end, sources[nearest]):
+        points.append(sources[nearest])
+    if math.dist(points[-1], goal_rc) > tol_cells + 1e-9:
+        raise PlanningError(
+            "NO_VALID_PATH",
+            f"the path from start ({sx:.3f}, {sy:.3f}) m stalls at cell (row {cells[-1][0]}, "
+            f"col {cells[-1][1]}), {math.dist(points[-1], goal_rc) * res:.3f} m from the goal",
+            {"start_xy": [sx, sy], "stall_cell": list(cells[-1])},
+        )
+    path = shorten(points, traversible)
+
+    # A substitute source lies short of its goal: count that gap against the tolerance.
+    reached = distance + math.dist(sources[nearest], goal_rc) * res <= goal_tolerance_m
+    action = None
+    if reached:
+        action = "stop"
+    elif heading_rad is not None:
+        action = next_action(
+            field,
+            traversible,
+            start,
+            heading_rad,
+            step_m / res,
+            turn_rad,
+            toward_rc=path[1] if len(path) > 1 else None,
+        )
+    return Plan(
+        distance_m=float(distance),
+        path_xy=to_xy(path),
+        next_action=action,
+        goal_index=kept[nearest],
+        reached=bool(reached),
+    )
+
+
+def _nearest_traversible(
+    traversible: np.ndarray, point_rc: tuple[float, float], radius_cells: float
+) -> tuple[float, float] | None:
+    """Centre of the traversible cell nearest a point, within radius_cells; None if none."""
+    h, w = traversible.shape
+    k = math.ceil(radius_cells) + 1
+    r, c = math.floor(point_rc[0]), math.floor(point_rc[1])
+    i0, i1 = max(r - k, 0), min(r + k + 1, h)
+    j0, j1 = max(c - k, 0), min(c + k + 1, w)
+    ii, jj = np.nonzero(traversible[i0:i1, j0:j1])
+    if ii.size == 0:
+        return None
+    rows, cols = ii + i0 + 0.5, jj + j0 + 0.5
+    gaps = np.hypot(rows - point_rc[0], cols - point_rc[1])
+    best = int(np.argmin(gaps))
+    if gaps[best] > radius_cells + 1e-9:
+        return None
+    return float(rows[best]), float(cols[best])

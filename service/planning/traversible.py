@@ -1,0 +1,95 @@
+"""Where the agent's centre may be: the inflated occupancy grid and straight-segment checks.
+
+Cells are addressed in the grid's continuous (row, col) frame: cell (i, j) spans [i, i+1) x
+[j, j+1), so its centre is (i + 0.5, j + 0.5) and row i grows with world y.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from client.grid import OccupancyGrid
+
+# A point closer than this (in cells) to a blocked cell counts as touching it, so float error
+# in a grid-line crossing never lets a segment slip through the corner between two cells.
+_EPS = 1e-9
+
+
+def inflation_kernel(radius_cells: float) -> np.ndarray:
+    """(2k+1, 2k+1) uint8: offsets of occupied cells whose square comes closer than radius_cells.
+
+    A cell is blocked when the agent's disk, centred on the cell's centre, would overlap an
+    occupied cell's square: the distance from the centre to that square is
+    hypot(max(|di| - 0.5, 0), max(|dj| - 0.5, 0)) for an offset (di, dj), so a gap of free
+    cells passes exactly when it is wider than the agent's diameter.
+    """
+    k = max(math.ceil(radius_cells + 0.5), 0)
+    offsets = np.abs(np.arange(-k, k + 1, dtype=np.float64))
+    gap = np.maximum(offsets - 0.5, 0.0)
+    clearance = np.hypot(gap[:, None], gap[None, :])
+    kernel = clearance < radius_cells - _EPS
+    kernel[k, k] = True  # an occupied cell always blocks itself, even for a point agent
+    return kernel.astype(np.uint8)
+
+
+def traversible_mask(
+    grid: OccupancyGrid,
+    agent_radius_m: float = 0.1,
+    unknown: Literal["free", "occupied"] = "free",
+) -> np.ndarray:
+    """(H, W) bool: cells whose centre the agent's centre may occupy.
+
+    A cell is not traversible when it lies within agent_radius_m (metres) of an occupied cell
+    (grid.occupied()); unknown cells (-1 and 20..64) count as free, or as occupied and are then
+    inflated too.
+    """
+    if unknown not in ("free", "occupied"):
+        raise ValueError(f"unknown must be 'free' or 'occupied', got {unknown!r}")
+    if not (math.isfinite(agent_radius_m) and agent_radius_m >= 0):
+        raise ValueError(f"agent_radius_m must be finite and >= 0, got {agent_radius_m}")
+    if unknown == "free":
+        blocked = grid.occupied()
+    else:
+        blocked = ~grid.free()
+    if blocked.size == 0:
+        return np.zeros(blocked.shape, dtype=bool)
+    kernel = inflation_kernel(agent_radius_m / grid.resolution_m)
+    inflated = cv2.dilate(blocked.view(np.uint8), kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return inflated == 0
+
+
+def segment_is_traversible(traversible: np.ndarray, a_rc: tuple[float, float], b_rc: tuple[float, float]) -> bool:
+    """Whether every point of the straight segment a -> b lies in a traversible cell.
+
+    traversible: (H, W) bool; a_rc, b_rc: continuous (row, col). Exact, not sampled: the
+    segment is cut where it crosses grid lines, and the cells around each cut point and each
+    end are checked; a point outside the grid is not traversible.
+    """
+    (r0, c0), (r1, c1) = a_rc, b_rc
+    dr, dc = r1 - r0, c1 - c0
+    cuts = [np.array([0.0, 1.0])]
+    # A segment meets each cell it passes through on that cell's boundary, so checking the
+    # cells around every crossing point (and both ends) covers the whole segment.
+    if dr != 0.0:
+        lines = np.arange(math.ceil(min(r0, r1)), math.floor(max(r0, r1)) + 1)
+        cuts.append((lines - r0) / dr)
+    if dc != 0.0:
+        lines = np.arange(math.ceil(min(c0, c1)), math.floor(max(c0, c1)) + 1)
+        cuts.append((lines - c0) / dc)
+    t = np.concatenate(cuts)
+    rows = r0 + t * dr
+    cols = c0 + t * dc
+    h, w = traversible.shape
+    for sr in (-_EPS, _EPS):
+        for sc in (-_EPS, _EPS):
+            i = np.floor(rows + sr).astype(np.intp)
+            j = np.floor(cols + sc).astype(np.intp)
+            if i.min() < 0 or j.min() < 0 or i.max() >= h or j.max() >= w:
+                return False
+            if not traversible[i, j].all():
+                return False
+    return True

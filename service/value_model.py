@@ -1,0 +1,88 @@
+"""The value function as the server uses it: ``predict(images) -> q`` behind the batcher."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Sequence
+
+import numpy as np
+
+from service.batching import DynamicBatcher
+from service.config import Settings
+from service.metrics import Metrics
+from service.model import (
+    ModelMetadata,
+    ModelRuntime,
+    load_checkpoint,
+    make_runtime,
+    preprocess,
+    untrained_model,
+)
+
+log = logging.getLogger("service")
+
+
+class ValueModel:
+    """Scores RGB images: (N, H, W, 3) uint8 -> q-values (N, classes, actions) float32.
+
+    Preprocessing runs on the caller's thread pool, forward passes go through the shared
+    dynamic batcher, so concurrent requests are merged.
+    """
+
+    def __init__(self, runtime: ModelRuntime, batcher: DynamicBatcher, checkpoint: str) -> None:
+        self.runtime = runtime
+        self.batcher = batcher
+        self.checkpoint = checkpoint
+
+    @property
+    def metadata(self) -> ModelMetadata:
+        return self.runtime.metadata
+
+    def prepare(self, images: Sequence[np.ndarray]) -> np.ndarray:
+        """RGB uint8 images -> the network's (N, 3, h, w) float32 input."""
+        m = self.metadata
+        return preprocess(images, tuple(m.input_size), m.mean, m.std)
+
+    async def predict(self, images: Sequence[np.ndarray]) -> np.ndarray:
+        """(N, classes, actions) q-values for N RGB images, in order."""
+        batch = await asyncio.to_thread(self.prepare, images)
+        return await self.batcher.submit(batch)
+
+
+def load_runtime(settings: Settings) -> tuple[ModelRuntime, str]:
+    """Build the configured runtime on the configured checkpoint (or the untrained model)."""
+    if settings.checkpoint is None:
+        side = settings.untrained_input_size
+        model, metadata = untrained_model(input_size=(side, side))
+        label = "untrained"
+        log.warning("no checkpoint configured: serving an explicitly untrained model")
+    else:
+        model, metadata = load_checkpoint(settings.checkpoint)
+        label = str(settings.checkpoint)
+    runtime = make_runtime(settings.runtime, model, metadata, threads=settings.torch_threads)
+    # One forward pass now, so the first request does not pay for lazy initialisation.
+    h, w = metadata.input_size
+    runtime.predict(np.zeros((1, 3, h, w), np.float32))
+    return runtime, label
+
+
+def build_value_model(settings: Settings, metrics: Metrics) -> ValueModel:
+    """Load the model and wire its batcher to the metrics (the batcher is started separately)."""
+    runtime, label = load_runtime(settings)
+
+    def on_batch(images: int, requests: int, seconds: float) -> None:
+        metrics.batch_size.observe(images)
+        metrics.batch_requests.observe(requests)
+        metrics.forward_seconds.observe(seconds)
+        metrics.images.inc(images)
+
+    batcher = DynamicBatcher(
+        runtime.predict,
+        max_batch_size=settings.max_batch_size,
+        max_wait_s=settings.max_wait_ms / 1000.0,
+        enabled=settings.batching,
+        on_batch=on_batch,
+        on_queue=metrics.queue_depth.set,
+    )
+    return ValueModel(runtime, batcher, label)

@@ -1,0 +1,111 @@
+"""Wire codecs: round trips and the error codes of malformed payloads."""
+
+from __future__ import annotations
+
+import base64
+
+import cv2
+import numpy as np
+import pytest
+
+from client import OccupancyGrid, WireError, decode_grid, decode_image, encode_grid, encode_image
+
+
+def grid(seed: int = 0, shape: tuple[int, int] = (37, 53)) -> OccupancyGrid:
+    rng = np.random.default_rng(seed)
+    data = rng.choice(np.array([-1, 0, 10, 50, 65, 100], np.int8), size=shape)
+    return OccupancyGrid(data, 0.05, (-1.25, 3.5))
+
+
+@pytest.mark.parametrize("encoding", ["png", "npy"])
+def test_grid_round_trip_is_exact(encoding: str) -> None:
+    g = grid()
+    wire = encode_grid(g, encoding)
+    back = decode_grid(**wire)
+    assert back.data.dtype == np.int8
+    np.testing.assert_array_equal(back.data, g.data)
+    assert back.resolution_m == g.resolution_m and back.origin_xy == g.origin_xy
+
+
+def test_grid_png_uses_255_for_unknown_and_keeps_rows() -> None:
+    g = grid()
+    raw = base64.b64decode(encode_grid(g, "png")["data"])
+    img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert img.shape == g.shape  # row i of the PNG is row i of the grid: no flip
+    np.testing.assert_array_equal(img == 255, g.data == -1)
+    np.testing.assert_array_equal(img[g.data >= 0], g.data[g.data >= 0])
+
+
+def test_grid_cell_geometry_follows_nav_msgs() -> None:
+    g = OccupancyGrid.empty((10, 20), 0.1, (1.0, 2.0))
+    assert g.cell_to_world(0, 0) == pytest.approx((1.05, 2.05))
+    assert g.world_to_cell(1.05, 2.05) == (0, 0)
+    assert g.world_to_cell(2.99, 2.01) == (0, 19)  # x picks the column, y the row
+    assert g.contains(2.99, 2.99) and not g.contains(3.0, 2.5) and not g.contains(0.99, 2.5)
+
+
+def test_grid_rejects_wrong_arrays() -> None:
+    with pytest.raises(ValueError, match="int8"):
+        OccupancyGrid(np.zeros((4, 4)), 0.05)
+    with pytest.raises(ValueError, match="resolution"):
+        OccupancyGrid(np.zeros((4, 4), np.int8), 0.0)
+
+
+@pytest.mark.parametrize("fmt", ["png", "jpeg"])
+def test_image_round_trip(fmt: str) -> None:
+    rng = np.random.default_rng(1)
+    rgb = rng.integers(0, 256, (24, 40, 3), dtype=np.uint8)
+    rgb[:, :20] = (255, 0, 0)  # pure red: checks the channel order survives
+    back = decode_image(encode_image(rgb, fmt))
+    assert back.shape == rgb.shape and back.dtype == np.uint8
+    if fmt == "png":
+        np.testing.assert_array_equal(back, rgb)
+    assert back[12, 5, 0] > 200 and back[12, 5, 2] < 60
+
+
+def test_grey_image_becomes_rgb() -> None:
+    ok, buf = cv2.imencode(".png", np.full((8, 9), 77, np.uint8))
+    assert ok
+    back = decode_image(base64.b64encode(buf.tobytes()).decode())
+    assert back.shape == (8, 9, 3) and (back == 77).all()
+
+
+def test_data_url_prefix_accepted() -> None:
+    rgb = np.zeros((4, 4, 3), np.uint8)
+    assert decode_image("data:image/png;base64," + encode_image(rgb)).shape == (4, 4, 3)
+
+
+@pytest.mark.parametrize(
+    ("text", "code"),
+    [
+        ("***", "INVALID_BASE64"),
+        ("abc", "INVALID_BASE64"),  # wrong padding
+        ("data:image/png;base64", "INVALID_BASE64"),
+        (base64.b64encode(b"GIF89a....").decode(), "INVALID_IMAGE"),
+        (base64.b64encode(b"\x89PNG\r\n\x1a\n" + b"\x01" * 64).decode(), "INVALID_IMAGE"),
+    ],
+)
+def test_image_errors(text: str, code: str) -> None:
+    with pytest.raises(WireError) as err:
+        decode_image(text, index=3)
+    assert err.value.code == code
+
+
+def test_image_side_limit_read_from_header() -> None:
+    big = encode_image(np.zeros((2, 300, 3), np.uint8))
+    with pytest.raises(WireError) as err:
+        decode_image(big, max_side=256)
+    assert err.value.code == "IMAGE_TOO_LARGE"
+    assert err.value.details["width"] == 300
+    jpeg = encode_image(np.zeros((280, 8, 3), np.uint8), "jpeg")
+    with pytest.raises(WireError) as err:
+        decode_image(jpeg, max_side=256)
+    assert err.value.details["height"] == 280
+
+
+def test_grid_cell_limit() -> None:
+    wire = encode_grid(OccupancyGrid(np.zeros((50, 50), np.int8), 0.05), "png")
+    with pytest.raises(WireError) as err:
+        decode_grid(**wire, max_cells=2499)
+    assert err.value.code == "GRID_TOO_LARGE"
+    assert decode_grid(**wire, max_cells=2500).shape == (50, 50)

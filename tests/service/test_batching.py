@@ -1,0 +1,154 @@
+"""The dynamic batcher: order, merging, limits, waiting, and failure isolation."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from service.batching import DynamicBatcher
+
+
+class Recorder:
+    """A predict function that returns row sums and records each call's batch size."""
+
+    def __init__(self, delay_s: float = 0.0, fail_on: int | None = None) -> None:
+        self.sizes: list[int] = []
+        self.threads: set[str] = set()
+        self.delay_s = delay_s
+        self.fail_on = fail_on
+
+    def __call__(self, batch: np.ndarray) -> np.ndarray:
+        self.sizes.append(len(batch))
+        self.threads.add(threading.current_thread().name)
+        if self.delay_s:
+            time.sleep(self.delay_s)
+        if self.fail_on is not None and (batch == self.fail_on).any():
+            raise RuntimeError("forward failed")
+        return batch.sum(axis=1, keepdims=True) * 2.0
+
+
+def run(coro):
+    return asyncio.run(coro)
+
+
+def test_concurrent_submits_are_merged_and_answered_in_order() -> None:
+    rec = Recorder(delay_s=0.01)
+
+    async def main() -> list[np.ndarray]:
+        b = DynamicBatcher(rec, max_batch_size=64, max_wait_s=0.02)
+        await b.start()
+        inputs = [np.full((1 + i % 3, 4), float(i), np.float32) for i in range(40)]
+        outs = await asyncio.gather(*(b.submit(x) for x in inputs))
+        await b.stop()
+        for x, out in zip(inputs, outs, strict=True):
+            np.testing.assert_array_equal(out, x.sum(axis=1, keepdims=True) * 2.0)
+        return outs
+
+    run(main())
+    assert sum(rec.sizes) == sum(1 + i % 3 for i in range(40))
+    assert len(rec.sizes) < 10, rec.sizes  # merged, not one call per request
+    assert len(rec.threads) == 1  # one forward worker thread
+
+
+def test_max_batch_size_is_never_exceeded_and_large_requests_are_split() -> None:
+    rec = Recorder()
+
+    async def main() -> np.ndarray:
+        b = DynamicBatcher(rec, max_batch_size=8, max_wait_s=0.01)
+        await b.start()
+        big = np.arange(21 * 2, dtype=np.float32).reshape(21, 2)
+        small = [np.ones((3, 2), np.float32) for _ in range(5)]
+        out, *_ = await asyncio.gather(b.submit(big), *(b.submit(s) for s in small))
+        await b.stop()
+        return out, big
+
+    out, big = run(main())
+    np.testing.assert_array_equal(out, big.sum(axis=1, keepdims=True) * 2.0)
+    assert max(rec.sizes) <= 8
+    assert sum(rec.sizes) == 21 + 15
+
+
+def test_a_lone_request_waits_at_most_about_max_wait() -> None:
+    rec = Recorder()
+
+    async def main() -> float:
+        b = DynamicBatcher(rec, max_batch_size=64, max_wait_s=0.05)
+        await b.start()
+        t0 = time.perf_counter()
+        await b.submit(np.ones((1, 2), np.float32))
+        elapsed = time.perf_counter() - t0
+        await b.stop()
+        return elapsed
+
+    elapsed = run(main())
+    assert 0.04 <= elapsed < 0.5
+
+
+def test_a_full_batch_does_not_wait() -> None:
+    rec = Recorder()
+
+    async def main() -> float:
+        b = DynamicBatcher(rec, max_batch_size=4, max_wait_s=5.0)
+        await b.start()
+        t0 = time.perf_counter()
+        await b.submit(np.ones((4, 2), np.float32))
+        elapsed = time.perf_counter() - t0
+        await b.stop()
+        return elapsed
+
+    assert run(main()) < 1.0
+
+
+def test_disabled_runs_one_forward_per_request() -> None:
+    rec = Recorder(delay_s=0.005)
+
+    async def main() -> None:
+        b = DynamicBatcher(rec, max_batch_size=64, max_wait_s=0.02, enabled=False)
+        await b.start()
+        await asyncio.gather(*(b.submit(np.ones((2, 3), np.float32)) for _ in range(10)))
+        await b.stop()
+
+    run(main())
+    assert rec.sizes == [2] * 10
+
+
+def test_a_failed_forward_fails_its_requests_and_the_loop_goes_on() -> None:
+    rec = Recorder(fail_on=-1)
+
+    async def main() -> None:
+        b = DynamicBatcher(rec, max_batch_size=4, max_wait_s=0.0)
+        await b.start()
+        with pytest.raises(RuntimeError, match="forward failed"):
+            await b.submit(np.full((1, 2), -1.0, np.float32))
+        out = await b.submit(np.ones((1, 2), np.float32))
+        np.testing.assert_array_equal(out, [[4.0]])
+        await b.stop()
+
+    run(main())
+
+
+def test_batch_callback_reports_sizes() -> None:
+    seen: list[tuple[int, int]] = []
+    rec = Recorder(delay_s=0.01)
+
+    async def main() -> None:
+        b = DynamicBatcher(
+            rec, max_batch_size=32, max_wait_s=0.02, on_batch=lambda n, r, s: seen.append((n, r))
+        )
+        await b.start()
+        await asyncio.gather(*(b.submit(np.ones((2, 2), np.float32)) for _ in range(6)))
+        await b.stop()
+
+    run(main())
+    assert sum(n for n, _ in seen) == 12
+    assert sum(r for _, r in seen) == 6
+
+
+def test_submit_before_start_is_an_error() -> None:
+    b = DynamicBatcher(Recorder())
+    with pytest.raises(RuntimeError, match="start"):
+        run(b.submit(np.ones((1, 1), np.float32)))
