@@ -75,14 +75,16 @@ def far_apart_points(traversible: np.ndarray) -> tuple[tuple[int, int], tuple[in
     return (int(rows[a]), int(cols[a])), (int(rows[b]), int(cols[b]))
 
 
-def median_ms(fn, repeats: int) -> float:
-    fn()  # warm-up: first-touch allocation, imports
-    times = []
+def median_ms_pair(first, second, repeats: int) -> tuple[float, float]:
+    """Median wall times in ms of two callables, timed alternately so drift hits both alike."""
+    first(), second()  # warm-up: first-touch allocation, caches
+    times: tuple[list[float], list[float]] = ([], [])
     for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return float(np.median(times) * 1e3)
+        for fn, out in ((first, times[0]), (second, times[1])):
+            t = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - t)
+    return float(np.median(times[0]) * 1e3), float(np.median(times[1]) * 1e3)
 
 
 def run_in_process(sizes: list[int], repeats: int) -> list[dict]:
@@ -98,12 +100,14 @@ def run_in_process(sizes: list[int], repeats: int) -> list[dict]:
         phi = np.ones(grid.shape)
         phi[goal] = -1.0
         masked = np.ma.MaskedArray(phi, mask=~traversible)
-        bare = median_ms(lambda masked=masked: skfmm.distance(masked, dx=1.0), repeats)
+
+        def run_bare(masked=masked):
+            return skfmm.distance(masked, dx=1.0)
 
         def run_plan(grid=grid, start_xy=start_xy, goal_xy=goal_xy):
             return plan(grid, start_xy, [goal_xy], heading_rad=0.0)
 
-        planned = median_ms(run_plan, repeats)
+        bare, planned = median_ms_pair(run_bare, run_plan, repeats)
         result = run_plan()
         rows.append(
             {

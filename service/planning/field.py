@@ -53,12 +53,11 @@ def distance_field(
     traversible = np.asarray(traversible, dtype=bool)
     sources = np.asarray(sources_rc, dtype=np.float64).reshape(-1, 2)
     h, w = traversible.shape
-    out = np.full((h, w), np.inf)
     on_grid = (sources[:, 0] >= 0) & (sources[:, 0] < h) & (sources[:, 1] >= 0) & (sources[:, 1] < w)
     sources = sources[on_grid]
     sources = sources[traversible[sources[:, 0].astype(np.intp), sources[:, 1].astype(np.intp)]]
     if sources.shape[0] == 0:
-        return out
+        return np.full((h, w), np.inf)
 
     r0 = _source_radius(traversible, sources)
     phi = np.ones((h, w))
@@ -74,9 +73,7 @@ def distance_field(
     if inside >= np.count_nonzero(traversible) and not (phi[traversible] > 0).any():
         # Every reachable cell lies inside a disk (a tiny map): there is nothing to march, and
         # inside a disk the straight-line distance is the geodesic one.
-        phi = np.maximum(phi + r0, 0.0) * resolution_m
-        out[traversible] = phi[traversible]
-        return out
+        return np.where(traversible, np.maximum(phi + r0, 0.0) * resolution_m, np.inf)
 
     narrow = 0.0
     if max_distance_m is not None:

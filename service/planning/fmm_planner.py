@@ -126,10 +126,6 @@ def _lowest_neighbour(field: np.ndarray, point_rc: tuple[float, float]) -> tuple
     return best_rc[0] + 0.5, best_rc[1] + 0.5
 
 
-_ORTHOGONAL = ((-1, 0), (1, 0), (0, -1), (0, 1))
-_DIAGONAL = ((-1, -1), (-1, 1), (1, -1), (1, 1))
-
-
 def descend(field: np.ndarray, start_cell: tuple[int, int]) -> list[tuple[int, int]]:
     """Cells from start_cell down the field to a cell with no lower neighbour.
 
@@ -139,26 +135,50 @@ def descend(field: np.ndarray, start_cell: tuple[int, int]) -> list[tuple[int, i
     cell, so the bound never binds; it guards against NaN).
     """
     h, w = field.shape
+    inf = math.inf
+    # Reading through a memoryview yields Python floats, about twice as fast as numpy scalars;
+    # this loop runs once per path cell.
+    f = memoryview(np.ascontiguousarray(field, dtype=np.float64))
     r, c = start_cell
     cells = [(r, c)]
     for _ in range(h * w):
-        here = field[r, c]
-        best, step = here, None
-        for dr, dc in _ORTHOGONAL:
-            i, j = r + dr, c + dc
-            if 0 <= i < h and 0 <= j < w and field[i, j] < best:
-                best, step = field[i, j], (i, j)
-        for dr, dc in _DIAGONAL:
-            i, j = r + dr, c + dc
-            if not (0 <= i < h and 0 <= j < w) or not field[i, j] < best:
-                continue
-            if math.isfinite(field[r, j]) and math.isfinite(field[i, c]):
-                best, step = field[i, j], (i, j)
+        up = f[r - 1, c] if r > 0 else inf
+        down = f[r + 1, c] if r < h - 1 else inf
+        left = f[r, c - 1] if c > 0 else inf
+        right = f[r, c + 1] if c < w - 1 else inf
+        best, step = f[r, c], None
+        if up < best:
+            best, step = up, (r - 1, c)
+        if down < best:
+            best, step = down, (r + 1, c)
+        if left < best:
+            best, step = left, (r, c - 1)
+        if right < best:
+            best, step = right, (r, c + 1)
+        # A finite orthogonal neighbour is on the grid, so the diagonal between two is too.
+        if up < inf and left < inf and f[r - 1, c - 1] < best:
+            best, step = f[r - 1, c - 1], (r - 1, c - 1)
+        if up < inf and right < inf and f[r - 1, c + 1] < best:
+            best, step = f[r - 1, c + 1], (r - 1, c + 1)
+        if down < inf and left < inf and f[r + 1, c - 1] < best:
+            best, step = f[r + 1, c - 1], (r + 1, c - 1)
+        if down < inf and right < inf and f[r + 1, c + 1] < best:
+            best, step = f[r + 1, c + 1], (r + 1, c + 1)
         if step is None:
             break
         r, c = step
         cells.append(step)
     return cells
+
+
+def _turning_points(cells: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """The cells where a walk changes direction, and both ends: the same polyline, far fewer
+    points (descent runs straight for long stretches), so string pulling checks far less."""
+    if len(cells) < 3:
+        return cells
+    steps = np.diff(np.asarray(cells), axis=0)
+    turns = np.flatnonzero((steps[1:] != steps[:-1]).any(axis=1)) + 1
+    return [cells[0]] + [cells[k] for k in turns] + [cells[-1]]
 
 
 def shorten(points: list[tuple[float, float]], traversible: np.ndarray) -> list[tuple[float, float]]:
@@ -297,7 +317,7 @@ def plan(
     gaps = [math.dist(end, s) for s in sources]
     nearest = int(np.argmin(gaps))
     goal_rc = to_rc(*goals[kept[nearest]])
-    points = [start] + [(i + 0.5, j + 0.5) for i, j in cells]
+    points = [start] + [(i + 0.5, j + 0.5) for i, j in _turning_points(cells)]
     if sources[nearest] != end and segment_is_traversible(traversible, end, sources[nearest]):
         points.append(sources[nearest])
     if math.dist(points[-1], goal_rc) > tol_cells + 1e-9:

@@ -17,6 +17,8 @@ from client.grid import OccupancyGrid
 # A point closer than this (in cells) to a blocked cell counts as touching it, so float error
 # in a grid-line crossing never lets a segment slip through the corner between two cells.
 _EPS = 1e-9
+_AROUND = np.array([-_EPS, _EPS])
+_ENDS = np.array([0.0, 1.0])
 
 
 def inflation_kernel(radius_cells: float) -> np.ndarray:
@@ -70,26 +72,18 @@ def segment_is_traversible(traversible: np.ndarray, a_rc: tuple[float, float], b
     end are checked; a point outside the grid is not traversible.
     """
     (r0, c0), (r1, c1) = a_rc, b_rc
-    dr, dc = r1 - r0, c1 - c0
-    cuts = [np.array([0.0, 1.0])]
-    # A segment meets each cell it passes through on that cell's boundary, so checking the
-    # cells around every crossing point (and both ends) covers the whole segment.
-    if dr != 0.0:
-        lines = np.arange(math.ceil(min(r0, r1)), math.floor(max(r0, r1)) + 1)
-        cuts.append((lines - r0) / dr)
-    if dc != 0.0:
-        lines = np.arange(math.ceil(min(c0, c1)), math.floor(max(c0, c1)) + 1)
-        cuts.append((lines - c0) / dc)
-    t = np.concatenate(cuts)
-    rows = r0 + t * dr
-    cols = c0 + t * dc
     h, w = traversible.shape
-    for sr in (-_EPS, _EPS):
-        for sc in (-_EPS, _EPS):
-            i = np.floor(rows + sr).astype(np.intp)
-            j = np.floor(cols + sc).astype(np.intp)
-            if i.min() < 0 or j.min() < 0 or i.max() >= h or j.max() >= w:
-                return False
-            if not traversible[i, j].all():
-                return False
-    return True
+    if min(r0, r1) < _EPS or min(c0, c1) < _EPS or max(r0, r1) >= h - _EPS or max(c0, c1) >= w - _EPS:
+        return False
+    # A segment meets each cell it passes through on that cell's boundary, so checking the
+    # (up to 4) cells around every grid-line crossing and both ends covers the whole segment.
+    dr, dc = r1 - r0, c1 - c0
+    cuts = [_ENDS]
+    if dr != 0.0:
+        cuts.append((np.arange(math.ceil(min(r0, r1)), math.floor(max(r0, r1)) + 1) - r0) / dr)
+    if dc != 0.0:
+        cuts.append((np.arange(math.ceil(min(c0, c1)), math.floor(max(c0, c1)) + 1) - c0) / dc)
+    t = np.concatenate(cuts)[:, None]
+    i = np.floor(r0 + t * dr + _AROUND).astype(np.intp)
+    j = np.floor(c0 + t * dc + _AROUND).astype(np.intp)
+    return bool(traversible[i[:, :, None], j[:, None, :]].all())
