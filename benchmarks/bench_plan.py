@@ -6,6 +6,7 @@ Maps are seeded houses (rooms split recursively, 0.1 m walls with 0.9-1.2 m door
 furniture boxes) of 240, 480 and 960 cells a side at 0.05 m. "bare" times one skfmm.distance on
 the same masked (inflated) obstacles from a one-cell source; "plan" times the whole plan():
 inflation, the field, the path and the next action. The planner targets plan <= 1.3 x bare.
+"10m" times the high-level policy's field: distance_field from mid-house cut at 10 m.
 """
 
 from __future__ import annotations
@@ -20,10 +21,11 @@ from pathlib import Path
 import numpy as np
 import skfmm
 
+# So that the script also runs from a checkout where the project is not installed.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from client.grid import OccupancyGrid  # noqa: E402
-from service.planning import plan, traversible_mask  # noqa: E402
+from client.grid import OccupancyGrid
+from service.planning import distance_field, plan, traversible_mask
 
 RES = 0.05
 WALL = 2  # cells: 0.1 m walls
@@ -107,7 +109,16 @@ def run_in_process(sizes: list[int], repeats: int) -> list[dict]:
         def run_plan(grid=grid, start_xy=start_xy, goal_xy=goal_xy):
             return plan(grid, start_xy, [goal_xy], heading_rad=0.0)
 
+        # The high-level policy's field: from the agent, cut at 10 m (agent mid-house).
+        rows_free, cols_free = np.nonzero(traversible)
+        middle = int(np.argmin(np.abs(rows_free - size / 2) + np.abs(cols_free - size / 2)))
+        agent_rc = np.array([[rows_free[middle] + 0.5, cols_free[middle] + 0.5]])
+
+        def run_band(traversible=traversible, agent_rc=agent_rc):
+            return distance_field(traversible, agent_rc, RES, max_distance_m=10.0)
+
         bare, planned = median_ms_pair(run_bare, run_plan, repeats)
+        band, _ = median_ms_pair(run_band, lambda: None, repeats)
         result = run_plan()
         rows.append(
             {
@@ -120,6 +131,7 @@ def run_in_process(sizes: list[int], repeats: int) -> list[dict]:
                 "bare_fmm_ms": round(bare, 2),
                 "plan_ms": round(planned, 2),
                 "ratio": round(planned / bare, 3),
+                "field_10m_ms": round(band, 2),
             }
         )
     return rows
@@ -133,11 +145,11 @@ def main() -> None:
     args = parser.parse_args()
 
     rows = run_in_process(args.sizes, args.repeats)
-    print(f"{'grid':>9} {'path m':>7} {'bare ms':>9} {'plan ms':>9} {'ratio':>6}")
+    print(f"{'grid':>9} {'path m':>7} {'bare ms':>9} {'plan ms':>9} {'ratio':>6} {'10m ms':>8}")
     for row in rows:
         print(
             f"{row['grid']:>9} {row['distance_m']:>7.2f} {row['bare_fmm_ms']:>9.2f} "
-            f"{row['plan_ms']:>9.2f} {row['ratio']:>6.2f}"
+            f"{row['plan_ms']:>9.2f} {row['ratio']:>6.2f} {row['field_10m_ms']:>8.2f}"
         )
     if args.json is not None:
         args.json.write_text(json.dumps({"repeats": args.repeats, "rows": rows}, indent=2) + "\n")

@@ -46,19 +46,43 @@ def distance_field(
     """(H, W) float64 geodesic distance in metres from the nearest source over traversible cells.
 
     traversible: (H, W) bool. sources_rc: (K, 2) continuous (row, col) points; a source off
-    the grid or on a non-traversible cell is ignored. Cells that are not traversible, unreachable, or
-    farther than max_distance_m (metres) are +inf; with max_distance_m the march stops there,
-    so the cost scales with the band, not the grid. One skfmm.distance call.
+    the grid or on a non-traversible cell is ignored. Cells that are not traversible,
+    unreachable, or farther than max_distance_m (metres) are +inf; with max_distance_m the march
+    stops there and only the box within reach is marched, so the cost scales with the band, not
+    the grid. One skfmm.distance call.
     """
     traversible = np.asarray(traversible, dtype=bool)
     sources = np.asarray(sources_rc, dtype=np.float64).reshape(-1, 2)
     h, w = traversible.shape
-    on_grid = (sources[:, 0] >= 0) & (sources[:, 0] < h) & (sources[:, 1] >= 0) & (sources[:, 1] < w)
+    on_grid = (
+        (sources[:, 0] >= 0) & (sources[:, 0] < h) & (sources[:, 1] >= 0) & (sources[:, 1] < w)
+    )
     sources = sources[on_grid]
     sources = sources[traversible[sources[:, 0].astype(np.intp), sources[:, 1].astype(np.intp)]]
     if sources.shape[0] == 0:
         return np.full((h, w), np.inf)
+    if max_distance_m is None:
+        return _march(traversible, sources, resolution_m, None)
 
+    # A geodesic is never shorter than the straight line, so nothing outside this box is
+    # within reach: march only the box.
+    reach = math.ceil(max_distance_m / resolution_m) + 2
+    i0, j0 = np.maximum(np.floor(sources.min(axis=0)).astype(int) - reach, 0)
+    i1, j1 = np.minimum(np.floor(sources.max(axis=0)).astype(int) + reach + 1, (h, w))
+    if (i1 - i0) * (j1 - j0) == h * w:
+        return _march(traversible, sources, resolution_m, max_distance_m)
+    field = np.full((h, w), np.inf)
+    field[i0:i1, j0:j1] = _march(
+        traversible[i0:i1, j0:j1], sources - (i0, j0), resolution_m, max_distance_m
+    )
+    return field
+
+
+def _march(
+    traversible: np.ndarray, sources: np.ndarray, resolution_m: float, max_distance_m: float | None
+) -> np.ndarray:
+    """distance_field's work on sources that all lie on traversible cells."""
+    h, w = traversible.shape
     r0 = _source_radius(traversible, sources)
     phi = np.ones((h, w))
     inside = 0  # traversible cells inside a source disk, counted once per disk
@@ -73,22 +97,21 @@ def distance_field(
     if inside >= np.count_nonzero(traversible) and not (phi[traversible] > 0).any():
         # Every reachable cell lies inside a disk (a tiny map): there is nothing to march, and
         # inside a disk the straight-line distance is the geodesic one.
-        return np.where(traversible, np.maximum(phi + r0, 0.0) * resolution_m, np.inf)
-
-    narrow = 0.0
-    if max_distance_m is not None:
-        # The march measures from the rim, r0 cells out; one more cell keeps the band's edge
-        # outside the cut so that cells just inside it are exact.
-        narrow = max(max_distance_m / resolution_m - r0 + 1.0, 1.0)
-    d = skfmm.distance(np.ma.MaskedArray(phi, mask=~traversible), dx=1.0, narrow=narrow)
-
-    # skfmm's result is a fresh array: shift, scale and clip it in place.
-    field = np.asarray(d.data if isinstance(d, np.ma.MaskedArray) else d)
-    field += r0
-    field *= resolution_m
-    np.maximum(field, 0.0, out=field)
-    if isinstance(d, np.ma.MaskedArray) and d.mask is not np.ma.nomask:
-        field[d.mask] = np.inf
+        field = np.where(traversible, np.maximum(phi + r0, 0.0) * resolution_m, np.inf)
+    else:
+        narrow = 0.0
+        if max_distance_m is not None:
+            # The march measures from the rim, r0 cells out; one more cell keeps the band's
+            # edge outside the cut so that cells just inside it are exact.
+            narrow = max(max_distance_m / resolution_m - r0 + 1.0, 1.0)
+        d = skfmm.distance(np.ma.MaskedArray(phi, mask=~traversible), dx=1.0, narrow=narrow)
+        # skfmm's result is a fresh array: shift, scale and clip it in place.
+        field = np.asarray(d.data if isinstance(d, np.ma.MaskedArray) else d)
+        field += r0
+        field *= resolution_m
+        np.maximum(field, 0.0, out=field)
+        if isinstance(d, np.ma.MaskedArray) and d.mask is not np.ma.nomask:
+            field[d.mask] = np.inf
     if max_distance_m is not None:
         field[field > max_distance_m] = np.inf
     return field

@@ -129,41 +129,45 @@ def _lowest_neighbour(field: np.ndarray, point_rc: tuple[float, float]) -> tuple
 def descend(field: np.ndarray, start_cell: tuple[int, int]) -> list[tuple[int, int]]:
     """Cells from start_cell down the field to a cell with no lower neighbour.
 
-    field: (H, W) with inf on blocked cells. Steps to the lowest of the 8 neighbours; a
-    diagonal step only when both cells beside it are finite, so the path never cuts the
-    corner of an obstacle. At most H * W steps (a strictly decreasing walk cannot repeat a
-    cell, so the bound never binds; it guards against NaN).
+    field: (H, W) with inf on blocked cells. Steps to the 8-neighbour of steepest descent: the
+    largest drop per unit length, so a diagonal's drop counts / sqrt(2); taking the plain lowest
+    neighbour would favour the longer diagonal steps and drift up to 45 degrees off the
+    gradient (even into another goal's basin). A diagonal step only when both cells beside it
+    are finite, so the path never cuts an obstacle's corner. At most H * W steps (a strictly
+    decreasing walk cannot repeat a cell; the bound guards against NaN).
     """
     h, w = field.shape
     inf = math.inf
+    diagonal = 1.0 / math.sqrt(2.0)
     # Reading through a memoryview yields Python floats, about twice as fast as numpy scalars;
     # this loop runs once per path cell.
     f = memoryview(np.ascontiguousarray(field, dtype=np.float64))
     r, c = start_cell
     cells = [(r, c)]
     for _ in range(h * w):
+        here = f[r, c]
         up = f[r - 1, c] if r > 0 else inf
         down = f[r + 1, c] if r < h - 1 else inf
         left = f[r, c - 1] if c > 0 else inf
         right = f[r, c + 1] if c < w - 1 else inf
-        best, step = f[r, c], None
-        if up < best:
-            best, step = up, (r - 1, c)
-        if down < best:
-            best, step = down, (r + 1, c)
-        if left < best:
-            best, step = left, (r, c - 1)
-        if right < best:
-            best, step = right, (r, c + 1)
+        best, step = 0.0, None  # the largest drop per unit length so far, and where to
+        if here - up > best:
+            best, step = here - up, (r - 1, c)
+        if here - down > best:
+            best, step = here - down, (r + 1, c)
+        if here - left > best:
+            best, step = here - left, (r, c - 1)
+        if here - right > best:
+            best, step = here - right, (r, c + 1)
         # A finite orthogonal neighbour is on the grid, so the diagonal between two is too.
-        if up < inf and left < inf and f[r - 1, c - 1] < best:
-            best, step = f[r - 1, c - 1], (r - 1, c - 1)
-        if up < inf and right < inf and f[r - 1, c + 1] < best:
-            best, step = f[r - 1, c + 1], (r - 1, c + 1)
-        if down < inf and left < inf and f[r + 1, c - 1] < best:
-            best, step = f[r + 1, c - 1], (r + 1, c - 1)
-        if down < inf and right < inf and f[r + 1, c + 1] < best:
-            best, step = f[r + 1, c + 1], (r + 1, c + 1)
+        if up < inf and left < inf and (here - f[r - 1, c - 1]) * diagonal > best:
+            best, step = (here - f[r - 1, c - 1]) * diagonal, (r - 1, c - 1)
+        if up < inf and right < inf and (here - f[r - 1, c + 1]) * diagonal > best:
+            best, step = (here - f[r - 1, c + 1]) * diagonal, (r - 1, c + 1)
+        if down < inf and left < inf and (here - f[r + 1, c - 1]) * diagonal > best:
+            best, step = (here - f[r + 1, c - 1]) * diagonal, (r + 1, c - 1)
+        if down < inf and right < inf and (here - f[r + 1, c + 1]) * diagonal > best:
+            best, step = (here - f[r + 1, c + 1]) * diagonal, (r + 1, c + 1)
         if step is None:
             break
         r, c = step
@@ -171,33 +175,24 @@ def descend(field: np.ndarray, start_cell: tuple[int, int]) -> list[tuple[int, i
     return cells
 
 
-def _turning_points(cells: list[tuple[int, int]]) -> list[tuple[int, int]]:
-    """The cells where a walk changes direction, and both ends: the same polyline, far fewer
-    points (descent runs straight for long stretches), so string pulling checks far less."""
-    if len(cells) < 3:
-        return cells
-    steps = np.diff(np.asarray(cells), axis=0)
-    turns = np.flatnonzero((steps[1:] != steps[:-1]).any(axis=1)) + 1
-    return [cells[0]] + [cells[k] for k in turns] + [cells[-1]]
-
-
-def shorten(points: list[tuple[float, float]], traversible: np.ndarray) -> list[tuple[float, float]]:
+def shorten(
+    points: list[tuple[float, float]], traversible: np.ndarray
+) -> list[tuple[float, float]]:
     """A polyline with the same ends whose segments all stay on traversible cells.
 
     points: continuous (row, col), each segment already traversible. From each kept point,
-    jump to the farthest later point in straight view (doubling the jump, then bisecting), so
-    the cost is a few segment checks per corner of the result, not one per input point.
+    jump to the farthest later point in straight view (growing the jump by doubling, then
+    bisecting), so the cost is a few segment checks per corner of the result, not one per
+    input point. Greedy, so not always the shortest such polyline (within ~2% in practice).
     """
     kept = [points[0]]
     i, n = 0, len(points)
+    jump = 2  # first try as far as the last jump went: along a corridor jumps are alike
     while i < n - 1:
-        seen, probe = i + 1, i + 2
-        while probe < n and segment_is_traversible(traversible, points[i], points[probe]):
-            seen, probe = probe, i + 2 * (probe - i)
-        if probe >= n:
-            if seen < n - 1 and segment_is_traversible(traversible, points[i], points[n - 1]):
-                seen = n - 1
-            probe = n
+        # points[seen] is in view from points[i]; points[probe] is to be tried, or out of view.
+        seen, probe = i + 1, min(i + jump, n - 1)
+        while probe > seen and segment_is_traversible(traversible, points[i], points[probe]):
+            seen, probe = probe, min(i + 2 * (probe - i), n - 1)
         while probe - seen > 1:
             mid = (seen + probe) // 2
             if segment_is_traversible(traversible, points[i], points[mid]):
@@ -205,7 +200,7 @@ def shorten(points: list[tuple[float, float]], traversible: np.ndarray) -> list[
             else:
                 probe = mid
         kept.append(points[seen])
-        i = seen
+        jump, i = max(seen - i, 2), seen
     return kept
 
 
@@ -230,6 +225,13 @@ def plan(
     PlanningError (INVALID_MAP, START_OUTSIDE_MAP, GOAL_OUTSIDE_MAP, START_OCCUPIED,
     GOAL_OCCUPIED, NO_VALID_PATH).
     """
+    # Bad options are the caller's bug (the HTTP layer validates them), not a planning outcome.
+    for name, value in (("goal_tolerance_m", goal_tolerance_m), ("step_m", step_m)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be finite and >= 0, got {value}")
+    if not math.isfinite(turn_rad) or (heading_rad is not None and not math.isfinite(heading_rad)):
+        raise ValueError(f"turn_rad and heading_rad must be finite, got {turn_rad}, {heading_rad}")
+
     h, w = grid.shape
     res = grid.resolution_m
     if h == 0 or w == 0:
@@ -279,13 +281,10 @@ def plan(
 
     # Each kept goal gets a source point: the goal itself, or the nearest traversible cell
     # centre within the tolerance when the goal's own cell is blocked.
-    tol_cells = max(goal_tolerance_m, 0.0) / res
+    tol_cells = goal_tolerance_m / res
     kept, sources = [], []
     for k in inside:
-        g = to_rc(*goals[k])
-        source = g if traversible[math.floor(g[0]), math.floor(g[1])] else None
-        if source is None:
-            source = _nearest_traversible(traversible, g, tol_cells)
+        source = _reachable_point(traversible, to_rc(*goals[k]), tol_cells)
         if source is not None:
             kept.append(k)
             sources.append(source)
@@ -297,8 +296,16 @@ def plan(
             f"goal ({goals[k][0]:.3f}, {goals[k][1]:.3f}) m is in cell (row {gi}, col {gj}), "
             f"which is occupied or within the agent radius {agent_radius_m} m of an obstacle, "
             f"and no traversible cell lies within the goal tolerance {goal_tolerance_m} m"
-            + (f" (nor for the other {len(inside) - 1} goals on the map)" if len(inside) > 1 else ""),
-            {"goals_xy": goals[inside].tolist(), "cell": [gi, gj], "goal_tolerance_m": goal_tolerance_m},
+            + (
+                f" (nor for the other {len(inside) - 1} goals on the map)"
+                if len(inside) > 1
+                else ""
+            ),
+            {
+                "goals_xy": goals[inside].tolist(),
+                "cell": [gi, gj],
+                "goal_tolerance_m": goal_tolerance_m,
+            },
         )
 
     field = distance_field(traversible, np.asarray(sources), res)
@@ -317,7 +324,7 @@ def plan(
     gaps = [math.dist(end, s) for s in sources]
     nearest = int(np.argmin(gaps))
     goal_rc = to_rc(*goals[kept[nearest]])
-    points = [start] + [(i + 0.5, j + 0.5) for i, j in _turning_points(cells)]
+    points = [start] + [(i + 0.5, j + 0.5) for i, j in cells]
     if sources[nearest] != end and segment_is_traversible(traversible, end, sources[nearest]):
         points.append(sources[nearest])
     if math.dist(points[-1], goal_rc) > tol_cells + 1e-9:
@@ -353,13 +360,16 @@ def plan(
     )
 
 
-def _nearest_traversible(
+def _reachable_point(
     traversible: np.ndarray, point_rc: tuple[float, float], radius_cells: float
 ) -> tuple[float, float] | None:
-    """Centre of the traversible cell nearest a point, within radius_cells; None if none."""
+    """The point itself when its cell is traversible, else the nearest traversible cell centre
+    within radius_cells (continuous (row, col)); None if there is none."""
+    r, c = math.floor(point_rc[0]), math.floor(point_rc[1])
+    if traversible[r, c]:
+        return float(point_rc[0]), float(point_rc[1])
     h, w = traversible.shape
     k = math.ceil(radius_cells) + 1
-    r, c = math.floor(point_rc[0]), math.floor(point_rc[1])
     i0, i1 = max(r - k, 0), min(r + k + 1, h)
     j0, j1 = max(c - k, 0), min(c + k + 1, w)
     ii, jj = np.nonzero(traversible[i0:i1, j0:j1])

@@ -53,18 +53,19 @@ def traversible_mask(
         raise ValueError(f"unknown must be 'free' or 'occupied', got {unknown!r}")
     if not (math.isfinite(agent_radius_m) and agent_radius_m >= 0):
         raise ValueError(f"agent_radius_m must be finite and >= 0, got {agent_radius_m}")
-    if unknown == "free":
-        blocked = grid.occupied()
-    else:
-        blocked = ~grid.free()
+    blocked = grid.occupied() if unknown == "free" else ~grid.free()
     if blocked.size == 0:
         return np.zeros(blocked.shape, dtype=bool)
     kernel = inflation_kernel(agent_radius_m / grid.resolution_m)
-    inflated = cv2.dilate(blocked.view(np.uint8), kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    inflated = cv2.dilate(
+        blocked.view(np.uint8), kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0
+    )
     return inflated == 0
 
 
-def segment_is_traversible(traversible: np.ndarray, a_rc: tuple[float, float], b_rc: tuple[float, float]) -> bool:
+def segment_is_traversible(
+    traversible: np.ndarray, a_rc: tuple[float, float], b_rc: tuple[float, float]
+) -> bool:
     """Whether every point of the straight segment a -> b lies in a traversible cell.
 
     traversible: (H, W) bool; a_rc, b_rc: continuous (row, col). Exact, not sampled: the
@@ -73,7 +74,7 @@ def segment_is_traversible(traversible: np.ndarray, a_rc: tuple[float, float], b
     """
     (r0, c0), (r1, c1) = a_rc, b_rc
     h, w = traversible.shape
-    if min(r0, r1) < _EPS or min(c0, c1) < _EPS or max(r0, r1) >= h - _EPS or max(c0, c1) >= w - _EPS:
+    if min(r0, r1) < 0 or min(c0, c1) < 0 or max(r0, r1) >= h or max(c0, c1) >= w:
         return False
     # A segment meets each cell it passes through on that cell's boundary, so checking the
     # (up to 4) cells around every grid-line crossing and both ends covers the whole segment.
@@ -86,4 +87,8 @@ def segment_is_traversible(traversible: np.ndarray, a_rc: tuple[float, float], b
     t = np.concatenate(cuts)[:, None]
     i = np.floor(r0 + t * dr + _AROUND).astype(np.intp)
     j = np.floor(c0 + t * dc + _AROUND).astype(np.intp)
+    if min(r0, r1, c0, c1) < _EPS or max(r0, r1) > h - _EPS or max(c0, c1) > w - _EPS:
+        # On the grid's outer edge there is no cell beyond to touch (rare: checked only then).
+        np.clip(i, 0, h - 1, out=i)
+        np.clip(j, 0, w - 1, out=j)
     return bool(traversible[i[:, :, None], j[:, None, :]].all())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -11,7 +12,9 @@ from client.grid import OccupancyGrid
 from service.planning import (
     ACTIONS,
     PlanningError,
+    descend,
     distance_field,
+    next_action,
     plan,
     sample_field,
     segment_is_traversible,
@@ -53,7 +56,7 @@ def assert_path_clear(
 ) -> None:
     """Every point of every segment (sampled every 1/50 cell) lies on a traversible cell."""
     traversible = traversible_mask(grid, agent_radius_m)
-    for a, b in zip(path_xy[:-1], path_xy[1:], strict=True):
+    for a, b in itertools.pairwise(path_xy):
         n = max(int(np.linalg.norm(b - a) / RES * 50), 2)
         t = np.linspace(0.0, 1.0, n)[:, None]
         xy = a + t * (b - a)
@@ -202,6 +205,18 @@ def test_multiple_goals_pick_the_geodesically_nearest() -> None:
     assert result.goal_index == 0
 
 
+def test_path_does_not_drift_to_a_farther_goal() -> None:
+    # Goal 1 is nearer (2.90 m at 13 degrees) than goal 0 (3.07 m at 41 degrees). A descent to
+    # the plain lowest neighbour favours long diagonal steps, drifts across the boundary
+    # between the two basins and ends at goal 0; steepest descent stays with goal 1.
+    grid = make_grid((8.0, 8.0))
+    goals = [(3.315, 3.012), (3.826, 1.652)]
+    result = plan(grid, (1.0, 1.0), goals)
+    assert result.goal_index == 1
+    assert result.distance_m == pytest.approx(2.90, abs=0.02)
+    np.testing.assert_allclose(result.path_xy, [(1.0, 1.0), goals[1]])
+
+
 def test_unknown_corridor_counts_as_asked() -> None:
     # Two halves split by a wall whose only opening is unknown space.
     grid = make_grid(
@@ -263,6 +278,28 @@ def test_segment_check_rejects_corner_cuts() -> None:
     assert not segment_is_traversible(traversible, (0.5, 0.5), (3.5, 3.5))
     assert segment_is_traversible(traversible, (0.5, 0.5), (0.5, 3.5))
     assert not segment_is_traversible(traversible, (0.5, 0.5), (0.5, 4.5))  # leaves the grid
+    assert segment_is_traversible(traversible, (0.0, 0.0), (0.0, 0.9))  # along the outer edge
+
+
+def test_goal_on_the_map_edge_and_in_the_start_cell() -> None:
+    grid = make_grid()
+    result = plan(grid, (0.5, 0.5), [(0.0, 0.0)], agent_radius_m=0.0, goal_tolerance_m=0.0)
+    np.testing.assert_allclose(result.path_xy[-1], (0.0, 0.0))
+    assert result.distance_m == pytest.approx(math.sqrt(0.5), rel=0.03)
+    result = plan(grid, (3.01, 3.01), [(3.02, 3.03)], goal_tolerance_m=0.0, heading_rad=0.0)
+    np.testing.assert_allclose(result.path_xy, [(3.01, 3.01), (3.02, 3.03)])
+    assert result.distance_m < RES
+
+
+def test_descent_never_cuts_a_corner() -> None:
+    inf = math.inf
+    # The only lower cell is diagonal, between two blocked cells: no legal step.
+    assert descend(np.array([[2.0, inf], [inf, 0.0]]), (0, 0)) == [(0, 0)]
+    # With one side open the walk goes round the corner instead.
+    assert descend(np.array([[2.0, 1.8], [inf, 0.0]]), (0, 0)) == [(0, 0), (0, 1), (1, 1)]
+    # Steepest per unit length: an orthogonal drop of 1.0 beats a diagonal drop of 1.3.
+    field = np.array([[5.0, 5.0, 5.0], [5.0, 3.0, 2.0], [5.0, 5.0, 1.7]])
+    assert descend(field, (1, 1))[1] == (1, 2)
 
 
 @pytest.mark.parametrize(
@@ -324,3 +361,59 @@ def test_empty_map_is_invalid() -> None:
     with pytest.raises(PlanningError) as err:
         plan(grid, (0.0, 0.0), [(0.1, 0.1)])
     assert err.value.code == "INVALID_MAP"
+
+
+def test_next_action_on_a_given_field() -> None:
+    # A bowl around the start: every move goes uphill, so the agent turns toward the hint.
+    traversible = np.ones((40, 40), dtype=bool)
+    rows, cols = np.mgrid[0:40, 0:40] + 0.5
+    start = (20.3, 20.6)
+    field = np.hypot(rows - start[0], cols - start[1]) + 1.0
+    left = next_action(field, traversible, start, 0.0, 5.0, toward_rc=(30.0, 21.0))
+    right = next_action(field, traversible, start, 0.0, 5.0, toward_rc=(10.0, 21.0))
+    assert (left, right) == ("turn_left", "turn_right")
+    assert next_action(field, traversible, start, 0.0, 5.0, stop_distance_m=1.5) == "stop"
+    # A slope falling toward +col: facing it moves forward; facing away turns (ties go left).
+    slope = 100.0 - cols
+    assert next_action(slope, traversible, start, 0.0, 5.0) == "move_forward"
+    assert next_action(slope, traversible, start, math.pi, 5.0) == "turn_left"
+    # A wall one cell ahead blocks the forward move; the best valid move starts with a turn.
+    traversible[:, 22:24] = False
+    assert next_action(slope, traversible, start, 0.0, 5.0) in ("turn_left", "turn_right")
+
+
+def test_distance_field_edge_cases() -> None:
+    traversible = np.ones((30, 30), dtype=bool)
+    traversible[10, 10] = False
+    assert np.isinf(distance_field(traversible, np.empty((0, 2)), RES)).all()
+    # Sources off the grid or on a blocked cell are ignored.
+    assert np.isinf(distance_field(traversible, np.array([[10.5, 10.5], [-1.0, 3.0]]), RES)).all()
+    # A map small enough to lie inside the source disk: straight-line distances.
+    tiny = np.ones((2, 2), dtype=bool)
+    field = distance_field(tiny, np.array([[0.5, 0.5]]), RES)
+    np.testing.assert_allclose(field, RES * np.array([[0.0, 1.0], [1.0, math.sqrt(2.0)]]))
+    # Several sources: the field is the distance to the nearest one.
+    field = distance_field(traversible, np.array([[5.5, 5.5], [25.5, 25.5]]), RES)
+    assert sample_field(field, (5.5, 8.5)) == pytest.approx(3 * RES, abs=0.3 * RES)
+    assert sample_field(field, (25.5, 20.5)) == pytest.approx(5 * RES, abs=0.3 * RES)
+
+
+def test_many_goals_and_bad_options() -> None:
+    grid = make_grid(walls=((1.0, 2.9, 5.0, 3.1),))
+    rng = np.random.default_rng(3)
+    goals = rng.uniform(0.3, 5.7, size=(100, 2))
+    goals = goals[
+        traversible_mask(grid)[(goals[:, 1] / RES).astype(int), (goals[:, 0] / RES).astype(int)]
+    ]
+    start = (3.0, 1.5)
+    result = plan(grid, start, goals)
+    # The descent ends at the goal whose basin holds the start: no goal is much nearer.
+    traversible = traversible_mask(grid)
+    field = distance_field(traversible, np.array([[start[1] / RES, start[0] / RES]]), RES)
+    to_goals = [sample_field(field, (y / RES, x / RES)) for x, y in goals]
+    assert result.distance_m <= min(to_goals) + 2 * RES
+    np.testing.assert_allclose(result.path_xy[-1], goals[result.goal_index])
+    with pytest.raises(ValueError):
+        plan(grid, start, goals, goal_tolerance_m=float("nan"))
+    with pytest.raises(ValueError):
+        plan(grid, start, goals, heading_rad=float("inf"))
