@@ -7,6 +7,8 @@ furniture boxes) of 240, 480 and 960 cells a side at 0.05 m. "bare" times one sk
 the same masked (inflated) obstacles from a one-cell source; "plan" times the whole plan():
 inflation, the field, the path and the next action. The planner targets plan <= 1.3 x bare.
 "10m" times the high-level policy's field: distance_field from mid-house cut at 10 m.
+With --http, a real server on loopback answers the same plans: "http ms" is the client's whole
+request (PNG encoding, upload, decoding, planning, response), "server ms" its planning_ms.
 """
 
 from __future__ import annotations
@@ -14,17 +16,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import skfmm
 
-# So that the script also runs from a checkout where the project is not installed.
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
+from client import Client, encode_grid
 from client.grid import OccupancyGrid
+from service.launcher import spawn_server
 from service.planning import distance_field, plan, traversible_mask
 
 RES = 0.05
@@ -137,20 +138,54 @@ def run_in_process(sizes: list[int], repeats: int) -> list[dict]:
     return rows
 
 
+def run_http(rows: list[dict], repeats: int) -> None:
+    """Add the whole-request latency over HTTP (PNG upload included) to each row."""
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        spawn_server(Path(tmp)) as server,
+        Client(server.url, timeout=60) as c,
+    ):
+        for row in rows:
+            size = int(row["grid"].split("x")[0])
+            grid = house_map(size, seed=size)
+            start, goal = far_apart_points(traversible_mask(grid, 0.1))
+            start_xy, goal_xy = grid.cell_to_world(*start), grid.cell_to_world(*goal)
+            c.plan(grid, (*start_xy, 0.0), goal_xy)  # warm-up
+            totals, server_ms = [], []
+            for _ in range(repeats):
+                t = time.perf_counter()
+                result = c.plan(grid, (*start_xy, 0.0), goal_xy)
+                totals.append(time.perf_counter() - t)
+                server_ms.append(result.planning_ms)
+            assert abs(result.distance_m - row["distance_m"]) < 1e-3
+            row["png_kib"] = round(len(encode_grid(grid, "png")["data"]) * 3 / 4 / 1024, 1)
+            row["http_ms"] = round(float(np.median(totals)) * 1e3, 2)
+            row["server_plan_ms"] = round(float(np.median(server_ms)), 2)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--sizes", type=int, nargs="+", default=[240, 480, 960])
+    parser.add_argument("--http", action="store_true", help="also time requests to a server")
     parser.add_argument("--json", type=Path, default=None, help="write the rows here")
     args = parser.parse_args()
 
     rows = run_in_process(args.sizes, args.repeats)
-    print(f"{'grid':>9} {'path m':>7} {'bare ms':>9} {'plan ms':>9} {'ratio':>6} {'10m ms':>8}")
+    if args.http:
+        run_http(rows, args.repeats)
+    head = f"{'grid':>9} {'path m':>7} {'bare ms':>9} {'plan ms':>9} {'ratio':>6} {'10m ms':>8}"
+    if args.http:
+        head += f" {'png KiB':>8} {'server ms':>9} {'http ms':>8}"
+    print(head)
     for row in rows:
-        print(
+        line = (
             f"{row['grid']:>9} {row['distance_m']:>7.2f} {row['bare_fmm_ms']:>9.2f} "
             f"{row['plan_ms']:>9.2f} {row['ratio']:>6.2f} {row['field_10m_ms']:>8.2f}"
         )
+        if args.http:
+            line += f" {row['png_kib']:>8.1f} {row['server_plan_ms']:>9.2f} {row['http_ms']:>8.2f}"
+        print(line)
     if args.json is not None:
         args.json.write_text(json.dumps({"repeats": args.repeats, "rows": rows}, indent=2) + "\n")
 

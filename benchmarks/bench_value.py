@@ -5,6 +5,7 @@ batch 12 and 48, then of a real server on loopback under 4 concurrent clients ea
 12-image panoramas, with the dynamic batcher on and off.
 
     python benchmarks/bench_value.py [--sizes 128 224] [--runtimes torch onnx] [--seconds 8]
+        [--max-batch 48] [--json benchmarks/results/value.json]
 """
 
 from __future__ import annotations
@@ -95,6 +96,9 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[128, 224])
     parser.add_argument("--runtimes", nargs="+", default=["torch", "onnx"])
     parser.add_argument("--seconds", type=float, default=8.0)
+    parser.add_argument(
+        "--max-batch", type=int, default=PANORAMA * CLIENTS, help="server's VLV_MAX_BATCH_SIZE"
+    )
     parser.add_argument("--json", type=Path, default=Path("benchmarks/results/value.json"))
     args = parser.parse_args()
 
@@ -118,7 +122,7 @@ def main() -> None:
                     "VLV_UNTRAINED_INPUT_SIZE": str(side),
                     "VLV_RUNTIME": runtime,
                     "VLV_BATCHING": str(batching).lower(),
-                    "VLV_MAX_BATCH_SIZE": str(PANORAMA * CLIENTS),
+                    "VLV_MAX_BATCH_SIZE": str(args.max_batch),
                     "VLV_LOG_LEVEL": "warning",
                 }
                 with spawn_server(Path(tmp), env) as server:
@@ -149,6 +153,7 @@ def main() -> None:
         "clients": CLIENTS,
         "panorama": PANORAMA,
         "seconds": args.seconds,
+        "max_batch": args.max_batch,
     }
     args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
     print(f"wrote {args.json}")
