@@ -11,7 +11,7 @@ import numpy as np
 from client._errors import ApiError
 from client._models import ModelInfo, PlanResult, ValueResult
 from client.grid import OccupancyGrid
-from client.wire import encode_grid, encode_image
+from client.wire import b64encode, encode_grid, encode_image
 
 #: An image as the caller has it: RGB uint8 (H, W, 3), PNG/JPEG file bytes, or base64 text.
 ImageLike = np.ndarray | bytes | str
@@ -25,9 +25,7 @@ def _image_b64(image: ImageLike, fmt: str) -> str:
     if isinstance(image, str):
         return image
     if isinstance(image, bytes | bytearray):
-        import base64
-
-        return base64.b64encode(bytes(image)).decode("ascii")
+        return b64encode(bytes(image))
     return encode_image(np.asarray(image), fmt)
 
 
