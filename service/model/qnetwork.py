@@ -13,9 +13,10 @@ import numpy as np
 import torch
 from torch import nn
 
+from service.categories import CATEGORIES
 from service.model.resnet import TRUNK_CHANNELS, ResNet18Trunk
 
-CLASSES: tuple[str, ...] = ("bed", "chair", "couch", "dining_table", "toilet")
+CLASSES: tuple[str, ...] = CATEGORIES
 ACTIONS: tuple[str, ...] = ("move_forward", "turn_left", "turn_right")
 # ImageNet statistics of RGB in [0, 1]: what the torchvision trunk was trained with.
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)

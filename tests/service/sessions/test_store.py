@@ -1,0 +1,498 @@
+"""InMemorySessionStore: round trips, ids, idle TTL, LRU eviction, per-session locks."""
+
+from __future__ import annotations
+
+import asyncio
+import re
+from collections.abc import Awaitable, Callable
+from typing import Any
+
+import pytest
+
+from service.sessions import (
+    InMemorySessionStore,
+    SessionInfo,
+    SessionNotFound,
+    SessionStore,
+)
+
+TTL = 60.0
+
+
+class FakeClock:
+    """A clock the test moves by hand, so TTL tests need no sleeps."""
+
+    def __init__(self, now: float = 1000.0) -> None:
+        self.now = now
+
+    def __call__(self) -> float:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += seconds
+
+
+def make_store(
+    clock: FakeClock | None = None, wall: FakeClock | None = None, **kwargs: Any
+) -> InMemorySessionStore:
+    kwargs.setdefault("ttl_s", TTL)
+    return InMemorySessionStore(
+        clock=clock or FakeClock(), wall_clock=wall or FakeClock(1.7e9), **kwargs
+    )
+
+
+def run(coro_fn: Callable[[], Awaitable[None]]) -> None:
+    """Run one async test body on a fresh event loop (pytest-asyncio is not installed)."""
+
+    async def main() -> None:
+        await coro_fn()
+
+    asyncio.run(main())
+
+
+# -- basics ------------------------------------------------------------------------------------
+
+
+def test_round_trip_create_load_save_delete() -> None:
+    async def body() -> None:
+        store = make_store()
+        sid = await store.create(b"state-0", owner="robot-7")
+        assert await store.load(sid) == b"state-0"
+        await store.save(sid, b"state-1")
+        assert await store.load(sid) == b"state-1"
+        info = await store.info(sid)
+        assert isinstance(info, SessionInfo)
+        assert (info.session_id, info.owner) == (sid, "robot-7")
+        assert await store.count() == 1
+        await store.delete(sid)
+        assert await store.count() == 0
+        for call in (store.load(sid), store.save(sid, b"x"), store.delete(sid), store.info(sid)):
+            with pytest.raises(SessionNotFound):
+                await call
+
+    run(body)
+
+
+def test_owner_defaults_to_none_and_empty_state_is_fine() -> None:
+    async def body() -> None:
+        store = make_store()
+        sid = await store.create(b"")
+        assert await store.load(sid) == b""
+        assert (await store.info(sid)).owner is None
+
+    run(body)
+
+
+def test_store_keeps_its_own_immutable_copy() -> None:
+    async def body() -> None:
+        store = make_store()
+        buf = bytearray(b"abc")
+        sid = await store.create(buf)
+        buf[0] = ord("X")
+        loaded = await store.load(sid)
+        assert loaded == b"abc"
+        assert type(loaded) is bytes
+
+        buf2 = bytearray(b"def")
+        await store.save(sid, memoryview(buf2))
+        buf2[:] = b"zzz"
+        assert await store.load(sid) == b"def"
+        assert type(await store.load(sid)) is bytes
+
+    run(body)
+
+
+@pytest.mark.parametrize("bad", ["a string", 5, [1, 2, 3], None])
+def test_non_bytes_state_is_rejected(bad: Any) -> None:
+    async def body() -> None:
+        store = make_store()
+        with pytest.raises(TypeError):
+            await store.create(bad)
+        sid = await store.create(b"ok")
+        with pytest.raises(TypeError):
+            await store.save(sid, bad)
+        assert await store.load(sid) == b"ok"
+
+    run(body)
+
+
+def test_ids_are_unique_long_and_url_safe() -> None:
+    async def body() -> None:
+        store = make_store(max_sessions=1000)
+        ids = [await store.create(b"s") for _ in range(1000)]
+        assert len(set(ids)) == 1000
+        assert all(len(i) >= 22 for i in ids)
+        assert all(re.fullmatch(r"[A-Za-z0-9_-]+", i) for i in ids)
+        assert await store.count() == 1000  # none evicted at exactly max_sessions
+
+    run(body)
+
+
+def test_session_not_found_carries_the_id() -> None:
+    async def body() -> None:
+        store = make_store()
+        with pytest.raises(SessionNotFound) as exc:
+            await store.load("no-such-id")
+        assert exc.value.session_id == "no-such-id"
+        assert isinstance(exc.value, KeyError)
+        assert "no-such-id" in str(exc.value)
+
+    run(body)
+
+
+def test_is_a_session_store_and_validates_arguments() -> None:
+    assert isinstance(make_store(), SessionStore)
+    with pytest.raises(TypeError):
+        SessionStore()  # type: ignore[abstract]
+    for kwargs in ({"ttl_s": 0}, {"ttl_s": -1}, {"ttl_s": float("nan")}, {"max_sessions": 0}):
+        with pytest.raises(ValueError):
+            InMemorySessionStore(**kwargs)
+
+
+def test_close_is_idempotent_and_later_calls_fail() -> None:
+    async def body() -> None:
+        store = make_store()
+        sid = await store.create(b"s")
+        await store.close()
+        await store.close()
+        with pytest.raises(RuntimeError):
+            await store.load(sid)
+        with pytest.raises(RuntimeError):
+            await store.count()
+        with pytest.raises(RuntimeError):
+            store.lock(sid)
+
+    run(body)
+
+
+# -- idle TTL ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("op", ["load", "save", "delete", "info"])
+def test_idle_session_expires_on_every_access(op: str) -> None:
+    async def body() -> None:
+        clock = FakeClock()
+        store = make_store(clock)
+        sid = await store.create(b"s")
+        clock.advance(TTL - 0.001)
+        await store.info(sid)  # still alive just before the TTL
+        clock.advance(0.001)
+        call = {
+            "load": lambda: store.load(sid),
+            "save": lambda: store.save(sid, b"new"),
+            "delete": lambda: store.delete(sid),
+            "info": lambda: store.info(sid),
+        }[op]
+        with pytest.raises(SessionNotFound) as exc:
+            await call()
+        assert exc.value.session_id == sid
+        # Gone for good: turning the clock back does not resurrect it.
+        clock.advance(-TTL)
+        with pytest.raises(SessionNotFound):
+            await store.load(sid)
+
+    run(body)
+
+
+@pytest.mark.parametrize("op", ["load", "save"])
+def test_load_and_save_refresh_the_ttl(op: str) -> None:
+    async def body() -> None:
+        clock = FakeClock()
+        store = make_store(clock)
+        sid = await store.create(b"s")
+        for _ in range(5):  # 5 * 0.9 TTL > TTL in total, but never TTL idle
+            clock.advance(0.9 * TTL)
+            if op == "load":
+                await store.load(sid)
+            else:
+                await store.save(sid, b"s")
+        clock.advance(0.9 * TTL)
+        assert await store.load(sid) == b"s"
+        clock.advance(TTL)
+        with pytest.raises(SessionNotFound):
+            await store.load(sid)
+
+    run(body)
+
+
+def test_info_does_not_refresh_the_ttl_and_reports_wall_times() -> None:
+    async def body() -> None:
+        clock, wall = FakeClock(), FakeClock(1.7e9)
+        store = make_store(clock, wall)
+        sid = await store.create(b"s")
+        info = await store.info(sid)
+        assert info.created == info.last_used == 1.7e9
+
+        clock.advance(0.5 * TTL)
+        wall.advance(30.0)
+        await store.load(sid)
+        info = await store.info(sid)
+        assert (info.created, info.last_used) == (1.7e9, 1.7e9 + 30.0)
+
+        clock.advance(0.6 * TTL)
+        wall.advance(40.0)
+        await store.info(sid)  # must not count as use ...
+        clock.advance(0.6 * TTL)
+        with pytest.raises(SessionNotFound):  # ... so 1.2 TTL after the load it is gone
+            await store.info(sid)
+
+    run(body)
+
+
+def test_count_excludes_expired_and_sweep_frees_memory() -> None:
+    async def body() -> None:
+        clock = FakeClock()
+        store = make_store(clock)
+        old = [await store.create(b"old") for _ in range(10)]
+        clock.advance(TTL / 2)
+        young = [await store.create(b"young") for _ in range(3)]
+        assert await store.count() == 13
+        await store.load(old[0])  # refreshed: survives the others of its batch
+        clock.advance(TTL / 2)
+        assert await store.count() == 4
+        # The sweep dropped the expired states themselves, not just hid them.
+        assert len(store._sessions) == 4
+        for sid in [old[0], *young]:
+            assert await store.load(sid)
+        clock.advance(TTL)
+        assert await store.count() == 0
+        await store.create(b"new")
+        assert len(store._sessions) == 1
+
+    run(body)
+
+
+# -- LRU eviction ------------------------------------------------------------------------------
+
+
+def test_lru_evicts_the_least_recently_used_not_the_oldest() -> None:
+    async def body() -> None:
+        clock = FakeClock()
+        store = make_store(clock, max_sessions=3)
+        a = await store.create(b"a")
+        b = await store.create(b"b")
+        c = await store.create(b"c")
+        clock.advance(1)
+        await store.load(a)  # a is now the most recently used; b the least
+        d = await store.create(b"d")
+        assert await store.count() == 3
+        with pytest.raises(SessionNotFound) as exc:
+            await store.load(b)
+        assert exc.value.session_id == b
+
+        await store.save(c, b"c2")  # save counts as use too: a is now the LRU
+        await store.info(d)  # info does not: d stays more recent than a only by creation
+        e = await store.create(b"e")
+        for gone in (a, b):
+            with pytest.raises(SessionNotFound):
+                await store.info(gone)
+        assert [await store.load(s) for s in (c, d, e)] == [b"c2", b"d", b"e"]
+
+    run(body)
+
+
+def test_expired_sessions_make_room_before_any_eviction() -> None:
+    async def body() -> None:
+        clock = FakeClock()
+        store = make_store(clock, max_sessions=2)
+        a = await store.create(b"a")
+        clock.advance(TTL / 2)
+        b = await store.create(b"b")
+        clock.advance(TTL / 2)  # a expired, b alive
+        c = await store.create(b"c")
+        assert await store.load(b) == b"b"  # not evicted: a's expiry freed the slot
+        assert await store.load(c) == b"c"
+        with pytest.raises(SessionNotFound):
+            await store.load(a)
+
+    run(body)
+
+
+# -- locks -------------------------------------------------------------------------------------
+
+
+def test_lock_serialises_critical_sections_on_one_id() -> None:
+    async def body() -> None:
+        store = make_store()
+        sid = await store.create(b"0")
+        inside = 0
+        most_inside = 0
+        order: list[int] = []
+
+        async def worker(n: int) -> None:
+            nonlocal inside, most_inside
+            async with store.lock(sid):
+                inside += 1
+                most_inside = max(most_inside, inside)
+                order.append(n)
+                # A read-modify-write with awaits between the read and the write: without the
+                # lock, the 20 workers would overwrite each other's increments.
+                value = int(await store.load(sid))
+                for _ in range(3):
+                    await asyncio.sleep(0)
+                await store.save(sid, str(value + 1).encode())
+                inside -= 1
+
+        await asyncio.gather(*(worker(n) for n in range(20)))
+        assert most_inside == 1
+        assert await store.load(sid) == b"20"
+        assert order == list(range(20))  # FIFO: tasks entered in the order they asked
+        assert store._locks == {}
+
+    run(body)
+
+
+def test_locks_on_different_ids_do_not_block_each_other() -> None:
+    async def body() -> None:
+        store = make_store()
+        a, b = await store.create(b"a"), await store.create(b"b")
+        a_in, b_in = asyncio.Event(), asyncio.Event()
+
+        async def hold(sid: str, mine: asyncio.Event, other: asyncio.Event) -> None:
+            async with store.lock(sid):
+                mine.set()
+                # Only returns if the other task got into its own section meanwhile, i.e. both
+                # sections were open at once; serialised locks would time out here.
+                await asyncio.wait_for(other.wait(), timeout=2.0)
+
+        await asyncio.gather(hold(a, a_in, b_in), hold(b, b_in, a_in))
+        assert store._locks == {}
+
+    run(body)
+
+
+def test_same_id_lock_blocks_until_release() -> None:
+    async def body() -> None:
+        store = make_store()
+        sid = await store.create(b"s")
+        release = asyncio.Event()
+        entered_second = asyncio.Event()
+
+        async def first() -> None:
+            async with store.lock(sid):
+                await release.wait()
+
+        async def second() -> None:
+            async with store.lock(sid):
+                entered_second.set()
+
+        t1 = asyncio.create_task(first())
+        await asyncio.sleep(0)
+        t2 = asyncio.create_task(second())
+        for _ in range(10):
+            await asyncio.sleep(0)
+        assert not entered_second.is_set()
+        assert len(store._locks) == 1 and store._locks[sid].users == 2
+        release.set()
+        await asyncio.gather(t1, t2)
+        assert entered_second.is_set()
+        assert store._locks == {}
+
+    run(body)
+
+
+def test_lock_table_does_not_grow_under_churn() -> None:
+    async def body() -> None:
+        store = make_store(max_sessions=10)
+        for _ in range(1000):
+            sid = await store.create(b"s")
+            async with store.lock(sid):
+                assert len(store._locks) == 1
+                await store.save(sid, await store.load(sid) + b".")
+                await store.delete(sid)
+        assert store._locks == {}
+        assert await store.count() == 0
+
+    run(body)
+
+
+def test_cancelled_waiter_leaves_no_lock_behind() -> None:
+    async def body() -> None:
+        store = make_store()
+        sid = await store.create(b"s")
+        release = asyncio.Event()
+
+        async def holder() -> None:
+            async with store.lock(sid):
+                await release.wait()
+
+        async def waiter() -> None:
+            async with store.lock(sid):
+                raise AssertionError("a cancelled waiter must never enter")
+
+        t1 = asyncio.create_task(holder())
+        await asyncio.sleep(0)
+        t2 = asyncio.create_task(waiter())
+        await asyncio.sleep(0)
+        t2.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await t2
+        assert store._locks[sid].users == 1
+        release.set()
+        await t1
+        assert store._locks == {}
+
+        # An exception inside the section releases the lock too.
+        with pytest.raises(ZeroDivisionError):
+            async with store.lock(sid):
+                1 / 0  # noqa: B018
+        assert store._locks == {}
+        async with store.lock(sid):  # and it can be taken again
+            pass
+
+    run(body)
+
+
+def test_delete_under_a_held_lock_then_save_raises_not_found() -> None:
+    async def body() -> None:
+        store = make_store()
+        sid = await store.create(b"s")
+        loaded = asyncio.Event()
+        deleted = asyncio.Event()
+        outcome: list[str] = []
+
+        async def request() -> None:
+            async with store.lock(sid):
+                state = await store.load(sid)
+                loaded.set()
+                await deleted.wait()
+                try:
+                    await store.save(sid, state + b"!")
+                except SessionNotFound as exc:
+                    outcome.append(exc.session_id)
+
+        async def deleter() -> None:
+            await loaded.wait()
+            await store.delete(sid)  # DELETE does not wait for the lock; it must not break it
+            deleted.set()
+
+        await asyncio.gather(request(), deleter())
+        assert outcome == [sid]
+        assert store._locks == {}
+        with pytest.raises(SessionNotFound):
+            await store.load(sid)  # the save did not resurrect it
+        assert await store.count() == 0
+
+    run(body)
+
+
+def test_eviction_and_expiry_under_a_held_lock_then_save_raises_not_found() -> None:
+    async def body() -> None:
+        clock = FakeClock()
+        store = make_store(clock, max_sessions=1)
+        sid = await store.create(b"s")
+        async with store.lock(sid):
+            await store.load(sid)
+            await store.create(b"other")  # evicts sid: the store holds one session
+            with pytest.raises(SessionNotFound):
+                await store.save(sid, b"late")
+
+        other = await store.create(b"o")
+        async with store.lock(other):
+            await store.load(other)
+            clock.advance(TTL)
+            with pytest.raises(SessionNotFound):
+                await store.save(other, b"late")
+        assert store._locks == {}
+
+    run(body)
