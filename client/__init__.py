@@ -5,7 +5,8 @@ Imports numpy, httpx and opencv only (never torch or fastapi), so it runs on a r
 
 from client._client import AsyncClient, Client
 from client._errors import ApiError
-from client._models import ModelInfo, PlanResult, ValueResult
+from client._models import ModelInfo, NextGoal, PlanResult, ValueResult
+from client.detections import Detection, detection_from_mask
 from client.grid import FREE_THRESHOLD, OCCUPIED_THRESHOLD, UNKNOWN, OccupancyGrid
 from client.wire import WireError, decode_grid, decode_image, encode_grid, encode_image
 
@@ -16,13 +17,16 @@ __all__ = [
     "ApiError",
     "AsyncClient",
     "Client",
+    "Detection",
     "ModelInfo",
+    "NextGoal",
     "OccupancyGrid",
     "PlanResult",
     "ValueResult",
     "WireError",
     "decode_grid",
     "decode_image",
+    "detection_from_mask",
     "encode_grid",
     "encode_image",
 ]

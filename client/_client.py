@@ -9,7 +9,8 @@ import httpx
 import numpy as np
 
 from client._errors import ApiError
-from client._models import ModelInfo, PlanResult, ValueResult
+from client._models import ModelInfo, NextGoal, PlanResult, ValueResult
+from client.detections import Detection
 from client.grid import OccupancyGrid
 from client.wire import b64encode, encode_grid, encode_image
 
@@ -60,6 +61,54 @@ def _plan_body(
     else:
         body["goals_xy"] = [[float(v) for v in g] for g in goals or []]
     return body
+
+
+def _session_body(category: str, options: dict[str, Any]) -> dict[str, Any]:
+    return {"category": category, **{k: v for k, v in options.items() if v is not None}}
+
+
+def _next_goal_body(
+    pose: Sequence[float],
+    images: Sequence[ImageLike] | None,
+    values: Sequence[float] | None,
+    detections: Sequence[Sequence[Detection | dict[str, Any]]] | None,
+    grid: OccupancyGrid | dict[str, Any] | None,
+    feedback: str | None,
+    image_format: str,
+    grid_encoding: str,
+) -> dict[str, Any]:
+    if images is not None and values is not None:
+        raise ValueError("give the panorama as images or as values, not both")
+    x, y, heading = (float(v) for v in pose)
+    body: dict[str, Any] = {"pose": {"x": x, "y": y, "heading_rad": heading}}
+    if images is not None:
+        body["panorama"] = {"images": [_image_b64(im, image_format) for im in images]}
+    elif values is not None:
+        body["panorama"] = {"values": [float(v) for v in values]}
+    if detections is not None:
+        body["detections"] = [
+            [d.to_dict() if isinstance(d, Detection) else dict(d) for d in image]
+            for image in detections
+        ]
+    if grid is not None:
+        body["map"] = grid if isinstance(grid, dict) else encode_grid(grid, grid_encoding)
+    if feedback is not None:
+        body["feedback"] = feedback
+    return body
+
+
+def _next_goal(data: dict[str, Any]) -> NextGoal:
+    return NextGoal(
+        action=data["action"],
+        goals_xy=np.asarray(data["goals_xy"], dtype=np.float64).reshape(-1, 2),
+        node=int(data["node"]),
+        direction=int(data["direction"]),
+        score=float(data["score"]),
+        status=data["status"],
+        heap_size=int(data["heap_size"]),
+        nodes=int(data["nodes"]),
+        timings_ms=dict(data.get("timings_ms", {})),
+    )
 
 
 def _check(response: httpx.Response) -> Any:
@@ -174,6 +223,42 @@ class Client:
         )
         return _plan_result(self._post("/v1/plan", body))
 
+    def create_session(self, category: str, **options: Any) -> str:
+        """POST /v1/sessions; options as API.md (method, lambdas, stop_distance_m, seed, ...)."""
+        return self._post("/v1/sessions", _session_body(category, options))["session_id"]
+
+    def next_goal(
+        self,
+        session_id: str,
+        pose: Sequence[float],
+        *,
+        images: Sequence[ImageLike] | None = None,
+        values: Sequence[float] | None = None,
+        detections: Sequence[Sequence[Detection | dict[str, Any]]] | None = None,
+        grid: OccupancyGrid | dict[str, Any] | None = None,
+        feedback: str | None = None,
+    ) -> NextGoal:
+        """POST /v1/sessions/{id}/next_goal with the pose (x, y, heading_rad) and what is new."""
+        body = _next_goal_body(
+            pose, images, values, detections, grid, feedback, self.image_format, self.grid_encoding
+        )
+        return _next_goal(self._post(f"/v1/sessions/{session_id}/next_goal", body))
+
+    def session(self, session_id: str) -> dict[str, Any]:
+        """GET /v1/sessions/{id}: nodes, scores, heap size, status."""
+        return self._get(f"/v1/sessions/{session_id}")
+
+    def session_map_png(self, session_id: str) -> bytes:
+        """GET /v1/sessions/{id}/map.png: the picture of the graph on the map."""
+        response = self._http.get(f"/v1/sessions/{session_id}/map.png")
+        if not response.is_success:
+            _check(response)
+        return response.content
+
+    def delete_session(self, session_id: str) -> None:
+        """DELETE /v1/sessions/{id}."""
+        _check(self._http.delete(f"/v1/sessions/{session_id}"))
+
 
 class AsyncClient:
     """The same calls as :class:`Client`, awaitable. Use ``async with AsyncClient(url) as c``."""
@@ -243,3 +328,35 @@ class AsyncClient:
             grid, start, goal, goals, agent_radius_m, goal_tolerance_m, unknown, self.grid_encoding
         )
         return _plan_result(await self._post("/v1/plan", body))
+
+    async def create_session(self, category: str, **options: Any) -> str:
+        body = _session_body(category, options)
+        return (await self._post("/v1/sessions", body))["session_id"]
+
+    async def next_goal(
+        self,
+        session_id: str,
+        pose: Sequence[float],
+        *,
+        images: Sequence[ImageLike] | None = None,
+        values: Sequence[float] | None = None,
+        detections: Sequence[Sequence[Detection | dict[str, Any]]] | None = None,
+        grid: OccupancyGrid | dict[str, Any] | None = None,
+        feedback: str | None = None,
+    ) -> NextGoal:
+        body = _next_goal_body(
+            pose, images, values, detections, grid, feedback, self.image_format, self.grid_encoding
+        )
+        return _next_goal(await self._post(f"/v1/sessions/{session_id}/next_goal", body))
+
+    async def session(self, session_id: str) -> dict[str, Any]:
+        return await self._get(f"/v1/sessions/{session_id}")
+
+    async def session_map_png(self, session_id: str) -> bytes:
+        response = await self._http.get(f"/v1/sessions/{session_id}/map.png")
+        if not response.is_success:
+            _check(response)
+        return response.content
+
+    async def delete_session(self, session_id: str) -> None:
+        _check(await self._http.delete(f"/v1/sessions/{session_id}"))

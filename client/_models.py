@@ -34,6 +34,21 @@ class PlanResult:
 
 
 @dataclass(frozen=True)
+class NextGoal:
+    """The high-level policy's answer: "goal" with goals_xy (K, 2), "stop" or "exhausted"."""
+
+    action: str
+    goals_xy: np.ndarray
+    node: int
+    direction: int
+    score: float
+    status: str
+    heap_size: int
+    nodes: int
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class ModelInfo:
     """What the server serves (GET /v1/model)."""
 

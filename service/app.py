@@ -14,9 +14,11 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from service import __version__
 from service.api.deps import AppState
 from service.api.routes import health, model, plan, value
+from service.api.routes import sessions as sessions_routes
 from service.config import Settings
 from service.errors import BodySizeLimit, install_error_handlers
 from service.metrics import Metrics
+from service.sessions import InMemorySessionStore
 from service.value_model import build_value_model
 
 log = logging.getLogger("service")
@@ -25,7 +27,10 @@ log = logging.getLogger("service")
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The server's app; the model loads in the background and /readyz says when it is in."""
     settings = settings or Settings()
-    state = AppState(settings=settings, metrics=Metrics())
+    sessions = InMemorySessionStore(
+        ttl_s=settings.session_ttl_s, max_sessions=settings.max_sessions
+    )
+    state = AppState(settings=settings, metrics=Metrics(), sessions=sessions)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -38,6 +43,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 await loader
             if state.value_model is not None:
                 await state.value_model.batcher.stop()
+            await sessions.close()
 
     app = FastAPI(
         title="VLV semantic navigation",
@@ -47,7 +53,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.vlv = state
     install_error_handlers(app)
-    for router in (health.router, model.router, value.router, plan.router):
+    routers = (health.router, model.router, value.router, plan.router, sessions_routes.router)
+    for router in routers:
         app.include_router(router)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     app.add_middleware(RequestMetrics, metrics=state.metrics)

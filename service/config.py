@@ -33,6 +33,13 @@ class Settings(BaseSettings):
         5.0, ge=0, le=1000, description="How long a forward pass waits to fill up."
     )
 
+    session_ttl_s: float = Field(
+        3600.0, gt=0, description="Idle time after which a session is forgotten."
+    )
+    max_sessions: int = Field(
+        1000, ge=1, description="Open sessions, at most (the least recently used is evicted)."
+    )
+
     max_images: int = Field(64, ge=1, le=4096, description="Images per /v1/value request, at most.")
     max_image_side: int = Field(2048, ge=16, description="Largest image width or height, pixels.")
     max_grid_cells: int = Field(

@@ -16,6 +16,8 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from client.wire import WireError
 from service.planning import PlanningError
+from service.policy.high_level import PolicyInputError
+from service.sessions import SessionNotFound
 
 log = logging.getLogger("service")
 
@@ -102,6 +104,16 @@ def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(PlanningError)
     async def _planning_error(_: Request, exc: PlanningError) -> JSONResponse:
         return error_response(422, exc.code, exc.message, exc.details)
+
+    @app.exception_handler(SessionNotFound)
+    async def _no_session(_: Request, exc: SessionNotFound) -> JSONResponse:
+        return error_response(
+            404, "SESSION_NOT_FOUND", "no such session (unknown, expired, evicted or deleted)"
+        )
+
+    @app.exception_handler(PolicyInputError)
+    async def _policy_input(_: Request, exc: PolicyInputError) -> JSONResponse:
+        return error_response(exc.status, exc.code, exc.message, exc.details)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:

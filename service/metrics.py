@@ -56,4 +56,11 @@ class Metrics:
             buckets=LATENCY_BUCKETS,
             registry=r,
         )
+        self.next_goal_phase = Histogram(
+            "vlv_next_goal_phase_seconds",
+            "Server time of /next_goal by phase: decode, model, policy.",
+            ["phase"],
+            buckets=LATENCY_BUCKETS,
+            registry=r,
+        )
         self.model_ready = Gauge("vlv_model_ready", "1 once the model is loaded.", registry=r)

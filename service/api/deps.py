@@ -10,6 +10,7 @@ from fastapi import Depends, Request
 from service.config import Settings
 from service.errors import ApiError
 from service.metrics import Metrics
+from service.sessions import SessionStore
 from service.value_model import ValueModel
 
 
@@ -19,6 +20,7 @@ class AppState:
 
     settings: Settings
     metrics: Metrics
+    sessions: SessionStore
     value_model: ValueModel | None = None
     load_error: str | None = None
 
@@ -35,8 +37,16 @@ def get_metrics(request: Request) -> Metrics:
     return get_state(request).metrics
 
 
+def get_store(request: Request) -> SessionStore:
+    return get_state(request).sessions
+
+
 def get_value_model(request: Request) -> ValueModel:
-    state = get_state(request)
+    return require_value_model(get_state(request))
+
+
+def require_value_model(state: AppState) -> ValueModel:
+    """The loaded model, or 503 MODEL_NOT_READY."""
     if state.value_model is None:
         reason = state.load_error or "the model is still loading"
         raise ApiError(503, "MODEL_NOT_READY", f"the value model is not available: {reason}")
@@ -47,3 +57,4 @@ StateDep = Annotated[AppState, Depends(get_state)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]
 ValueModelDep = Annotated[ValueModel, Depends(get_value_model)]
+StoreDep = Annotated[SessionStore, Depends(get_store)]

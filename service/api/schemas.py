@@ -104,3 +104,101 @@ class ModelInfo(BaseModel):
 
 class Status(BaseModel):
     status: str
+
+
+# --- /v1/sessions -------------------------------------------------------------------------------
+
+Method = Literal["vlv", "detection_seeker", "topological_exploration"]
+Feedback = Literal["reached", "infeasible", "timeout"]
+
+
+class SessionCreate(_Strict):
+    """A search for one category; every field but the category has the seed's default."""
+
+    category: str = Field(
+        examples=["toilet"], description="bed, chair, couch, dining_table, toilet"
+    )
+    method: Method | None = Field(None, description="lambda preset; default vlv")
+    lambdas: list[FiniteFloat] | None = Field(
+        None, min_length=3, max_length=3, description="(l1, l2, l3) of f_comb; overrides method"
+    )
+    policy_stop: bool = Field(True, description="stop on a close confident detection (S1.3)")
+    stop_distance_m: FiniteFloat | None = Field(
+        None, gt=0, le=20, description="d_c for the category; default per category"
+    )
+    stop_score_threshold: FiniteFloat = Field(0.75, ge=0, le=1, description="tau_c")
+    map_resolution_m: FiniteFloat = Field(0.05, gt=0, le=10, description="maps must have this")
+    agent_radius_m: FiniteFloat = Field(0.1, ge=0, le=2)
+    unknown: Literal["free", "occupied"] = "free"
+    k: int = Field(100, ge=1, le=1000, description="goals sampled per pop")
+    angle_range_deg: FiniteFloat = Field(7.0, ge=0, le=180, description="+- around the direction")
+    distance_range_m: Point = Field([1.0, 2.0], description="[min, max] from the node")
+    backtrack_rejection: bool = Field(True, description="drop goals near visited positions")
+    backtrack_radius_m: FiniteFloat = Field(0.9, ge=0, le=10)
+    seed: int = Field(0, ge=0, le=2**63 - 1, description="goal sampling is deterministic per seed")
+
+
+class SessionCreated(BaseModel):
+    session_id: str
+    config: dict = Field(description="the session's full configuration")
+
+
+class PanoramaImages(_Strict):
+    images: list[str] = Field(description="12 base64 images; image i faces heading + i * 30 deg")
+
+
+class PanoramaValues(_Strict):
+    values: list[FiniteFloat] = Field(description="12 values f(I, c), scored by the robot")
+
+
+class DetectionIn(_Strict):
+    category: str
+    score: FiniteFloat = Field(ge=0, le=1)
+    distance_m: FiniteFloat | None = Field(None, ge=0, description="median depth in the mask")
+
+
+class NextGoalRequest(_Strict):
+    pose: Pose
+    panorama: PanoramaImages | PanoramaValues | None = None
+    detections: list[list[DetectionIn]] | None = Field(
+        None, description="one list per panorama image (12), with the panorama"
+    )
+    map: Grid | None = Field(None, description="replaces the session's map")
+    feedback: Feedback | None = Field(None, description="outcome of the previous goal")
+
+
+class NextGoalResponse(BaseModel):
+    action: Literal["goal", "stop", "exhausted"]
+    goals_xy: list[list[float]] = Field(description="feasible short-term goals, in order")
+    node: int = Field(description="node of the popped direction (-1 when exhausted)")
+    direction: int = Field(description="0-11 (-1 when exhausted)")
+    score: float = Field(description="f_comb of the popped direction (detection score on stop)")
+    status: Literal["active", "stopped", "exhausted"]
+    heap_size: int
+    nodes: int
+    timings_ms: dict[str, float] = Field(description="decode, model, policy: server time split")
+
+
+class NodeView(BaseModel):
+    id: int
+    xy: list[float]
+    heading_rad: float = Field(description="heading of direction 0")
+    values: list[float]
+    detections: list[float]
+    scores: list[float | None] = Field(description="current f_comb; null once popped")
+    open: list[bool]
+    parent: int
+
+
+class SessionView(BaseModel):
+    session_id: str
+    status: Literal["active", "stopped", "exhausted"]
+    config: dict
+    nodes: list[NodeView]
+    edges: list[list[int]]
+    heap_size: int
+    pops: int
+    calls: int
+    pose: Pose | None
+    last: dict | None = Field(description="the last answer: action, goals_xy, node, direction")
+    map: dict | None = Field(description="shape, resolution_m, origin_xy of the current map")

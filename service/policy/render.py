@@ -1,0 +1,690 @@
+"""The picture of a session: its occupancy map with the high-level policy's graph drawn on it.
+
+Drawn like the seed's Figure S1: black dots are the semantic-reasoning nodes, blue rays with a
+disc at the tip are their open directions (length and disc size show the score), the hollow
+circle is the agent. World +y points up in the picture. Pure numpy + cv2; colours are BGR.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from client.grid import FREE_THRESHOLD, OCCUPIED_THRESHOLD, OccupancyGrid
+
+DIRECTIONS = 12
+DIRECTION_STEP_RAD = 2.0 * math.pi / DIRECTIONS
+
+# Map greys (one channel, so the map is built grey and widened to BGR in one cheap step).
+FREE_GRAY = 250
+OCCUPIED_GRAY = 40
+UNKNOWN_GRAY = 180
+CANVAS_GRAY = 255  # no map yet
+GRID_LINE_FACTOR = 0.9  # the 1 m grid darkens whatever is under it, so it shows on any cell
+
+# Drawing colours, BGR.
+EDGE_BGR = (95, 95, 95)
+NODE_BGR = (0, 0, 0)
+OPEN_BGR = (215, 130, 30)  # blue: direction still in the heap
+BEST_BGR = (140, 40, 0)  # deep blue: the best open direction of all nodes
+CLOSED_BGR = (160, 160, 160)  # grey: direction already popped
+POPPED_BGR = (0, 100, 255)  # orange: the last pop
+AGENT_BGR = (170, 20, 200)  # purple: the hollow agent circle and its heading
+GOAL_BGR = (30, 160, 30)  # green: the last short-term goals
+TRAIL_BGR = (215, 175, 225)  # faint purple: where the agent has been
+TEXT_BGR = (30, 30, 30)
+HEADER_BGR = (245, 245, 245)
+
+RAY_M_PER_SCORE = 0.5
+RAY_MAX_M = 1.5
+RAY_MIN_PX = 6.0  # a zero score still shows which way the direction points
+AGENT_REACH_M = 0.6  # the heading arrow's length; also how far the agent's glyph reaches
+
+MAX_PIXELS_PER_M = 200.0  # a tiny map is not blown up past 1 cm per pixel
+MAX_SIDE_PX = 8192  # guards pixels_per_m overrides from building an enormous picture
+NO_MAP_MARGIN_M = 2.0
+CONTENT_MARGIN_M = 0.3  # slack kept around things drawn outside the map
+
+_SHIFT = 4  # cv2 fixed-point bits: sub-pixel positions keep anti-aliased lines exact
+_ONE = 1 << _SHIFT
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
+_TITLE_SCALE = 0.5
+_LEGEND_SCALE = 0.4
+_LABEL_SCALE = 0.38
+_PAD = 6
+
+
+@dataclass(frozen=True)
+class SessionPicture:
+    """Everything the picture shows, in world metres and radians.
+
+    grid: the session's current map, or None before any map.
+    nodes_xy: (N, 2) node positions. heading0_rad: (N,) world heading of each node's direction 0
+    (CCW from +x); direction i faces heading0 + i * 2pi/12. scores: (N, 12) f_comb of each
+    direction. open: (N, 12) bool, direction still in the heap. edges: (parent, child) node
+    indices. pose: agent (x, y, heading_rad) or None. goals_xy: (K, 2) the last short-term goals.
+    popped: (node, direction) of the last pop or None. visited_xy: (M, 2) reported poses or None.
+    """
+
+    grid: OccupancyGrid | None
+    nodes_xy: np.ndarray
+    heading0_rad: np.ndarray
+    scores: np.ndarray
+    open: np.ndarray
+    edges: Sequence[tuple[int, int]]
+    pose: tuple[float, float, float] | None
+    goals_xy: np.ndarray
+    popped: tuple[int, int] | None
+    visited_xy: np.ndarray | None = None
+    title: str = ""
+
+
+@dataclass(frozen=True)
+class PictureView:
+    """How world metres map onto the picture.
+
+    The map area spans world x in [x_min_m, x_min_m + width_px / pixels_per_m) and y downwards
+    from y_max_m; it sits below header_px rows of title and legend.
+    """
+
+    x_min_m: float
+    y_max_m: float
+    pixels_per_m: float
+    width_px: int
+    map_height_px: int
+    header_px: int
+
+    @property
+    def height_px(self) -> int:
+        return self.header_px + self.map_height_px
+
+    @property
+    def y_min_m(self) -> float:
+        return self.y_max_m - self.map_height_px / self.pixels_per_m
+
+    @property
+    def x_max_m(self) -> float:
+        return self.x_min_m + self.width_px / self.pixels_per_m
+
+
+def world_to_px(view: PictureView, xy: np.ndarray | Sequence[float]) -> np.ndarray:
+    """Pixel (u = column, v = row) of world points, as floats in cv2's convention.
+
+    xy: (..., 2) metres. Returns (..., 2); integer values are pixel centres, so
+    image[round(v), round(u)] is the pixel holding the point.
+    """
+    p = np.asarray(xy, dtype=np.float64)
+    u = (p[..., 0] - view.x_min_m) * view.pixels_per_m - 0.5
+    v = (view.y_max_m - p[..., 1]) * view.pixels_per_m - 0.5 + view.header_px
+    return np.stack([u, v], axis=-1)
+
+
+# --- validation ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Checked:
+    nodes: np.ndarray  # (N, 2)
+    heading0: np.ndarray  # (N,)
+    scores: np.ndarray  # (N, 12)
+    open: np.ndarray  # (N, 12) bool
+    edges: np.ndarray  # (E, 2) int
+    pose: tuple[float, float, float] | None
+    goals: np.ndarray  # (K, 2)
+    popped: tuple[int, int] | None
+    visited: np.ndarray  # (M, 2)
+
+
+def _points(name: str, a: np.ndarray | None) -> np.ndarray:
+    arr = np.zeros((0, 2)) if a is None else np.asarray(a, dtype=np.float64)
+    if arr.size == 0:
+        return np.zeros((0, 2))
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (K, 2), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} must be finite")
+    return arr
+
+
+def _check(p: SessionPicture) -> _Checked:
+    nodes = _points("nodes_xy", p.nodes_xy)
+    n = len(nodes)
+    heading0 = np.asarray(p.heading0_rad, dtype=np.float64)
+    if heading0.size == 0 and n == 0:
+        heading0 = heading0.reshape(0)
+    if heading0.shape != (n,):
+        raise ValueError(
+            f"heading0_rad must have shape ({n},) to match nodes_xy, got {heading0.shape}"
+        )
+    grids = {}
+    for name, a in (("scores", p.scores), ("open", p.open)):
+        arr = np.asarray(a)
+        if arr.size == 0 and n == 0:
+            arr = arr.reshape(0, DIRECTIONS)
+        if arr.shape != (n, DIRECTIONS):
+            raise ValueError(
+                f"{name} must have shape ({n}, {DIRECTIONS}) to match nodes_xy, got {arr.shape}"
+            )
+        grids[name] = arr
+    scores = grids["scores"].astype(np.float64)
+    if not (np.isfinite(scores).all() and np.isfinite(heading0).all()):
+        raise ValueError("scores and heading0_rad must be finite")
+    is_open = grids["open"].astype(bool)
+
+    edges = np.asarray(list(p.edges), dtype=np.int64).reshape(-1, 2) if len(p.edges) else None
+    if edges is None:
+        edges = np.zeros((0, 2), np.int64)
+    elif len(edges) != len(p.edges):
+        raise ValueError("edges must be (parent, child) pairs")
+    if edges.size and (edges.min() < 0 or edges.max() >= n):
+        raise ValueError(f"edges must index nodes 0..{n - 1}, got {edges.tolist()}")
+
+    pose = None
+    if p.pose is not None:
+        if len(p.pose) != 3 or not all(math.isfinite(float(v)) for v in p.pose):
+            raise ValueError(f"pose must be three finite numbers (x, y, heading), got {p.pose}")
+        pose = (float(p.pose[0]), float(p.pose[1]), float(p.pose[2]))
+
+    popped = None
+    if p.popped is not None:
+        if len(p.popped) != 2:
+            raise ValueError(f"popped must be (node, direction), got {p.popped}")
+        node, direction = int(p.popped[0]), int(p.popped[1])
+        if not (0 <= node < n and 0 <= direction < DIRECTIONS):
+            raise ValueError(
+                f"popped must be a (node < {n}, direction < {DIRECTIONS}) pair, got {p.popped}"
+            )
+        popped = (node, direction)
+
+    return _Checked(
+        nodes=nodes,
+        heading0=heading0,
+        scores=scores,
+        open=is_open,
+        edges=edges,
+        pose=pose,
+        goals=_points("goals_xy", p.goals_xy),
+        popped=popped,
+        visited=_points("visited_xy", p.visited_xy),
+    )
+
+
+# --- geometry ---------------------------------------------------------------------------------
+
+
+def _ray_length_m(scores: np.ndarray) -> np.ndarray:
+    return np.clip(scores * RAY_M_PER_SCORE, 0.0, RAY_MAX_M)
+
+
+def _ray_angles(c: _Checked) -> np.ndarray:
+    """(N, 12) world heading of every direction."""
+    return c.heading0[:, None] + np.arange(DIRECTIONS)[None, :] * DIRECTION_STEP_RAD
+
+
+def _content_points(c: _Checked) -> np.ndarray:
+    """(P, 2) world points the picture must contain: nodes, ray tips, agent, goals, trail."""
+    parts = [c.nodes, c.goals, c.visited]
+    if len(c.nodes):
+        ang = _ray_angles(c)
+        length = _ray_length_m(c.scores)
+        tips = c.nodes[:, None, :] + length[..., None] * np.stack([np.cos(ang), np.sin(ang)], -1)
+        parts.append(tips.reshape(-1, 2))
+    if c.pose is not None:
+        x, y, _ = c.pose
+        r = AGENT_REACH_M
+        parts.append(np.array([[x - r, y - r], [x + r, y + r]]))
+    return np.concatenate(parts, axis=0)
+
+
+def _bounds(c: _Checked, grid: OccupancyGrid | None) -> tuple[float, float, float, float]:
+    """World (x0, y0, x1, y1) the map area covers."""
+    pts = _content_points(c)
+    if grid is None:
+        if len(pts) == 0:
+            return (-NO_MAP_MARGIN_M, -NO_MAP_MARGIN_M, NO_MAP_MARGIN_M, NO_MAP_MARGIN_M)
+        lo = pts.min(axis=0) - NO_MAP_MARGIN_M
+        hi = pts.max(axis=0) + NO_MAP_MARGIN_M
+        return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+    h, w = grid.shape
+    ox, oy = grid.origin_xy
+    x0, y0 = ox, oy
+    x1, y1 = ox + w * grid.resolution_m, oy + h * grid.resolution_m
+    if len(pts):
+        # Things off the map (a pose before the map grew) still belong in the picture.
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        if lo[0] < x0:
+            x0 = float(lo[0]) - CONTENT_MARGIN_M
+        if lo[1] < y0:
+            y0 = float(lo[1]) - CONTENT_MARGIN_M
+        if hi[0] > x1:
+            x1 = float(hi[0]) + CONTENT_MARGIN_M
+        if hi[1] > y1:
+            y1 = float(hi[1]) + CONTENT_MARGIN_M
+    return (x0, y0, x1, y1)
+
+
+# --- text -------------------------------------------------------------------------------------
+
+_DOT = "\u00b7"
+_ASCII = {"\u2013": "-", "\u2014": "-", "\u2026": "...", "\u00d7": "x", "\u00b0": " deg"}
+
+
+def _segments(text: str) -> list[str]:
+    """Text split at middle dots (drawn as discs: Hershey fonts have no such glyph)."""
+    clean = "".join(ch if ord(ch) < 128 or ch == _DOT else _ASCII.get(ch, "?") for ch in text)
+    return clean.split(_DOT)
+
+
+def _text_width(text: str, scale: float) -> int:
+    segs = _segments(text)
+    dot_w = round(12 * scale / 0.5)
+    return sum(cv2.getTextSize(s, _FONT, scale, 1)[0][0] for s in segs) + dot_w * (len(segs) - 1)
+
+
+def _put_text(img: np.ndarray, text: str, org: tuple[int, int], scale: float, color) -> int:
+    """Draw text with its baseline at org; returns the x just past it."""
+    x, y = org
+    dot_w = round(12 * scale / 0.5)
+    segs = _segments(text)
+    for k, seg in enumerate(segs):
+        if seg:
+            cv2.putText(img, seg, (x, y), _FONT, scale, color, 1, cv2.LINE_AA)
+            x += cv2.getTextSize(seg, _FONT, scale, 1)[0][0]
+        if k < len(segs) - 1:
+            _soft_dot(img, x + dot_w / 2, y - 5 * scale / 0.5, 1.8 * scale / 0.5, color)
+            x += dot_w
+    return x
+
+
+def _soft_dot(img: np.ndarray, cx: float, cy: float, r: float, color) -> None:
+    """A small round dot: cv2's anti-aliased circles of 1-2 px radius come out star-shaped."""
+    x0, y0 = max(math.floor(cx - r - 1), 0), max(math.floor(cy - r - 1), 0)
+    x1, y1 = min(math.ceil(cx + r + 2), img.shape[1]), min(math.ceil(cy + r + 2), img.shape[0])
+    if x0 >= x1 or y0 >= y1:
+        return
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    cover = np.clip(r + 0.5 - np.hypot(xx - cx, yy - cy), 0.0, 1.0)[..., None]
+    patch = img[y0:y1, x0:x1].astype(np.float32)
+    img[y0:y1, x0:x1] = (patch * (1 - cover) + np.float32(color) * cover).astype(np.uint8)
+
+
+def _fit(text: str, scale: float, width: int) -> str:
+    """Text cut with '...' so it fits in width pixels."""
+    if _text_width(text, scale) <= width:
+        return text
+    while text and _text_width(text + "...", scale) > width:
+        text = text[:-1]
+    return text + "..."
+
+
+# Legend: (key, label); each key is drawn by _legend_glyph.
+_LEGEND = (
+    ("node", "node"),
+    ("open", "open dir"),
+    ("best", "best open"),
+    ("popped", "last pop"),
+    ("closed", "popped"),
+    ("agent", "agent"),
+    ("goal", "goals"),
+    ("trail", "trail"),
+)
+_GLYPH_W = 24
+_ITEM_GAP = 12
+_LINE_H = 18
+_TITLE_H = 22
+
+
+def _legend_rows(width: int) -> list[list[tuple[str, str, int]]]:
+    """Legend items wrapped to the picture's width: rows of (key, label, x)."""
+    rows: list[list[tuple[str, str, int]]] = [[]]
+    x = _PAD
+    for key, label in _LEGEND:
+        w = _GLYPH_W + 4 + cv2.getTextSize(label, _FONT, _LEGEND_SCALE, 1)[0][0]
+        if rows[-1] and x + w > width - _PAD:
+            rows.append([])
+            x = _PAD
+        rows[-1].append((key, label, x))
+        x += w + _ITEM_GAP
+    return rows
+
+
+def _header_height(width: int) -> int:
+    return _TITLE_H + _LINE_H * len(_legend_rows(width)) + 4
+
+
+def picture_view(
+    picture: SessionPicture, *, max_side_px: int = 800, pixels_per_m: float | None = None
+) -> PictureView:
+    """The world -> pixel mapping render_session_png uses for this picture.
+
+    max_side_px: the map area's longer side in pixels (when pixels_per_m is None); the scale is
+    capped at MAX_PIXELS_PER_M so a tiny map stays small. pixels_per_m overrides the scale.
+    """
+    return _view(picture, _check(picture), max_side_px, pixels_per_m)
+
+
+def _view(
+    picture: SessionPicture, c: _Checked, max_side_px: int, pixels_per_m: float | None
+) -> PictureView:
+    if not (isinstance(max_side_px, int) and max_side_px >= 64):
+        raise ValueError(f"max_side_px must be an int >= 64, got {max_side_px!r}")
+    x0, y0, x1, y1 = _bounds(c, picture.grid)
+    if pixels_per_m is None:
+        ppm = min(max_side_px / max(x1 - x0, y1 - y0), MAX_PIXELS_PER_M)
+    else:
+        ppm = float(pixels_per_m)
+        if not (math.isfinite(ppm) and ppm > 0):
+            raise ValueError(f"pixels_per_m must be finite and > 0, got {pixels_per_m!r}")
+    width = max(1, round((x1 - x0) * ppm))
+    height = max(1, round((y1 - y0) * ppm))
+    if max(width, height) > MAX_SIDE_PX:
+        raise ValueError(
+            f"picture would be {width}x{height} px (limit {MAX_SIDE_PX}); lower pixels_per_m"
+        )
+    return PictureView(x0, y1, ppm, width, height, _header_height(width))
+
+
+# --- drawing ----------------------------------------------------------------------------------
+
+
+def _fx(uv: np.ndarray) -> tuple[int, int]:
+    """A pixel position in cv2's fixed point."""
+    return (round(float(uv[0]) * _ONE), round(float(uv[1]) * _ONE))
+
+
+def _map_gray(grid: OccupancyGrid | None, view: PictureView) -> np.ndarray:
+    """(map_height_px, width_px) uint8 map area: greys for free / occupied / unknown."""
+    out = np.full(
+        (view.map_height_px, view.width_px),
+        CANVAS_GRAY if grid is None else UNKNOWN_GRAY,
+        np.uint8,
+    )
+    if grid is not None:
+        lut = np.full(256, UNKNOWN_GRAY, np.uint8)  # -1 reads as 255 through the uint8 view
+        lut[: FREE_THRESHOLD + 1] = FREE_GRAY
+        lut[OCCUPIED_THRESHOLD:101] = OCCUPIED_GRAY
+        cells = lut[grid.data.view(np.uint8)]
+        h, w = grid.shape
+        res, (ox, oy) = grid.resolution_m, grid.origin_xy
+        ppm = view.pixels_per_m
+        # Nearest neighbour: each pixel takes the cell under its centre.
+        xs = view.x_min_m + (np.arange(view.width_px) + 0.5) / ppm
+        ys = view.y_max_m - (np.arange(view.map_height_px) + 0.5) / ppm
+        cols = np.floor((xs - ox) / res).astype(np.int64)
+        rows = np.floor((ys - oy) / res).astype(np.int64)
+        cu = np.nonzero((cols >= 0) & (cols < w))[0]
+        rv = np.nonzero((rows >= 0) & (rows < h))[0]
+        if cu.size and rv.size:
+            # Both index runs are contiguous, so the map lands in one rectangle.
+            block = cells.take(rows[rv], axis=0).take(cols[cu], axis=1)
+            out[rv[0] : rv[-1] + 1, cu[0] : cu[-1] + 1] = block
+    _darken_grid_lines(out, view)
+    return out
+
+
+def _grid_step_m(ppm: float) -> float:
+    """Spacing of the faint grid: 1 m unless that would crowd the picture."""
+    for step in (1.0, 2.0, 5.0, 10.0, 20.0, 50.0):
+        if step * ppm >= 14:
+            return step
+    return 100.0
+
+
+def _darken_grid_lines(gray: np.ndarray, view: PictureView) -> None:
+    step = _grid_step_m(view.pixels_per_m)
+    ppm = view.pixels_per_m
+    k0 = math.ceil(view.x_min_m / step)
+    k1 = math.floor(view.x_max_m / step)
+    cols = [math.floor((k * step - view.x_min_m) * ppm) for k in range(k0, k1 + 1)]
+    k0 = math.ceil(view.y_min_m / step)
+    k1 = math.floor(view.y_max_m / step)
+    rows = [math.floor((view.y_max_m - k * step) * ppm) for k in range(k0, k1 + 1)]
+    cols = [u for u in cols if 0 <= u < gray.shape[1]]
+    rows = [v for v in rows if 0 <= v < gray.shape[0]]
+    if cols:
+        gray[:, cols] = (gray[:, cols] * GRID_LINE_FACTOR).astype(np.uint8)
+    if rows:
+        gray[rows, :] = (gray[rows, :] * GRID_LINE_FACTOR).astype(np.uint8)
+
+
+def _draw_map_border(img: np.ndarray, grid: OccupancyGrid, view: PictureView) -> None:
+    """Outline the map's extent when the picture reaches beyond it."""
+    h, w = grid.shape
+    ox, oy = grid.origin_xy
+    x1, y1 = ox + w * grid.resolution_m, oy + h * grid.resolution_m
+    if (ox, oy, x1, y1) == (view.x_min_m, view.y_min_m, view.x_max_m, view.y_max_m):
+        return
+    a = world_to_px(view, (ox, y1)) + 0.5
+    b = world_to_px(view, (x1, oy)) - 0.5
+    cv2.rectangle(img, _fx(a), _fx(b), (120, 120, 120), 1, cv2.LINE_AA, _SHIFT)
+
+
+def _disc_radius_px(score: float, ui: float) -> float:
+    """Tip disc radius: grows with the score, as Figure S1's blue node size does."""
+    return ui * (2.0 + 2.0 * min(max(score, 0.0), 3.0))
+
+
+def _draw_rays(img: np.ndarray, c: _Checked, view: PictureView, ui: float) -> None:
+    n = len(c.nodes)
+    if n == 0:
+        return
+    ppm = view.pixels_per_m
+    ang = _ray_angles(c)
+    length_px = np.maximum(_ray_length_m(c.scores) * ppm, RAY_MIN_PX * ui)
+    base = world_to_px(view, c.nodes)  # (N, 2)
+    # Image v grows downwards, so a world heading a has pixel direction (cos a, -sin a).
+    tips = base[:, None, :] + length_px[..., None] * np.stack([np.cos(ang), -np.sin(ang)], -1)
+    aa = cv2.LINE_AA
+    thin = max(1, round(ui))
+
+    best = None
+    if c.open.any():
+        masked = np.where(c.open, c.scores, -np.inf)
+        best = np.unravel_index(int(np.argmax(masked)), masked.shape)
+        best = (int(best[0]), int(best[1]))
+
+    closed = np.argwhere(~c.open)
+    for i, d in closed:
+        if (int(i), int(d)) != c.popped:
+            cv2.line(img, _fx(base[i]), _fx(tips[i, d]), CLOSED_BGR, thin, aa, _SHIFT)
+            cv2.circle(img, _fx(tips[i, d]), round(1.5 * ui * _ONE), CLOSED_BGR, -1, aa, _SHIFT)
+
+    # Low scores first, so the more promising discs lie on top where they overlap.
+    opened = np.argwhere(c.open)
+    order = np.argsort(c.scores[c.open], kind="stable")
+    for i, d in opened[order]:
+        i, d = int(i), int(d)
+        if (i, d) == best:
+            continue
+        tip = _fx(tips[i, d])
+        r = round(_disc_radius_px(c.scores[i, d], ui) * _ONE)
+        cv2.line(img, _fx(base[i]), tip, OPEN_BGR, thin + 1, aa, _SHIFT)
+        cv2.circle(img, tip, r, OPEN_BGR, -1, aa, _SHIFT)
+        cv2.circle(img, tip, r, (255, 255, 255), 1, aa, _SHIFT)
+
+    for key, color in ((best, BEST_BGR), (c.popped, POPPED_BGR)):
+        if key is None:
+            continue
+        i, d = key
+        tip = _fx(tips[i, d])
+        r = _disc_radius_px(c.scores[i, d], ui) + 1.5 * ui
+        cv2.line(img, _fx(base[i]), tip, color, thin + 2, aa, _SHIFT)
+        cv2.circle(img, tip, round(r * _ONE), color, -1, aa, _SHIFT)
+        cv2.circle(img, tip, round((r + 1) * _ONE), (255, 255, 255), 1, aa, _SHIFT)
+
+
+def _draw_nodes(img: np.ndarray, c: _Checked, view: PictureView, ui: float) -> None:
+    px = world_to_px(view, c.nodes)
+    base_r = max(4.0, min(0.1 * view.pixels_per_m, 8.0)) * ui
+    aa = cv2.LINE_AA
+    for k, uv in enumerate(px):
+        label = str(k)
+        (tw, th), _ = cv2.getTextSize(label, _FONT, _LABEL_SCALE, 1)
+        # The index sits inside the dot in white, so labels never clutter the rays.
+        r = max(base_r, tw / 2 + 2.5)
+        cv2.circle(img, _fx(uv), round((r + 1.5) * _ONE), (255, 255, 255), -1, aa, _SHIFT)
+        cv2.circle(img, _fx(uv), round(r * _ONE), NODE_BGR, -1, aa, _SHIFT)
+        org = (round(uv[0] - tw / 2), round(uv[1] + th / 2))
+        cv2.putText(img, label, org, _FONT, _LABEL_SCALE, (255, 255, 255), 1, aa)
+
+
+def _draw_edges(img: np.ndarray, c: _Checked, view: PictureView, ui: float) -> None:
+    px = world_to_px(view, c.nodes)
+    for a, b in c.edges:
+        cv2.line(img, _fx(px[a]), _fx(px[b]), EDGE_BGR, max(2, round(2 * ui)), cv2.LINE_AA, _SHIFT)
+
+
+def _agent_radius_px(view: PictureView, ui: float) -> float:
+    return max(8.0 * ui, min(0.2 * view.pixels_per_m, 16.0))
+
+
+def _draw_agent(img: np.ndarray, pose: tuple[float, float, float], view: PictureView, ui: float):
+    x, y, th = pose
+    uv = world_to_px(view, (x, y))
+    r = _agent_radius_px(view, ui)
+    reach = max(AGENT_REACH_M * view.pixels_per_m, r + 10 * ui)
+    tip = uv + reach * np.array([math.cos(th), -math.sin(th)])
+    start = uv + r * np.array([math.cos(th), -math.sin(th)])
+    width = max(2, round(2 * ui))
+    cv2.circle(img, _fx(uv), round((r + 1.5) * _ONE), (255, 255, 255), 2, cv2.LINE_AA, _SHIFT)
+    cv2.circle(img, _fx(uv), round(r * _ONE), AGENT_BGR, width, cv2.LINE_AA, _SHIFT)
+    tip_len = min(0.5, 8 * ui / max(reach - r, 1.0))
+    cv2.arrowedLine(
+        img, _fx(start), _fx(tip), AGENT_BGR, width, cv2.LINE_AA, _SHIFT, tipLength=tip_len
+    )
+
+
+def _draw_goals(img: np.ndarray, goals: np.ndarray, view: PictureView, ui: float) -> None:
+    px = world_to_px(view, goals)
+    r = 3.0 * ui
+    # Reversed so the first goal (the one the low-level policy pursues) lies on top.
+    for k in range(len(px) - 1, -1, -1):
+        p = _fx(px[k])
+        cv2.circle(img, p, round((r + 1) * _ONE), (255, 255, 255), -1, cv2.LINE_AA, _SHIFT)
+        cv2.circle(img, p, round(r * _ONE), GOAL_BGR, -1, cv2.LINE_AA, _SHIFT)
+    if len(px):
+        ring = round((r + 4 * ui) * _ONE)
+        cv2.circle(img, _fx(px[0]), ring, GOAL_BGR, max(1, round(1.5 * ui)), cv2.LINE_AA, _SHIFT)
+
+
+def _draw_trail(img: np.ndarray, visited: np.ndarray, view: PictureView, ui: float) -> None:
+    if len(visited) < 2:
+        return
+    pts = np.round(world_to_px(view, visited) * _ONE).astype(np.int32).reshape(-1, 1, 2)
+    cv2.polylines(img, [pts], False, TRAIL_BGR, max(2, round(2 * ui)), cv2.LINE_AA, _SHIFT)
+
+
+def _draw_scale_bar(img: np.ndarray, view: PictureView) -> None:
+    step = _grid_step_m(view.pixels_per_m)
+    length = step * view.pixels_per_m
+    label = f"{step:g} m"
+    tw, th = cv2.getTextSize(label, _FONT, _LEGEND_SCALE, 1)[0]
+    x0 = _PAD + 4
+    y0 = view.height_px - _PAD - 4
+    box_w = max(round(length), tw) + 8
+    if box_w + x0 > view.width_px or th + 14 > view.map_height_px:
+        return
+    cv2.rectangle(img, (x0 - 4, y0 - th - 14), (x0 + box_w - 4, y0 + 5), (255, 255, 255), -1)
+    x1 = x0 + round(length)
+    cv2.line(img, (x0, y0), (x1, y0), TEXT_BGR, 2)
+    cv2.line(img, (x0, y0 - 4), (x0, y0 + 2), TEXT_BGR, 1)
+    cv2.line(img, (x1, y0 - 4), (x1, y0 + 2), TEXT_BGR, 1)
+    cv2.putText(img, label, (x0, y0 - 7), _FONT, _LEGEND_SCALE, TEXT_BGR, 1, cv2.LINE_AA)
+
+
+def _legend_glyph(img: np.ndarray, key: str, x: int, cy: int) -> None:
+    aa = cv2.LINE_AA
+    mid = (x + _GLYPH_W // 2, cy)
+    if key == "node":
+        cv2.circle(img, mid, 5, NODE_BGR, -1, aa)
+    elif key in ("open", "best", "popped", "closed"):
+        color = {"open": OPEN_BGR, "best": BEST_BGR, "popped": POPPED_BGR, "closed": CLOSED_BGR}
+        thick = {"open": 2, "best": 3, "popped": 3, "closed": 1}[key]
+        r = {"open": 4, "best": 5, "popped": 5, "closed": 2}[key]
+        cv2.line(img, (x + 2, cy), (x + _GLYPH_W - 6, cy), color[key], thick, aa)
+        cv2.circle(img, (x + _GLYPH_W - 6, cy), r, color[key], -1, aa)
+    elif key == "agent":
+        cv2.circle(img, (x + 8, cy), 6, AGENT_BGR, 2, aa)
+        cv2.arrowedLine(img, (x + 14, cy), (x + _GLYPH_W, cy), AGENT_BGR, 2, aa, tipLength=0.5)
+    elif key == "goal":
+        for k in range(3):
+            cv2.circle(img, (x + 5 + 7 * k, cy), 3, GOAL_BGR, -1, aa)
+    elif key == "trail":
+        cv2.line(img, (x + 2, cy + 3), (x + _GLYPH_W - 2, cy - 3), TRAIL_BGR, 2, aa)
+
+
+def _draw_header(img: np.ndarray, title: str, view: PictureView) -> None:
+    img[: view.header_px] = HEADER_BGR
+    cv2.line(img, (0, view.header_px - 1), (view.width_px, view.header_px - 1), (200, 200, 200))
+    _put_text(
+        img, _fit(title, _TITLE_SCALE, view.width_px - 2 * _PAD), (_PAD, 16), _TITLE_SCALE, TEXT_BGR
+    )
+    for r, row in enumerate(_legend_rows(view.width_px)):
+        cy = _TITLE_H + r * _LINE_H + _LINE_H // 2 - 2
+        for key, label, x in row:
+            _legend_glyph(img, key, x, cy)
+            cv2.putText(
+                img,
+                label,
+                (x + _GLYPH_W + 4, cy + 4),
+                _FONT,
+                _LEGEND_SCALE,
+                TEXT_BGR,
+                1,
+                cv2.LINE_AA,
+            )
+
+
+def render_session_image(
+    picture: SessionPicture, *, max_side_px: int = 800, pixels_per_m: float | None = None
+) -> np.ndarray:
+    """The session picture as a BGR image.
+
+    Returns (view.height_px, view.width_px, 3) uint8, view = picture_view(picture, ...).
+    """
+    c = _check(picture)
+    view = _view(picture, c, max_side_px, pixels_per_m)
+    img = np.empty((view.height_px, view.width_px, 3), np.uint8)
+    img[view.header_px :] = _map_gray(picture.grid, view)[..., None]
+    # Glyphs grow a little on large pictures so they stay legible next to long rays.
+    ui = float(np.clip(view.pixels_per_m / 40.0, 1.0, 1.5))
+    if picture.grid is not None:
+        _draw_map_border(img, picture.grid, view)
+    _draw_trail(img, c.visited, view, ui)
+    _draw_edges(img, c, view, ui)
+    _draw_rays(img, c, view, ui)
+    _draw_nodes(img, c, view, ui)
+    _draw_goals(img, c.goals, view, ui)
+    if c.pose is not None:
+        _draw_agent(img, c.pose, view, ui)
+    _draw_scale_bar(img, view)
+    _draw_header(img, picture.title, view)
+    return img
+
+
+def render_session_png(
+    picture: SessionPicture, *, max_side_px: int = 800, pixels_per_m: float | None = None
+) -> bytes:
+    """PNG bytes of the map with the graph drawn on it.
+
+    max_side_px: the map area's longer side in pixels (the title/legend band adds rows above);
+    pixels_per_m: overrides the scale. Raises ValueError on malformed picture fields.
+    """
+    img = render_session_image(picture, max_side_px=max_side_px, pixels_per_m=pixels_per_m)
+    # The "up" filter with run-length zlib is the fastest here (3-7 ms for 800 px) and small.
+    params = [
+        cv2.IMWRITE_PNG_COMPRESSION,
+        1,
+        cv2.IMWRITE_PNG_STRATEGY,
+        cv2.IMWRITE_PNG_STRATEGY_RLE,
+        cv2.IMWRITE_PNG_FILTER,
+        cv2.IMWRITE_PNG_FILTER_UP,
+    ]
+    ok, buf = cv2.imencode(".png", img, params)
+    if not ok:  # pragma: no cover - cv2 only fails here on out-of-memory
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
