@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
+import cv2
 import numpy as np
 
 from client.grid import OccupancyGrid
@@ -358,9 +359,11 @@ class SessionState:
 class _Feasibility:
     """Geodesic distances from the agent on the current map, computed once per call.
 
-    The band field (cut at the spatial horizon) scores every entry; a goal beyond the band is
-    checked on a full field, made only if such a goal comes up. Without a map, distances are
-    straight lines and every goal is feasible.
+    The band field (cut at the spatial horizon) scores every entry. A goal beyond the band is
+    reachable when it lies in the agent's 4-connected component of traversible cells (the cells
+    fast marching reaches, with its 4-neighbour stencil), found by one connected-components
+    pass instead of a full-grid march. Without a map, distances are straight lines and every
+    goal is feasible.
     """
 
     def __init__(
@@ -368,7 +371,7 @@ class _Feasibility:
     ) -> None:
         self.grid = grid
         self.agent_xy = np.asarray(pose[:2], np.float64)
-        self._full: np.ndarray | None = None
+        self._component: np.ndarray | None = None
         if grid is None:
             return
         trav = traversible_mask(grid, cfg.agent_radius_m, cfg.unknown)
@@ -376,8 +379,11 @@ class _Feasibility:
         # robot brushing a wall would otherwise start inside the inflated band).
         r, c = grid.world_to_cell_float(*self.agent_xy)
         rad = cfg.agent_radius_m / grid.resolution_m + 0.5
-        rr, cc = np.ogrid[: trav.shape[0], : trav.shape[1]]
-        trav[((rr + 0.5 - r) ** 2 + (cc + 0.5 - c) ** 2) <= rad * rad] = True
+        r0, c0 = max(int(r - rad) - 1, 0), max(int(c - rad) - 1, 0)
+        rr, cc = np.ogrid[r0 : int(r + rad) + 2, c0 : int(c + rad) + 2]
+        window = trav[r0 : r0 + rr.shape[0], c0 : c0 + cc.shape[1]]
+        disk = ((rr + 0.5 - r) ** 2 + (cc + 0.5 - c) ** 2) <= rad * rad
+        window[disk[: window.shape[0], : window.shape[1]]] = True
         self.traversible = trav
         self.agent_rc = np.array([[r, c]])
         self.band = distance_field(
@@ -407,7 +413,9 @@ class _Feasibility:
         ok = inside & self.traversible[rows, cols]
         reach = np.isfinite(self.band[rows, cols])
         if (ok & ~reach).any():
-            if self._full is None:
-                self._full = distance_field(self.traversible, self.agent_rc, self.grid.resolution_m)
-            reach = np.isfinite(self._full[rows, cols])
+            if self._component is None:
+                _, labels = cv2.connectedComponents(self.traversible.view(np.uint8), connectivity=4)
+                ar, ac = (int(v) for v in np.floor(self.agent_rc[0]))
+                self._component = labels == labels[ar, ac]
+            reach = self._component[rows, cols]
         return ok & reach

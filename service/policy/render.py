@@ -41,7 +41,7 @@ HEADER_BGR = (245, 245, 245)
 
 RAY_M_PER_SCORE = 0.5
 RAY_MAX_M = 1.5
-RAY_MIN_PX = 6.0  # a zero score still shows which way the direction points
+RAY_MIN_PX = 6.0  # beyond the node's dot: a zero score still shows its direction
 AGENT_REACH_M = 0.6  # the heading arrow's length; also how far the agent's glyph reaches
 
 MAX_PIXELS_PER_M = 200.0  # a tiny map is not blown up past 1 cm per pixel
@@ -175,11 +175,10 @@ def _check(p: SessionPicture) -> _Checked:
         raise ValueError("scores and heading0_rad must be finite")
     is_open = grids["open"].astype(bool)
 
-    edges = np.asarray(list(p.edges), dtype=np.int64).reshape(-1, 2) if len(p.edges) else None
-    if edges is None:
-        edges = np.zeros((0, 2), np.int64)
-    elif len(edges) != len(p.edges):
-        raise ValueError("edges must be (parent, child) pairs")
+    pairs = [tuple(e) for e in p.edges]
+    if any(len(e) != 2 for e in pairs):
+        raise ValueError(f"edges must be (parent, child) pairs, got {pairs}")
+    edges = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     if edges.size and (edges.min() < 0 or edges.max() >= n):
         raise ValueError(f"edges must index nodes 0..{n - 1}, got {edges.tolist()}")
 
@@ -474,7 +473,9 @@ def _draw_rays(img: np.ndarray, c: _Checked, view: PictureView, ui: float) -> No
         return
     ppm = view.pixels_per_m
     ang = _ray_angles(c)
-    length_px = np.maximum(_ray_length_m(c.scores) * ppm, RAY_MIN_PX * ui)
+    # A short ray still has to clear the node's dot to show which way it points.
+    min_px = _node_radius_px(view, ui, n) + RAY_MIN_PX * ui
+    length_px = np.maximum(_ray_length_m(c.scores) * ppm, min_px)
     base = world_to_px(view, c.nodes)  # (N, 2)
     # Image v grows downwards, so a world heading a has pixel direction (cos a, -sin a).
     tips = base[:, None, :] + length_px[..., None] * np.stack([np.cos(ang), -np.sin(ang)], -1)
@@ -517,17 +518,22 @@ def _draw_rays(img: np.ndarray, c: _Checked, view: PictureView, ui: float) -> No
         cv2.circle(img, tip, round((r + 1) * _ONE), (255, 255, 255), 1, aa, _SHIFT)
 
 
+def _node_radius_px(view: PictureView, ui: float, n: int) -> float:
+    """Radius of every node's dot: at least wide enough for the longest index inside it."""
+    tw = cv2.getTextSize(str(max(n - 1, 0)), _FONT, _LABEL_SCALE, 1)[0][0]
+    return max(max(4.0, min(0.1 * view.pixels_per_m, 8.0)) * ui, tw / 2 + 2.5)
+
+
 def _draw_nodes(img: np.ndarray, c: _Checked, view: PictureView, ui: float) -> None:
     px = world_to_px(view, c.nodes)
-    base_r = max(4.0, min(0.1 * view.pixels_per_m, 8.0)) * ui
+    r = _node_radius_px(view, ui, len(c.nodes))
     aa = cv2.LINE_AA
     for k, uv in enumerate(px):
         label = str(k)
         (tw, th), _ = cv2.getTextSize(label, _FONT, _LABEL_SCALE, 1)
-        # The index sits inside the dot in white, so labels never clutter the rays.
-        r = max(base_r, tw / 2 + 2.5)
         cv2.circle(img, _fx(uv), round((r + 1.5) * _ONE), (255, 255, 255), -1, aa, _SHIFT)
         cv2.circle(img, _fx(uv), round(r * _ONE), NODE_BGR, -1, aa, _SHIFT)
+        # The index sits inside the dot in white, so labels never clutter the rays.
         org = (round(uv[0] - tw / 2), round(uv[1] + th / 2))
         cv2.putText(img, label, org, _FONT, _LABEL_SCALE, (255, 255, 255), 1, aa)
 
@@ -648,8 +654,10 @@ def render_session_image(
     """
     c = _check(picture)
     view = _view(picture, c, max_side_px, pixels_per_m)
-    img = np.empty((view.height_px, view.width_px, 3), np.uint8)
-    img[view.header_px :] = _map_gray(picture.grid, view)[..., None]
+    # One grey page widened to BGR by cv2: much faster than a numpy broadcast into 3 channels.
+    gray = np.empty((view.height_px, view.width_px), np.uint8)
+    gray[view.header_px :] = _map_gray(picture.grid, view)
+    img = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
     # Glyphs grow a little on large pictures so they stay legible next to long rays.
     ui = float(np.clip(view.pixels_per_m / 40.0, 1.0, 1.5))
     if picture.grid is not None:

@@ -225,3 +225,13 @@ def test_config_presets_and_validation() -> None:
         SessionConfig.create("sofa")
     with pytest.raises(ValueError, match="unknown method"):
         SessionConfig.create("bed", method="random")
+
+
+def test_an_agent_brushing_a_wall_still_gets_reachable_goals() -> None:
+    grid = room_map()
+    # 5 cm from the wall at x = 0.95: inside its 0.1 m inflation band.
+    s = SessionState(SessionConfig.create("bed", method="topological_exploration"))
+    d = s.step((0.9, -2.0, math.pi), panorama_values=np.zeros(DIRECTIONS), grid=grid)
+    assert d.action == "goal" and len(d.goals_xy) > 0
+    assert (d.goals_xy[:, 0] < 0.95).all()  # west of the wall, on the agent's side
+    assert np.isfinite(s.current_scores()).sum() == 11

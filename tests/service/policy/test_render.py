@@ -6,6 +6,7 @@ Run as a script to write the example picture to /tmp/session_example.png.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import time
 
@@ -107,7 +108,7 @@ def house_picture() -> SessionPicture:
     wall |= inside & (abs(y - 3) < t / 2) & (x > 3) & ~((x > 6.5) & (x < 7.5))  # B / C
     wall |= (x > -0.5) & (x < 0.5) & (y > 4) & (y < 5)  # a table in room A
     nodes = np.array([[0.0, 1.0], [1.8, 1.5], [4.5, 1.5], [7.0, 2.0], [7.0, 4.5]])
-    route = np.concatenate([np.linspace(a, b, 15) for a, b in zip(nodes[:-1], nodes[1:])])
+    route = np.concatenate([np.linspace(a, b, 15) for a, b in itertools.pairwise(nodes)])
     seen = np.zeros_like(inside)
     for px, py in route:  # the map only knows what was in view along the route
         seen |= (x - px) ** 2 + (y - py) ** 2 < 3.2**2
@@ -225,7 +226,7 @@ def test_things_off_the_map_widen_the_view():
     assert view.x_max_m > 7.0 and view.y_min_m < -2.0
     img = decode(render_session_png(pic))
     assert colour_near(img, view, (7.0 - 0.0, -2.0), AGENT_BGR, radius=20)
-    assert pixel(img, view, (2.0, 2.0)).min() > 215  # the map is still where it was
+    assert pixel(img, view, (2.3, 2.3)).min() > 215  # the map is still where it was
 
 
 # --- the graph ------------------------------------------------------------------------------
@@ -253,10 +254,24 @@ def test_open_rays_have_length_by_score_and_a_minimum():
     pic = one_node(node, 0.0)
     view = picture_view(pic)
     img = decode(render_session_png(pic))
-    # Score 0.2: 0.1 m, shorter than the minimum, so drawn at RAY_MIN_PX-ish.
-    short_tip = ray_tip(node, 7 * STEP, max(0.1, RAY_MIN_PX / view.pixels_per_m))
-    assert colour_near(img, view, short_tip, OPEN_BGR, radius=3)
-    assert colour_near(img, view, ray_tip(node, 1 * STEP, 0.1), OPEN_BGR, radius=3)
+    u, v = world_to_px(view, node)
+
+    def open_between(heading, d0_px, d1_px):
+        """Distances (px) along a heading where the ray's open colour shows."""
+        hits = []
+        for d in np.arange(d0_px, d1_px, 0.5):
+            p = img[round(v - d * math.sin(heading)), round(u + d * math.cos(heading))]
+            if np.abs(p.astype(int) - np.array(OPEN_BGR)).max() <= 45:
+                hits.append(d)
+        return hits
+
+    # Score 0 (direction 7) is drawn just clear of the node's dot.
+    short = open_between(7 * STEP, 0, 60)
+    assert short and RAY_MIN_PX <= max(short) <= 30
+    # Score 0.2 scales to 0.1 m, below the minimum: as long as score 0.
+    assert max(open_between(1 * STEP, 0, 60)) == pytest.approx(max(short), abs=1.0)
+    # Nothing drawn between the rays.
+    assert not open_between(6.5 * STEP, 16, 60)
 
 
 def test_popped_and_closed_rays():
@@ -286,7 +301,7 @@ def test_edges_join_node_centres():
     view = picture_view(pic)
     img = decode(render_session_png(pic))
     assert pixel(img, view, (4.0, 2.0)).max() < 140  # the edge's middle
-    assert pixel(img, view, (4.0, 3.0)).min() > 215
+    assert pixel(img, view, (4.3, 3.3)).min() > 215
 
 
 @pytest.mark.parametrize("heading", [0.0, math.pi / 2])
@@ -309,7 +324,7 @@ def test_agent_is_a_hollow_circle_with_a_heading_arrow(heading):
     side = (fwd[1], -fwd[0])
     other = (-side[0], -side[1])
     radii = [first_agent_px(*d) for d in (back, side, other)]
-    assert None not in radii and 5 <= min(radii) and max(radii) - min(radii) <= 2
+    assert None not in radii and min(radii) >= 5 and max(radii) - min(radii) <= 2
     r = radii[0]
     assert np.abs(img[v, u].astype(int) - np.array(AGENT_BGR)).max() > 45  # hollow
     # The arrow leaves the circle forwards, not backwards.
