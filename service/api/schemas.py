@@ -6,6 +6,9 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, model_validator
 
+from client.grid import OccupancyGrid
+from client.wire import decode_grid
+
 Action = Literal["move_forward", "turn_left", "turn_right", "stop"]
 Point = Annotated[list[FiniteFloat], Field(min_length=2, max_length=2, examples=[[1.0, 2.0]])]
 
@@ -36,6 +39,11 @@ class Grid(_Strict):
     data: str = Field(description="base64 of an 8-bit grey PNG (255 unknown) or an int8 .npy")
     resolution_m: FiniteFloat = Field(gt=0, le=10, examples=[0.05])
     origin_xy: Point = Field(description="world (x, y) of the outer corner of cell (0, 0)")
+
+    def decode(self, max_cells: int) -> OccupancyGrid:
+        """The grid itself; raises WireError (INVALID_MAP, GRID_TOO_LARGE, INVALID_BASE64)."""
+        origin = (self.origin_xy[0], self.origin_xy[1])
+        return decode_grid(self.encoding, self.data, self.resolution_m, origin, max_cells=max_cells)
 
 
 # --- /v1/value ----------------------------------------------------------------------------------

@@ -7,7 +7,6 @@ import time
 
 from fastapi import APIRouter
 
-from client.wire import decode_grid
 from service.api.deps import MetricsDep, SettingsDep
 from service.api.schemas import PlanRequest, PlanResponse, Pose
 from service.config import Settings
@@ -30,10 +29,7 @@ async def plan(body: PlanRequest, settings: SettingsDep, metrics: MetricsDep) ->
 
 
 def _plan(body: PlanRequest, settings: Settings) -> PlanResponse:
-    g = body.map
-    grid = decode_grid(
-        g.encoding, g.data, g.resolution_m, tuple(g.origin_xy), max_cells=settings.max_grid_cells
-    )
+    grid = body.map.decode(settings.max_grid_cells)
     heading = body.start.heading_rad if isinstance(body.start, Pose) else None
     t0 = time.perf_counter()
     result = fmm_plan(

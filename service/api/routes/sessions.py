@@ -10,7 +10,7 @@ import numpy as np
 from fastapi import APIRouter, Response
 
 from client.grid import OccupancyGrid
-from client.wire import decode_grid, decode_image
+from client.wire import decode_image
 from service.api.deps import MetricsDep, SettingsDep, StateDep, StoreDep, require_value_model
 from service.api.schemas import (
     NextGoalRequest,
@@ -118,12 +118,7 @@ async def next_goal(
 def _decode(
     body: NextGoalRequest, max_cells: int, max_side: int
 ) -> tuple[OccupancyGrid | None, list[np.ndarray] | None]:
-    grid = None
-    if body.map is not None:
-        m = body.map
-        grid = decode_grid(
-            m.encoding, m.data, m.resolution_m, tuple(m.origin_xy), max_cells=max_cells
-        )
+    grid = body.map.decode(max_cells) if body.map is not None else None
     images = None
     if isinstance(body.panorama, PanoramaImages):
         images = [

@@ -1,0 +1,1 @@
+"""Evaluation harness: simulators, episodes, the low-level agent loop, metrics and reports."""

@@ -1,0 +1,137 @@
+"""The environment interface the agent drives: one seam, two simulators (embedded, Habitat).
+
+Frames: world metres, x and y on the floor, heading radians CCW from +x (REP 103), as API.md.
+The camera sits at the agent's (x, y), ``camera.height_m`` above the floor, looking along the
+heading with zero pitch. Depth is z-depth along the optical axis in metres (what Habitat's depth
+sensor and RGB-D cameras give), 0 where nothing is within range.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from client.grid import OccupancyGrid
+from service.categories import CATEGORIES
+
+ACTIONS = ("move_forward", "turn_left", "turn_right", "stop")
+FORWARD_STEP_M = 0.25
+TURN_RAD = math.radians(30.0)
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """Pinhole camera: image size, horizontal field of view, height above the floor."""
+
+    width: int = 128
+    height: int = 128
+    hfov_deg: float = 90.0
+    height_m: float = 0.88
+
+    @property
+    def focal_px(self) -> float:
+        """(W / 2) / tan(HFOV / 2), square pixels."""
+        return (self.width / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
+
+
+@dataclass(frozen=True)
+class AgentState:
+    x: float
+    y: float
+    heading_rad: float
+
+    @property
+    def xy(self) -> tuple[float, float]:
+        return (self.x, self.y)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One egocentric frame.
+
+    rgb (H, W, 3) uint8; depth (H, W) float32 metres (z-depth, 0 = no return); semantic (H, W)
+    int16 index into CATEGORIES of the target object seen at each pixel, -1 elsewhere;
+    instance (H, W) int32 object-instance id at each pixel, -1 where no target object.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    semantic: np.ndarray
+    instance: np.ndarray
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """The outcome of one action: the new frame and state, and whether a move was blocked."""
+
+    observation: Observation
+    state: AgentState
+    collided: bool
+    moved_m: float
+
+
+@dataclass(frozen=True)
+class ObjectInstance:
+    """A target object in a scene: its id, category and footprint centre (metres)."""
+
+    instance_id: int
+    category: str
+    center_xy: tuple[float, float]
+
+
+@runtime_checkable
+class NavEnv(Protocol):
+    """A simulator of one scene at a time, with an agent of 4 discrete actions."""
+
+    name: str
+    camera: CameraSpec
+    agent_radius_m: float
+
+    def scenes(self, split: str) -> list[str]:
+        """Scene ids of a split ("train", "test", "video"); the splits are disjoint."""
+        ...
+
+    def load(self, scene_id: str) -> None:
+        """Make scene_id current (cheap if it already is)."""
+        ...
+
+    def reset(self, start: AgentState) -> Observation:
+        """Place the agent (on a navigable point) and return its first frame."""
+        ...
+
+    def step(self, action: str) -> StepResult:
+        """Execute one of ACTIONS; every forward move is collision-checked."""
+        ...
+
+    @property
+    def state(self) -> AgentState: ...
+
+    def objects(self) -> list[ObjectInstance]:
+        """The current scene's target objects."""
+        ...
+
+    def geodesic_distance(self, xy: tuple[float, float], category: str) -> float:
+        """Shortest navigable path length (m) from xy to the nearest instance of category.
+
+        "To an instance" means to the nearest navigable point next to its footprint, the
+        success criterion's reference; inf when none is reachable.
+        """
+        ...
+
+    def sample_navigable(self, rng: np.random.Generator) -> tuple[float, float]:
+        """A random navigable point of the current scene."""
+        ...
+
+    def top_down_map(self) -> OccupancyGrid:
+        """The scene's ground-truth occupancy (0 free, 100 obstacle) for plots and checks."""
+        ...
+
+    def close(self) -> None: ...
+
+
+def category_index(category: str) -> int:
+    """Index of a category in CATEGORIES (the semantic image's values)."""
+    return CATEGORIES.index(category)
