@@ -8,6 +8,7 @@ array is *not* flipped the way map_server's image files are.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,6 +78,36 @@ class OccupancyGrid:
         """Whether a world point lies on the grid."""
         r, c = self.world_to_cell(x, y)
         return 0 <= r < self.data.shape[0] and 0 <= c < self.data.shape[1]
+
+    def crop(self, row0: int, row1: int, col0: int, col1: int) -> OccupancyGrid:
+        """The sub-grid of rows [row0, row1) and columns [col0, col1) (clipped to the grid)."""
+        h, w = self.data.shape
+        row0, row1 = max(row0, 0), min(row1, h)
+        col0, col1 = max(col0, 0), min(col1, w)
+        if row0 >= row1 or col0 >= col1:
+            raise ValueError(f"empty crop rows [{row0}, {row1}) cols [{col0}, {col1})")
+        origin = (
+            self.origin_xy[0] + col0 * self.resolution_m,
+            self.origin_xy[1] + row0 * self.resolution_m,
+        )
+        return OccupancyGrid(self.data[row0:row1, col0:col1].copy(), self.resolution_m, origin)
+
+    def crop_to_known(
+        self, margin_m: float = 1.0, include_xy: Sequence[tuple[float, float]] = ()
+    ) -> OccupancyGrid:
+        """The smallest sub-grid holding every known cell and the points include_xy, plus a
+        margin (clipped to the grid).
+
+        What a robot uploads: a 40 m map of which 8 m are explored plans as an 8 m one.
+        """
+        rows, cols = np.nonzero(self.data != UNKNOWN)
+        for x, y in include_xy:
+            r, c = self.world_to_cell(x, y)
+            rows, cols = np.append(rows, r), np.append(cols, c)
+        if rows.size == 0:
+            return self
+        m = math.ceil(margin_m / self.resolution_m)
+        return self.crop(rows.min() - m, rows.max() + m + 1, cols.min() - m, cols.max() + m + 1)
 
     def occupied(self) -> np.ndarray:
         """(H, W) bool: cells at or above the occupied threshold."""

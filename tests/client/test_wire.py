@@ -109,3 +109,19 @@ def test_grid_cell_limit() -> None:
         decode_grid(**wire, max_cells=2499)
     assert err.value.code == "GRID_TOO_LARGE"
     assert decode_grid(**wire, max_cells=2500).shape == (50, 50)
+
+
+def test_crop_keeps_world_coordinates() -> None:
+    g = OccupancyGrid.empty((100, 80), 0.05, (-2.0, 1.0))
+    data = g.data.copy()
+    data[40:50, 30:35] = 0
+    data[45, 32] = 100
+    g = OccupancyGrid(data, 0.05, g.origin_xy)
+    c = g.crop_to_known(margin_m=0.1)
+    assert c.shape == (10 + 4, 5 + 4)
+    x, y = g.cell_to_world(45, 32)
+    assert c.data[c.world_to_cell(x, y)] == 100
+    assert c.cell_to_world(0, 0) == pytest.approx(g.cell_to_world(38, 28))
+    wide = g.crop_to_known(margin_m=0.0, include_xy=[g.cell_to_world(90, 70)])
+    assert wide.shape == (90 - 40 + 1, 70 - 30 + 1)
+    assert OccupancyGrid.empty((5, 5), 0.05).crop_to_known().shape == (5, 5)

@@ -1,0 +1,303 @@
+"""The navigating agent: an ordinary client of the server, driving one episode in a simulator.
+
+At each semantic-reasoning location it scans (12 turns of 30 degrees), sends the panorama, the
+detections and its map to ``next_goal``, and pursues the first feasible short-term goal with
+``/v1/plan`` re-planned after every action (the low-level policy of S1.2): control returns on
+reached, on the step budget estimated from the first plan (ceil(2 d / 0.25 + 6)), or when the
+goal turns out infeasible or much farther than planned. The map is built from depth with
+``client.mapping`` at every step; a blocked forward move marks obstacle cells ahead.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import math
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from client import ApiError, Client
+from client.detections import Detection
+from client.grid import OccupancyGrid
+from client.mapping import (
+    COLLISION_MIN_ADVANCE_M,
+    CameraIntrinsics,
+    MapperConfig,
+    OccupancyMapper,
+)
+from sim_runner.detector import GroundTruthDetector
+from sim_runner.env import FORWARD_STEP_M, NavEnv, Observation
+from sim_runner.episodes import Episode, start_state
+from sim_runner.metrics import EpisodeRecord, path_length, spl
+
+SUCCESS_DISTANCE_M = 1.0
+SCAN_TURNS = 12
+_INFEASIBLE = ("NO_VALID_PATH", "GOAL_OCCUPIED", "GOAL_OUTSIDE_MAP", "START_OCCUPIED")
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """How the agent runs an episode."""
+
+    method: str = "vlv"
+    stop: Literal["oracle", "policy"] = "oracle"
+    max_steps: int = 500  # scan turns included (S2)
+    plan_radius_m: float = 0.15  # obstacle inflation for planning (the body is 0.18 m)
+    goal_tolerance_m: float = 0.25
+    map_size_m: float = 40.0
+    map_margin_m: float = 1.0  # uploads are cropped to the known area plus this
+    # d_c per category for Policy Stop (from `calibrate`); missing: the server's default.
+    stop_distances_m: dict[str, float] = field(default_factory=dict)
+    detector: GroundTruthDetector | None = field(default_factory=GroundTruthDetector)
+    image_format: str = "png"
+
+
+class _EpisodeOver(Exception):
+    def __init__(self, cause: str | None) -> None:
+        self.cause = cause  # None: success
+
+
+class EpisodeRunner:
+    """Runs episodes in one environment against one server."""
+
+    def __init__(self, env: NavEnv, client: Client, config: AgentConfig = AgentConfig()) -> None:
+        self.env = env
+        self.client = client
+        self.config = config
+        cam = env.camera
+        self.intrinsics = CameraIntrinsics(cam.width, cam.height, math.radians(cam.hfov_deg))
+        self.mapper_config = MapperConfig(
+            camera_height_m=cam.height_m,
+            size_m=config.map_size_m,
+            agent_radius_m=env.agent_radius_m,
+        )
+
+    def run(self, episode: Episode, seed: int = 0) -> EpisodeRecord:
+        """One episode, deterministic for (episode, seed)."""
+        ep = _Episode(self, episode, seed)
+        cause: str | None
+        try:
+            ep.search()
+            cause = "exhausted"
+        except _EpisodeOver as over:
+            cause = over.cause
+        except ApiError as exc:
+            cause = f"server_error:{exc.code}"
+        return ep.record(cause)
+
+
+def episode_seed(episode: Episode, seed: int) -> int:
+    """A per-episode seed that depends on the episode and the run seed, not on the worker."""
+    digest = hashlib.sha256(f"{episode.episode_id}/{episode.scene_id}/{seed}".encode()).digest()
+    return int.from_bytes(digest[:8], "little") >> 1
+
+
+class _Episode:
+    """The state of one running episode."""
+
+    def __init__(self, runner: EpisodeRunner, episode: Episode, seed: int) -> None:
+        self.r = runner
+        self.env = runner.env
+        self.client = runner.client
+        self.cfg = runner.config
+        self.episode = episode
+        self.seed = episode_seed(episode, seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.timings: dict[str, float] = defaultdict(float)
+        self.actions: list[str] = []
+        self.path: list[tuple[float, float]] = []
+        self.goals: list[tuple[float, float]] = []
+        t0 = time.perf_counter()
+        self.env.load(episode.scene_id)
+        self.obs = self.env.reset(start_state(episode))
+        self.timings["render"] += time.perf_counter() - t0
+        state = self.env.state
+        self.path.append(state.xy)
+        self.mapper = OccupancyMapper(runner.intrinsics, runner.mapper_config, center_xy=state.xy)
+        self._integrate(self.obs)
+        self.mapper.mark_visited(*state.xy)
+        self.stopped = False
+
+    # --- acting -----------------------------------------------------------------------------
+
+    def act(self, action: str) -> Observation:
+        """Execute one action, update the map and check for the end of the episode."""
+        if len(self.actions) >= self.cfg.max_steps:
+            raise _EpisodeOver("step_budget")
+        before = self.env.state
+        t0 = time.perf_counter()
+        result = self.env.step(action)
+        self.timings["render"] += time.perf_counter() - t0
+        self.actions.append(action)
+        state = result.state
+        self.path.append(state.xy)
+        self.obs = result.observation
+        t0 = time.perf_counter()
+        if action == "move_forward" and result.moved_m < COLLISION_MIN_ADVANCE_M:
+            self.mapper.mark_collision(before.x, before.y, before.heading_rad)
+        self.mapper.mark_visited(*state.xy)
+        self._integrate(self.obs)
+        self.timings["mapping"] += time.perf_counter() - t0
+        if self.cfg.stop == "oracle" and self.distance_to_goal() < SUCCESS_DISTANCE_M:
+            raise _EpisodeOver(None)
+        return self.obs
+
+    def _integrate(self, obs: Observation) -> None:
+        s = self.env.state
+        self.mapper.integrate(obs.depth, (s.x, s.y, s.heading_rad))
+
+    def distance_to_goal(self) -> float:
+        return self.env.geodesic_distance(self.env.state.xy, self.episode.category)
+
+    def grid(self, *extra_xy: tuple[float, float]) -> OccupancyGrid:
+        """The map cropped to what is known, keeping the agent and extra_xy on it."""
+        t0 = time.perf_counter()
+        g = self.mapper.grid().crop_to_known(
+            self.cfg.map_margin_m, include_xy=[self.env.state.xy, *extra_xy]
+        )
+        self.timings["mapping"] += time.perf_counter() - t0
+        return g
+
+    # --- high level -------------------------------------------------------------------------
+
+    def search(self) -> None:
+        """Scan, ask for a goal, pursue it; until the episode ends."""
+        cfg = self.cfg
+        options = {"method": cfg.method, "policy_stop": cfg.stop == "policy"}
+        if self.episode.category in cfg.stop_distances_m:
+            options["stop_distance_m"] = cfg.stop_distances_m[self.episode.category]
+        self.session = self.client.create_session(
+            self.episode.category,
+            seed=self.seed,
+            agent_radius_m=cfg.plan_radius_m,
+            **options,
+        )
+        try:
+            feedback: str | None = None
+            images, detections = self.scan()
+            while True:
+                state = self.env.state
+                t0 = time.perf_counter()
+                answer = self.client.next_goal(
+                    self.session,
+                    (state.x, state.y, state.heading_rad),
+                    images=images,
+                    detections=detections,
+                    grid=self.grid(),
+                    feedback=feedback,
+                )
+                self.timings["http_next_goal"] += time.perf_counter() - t0
+                self.timings["model"] += answer.timings_ms.get("model", 0.0) / 1e3
+                if answer.action == "stop":
+                    self.stopped = True
+                    ok = self.distance_to_goal() < SUCCESS_DISTANCE_M
+                    raise _EpisodeOver(None if ok else "stopped_too_far")
+                if answer.action == "exhausted":
+                    return
+                feedback = self.pursue(answer.goals_xy)
+                if feedback == "infeasible":
+                    images = detections = None
+                else:
+                    images, detections = self.scan()
+        finally:
+            with contextlib.suppress(ApiError):
+                self.client.delete_session(self.session)
+
+    def scan(self) -> tuple[list[np.ndarray], list[list[Detection]]]:
+        """12 images at heading + i * 30 degrees (turning left), back to the start heading."""
+        images, detections = [], []
+        for i in range(SCAN_TURNS):
+            images.append(self.obs.rgb)
+            detections.append(self.detect(self.obs))
+            if i < SCAN_TURNS - 1:
+                self.act("turn_left")
+        self.act("turn_left")  # the 12th turn faces the first direction again
+        return images, detections
+
+    def detect(self, obs: Observation) -> list[Detection]:
+        if self.cfg.detector is None:
+            return []
+        return self.cfg.detector.detect(obs, self.rng)
+
+    # --- low level --------------------------------------------------------------------------
+
+    def plan(self, goal: tuple[float, float], radius: float):
+        s = self.env.state
+        t0 = time.perf_counter()
+        try:
+            return self.client.plan(
+                self.grid(goal),
+                (s.x, s.y, s.heading_rad),
+                goal,
+                agent_radius_m=radius,
+                goal_tolerance_m=self.cfg.goal_tolerance_m,
+                unknown="free",
+            )
+        finally:
+            self.timings["http_plan"] += time.perf_counter() - t0
+
+    def plan_or_none(self, goal: tuple[float, float]):
+        """A plan, retried without inflation when the agent brushes an obstacle; None if none."""
+        for radius in (self.cfg.plan_radius_m, 0.0):
+            try:
+                return self.plan(goal, radius)
+            except ApiError as exc:
+                if exc.code == "START_OCCUPIED" and radius > 0:
+                    continue
+                if exc.code in _INFEASIBLE:
+                    return None
+                raise
+        return None
+
+    def pursue(self, goals_xy: np.ndarray) -> str:
+        """Drive to the first feasible goal: "reached", "timeout" or "infeasible"."""
+        for gx, gy in goals_xy:
+            goal = (float(gx), float(gy))
+            plan = self.plan_or_none(goal)
+            if plan is not None:
+                break
+        else:
+            return "infeasible"
+        self.goals.append(goal)
+        d0 = plan.distance_m
+        budget = math.ceil(2 * d0 / FORWARD_STEP_M + 6)
+        for _ in range(budget):
+            if plan.reached or plan.next_action == "stop":
+                return "reached"
+            self.act(plan.next_action)
+            plan = self.plan_or_none(goal)
+            if plan is None or plan.distance_m > max(2.0 * d0, d0 + 1.0):
+                return "infeasible"  # blocked, or much farther than planned
+        return "reached" if plan.reached else "timeout"
+
+    # --- the record -------------------------------------------------------------------------
+
+    def record(self, cause: str | None) -> EpisodeRecord:
+        e = self.episode
+        success = cause is None
+        travelled = path_length(np.asarray(self.path))
+        return EpisodeRecord(
+            episode_id=e.episode_id,
+            scene_id=e.scene_id,
+            category=e.category,
+            method=self.cfg.method,
+            stop=self.cfg.stop,
+            start=e.start,
+            shortest_m=e.shortest_m,
+            difficulty=e.difficulty,
+            success=success,
+            spl=spl(success, e.shortest_m, travelled),
+            travelled_m=travelled,
+            steps=len(self.actions),
+            final_distance_m=float(self.distance_to_goal()),
+            outcome="success" if success else "failure",
+            failure_cause=cause,
+            actions=list(self.actions),
+            path_xy=[(float(x), float(y)) for x, y in self.path],
+            goals_xy=list(self.goals),
+            timings_s=dict(self.timings),
+        )

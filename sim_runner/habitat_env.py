@@ -1,0 +1,633 @@
+"""The Habitat backend: the NavEnv interface over habitat-sim, for users who install it themselves.
+
+habitat-sim is distributed through conda only, so it is imported lazily in ``HabitatEnv``'s
+constructor; this module imports (and its frame conversions run) without it.
+
+Frames. Habitat is y-up and right-handed: x right, y up, -z forward (the agent and its cameras
+look along their local -z). Our world frame (env.py, REP 103) is x, y on the floor, z up,
+heading CCW from +x. The map is
+
+    x_world = x_h,    y_world = -z_h,    z_world (up) = y_h,
+
+a proper rotation (determinant +1), so a rotation by +theta about Habitat's +y (up) is a CCW
+rotation by +theta seen from above in our frame; habitat-sim's ``turn_left`` is exactly that
+(``rotate_y_local`` by +amount), so "left" means CCW in both frames.
+
+Heading. Rotating the local forward f = (0, 0, -1) by theta about +y_h gives
+(-sin theta, 0, -cos theta), which is world (x, y) = (-sin theta, cos theta), i.e. the heading
+atan2(cos theta, -sin theta) = theta + pi/2. So heading = theta + pi/2 and theta = heading - pi/2:
+heading 0 (facing +x_world = +x_h) is a rotation of -90 degrees about +y_h, and heading pi/2
+(facing +y_world = -z_h) is the identity. The quaternion is
+q = (x, y, z, w) = (0, sin(theta/2), 0, cos(theta/2)), in the [x, y, z, w] coefficient order of
+``habitat_sim.utils.common.quat_from_coeffs``, which ``Agent.set_state`` applies to arrays.
+
+Goals. habitat-lab's ObjectNav measures distance to goal as the MultiGoalShortestPath distance
+to the goals' view points (navigable points near each object). Here, as env.py defines it, the
+goal points of an instance are the navigable points nearest its footprint: navigable points on a
+grid within GOAL_SEARCH_RADIUS_M of its axis-aligned box, keeping those within GOAL_RING_M of
+the nearest one; the snapped box centre is the fallback when none is navigable.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from client.grid import OccupancyGrid
+from service.categories import CATEGORIES
+from sim_runner.env import (
+    ACTIONS,
+    FORWARD_STEP_M,
+    TURN_RAD,
+    AgentState,
+    CameraSpec,
+    ObjectInstance,
+    Observation,
+    StepResult,
+    category_index,
+)
+
+#: Scene category names (Gibson's COCO-style and MP3D's mpcat40) -> our categories.
+DEFAULT_CATEGORY_MAP: dict[str, str] = {
+    "bed": "bed",
+    "chair": "chair",
+    "couch": "couch",
+    "sofa": "couch",
+    "dining table": "dining_table",
+    "table": "dining_table",
+    "toilet": "toilet",
+}
+
+#: The camera of env.py's defaults (a module-level instance: defaults are evaluated once).
+DEFAULT_CAMERA = CameraSpec()
+#: Goal points are searched this far (m) from an object's footprint (habitat's view points: 1 m).
+GOAL_SEARCH_RADIUS_M = 1.0
+#: Spacing (m) of the candidate goal points around a footprint.
+GOAL_GRID_STEP_M = 0.1
+#: Candidates up to this much (m, one forward step) beyond the nearest navigable one are goals,
+#: so that each accessible side of an object has goal points, not only the closest side.
+GOAL_RING_M = FORWARD_STEP_M
+#: Cell size (m) of top_down_map (the occupancy map's 5 cm).
+TOP_DOWN_RESOLUTION_M = 0.05
+
+# PathFinder.is_navigable's own tests: the snapped point keeps x, z within 1 cm and y within 0.5 m.
+_NAVIGABLE_XZ_TOL_M = 0.01
+_NAVIGABLE_Y_TOL_M = 0.5
+# PathFinder's nearest-polygon search spans +-4 m vertically; floors are probed every metre.
+_FLOOR_PROBE_STEP_M = 1.0
+_MAX_SAMPLE_TRIES = 20
+_MAX_REMEMBERED_HEIGHTS = 200_000  # per scene: floor heights of points sample_navigable returned
+
+_UUID_RGB = "rgb"
+_UUID_DEPTH = "depth"
+_UUID_SEMANTIC = "semantic"
+
+
+# ---- frames (pure numpy; no habitat_sim) -----------------------------------------------------
+
+
+def habitat_to_world(position: Sequence[float] | np.ndarray) -> tuple[float, float]:
+    """World (x, y) metres of a Habitat point (x_h, y_up, z_h): (x_h, -z_h)."""
+    p = np.asarray(position, dtype=np.float64).reshape(3)
+    return float(p[0]), float(-p[2])
+
+
+def world_to_habitat(x: float, y: float, floor_height: float) -> np.ndarray:
+    """Habitat point (3,) float64 of world (x, y) on the floor at height floor_height (m, y_up)."""
+    return np.array([x, floor_height, -y], dtype=np.float64)
+
+
+def heading_to_quaternion(heading: float) -> np.ndarray:
+    """Habitat agent rotation for a world heading (rad, CCW from +x): (4,) [x, y, z, w].
+
+    A rotation by heading - pi/2 about Habitat's +y (see the module docstring).
+    """
+    half = 0.5 * (heading - 0.5 * math.pi)
+    return np.array([0.0, math.sin(half), 0.0, math.cos(half)], dtype=np.float64)
+
+
+def rotate_by_quaternion(
+    q: Sequence[float] | np.ndarray, v: Sequence[float] | np.ndarray
+) -> np.ndarray:
+    """v (3,) rotated by the unit quaternion q = [x, y, z, w]: (3,) float64."""
+    q = np.asarray(q, dtype=np.float64).reshape(4)
+    v = np.asarray(v, dtype=np.float64).reshape(3)
+    u, w = q[:3], q[3]
+    # q v q* for a unit q, expanded: v + 2w (u x v) + 2 u x (u x v).
+    uv = np.cross(u, v)
+    return v + 2.0 * w * uv + 2.0 * np.cross(u, uv)
+
+
+def quaternion_to_heading(q: Sequence[float] | np.ndarray) -> float:
+    """World heading (rad in (-pi, pi]) an agent rotation q = [x, y, z, w] faces.
+
+    Taken from the rotated forward vector rather than the angle formula, so any tilt or the sign
+    of q (q and -q are one rotation) does not matter.
+    """
+    f = rotate_by_quaternion(q, (0.0, 0.0, -1.0))
+    return math.atan2(-f[2], f[0])
+
+
+def topdown_view_to_grid(
+    navigable: np.ndarray, bounds_min: Sequence[float], resolution_m: float
+) -> OccupancyGrid:
+    """OccupancyGrid (0 navigable, 100 not) of PathFinder.get_topdown_view's output.
+
+    navigable: (rows, cols) bool, row r / column c sampled at Habitat
+    (x, z) = (min_x + c * res, min_z + r * res) (PathFinder::getTopDownView), so row 0 is the
+    lowest z_h = the highest y_world. bounds_min: PathFinder.get_bounds()[0], (x, y, z) metres.
+    Rows are flipped to our convention (row 0 = lowest y_world) and the origin is put half a
+    cell before the samples so that each sample is its cell's centre.
+    """
+    nav = np.asarray(navigable, dtype=bool)
+    rows = nav.shape[0]
+    min_x, min_z = float(bounds_min[0]), float(bounds_min[2])
+    data = np.where(nav[::-1], 0, 100).astype(np.int8)
+    # Habitat row r -> our row rows-1-r, whose centre y = origin_y + (rows-1-r+0.5) res must be
+    # -(min_z + r res) for every r: origin_y = -min_z - (rows - 0.5) res.
+    origin = (min_x - 0.5 * resolution_m, -min_z - (rows - 0.5) * resolution_m)
+    return OccupancyGrid(data, float(resolution_m), origin)
+
+
+def footprint_candidates(
+    center_xz: Sequence[float],
+    size_xz: Sequence[float],
+    radius_m: float = GOAL_SEARCH_RADIUS_M,
+    step_m: float = GOAL_GRID_STEP_M,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Grid points around an axis-aligned footprint and their distances to it (Habitat x, z).
+
+    Returns (points (N, 2) float64 Habitat (x, z) metres, dist (N,) metres to the footprint
+    rectangle, 0 inside), all points with dist <= radius_m.
+    """
+    cx, cz = float(center_xz[0]), float(center_xz[1])
+    hx, hz = 0.5 * abs(float(size_xz[0])), 0.5 * abs(float(size_xz[1]))
+    # Centred on the footprint so that it and its ring are sampled symmetrically.
+    nx = math.ceil((hx + radius_m) / step_m)
+    nz = math.ceil((hz + radius_m) / step_m)
+    gx, gz = np.meshgrid(cx + step_m * np.arange(-nx, nx + 1), cz + step_m * np.arange(-nz, nz + 1))
+    dx = np.maximum(np.abs(gx - cx) - hx, 0.0)
+    dz = np.maximum(np.abs(gz - cz) - hz, 0.0)
+    dist = np.hypot(dx, dz)
+    keep = dist <= radius_m + 1e-9
+    return np.stack([gx[keep], gz[keep]], axis=1), dist[keep]
+
+
+def nearest_ring(dist: np.ndarray, ring_m: float = GOAL_RING_M) -> np.ndarray:
+    """(N,) bool: the entries of dist (m) within ring_m of its minimum (all False if empty)."""
+    dist = np.asarray(dist, dtype=np.float64)
+    if dist.size == 0:
+        return np.zeros(0, dtype=bool)
+    return dist <= dist.min() + ring_m + 1e-9
+
+
+def lookup_ids(table: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """table[ids] elementwise, -1 where an id is negative or past the table; ids' shape."""
+    ids = np.asarray(ids).astype(np.int64, copy=False)
+    valid = (ids >= 0) & (ids < table.shape[0])
+    out = np.full(ids.shape, -1, dtype=table.dtype)
+    out[valid] = table[ids[valid]]
+    return out
+
+
+def target_category(name: str | None, category_map: Mapping[str, str]) -> str | None:
+    """Our category for a scene's object category name (case and spaces ignored), or None."""
+    if not name:
+        return None
+    return category_map.get(_normalise(name))
+
+
+def _normalise(name: str) -> str:
+    return " ".join(name.replace("_", " ").lower().split())
+
+
+def _aabb_center_size(aabb: Any) -> tuple[np.ndarray, np.ndarray]:
+    """(centre (3,), size (3,)) of a semantic object's box, Habitat metres.
+
+    habitat-sim >= 0.3.3 returns a magnum Range3D (center() and size() methods); older releases
+    a BBox with center and sizes properties.
+    """
+    center = aabb.center() if callable(aabb.center) else aabb.center
+    size = aabb.size() if callable(getattr(aabb, "size", None)) else aabb.sizes
+    return np.asarray(center, dtype=np.float64).reshape(3), np.asarray(
+        size, dtype=np.float64
+    ).reshape(3)
+
+
+def _height_key(x: float, y: float) -> tuple[float, float]:
+    return (round(x, 4), round(y, 4))
+
+
+# ---- the environment ------------------------------------------------------------------------
+
+
+class HabitatEnv:
+    """NavEnv over habitat_sim.Simulator: RGB-D + semantic cameras, navmesh collisions, geodesics.
+
+    scenes_by_split: split name -> scene ids (a .glb path, or a scene name of
+    scene_dataset_config); the splits must be disjoint. camera: all three sensors share it.
+    agent_radius_m, agent_height_m: the agent's cylinder, also used to (re)build the navmesh.
+    category_map: scene category name -> one of CATEGORIES (default DEFAULT_CATEGORY_MAP).
+    allow_sliding: habitat-sim's wall sliding on blocked moves (its default, True).
+
+    Positions are 2-D, so a scene's floor is chosen for an (x, y): the floor of the point
+    sample_navigable returned there, else the agent's own point, else the lowest floor that is
+    navigable at (x, y).
+    """
+
+    name = "habitat"
+
+    def __init__(
+        self,
+        scenes_by_split: dict[str, list[str]],
+        scene_dataset_config: str | None = None,
+        camera: CameraSpec = DEFAULT_CAMERA,
+        agent_radius_m: float = 0.18,
+        agent_height_m: float = 0.88,
+        category_map: dict[str, str] | None = None,
+        *,
+        allow_sliding: bool = True,
+        gpu_device_id: int = 0,
+    ) -> None:
+        self._scenes_by_split = {s: list(ids) for s, ids in scenes_by_split.items()}
+        seen: dict[str, str] = {}
+        for split, ids in self._scenes_by_split.items():
+            for scene in ids:
+                if scene in seen and seen[scene] != split:
+                    raise ValueError(f"scene {scene!r} is in splits {seen[scene]!r} and {split!r}")
+                seen[scene] = split
+        mapping = DEFAULT_CATEGORY_MAP if category_map is None else category_map
+        bad = sorted(set(mapping.values()) - set(CATEGORIES))
+        if bad:
+            raise ValueError(f"category_map values must be in {CATEGORIES}, got {bad}")
+        if not (agent_radius_m > 0 and agent_height_m > 0):
+            raise ValueError("agent_radius_m and agent_height_m must be > 0")
+        try:
+            import habitat_sim
+        except ImportError as e:
+            raise RuntimeError(
+                "habitat-sim is not installed: the Habitat backend needs it; install it with conda "
+                "(conda install habitat-sim -c conda-forge -c aihabitat), or use the embedded "
+                "simulator"
+            ) from e
+
+        self._hs = habitat_sim
+        self.camera = camera
+        self.agent_radius_m = float(agent_radius_m)
+        self.agent_height_m = float(agent_height_m)
+        self._scene_dataset_config = scene_dataset_config
+        self._category_map = {_normalise(k): v for k, v in mapping.items()}
+        self._allow_sliding = bool(allow_sliding)
+        self._gpu_device_id = int(gpu_device_id)
+
+        self._sim: Any = None
+        self._scene_id: str | None = None
+        self._placed = False  # whether reset() has put the agent in the current scene
+        self._objects: list[ObjectInstance] = []
+        self._boxes: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # semantic id -> centre, size
+        self._category_of_id = np.full(1, -1, dtype=np.int16)  # semantic id -> category index
+        self._instance_of_id = np.full(1, -1, dtype=np.int32)  # semantic id -> itself if target
+        self._goal_points: dict[str, np.ndarray] = {}
+        self._goal_paths: dict[str, Any] = {}
+        self._largest_island: int | None = None
+        self._heights: dict[str, dict[tuple[float, float], float]] = {}
+
+    # -- NavEnv --------------------------------------------------------------------------------
+
+    def scenes(self, split: str) -> list[str]:
+        """Scene ids of a split ([] for a split it was not given)."""
+        return list(self._scenes_by_split.get(split, []))
+
+    def load(self, scene_id: str) -> None:
+        """Make scene_id current: (re)configure the simulator, fit the navmesh, index objects."""
+        if scene_id == self._scene_id and self._sim is not None:
+            return
+        config = self._make_config(scene_id)
+        if self._sim is None:
+            self._sim = self._hs.Simulator(config)
+        else:
+            self._sim.reconfigure(config)
+        self._scene_id = scene_id
+        self._placed = False
+        self._fit_navmesh()
+        self._index_objects()
+        self._goal_points.clear()
+        self._goal_paths.clear()
+        self._largest_island = self._find_largest_island()
+
+    def reset(self, start: AgentState) -> Observation:
+        """Place the agent at start (snapped onto the navmesh) and return its first frame."""
+        sim = self._require_sim()
+        point = self._navmesh_point(start.xy)
+        if point is None:
+            raise ValueError(f"no navigable point near {start.xy} in {self._scene_id!r}")
+        state = self._hs.AgentState(
+            position=point.astype(np.float32), rotation=heading_to_quaternion(start.heading_rad)
+        )
+        sim.get_agent(0).set_state(state)
+        self._placed = True
+        return self._observation(sim.get_sensor_observations())
+
+    def step(self, action: str) -> StepResult:
+        """Execute one of ACTIONS ("stop" leaves the agent as it is)."""
+        if action not in ACTIONS:
+            raise ValueError(f"unknown action {action!r}; expected one of {ACTIONS}")
+        sim = self._require_placed()
+        before = self._agent_position()
+        if action == "stop":
+            obs, collided = sim.get_sensor_observations(), False
+        else:
+            obs = sim.step(action)
+            # Simulator.step sets "collided" when the navmesh filter shortened the move.
+            collided = bool(obs.get("collided", False))
+        after = self._agent_position()
+        moved = float(np.hypot(after[0] - before[0], after[2] - before[2]))
+        return StepResult(self._observation(obs), self.state, collided, moved)
+
+    @property
+    def state(self) -> AgentState:
+        """The agent's world pose (metres, radians) read back from the simulator.
+
+        Before reset it is where habitat-sim put the agent on load (a random navigable point).
+        """
+        s = self._require_sim().get_agent(0).get_state()
+        x, y = habitat_to_world(s.position)
+        return AgentState(x, y, quaternion_to_heading(self._coeffs(s.rotation)))
+
+    def objects(self) -> list[ObjectInstance]:
+        """The current scene's objects of our categories (instance_id = semantic id)."""
+        self._require_sim()
+        return list(self._objects)
+
+    def geodesic_distance(self, xy: tuple[float, float], category: str) -> float:
+        """Navmesh path length (m) from xy to the nearest goal point of category; inf if none."""
+        if category not in CATEGORIES:
+            raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES}")
+        sim = self._require_sim()
+        ends = self._goals(category)
+        start = self._navmesh_point(xy)
+        if ends.shape[0] == 0 or start is None:
+            return math.inf
+        path = self._goal_paths.get(category)
+        if path is None:
+            # One object per category: it keeps the projected ends and bounds between queries.
+            path = self._hs.MultiGoalShortestPath()
+            path.requested_ends = ends
+            self._goal_paths[category] = path
+        path.requested_start = start.astype(np.float32)
+        if not sim.pathfinder.find_path(path):
+            return math.inf
+        return float(path.geodesic_distance)
+
+    def sample_navigable(self, rng: np.random.Generator) -> tuple[float, float]:
+        """A random navigable point (world x, y metres) on the largest navmesh island.
+
+        Deterministic per rng: the pathfinder (which seeds C's rand()) is seeded from it.
+        """
+        pf = self._require_sim().pathfinder
+        for _ in range(_MAX_SAMPLE_TRIES):
+            pf.seed(int(rng.integers(0, 2**32 - 1)))
+            point = self._random_point(pf)
+            if np.all(np.isfinite(point)):
+                x, y = habitat_to_world(point)
+                heights = self._heights.setdefault(str(self._scene_id), {})
+                if len(heights) >= _MAX_REMEMBERED_HEIGHTS:
+                    heights.clear()
+                heights[_height_key(x, y)] = float(point[1])
+                return x, y
+        raise RuntimeError(f"could not sample a navigable point in {self._scene_id!r}")
+
+    def top_down_map(self, resolution_m: float = TOP_DOWN_RESOLUTION_M) -> OccupancyGrid:
+        """Navigable cells (0; 100 elsewhere) of the agent's floor (the lowest one before reset).
+
+        Navigable means an agent centre fits there, so walls look thicker by the agent radius.
+        """
+        pf = self._require_sim().pathfinder
+        bounds_min = np.asarray(pf.get_bounds()[0], dtype=np.float64)
+        height = self._agent_position()[1] if self._placed else float(bounds_min[1])
+        view = np.asarray(pf.get_topdown_view(resolution_m, height))
+        return topdown_view_to_grid(view, bounds_min, resolution_m)
+
+    def close(self) -> None:
+        """Release the simulator (and its GL context)."""
+        if self._sim is not None:
+            self._sim.close()
+        self._sim = None
+        self._scene_id = None
+        self._placed = False
+
+    # -- configuration -------------------------------------------------------------------------
+
+    def _make_config(self, scene_id: str) -> Any:
+        hs = self._hs
+        sim_cfg = hs.SimulatorConfiguration()
+        sim_cfg.scene_id = scene_id
+        if self._scene_dataset_config is not None:
+            sim_cfg.scene_dataset_config_file = self._scene_dataset_config
+        sim_cfg.enable_physics = False  # navmesh stepping is all the discrete agent needs
+        sim_cfg.allow_sliding = self._allow_sliding
+        sim_cfg.gpu_device_id = self._gpu_device_id
+        sensors = [
+            self._camera_spec(_UUID_RGB, hs.SensorType.COLOR),
+            self._camera_spec(_UUID_DEPTH, hs.SensorType.DEPTH),
+            self._camera_spec(_UUID_SEMANTIC, hs.SensorType.SEMANTIC),
+        ]
+        turn_deg = math.degrees(TURN_RAD)
+        actions = {
+            "move_forward": hs.agent.ActionSpec(
+                "move_forward", hs.agent.ActuationSpec(amount=FORWARD_STEP_M)
+            ),
+            "turn_left": hs.agent.ActionSpec("turn_left", hs.agent.ActuationSpec(amount=turn_deg)),
+            "turn_right": hs.agent.ActionSpec(
+                "turn_right", hs.agent.ActuationSpec(amount=turn_deg)
+            ),
+        }
+        agent_cfg = hs.agent.AgentConfiguration(
+            height=self.agent_height_m,
+            radius=self.agent_radius_m,
+            sensor_specifications=sensors,
+            action_space=actions,
+        )
+        return hs.Configuration(sim_cfg, [agent_cfg])
+
+    def _camera_spec(self, uuid: str, sensor_type: Any) -> Any:
+        import magnum  # habitat-sim's own dependency, present whenever it is
+
+        spec = self._hs.CameraSensorSpec()
+        spec.uuid = uuid
+        spec.sensor_type = sensor_type
+        spec.sensor_subtype = self._hs.SensorSubType.PINHOLE
+        spec.resolution = [self.camera.height, self.camera.width]  # [rows, cols]
+        spec.position = [0.0, self.camera.height_m, 0.0]  # above the agent's base, zero pitch
+        spec.hfov = magnum.Deg(self.camera.hfov_deg)  # a Deg is accepted by every release
+        return spec
+
+    def _fit_navmesh(self) -> None:
+        """Rebuild the navmesh for our agent's cylinder unless the loaded one already fits it."""
+        hs, sim = self._hs, self._sim
+        settings = hs.NavMeshSettings()
+        settings.set_defaults()
+        settings.agent_radius = self.agent_radius_m
+        settings.agent_height = self.agent_height_m
+        pf = sim.pathfinder
+        loaded = getattr(pf, "nav_mesh_settings", None) if pf.is_loaded else None
+        # A scene's shipped .navmesh is usually built for habitat's default 0.1 m radius.
+        if loaded is None or loaded != settings:
+            sim.recompute_navmesh(pf, settings)
+        if not sim.pathfinder.is_loaded:
+            raise RuntimeError(f"no navmesh could be loaded or built for {self._scene_id!r}")
+
+    def _index_objects(self) -> None:
+        """Target objects of the semantic scene and the id -> category / instance tables."""
+        scene = self._sim.semantic_scene
+        self._objects, self._boxes = [], {}
+        for obj in getattr(scene, "objects", None) or []:
+            if obj is None or obj.category is None:
+                continue
+            category = target_category(obj.category.name(), self._category_map)
+            sid = int(obj.semantic_id)
+            if category is None or sid < 0:
+                continue
+            center, size = _aabb_center_size(obj.aabb)
+            self._boxes[sid] = (center, size)
+            x, y = habitat_to_world(center)
+            self._objects.append(ObjectInstance(sid, category, (x, y)))
+        n = max(self._boxes, default=0) + 1
+        self._category_of_id = np.full(n, -1, dtype=np.int16)
+        self._instance_of_id = np.full(n, -1, dtype=np.int32)
+        for o in self._objects:
+            self._category_of_id[o.instance_id] = category_index(o.category)
+            self._instance_of_id[o.instance_id] = o.instance_id
+
+    def _find_largest_island(self) -> int | None:
+        pf = self._sim.pathfinder
+        # num_islands / island_area exist from habitat-sim 0.3; older ones sample anywhere.
+        if not (hasattr(pf, "num_islands") and hasattr(pf, "island_area")):
+            return None
+        areas = [float(pf.island_area(i)) for i in range(int(pf.num_islands))]
+        return int(np.argmax(areas)) if areas else None
+
+    # -- queries -------------------------------------------------------------------------------
+
+    def _random_point(self, pf: Any) -> np.ndarray:
+        if self._largest_island is not None:
+            try:
+                # Keeps starts off furniture tops and other small islands no episode can leave.
+                point = pf.get_random_navigable_point(island_index=self._largest_island)
+                return np.asarray(point, dtype=np.float64)
+            except TypeError:  # a release with islands but without island sampling
+                self._largest_island = None
+        return np.asarray(pf.get_random_navigable_point(), dtype=np.float64)
+
+    def _snap(self, point: np.ndarray) -> np.ndarray | None:
+        """The navmesh point nearest point (3,) float64, or None (snap_point gives NaNs)."""
+        snapped = np.asarray(
+            self._sim.pathfinder.snap_point(point.astype(np.float32)), dtype=np.float64
+        )
+        return snapped if np.all(np.isfinite(snapped)) else None
+
+    def _on_navmesh_at(
+        self, point: np.ndarray, y_tol_m: float | None = _NAVIGABLE_Y_TOL_M
+    ) -> np.ndarray | None:
+        """The navmesh point directly at point's (x, z) (within y_tol_m of its height), or None."""
+        s = self._snap(point)
+        if s is None:
+            return None
+        if np.hypot(s[0] - point[0], s[2] - point[2]) > _NAVIGABLE_XZ_TOL_M:
+            return None
+        return s if y_tol_m is None or abs(s[1] - point[1]) <= y_tol_m else None
+
+    def _navmesh_point(self, xy: tuple[float, float]) -> np.ndarray | None:
+        """A Habitat navmesh point (3,) for world xy, on the floor the class docstring chooses."""
+        x, y = float(xy[0]), float(xy[1])
+        if self._placed:
+            here = self._agent_position()
+            if math.hypot(here[0] - x, -here[2] - y) < 1e-6:
+                return here
+        height = self._heights.get(str(self._scene_id), {}).get(_height_key(x, y))
+        if height is None:
+            height = self._lowest_floor(x, y)
+        return self._snap(world_to_habitat(x, y, height))
+
+    def _lowest_floor(self, x: float, y: float) -> float:
+        """Height (m, y_up) of the lowest navmesh floor at world (x, y), else the navmesh's base."""
+        lo, hi = (np.asarray(b, dtype=np.float64) for b in self._sim.pathfinder.get_bounds())
+        for h in np.arange(lo[1], hi[1] + _FLOOR_PROBE_STEP_M, _FLOOR_PROBE_STEP_M):
+            # Probes lie up to a metre off a floor, so only the (x, z) match is asked for.
+            s = self._on_navmesh_at(world_to_habitat(x, y, float(h)), y_tol_m=None)
+            if s is not None:
+                return float(s[1])
+        return float(lo[1])
+
+    def _goals(self, category: str) -> np.ndarray:
+        """(N, 3) float32 Habitat goal points of all instances of category, cached per scene."""
+        cached = self._goal_points.get(category)
+        if cached is not None:
+            return cached
+        points: list[np.ndarray] = []
+        for o in self._objects:
+            if o.category != category:
+                continue
+            center, size = self._boxes[o.instance_id]
+            floor = center[1] - 0.5 * size[1]  # the box's bottom: the floor it stands on
+            xz, dist = footprint_candidates(center[[0, 2]], size[[0, 2]])
+            found, found_dist = [], []
+            for (px, pz), d in zip(xz, dist, strict=True):
+                s = self._on_navmesh_at(np.array([px, floor, pz]))
+                if s is not None:
+                    found.append(s)
+                    found_dist.append(d)
+            if found:
+                keep = nearest_ring(np.asarray(found_dist))
+                points.extend(p for p, k in zip(found, keep, strict=True) if k)
+            else:
+                fallback = self._snap(np.array([center[0], floor, center[2]]))
+                if fallback is not None:
+                    points.append(fallback)
+        ends = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+        self._goal_points[category] = ends
+        return ends
+
+    # -- plumbing ------------------------------------------------------------------------------
+
+    def _observation(self, obs: Mapping[str, Any]) -> Observation:
+        """Habitat's sensor dict -> Observation (RGB uint8, depth m, category / instance ids)."""
+        rgb = np.ascontiguousarray(np.asarray(obs[_UUID_RGB])[..., :3], dtype=np.uint8)
+        depth = np.asarray(obs[_UUID_DEPTH], dtype=np.float32)
+        depth = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
+        if depth.ndim == 3:
+            depth = depth[..., 0]
+        ids = np.asarray(obs[_UUID_SEMANTIC])
+        if ids.ndim == 3:
+            ids = ids[..., 0]
+        return Observation(
+            rgb=rgb,
+            depth=depth,
+            semantic=lookup_ids(self._category_of_id, ids),
+            instance=lookup_ids(self._instance_of_id, ids),
+        )
+
+    def _agent_position(self) -> np.ndarray:
+        return np.asarray(self._sim.get_agent(0).get_state().position, dtype=np.float64)
+
+    def _coeffs(self, rotation: Any) -> np.ndarray:
+        """[x, y, z, w] of a rotation habitat returns (numpy-quaternion) or an array."""
+        if isinstance(rotation, np.ndarray | list | tuple):
+            return np.asarray(rotation, dtype=np.float64)
+        from habitat_sim.utils.common import quat_to_coeffs
+
+        return np.asarray(quat_to_coeffs(rotation), dtype=np.float64)
+
+    def _require_sim(self) -> Any:
+        if self._sim is None:
+            raise RuntimeError("no scene loaded: call load(scene_id) first")
+        return self._sim
+
+    def _require_placed(self) -> Any:
+        sim = self._require_sim()
+        if not self._placed:
+            raise RuntimeError("the agent is not placed: call reset(start) first")
+        return sim

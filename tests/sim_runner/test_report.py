@@ -1,0 +1,257 @@
+"""A run folder written from synthetic records: every file exists, parses and agrees."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from client.grid import OccupancyGrid
+from sim_runner.env import ObjectInstance
+from sim_runner.metrics import (
+    CATEGORIES,
+    DIFFICULTIES,
+    EpisodeRecord,
+    difficulty,
+    path_length,
+    spl,
+    summarise,
+)
+from sim_runner.report import (
+    CSV_COLUMNS,
+    EPISODES_CSV,
+    EPISODES_JSONL,
+    SPL_PNG,
+    SUCCESS_PNG,
+    SUMMARY_JSON,
+    TABLES_MD,
+    TRAJECTORIES_PNG,
+    compact_actions,
+    format_tables,
+    read_jsonl,
+    sample_episodes,
+    write_run,
+)
+
+METHODS = ("vlv", "detection_seeker")
+RES = 0.05
+ORIGIN = (-6.0, -4.0)
+CONFIG = {"split": "test", "stop": "oracle", "episodes": 30, "server": "http://127.0.0.1:8000"}
+
+
+def house() -> OccupancyGrid:
+    """12 m x 8 m: outer walls, a wall at y = 0 with a door, a box in the upper room."""
+    data = np.zeros((160, 240), np.int8)
+    data[:4], data[-4:], data[:, :4], data[:, -4:] = 100, 100, 100, 100
+    data[78:82, :] = 100
+    data[78:82, 100:130] = 0  # door at x in [-1, 0.5]
+    data[110:130, 160:200] = 100
+    data[:4, :20] = -1  # some unknown cells
+    return OccupancyGrid(data, RES, ORIGIN)
+
+
+def scene_objects(scene_id: str) -> list[ObjectInstance]:
+    return [ObjectInstance(i, c, (-4.0 + 2.0 * i, 2.5)) for i, c in enumerate(CATEGORIES)]
+
+
+def walk(start: tuple[float, float], legs: list[tuple[str, int]]) -> tuple[list, list[str]]:
+    """Positions and actions of forward legs along +-x / +-y in 0.25 m steps."""
+    heading = {"+x": (1, 0), "-x": (-1, 0), "+y": (0, 1), "-y": (0, -1)}
+    pts, actions = [start], []
+    for direction, n in legs:
+        dx, dy = heading[direction]
+        actions.append("turn_left")  # an in-place turn: a position repeats
+        pts.append(pts[-1])
+        for _ in range(n):
+            pts.append((pts[-1][0] + 0.25 * dx, pts[-1][1] + 0.25 * dy))
+            actions.append("move_forward")
+    return pts, [*actions, "stop"]
+
+
+def synthetic_records() -> list[EpisodeRecord]:
+    """Two methods x 5 classes x 3 difficulties x 2 episodes, mixed outcomes, in the lower room."""
+    rng = np.random.default_rng(7)
+    out = []
+    eid = 0
+    for category in CATEGORIES:
+        for shortest in (2.0, 4.0, 7.5):
+            for _ in range(2):
+                eid += 1
+                start = (float(rng.uniform(-4.0, 0.0)), float(rng.uniform(-3.0, -1.5)), 0.0)
+                for m, method in enumerate(METHODS):
+                    n1, n2 = int(rng.integers(4, 14)), int(rng.integers(1, 5))
+                    pts, actions = walk(start[:2], [("+x", n1), ("+y", n2), ("-x", m)])
+                    travelled = path_length(np.array(pts))
+                    success = bool(rng.random() < (0.75 if m == 0 else 0.45))
+                    out.append(
+                        EpisodeRecord(
+                            episode_id=f"ep{eid:03d}",
+                            scene_id=f"house{eid % 2}",
+                            category=category,
+                            method=method,
+                            stop="oracle",
+                            start=start,
+                            shortest_m=shortest,
+                            difficulty=difficulty(shortest),
+                            success=success,
+                            spl=spl(success, shortest, travelled),
+                            travelled_m=travelled,
+                            steps=len(actions),
+                            final_distance_m=0.6 if success else (math.inf if eid == 3 else 3.0),
+                            outcome="success" if success else "failure",
+                            failure_cause=None if success else ("step_budget", "exhausted")[m],
+                            actions=actions,
+                            path_xy=pts,
+                            goals_xy=pts[4::6],
+                            timings_s={"render": 0.01 * len(actions), "http": 0.002 * eid},
+                        )
+                    )
+    return out
+
+
+@pytest.fixture(scope="module")
+def records() -> list[EpisodeRecord]:
+    return synthetic_records()
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory, records: list[EpisodeRecord]) -> dict:
+    run_dir = tmp_path_factory.mktemp("run") / "nested" / "run0"  # created on demand
+    return write_run(run_dir, records, CONFIG, top_down=lambda s: house(), objects=scene_objects)
+
+
+def test_every_file_is_written(run: dict[str, Path]) -> None:
+    names = {EPISODES_JSONL, EPISODES_CSV, SUMMARY_JSON, TABLES_MD, SPL_PNG, SUCCESS_PNG}
+    assert set(run) == names | {TRAJECTORIES_PNG}
+    for name, path in run.items():
+        assert path.name == name and path.is_file() and path.stat().st_size > 0
+
+
+def test_jsonl_round_trips_to_equal_records(run: dict, records: list[EpisodeRecord]) -> None:
+    lines = run[EPISODES_JSONL].read_text("utf-8").splitlines()
+    assert len(lines) == len(records)
+    assert read_jsonl(run[EPISODES_JSONL]) == records
+
+
+def test_csv_has_one_flat_row_per_episode(run: dict, records: list[EpisodeRecord]) -> None:
+    with run[EPISODES_CSV].open(newline="", encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        rows = list(reader)
+        header = reader.fieldnames
+    assert header == [*CSV_COLUMNS, "time_http_s", "time_render_s"]
+    assert len(rows) == len(records)
+    for row, r in zip(rows, records, strict=True):
+        assert (row["episode_id"], row["method"], row["category"]) == (
+            r.episode_id,
+            r.method,
+            r.category,
+        )
+        assert int(row["success"]) == r.success
+        assert float(row["spl"]) == r.spl
+        assert float(row["final_distance_m"]) == r.final_distance_m
+        assert row["failure_cause"] == (r.failure_cause or "")
+        assert row["actions"] == compact_actions(r.actions)
+        assert float(row["time_render_s"]) == r.timings_s["render"]
+    assert rows[0]["actions"].startswith("L") and rows[0]["actions"].endswith("S")
+
+
+def test_summary_json_equals_summarise(run: dict, records: list[EpisodeRecord]) -> None:
+    text = run[SUMMARY_JSON].read_text("utf-8")
+    assert "NaN" not in text and "Infinity" not in text
+    summary = json.loads(text)
+    expected = summarise(records)
+    for key, value in expected.items():
+        assert summary[key] == value
+    assert summary["config"] == CONFIG
+    counts = summary["counts"]
+    assert counts["records"] == len(records) == 2 * counts["episodes"]
+    assert counts["scenes"] == 2
+    assert counts["by_difficulty"] == dict.fromkeys(DIFFICULTIES, 10)
+    assert counts["by_class"] == dict.fromkeys(CATEGORIES, 6)
+    assert sum(counts["outcomes"].values()) == len(records)
+
+
+def test_tables_md_has_the_papers_layout(run: dict) -> None:
+    md = run[TABLES_MD].read_text("utf-8")
+    assert "'test'" in md and "Oracle Stop" in md and "30 episodes each" in md
+    difficulty_header = "| Method | Episodes | Easy | Medium | Hard | Overall |"
+    class_header = "| Method | Episodes | Bed | Chair | Couch | Dining Table | Toilet |"
+    assert md.count(difficulty_header) == 2  # SPL and success
+    assert md.count(class_header) == 2
+    for title in ("SPL by difficulty", "Success rate by difficulty", "SPL by class"):
+        assert f"### {title}" in md
+    for method in METHODS:
+        rows = [line for line in md.splitlines() if line.startswith(f"| {method} |")]
+        # 4 metric tables of "±" cells, then failure causes and timings.
+        metric_rows = [row for row in rows if "±" in row]
+        assert len(metric_rows) == 4
+        assert all(row.count("±") in (4, 5) for row in metric_rows)
+
+
+def test_pngs_decode_with_a_sensible_size(run: dict) -> None:
+    for name in (SPL_PNG, SUCCESS_PNG, TRAJECTORIES_PNG):
+        img = cv2.imread(str(run[name]), cv2.IMREAD_COLOR)
+        assert img is not None, name
+        h, w, c = img.shape
+        assert c == 3 and 300 <= h <= 3000 and 500 <= w <= 3000, (name, img.shape)
+        assert img.std() > 10  # not a blank canvas
+
+
+def test_format_tables_has_a_row_per_method(run: dict, records: list[EpisodeRecord]) -> None:
+    text = format_tables(summarise(records), CONFIG)
+    assert "'test'" in text and "Oracle Stop" in text
+    lines = text.splitlines()
+    for method in METHODS:
+        rows = [line for line in lines if line.startswith(method + " ")]
+        assert sum("±" in row for row in rows) == 4
+    header = next(line for line in lines if line.startswith("Method") and "Easy" in line)
+    assert header.split() == ["Method", "Episodes", "Easy", "Medium", "Hard", "Overall"]
+    # summary.json works too, the split read from its config.
+    from_file = format_tables(json.loads(run[SUMMARY_JSON].read_text("utf-8")))
+    assert from_file == text
+
+
+def test_empty_groups_show_a_dash(tmp_path: Path, records: list[EpisodeRecord]) -> None:
+    no_hard = [r for r in records if not (r.method == "vlv" and r.difficulty == "hard")]
+    text = format_tables(summarise(no_hard))
+    vlv_rows = [line for line in text.splitlines() if line.startswith("vlv ")]
+    assert "—" in vlv_rows[0]
+    assert "vlv 20, detection_seeker 30" in text
+
+
+def test_without_top_down_there_is_no_trajectory_plot(
+    tmp_path: Path, records: list[EpisodeRecord]
+) -> None:
+    out = write_run(tmp_path, records[:4], {"split": "val"})
+    assert TRAJECTORIES_PNG not in out
+    assert not (tmp_path / TRAJECTORIES_PNG).exists()
+    assert (tmp_path / SPL_PNG).is_file()
+
+
+def test_no_records_writes_data_files_only(tmp_path: Path) -> None:
+    out = write_run(tmp_path, [], {}, top_down=lambda s: house())
+    assert set(out) == {EPISODES_JSONL, EPISODES_CSV, SUMMARY_JSON, TABLES_MD}
+    assert "No episodes." in (tmp_path / TABLES_MD).read_text("utf-8")
+    assert read_jsonl(tmp_path / EPISODES_JSONL) == []
+
+
+def test_sample_follows_spl_order(records: list[EpisodeRecord]) -> None:
+    picks = sample_episodes(records, 6)
+    assert len(picks) == 6
+    assert all(len(group) == len(METHODS) for group in picks)
+    mean_spl = [np.mean([r.spl for r in group]) for group in picks]
+    assert mean_spl == sorted(mean_spl, reverse=True)
+    assert len(sample_episodes(records, 100)) == len(records) // len(METHODS)
+
+
+def test_importing_report_does_not_import_matplotlib() -> None:
+    code = "import sys, sim_runner.report; sys.exit('matplotlib' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).parents[2])
+    assert done.returncode == 0
