@@ -21,6 +21,7 @@ from pathlib import Path
 from client import Client
 from service.launcher import spawn_server
 from sim_runner.agent import AgentConfig
+from sim_runner.calibrate import calibrate
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.env import CameraSpec
 from sim_runner.episodes import generate_episodes, load_episodes, save_episodes
@@ -61,29 +62,26 @@ def server_url(args: argparse.Namespace):
         yield server.url
 
 
-def cmd_eval(args: argparse.Namespace) -> int:
-    if args.quick:
-        args.episodes = args.episodes or QUICK["episodes"]
-        args.workers = args.workers or QUICK["workers"]
-        args.method = args.method or QUICK["methods"]
-    methods = args.method or ["vlv"]
-    workers = args.workers or 1
-    out = args.out or Path("runs") / time.strftime("eval-%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
-    env = make_env(args)()
-
+def episodes_for(args: argparse.Namespace, env, default_count: int):
+    """The --episodes-file episodes, or --episodes generated for --split with --seed."""
     if args.episodes_file:
         episodes, meta = load_episodes(args.episodes_file)
-        episodes = episodes[: args.episodes] if args.episodes else episodes
-    else:
-        count = args.episodes or 50
-        episodes = generate_episodes(env, args.split, count, args.seed)
-        meta = {"split": args.split, "seed": args.seed, "simulator": env.name}
-    save_episodes(out / "episodes.json.gz", episodes, meta)
+        return (episodes[: args.episodes] if args.episodes else episodes), meta
+    count = args.episodes or default_count
+    meta = {"split": args.split, "seed": args.seed, "simulator": env.name}
+    return generate_episodes(env, args.split, count, args.seed), meta
 
-    stop_distances = json.loads(args.stop_distances.read_text()) if args.stop_distances else {}
+
+def run_methods(
+    args: argparse.Namespace,
+    episodes: list,
+    methods: list[str],
+    stop: str,
+    workers: int,
+    stop_distances: dict | None = None,
+) -> tuple[list, object]:
+    """Every method on every episode through one server: (records, the served ModelInfo)."""
     records = []
-    t0 = time.perf_counter()
     with server_url(args) as url:
         with Client(url) as c:
             model = c.model()
@@ -94,17 +92,19 @@ def cmd_eval(args: argparse.Namespace) -> int:
         )
         for method in methods:
             config = AgentConfig(
-                method=method, stop=args.stop, stop_distances_m=stop_distances.get(method, {})
+                method=method, stop=stop, stop_distances_m=(stop_distances or {}).get(method, {})
             )
             job = Job(make_env(args), url, config, args.seed)
             records += run_episodes(job, episodes, workers, desc=method)
-    wall = time.perf_counter() - t0
     order = {e.episode_id: i for i, e in enumerate(episodes)}
     records.sort(key=lambda r: (methods.index(r.method), order[r.episode_id]))
+    return records, model
 
-    config = {
+
+def run_config(args, methods, stop, workers, model, env, meta, episodes, wall) -> dict:
+    return {
         "methods": methods,
-        "stop": args.stop,
+        "stop": stop,
         "split": meta.get("split"),
         "episodes": len(episodes),
         "seed": args.seed,
@@ -116,13 +116,63 @@ def cmd_eval(args: argparse.Namespace) -> int:
         "wall_s": wall,
     }
 
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    if args.quick:
+        args.episodes = args.episodes or QUICK["episodes"]
+        args.workers = args.workers or QUICK["workers"]
+        args.method = args.method or QUICK["methods"]
+    methods = args.method or ["vlv"]
+    workers = args.workers or 1
+    out = args.out or Path("runs") / time.strftime("eval-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    env = make_env(args)()
+    episodes, meta = episodes_for(args, env, 50)
+    save_episodes(out / "episodes.json.gz", episodes, meta)
+    stop_distances = json.loads(args.stop_distances.read_text()) if args.stop_distances else {}
+
+    t0 = time.perf_counter()
+    records, model = run_methods(args, episodes, methods, args.stop, workers, stop_distances)
+    wall = time.perf_counter() - t0
+    config = run_config(args, methods, args.stop, workers, model, env, meta, episodes, wall)
+    config["stop_distances"] = stop_distances
+
     def top_down(scene_id: str):
         env.load(scene_id)
         return env.top_down_map()
 
     write_run(out, records, config, top_down=top_down)
-    print(format_tables(summarise(records)))
+    print(format_tables(summarise(records), config))
     print(f"\n{len(records)} episodes in {wall:.0f} s; run folder: {out}")
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    workers = args.workers or 1
+    out = args.out or Path("runs") / time.strftime("calibrate-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    env = make_env(args)()
+    episodes, meta = episodes_for(args, env, 100)
+    save_episodes(out / "episodes.json.gz", episodes, meta)
+    t0 = time.perf_counter()
+    # No stopping at all: the whole search is recorded and Policy Stop is replayed on it.
+    records, model = run_methods(args, episodes, [args.method], "none", workers)
+    wall = time.perf_counter() - t0
+    write_run(
+        out,
+        records,
+        run_config(args, [args.method], "none", workers, model, env, meta, episodes, wall),
+    )
+    table = calibrate(records)
+    values = json.loads(args.write.read_text()) if args.write.exists() else {}
+    values[args.method] = {c: v["d_c"] for c, v in table.items()}
+    args.write.parent.mkdir(parents=True, exist_ok=True)
+    args.write.write_text(json.dumps(values, indent=2) + "\n")
+    (out / "calibration.json").write_text(json.dumps(table, indent=2) + "\n")
+    print(f"{'category':<13} {'d_c m':>6} {'SPL':>6} {'success':>8} {'n':>4}")
+    for c, v in table.items():
+        print(f"{c:<13} {v['d_c']:>6.2f} {v['spl']:>6.3f} {v['success']:>8.3f} {v['n']:>4}")
+    print(f"wrote {args.write} (use it with: eval --stop policy --stop-distances {args.write})")
     return 0
 
 
@@ -149,6 +199,24 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", type=Path, help="run folder (default runs/eval-<time>)")
     e.add_argument("--quick", action="store_true", help="3 methods x 9 test episodes, 2 workers")
     e.set_defaults(func=cmd_eval)
+
+    c = sub.add_parser("calibrate", help="tune Policy Stop's d_c per category (S1.3)")
+    sim_options(c)
+    c.add_argument("--method", choices=METHODS, default="vlv")
+    c.add_argument("--checkpoint", type=Path, help="Q-network checkpoint for a spawned server")
+    c.add_argument("--split", choices=sorted(SPLITS), default="train")
+    c.add_argument("--episodes", type=int, help="episodes (default 100, as the paper)")
+    c.add_argument("--episodes-file", type=Path, help="calibrate on the episodes of this file")
+    c.add_argument("--workers", type=int, help="worker processes (default 1)")
+    c.add_argument("--server", help="URL of a running server (default: spawn one)")
+    c.add_argument("--out", type=Path, help="run folder (default runs/calibrate-<time>)")
+    c.add_argument(
+        "--write",
+        type=Path,
+        default=Path("stop_distances.json"),
+        help="JSON of d_c per method and category, merged (default stop_distances.json)",
+    )
+    c.set_defaults(func=cmd_calibrate)
 
     g = sub.add_parser("episodes", help="generate an episode file")
     sim_options(g)

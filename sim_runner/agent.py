@@ -44,7 +44,7 @@ class AgentConfig:
     """How the agent runs an episode."""
 
     method: str = "vlv"
-    stop: Literal["oracle", "policy"] = "oracle"
+    stop: Literal["oracle", "policy", "none"] = "oracle"
     max_steps: int = 500  # scan turns included (S2)
     plan_radius_m: float = 0.15  # obstacle inflation for planning (the body is 0.18 m)
     goal_tolerance_m: float = 0.25
@@ -111,6 +111,7 @@ class _Episode:
         self.actions: list[str] = []
         self.path: list[tuple[float, float]] = []
         self.goals: list[tuple[float, float]] = []
+        self.reasoning: list[dict] = []
         t0 = time.perf_counter()
         self.env.load(episode.scene_id)
         self.obs = self.env.reset(start_state(episode))
@@ -216,6 +217,20 @@ class _Episode:
             if i < SCAN_TURNS - 1:
                 self.act("turn_left")
         self.act("turn_left")  # the 12th turn faces the first direction again
+        target = [
+            [d.score, d.distance_m]
+            for image in detections
+            for d in image
+            if d.category == self.episode.category
+        ]
+        self.reasoning.append(
+            {
+                "step": len(self.actions),
+                "travelled_m": path_length(np.asarray(self.path)),
+                "distance_m": self.distance_to_goal(),
+                "detections": target,
+            }
+        )
         return images, detections
 
     def detect(self, obs: Observation) -> list[Detection]:
@@ -300,4 +315,5 @@ class _Episode:
             path_xy=[(float(x), float(y)) for x, y in self.path],
             goals_xy=list(self.goals),
             timings_s=dict(self.timings),
+            reasoning=self.reasoning,
         )

@@ -212,9 +212,8 @@ def _aabb_center_size(aabb: Any) -> tuple[np.ndarray, np.ndarray]:
     """
     center = aabb.center() if callable(aabb.center) else aabb.center
     size = aabb.size() if callable(getattr(aabb, "size", None)) else aabb.sizes
-    return np.asarray(center, dtype=np.float64).reshape(3), np.asarray(
-        size, dtype=np.float64
-    ).reshape(3)
+    center = np.asarray(center, dtype=np.float64).reshape(3)
+    return center, np.asarray(size, dtype=np.float64).reshape(3)
 
 
 def _height_key(x: float, y: float) -> tuple[float, float]:
@@ -233,9 +232,9 @@ class HabitatEnv:
     category_map: scene category name -> one of CATEGORIES (default DEFAULT_CATEGORY_MAP).
     allow_sliding: habitat-sim's wall sliding on blocked moves (its default, True).
 
-    Positions are 2-D, so a scene's floor is chosen for an (x, y): the floor of the point
-    sample_navigable returned there, else the agent's own point, else the lowest floor that is
-    navigable at (x, y).
+    Positions are 2-D, so a scene's floor is chosen for an (x, y): the agent's own point when it
+    stands there, else the height of the point sample_navigable returned there (remembered per
+    scene for this process), else the lowest floor navigable at (x, y).
     """
 
     name = "habitat"
@@ -454,15 +453,13 @@ class HabitatEnv:
         return hs.Configuration(sim_cfg, [agent_cfg])
 
     def _camera_spec(self, uuid: str, sensor_type: Any) -> Any:
-        import magnum  # habitat-sim's own dependency, present whenever it is
-
         spec = self._hs.CameraSensorSpec()
         spec.uuid = uuid
         spec.sensor_type = sensor_type
         spec.sensor_subtype = self._hs.SensorSubType.PINHOLE
         spec.resolution = [self.camera.height, self.camera.width]  # [rows, cols]
         spec.position = [0.0, self.camera.height_m, 0.0]  # above the agent's base, zero pitch
-        spec.hfov = magnum.Deg(self.camera.hfov_deg)  # a Deg is accepted by every release
+        spec.hfov = float(self.camera.hfov_deg)  # degrees; the setter wraps it in magnum.Deg
         return spec
 
     def _fit_navmesh(self) -> None:
@@ -504,7 +501,7 @@ class HabitatEnv:
 
     def _find_largest_island(self) -> int | None:
         pf = self._sim.pathfinder
-        # num_islands / island_area exist from habitat-sim 0.3; older ones sample anywhere.
+        # num_islands / island_area exist from habitat-sim 0.2.3; older ones sample anywhere.
         if not (hasattr(pf, "num_islands") and hasattr(pf, "island_area")):
             return None
         areas = [float(pf.island_area(i)) for i in range(int(pf.num_islands))]

@@ -22,7 +22,8 @@ DIFFICULTIES: tuple[str, ...] = ("easy", "medium", "hard")
 #: Upper bounds (inclusive, metres) of the easy and medium bins; hard is everything above.
 EASY_MAX_M = 3.0
 MEDIUM_MAX_M = 5.0
-STOP_MODES: tuple[str, ...] = ("oracle", "policy")
+#: "none": the agent never stops (calibration runs: the whole trajectory is recorded).
+STOP_MODES: tuple[str, ...] = ("oracle", "policy", "none")
 OUTCOMES: tuple[str, ...] = ("success", "failure")
 METRICS: tuple[str, ...] = ("spl", "success")
 #: An SPL stored in a record must match spl() of its own fields to this tolerance.
@@ -116,6 +117,9 @@ class EpisodeRecord:
     path_xy: list[tuple[float, float]]
     goals_xy: list[tuple[float, float]] = field(default_factory=list)
     timings_s: dict[str, float] = field(default_factory=dict)
+    # One entry per semantic-reasoning step: {"step", "travelled_m", "distance_m", "detections":
+    # [[score, distance_m or None], ...] of the target category}; what `calibrate` replays.
+    reasoning: list[dict[str, Any]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         # Normalise first so equality, hashing of the key and json.dumps see plain types.
@@ -133,6 +137,7 @@ class EpisodeRecord:
             "path_xy": _pairs(self.path_xy, "path_xy"),
             "goals_xy": _pairs(self.goals_xy, "goals_xy"),
             "timings_s": {str(k): float(v) for k, v in self.timings_s.items()},
+            "reasoning": [_reasoning_step(r) for r in self.reasoning],
         }
         for name, value in norm.items():
             object.__setattr__(self, name, value)
@@ -295,4 +300,15 @@ def summarise(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
         "categories": list(CATEGORIES),
         "metrics": list(METRICS),
         "stops": stops,
+    }
+
+
+def _reasoning_step(r: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "step": int(r["step"]),
+        "travelled_m": float(r["travelled_m"]),
+        "distance_m": float(r["distance_m"]),
+        "detections": [
+            [float(score), None if dist is None else float(dist)] for score, dist in r["detections"]
+        ],
     }
