@@ -1,0 +1,119 @@
+"""`python -m sim_runner eval` end to end: real episodes through a real server."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim_runner.embedded import EmbeddedEnv
+from sim_runner.metrics import EpisodeRecord
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run_eval(base_url: str, out: Path, *extra: str) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "sim_runner", "eval", "--server", base_url, "--out", str(out)]
+    return subprocess.run(
+        [*cmd, *extra], cwd=ROOT, capture_output=True, text=True, timeout=600, check=False
+    )
+
+
+def records(out: Path) -> list[EpisodeRecord]:
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    return [EpisodeRecord.from_dict(json.loads(line)) for line in lines]
+
+
+@pytest.fixture(scope="module")
+def two_methods(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("eval")
+    done = run_eval(
+        base_url,
+        out,
+        "--episodes",
+        "4",
+        "--method",
+        "vlv",
+        "--method",
+        "topological_exploration",
+        "--workers",
+        "1",
+        "--seed",
+        "3",
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    return out
+
+
+def test_run_folder_and_tables(two_methods: Path) -> None:
+    for name in (
+        "episodes.jsonl",
+        "episodes.csv",
+        "summary.json",
+        "tables.md",
+        "episodes.json.gz",
+        "spl_by_difficulty.png",
+        "trajectories.png",
+    ):
+        assert (two_methods / name).stat().st_size > 0, name
+    summary = json.loads((two_methods / "summary.json").read_text())
+    assert summary["config"]["methods"] == ["vlv", "topological_exploration"]
+    tables = (two_methods / "tables.md").read_text()
+    assert "vlv" in tables and "topological_exploration" in tables and "±" in tables
+
+
+def test_records_are_consistent(two_methods: Path) -> None:
+    recs = records(two_methods)
+    assert len(recs) == 8 and {r.method for r in recs} == {"vlv", "topological_exploration"}
+    for r in recs:
+        assert len(r.path_xy) == r.steps + 1 == len(r.actions) + 1
+        assert r.steps <= 500
+        assert (r.failure_cause is None) == r.success
+        assert 0.0 <= r.spl <= 1.0
+        assert r.reasoning and r.reasoning[0]["step"] == 12  # the first scan is 12 turns
+        moved = np.linalg.norm(np.diff(np.asarray(r.path_xy), axis=0), axis=1)
+        forward = np.array([a == "move_forward" for a in r.actions])
+        assert (moved[~forward] < 1e-9).all()  # turns do not move
+        assert (moved[forward] <= 0.25 + 1e-9).all()
+        assert r.travelled_m == pytest.approx(moved.sum())
+        if r.success:
+            assert r.final_distance_m < 1.0
+
+
+def test_the_agent_never_walks_through_a_wall(two_methods: Path) -> None:
+    env = EmbeddedEnv()
+    for r in records(two_methods):
+        env.load(r.scene_id)
+        grid = env.top_down_map()
+        occupied = np.argwhere(grid.occupied())
+        centres = np.stack([grid.cell_to_world(i, j) for i, j in occupied])
+        for x, y in r.path_xy:
+            d = np.hypot(centres[:, 0] - x, centres[:, 1] - y).min()
+            # The body (radius 0.18 m) never overlaps an obstacle cell (half a cell of slack).
+            assert d >= env.agent_radius_m - grid.resolution_m * math.sqrt(2) / 2, (
+                r.scene_id,
+                x,
+                y,
+            )
+
+
+def test_one_or_two_workers_give_the_same_results(base_url: str, tmp_path: Path) -> None:
+    outs = []
+    for workers in ("1", "2"):
+        out = tmp_path / f"w{workers}"
+        done = run_eval(base_url, out, "--episodes", "3", "--workers", workers, "--seed", "5")
+        assert done.returncode == 0, done.stderr[-3000:]
+        outs.append(records(out))
+    for a, b in zip(*outs, strict=True):
+        assert (a.episode_id, a.actions, a.path_xy, a.success, a.spl) == (
+            b.episode_id,
+            b.actions,
+            b.path_xy,
+            b.success,
+            b.spl,
+        )
