@@ -3,8 +3,9 @@
     python benchmarks/bench_sim.py [--houses 20] [--positions 200] [--frames 300]
         [--json benchmarks/results/sim.json] [--pictures benchmarks/results]
 
-1. Frames/s in one process: render only, and step (move + render: a forward move or a turn,
-   alternating), at 128x128 and 256x256, in a furnished test house.
+1. Frames/s in one process: render only (random points and headings), and step (move +
+   render: a forward move or a turn, alternating), at 128x128 and 256x256, in a furnished
+   test house; the median and best of 3 runs.
 2. House statistics over the test split: rooms, area, room-type counts, category presence.
 3. Category specificity: at random navigable points of test houses where every present
    target category is farther than 3 m (geodesic), each category c gets a value per direction
@@ -26,20 +27,15 @@ import argparse
 import json
 import math
 import platform
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-# sim_runner is not an installed package (pyproject installs service and client): run from
-# the checkout.
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from service.categories import CATEGORIES  # noqa: E402
+from service.categories import CATEGORIES
 from sim_runner.embedded import ROOM_TYPES, EmbeddedEnv, generate_house, split_seeds
-from sim_runner.embedded.render import render  # noqa: E402
-from sim_runner.env import AgentState, CameraSpec  # noqa: E402
+from sim_runner.embedded.render import render
+from sim_runner.env import AgentState, CameraSpec
 
 FAR_M = 3.0
 PROBE_M = 1.5
@@ -49,8 +45,9 @@ DIRECTIONS = 12
 # ---- frames/s --------------------------------------------------------------------------------
 
 
-def frames_per_second(size: int, frames: int, seed: int) -> dict[str, float]:
-    """Render-only and step (move + render) rates at size x size in the house of seed."""
+def frames_per_second(size: int, frames: int, seed: int, repeats: int = 3) -> dict[str, float]:
+    """Render-only and step (move + render) rates at size x size in the house of seed: the
+    median and the best of `repeats` runs of `frames` frames (the machine is shared)."""
     env = EmbeddedEnv(camera=CameraSpec(width=size, height=size))
     env.load_house(generate_house(seed), "bench")
     rng = np.random.default_rng(0)
@@ -58,17 +55,27 @@ def frames_per_second(size: int, frames: int, seed: int) -> dict[str, float]:
     headings = rng.uniform(-math.pi, math.pi, frames)
     house, cam = env.house, env.camera
     render(house, *points[0], 0.0, cam)  # builds the lookup tables
-    t0 = time.perf_counter()
-    for (x, y), h in zip(points, headings, strict=True):
-        render(house, x, y, h, cam)
-    render_fps = frames / (time.perf_counter() - t0)
+    render_fps, step_fps = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for (x, y), h in zip(points, headings, strict=True):
+            render(house, x, y, h, cam)
+        render_fps.append(frames / (time.perf_counter() - t0))
 
-    env.reset(AgentState(*points[0], 0.0))
-    t0 = time.perf_counter()
-    for k in range(frames):
-        env.step("move_forward" if k % 2 == 0 else ("turn_left" if k % 6 == 1 else "turn_right"))
-    step_fps = frames / (time.perf_counter() - t0)
-    return {"size": size, "render_fps": render_fps, "step_fps": step_fps}
+        # A walk: forward, turn, forward, turn (left twice as often as right).
+        env.reset(AgentState(*points[0], 0.0))
+        t0 = time.perf_counter()
+        for k in range(frames):
+            turn = "turn_left" if k % 6 != 5 else "turn_right"
+            env.step("move_forward" if k % 2 == 0 else turn)
+        step_fps.append(frames / (time.perf_counter() - t0))
+    return {
+        "size": size,
+        "render_fps": float(np.median(render_fps)),
+        "render_fps_best": float(max(render_fps)),
+        "step_fps": float(np.median(step_fps)),
+        "step_fps_best": float(max(step_fps)),
+    }
 
 
 # ---- house statistics ------------------------------------------------------------------------
@@ -234,7 +241,7 @@ def save_house_pictures(seeds: list[int], path: Path) -> None:
     fig, axes = plt.subplots(1, len(seeds), figsize=(6 * len(seeds), 6.5))
     for ax, s in zip(np.ravel(axes), seeds, strict=True):
         house = generate_house(s)
-        img = np.ones(house.shape + (3,))
+        img = np.ones((*house.shape, 3))
         for r in house.rooms:
             img[house.room == r.index] = ROOM_RGB[r.kind]
         img[house.height >= 2.4] = 0.1
@@ -246,10 +253,16 @@ def save_house_pictures(seeds: list[int], path: Path) -> None:
         res = house.resolution_m
         ax.imshow(img, origin="lower", extent=(ox, ox + w * res, oy, oy + h * res))
         for o in house.target_objects():
-            ax.text(*o.center_xy, o.category.replace("dining_table", "table"), fontsize=7,
-                    ha="center", va="center", color="white")
+            ax.text(
+                *o.center_xy,
+                o.category.replace("dining_table", "table"),
+                fontsize=7,
+                ha="center",
+                va="center",
+                color="white",
+            )
         for r in house.rooms:
-            x0, y0, x1, y1 = r.bbox_xy
+            x0, _, x1, y1 = r.bbox_xy
             label = r.kind if not r.tag else f"{r.kind} ({r.tag})"
             ax.text((x0 + x1) / 2, y1 - 0.25, label, fontsize=8, ha="center", va="top")
         ax.set_title(f"seed {s}: {len(house.rooms)} rooms, {house.area_m2:.0f} m2")
@@ -267,7 +280,9 @@ def save_frames(seed: int, path: Path, size: int = 128, count: int = 6) -> None:
     env = EmbeddedEnv(camera=CameraSpec(width=size, height=size))
     env.load_house(generate_house(seed), "frames")
     rng = np.random.default_rng(1)
-    palette = np.array([[230, 30, 30], [20, 20, 20], [150, 40, 230], [140, 80, 20], [250, 250, 250]])
+    palette = np.array(
+        [[230, 30, 30], [20, 20, 20], [150, 40, 230], [140, 80, 20], [250, 250, 250]]
+    )
     rows = []
     for _ in range(count):
         x, y = env.sample_navigable(rng)
@@ -296,9 +311,12 @@ def main() -> None:
     result: dict = {"machine": platform.processor() or platform.machine()}
     if not args.skip_fps:
         result["fps"] = [frames_per_second(s, args.frames, seeds[0]) for s in (128, 256)]
-        print("| size | render fps | step fps |\n|---|---|---|")
+        print("| size | render fps (median, best) | step fps (median, best) |\n|---|---|---|")
         for r in result["fps"]:
-            print(f"| {r['size']} | {r['render_fps']:.0f} | {r['step_fps']:.0f} |")
+            print(
+                f"| {r['size']} | {r['render_fps']:.0f}, {r['render_fps_best']:.0f} "
+                f"| {r['step_fps']:.0f}, {r['step_fps_best']:.0f} |"
+            )
 
     stats = house_statistics(seeds)
     result["houses"] = stats
@@ -306,22 +324,32 @@ def main() -> None:
     for key in ("rooms", "area_m2", "largest_extent_m", "generate_ms"):
         s = stats[key]
         print(f"{key:>18}: min {s['min']:.1f}  mean {s['mean']:.1f}  max {s['max']:.1f}")
-    print("  room types/house: " + ", ".join(
-        f"{k} {v:.2f}" for k, v in stats["room_types_mean"].items()))
-    print("  category presence: " + ", ".join(
-        f"{k} {v:.2f}" for k, v in stats["category_presence"].items()))
-    print("  instances/house: " + ", ".join(
-        f"{k} {v:.2f}" for k, v in stats["instances_per_house"].items()))
+    print(
+        "  room types/house: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in stats["room_types_mean"].items())
+    )
+    print(
+        "  category presence: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in stats["category_presence"].items())
+    )
+    print(
+        "  instances/house: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in stats["instances_per_house"].items())
+    )
 
     spec = category_specificity(seeds, args.positions)
     result["specificity"] = spec
     print(f"\ncategory specificity over {spec['positions']} far points (target <= 0.7):")
     print(f"  Spearman v_c vs category mean: {spec['spearman_vs_mean']:.3f}")
     print(f"  Spearman v_c vs mean of others: {spec['spearman_vs_others']:.3f}")
-    print("  by category: " + ", ".join(
-        f"{k} {v:.2f}" for k, v in spec["spearman_by_category"].items()))
-    print(f"  best direction differs between categories: {spec['best_direction_differs']:.2f}"
-          f" of points, {spec['best_direction_differs_pairwise']:.2f} of category pairs")
+    print(
+        "  by category: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in spec["spearman_by_category"].items())
+    )
+    print(
+        f"  best direction differs between categories: {spec['best_direction_differs']:.2f}"
+        f" of points, {spec['best_direction_differs_pairwise']:.2f} of category pairs"
+    )
 
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2))

@@ -90,7 +90,7 @@ class _Scene:
                 near = cv2.dilate(mask, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
                 ring = np.argwhere(near.astype(bool) & self.navigable[i0:i1, j0:j1])
                 if len(ring):
-                    cells.append(ring + (i0, j0))
+                    cells.append(ring + np.array([i0, j0]))
                     break
                 radius += 0.1
         if not cells:
@@ -318,6 +318,13 @@ class EmbeddedEnv:
         ii, jj = np.mgrid[i0:i1, j0:j1]
         gaps = np.hypot(ii + 0.5 - r, jj + 0.5 - c) * self.resolution_m
         return float(np.min(field[i0:i1, j0:j1] + gaps))
+
+    def geodesic_field(self, category: str) -> np.ndarray:
+        """(H, W) float64 geodesic metres from each navigable cell centre to the nearest
+        instance of category (inf off the navigable cells), on the house grid (cached)."""
+        if category not in CATEGORIES:
+            raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES}")
+        return self._current().field(category)
 
     def sample_navigable(self, rng: np.random.Generator) -> tuple[float, float]:
         """A uniformly random navigable point (the agent's disk is free there)."""

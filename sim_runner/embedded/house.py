@@ -184,7 +184,7 @@ class HouseObject:
         return ((x0 + x1) / 2.0, (y0 + y1) / 2.0)
 
 
-@dataclass
+@dataclass(eq=False)
 class House:
     """A house on a 2.5D grid; every array is (H, W) in the OccupancyGrid frame.
 
@@ -359,6 +359,9 @@ def split_seeds(split: str, count: int) -> list[int]:
 def generate_house(seed: int, resolution_m: float = 0.05) -> House:
     """The house of a seed: deterministic, 5-12 rooms, 60-250 m2, navigable space connected.
 
+    The same (seed, resolution_m) always gives the same house; another resolution gives a
+    similar but not identical one (sizes are rounded to cells).
+
     Tries successive attempts of the same seed until one passes every check (a layout with
     the right room counts and area, furniture that leaves each room connected, every target
     reachable by an agent of DESIGN_AGENT_RADIUS_M).
@@ -434,6 +437,8 @@ class _Layout:
         self.frame = max(1, round(0.1 / res))  # door frame width, cells
         self.door_need = self.c(0.9) + 2 * self.frame  # shared wall needed for a door
         self.max_extent = self.c(24.0)
+        # Homes differ in size as a whole: every room (not hallway widths, not doors) scales.
+        self.scale = rng.uniform(0.9, 1.25)
         self.rects: list[_Rect] = []
         self.kinds: list[str] = []
         self.tags: list[str] = []
@@ -445,6 +450,10 @@ class _Layout:
 
     def u(self, lo: float, hi: float) -> int:
         return self.c(self.rng.uniform(lo, hi))
+
+    def room_u(self, lo: float, hi: float) -> int:
+        """A room dimension drawn from [lo, hi] metres at this home's scale, in cells."""
+        return self.c(self.rng.uniform(lo, hi) * self.scale)
 
     def fits(self, r: _Rect) -> bool:
         """Whether a new room r keeps a wall's distance from every room, within the extent."""
@@ -487,7 +496,8 @@ class _Layout:
         sides = sides or self.free_sides(parent)
         for _ in range(tries):
             side = str(self.rng.choice(sides))
-            along, depth = self.u(*along_m), self.u(*depth_m)
+            size = self.u if kind == "hallway" else self.room_u
+            along, depth = size(*along_m), size(*depth_m)
             starts = self.starts(self.rects[parent], side, along)
             if not starts:
                 continue
@@ -513,7 +523,7 @@ class _Layout:
             if living is None:
                 return []
         else:
-            living = self.add("living", _Rect(0, 0, self.u(4.2, 6.5), self.u(3.8, 6.0)))
+            living = self.add("living", _Rect(0, 0, self.room_u(4.2, 6.5), self.room_u(3.8, 6.0)))
         if rng.random() < 0.8:
             hub = entry if entry is not None and rng.random() < 0.6 else living
             link = "open" if hub == living and rng.random() < 0.25 else "door"
@@ -545,8 +555,10 @@ class _Layout:
             queue.append(queue.pop(0))
 
         if n_bed <= 2 and rng.random() < 0.15:
+            # A small home: the bedrooms and the bathroom open off the living room or entry.
+            sitting = [h for h in hubs if self.kinds[h] != "dining"]
             for kind in queue:
-                parent = hubs[int(rng.integers(len(hubs)))]
+                parent = sitting[int(rng.integers(len(sitting)))]
                 self.attach(parent, kind, *_ROOM_SIZE[kind])
             return
 
@@ -612,12 +624,12 @@ class _Layout:
                 remaining = b - cursor if direction > 0 else cursor - a
                 kind = queue[0]
                 along_m, depth_m = _ROOM_SIZE[kind]
-                along = min(self.u(*along_m), remaining)
+                along = min(self.room_u(*along_m), remaining)
                 if remaining < self.door_need or along < self.c(along_m[0] - 0.2):
                     break
                 start = cursor if direction > 0 else cursor - along
                 for shrink in (1.0, 0.8):
-                    depth = round(self.u(*depth_m) * shrink)
+                    depth = round(self.room_u(*depth_m) * shrink)
                     room = _beside(rect, side, start, along, depth, t)
                     if self.fits(room):
                         self.links.append((hall, self.add(kind, room, "", side), "door"))
@@ -752,7 +764,7 @@ _ROOM_SIZE = {
 }
 _END_ROOM_SIZE = {"bedroom": ((3.2, 4.6), (3.2, 4.6))}
 # The longest side compact() may grow a room to, metres.
-_MAX_SIDE_M = {"bedroom": 5.2, "bathroom": 3.4, "kitchen": 5.0, "dining": 5.0, "living": 8.0}
+_MAX_SIDE_M = {"bedroom": 6.0, "bathroom": 4.0, "kitchen": 5.8, "dining": 5.8, "living": 9.0}
 
 
 def _chair_rect(table: _Rect, side: str, lo: int, s: int, gap: int) -> _Rect:
@@ -876,7 +888,7 @@ def _attempt(seed: int, rng: np.random.Generator, res: float) -> House | None:
     for a, b, kind in layout.links:
         _carve(house, layout, rects, a, b, kind == "open")
 
-    if not _Furnisher(house, rects, rng, tints).furnish():
+    if not _Furnisher(house, rects, rng).furnish():
         return None
     if not _connected(house):
         return None
@@ -934,7 +946,7 @@ def _connected(house: House) -> bool:
 class _Furnisher:
     """Places furniture room by room, keeping door approaches clear and each room connected."""
 
-    def __init__(self, house: House, rects: list[_Rect], rng: np.random.Generator, tints):
+    def __init__(self, house: House, rects: list[_Rect], rng: np.random.Generator):
         self.house = house
         self.rects = rects
         self.rng = rng
@@ -1028,8 +1040,8 @@ class _Furnisher:
         return True
 
     def _room_ok(self, ri: int, target_id: int | None) -> bool:
-        """One navigable piece in the room (doorways included); a target has navigable floor
-        within reach of its footprint."""
+        """One navigable piece in the room (doorways included), and every target in it (the
+        new one, target_id, too) has navigable floor within reach of its footprint."""
         h = self.house
         room = self.rects[ri]
         m = self.kernel.shape[0] + self.c(0.4)
@@ -1040,8 +1052,9 @@ class _Furnisher:
         n, _ = cv2.connectedComponents(free.astype(np.uint8), connectivity=4)
         if n != 2:
             return False
-        if target_id is not None:
-            near = cv2.dilate((h.instance[r0:r1, c0:c1] == target_id).astype(np.uint8), self.reach)
+        targets = [o.id for o in h.objects if o.room == ri and o.category is not None]
+        for oid in targets + ([] if target_id is None else [target_id]):
+            near = cv2.dilate((h.instance[r0:r1, c0:c1] == oid).astype(np.uint8), self.reach)
             if not (near.astype(bool) & free).any():
                 return False
         return True
@@ -1073,21 +1086,14 @@ class _Furnisher:
     @staticmethod
     def strip(rect: _Rect, side: str, th: int) -> tuple[_Rect, _Rect]:
         """(the th-cell strip of rect along its side, the rest)."""
+        x0, y0, x1, y1 = rect.x0, rect.y0, rect.x1, rect.y1
         if side == "S":
-            return _Rect(rect.x0, rect.y0, rect.x1, rect.y0 + th), _Rect(
-                rect.x0, rect.y0 + th, rect.x1, rect.y1
-            )
+            return _Rect(x0, y0, x1, y0 + th), _Rect(x0, y0 + th, x1, y1)
         if side == "N":
-            return _Rect(rect.x0, rect.y1 - th, rect.x1, rect.y1), _Rect(
-                rect.x0, rect.y0, rect.x1, rect.y1 - th
-            )
+            return _Rect(x0, y1 - th, x1, y1), _Rect(x0, y0, x1, y1 - th)
         if side == "W":
-            return _Rect(rect.x0, rect.y0, rect.x0 + th, rect.y1), _Rect(
-                rect.x0 + th, rect.y0, rect.x1, rect.y1
-            )
-        return _Rect(rect.x1 - th, rect.y0, rect.x1, rect.y1), _Rect(
-            rect.x0, rect.y0, rect.x1 - th, rect.y1
-        )
+            return _Rect(x0, y0, x0 + th, y1), _Rect(x0 + th, y0, x1, y1)
+        return _Rect(x1 - th, y0, x1, y1), _Rect(x0, y0, x1 - th, y1)
 
     def sides(self) -> list[str]:
         s = list("NSEW")
@@ -1111,8 +1117,9 @@ class _Furnisher:
         wall side (headboard, backrest, tank); height_m of the main part (default: the kind's).
         Returns (footprint, side) when placed."""
         height = KIND_HEIGHT_M[kind] if height_m is None else height_m
+        order = sides or self.sides()
         for k in range(tries):
-            side = (sides or self.sides())[k % len(sides or "NSEW")]
+            side = order[k % len(order)]
             rect = self.against(ri, side, self.u(*along_m), self.u(*depth_m), where)
             if rect.w <= 0:
                 continue
@@ -1125,9 +1132,8 @@ class _Furnisher:
                 return rect, side
         return None
 
-    def chair(self, ri: int, rect: _Rect, back_side: str, size: int) -> bool:
+    def chair(self, ri: int, rect: _Rect, back_side: str) -> bool:
         """A chair with its backrest on back_side, placed at rect (already sized)."""
-        del size
         strip, rest = self.strip(rect, back_side, self.c(0.1))
         parts = [(strip, KIND_HEIGHT_M["chair"], SURFACE_ACCENT), (rest, 0.45, SURFACE_MAIN)]
         return self.place(ri, "chair", parts, "chair")
@@ -1207,7 +1213,7 @@ class _Furnisher:
             rect = _Rect(desk.x1 + gap, mid_y, desk.x1 + gap + s, mid_y + s)
         else:
             rect = _Rect(desk.x0 - gap - s, mid_y, desk.x0 - gap, mid_y + s)
-        self.chair(ri, rect, _OPPOSITE[side], s)
+        self.chair(ri, rect, _OPPOSITE[side])
 
     def bathroom(self, ri: int) -> bool:
         toilet = self.wall_item(
@@ -1271,7 +1277,7 @@ class _Furnisher:
         n = max(1, min(3, round(length * self.res / 0.6)))
         for k in range(n):
             lo = (island.x0 if along_x else island.y0) + (2 * k + 1) * length // (2 * n) - s // 2
-            self.chair(ri, _chair_rect(island, side, lo, s, gap), side, s)
+            self.chair(ri, _chair_rect(island, side, lo, s, gap), side)
 
     def bistro(self, ri: int) -> None:
         """A small table against a wall with a chair or two in front of it."""
@@ -1285,7 +1291,7 @@ class _Furnisher:
         n = 1 + int(length >= self.c(0.85) and self.rng.random() < 0.7)
         for k in range(n):
             lo = (table.x0 if wall in "NS" else table.y0) + (2 * k + 1) * length // (2 * n) - s // 2
-            self.chair(ri, _chair_rect(table, front, lo, s, gap), front, s)
+            self.chair(ri, _chair_rect(table, front, lo, s, gap), front)
 
     def free_item(self, ri: int, kind: str, long_m, short_m, tries: int = 16) -> _Rect | None:
         """A free-standing object near the room's centre, its long side along the room's."""
@@ -1314,12 +1320,12 @@ class _Furnisher:
         for side in ("S", "N") if along_x else ("W", "E"):
             for k in range(n):
                 centre = (table.x0 if along_x else table.y0) + (2 * k + 1) * length // (2 * n)
-                self.chair(ri, _chair_rect(table, side, centre - s // 2, s, gap), side, s)
+                self.chair(ri, _chair_rect(table, side, centre - s // 2, s, gap), side)
         for side in ("W", "E") if along_x else ("S", "N"):
             if self.rng.random() < 0.5:
                 continue
             mid = ((table.y0 + table.y1) if along_x else (table.x0 + table.x1)) // 2 - s // 2
-            self.chair(ri, _chair_rect(table, side, mid, s, gap), side, s)
+            self.chair(ri, _chair_rect(table, side, mid, s, gap), side)
 
     def living(self, ri: int) -> None:
         seat = {"back": (0.2, 0.9), "height_m": 0.45}
