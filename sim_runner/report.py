@@ -30,7 +30,11 @@ SPL_PNG = "spl_by_difficulty.png"
 SUCCESS_PNG = "success_by_difficulty.png"
 TRAJECTORIES_PNG = "trajectories.png"
 
-STOP_TITLES = {"oracle": "Oracle Stop", "policy": "Policy Stop"}
+STOP_TITLES = {
+    "oracle": "Oracle Stop",
+    "policy": "Policy Stop",
+    "none": "No stop (calibration runs)",
+}
 METRIC_TITLES = {"spl": "SPL", "success": "Success rate"}
 DIFFICULTY_TITLES = {"easy": "Easy", "medium": "Medium", "hard": "Hard", "overall": "Overall"}
 DIFFICULTY_RANGES = {"easy": "≤ 3 m", "medium": "3–5 m", "hard": "5–15 m"}

@@ -65,3 +65,14 @@ def test_calibrate_picks_the_best_d_c_per_category() -> None:
     assert 0.6 < out["toilet"]["d_c"] <= 1.2 and out["toilet"]["success"] == 1.0
     assert out["bed"]["n"] == 2
     assert out["bed"]["d_c"] == pytest.approx(1.65)  # the smallest of the best
+
+
+def test_a_calibration_run_folder_can_be_written(tmp_path) -> None:
+    from sim_runner.report import format_tables, write_run
+
+    recs = [record("bed", [step(2.0, 0.5, (0.9, 0.8))], k=k) for k in range(3)]
+    files = write_run(tmp_path, recs, {"split": "train", "stop": "none"})
+    assert "No stop" in (tmp_path / "tables.md").read_text()
+    assert files and "vlv" in format_tables(
+        __import__("sim_runner.metrics").metrics.summarise(recs)
+    )
