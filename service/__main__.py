@@ -32,6 +32,9 @@ def main(argv: list[str] | None = None) -> None:
         port=settings.port,
         log_level=settings.log_level,
         timeout_graceful_shutdown=10,
+        # Robots and workers pause between calls (a scan, a slow step); a 5 s keep-alive races
+        # with their connection pools and resets connections mid-request.
+        timeout_keep_alive=settings.keep_alive_s,
     )
 
 

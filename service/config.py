@@ -17,6 +17,9 @@ class Settings(BaseSettings):
     host: str = Field("127.0.0.1", description="Interface to bind.")
     port: int = Field(8000, ge=0, le=65535, description="TCP port (0 picks a free one).")
     log_level: Literal["debug", "info", "warning", "error"] = "info"
+    keep_alive_s: float = Field(
+        75.0, gt=0, description="Idle keep-alive of client connections (uvicorn's default is 5 s)."
+    )
 
     checkpoint: Path | None = Field(
         None, description="Q-network checkpoint; unset: an explicitly untrained model."

@@ -18,6 +18,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Literal
 
+import httpx
 import numpy as np
 
 from client import ApiError, Client
@@ -87,6 +88,8 @@ class EpisodeRunner:
             cause = over.cause
         except ApiError as exc:
             cause = f"server_error:{exc.code}"
+        except httpx.TransportError as exc:  # the server went away: this episode fails, not the run
+            cause = f"transport_error:{type(exc).__name__}"
         return ep.record(cause)
 
 
@@ -121,7 +124,6 @@ class _Episode:
         self.mapper = OccupancyMapper(runner.intrinsics, runner.mapper_config, center_xy=state.xy)
         self._integrate(self.obs)
         self.mapper.mark_visited(*state.xy)
-        self.stopped = False
 
     # --- acting -----------------------------------------------------------------------------
 
@@ -194,7 +196,6 @@ class _Episode:
                 self.timings["http_next_goal"] += time.perf_counter() - t0
                 self.timings["model"] += answer.timings_ms.get("model", 0.0) / 1e3
                 if answer.action == "stop":
-                    self.stopped = True
                     ok = self.distance_to_goal() < SUCCESS_DISTANCE_M
                     raise _EpisodeOver(None if ok else "stopped_too_far")
                 if answer.action == "exhausted":
