@@ -60,11 +60,8 @@ def load_runtime(settings: Settings) -> tuple[ModelRuntime, str]:
     else:
         model, metadata = load_checkpoint(settings.checkpoint)
         label = str(settings.checkpoint)
-    runtime = make_runtime(settings.runtime, model, metadata, threads=settings.torch_threads)
-    # One forward pass now, so the first request does not pay for lazy initialisation.
-    h, w = metadata.input_size
-    runtime.predict(np.zeros((1, 3, h, w), np.float32))
-    return runtime, label
+    # The runtime runs one warm-up forward pass, so the first request pays no lazy set-up.
+    return make_runtime(settings.runtime, model, metadata, threads=settings.torch_threads), label
 
 
 def build_value_model(settings: Settings, metrics: Metrics) -> ValueModel:

@@ -13,7 +13,6 @@ import contextlib
 import functools
 import json
 import sys
-import tempfile
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -49,16 +48,17 @@ def cmd_episodes(args: argparse.Namespace) -> int:
 
 
 @contextlib.contextmanager
-def server_url(args: argparse.Namespace):
-    """The --server URL, or a server spawned on a free loopback port for this run."""
+def server_url(args: argparse.Namespace, log_dir: Path):
+    """The --server URL, or a server spawned on a free loopback port for this run (its log
+    goes to log_dir)."""
     if args.server:
         yield args.server
         return
     env = {"VLV_LOG_LEVEL": "warning"}
     if args.checkpoint:
         env["VLV_CHECKPOINT"] = str(args.checkpoint)
-    with tempfile.TemporaryDirectory() as tmp, spawn_server(Path(tmp), env) as server:
-        print(f"server: {server.url} (spawned, pid {server.process.pid})", file=sys.stderr)
+    with spawn_server(log_dir, env) as server:
+        print(f"server: {server.url} (spawned, log {server.log_path})", file=sys.stderr)
         yield server.url
 
 
@@ -74,6 +74,7 @@ def episodes_for(args: argparse.Namespace, env, default_count: int):
 
 def run_methods(
     args: argparse.Namespace,
+    out: Path,
     episodes: list,
     methods: list[str],
     stop: str,
@@ -82,7 +83,7 @@ def run_methods(
 ) -> tuple[list, object]:
     """Every method on every episode through one server: (records, the served ModelInfo)."""
     records = []
-    with server_url(args) as url:
+    with server_url(args, out) as url:
         with Client(url) as c:
             model = c.model()
         print(
@@ -132,7 +133,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     stop_distances = json.loads(args.stop_distances.read_text()) if args.stop_distances else {}
 
     t0 = time.perf_counter()
-    records, model = run_methods(args, episodes, methods, args.stop, workers, stop_distances)
+    records, model = run_methods(args, out, episodes, methods, args.stop, workers, stop_distances)
     wall = time.perf_counter() - t0
     config = run_config(args, methods, args.stop, workers, model, env, meta, episodes, wall)
     config["stop_distances"] = stop_distances
@@ -156,7 +157,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     save_episodes(out / "episodes.json.gz", episodes, meta)
     t0 = time.perf_counter()
     # No stopping at all: the whole search is recorded and Policy Stop is replayed on it.
-    records, model = run_methods(args, episodes, [args.method], "none", workers)
+    records, model = run_methods(args, out, episodes, [args.method], "none", workers)
     wall = time.perf_counter() - t0
     write_run(
         out,
