@@ -249,6 +249,27 @@ class House:
         present = {o.category for o in self.objects}
         return [c for c in CATEGORIES if c in present]
 
+    @classmethod
+    def blank(
+        cls,
+        shape: tuple[int, int],
+        resolution_m: float,
+        origin_xy: tuple[float, float] = (0.0, 0.0),
+        seed: int | None = None,
+    ) -> House:
+        """An all-floor grid with no rooms, walls or objects, to build a house on."""
+        return cls(
+            seed=seed,
+            resolution_m=resolution_m,
+            origin_xy=origin_xy,
+            height=np.zeros(shape, np.float32),
+            semantic=np.full(shape, -1, np.int16),
+            instance=np.full(shape, -1, np.int32),
+            room=np.full(shape, -1, np.int16),
+            surface=np.full(shape, SURFACE_FLOOR, np.uint8),
+            rooms=[],
+        )
+
     # -- test constructors -------------------------------------------------------------------
 
     @classmethod
@@ -269,17 +290,7 @@ class House:
         w, d, t = round(width_m / res), round(depth_m / res), max(1, round(wall_m / res))
         pad = t + max(1, round(0.2 / res))
         shape = (d + 2 * pad, w + 2 * pad)
-        house = cls(
-            seed=None,
-            resolution_m=res,
-            origin_xy=(-pad * res, -pad * res),
-            height=np.zeros(shape, np.float32),
-            semantic=np.full(shape, -1, np.int16),
-            instance=np.full(shape, -1, np.int32),
-            room=np.full(shape, -1, np.int16),
-            surface=np.full(shape, SURFACE_FLOOR, np.uint8),
-            rooms=[],
-        )
+        house = cls.blank(shape, res, (-pad * res, -pad * res))
         house.height[pad - t : pad + d + t, pad - t : pad + w + t] = WALL_HEIGHT_M
         house.surface[pad - t : pad + d + t, pad - t : pad + w + t] = SURFACE_WALL
         house.height[pad : pad + d, pad : pad + w] = 0.0
@@ -857,17 +868,7 @@ def _attempt(seed: int, rng: np.random.Generator, res: float) -> House | None:
     width = max(r.x1 for r in rects) + t + layout.c(0.3)
     height = max(r.y1 for r in rects) + t + layout.c(0.3)
     shape = (height, width)
-    house = House(
-        seed=seed,
-        resolution_m=res,
-        origin_xy=(0.0, 0.0),
-        height=np.zeros(shape, np.float32),
-        semantic=np.full(shape, -1, np.int16),
-        instance=np.full(shape, -1, np.int32),
-        room=np.full(shape, -1, np.int16),
-        surface=np.full(shape, SURFACE_FLOOR, np.uint8),
-        rooms=[],
-    )
+    house = House.blank(shape, res, seed=seed)
     for i, r in enumerate(rects):
         house.room[r.y0 : r.y1, r.x0 : r.x1] = i
     interior = (house.room >= 0).astype(np.uint8)
