@@ -184,13 +184,14 @@ class _Episode:
             images, detections = self.scan()
             while True:
                 state = self.env.state
+                grid = self.grid()  # timed as mapping
                 t0 = time.perf_counter()
                 answer = self.client.next_goal(
                     self.session,
                     (state.x, state.y, state.heading_rad),
                     images=images,
                     detections=detections,
-                    grid=self.grid(),
+                    grid=grid,
                     feedback=feedback,
                 )
                 self.timings["http_next_goal"] += time.perf_counter() - t0
@@ -243,10 +244,11 @@ class _Episode:
 
     def plan(self, goal: tuple[float, float], radius: float):
         s = self.env.state
+        grid = self.grid(goal)  # timed as mapping
         t0 = time.perf_counter()
         try:
             return self.client.plan(
-                self.grid(goal),
+                grid,
                 (s.x, s.y, s.heading_rad),
                 goal,
                 agent_radius_m=radius,
