@@ -247,8 +247,7 @@ class SessionState:
                 return self._decide(Decision("stop", np.zeros((0, 2)), node, hit[0], hit[1].score))
 
         planner = _Feasibility(self.grid, self.pose, cfg)
-        proposals = self.graph.proposal_points(float(np.mean(cfg.distance_range_m)))
-        scores = self.graph.scores(cfg.weights(), planner.distances(proposals))
+        scores = self._scores(planner)
         while (popped := self.graph.pop(scores)) is not None:
             node, direction, score = popped
             self.pops += 1
@@ -277,9 +276,13 @@ class SessionState:
         """(N, 12) f_comb of every entry from the current pose and map (-inf where popped)."""
         if self.pose is None or len(self.graph) == 0:
             return np.zeros((len(self.graph), DIRECTIONS))
-        planner = _Feasibility(self.grid, self.pose, self.config)
-        proposals = self.graph.proposal_points(float(np.mean(self.config.distance_range_m)))
-        return self.graph.scores(self.config.weights(), planner.distances(proposals))
+        return self._scores(_Feasibility(self.grid, self.pose, self.config))
+
+    def _scores(self, planner: _Feasibility) -> np.ndarray:
+        """f_comb of every entry, d measured to its point mid-way through the goal range."""
+        cfg = self.config
+        proposals = self.graph.proposal_points(float(np.mean(cfg.distance_range_m)))
+        return self.graph.scores(cfg.weights(), planner.distances(proposals))
 
     # --- serialisation --------------------------------------------------------------------
 
@@ -387,7 +390,7 @@ class _Feasibility:
         self.traversible = trav
         self.agent_rc = np.array([[r, c]])
         self.band = distance_field(
-            trav, self.agent_rc, grid.resolution_m, max_distance_m=ScoreWeights().spatial_horizon_m
+            trav, self.agent_rc, grid.resolution_m, max_distance_m=cfg.weights().spatial_horizon_m
         )
 
     def _cells(self, points_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
