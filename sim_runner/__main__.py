@@ -72,6 +72,16 @@ def episodes_for(args: argparse.Namespace, env, default_count: int):
     return generate_episodes(env, args.split, count, args.seed), meta
 
 
+def prepare_run(args: argparse.Namespace, kind: str, default_count: int):
+    """The run folder, the env, and its episodes (saved there, so the run can be repeated)."""
+    out = args.out or Path("runs") / time.strftime(f"{kind}-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    env = make_env(args)()
+    episodes, meta = episodes_for(args, env, default_count)
+    save_episodes(out / "episodes.json.gz", episodes, meta)
+    return out, env, episodes, meta
+
+
 def run_methods(
     args: argparse.Namespace,
     out: Path,
@@ -125,11 +135,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         args.method = args.method or QUICK["methods"]
     methods = args.method or ["vlv"]
     workers = args.workers or 1
-    out = args.out or Path("runs") / time.strftime("eval-%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
-    env = make_env(args)()
-    episodes, meta = episodes_for(args, env, 50)
-    save_episodes(out / "episodes.json.gz", episodes, meta)
+    out, env, episodes, meta = prepare_run(args, "eval", 50)
     stop_distances = json.loads(args.stop_distances.read_text()) if args.stop_distances else {}
 
     t0 = time.perf_counter()
@@ -150,11 +156,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     workers = args.workers or 1
-    out = args.out or Path("runs") / time.strftime("calibrate-%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
-    env = make_env(args)()
-    episodes, meta = episodes_for(args, env, 100)
-    save_episodes(out / "episodes.json.gz", episodes, meta)
+    out, env, episodes, meta = prepare_run(args, "calibrate", 100)
     t0 = time.perf_counter()
     # No stopping at all: the whole search is recorded and Policy Stop is replayed on it.
     records, model = run_methods(args, out, episodes, [args.method], "none", workers)
