@@ -227,6 +227,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--episodes", type=int, default=1075)
     g.add_argument("--out", type=Path, required=True)
     g.set_defaults(func=cmd_episodes)
+
+    # The value-learning pipeline (issue 5): each module adds its own subcommand. Imported
+    # here, not at the top: spawned eval workers re-import this module and need no torch.
+    from sim_runner.learning import train, value_map
+
+    train.add_parser(sub)
+    value_map.add_parser(sub)
     return p
 
 

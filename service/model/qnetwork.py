@@ -64,8 +64,14 @@ class QNetwork(nn.Module):
             raise ValueError(
                 f"expected images of size {self.input_size} (h, w), got {tuple(x.shape[-2:])}"
             )
-        x = self.trunk(x)  # (B, 512, h/32, w/32)
-        x = torch.relu(self.conv(x))  # (B, 64, h/32, w/32)
+        return self.head(self.trunk(x))
+
+    def head(self, features: torch.Tensor) -> torch.Tensor:
+        """The layers after the trunk: features (B, 512, h/32, w/32) -> q (B, 5, 3).
+
+        Training on cached trunk features (a frozen trunk) runs only this part.
+        """
+        x = torch.relu(self.conv(features))  # (B, 64, h/32, w/32)
         x = x.flatten(1)  # (B, 64 * h/32 * w/32)
         x = torch.relu(self.fc1(x))  # (B, 512)
         x = torch.relu(self.fc2(x))  # (B, 256)

@@ -1,0 +1,1 @@
+"""Value learning from videos: synthetic tours, pseudo-labels and offline Q-learning."""

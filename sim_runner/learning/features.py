@@ -1,0 +1,209 @@
+"""The frozen trunk and its feature cache: every view of every tour step, through ResNet-18 once.
+
+The paper fine-tunes an ImageNet ResNet-18 for 300K minibatches on a GPU (22 hours). Here no
+weights can be downloaded and the default pipeline must run on a 2-core CPU, so the default
+trunk is frozen: a seeded torchvision-style initialisation whose BatchNorm statistics are
+re-estimated on the tours' own frames ("precise BN"), or a user's torchvision state dict
+(``--trunk-weights``). Its output for every frame is computed once and cached (float16); the
+inverse model and the Q-network head then train on the cache at thousands of steps per second,
+which is what lets Q-learning run the many target syncs that value propagation along 40-step
+tours needs. The shipped checkpoint is still the whole Q-network (trunk + head).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from service.model.preprocess import preprocess
+from service.model.qnetwork import IMAGENET_MEAN, IMAGENET_STD, QNetwork
+from service.model.resnet import TRUNK_CHANNELS
+
+FEATURES_FORMAT = "vlv-features"
+FEATURES_VERSION = 1
+
+
+@dataclass(frozen=True)
+class TrunkSpec:
+    """How the frozen trunk is made.
+
+    seed: initialisation of the whole Q-network (trunk and head); input_size: (h, w) the
+    network sees; weights: a torchvision ResNet-18 state dict file, or None for the seeded
+    initialisation; bn_images: frames used to re-estimate the BatchNorm statistics (0 keeps
+    them as loaded).
+    """
+
+    seed: int = 0
+    input_size: tuple[int, int] = (96, 96)
+    weights: str | None = None
+    bn_images: int = 4096
+
+
+def make_network(spec: TrunkSpec, bn_frames: Iterable[np.ndarray] = ()) -> QNetwork:
+    """A Q-network with the frozen trunk of spec: seeded init, optional torchvision weights, BN
+    statistics re-estimated on bn_frames (uint8 (H, W, 3) RGB images, any size)."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(spec.seed)
+        net = QNetwork(tuple(spec.input_size))
+    if spec.weights:
+        state = torch.load(spec.weights, weights_only=True, map_location="cpu")
+        net.load_torchvision_trunk(state)
+    if spec.bn_images > 0:
+        recalibrate_bn(net.trunk, bn_frames, spec.input_size, limit=spec.bn_images)
+    return net.eval()
+
+
+@torch.inference_mode()
+def recalibrate_bn(
+    trunk: nn.Module,
+    frames: Iterable[np.ndarray],
+    input_size: tuple[int, int],
+    limit: int = 4096,
+    batch_size: int = 128,
+) -> int:
+    """Re-estimate every BatchNorm's running mean/var as the plain average over frames.
+
+    frames: uint8 RGB images; returns how many were used. The trunk is left in eval mode. With
+    a frozen trunk this is what makes its activations well scaled for the head: a fresh
+    initialisation's statistics (mean 0, var 1) are not those of real images.
+    """
+    bns = [m for m in trunk.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+    for bn in bns:
+        bn.reset_running_stats()
+        bn.momentum = None  # cumulative moving average: the exact mean over all batches
+    trunk.train()
+    used = 0
+    try:
+        for batch in _batches(frames, batch_size, limit):
+            trunk(torch.from_numpy(preprocess(batch, input_size)))
+            used += len(batch)
+    finally:
+        for bn in bns:
+            bn.momentum = 0.1
+        trunk.eval()
+    if used == 0 and bns:
+        raise ValueError("no frames to re-estimate the BatchNorm statistics from")
+    return used
+
+
+def _batches(frames: Iterable[np.ndarray], size: int, limit: int) -> Iterator[list[np.ndarray]]:
+    batch: list[np.ndarray] = []
+    for seen, frame in enumerate(frames):
+        if seen >= limit:
+            break
+        batch.append(frame)
+        if len(batch) == size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch
+
+
+def trunk_fingerprint(net: QNetwork) -> str:
+    """sha256 (16 hex) of the trunk's parameters and buffers: names the features it makes."""
+    h = hashlib.sha256()
+    for name, tensor in sorted(net.trunk.state_dict().items()):
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def feature_shape(net: QNetwork) -> tuple[int, int, int]:
+    """(512, h/32, w/32): one frame's trunk output."""
+    fh, fw = net.feature_size
+    return (TRUNK_CHANNELS, fh, fw)
+
+
+@torch.inference_mode()
+def extract_features(
+    net: QNetwork,
+    tours: Any,
+    path: str | Path,
+    chunk_steps: int = 64,
+    progress: bool = True,
+) -> np.ndarray:
+    """Trunk features of every view of every step of tours -> float16 (N, V, 512, fh, fw).
+
+    Written to path (.npy, memory-mapped while it is filled) with a JSON sidecar naming the
+    trunk and the tours; a cache whose sidecar matches is opened instead of recomputed.
+    """
+    path = Path(path)
+    info = _cache_info(net, tours)
+    cached = open_features(path, expect=info)
+    if cached is not None:
+        return cached
+    n = len(tours.action)
+    views = int(tours.manifest["views"])
+    shape = (n, views, *feature_shape(net))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=shape)
+    t0 = time.perf_counter()
+    bar = tqdm(total=n * views, desc="features", unit="img", disable=not progress)
+    try:
+        for start, rgb in tours.iter_rgb(chunk_steps):
+            k = len(rgb)
+            flat = list(rgb.reshape(k * views, *rgb.shape[2:]))
+            x = torch.from_numpy(preprocess(flat, net.input_size))
+            f = net.trunk(x).reshape(k, views, *shape[2:])
+            out[start : start + k] = f.numpy().astype(np.float16)
+            bar.update(k * views)
+    finally:
+        bar.close()
+    out.flush()
+    del out
+    tmp.replace(path)
+    info["wall_s"] = round(time.perf_counter() - t0, 1)
+    _sidecar(path).write_text(json.dumps(info, indent=2) + "\n")
+    return np.load(path, mmap_mode="r")
+
+
+def open_features(path: str | Path, expect: dict | None = None) -> np.ndarray | None:
+    """The cached features at path (memory-mapped), or None when absent or made by another
+    trunk / from other tours than expect says."""
+    path = Path(path)
+    side = _sidecar(path)
+    if not (path.is_file() and side.is_file()):
+        return None
+    info = json.loads(side.read_text())
+    if expect is not None:
+        keys = ("format", "format_version", "trunk", "input_size", "tours", "steps", "views")
+        if any(info.get(k) != expect.get(k) for k in keys):
+            return None
+    return np.load(path, mmap_mode="r")
+
+
+def _sidecar(path: Path) -> Path:
+    return path.with_name(path.name + ".json")
+
+
+def _cache_info(net: QNetwork, tours: Any) -> dict:
+    m = tours.manifest
+    return {
+        "format": FEATURES_FORMAT,
+        "format_version": FEATURES_VERSION,
+        "trunk": trunk_fingerprint(net),
+        "input_size": list(net.input_size),
+        "tours": f"{m.get('split')}:{m.get('seed')}:{m.get('created')}",
+        "steps": int(m["steps"]),
+        "views": int(m["views"]),
+        "mean": list(IMAGENET_MEAN),
+        "std": list(IMAGENET_STD),
+    }
+
+
+def spec_dict(spec: TrunkSpec) -> dict:
+    """JSON-able spec (for metadata and model cards)."""
+    d = asdict(spec)
+    d["input_size"] = list(spec.input_size)
+    return d

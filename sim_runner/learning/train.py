@@ -1,0 +1,288 @@
+"""``python -m sim_runner train``: the value function from videos, end to end.
+
+Stages, each cached in the work folder so a rerun picks up where it stopped:
+
+1. the frozen trunk (seeded initialisation or ``--trunk-weights``; BatchNorm statistics
+   re-estimated on the tours) and its features for every view of every step of the tours
+   (V_syn, E_video) and of the active frames (E_train);
+2. the inverse model, trained on the active frames' true actions; its held-out accuracy;
+3. pseudo-labels for the tours: actions from the inverse model, rewards from the detector on
+   the after-frame, terminal = reward (Table S6's switches replace any of them by the truth);
+4. offline Q-learning of the head (double DQN), or with ``--supervision strong`` the
+   strong-supervision baseline (regression on gamma^(d / 0.25) from the labeled maps);
+5. the checkpoint (the whole Q-network, float16 weights), a learning curve, a report.
+
+    python -m sim_runner tours --out data/tours
+    python -m sim_runner tours --split train --random-action-prob 0.5 --out data/active
+    python -m sim_runner train --tours data/tours --active data/active --out data/train-vlv
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from service.model.checkpoint import ModelMetadata, save_checkpoint
+from service.model.qnetwork import QNetwork
+from sim_runner.learning.features import (
+    TrunkSpec,
+    extract_features,
+    make_network,
+    spec_dict,
+    trunk_fingerprint,
+)
+from sim_runner.learning.qlearning import (
+    HeadOnly,
+    QConfig,
+    QTrainer,
+    discount_value,
+    head_parameters,
+    plot_learning_curve,
+)
+
+SUPERVISION = ("vlv", "strong")
+
+
+def bn_frames(tours: Any, limit: int, stride: int = 7) -> Iterator[np.ndarray]:
+    """Frames for the BatchNorm statistics: every view of every stride-th step, up to limit."""
+    seen = 0
+    for start, rgb in tours.iter_rgb(256):
+        for k in range(len(rgb)):
+            if (start + k) % stride:
+                continue
+            for view in rgb[k]:
+                yield view
+                seen += 1
+                if seen >= limit:
+                    return
+
+
+def git_commit() -> str | None:
+    """The working tree's commit (with -dirty), or None outside a git checkout."""
+    try:
+        root = Path(__file__).resolve().parents[2]
+        out = subprocess.run(
+            ["git", "describe", "--always", "--dirty", "--abbrev=12"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def save_half(path: Path, net: QNetwork, metadata: ModelMetadata) -> Path:
+    """save_checkpoint with float16 weights (half the size; loading casts back to float32)."""
+    half = QNetwork(net.input_size)
+    half.load_state_dict(net.state_dict())
+    half.half()
+    return save_checkpoint(path, half, metadata)
+
+
+def strong_targets(tours: Any, gamma: float) -> dict[str, np.ndarray]:
+    """Regression data of the strong-supervision baseline: every (step, view) frame with the
+    value gamma^(d / 0.25) of its direction (tours.geodesic_view, labeled maps)."""
+    gv = np.asarray(tours.geodesic_view, np.float64)  # (N, V, 5)
+    n, v, c = gv.shape
+    return {
+        "before": np.arange(n * v, dtype=np.int64),
+        "target": discount_value(gv.reshape(n * v, c), gamma),
+    }
+
+
+def train(args: argparse.Namespace) -> dict:
+    """Run the stages; returns the report (also written to out/report.json)."""
+    from sim_runner.learning.inverse import (
+        InverseConfig,
+        load_inverse,
+        predict_actions,
+        save_inverse,
+        train_inverse,
+    )
+    from sim_runner.learning.labels import LabelConfig, build_transitions, label_report
+    from sim_runner.learning.tours import load_tours
+
+    t_all = time.perf_counter()
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    work: Path = args.work or out / "work"
+    work.mkdir(parents=True, exist_ok=True)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    report: dict[str, Any] = {"command": " ".join(sys.argv), "args": _jsonable(vars(args))}
+    timings: dict[str, float] = {}
+
+    tours = load_tours(args.tours)
+    spec = TrunkSpec(
+        seed=args.seed,
+        input_size=(args.input_size, args.input_size),
+        weights=str(args.trunk_weights) if args.trunk_weights else None,
+        bn_images=args.bn_images,
+    )
+    t = time.perf_counter()
+    net = make_network(spec, bn_frames(tours, spec.bn_images))
+    timings["trunk_s"] = time.perf_counter() - t
+    fingerprint = trunk_fingerprint(net)
+    print(f"trunk {fingerprint}: {spec}", file=sys.stderr)
+
+    t = time.perf_counter()
+    features = extract_features(net, tours, work / f"features-tours-{fingerprint}.npy")
+    timings["features_tours_s"] = time.perf_counter() - t
+    n, views = features.shape[:2]
+    table = torch.from_numpy(np.ascontiguousarray(features).reshape(n * views, *features.shape[2:]))
+
+    gamma = args.gamma
+    labels_info: dict[str, Any] = {}
+    if args.supervision == "vlv":
+        label_cfg = LabelConfig(
+            true_actions=args.true_actions,
+            true_detections=args.true_detections,
+            true_rewards=args.true_rewards,
+            gamma=gamma,
+        )
+        pseudo = None
+        if not args.true_actions:
+            if args.active is None:
+                raise SystemExit("--active is needed for the inverse model (or --true-actions)")
+            active = load_tours(args.active)
+            t = time.perf_counter()
+            active_features = extract_features(
+                net, active, work / f"features-active-{fingerprint}.npy"
+            )
+            timings["features_active_s"] = time.perf_counter() - t
+            inv_path = work / f"inverse-{fingerprint}-s{args.seed}-e{args.inverse_epochs}.pt"
+            t = time.perf_counter()
+            if inv_path.is_file():
+                inverse, _, inv_report = load_inverse(inv_path)
+            else:
+                inv_cfg = InverseConfig(seed=args.seed, epochs=args.inverse_epochs)
+                inverse, inv_report = train_inverse(active_features, active, inv_cfg)
+                save_inverse(inv_path, inverse, inv_cfg, inv_report)
+            timings["inverse_s"] = time.perf_counter() - t
+            report["inverse"] = inv_report
+            print(f"inverse model: held-out accuracy {inv_report.get('heldout_accuracy')}")
+            pseudo = predict_actions(inverse, features, tours)
+        transitions = build_transitions(tours, pseudo, label_cfg)
+        labels_info = {
+            "config": _jsonable(asdict(label_cfg)),
+            "report": label_report(transitions, tours),
+        }
+        data: Any = transitions
+        mode = "double_dqn"
+    else:
+        data = strong_targets(tours, gamma)
+        mode = "regress"
+        labels_info = {"targets": "gamma^(geodesic_view / 0.25)", "gamma": gamma}
+    report["labels"] = labels_info
+
+    config = QConfig(
+        mode=mode,
+        gamma=gamma,
+        lr=args.lr,
+        batch_size=args.batch_size,
+        steps=args.steps,
+        target_sync=args.target_sync,
+        seed=args.seed,
+        log_every=max(1, min(args.log_every, args.steps)),
+        checkpoint_every=args.checkpoint_every,
+    )
+    model = HeadOnly(net)
+    trainer = QTrainer(model, table, data, config, params=head_parameters(net))
+    state_path = out / "trainer.pt"
+    if args.resume and state_path.is_file():
+        trainer.load(state_path)
+        print(f"resumed at step {trainer.state.step}", file=sys.stderr)
+    t = time.perf_counter()
+    history = trainer.fit(progress=True, checkpoint=state_path)
+    timings["q_learning_s"] = time.perf_counter() - t
+    plot_learning_curve(history, out / "learning_curve.png", f"{args.supervision}: {mode}")
+    _write_csv(out / "learning_curve.csv", history)
+
+    timings["total_s"] = time.perf_counter() - t_all
+    training = {
+        "pipeline": "sim_runner.learning.train",
+        "supervision": args.supervision,
+        "mode": mode,
+        "q_config": config.to_dict(),
+        "trunk": {**spec_dict(spec), "fingerprint": fingerprint, "frozen": True},
+        "tours": {k: tours.manifest.get(k) for k in ("split", "seed", "tours", "steps", "views")},
+        "transitions": int(len(data["before"]) if isinstance(data, dict) else len(data.before)),
+        "labels": labels_info.get("config"),
+        "inverse_heldout_accuracy": report.get("inverse", {}).get("heldout_accuracy"),
+        "steps": trainer.state.step,
+        "wall_s": round(timings["total_s"], 1),
+        "commit": git_commit(),
+        "command": report["command"],
+        "host": f"{platform.machine()} {platform.processor() or platform.system()}",
+        "torch": torch.__version__,
+    }
+    metadata = ModelMetadata(input_size=net.input_size, trained=True, training=training)
+    checkpoint = save_half(out / "vlv-qnet.pt", net, metadata)
+    report.update({"timings_s": timings, "checkpoint": str(checkpoint), "training": training})
+    report["final"] = history[-1] if history else {}
+    (out / "report.json").write_text(json.dumps(_jsonable(report), indent=2) + "\n")
+    size_mb = checkpoint.stat().st_size / 1e6
+    print(
+        f"wrote {checkpoint} ({size_mb:.1f} MB) after {trainer.state.step} steps in "
+        f"{timings['total_s']:.0f} s; report {out / 'report.json'}"
+    )
+    return report
+
+
+def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
+    if not rows:
+        return
+    keys = list(rows[0])
+    lines = [",".join(keys)] + [",".join(f"{r[k]:.6g}" for k in keys) for r in rows]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _jsonable(value: Any) -> Any:
+    return json.loads(json.dumps(value, default=str))
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="learn the value function from tours (issue 5 pipeline)")
+    p.add_argument("--tours", type=Path, required=True, help="tours dataset (V_syn)")
+    p.add_argument("--active", type=Path, help="active frames with true actions (E_train)")
+    p.add_argument("--out", type=Path, required=True, help="output folder (checkpoint, report)")
+    p.add_argument("--work", type=Path, help="cache of features/inverse (default OUT/work)")
+    p.add_argument("--supervision", choices=SUPERVISION, default="vlv")
+    p.add_argument("--true-actions", action="store_true", help="ablation: the tours' actions")
+    p.add_argument("--true-detections", action="store_true", help="ablation: noise-free scores")
+    p.add_argument("--true-rewards", action="store_true", help="ablation: geodesic < 1 m")
+    p.add_argument("--input-size", type=int, default=96, help="network input side (px)")
+    p.add_argument("--trunk-weights", type=Path, help="torchvision ResNet-18 state dict")
+    p.add_argument("--bn-images", type=int, default=4096, help="frames for BN statistics")
+    p.add_argument("--inverse-epochs", type=int, default=8)
+    p.add_argument("--gamma", type=float, default=0.99)
+    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--steps", type=int, default=300_000)
+    p.add_argument("--target-sync", type=int, default=8000)
+    p.add_argument("--log-every", type=int, default=500)
+    p.add_argument("--checkpoint-every", type=int, default=20_000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, help="torch threads (default torch's)")
+    p.add_argument("--resume", action="store_true", help="continue OUT/trainer.pt")
+    p.set_defaults(func=main_train)
+
+
+def main_train(args: argparse.Namespace) -> int:
+    train(args)
+    return 0

@@ -1,0 +1,472 @@
+"""Value maps (the seed's Figure S7): the Q-network's value for a category at every free place.
+
+Navigable points on a regular grid of a house are each seen in ``directions`` headings; every
+view is scored by the Q-network, f(I, c) = max over actions, and the directions are reduced
+(max: the best way to look from there; or mean) to one value per point. Beside it stands the
+ground-truth value gamma^(d / 0.25) of the geodesic distance d to the nearest instance, and
+the Spearman correlation between the two over the points.
+
+    python -m sim_runner value-map --scene embedded/test/0000 --category bed --spacing 0.5
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from client.grid import OccupancyGrid
+from service.categories import CATEGORIES
+from service.config import Settings
+from service.model import ModelRuntime, preprocess, values
+from service.value_model import load_runtime
+from sim_runner.embedded import EmbeddedEnv, HouseObject
+from sim_runner.embedded.render import render
+from sim_runner.env import FORWARD_STEP_M, CameraSpec
+from sim_runner.report import _map_image, _save
+
+GAMMA = 0.99
+REDUCTIONS = ("max", "mean")
+FORMAT = "vlv-value-map"
+FORMAT_VERSION = 1
+DEFAULT_SCENE = "embedded/test/0000"
+
+
+@dataclass(frozen=True, eq=False)
+class ValueMap:
+    """One category's value map of one house; P points, D directions.
+
+    points_xy (P, 2) world metres (cell centres of the house grid, spacing_m apart);
+    values (P,) the predicted value reduced over directions; per_direction (P, D) the value of
+    the view at heading 2*pi*k/D; geodesic_m (P,) metres to the nearest instance (inf when
+    absent or unreachable); gt_values (P,) GAMMA^(geodesic_m / 0.25); spearman: rank
+    correlation of values and gt_values (nan when either is constant or P < 2).
+    """
+
+    scene_id: str
+    category: str
+    spacing_m: float
+    reduce: str
+    points_xy: np.ndarray
+    values: np.ndarray
+    per_direction: np.ndarray
+    geodesic_m: np.ndarray
+    gt_values: np.ndarray
+    spearman: float
+
+    @property
+    def directions(self) -> int:
+        return int(self.per_direction.shape[1])
+
+    def to_dict(self) -> dict[str, Any]:
+        """A strict-JSON dict: inf distances and a nan correlation become null."""
+        return {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "scene_id": self.scene_id,
+            "category": self.category,
+            "spacing_m": self.spacing_m,
+            "reduce": self.reduce,
+            "directions": self.directions,
+            "spearman": _finite_or_none(self.spearman),
+            "points_xy": self.points_xy.tolist(),
+            "values": self.values.tolist(),
+            "per_direction": self.per_direction.tolist(),
+            "geodesic_m": [_finite_or_none(d) for d in self.geodesic_m.tolist()],
+            "gt_values": self.gt_values.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ValueMap:
+        """Inverse of to_dict."""
+        if data.get("format") != FORMAT or data.get("format_version") != FORMAT_VERSION:
+            raise ValueError(f"not a {FORMAT} v{FORMAT_VERSION} document")
+        directions = int(data["directions"])
+        geodesic = [math.inf if d is None else d for d in data["geodesic_m"]]
+        return cls(
+            scene_id=data["scene_id"],
+            category=data["category"],
+            spacing_m=float(data["spacing_m"]),
+            reduce=data["reduce"],
+            points_xy=np.asarray(data["points_xy"], np.float64).reshape(-1, 2),
+            values=np.asarray(data["values"], np.float64),
+            per_direction=np.asarray(data["per_direction"], np.float64).reshape(-1, directions),
+            geodesic_m=np.asarray(geodesic, np.float64),
+            gt_values=np.asarray(data["gt_values"], np.float64),
+            spearman=math.nan if data["spearman"] is None else float(data["spearman"]),
+        )
+
+
+def _finite_or_none(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+def ground_truth_value(geodesic_m: np.ndarray) -> np.ndarray:
+    """GAMMA^(d / 0.25) of geodesic metres d (one forward step is 0.25 m); 0 where d is inf."""
+    return np.power(GAMMA, np.asarray(geodesic_m, np.float64) / FORWARD_STEP_M)
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    """1-based ranks of x (P,), ties sharing the average of the ranks they span."""
+    _, inverse, counts = np.unique(x, return_inverse=True, return_counts=True)
+    first = np.cumsum(counts) - counts  # 0-based rank of each distinct value's first copy
+    return (first + (counts + 1) / 2.0)[inverse]
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation of two (P,) arrays (average ranks for ties).
+
+    nan when P < 2 or either array is constant (its ranks have no variance).
+    """
+    a, b = np.asarray(a, np.float64).ravel(), np.asarray(b, np.float64).ravel()
+    if a.shape != b.shape:
+        raise ValueError(f"spearman needs arrays of one length, got {a.size} and {b.size}")
+    if a.size < 2:
+        return math.nan
+    ra, rb = _ranks(a) - (a.size + 1) / 2.0, _ranks(b) - (b.size + 1) / 2.0
+    denominator = math.sqrt(float(ra @ ra) * float(rb @ rb))
+    if denominator == 0.0:
+        return math.nan
+    return float(np.clip((ra @ rb) / denominator, -1.0, 1.0))
+
+
+def grid_points(env: EmbeddedEnv, spacing_m: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Navigable cell centres on a regular lattice of the current house.
+
+    The lattice step is spacing_m rounded to whole cells (at least one). Returns points_xy
+    (P, 2) metres, cells (P, 2) int (row, col) and the lattice's spacing in metres.
+    """
+    if not (math.isfinite(spacing_m) and spacing_m > 0):
+        raise ValueError(f"spacing must be > 0 metres, got {spacing_m}")
+    house, navigable = env.house, env.navigable_mask()
+    res = house.resolution_m
+    step = max(1, round(spacing_m / res))
+    h, w = navigable.shape
+    rows = np.arange(step // 2, h, step)
+    cols = np.arange(step // 2, w, step)
+    rr, cc = np.meshgrid(rows, cols, indexing="ij")
+    keep = navigable[rr, cc]
+    cells = np.stack([rr[keep], cc[keep]], axis=1)
+    ox, oy = house.origin_xy
+    points = np.stack([ox + (cells[:, 1] + 0.5) * res, oy + (cells[:, 0] + 0.5) * res], axis=1)
+    return points, cells, step * res
+
+
+def _check_options(
+    categories: Sequence[str], directions: int, reduce: str, batch_size: int
+) -> None:
+    if not categories:
+        raise ValueError("no category given")
+    for c in categories:
+        if c not in CATEGORIES:
+            raise ValueError(f"unknown category {c!r}; expected one of {CATEGORIES}")
+    if directions < 1:
+        raise ValueError(f"directions must be >= 1, got {directions}")
+    if reduce not in REDUCTIONS:
+        raise ValueError(f"unknown reduce {reduce!r}; expected one of {REDUCTIONS}")
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+
+
+def view_values(
+    env: EmbeddedEnv,
+    runtime: ModelRuntime,
+    points_xy: np.ndarray,
+    directions: int,
+    batch_size: int = 48,
+    progress: bool = True,
+) -> np.ndarray:
+    """f(I, c) of the views at each point: (P, 2) metres -> (P, D, classes) float32.
+
+    View k at a point looks along heading 2*pi*k/D (radians CCW from +x) with env.camera.
+    """
+    m = runtime.metadata
+    headings = 2.0 * math.pi * np.arange(directions) / directions
+    per_batch = max(1, batch_size // directions)  # whole points per forward pass
+    out = np.empty((len(points_xy), directions, len(m.classes)), np.float32)
+    with tqdm(total=len(points_xy), desc="value map", unit="pt", disable=not progress) as bar:
+        for start in range(0, len(points_xy), per_batch):
+            chunk = points_xy[start : start + per_batch]
+            rgb = [render(env.house, x, y, h, env.camera).rgb for x, y in chunk for h in headings]
+            q = runtime.predict(preprocess(rgb, m.input_size, m.mean, m.std))  # (n * D, C, A)
+            out[start : start + len(chunk)] = values(q).reshape(len(chunk), directions, -1)
+            bar.update(len(chunk))
+    return out
+
+
+def value_maps(
+    env: EmbeddedEnv,
+    runtime: ModelRuntime,
+    categories: Sequence[str],
+    *,
+    scene_id: str,
+    spacing_m: float = 0.5,
+    directions: int = 12,
+    reduce: str = "max",
+    batch_size: int = 48,
+    progress: bool = True,
+) -> dict[str, ValueMap]:
+    """Value maps of several categories of scene_id (loaded into env), one set of views.
+
+    The network scores all classes at once, so the views are rendered and scored once.
+    """
+    _check_options(categories, directions, reduce, batch_size)
+    env.load(scene_id)
+    points, cells, spacing = grid_points(env, spacing_m)
+    if len(points) == 0:
+        raise ValueError(f"{scene_id} has no navigable point on a {spacing:g} m grid")
+    scores = view_values(env, runtime, points, directions, batch_size, progress)
+    maps = {}
+    for category in categories:
+        per_direction = scores[:, :, runtime.metadata.classes.index(category)].astype(np.float64)
+        reduced = per_direction.max(axis=1) if reduce == "max" else per_direction.mean(axis=1)
+        geodesic = env.geodesic_field(category)[cells[:, 0], cells[:, 1]].astype(np.float64)
+        gt = ground_truth_value(geodesic)
+        maps[category] = ValueMap(
+            scene_id=scene_id,
+            category=category,
+            spacing_m=spacing,
+            reduce=reduce,
+            points_xy=points,
+            values=reduced,
+            per_direction=per_direction,
+            geodesic_m=geodesic,
+            gt_values=gt,
+            spearman=spearman(reduced, gt),
+        )
+    return maps
+
+
+def value_map(
+    env: EmbeddedEnv,
+    runtime: ModelRuntime,
+    category: str,
+    *,
+    scene_id: str,
+    spacing_m: float = 0.5,
+    directions: int = 12,
+    reduce: str = "max",
+    batch_size: int = 48,
+    progress: bool = True,
+) -> ValueMap:
+    """The value map of one category of scene_id (loaded into env); see ValueMap."""
+    maps = value_maps(
+        env,
+        runtime,
+        [category],
+        scene_id=scene_id,
+        spacing_m=spacing_m,
+        directions=directions,
+        reduce=reduce,
+        batch_size=batch_size,
+        progress=progress,
+    )
+    return maps[category]
+
+
+# -- output ---------------------------------------------------------------------------------
+
+
+def _raster(vm: ValueMap, v: np.ndarray) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+    """Per-point values v (P,) on the point lattice: (rows, cols) with nan off the points, and
+    its extent (x0, x1, y0, y1) metres, each point's square spacing_m wide."""
+    lo = vm.points_xy.min(axis=0)
+    ij = np.rint((vm.points_xy - lo) / vm.spacing_m).astype(int)  # (P, 2) as (col, row)
+    image = np.full((ij[:, 1].max() + 1, ij[:, 0].max() + 1), np.nan)
+    image[ij[:, 1], ij[:, 0]] = v
+    half = vm.spacing_m / 2.0
+    hi = lo + ij.max(axis=0) * vm.spacing_m
+    return image, (lo[0] - half, hi[0] + half, lo[1] - half, hi[1] + half)
+
+
+def render_value_map(
+    vm: ValueMap,
+    top_down: OccupancyGrid,
+    objects: Sequence[HouseObject],
+    path: str | Path,
+    model_label: str | None = None,
+) -> Path:
+    """Save a PNG: the predicted values over the house's map beside the ground truth.
+
+    Both panels share one viridis scale; walls are drawn dark over the values and the
+    category's instances (objects' footprints bbox_xy) outlined in red. model_label, if
+    given, joins the title (e.g. the checkpoint, or a warning that it is untrained).
+    """
+    from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Rectangle
+
+    (ox, oy), res = top_down.origin_xy, top_down.resolution_m
+    h, w = top_down.shape
+    map_extent = (ox, ox + w * res, oy, oy + h * res)
+    walls = np.zeros((h, w, 4))
+    walls[top_down.occupied()] = (0.15, 0.15, 0.15, 1.0)
+    both = np.concatenate([vm.values, vm.gt_values])
+    norm = Normalize(float(both.min()), float(both.max()))
+
+    fig = Figure(figsize=(11.0, 4.6 * h / w + 1.2), layout="constrained")
+    axes = fig.subplots(1, 2)
+    panels = [
+        (vm.values, f"predicted: {vm.reduce} over {vm.directions} directions"),
+        (vm.gt_values, "ground truth: 0.99^(d / 0.25 m)"),
+    ]
+    grey = _map_image(top_down)
+    pixels = {"origin": "lower", "interpolation": "nearest"}  # cells stay crisp squares
+    for ax, (v, subtitle) in zip(axes, panels, strict=True):
+        ax.imshow(grey, cmap="gray", vmin=0, vmax=1, extent=map_extent, **pixels)
+        image, extent = _raster(vm, v)
+        shown = ax.imshow(image, cmap="viridis", norm=norm, extent=extent, **pixels)
+        ax.imshow(walls, extent=map_extent, **pixels)
+        for o in objects:
+            if o.category == vm.category:
+                x0, y0, x1, y1 = o.bbox_xy
+                ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="red", lw=1.8))
+        ax.set_xlim(map_extent[:2])
+        ax.set_ylim(map_extent[2:])
+        ax.set_aspect("equal")
+        ax.set_title(subtitle, fontsize=9)
+        ax.set_xlabel("x (m)", fontsize=8)
+        ax.set_ylabel("y (m)", fontsize=8)
+        ax.tick_params(labelsize=7)
+    fig.colorbar(shown, ax=axes, shrink=0.85, label=f"value of {vm.category}")
+    rho = "n/a" if math.isnan(vm.spearman) else f"{vm.spearman:+.3f}"
+    title = f"{vm.scene_id} · {vm.category} · Spearman ρ = {rho} ({len(vm.values)} points)"
+    fig.suptitle(title + (f"\n{model_label}" if model_label else ""), fontsize=11)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return _save(fig, path)
+
+
+def write_value_map(vm: ValueMap, out: str | Path, config: dict[str, Any]) -> dict[str, Path]:
+    """Write <category>.json (the map and config) and <category>.csv (one row per point) in
+    out; returns their paths by suffix."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    json_path, csv_path = out / f"{vm.category}.json", out / f"{vm.category}.csv"
+    json_path.write_text(json.dumps({**vm.to_dict(), "config": config}, indent=1) + "\n")
+    with csv_path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(
+            ["x_m", "y_m", "value", "gt_value", "geodesic_m"]
+            + [f"value_dir{k}" for k in range(vm.directions)]
+        )
+        for p in range(len(vm.values)):
+            x, y = vm.points_xy[p]
+            row = [x, y, vm.values[p], vm.gt_values[p], vm.geodesic_m[p], *vm.per_direction[p]]
+            writer.writerow([f"{v:.6g}" for v in row])
+    return {"json": json_path, "csv": csv_path}
+
+
+def read_value_map(path: str | Path) -> ValueMap:
+    """A ValueMap from a JSON file written by write_value_map."""
+    return ValueMap.from_dict(json.loads(Path(path).read_text()))
+
+
+# -- the CLI --------------------------------------------------------------------------------
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``value-map`` command to a subparsers action; returns its parser."""
+    p = subparsers.add_parser(
+        "value-map", help="colour a house's map by the predicted value (Figure S7)"
+    )
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scene", help=f"scene id (default {DEFAULT_SCENE}, the first E_test)")
+    where.add_argument("--split", choices=["train", "test", "video"], help="with --house-index")
+    p.add_argument("--house-index", type=int, help="the split's house index (default 0)")
+    p.add_argument(
+        "--checkpoint",
+        type=Path,
+        help="Q-network checkpoint (default: what the server loads: VLV_CHECKPOINT, else the "
+        "untrained model)",
+    )
+    p.add_argument("--category", action="append", choices=CATEGORIES, help="repeatable; all")
+    p.add_argument("--spacing", type=float, default=0.5, help="grid spacing (m, default 0.5)")
+    p.add_argument("--directions", type=int, default=12, help="headings per point (default 12)")
+    p.add_argument("--reduce", choices=REDUCTIONS, default="max", help="over directions")
+    p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
+    p.add_argument("--batch-size", type=int, default=48, help="views per forward pass")
+    p.add_argument("--out", type=Path, help="output folder (default runs/value-map-<time>)")
+    p.set_defaults(func=main_value_map)
+    return p
+
+
+def _scene_id(args: argparse.Namespace, env: EmbeddedEnv) -> str:
+    if args.split is None:
+        if args.house_index is not None:
+            raise ValueError("--house-index needs --split")
+        return args.scene or DEFAULT_SCENE
+    scenes = env.scenes(args.split)
+    index = args.house_index or 0
+    if not 0 <= index < len(scenes):
+        raise ValueError(f"--house-index {index} out of range: {args.split} has {len(scenes)}")
+    return scenes[index]
+
+
+def main_value_map(args: argparse.Namespace) -> int:
+    """The ``value-map`` command: per category a PNG, a JSON and a CSV; prints Spearman."""
+    env = EmbeddedEnv(camera=CameraSpec(width=args.resolution, height=args.resolution))
+    try:
+        scene_id = _scene_id(args, env)
+        categories = args.category or list(CATEGORIES)
+        # The server's own resolution of its default model (VLV_* settings), so the map shows
+        # what a served robot would get.
+        settings = Settings(checkpoint=args.checkpoint) if args.checkpoint else Settings()
+        runtime, label = load_runtime(settings)
+    except ValueError as exc:  # CheckpointError is a ValueError
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    m = runtime.metadata
+    name = "no checkpoint" if label == "untrained" else label
+    model_label = f"model: {name}, input {m.input_size[0]}x{m.input_size[1]}"
+    if not m.trained:
+        model_label += ", untrained: values are meaningless"
+        print(f"warning: {model_label}", file=sys.stderr)
+    out = args.out or Path("runs") / time.strftime("value-map-%Y%m%d-%H%M%S")
+
+    t0 = time.perf_counter()
+    try:
+        maps = value_maps(
+            env,
+            runtime,
+            categories,
+            scene_id=scene_id,
+            spacing_m=args.spacing,
+            directions=args.directions,
+            reduce=args.reduce,
+            batch_size=args.batch_size,
+        )
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    wall = time.perf_counter() - t0
+    config = {
+        "scene_id": scene_id,
+        "spacing_requested_m": args.spacing,
+        "directions": args.directions,
+        "reduce": args.reduce,
+        "camera": asdict(env.camera),
+        "checkpoint": label,
+        "trained": m.trained,
+        "input_size": list(m.input_size),
+        "wall_s": round(wall, 2),
+    }
+    top_down, objects = env.top_down_map(), env.house.target_objects()
+    print(f"{'category':<13} {'spearman':>9} {'points':>7}")
+    for category, vm in maps.items():
+        write_value_map(vm, out, config)
+        render_value_map(vm, top_down, objects, out / f"{category}.png", model_label)
+        rho = "n/a" if math.isnan(vm.spearman) else f"{vm.spearman:+.3f}"
+        print(f"{category:<13} {rho:>9} {len(vm.values):>7}")
+    print(f"\n{len(categories)} value maps of {scene_id} in {wall:.0f} s; folder: {out}")
+    return 0
