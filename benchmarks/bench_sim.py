@@ -36,11 +36,8 @@ from service.categories import CATEGORIES
 from sim_runner.embedded import ROOM_TYPES, EmbeddedEnv, generate_house, split_seeds
 from sim_runner.embedded.render import render
 from sim_runner.env import AgentState, CameraSpec
-
-FAR_M = 3.0
-PROBE_M = 1.5
-DIRECTIONS = 12
-
+from sim_runner.learning.probe import FAR_M, direction_values
+from sim_runner.learning.value_map import spearman
 
 # ---- frames/s --------------------------------------------------------------------------------
 
@@ -121,53 +118,6 @@ def _summary(values: list[float]) -> dict[str, float]:
 
 
 # ---- category specificity --------------------------------------------------------------------
-
-
-def _ranks(a: np.ndarray) -> np.ndarray:
-    """Ranks 0..n-1 with ties given their average rank."""
-    order = np.argsort(a, kind="stable")
-    ranks = np.empty(len(a))
-    ranks[order] = np.arange(len(a))
-    for value in np.unique(a):
-        tied = a == value
-        if tied.sum() > 1:
-            ranks[tied] = ranks[tied].mean()
-    return ranks
-
-
-def spearman(a: np.ndarray, b: np.ndarray) -> float:
-    """Spearman rank correlation; nan when either input is constant."""
-    ra, rb = _ranks(a), _ranks(b)
-    ra -= ra.mean()
-    rb -= rb.mean()
-    denom = math.sqrt(float((ra * ra).sum() * (rb * rb).sum()))
-    return float((ra * rb).sum() / denom) if denom > 0 else math.nan
-
-
-def _probe(nav: np.ndarray, env: EmbeddedEnv, p: tuple[float, float], angle: float):
-    """The point PROBE_M from p along angle, or the last navigable point before that."""
-    house = env.house
-    res = house.resolution_m
-    step = 0.5 * res
-    last = p
-    for k in range(1, int(PROBE_M / step) + 1):
-        q = (p[0] + k * step * math.cos(angle), p[1] + k * step * math.sin(angle))
-        i, j = house.world_to_cell(*q)
-        if not (0 <= i < nav.shape[0] and 0 <= j < nav.shape[1] and nav[i, j]):
-            break
-        last = q
-    return last
-
-
-def direction_values(env: EmbeddedEnv, p: tuple[float, float], categories: list[str]):
-    """(len(categories), DIRECTIONS) array of v_c(i) = d_c(p) - d_c(q_i)."""
-    nav = env.navigable_mask()
-    probes = [_probe(nav, env, p, 2 * math.pi * i / DIRECTIONS) for i in range(DIRECTIONS)]
-    values = np.empty((len(categories), DIRECTIONS))
-    for ci, c in enumerate(categories):
-        here = env.geodesic_distance(p, c)
-        values[ci] = [here - env.geodesic_distance(q, c) for q in probes]
-    return values
 
 
 def category_specificity(seeds: list[int], positions: int, seed: int = 0) -> dict:

@@ -22,7 +22,12 @@ class Settings(BaseSettings):
     )
 
     checkpoint: Path | None = Field(
-        None, description="Q-network checkpoint; unset: an explicitly untrained model."
+        None,
+        description="Q-network checkpoint; unset: the shipped default model "
+        "(service/model/default/vlv-qnet.pt).",
+    )
+    untrained: bool = Field(
+        False, description="Serve an explicitly untrained network instead of any checkpoint."
     )
     untrained_input_size: int = Field(
         128, ge=32, le=512, description="Input side of the untrained model (no checkpoint)."

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -12,6 +13,7 @@ from service.batching import DynamicBatcher
 from service.config import Settings
 from service.metrics import Metrics
 from service.model import (
+    DEFAULT_CHECKPOINT,
     ModelMetadata,
     ModelRuntime,
     load_checkpoint,
@@ -50,16 +52,25 @@ class ValueModel:
         return await self.batcher.submit(batch)
 
 
+def resolve_checkpoint(checkpoint: Path | None) -> Path | None:
+    """The configured checkpoint, else the shipped default if it is installed, else None."""
+    if checkpoint is not None:
+        return checkpoint
+    return DEFAULT_CHECKPOINT if DEFAULT_CHECKPOINT.is_file() else None
+
+
 def load_runtime(settings: Settings) -> tuple[ModelRuntime, str]:
     """Build the configured runtime on the configured checkpoint (or the untrained model)."""
-    if settings.checkpoint is None:
+    checkpoint = None if settings.untrained else resolve_checkpoint(settings.checkpoint)
+    if checkpoint is None:
         side = settings.untrained_input_size
         model, metadata = untrained_model(input_size=(side, side))
         label = "untrained"
-        log.warning("no checkpoint configured: serving an explicitly untrained model")
+        why = "VLV_UNTRAINED is set" if settings.untrained else "no default model is installed"
+        log.warning("%s: serving an explicitly untrained model", why)
     else:
-        model, metadata = load_checkpoint(settings.checkpoint)
-        label = str(settings.checkpoint)
+        model, metadata = load_checkpoint(checkpoint)
+        label = str(checkpoint)
     # The runtime runs one warm-up forward pass, so the first request pays no lazy set-up.
     return make_runtime(settings.runtime, model, metadata, threads=settings.torch_threads), label
 

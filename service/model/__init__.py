@@ -2,6 +2,7 @@
 
 from service.model.checkpoint import (
     ARCHITECTURE,
+    DEFAULT_CHECKPOINT,
     FORMAT,
     FORMAT_VERSION,
     CheckpointError,
@@ -35,6 +36,7 @@ __all__ = [
     "ACTIONS",
     "ARCHITECTURE",
     "CLASSES",
+    "DEFAULT_CHECKPOINT",
     "FORMAT",
     "FORMAT_VERSION",
     "IMAGENET_MEAN",

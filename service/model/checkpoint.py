@@ -26,6 +26,8 @@ from service.model.qnetwork import ACTIONS, CLASSES, IMAGENET_MEAN, IMAGENET_STD
 FORMAT = "vlv-qnet"
 FORMAT_VERSION = 1
 ARCHITECTURE = "qnet-resnet18"
+# The model shipped with the package (made by `python -m sim_runner train`, see its MODEL_CARD).
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "default" / "vlv-qnet.pt"
 
 
 class CheckpointError(ValueError):

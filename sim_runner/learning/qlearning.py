@@ -51,6 +51,7 @@ class QConfig:
     gamma: float = 0.99
     lr: float = 1e-4
     betas: tuple[float, float] = (0.9, 0.999)
+    eps: float = 1e-8
     batch_size: int = 16
     steps: int = 300_000
     target_sync: int = 8000
@@ -67,8 +68,8 @@ class QConfig:
         for name in ("batch_size", "steps", "target_sync", "log_every", "checkpoint_every"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.lr <= 0:
-            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.lr <= 0 or self.eps <= 0:
+            raise ValueError(f"lr and eps must be > 0, got {self.lr}, {self.eps}")
         if self.clamp is not None and not self.clamp[0] <= self.clamp[1]:
             raise ValueError(f"clamp must be (low, high) with low <= high, got {self.clamp}")
 
@@ -173,11 +174,19 @@ class QTrainer:
             idx = self.data.get(key)
             if idx is not None and (int(idx.min()) < 0 or int(idx.max()) >= rows):
                 raise ValueError(f"{key} indices out of range of the {rows} input rows")
+        action = self.data.get("action")
+        if action is not None:
+            with torch.no_grad():
+                actions = int(model(self._rows(self.data["before"][:1])).shape[-1])
+            if int(action.min()) < 0 or int(action.max()) >= actions:
+                raise ValueError(f"actions must be in [0, {actions}), got {action.unique()[:8]}")
         self.target = copy.deepcopy(model).eval()
         for p in self.target.parameters():
             p.requires_grad_(False)
         trainable = params if params is not None else [p for p in model.parameters()]
-        self.optimizer = torch.optim.Adam(trainable, lr=config.lr, betas=config.betas)
+        self.optimizer = torch.optim.Adam(
+            trainable, lr=config.lr, betas=config.betas, eps=config.eps
+        )
         self.generator = torch.Generator().manual_seed(config.seed)
         self.state = TrainState()
 
@@ -223,7 +232,7 @@ class QTrainer:
 
         Every config.log_every steps a history row: step, loss and mean Q/target over the
         window, steps/s. With checkpoint, the trainer's state is saved there every
-        config.checkpoint_every steps and at the end (resume with QTrainer.resume).
+        config.checkpoint_every steps and at the end (continue with QTrainer.load).
         """
         c = self.config
         total = int(steps if steps is not None else c.steps)
@@ -340,6 +349,7 @@ def _tensors(data: Any, mode: str) -> dict[str, torch.Tensor]:
             raise ValueError(f"mode {mode} needs the data's {name!r}")
         return torch.as_tensor(np.asarray(value), dtype=dtype)
 
+    # Keys are the trainer's; the error messages name the data's own fields.
     out = {"before": get("before", torch.int64)}
     if mode in ("double_dqn", "td0"):
         out["after"] = get("after", torch.int64)
@@ -352,11 +362,13 @@ def _tensors(data: Any, mode: str) -> dict[str, torch.Tensor]:
     if mode == "regress":
         out["target"] = get("target", torch.float32)
     m = len(out["before"])
+    source = {"target": "mc_return" if mode == "mc" else "target"}
     for key, value in out.items():
+        name = source.get(key, key)
         if len(value) != m:
-            raise ValueError(f"data field {key!r} has {len(value)} rows, expected {m}")
+            raise ValueError(f"data field {name!r} has {len(value)} rows, expected {m}")
         if value.is_floating_point() and not bool(torch.isfinite(value).all()):
-            raise ValueError(f"data field {key!r} has non-finite values")
+            raise ValueError(f"data field {name!r} has non-finite values")
     return out
 
 

@@ -144,7 +144,7 @@ def train(args: argparse.Namespace) -> dict:
     features = extract_features(net, tours, work / f"features-tours-{fingerprint}.npy")
     timings["features_tours_s"] = time.perf_counter() - t
     n, views = features.shape[:2]
-    table = torch.from_numpy(np.ascontiguousarray(features).reshape(n * views, *features.shape[2:]))
+    table = torch.from_numpy(np.array(features).reshape(n * views, *features.shape[2:]))
 
     gamma = args.gamma
     labels_info: dict[str, Any] = {}
@@ -165,12 +165,15 @@ def train(args: argparse.Namespace) -> dict:
                 net, active, work / f"features-active-{fingerprint}.npy"
             )
             timings["features_active_s"] = time.perf_counter() - t
-            inv_path = work / f"inverse-{fingerprint}-s{args.seed}-e{args.inverse_epochs}.pt"
+            inv_name = f"inverse-{fingerprint}-s{args.seed}-e{args.inverse_epochs}"
+            inv_path = work / f"{inv_name}-lr{args.inverse_lr:g}.pt"
             t = time.perf_counter()
             if inv_path.is_file():
                 inverse, _, inv_report = load_inverse(inv_path)
             else:
-                inv_cfg = InverseConfig(seed=args.seed, epochs=args.inverse_epochs)
+                inv_cfg = InverseConfig(
+                    seed=args.seed, epochs=args.inverse_epochs, lr=args.inverse_lr
+                )
                 inverse, inv_report = train_inverse(active_features, active, inv_cfg)
                 save_inverse(inv_path, inverse, inv_cfg, inv_report)
             timings["inverse_s"] = time.perf_counter() - t
@@ -269,7 +272,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--input-size", type=int, default=96, help="network input side (px)")
     p.add_argument("--trunk-weights", type=Path, help="torchvision ResNet-18 state dict")
     p.add_argument("--bn-images", type=int, default=4096, help="frames for BN statistics")
-    p.add_argument("--inverse-epochs", type=int, default=8)
+    p.add_argument("--inverse-epochs", type=int, default=10)
+    p.add_argument("--inverse-lr", type=float, default=1e-4, help="Adam lr of the inverse model")
     p.add_argument("--gamma", type=float, default=0.99)
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--batch-size", type=int, default=16)

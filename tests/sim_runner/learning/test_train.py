@@ -1,0 +1,116 @@
+"""The whole value-learning pipeline on a tiny configuration: tours -> features -> inverse
+model -> pseudo-labels -> Q-learning -> a checkpoint the server loads (issue 5: "a tiny
+configuration trains in CI in under a minute and its loss falls")."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from service.model import load_checkpoint
+from sim_runner.__main__ import build_parser
+from sim_runner.env import CameraSpec
+from sim_runner.learning.tours import generate_tours
+
+CAMERA = CameraSpec(width=32, height=32)
+
+
+@pytest.fixture(scope="module")
+def datasets(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("tours")
+    common = dict(houses=2, tours_per_house=2, max_steps=24, camera=CAMERA, progress=False)
+    generate_tours(root / "video", split="video", **common)
+    generate_tours(root / "active", split="train", random_action_prob=0.5, **common)
+    return root / "video", root / "active"
+
+
+def _train(tours: Path, active: Path, out: Path, *extra: str) -> dict:
+    from sim_runner.learning.train import train
+
+    # One cache of features and inverse model for every run of the module (as a user's reruns).
+    work = tours.parent / "work"
+    argv = ["train", "--tours", str(tours), "--active", str(active), "--out", str(out)]
+    argv += ["--work", str(work), "--input-size", "32", "--bn-images", "64"]
+    argv += ["--inverse-epochs", "2", "--steps", "400", "--batch-size", "16", "--lr", "1e-3"]
+    argv += ["--target-sync", "100", "--log-every", "50", "--checkpoint-every", "200"]
+    args = build_parser().parse_args([*argv, "--threads", "1", *extra])
+    return train(args)
+
+
+@pytest.fixture(scope="module")
+def trained(datasets: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("train") / "vlv"
+    _train(*datasets, out)
+    return out
+
+
+def test_pipeline_writes_a_trained_checkpoint_the_server_can_load(trained: Path) -> None:
+    model, meta = load_checkpoint(trained / "vlv-qnet.pt")
+    assert meta.trained is True
+    assert meta.input_size == (32, 32)
+    t = meta.training
+    assert t["supervision"] == "vlv" and t["mode"] == "double_dqn"
+    assert t["steps"] == 400
+    assert t["q_config"]["gamma"] == 0.99 and t["q_config"]["batch_size"] == 16
+    assert t["trunk"]["frozen"] is True and len(t["trunk"]["fingerprint"]) == 16
+    assert t["transitions"] > 0
+    # float16 on disk, float32 after loading; the network runs.
+    raw = torch.load(trained / "vlv-qnet.pt", weights_only=True)
+    assert raw["state_dict"]["fc3.weight"].dtype == torch.float16
+    q = model(torch.zeros(2, 3, 32, 32))
+    assert q.shape == (2, 5, 3) and q.dtype == torch.float32
+
+
+def test_pipeline_loss_falls_and_reports(trained: Path) -> None:
+    report = json.loads((trained / "report.json").read_text())
+    acc = report["inverse"]["heldout_accuracy"]
+    assert acc is None or 0.0 <= acc <= 1.0
+    assert report["labels"]["config"]["true_actions"] is False
+    rows = [line.split(",") for line in (trained / "learning_curve.csv").read_text().split()]
+    head, body = rows[0], np.array(rows[1:], dtype=float)
+    loss = body[:, head.index("loss")]
+    assert len(loss) == 8
+    assert loss[-2:].mean() < loss[:2].mean()
+    assert (trained / "learning_curve.png").stat().st_size > 1000
+
+
+def test_training_is_deterministic_and_resumable(
+    datasets: tuple[Path, Path], trained: Path, tmp_path: Path
+) -> None:
+    again = tmp_path / "again"
+    _train(*datasets, again)
+    a, _ = load_checkpoint(trained / "vlv-qnet.pt")
+    b, _ = load_checkpoint(again / "vlv-qnet.pt")
+    for (name, x), (_, y) in zip(a.state_dict().items(), b.state_dict().items(), strict=True):
+        assert torch.equal(x, y), name
+    # Resume: 400 more steps continue the saved trainer (its step counter carries on).
+    _train(*datasets, again, "--resume", "--steps", "600")
+    _, meta = load_checkpoint(again / "vlv-qnet.pt")
+    assert meta.training["steps"] == 600
+
+
+def test_strong_supervision_regresses_the_geodesic_values(
+    datasets: tuple[Path, Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "strong"
+    _train(*datasets, out, "--supervision", "strong")
+    _, meta = load_checkpoint(out / "vlv-qnet.pt")
+    assert meta.training["supervision"] == "strong" and meta.training["mode"] == "regress"
+    report = json.loads((out / "report.json").read_text())
+    assert "inverse" not in report  # no pseudo-labels are needed
+    assert report["final"]["loss"] < 0.5
+
+
+def test_true_actions_ablation_skips_the_inverse_model(
+    datasets: tuple[Path, Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "true-actions"
+    _train(datasets[0], datasets[1], out, "--true-actions", "--true-rewards")
+    report = json.loads((out / "report.json").read_text())
+    assert "inverse" not in report
+    assert report["labels"]["config"]["true_actions"] is True
+    assert report["labels"]["config"]["true_rewards"] is True
