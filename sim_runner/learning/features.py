@@ -131,33 +131,40 @@ def extract_features(
     path: str | Path,
     chunk_steps: int = 64,
     progress: bool = True,
+    views: tuple[int, ...] | None = None,
 ) -> np.ndarray:
-    """Trunk features of every view of every step of tours -> float16 (N, V, 512, fh, fw).
+    """Trunk features of every step of tours -> float16 (N, len(views), 512, fh, fw).
 
-    Written to path (.npy, memory-mapped while it is filled) with a JSON sidecar naming the
-    trunk and the tours; a cache whose sidecar matches is opened instead of recomputed.
+    views: which of the tours' views, in that order (default all; the inverse model's active
+    frames need only the front one, (0,)). Written to path (.npy, memory-mapped while it is
+    filled) with a JSON sidecar naming the trunk and the tours; a cache whose sidecar matches
+    is opened instead of recomputed.
     """
     path = Path(path)
-    info = _cache_info(net, tours)
+    all_views = int(tours.manifest["views"])
+    chosen = list(range(all_views)) if views is None else [int(v) for v in views]
+    if not chosen or min(chosen) < 0 or max(chosen) >= all_views:
+        raise ValueError(f"views {views} out of range of the tours' {all_views} views")
+    info = {**_cache_info(net, tours), "views": chosen}
     cached = open_features(path, expect=info)
     if cached is not None:
         return cached
     n = len(tours.action)
-    views = int(tours.manifest["views"])
-    shape = (n, views, *feature_shape(net))
+    shape = (n, len(chosen), *feature_shape(net))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float16, shape=shape)
     t0 = time.perf_counter()
-    bar = tqdm(total=n * views, desc="features", unit="img", disable=not progress)
+    bar = tqdm(total=n * len(chosen), desc="features", unit="img", disable=not progress)
     try:
         for start, rgb in tours.iter_rgb(chunk_steps):
             k = len(rgb)
-            flat = list(rgb.reshape(k * views, *rgb.shape[2:]))
+            picked = rgb[:, chosen]  # (k, len(chosen), H, W, 3)
+            flat = list(picked.reshape(k * len(chosen), *rgb.shape[2:]))
             x = torch.from_numpy(preprocess(flat, net.input_size))
-            f = net.trunk(x).reshape(k, views, *shape[2:])
+            f = net.trunk(x).reshape(k, len(chosen), *shape[2:])
             out[start : start + k] = f.numpy().astype(np.float16)
-            bar.update(k * views)
+            bar.update(k * len(chosen))
     finally:
         bar.close()
     out.flush()
@@ -196,7 +203,6 @@ def _cache_info(net: QNetwork, tours: Any) -> dict:
         "input_size": list(net.input_size),
         "tours": f"{m.get('split')}:{m.get('seed')}:{m.get('created')}",
         "steps": int(m["steps"]),
-        "views": int(m["views"]),
         "mean": list(IMAGENET_MEAN),
         "std": list(IMAGENET_STD),
     }

@@ -121,8 +121,10 @@ def train(args: argparse.Namespace) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     work: Path = args.work or out / "work"
     work.mkdir(parents=True, exist_ok=True)
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    # Feature extraction (big convolutions) uses every core; the small head and inverse model
+    # train fastest on args.threads (1 by default: more threads only add synchronisation,
+    # and oversubscribed cores make them many times slower).
+    extract_threads = torch.get_num_threads()
     torch.manual_seed(args.seed)
     report: dict[str, Any] = {"command": " ".join(sys.argv), "args": _jsonable(vars(args))}
     timings: dict[str, float] = {}
@@ -143,6 +145,17 @@ def train(args: argparse.Namespace) -> dict:
     t = time.perf_counter()
     features = extract_features(net, tours, work / f"features-tours-{fingerprint}.npy")
     timings["features_tours_s"] = time.perf_counter() - t
+    active = None
+    if args.supervision == "vlv" and not args.true_actions:
+        if args.active is None:
+            raise SystemExit("--active is needed for the inverse model (or --true-actions)")
+        active = load_tours(args.active)
+        t = time.perf_counter()
+        active_features = extract_features(
+            net, active, work / f"features-active-{fingerprint}.npy", views=(0,)
+        )
+        timings["features_active_s"] = time.perf_counter() - t
+    torch.set_num_threads(args.threads or extract_threads)
     n, views = features.shape[:2]
     table = torch.from_numpy(np.array(features).reshape(n * views, *features.shape[2:]))
 
@@ -156,15 +169,7 @@ def train(args: argparse.Namespace) -> dict:
             gamma=gamma,
         )
         pseudo = None
-        if not args.true_actions:
-            if args.active is None:
-                raise SystemExit("--active is needed for the inverse model (or --true-actions)")
-            active = load_tours(args.active)
-            t = time.perf_counter()
-            active_features = extract_features(
-                net, active, work / f"features-active-{fingerprint}.npy"
-            )
-            timings["features_active_s"] = time.perf_counter() - t
+        if active is not None:
             inv_name = f"inverse-{fingerprint}-s{args.seed}-e{args.inverse_epochs}"
             inv_path = work / f"{inv_name}-lr{args.inverse_lr:g}.pt"
             t = time.perf_counter()
@@ -282,7 +287,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log-every", type=int, default=500)
     p.add_argument("--checkpoint-every", type=int, default=20_000)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, help="torch threads (default torch's)")
+    p.add_argument(
+        "--threads", type=int, default=1, help="torch threads when training (extraction: all)"
+    )
     p.add_argument("--resume", action="store_true", help="continue OUT/trainer.pt")
     p.set_defaults(func=main_train)
 

@@ -1,0 +1,696 @@
+"""Synthetic tours (seed S2.3): shortest-path walks with random actions, 4-view panoramas.
+
+A tour joins two random navigable points of a house whose ground-truth geodesic distance lies
+in [min_dist_m, max_dist_m]. The agent starts at the first with a random heading and follows
+the shortest path to the second with the 4-action body: at each step the planner's action, or
+with probability random_action_prob a uniformly random one of the 3 body actions; the next
+step replans from wherever the agent is. The planner is service.planning.next_action (the
+action-sequence search of the agent's low-level policy) on one fast-marching field per tour
+toward the goal, over the house's navigable cells less the slivers no 30-degree heading can
+follow (planning_mask); where a bump leaves the agent off that mask, the same search runs on
+the env's own collision sweep (planner_action). Every step records the panorama (front, left,
+back, right) and the ground truth beside it: detections, visible fractions, geodesic
+distances. With random_action_prob 0.5 in E_train houses the same generator gives the active
+frames, with their true actions, for the inverse model.
+
+Dataset (format v1): manifest.json plus one np.savez_compressed shard per house, the arrays
+listed in Tours; load_tours reads it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing
+import os
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from service.categories import CATEGORIES
+from service.planning import distance_field, next_action, sample_field
+from sim_runner.detector import GroundTruthDetector
+from sim_runner.embedded import EmbeddedEnv
+from sim_runner.embedded.render import render
+from sim_runner.env import ACTIONS, FORWARD_STEP_M, TURN_RAD, AgentState, CameraSpec, Observation
+
+FORMAT = "vlv-tours"
+FORMAT_VERSION = 1
+VIEWS = 4  # front, left, back, right: headings h + k * 90 degrees, CCW
+BODY_ACTIONS = ACTIONS[:3]  # move_forward, turn_left, turn_right: the Q-network's order
+DEFAULT_CAMERA = CameraSpec()
+GOAL_RADIUS_M = 0.5  # a tour ends when the goal is this close (geodesic)
+VIEW_REACH_M = 1.5  # geodesic_view looks this far along each view direction
+_SWEEP_STEP_M = 0.01  # the straight-line reach is swept like a forward move: 1 cm, then
+_BISECTIONS = 8  # bisection to the contact point
+_SNAP_CELLS = 6  # how far off the planning mask the agent may stray, in cells
+_MAX_TURNS = 6  # the action search's longest turn sequence (next_action's default)
+_PLAN_OPENING = 5  # cells: navigable slivers narrower than this are not planned through
+
+
+@dataclass(frozen=True)
+class TourConfig:
+    """Every option of a generation run (recorded in manifest["config"])."""
+
+    split: str = "video"
+    houses: int | None = None
+    tours_per_house: int = 4
+    min_dist_m: float = 3.0
+    max_dist_m: float = 10.0
+    max_steps: int = 80
+    random_action_prob: float = 0.2
+    camera: CameraSpec = DEFAULT_CAMERA
+    seed: int = 0
+    goal_radius_m: float = GOAL_RADIUS_M
+    max_pair_tries: int = 100
+
+
+# ---- one tour ---------------------------------------------------------------------------------
+
+
+@dataclass
+class TourWalk:
+    """One tour's poses and actions, T steps: xy (T, 2) float64 metres, heading (T,) float64
+    radians, action (T,) int8 into BODY_ACTIONS (-1 on the last step), random_action (T,)
+    bool, frames the T front views; reached: it ended within goal_radius_m of the goal."""
+
+    xy: np.ndarray
+    heading: np.ndarray
+    action: np.ndarray
+    random_action: np.ndarray
+    frames: list[Observation]
+    reached: bool
+
+
+def _to_rc(env: EmbeddedEnv, xy: tuple[float, float]) -> tuple[float, float]:
+    ox, oy = env.house.origin_xy
+    return (xy[1] - oy) / env.resolution_m, (xy[0] - ox) / env.resolution_m
+
+
+def straight_reach(
+    env: EmbeddedEnv, xy: tuple[float, float], angle: float, dist_m: float = FORWARD_STEP_M
+) -> float:
+    """Metres the agent's disk can travel from xy along angle (radians CCW from +x), up to
+    dist_m, swept in 1 cm sub-steps and bisected to the contact point like a forward move."""
+    scene = env._current()  # the collision check the env's own forward moves use
+    start = np.array(_to_rc(env, xy))
+    step = np.array([math.sin(angle), math.cos(angle)]) * dist_m / env.resolution_m
+    n = max(1, math.ceil(dist_m / _SWEEP_STEP_M))
+    fractions = np.arange(1, n + 1) / n
+    free = scene.disk_free(start + fractions[:, None] * step)
+    if free.all():
+        return dist_m
+    blocked = int(np.argmin(free))
+    lo, hi = (fractions[blocked - 1] if blocked > 0 else 0.0), fractions[blocked]
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        if scene.disk_free((start + mid * step)[None, :])[0]:
+            lo = mid
+        else:
+            hi = mid
+    return float(lo) * dist_m
+
+
+def planning_mask(env: EmbeddedEnv) -> np.ndarray:
+    """(H, W) bool: the current house's navigable cells less the slivers narrower than
+    _PLAN_OPENING cells, where the ground-truth grid lets the disk's centre squeeze between
+    two pieces of furniture along one row but no 30-degree heading can follow."""
+    nav = env.navigable_mask().astype(np.uint8)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (_PLAN_OPENING, _PLAN_OPENING))
+    return cv2.morphologyEx(nav, cv2.MORPH_OPEN, kernel).astype(bool)
+
+
+def _on(mask: np.ndarray, rc: tuple[float, float]) -> bool:
+    i, j = math.floor(rc[0]), math.floor(rc[1])
+    return 0 <= i < mask.shape[0] and 0 <= j < mask.shape[1] and bool(mask[i, j])
+
+
+def sample_endpoints(
+    env: EmbeddedEnv, mask: np.ndarray, rng: np.random.Generator, config: TourConfig
+) -> tuple[tuple[float, float], tuple[float, float], np.ndarray] | None:
+    """Uniform random (start, goal) navigable points of the current house on mask (the
+    planning_mask) with the geodesic between them over mask in [min_dist_m, max_dist_m], by
+    rejection (max_pair_tries pairs), and the (H, W) field of metres to the goal; None when no
+    pair qualified."""
+    for _ in range(config.max_pair_tries):
+        start, goal = env.sample_navigable(rng), env.sample_navigable(rng)
+        start_rc, goal_rc = _to_rc(env, start), _to_rc(env, goal)
+        if not (_on(mask, start_rc) and _on(mask, goal_rc)):
+            continue
+        field = distance_field(mask, np.array([goal_rc]), env.resolution_m)
+        if config.min_dist_m <= sample_field(field, start_rc) <= config.max_dist_m:
+            return start, goal, field
+    return None
+
+
+def _planning_point(mask: np.ndarray, rc: tuple[float, float]) -> tuple[tuple[float, float], float]:
+    """The point the planner searches from, and its gap to rc (cells): rc itself on the
+    planning mask, else the nearest cell centre of the mask (a bump or a random move can leave
+    the disk's centre just off it, where the field is undefined)."""
+    if _on(mask, rc):
+        return rc, 0.0
+    i, j, k = math.floor(rc[0]), math.floor(rc[1]), _SNAP_CELLS
+    i0, j0 = max(i - k, 0), max(j - k, 0)
+    ii, jj = np.nonzero(mask[i0 : i + k + 1, j0 : j + k + 1])
+    if ii.size == 0:
+        return rc, 0.0
+    rows, cols = ii + i0 + 0.5, jj + j0 + 0.5
+    gaps = np.hypot(rows - rc[0], cols - rc[1])
+    best = int(np.argmin(gaps))
+    return (float(rows[best]), float(cols[best])), float(gaps[best])
+
+
+def _to_goal(
+    env: EmbeddedEnv, mask: np.ndarray, field: np.ndarray, xy: tuple[float, float]
+) -> float:
+    """Metres from xy to the goal: the field at the planning point plus the gap to it."""
+    point, gap = _planning_point(mask, _to_rc(env, xy))
+    return sample_field(field, point) + gap * env.resolution_m
+
+
+def planner_action(
+    env: EmbeddedEnv,
+    mask: np.ndarray,
+    field: np.ndarray,
+    xy: tuple[float, float],
+    heading: float,
+) -> int:
+    """The planner's body action (index into BODY_ACTIONS) at pose (xy metres, heading rad).
+
+    On the mask: service.planning.next_action on field and mask. Off it (a bump or a random
+    move left the disk's centre against furniture), or when the disk could not carry the
+    planned forward move half way: the same search with the env's collision sweep from the
+    true pose as the validity test, each reached point scored by _to_goal; when no sequence
+    gets closer, the first action toward the longest free sweep.
+    """
+    point, gap = _planning_point(mask, _to_rc(env, xy))
+    if gap == 0.0:
+        step_cells = FORWARD_STEP_M / env.resolution_m
+        name = next_action(field, mask, point, heading, step_cells, TURN_RAD)
+        if name != "move_forward" or straight_reach(env, xy, heading) >= 0.5 * FORWARD_STEP_M:
+            return BODY_ACTIONS.index(name)
+    best_score, best, longest, longest_reach = _to_goal(env, mask, field, xy), None, 0, -1.0
+    for turns in range(_MAX_TURNS + 1):
+        for sign, action in ((1, 1), (-1, 2)):
+            if turns == 0 and sign < 0:
+                continue
+            angle = heading + sign * turns * TURN_RAD
+            reach = straight_reach(env, xy, angle)
+            first = 0 if turns == 0 else action
+            if reach > longest_reach:
+                longest, longest_reach = first, reach
+            if reach < 0.5 * FORWARD_STEP_M:
+                continue
+            end = (xy[0] + reach * math.cos(angle), xy[1] + reach * math.sin(angle))
+            score = _to_goal(env, mask, field, end)
+            if score < best_score:
+                best_score, best = score, first
+    return longest if best is None else best
+
+
+def walk_tour(
+    env: EmbeddedEnv,
+    mask: np.ndarray,
+    start_xy: tuple[float, float],
+    field: np.ndarray,
+    rng: np.random.Generator,
+    config: TourConfig,
+) -> TourWalk:
+    """Drive from start_xy (metres, random heading) down field (metres to the goal over mask,
+    the planning_mask of the current house): planner actions, each replaced with probability
+    random_action_prob by a uniformly random body action. Ends within goal_radius_m of the
+    goal or after max_steps steps."""
+    obs = env.reset(AgentState(*start_xy, float(rng.uniform(-math.pi, math.pi))))
+    xy, heading, actions, randoms, frames = [], [], [], [], []
+    reached = False
+    for t in range(config.max_steps):
+        s = env.state
+        xy.append(s.xy)
+        heading.append(s.heading_rad)
+        frames.append(obs)
+        reached = _to_goal(env, mask, field, s.xy) <= config.goal_radius_m
+        if reached or t == config.max_steps - 1:
+            actions.append(-1)
+            randoms.append(False)
+            break
+        is_random = bool(rng.random() < config.random_action_prob)
+        if is_random:
+            action = int(rng.integers(len(BODY_ACTIONS)))
+        else:
+            action = planner_action(env, mask, field, s.xy, s.heading_rad)
+        actions.append(action)
+        randoms.append(is_random)
+        obs = env.step(BODY_ACTIONS[action]).observation
+    return TourWalk(
+        xy=np.asarray(xy, np.float64).reshape(-1, 2),
+        heading=np.asarray(heading, np.float64),
+        action=np.asarray(actions, np.int8),
+        random_action=np.asarray(randoms, bool),
+        frames=frames,
+        reached=reached,
+    )
+
+
+# ---- what each step records -------------------------------------------------------------------
+
+
+def _geodesics(env: EmbeddedEnv, xy: tuple[float, float]) -> np.ndarray:
+    """(5,) ground-truth geodesic metres from xy to each category (inf when absent)."""
+    return np.array([env.geodesic_distance(xy, c) for c in CATEGORIES])
+
+
+def view_distances(env: EmbeddedEnv, xy: tuple[float, float], heading: float) -> np.ndarray:
+    """(V, 5) value distance of each view direction: |p_v - xy| + geodesic(p_v, c), p_v the
+    farthest point within VIEW_REACH_M along heading + v * 90 deg that the disk reaches."""
+    out = np.empty((VIEWS, len(CATEGORIES)))
+    for v in range(VIEWS):
+        angle = heading + v * math.pi / 2
+        reach = straight_reach(env, xy, angle, VIEW_REACH_M)
+        p = (xy[0] + reach * math.cos(angle), xy[1] + reach * math.sin(angle))
+        out[v] = reach + _geodesics(env, p)
+    return out
+
+
+def visible_fractions(obs: Observation) -> np.ndarray:
+    """(5,) fraction of the view's pixels showing each category (noise-free)."""
+    sem = obs.semantic[obs.semantic >= 0].astype(np.intp)
+    return np.bincount(sem, minlength=len(CATEGORIES))[: len(CATEGORIES)] / obs.semantic.size
+
+
+def detector_scores(
+    detector: GroundTruthDetector, obs: Observation, rng: np.random.Generator
+) -> np.ndarray:
+    """(5,) the detector's max score per category in the view, 0 where none."""
+    scores = np.zeros(len(CATEGORIES))
+    for d in detector.detect(obs, rng):
+        k = CATEGORIES.index(d.category)
+        scores[k] = max(scores[k], d.score)
+    return scores
+
+
+def panorama(env: EmbeddedEnv, front: Observation, xy: tuple[float, float], heading: float):
+    """The V views at a pose, front first (the frame the env already rendered)."""
+    others = [
+        render(env.house, xy[0], xy[1], heading + v * math.pi / 2, env.camera)
+        for v in range(1, VIEWS)
+    ]
+    return [front, *others]
+
+
+# ---- one house, one shard ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _HouseJob:
+    position: int  # index into the run's scene list: the shard number and the seed's key
+    scene_id: str
+    path: str
+    config: TourConfig
+
+
+_env: EmbeddedEnv | None = None
+
+
+def _make_env(config: TourConfig) -> EmbeddedEnv:
+    counts = {config.split: config.houses} if config.houses is not None else None
+    return EmbeddedEnv(camera=config.camera, houses_per_split=counts, cache_houses=1)
+
+
+def _init_worker(config: TourConfig) -> None:
+    global _env
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    _env = _make_env(config)
+
+
+def house_tours(env: EmbeddedEnv, job: _HouseJob) -> tuple[dict[str, np.ndarray], int]:
+    """All tours of one house: the shard's arrays (N steps, as Tours lists them) and how many
+    tours reached their goal."""
+    config = job.config
+    walk_seed, det_seed = np.random.SeedSequence([config.seed, job.position]).spawn(2)
+    rng, det_rng = np.random.default_rng(walk_seed), np.random.default_rng(det_seed)
+    detector = GroundTruthDetector()
+    env.load(job.scene_id)
+    mask = planning_mask(env)
+    layout = _layout(config.camera)
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in layout}
+    reached = 0
+    for k in range(config.tours_per_house):
+        endpoints = sample_endpoints(env, mask, rng, config)
+        if endpoints is None:
+            continue
+        start, _, field = endpoints
+        walk = walk_tour(env, mask, start, field, rng, config)
+        reached += walk.reached
+        n = len(walk.action)
+        rgb = np.empty((n, VIEWS, config.camera.height, config.camera.width, 3), np.uint8)
+        det = np.empty((n, VIEWS, len(CATEGORIES)), np.float32)
+        visible = np.empty_like(det)
+        poses = [(float(x), float(y)) for x, y in walk.xy]
+        for t, (xy, h) in enumerate(zip(poses, walk.heading.tolist(), strict=True)):
+            for v, obs in enumerate(panorama(env, walk.frames[t], xy, h)):
+                rgb[t, v] = obs.rgb
+                det[t, v] = detector_scores(detector, obs, det_rng)
+                visible[t, v] = visible_fractions(obs)
+        parts["rgb"].append(rgb)
+        parts["tour"].append(np.full(n, job.position * config.tours_per_house + k, np.int32))
+        parts["t"].append(np.arange(n, dtype=np.int16))
+        parts["xy"].append(walk.xy)
+        parts["heading"].append(walk.heading)
+        parts["action"].append(walk.action)
+        parts["random_action"].append(walk.random_action)
+        parts["det_score"].append(det)
+        parts["visible"].append(visible)
+        parts["geodesic"].append(np.stack([_geodesics(env, p) for p in poses]))
+        parts["geodesic_view"].append(
+            np.stack([view_distances(env, p, h) for p, h in zip(poses, walk.heading, strict=True)])
+        )
+    return {k: _concat(v, *layout[k]) for k, v in parts.items()}, reached
+
+
+def _layout(camera: CameraSpec) -> dict[str, tuple[tuple[int, ...], type]]:
+    """Each shard array's shape after the step axis, and its dtype."""
+    v, c = VIEWS, len(CATEGORIES)
+    return {
+        "rgb": ((v, camera.height, camera.width, 3), np.uint8),
+        "tour": ((), np.int32),
+        "t": ((), np.int16),
+        "xy": ((2,), np.float32),
+        "heading": ((), np.float32),
+        "action": ((), np.int8),
+        "random_action": ((), np.bool_),
+        "det_score": ((v, c), np.float32),
+        "visible": ((v, c), np.float32),
+        "geodesic": ((c,), np.float32),
+        "geodesic_view": ((v, c), np.float32),
+    }
+
+
+def _concat(arrays: list[np.ndarray], shape: tuple[int, ...], dtype: type) -> np.ndarray:
+    return (
+        np.concatenate(arrays).astype(dtype, copy=False) if arrays else np.zeros((0, *shape), dtype)
+    )
+
+
+def _run_house(job: _HouseJob) -> dict[str, Any]:
+    """Generate and write one shard; its manifest entry."""
+    global _env
+    if _env is None:
+        _init_worker(job.config)
+    assert _env is not None
+    arrays, reached = house_tours(_env, job)
+    tmp = job.path + ".tmp"
+    with open(tmp, "wb") as f:
+        np.savez_compressed(f, **arrays)
+    os.replace(tmp, job.path)
+    return {
+        "file": os.path.basename(job.path),
+        "scene": job.scene_id,
+        "tours": len(np.unique(arrays["tour"])),
+        "steps": len(arrays["action"]),
+        "reached": reached,
+    }
+
+
+# ---- the dataset ------------------------------------------------------------------------------
+
+
+def generate_tours(
+    out_dir: str | Path,
+    split: str = "video",
+    houses: int | None = None,
+    tours_per_house: int = 4,
+    min_dist_m: float = 3.0,
+    max_dist_m: float = 10.0,
+    max_steps: int = 80,
+    random_action_prob: float = 0.2,
+    camera: CameraSpec = DEFAULT_CAMERA,
+    seed: int = 0,
+    workers: int = 1,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Write a tours dataset for the first `houses` scenes of split (all by default) to out_dir
+    and return its manifest. The same arguments give the same arrays for any `workers`
+    (per-house seeds from (seed, house position)); one spawn-context process per worker."""
+    if not 0.0 <= random_action_prob <= 1.0:
+        raise ValueError(f"random_action_prob must be in [0, 1], got {random_action_prob}")
+    if not 0.0 <= min_dist_m <= max_dist_m:
+        raise ValueError(f"need 0 <= min_dist_m <= max_dist_m, got {min_dist_m}, {max_dist_m}")
+    if max_steps < 1 or tours_per_house < 0 or (houses is not None and houses < 0):
+        raise ValueError("max_steps must be >= 1, tours_per_house and houses >= 0")
+    config = TourConfig(
+        split=split,
+        houses=houses,
+        tours_per_house=tours_per_house,
+        min_dist_m=min_dist_m,
+        max_dist_m=max_dist_m,
+        max_steps=max_steps,
+        random_action_prob=random_action_prob,
+        camera=camera,
+        seed=seed,
+    )
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    # A rerun replaces the dataset: drop the old one's files first, the manifest last written.
+    for old in [out / "manifest.json", *out.glob("shard-*.npz")]:
+        old.unlink(missing_ok=True)
+    scenes = _make_env(config).scenes(split)
+    jobs = [_HouseJob(i, s, str(out / f"shard-{i:05d}.npz"), config) for i, s in enumerate(scenes)]
+    t0 = time.perf_counter()
+    shards = _run_jobs(jobs, workers, progress)
+    manifest = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "split": split,
+        "scenes": scenes,
+        "camera": asdict(camera),
+        "views": VIEWS,
+        "config": {**asdict(config), "workers": workers},
+        "seed": seed,
+        "tours": sum(s["tours"] for s in shards),
+        "steps": sum(s["steps"] for s in shards),
+        "reached": sum(s["reached"] for s in shards),
+        "shards": shards,
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "wall_s": time.perf_counter() - t0,
+    }
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
+def _run_jobs(jobs: list[_HouseJob], workers: int, progress: bool) -> list[dict[str, Any]]:
+    """Manifest entries of the jobs in job order; tqdm over houses, steps/s in the postfix."""
+    bar = tqdm(total=len(jobs), desc="tours", unit="house", disable=not progress)
+    entries: dict[int, dict[str, Any]] = {}
+    t0 = time.perf_counter()
+
+    def done(position: int, entry: dict[str, Any]) -> None:
+        entries[position] = entry
+        steps = sum(e["steps"] for e in entries.values())
+        bar.update(1)
+        bar.set_postfix(steps=steps, steps_per_s=f"{steps / (time.perf_counter() - t0):.1f}")
+
+    try:
+        if workers <= 1:
+            global _env
+            _env = None
+            for job in jobs:
+                done(job.position, _run_house(job))
+            _env = None
+        else:
+            # spawn, not fork: the parent may hold threads (the progress bar) a fork would copy.
+            context = multiprocessing.get_context("spawn")
+            config = jobs[0].config if jobs else TourConfig()
+            with ProcessPoolExecutor(
+                max_workers=workers,
+                mp_context=context,
+                initializer=_init_worker,
+                initargs=(config,),
+            ) as pool:
+                futures = {pool.submit(_run_house, job): job.position for job in jobs}
+                for future in as_completed(futures):
+                    done(futures[future], future.result())
+    finally:
+        bar.close()
+    return [entries[j.position] for j in jobs]
+
+
+@dataclass
+class Tours:
+    """A tours dataset, all arrays but rgb in memory, concatenated over shards (N steps).
+
+    tour (N,) int32, t (N,) int16, xy (N, 2) float32 m, heading (N,) float32 rad, action (N,)
+    int8 (-1 ends a tour), random_action (N,) bool, det_score and visible (N, V, 5) float32,
+    geodesic (N, 5) float32 m, geodesic_view (N, V, 5) float32 m, scene (N,) int32 index into
+    manifest["scenes"]. Frames stay on disk: iter_rgb streams them, rgb reads a few.
+    """
+
+    root: Path
+    manifest: dict[str, Any]
+    offsets: np.ndarray  # (shards + 1,) first global step of each shard, then N
+    tour: np.ndarray
+    t: np.ndarray
+    xy: np.ndarray
+    heading: np.ndarray
+    action: np.ndarray
+    random_action: np.ndarray
+    det_score: np.ndarray
+    visible: np.ndarray
+    geodesic: np.ndarray
+    geodesic_view: np.ndarray
+    scene: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def _shard_rgb(self, k: int) -> np.ndarray:
+        with np.load(self.root / self.manifest["shards"][k]["file"]) as z:
+            return z["rgb"]
+
+    def iter_rgb(self, chunk_steps: int = 256) -> Iterator[tuple[int, np.ndarray]]:
+        """(start_step, rgb (n, V, H, W, 3) uint8) in global step order, n = chunk_steps but
+        for the last chunk; holds at most one shard's frames and one chunk."""
+        if chunk_steps < 1:
+            raise ValueError(f"chunk_steps must be >= 1, got {chunk_steps}")
+        pending: list[np.ndarray] = []
+        have, start = 0, 0
+        for k in range(len(self.manifest["shards"])):
+            rgb = self._shard_rgb(k)
+            pos = 0
+            while pos < len(rgb):
+                take = min(chunk_steps - have, len(rgb) - pos)
+                pending.append(rgb[pos : pos + take])
+                pos += take
+                have += take
+                if have == chunk_steps:
+                    yield start, pending[0] if len(pending) == 1 else np.concatenate(pending)
+                    start += have
+                    pending, have = [], 0
+        if pending:
+            yield start, np.concatenate(pending)
+
+    def rgb(self, indices: Sequence[int] | np.ndarray) -> np.ndarray:
+        """(k, V, H, W, 3) uint8 frames of the global steps indices, in that order (each shard
+        holding one is decompressed whole: meant for small index sets)."""
+        idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+        if idx.size and (idx.min() < 0 or idx.max() >= len(self)):
+            raise IndexError(f"step indices must be in [0, {len(self)}), got {idx.tolist()}")
+        cam = self.manifest["camera"]
+        out = np.empty((idx.size, self.manifest["views"], cam["height"], cam["width"], 3), np.uint8)
+        shard = np.searchsorted(self.offsets, idx, side="right") - 1
+        for k in np.unique(shard):
+            rows = shard == k
+            out[rows] = self._shard_rgb(int(k))[idx[rows] - self.offsets[k]]
+        return out
+
+
+def load_tours(root: str | Path) -> Tours:
+    """Open a tours dataset written by generate_tours; ValueError if root is not one (v1)."""
+    root = Path(root)
+    path = root / "manifest.json"
+    if not path.is_file():
+        raise ValueError(f"{root} is not a tours dataset: no manifest.json")
+    try:
+        manifest = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path} is not valid JSON: {exc}") from exc
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise ValueError(f"{root} is not a tours dataset: format is not {FORMAT!r}")
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise ValueError(
+            f"{root}: tours format_version {manifest.get('format_version')!r}, this reader "
+            f"reads {FORMAT_VERSION}"
+        )
+    scenes = manifest["scenes"]
+    layout = _layout(CameraSpec(**manifest["camera"]))
+    layout["scene"] = ((), np.int32)
+    names = [k for k in layout if k not in ("rgb", "scene")]
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in [*names, "scene"]}
+    offsets = [0]
+    for entry in manifest["shards"]:
+        shard_path = root / entry["file"]
+        if not shard_path.is_file():
+            raise ValueError(f"{root}: shard {entry['file']} is missing")
+        with np.load(shard_path) as z:
+            for k in names:
+                parts[k].append(z[k])
+        n = len(parts["action"][-1])
+        parts["scene"].append(np.full(n, scenes.index(entry["scene"]), np.int32))
+        offsets.append(offsets[-1] + n)
+    if offsets[-1] != manifest["steps"]:
+        raise ValueError(
+            f"{root}: the shards hold {offsets[-1]} steps, the manifest {manifest['steps']}"
+        )
+    arrays = {k: _concat(v, *layout[k]) for k, v in parts.items()}
+    return Tours(root=root, manifest=manifest, offsets=np.asarray(offsets), **arrays)
+
+
+# ---- command line -----------------------------------------------------------------------------
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the `tours` subcommand (runs main_tours)."""
+    p = subparsers.add_parser("tours", help="generate synthetic tours (V_syn) or active frames")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder")
+    p.add_argument("--split", choices=["video", "train"], default="video")
+    p.add_argument("--houses", type=int, help="first N houses of the split (default all)")
+    p.add_argument("--tours-per-house", type=int, default=4)
+    p.add_argument("--min-dist", type=float, default=3.0, help="min geodesic start-goal (m)")
+    p.add_argument("--max-dist", type=float, default=10.0, help="max geodesic start-goal (m)")
+    p.add_argument("--max-steps", type=int, default=80, help="steps per tour at most")
+    p.add_argument("--random-action-prob", type=float, default=0.2)
+    p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
+    p.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1, help="worker processes")
+    p.set_defaults(func=main_tours)
+    return p
+
+
+def main_tours(args: argparse.Namespace) -> int:
+    """Generate the tours of args and print a summary paragraph."""
+    t0 = time.perf_counter()
+    generate_tours(
+        args.out,
+        split=args.split,
+        houses=args.houses,
+        tours_per_house=args.tours_per_house,
+        min_dist_m=args.min_dist,
+        max_dist_m=args.max_dist,
+        max_steps=args.max_steps,
+        random_action_prob=args.random_action_prob,
+        camera=CameraSpec(width=args.resolution, height=args.resolution, hfov_deg=args.hfov),
+        seed=args.seed,
+        workers=args.workers,
+    )
+    wall = time.perf_counter() - t0
+    print(summary(load_tours(args.out), wall))
+    return 0
+
+
+def summary(tours: Tours, wall_s: float) -> str:
+    """One paragraph on a dataset: sizes, tour lengths, the action mix, the rate."""
+    m = tours.manifest
+    acted = tours.action >= 0
+    hist = np.bincount(tours.action[acted].astype(np.intp), minlength=len(BODY_ACTIONS))
+    share = float(tours.random_action[acted].mean()) if acted.any() else 0.0
+    frames = len(tours) * m["views"]
+    per_tour = max(m["tours"], 1)
+    actions = ", ".join(f"{a} {n}" for a, n in zip(BODY_ACTIONS, hist.tolist(), strict=True))
+    size_mb = sum((tours.root / s["file"]).stat().st_size for s in m["shards"]) / 1e6
+    return (
+        f"{m['split']} tours in {tours.root}: {len(m['scenes'])} houses, {m['tours']} tours, "
+        f"{len(tours)} steps, {frames} frames ({m['views']} views of "
+        f"{m['camera']['width']}x{m['camera']['height']}, {size_mb:.0f} MB); mean tour "
+        f"{len(tours) / per_tour:.1f} steps, {m['reached'] / per_tour:.0%} reached their goal; "
+        f"random actions {share:.1%} of {int(acted.sum())}; actions "
+        f"{actions}; {wall_s:.1f} s wall, {frames / max(wall_s, 1e-9):.0f} frames/s."
+    )
