@@ -11,7 +11,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
+import importlib.util
 import json
+import os
 import sys
 import time
 from dataclasses import asdict
@@ -31,6 +33,8 @@ from sim_runner.runner import Job, run_episodes
 METHODS = ("vlv", "detection_seeker", "topological_exploration")
 SPLITS = {"train": "train", "test": "test", "video": "video"}
 QUICK = {"episodes": 9, "workers": 2, "methods": list(METHODS)}
+RUNTIMES = ("auto", "torch", "onnx")
+RUNTIME_HELP = "model runtime of a spawned server (auto: VLV_RUNTIME, else onnx if installed)"
 
 
 def make_env(args: argparse.Namespace) -> functools.partial:
@@ -50,15 +54,22 @@ def cmd_episodes(args: argparse.Namespace) -> int:
 @contextlib.contextmanager
 def server_url(args: argparse.Namespace, log_dir: Path):
     """The --server URL, or a server spawned on a free loopback port for this run (its log
-    goes to log_dir)."""
+    goes to log_dir) with the --runtime model runtime."""
     if args.server:
         yield args.server
         return
-    env = {"VLV_LOG_LEVEL": "warning"}
+    runtime = getattr(args, "runtime", "auto")
+    if runtime == "auto":  # VLV_RUNTIME if set, else ONNX Runtime (faster on CPU) if installed
+        onnx = importlib.util.find_spec("onnxruntime") is not None
+        runtime = os.environ.get("VLV_RUNTIME") or ("onnx" if onnx else "torch")
+    env = {"VLV_LOG_LEVEL": "warning", "VLV_RUNTIME": runtime}
     if args.checkpoint:
         env["VLV_CHECKPOINT"] = str(args.checkpoint)
     with spawn_server(log_dir, env) as server:
-        print(f"server: {server.url} (spawned, log {server.log_path})", file=sys.stderr)
+        print(
+            f"server: {server.url} (spawned, runtime {runtime}, log {server.log_path})",
+            file=sys.stderr,
+        )
         yield server.url
 
 
@@ -199,6 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--stop-distances", type=Path, help="d_c per method and category (calibrate)")
     e.add_argument("--workers", type=int, help="worker processes (default 1; quick 2)")
     e.add_argument("--server", help="URL of a running server (default: spawn one)")
+    e.add_argument("--runtime", choices=RUNTIMES, default="auto", help=RUNTIME_HELP)
     e.add_argument("--out", type=Path, help="run folder (default runs/eval-<time>)")
     e.add_argument("--quick", action="store_true", help="3 methods x 9 test episodes, 2 workers")
     e.set_defaults(func=cmd_eval)
@@ -212,6 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--episodes-file", type=Path, help="calibrate on the episodes of this file")
     c.add_argument("--workers", type=int, help="worker processes (default 1)")
     c.add_argument("--server", help="URL of a running server (default: spawn one)")
+    c.add_argument("--runtime", choices=RUNTIMES, default="auto", help=RUNTIME_HELP)
     c.add_argument("--out", type=Path, help="run folder (default runs/calibrate-<time>)")
     c.add_argument(
         "--write",
@@ -230,10 +243,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     # The value-learning pipeline (issue 5): each module adds its own subcommand. Imported
     # here, not at the top: spawned eval workers re-import this module and need no torch.
-    from sim_runner.learning import train, value_map
+    from sim_runner.learning import branching, tours, train, value_map
 
+    tours.add_parser(sub)
     train.add_parser(sub)
     value_map.add_parser(sub)
+    branching.add_parser(sub)
     return p
 
 
