@@ -7,13 +7,18 @@
 
 Runs the evaluation as a user would (a spawned server, N worker processes), then reads the
 run folder: wall time, episodes per minute, and the mean seconds per episode spent in each
-stage (render, mapping, HTTP to /v1/plan, HTTP to next_goal and the model inside it).
+stage (render, mapping, following the last plan between plans, HTTP to /v1/plan, HTTP to
+next_goal and the model inside it). Also the CPU seconds of the whole run (server and workers,
+from the children's rusage) per episode and the load average around it: on a shared machine
+the wall time follows the other users' load, the CPU time much less.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import subprocess
 import sys
 from pathlib import Path
@@ -43,15 +48,22 @@ def main() -> None:
     ]
     for m in args.methods:
         cmd += ["--method", m]
+    load_before = os.getloadavg()[0]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    load_after = os.getloadavg()[0]
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     summary = json.loads((args.out / "summary.json").read_text())
     wall = summary["config"]["wall_s"]
     runs = args.episodes * len(args.methods)
     print(
         f"{runs} episodes ({args.episodes} x {len(args.methods)} methods), "
-        f"{args.workers} workers: {wall:.0f} s, {60 * runs / wall:.1f} episodes/min"
+        f"{args.workers} workers: {wall:.0f} s, {60 * runs / wall:.1f} episodes/min; "
+        f"CPU {cpu:.0f} s ({cpu / runs:.2f} s/episode); "
+        f"1-min load average {load_before:.1f} before, {load_after:.1f} after"
     )
-    stages = ["render", "mapping", "http_plan", "http_next_goal", "model"]
+    stages = ["render", "mapping", "follow", "http_plan", "http_next_goal", "model"]
     print(f"{'method':<24} {'steps':>6} {'SPL':>6} " + " ".join(f"{s:>14}" for s in stages))
     rows = {}
     for method, s in summary["stops"]["oracle"].items():
@@ -66,6 +78,9 @@ def main() -> None:
         "workers": args.workers,
         "wall_s": wall,
         "episodes_per_min": 60 * runs / wall,
+        "cpu_s": cpu,
+        "cpu_s_per_episode": cpu / runs,
+        "load_average_1min": [load_before, load_after],
         "per_method_s": rows,
     }
     out = Path("benchmarks/results") / f"episodes_{args.episodes}x{len(args.methods)}.json"

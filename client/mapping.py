@@ -44,6 +44,7 @@ wins.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -144,6 +145,9 @@ class OccupancyMapper:
         self._seen = np.zeros(self._shape, dtype=np.uint8)  # uint8: cv2.fillPoly draws into it
         self._visited = np.zeros(self._shape, dtype=bool)
         self._collision = np.zeros(self._shape, dtype=bool)
+        # Bounding box [row0, row1) x [col0, col1) of the known cells, grown as cells become
+        # known (a known cell never becomes unknown again); None while nothing is known.
+        self._known: tuple[int, int, int, int] | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -156,6 +160,7 @@ class OccupancyMapper:
         self._seen.fill(0)
         self._visited.fill(False)
         self._collision.fill(False)
+        self._known = None
 
     def integrate(
         self,
@@ -214,6 +219,7 @@ class OccupancyMapper:
         rows, cols = self._disk_cells(x, y, self.config.agent_radius_m)
         self._visited[rows, cols] = True
         self._collision[rows, cols] = False
+        self._grow_known(rows, cols)
 
     def mark_collision(
         self,
@@ -243,17 +249,57 @@ class OccupancyMapper:
         rows, cols = self._cells_on_map(wx, wy)
         self._collision[rows, cols] = True
         self._visited[rows, cols] = False
+        self._grow_known(rows, cols)
 
     def grid(self) -> OccupancyGrid:
         """The map as an int8 OccupancyGrid: 100 obstacle, 0 free, -1 unknown; row 0 = lowest y."""
-        obstacle = (
-            (self._counts >= self.config.obstacle_points) & ~self._visited
-        ) | self._collision
-        free = (self._seen.astype(bool) | self._visited) & ~obstacle
-        data = np.full(self._shape, UNKNOWN, dtype=np.int8)
+        return self.window(0, self._shape[0], 0, self._shape[1])
+
+    def window(self, row0: int, row1: int, col0: int, col1: int) -> OccupancyGrid:
+        """grid().crop(row0, row1, col0, col1), computing only those cells.
+
+        Rows [row0, row1) and columns [col0, col1), clipped to the map; raises ValueError when
+        nothing is left.
+        """
+        h, w = self._shape
+        row0, row1 = max(row0, 0), min(row1, h)
+        col0, col1 = max(col0, 0), min(col1, w)
+        if row0 >= row1 or col0 >= col1:
+            raise ValueError(f"empty crop rows [{row0}, {row1}) cols [{col0}, {col1})")
+        box = np.s_[row0:row1, col0:col1]
+        visited = self._visited[box]
+        obstacle = (self._counts[box] >= self.config.obstacle_points) & ~visited
+        obstacle |= self._collision[box]
+        free = self._seen[box].astype(bool)
+        free |= visited
+        data = np.full(free.shape, UNKNOWN, dtype=np.int8)
         data[free] = FREE
         data[obstacle] = OCCUPIED
-        return OccupancyGrid(data, self.config.resolution_m, self.origin_xy)
+        res = self.config.resolution_m
+        origin = (self.origin_xy[0] + col0 * res, self.origin_xy[1] + row0 * res)
+        return OccupancyGrid(data, res, origin)
+
+    def crop_to_known(
+        self, margin_m: float = 1.0, include_xy: Sequence[tuple[float, float]] = ()
+    ) -> OccupancyGrid:
+        """grid().crop_to_known(margin_m, include_xy), without building the whole grid.
+
+        The smallest sub-grid holding every known cell and the world points include_xy
+        (metres), plus margin_m (clipped to the map); the whole grid when there is neither.
+        """
+        res = self.config.resolution_m
+        box = list(self._known) if self._known is not None else None
+        for x, y in include_xy:
+            r = math.floor((y - self.origin_xy[1]) / res)
+            c = math.floor((x - self.origin_xy[0]) / res)
+            if box is None:
+                box = [r, r + 1, c, c + 1]
+            else:
+                box = [min(box[0], r), max(box[1], r + 1), min(box[2], c), max(box[3], c + 1)]
+        if box is None:
+            return self.grid()
+        m = math.ceil(margin_m / res)
+        return self.window(box[0] - m, box[1] + m, box[2] - m, box[3] + m)
 
     # -- internals -------------------------------------------------------------------------
 
@@ -268,7 +314,22 @@ class OccupancyMapper:
     def _count_points(self, wx: np.ndarray, wy: np.ndarray) -> None:
         rows, cols = self._cells_on_map(wx, wy)
         flat = rows * self._shape[1] + cols
-        np.add.at(self._counts.reshape(-1), flat, 1)
+        counts = self._counts.reshape(-1)
+        np.add.at(counts, flat, 1)
+        # Only the cells that got points can have become obstacles (known).
+        obstacle = counts[flat] >= self.config.obstacle_points
+        self._grow_known(rows[obstacle], cols[obstacle])
+
+    def _grow_known(self, rows: np.ndarray, cols: np.ndarray) -> None:
+        """Grow the known box to hold cells (rows, cols) (int arrays, on the map)."""
+        if rows.size == 0:
+            return
+        r0, r1 = int(rows.min()), int(rows.max()) + 1
+        c0, c1 = int(cols.min()), int(cols.max()) + 1
+        if self._known is not None:
+            k = self._known
+            r0, r1, c0, c1 = min(r0, k[0]), max(r1, k[1]), min(c0, k[2]), max(c1, k[3])
+        self._known = (r0, r1, c0, c1)
 
     def _disk_cells(self, x: float, y: float, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """Cells whose centres lie within radius of (x, y), plus the cell holding (x, y)."""
@@ -335,6 +396,19 @@ class OccupancyMapper:
         cr = np.clip(np.stack([col, row], axis=1), -_FAR_CELLS, _FAR_CELLS)
         pts = np.round(cr * scale).astype(np.int32)
         cv2.fillPoly(self._seen, [pts], 1, lineType=cv2.LINE_8, shift=_POLY_SHIFT)
+        # The filled cells lie within the vertices' box (one cell of slack for the rounding);
+        # the seen cells there, old or new, are all known.
+        h, w = self._shape
+        lo = np.floor(pts.min(axis=0) / scale).astype(np.int64) - 1
+        hi = np.ceil(pts.max(axis=0) / scale).astype(np.int64) + 2
+        c0, r0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
+        c1, r1 = min(int(hi[0]), w), min(int(hi[1]), h)
+        if r0 < r1 and c0 < c1:
+            seen = self._seen[r0:r1, c0:c1]
+            rows = np.flatnonzero(seen.any(axis=1))
+            if rows.size:
+                cols = np.flatnonzero(seen.any(axis=0))
+                self._grow_known(rows[[0, -1]] + r0, cols[[0, -1]] + c0)
 
 
 def _finite_pose(*values: float) -> tuple[float, ...]:

@@ -30,9 +30,12 @@ from sim_runner.metrics import summarise
 from sim_runner.report import format_tables, write_run
 from sim_runner.runner import Job, run_episodes
 
-METHODS = ("vlv", "detection_seeker", "topological_exploration")
+METHODS = ("vlv", "detection_seeker", "topological_exploration", "strong_supervision")
+# The server's scoring preset of a method, where it is not the method's own name: the
+# strong-supervision baseline scores as vlv does (Eq. 1, lambdas 1, 1, 1), with its own model.
+PRESETS = {"strong_supervision": "vlv"}
 SPLITS = {"train": "train", "test": "test", "video": "video"}
-QUICK = {"episodes": 9, "workers": 2, "methods": list(METHODS)}
+QUICK = {"episodes": 9, "workers": 2, "methods": list(METHODS[:3])}
 RUNTIMES = ("auto", "torch", "onnx")
 RUNTIME_HELP = "model runtime of a spawned server (auto: VLV_RUNTIME, else onnx if installed)"
 
@@ -52,22 +55,32 @@ def cmd_episodes(args: argparse.Namespace) -> int:
 
 
 @contextlib.contextmanager
-def server_url(args: argparse.Namespace, log_dir: Path):
-    """The --server URL, or a server spawned on a free loopback port for this run (its log
-    goes to log_dir) with the --runtime model runtime."""
-    if args.server:
-        yield args.server
+def server_url(
+    args: argparse.Namespace, log_dir: Path, checkpoint: Path | None, server: str | None
+):
+    """server (a URL), or a server spawned on a free loopback port for this run serving
+    checkpoint (None: the default model), its log in log_dir, with the --runtime runtime and
+    model threads that leave each worker a core."""
+    if server:
+        yield server
         return
     runtime = getattr(args, "runtime", "auto")
     if runtime == "auto":  # VLV_RUNTIME if set, else ONNX Runtime (faster on CPU) if installed
         onnx = importlib.util.find_spec("onnxruntime") is not None
         runtime = os.environ.get("VLV_RUNTIME") or ("onnx" if onnx else "torch")
     env = {"VLV_LOG_LEVEL": "warning", "VLV_RUNTIME": runtime}
-    if args.checkpoint:
-        env["VLV_CHECKPOINT"] = str(args.checkpoint)
+    if "VLV_TORCH_THREADS" not in os.environ:
+        # Each worker keeps a core busy; the model's intra-op threads get the other cores (idle
+        # threads spin: 2 workers on 2 cores took 19% less CPU with 1 thread than with 2).
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        env["VLV_TORCH_THREADS"] = str(max(1, (cores or 1) - (getattr(args, "workers", 0) or 1)))
+    if checkpoint:
+        env["VLV_CHECKPOINT"] = str(checkpoint)
     with spawn_server(log_dir, env) as server:
+        threads = env.get("VLV_TORCH_THREADS") or os.environ["VLV_TORCH_THREADS"]
         print(
-            f"server: {server.url} (spawned, runtime {runtime}, log {server.log_path})",
+            f"server: {server.url} (spawned, runtime {runtime}, {threads} model threads, "
+            f"log {server.log_path})",
             file=sys.stderr,
         )
         yield server.url
@@ -102,25 +115,49 @@ def run_methods(
     workers: int,
     stop_distances: dict | None = None,
 ) -> tuple[list, object]:
-    """Every method on every episode through one server: (records, the served ModelInfo)."""
+    """Every method on every episode: (records, the main server's ModelInfo).
+
+    The methods that score with the main model share one server; strong_supervision scores
+    with its own model, so it gets a second server (--strong-checkpoint or --strong-server).
+    """
     records = []
-    with server_url(args, out) as url:
-        with Client(url) as c:
-            model = c.model()
-        print(
-            f"model: {model.checkpoint} (trained={model.trained}, input {model.input_size}); "
-            f"{len(episodes)} episodes x {len(methods)} methods, {workers} workers",
-            file=sys.stderr,
-        )
-        for method in methods:
-            config = AgentConfig(
-                method=method, stop=stop, stop_distances_m=(stop_distances or {}).get(method, {})
+    model = None
+    for group in _server_groups(methods):
+        strong = group == ["strong_supervision"]
+        if strong and not (args.strong_checkpoint or args.strong_server):
+            raise SystemExit(
+                "strong_supervision needs --strong-checkpoint PATH (make one with `python -m "
+                "sim_runner train --supervision strong`) or --strong-server URL"
             )
-            job = Job(make_env(args), url, config, args.seed)
-            records += run_episodes(job, episodes, workers, desc=method)
+        checkpoint = args.strong_checkpoint if strong else args.checkpoint
+        server = args.strong_server if strong else args.server
+        with server_url(args, out, checkpoint, server) as url:
+            with Client(url) as c:
+                info = c.model()
+            model = model if strong and model is not None else info
+            print(
+                f"model: {info.checkpoint} (trained={info.trained}, input {info.input_size}); "
+                f"{len(episodes)} episodes x {len(group)} methods, {workers} workers",
+                file=sys.stderr,
+            )
+            for method in group:
+                config = AgentConfig(
+                    method=method,
+                    preset=PRESETS.get(method),
+                    stop=stop,
+                    stop_distances_m=(stop_distances or {}).get(method, {}),
+                )
+                job = Job(make_env(args), url, config, args.seed)
+                records += run_episodes(job, episodes, workers, desc=method)
     order = {e.episode_id: i for i, e in enumerate(episodes)}
     records.sort(key=lambda r: (methods.index(r.method), order[r.episode_id]))
     return records, model
+
+
+def _server_groups(methods: list[str]) -> list[list[str]]:
+    """The methods grouped by the model they score with, main model first."""
+    main = [m for m in methods if m != "strong_supervision"]
+    return [g for g in (main, [m for m in methods if m not in main]) if g]
 
 
 def run_config(args, methods, stop, workers, model, env, meta, episodes, wall) -> dict:
@@ -203,6 +240,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim_options(e)
     e.add_argument("--method", action="append", choices=METHODS, help="repeatable; default vlv")
     e.add_argument("--checkpoint", type=Path, help="Q-network checkpoint for a spawned server")
+    e.add_argument(
+        "--strong-checkpoint", type=Path, help="the strong-supervision baseline's checkpoint"
+    )
+    e.add_argument("--strong-server", help="URL of a server running the strong-supervision model")
     e.add_argument("--stop", choices=["oracle", "policy"], default="oracle")
     e.add_argument("--split", choices=sorted(SPLITS), default="test")
     e.add_argument("--episodes", type=int, help="episodes to run (default 50; quick 9)")
@@ -219,6 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim_options(c)
     c.add_argument("--method", choices=METHODS, default="vlv")
     c.add_argument("--checkpoint", type=Path, help="Q-network checkpoint for a spawned server")
+    c.add_argument("--strong-checkpoint", type=Path, help="for --method strong_supervision")
+    c.add_argument("--strong-server", help="for --method strong_supervision: a server's URL")
     c.add_argument("--split", choices=sorted(SPLITS), default="train")
     c.add_argument("--episodes", type=int, help="episodes (default 100, as the paper)")
     c.add_argument("--episodes-file", type=Path, help="calibrate on the episodes of this file")

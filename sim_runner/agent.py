@@ -2,16 +2,21 @@
 
 At each semantic-reasoning location it scans (12 turns of 30 degrees), sends the panorama, the
 detections and its map to ``next_goal``, and pursues the first feasible short-term goal with
-``/v1/plan`` re-planned after every action (the low-level policy of S1.2): control returns on
-reached, on the step budget estimated from the first plan (ceil(2 d / 0.25 + 6)), or when the
-goal turns out infeasible or much farther than planned. The map is built from depth with
-``client.mapping`` at every step; a blocked forward move marks obstacle cells ahead.
+``/v1/plan`` (the low-level policy of S1.2): control returns on reached, on the step budget
+estimated from the first plan (ceil(2 d / 0.25 + 6)), or when the goal turns out infeasible or
+much farther than planned. Between plans the agent follows the last plan's path with the
+planner's own rule (turn toward the next waypoint until within half a turn of it, then move
+forward where the inflated map lets it) and plans again when it must: after a collision, after
+``replan_every`` actions, off the path, near its end, or when the map ahead stops being
+traversible. The map is built from depth with ``client.mapping`` at every step; a blocked
+forward move marks obstacle cells ahead.
 """
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
+import itertools
 import math
 import time
 from collections import defaultdict
@@ -21,7 +26,7 @@ from typing import Literal
 import httpx
 import numpy as np
 
-from client import ApiError, Client
+from client import ApiError, Client, PlanResult
 from client.detections import Detection
 from client.grid import OccupancyGrid
 from client.mapping import (
@@ -30,21 +35,24 @@ from client.mapping import (
     MapperConfig,
     OccupancyMapper,
 )
+from service.planning import segment_is_traversible, traversible_mask
 from sim_runner.detector import GroundTruthDetector
-from sim_runner.env import FORWARD_STEP_M, NavEnv, Observation
+from sim_runner.env import FORWARD_STEP_M, TURN_RAD, NavEnv, Observation
 from sim_runner.episodes import Episode, start_state
 from sim_runner.metrics import EpisodeRecord, path_length, spl
 
 SUCCESS_DISTANCE_M = 1.0
 SCAN_TURNS = 12
 _INFEASIBLE = ("NO_VALID_PATH", "GOAL_OCCUPIED", "GOAL_OUTSIDE_MAP", "START_OCCUPIED")
+_OPPOSITE = {"turn_left": "turn_right", "turn_right": "turn_left"}
 
 
 @dataclass(frozen=True)
 class AgentConfig:
     """How the agent runs an episode."""
 
-    method: str = "vlv"
+    method: str = "vlv"  # the records' label
+    preset: str | None = None  # the server's scoring preset (None: method)
     stop: Literal["oracle", "policy", "none"] = "oracle"
     max_steps: int = 500  # scan turns included (S2)
     plan_radius_m: float = 0.15  # obstacle inflation for planning (the body is 0.18 m)
@@ -55,11 +63,31 @@ class AgentConfig:
     stop_distances_m: dict[str, float] = field(default_factory=dict)
     detector: GroundTruthDetector | None = field(default_factory=GroundTruthDetector)
     image_format: str = "png"
+    # Between plans the last plan's path is followed for at most this many actions (1: plan
+    # after every action); sooner when off it by more than off_path_m, or within
+    # waypoint_radius_m of its end.
+    replan_every: int = 10
+    off_path_m: float = 0.3
+    waypoint_radius_m: float = FORWARD_STEP_M
 
 
 class _EpisodeOver(Exception):
     def __init__(self, cause: str | None) -> None:
         self.cause = cause  # None: success
+
+
+@dataclass
+class _Route:
+    """The last plan's path, followed between plans.
+
+    path_xy: (N, 2) world metres from the plan's start; radius_m: the obstacle inflation it was
+    planned with; target: index of the next waypoint; actions: actions taken since the plan.
+    """
+
+    path_xy: np.ndarray
+    radius_m: float
+    target: int = 1
+    actions: int = 0
 
 
 class EpisodeRunner:
@@ -91,6 +119,14 @@ class EpisodeRunner:
         except httpx.TransportError as exc:  # the server went away: this episode fails, not the run
             cause = f"transport_error:{type(exc).__name__}"
         return ep.record(cause)
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Distance from point p to the segment a-b (all (2,) world metres)."""
+    ab = b - a
+    length2 = float(ab @ ab)
+    t = 0.0 if length2 == 0.0 else min(max(float((p - a) @ ab) / length2, 0.0), 1.0)
+    return float(np.hypot(*(p - (a + t * ab))))
 
 
 def episode_seed(episode: Episode, seed: int) -> int:
@@ -127,8 +163,10 @@ class _Episode:
 
     # --- acting -----------------------------------------------------------------------------
 
-    def act(self, action: str) -> Observation:
-        """Execute one action, update the map and check for the end of the episode."""
+    def act(self, action: str) -> bool:
+        """Execute one action, update the map and check for the end of the episode.
+
+        Returns whether it was a forward move that collided."""
         if len(self.actions) >= self.cfg.max_steps:
             raise _EpisodeOver("step_budget")
         before = self.env.state
@@ -140,14 +178,15 @@ class _Episode:
         self.path.append(state.xy)
         self.obs = result.observation
         t0 = time.perf_counter()
-        if action == "move_forward" and result.moved_m < COLLISION_MIN_ADVANCE_M:
+        collided = action == "move_forward" and result.moved_m < COLLISION_MIN_ADVANCE_M
+        if collided:
             self.mapper.mark_collision(before.x, before.y, before.heading_rad)
         self.mapper.mark_visited(*state.xy)
         self._integrate(self.obs)
         self.timings["mapping"] += time.perf_counter() - t0
         if self.cfg.stop == "oracle" and self.distance_to_goal() < SUCCESS_DISTANCE_M:
             raise _EpisodeOver(None)
-        return self.obs
+        return collided
 
     def _integrate(self, obs: Observation) -> None:
         s = self.env.state
@@ -159,7 +198,7 @@ class _Episode:
     def grid(self, *extra_xy: tuple[float, float]) -> OccupancyGrid:
         """The map cropped to what is known, keeping the agent and extra_xy on it."""
         t0 = time.perf_counter()
-        g = self.mapper.grid().crop_to_known(
+        g = self.mapper.crop_to_known(
             self.cfg.map_margin_m, include_xy=[self.env.state.xy, *extra_xy]
         )
         self.timings["mapping"] += time.perf_counter() - t0
@@ -170,7 +209,7 @@ class _Episode:
     def search(self) -> None:
         """Scan, ask for a goal, pursue it; until the episode ends."""
         cfg = self.cfg
-        options = {"method": cfg.method, "policy_stop": cfg.stop == "policy"}
+        options = {"method": cfg.preset or cfg.method, "policy_stop": cfg.stop == "policy"}
         if self.episode.category in cfg.stop_distances_m:
             options["stop_distance_m"] = cfg.stop_distances_m[self.episode.category]
         self.session = self.client.create_session(
@@ -242,7 +281,7 @@ class _Episode:
 
     # --- low level --------------------------------------------------------------------------
 
-    def plan(self, goal: tuple[float, float], radius: float):
+    def plan(self, goal: tuple[float, float], radius: float) -> PlanResult:
         s = self.env.state
         grid = self.grid(goal)  # timed as mapping
         t0 = time.perf_counter()
@@ -258,11 +297,12 @@ class _Episode:
         finally:
             self.timings["http_plan"] += time.perf_counter() - t0
 
-    def plan_or_none(self, goal: tuple[float, float]):
-        """A plan, retried without inflation when the agent brushes an obstacle; None if none."""
+    def plan_or_none(self, goal: tuple[float, float]) -> tuple[PlanResult, float] | None:
+        """A plan and its inflation radius, retried without inflation when the agent brushes an
+        obstacle; None if there is none."""
         for radius in (self.cfg.plan_radius_m, 0.0):
             try:
-                return self.plan(goal, radius)
+                return self.plan(goal, radius), radius
             except ApiError as exc:
                 if exc.code == "START_OCCUPIED" and radius > 0:
                     continue
@@ -272,25 +312,101 @@ class _Episode:
         return None
 
     def pursue(self, goals_xy: np.ndarray) -> str:
-        """Drive to the first feasible goal: "reached", "timeout" or "infeasible"."""
+        """Drive to the first feasible goal: "reached", "timeout" or "infeasible".
+
+        Every plan decides reached, infeasible and farther; between plans follow() acts."""
         for gx, gy in goals_xy:
             goal = (float(gx), float(gy))
-            plan = self.plan_or_none(goal)
-            if plan is not None:
+            planned = self.plan_or_none(goal)
+            if planned is not None:
                 break
         else:
             return "infeasible"
         self.goals.append(goal)
+        plan, radius = planned
         d0 = plan.distance_m
         budget = math.ceil(2 * d0 / FORWARD_STEP_M + 6)
-        for _ in range(budget):
-            if plan.reached or plan.next_action == "stop":
-                return "reached"
-            self.act(plan.next_action)
-            plan = self.plan_or_none(goal)
-            if plan is None or plan.distance_m > max(2.0 * d0, d0 + 1.0):
-                return "infeasible"  # blocked, or much farther than planned
+        action: str | None = None
+        for i in range(budget):
+            if action is None:  # a fresh plan decides
+                if plan.reached or plan.next_action == "stop":
+                    return "reached"
+                action = plan.next_action
+                route = _Route(plan.path_xy, radius)
+            collided = self.act(action)
+            route.actions += 1
+            # The last action of the budget is always followed by a plan: it says reached.
+            action = None if i == budget - 1 else self.follow(route, collided)
+            if action is None:
+                planned = self.plan_or_none(goal)
+                if planned is None or planned[0].distance_m > max(2.0 * d0, d0 + 1.0):
+                    return "infeasible"  # blocked, or much farther than planned
+                plan, radius = planned
         return "reached" if plan.reached else "timeout"
+
+    def follow(self, route: _Route, collided: bool) -> str | None:
+        """The next action along the route, or None when it is time to plan again.
+
+        The planner's choice in open space: turn toward the next waypoint until the heading is
+        within half a turn of it, then move forward, provided the forward segment and the rest
+        of the route stay traversible on the current map inflated by the plan's radius. Plan
+        again after a collision, after replan_every actions, more than off_path_m from the
+        route, within waypoint_radius_m of its end, or rather than undo the last turn (a near
+        tie, which the planner's field breaks; no left-right dithering).
+        """
+        cfg = self.cfg
+        if collided or route.actions >= cfg.replan_every:
+            return None
+        t0 = time.perf_counter()
+        try:
+            s = self.env.state
+            here = np.array(s.xy)
+            path = route.path_xy
+            while np.hypot(*(path[route.target] - here)) <= cfg.waypoint_radius_m:
+                if route.target == len(path) - 1:
+                    return None  # near the end: the planner says whether it is reached
+                route.target += 1
+            waypoint = path[route.target]
+            if _segment_distance(here, path[route.target - 1], waypoint) > cfg.off_path_m:
+                return None
+            dx, dy = waypoint - here
+            turn = math.atan2(dy, dx) - s.heading_rad
+            turn = math.atan2(math.sin(turn), math.cos(turn))  # wrap to (-pi, pi]
+            segments = list(itertools.pairwise([here, *path[route.target :]]))
+            if abs(turn) <= TURN_RAD / 2 + 1e-9:
+                action = "move_forward"
+                step = FORWARD_STEP_M * np.array([math.cos(s.heading_rad), math.sin(s.heading_rad)])
+                segments.append((here, here + step))
+            else:
+                action = "turn_left" if turn > 0 else "turn_right"
+                if _OPPOSITE[action] == self.actions[-1]:
+                    return None  # undoing the last turn: near a tie, where the planner decides
+            return action if self.traversible(segments, route.radius_m) else None
+        finally:
+            self.timings["follow"] += time.perf_counter() - t0
+
+    def traversible(self, segments: list[tuple[np.ndarray, np.ndarray]], radius_m: float) -> bool:
+        """Whether every segment (world metres) stays on cells the planner counts traversible
+        on the current map (obstacles inflated by radius_m, unknown free)."""
+        res = self.mapper.config.resolution_m
+        ox, oy = self.mapper.origin_xy
+        xy = np.array([p for seg in segments for p in seg])
+        # Obstacles up to the inflation's reach beyond the segments matter.
+        k = math.ceil(radius_m / res + 0.5) + 2
+        c0, r0 = np.floor((xy.min(axis=0) - (ox, oy)) / res).astype(int) - k
+        c1, r1 = np.floor((xy.max(axis=0) - (ox, oy)) / res).astype(int) + k + 1
+        try:
+            window = self.mapper.window(r0, r1, c0, c1)
+        except ValueError:  # entirely off the map
+            return False
+        free = traversible_mask(window, radius_m, "free")
+        wx, wy = window.origin_xy
+        return all(
+            segment_is_traversible(
+                free, ((a[1] - wy) / res, (a[0] - wx) / res), ((b[1] - wy) / res, (b[0] - wx) / res)
+            )
+            for a, b in segments
+        )
 
     # --- the record -------------------------------------------------------------------------
 

@@ -341,3 +341,34 @@ def test_frames_accumulate_across_poses() -> None:
         assert cell_value(g, x, y) == 100, (x, y)
     for x, y in ((1.0, 1.0), (-1.5, 0.3), (0.0, -1.9)):
         assert cell_value(g, x, y) == 0, (x, y)
+
+
+def test_crop_to_known_equals_cropping_the_whole_grid() -> None:
+    """The incremental known box gives exactly grid().crop_to_known(), at every step."""
+    rng = np.random.default_rng(7)
+    m = OccupancyMapper(INTR, MapperConfig(size_m=16.0))
+    assert m.crop_to_known().shape == m.grid().shape  # nothing known: the whole grid
+    walls = [
+        (2.02, (-10.0, 10.0), (0.0, 2.5)),
+        (0.9, (-0.3, 0.2), (0.1, 0.6)),  # a low box, partly below the obstacle band
+        (1.4, (0.4, 1.5), (0.0, 2.5)),
+    ]
+    for step in range(30):
+        pose = (*rng.uniform(-2.0, 2.0, 2), rng.uniform(-math.pi, math.pi))
+        m.integrate(render(INTR, walls[: 1 + step % 3]), pose)
+        if step % 4 == 1:
+            m.mark_visited(*pose[:2])
+        if step % 5 == 2:
+            m.mark_collision(*pose)
+        full = m.grid()
+        for margin, include in ((1.0, []), (0.3, [(7.9, -7.9)]), (0.0, [(30.0, 30.0)])):
+            want = full.crop_to_known(margin, include_xy=include)
+            got = m.crop_to_known(margin, include_xy=include)
+            assert got.origin_xy == pytest.approx(want.origin_xy, abs=1e-12)
+            np.testing.assert_array_equal(got.data, want.data)
+        r0, c0 = rng.integers(-20, 300, 2)
+        np.testing.assert_array_equal(
+            m.window(r0, r0 + 50, c0, c0 + 70).data, full.crop(r0, r0 + 50, c0, c0 + 70).data
+        )
+    h, w = m.crop_to_known(0.0).shape
+    assert h < full.shape[0] and w < full.shape[1]  # the box is not the whole map

@@ -11,7 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from client import Client
+from sim_runner.agent import AgentConfig, EpisodeRunner
 from sim_runner.embedded import EmbeddedEnv
+from sim_runner.episodes import generate_episodes
 from sim_runner.metrics import EpisodeRecord
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -117,3 +120,31 @@ def test_one_or_two_workers_give_the_same_results(base_url: str, tmp_path: Path)
             b.success,
             b.spl,
         )
+
+
+class CountingClient(Client):
+    """The real client, counting its /v1/plan calls."""
+
+    plans = 0
+
+    def plan(self, *args, **kwargs):
+        self.plans += 1
+        return super().plan(*args, **kwargs)
+
+
+def test_the_agent_plans_only_when_it_must(base_url: str) -> None:
+    """Between plans the agent follows the last plan's path: far fewer /v1/plan calls than
+    driving actions; with replan_every=1 a plan follows every action, as before."""
+    env = EmbeddedEnv()
+    episodes = generate_episodes(env, "test", 2, seed=1)
+    for every in (1, AgentConfig.replan_every):
+        with CountingClient(base_url) as client:
+            runner = EpisodeRunner(env, client, AgentConfig(max_steps=80, replan_every=every))
+            recs = [runner.run(e, seed=1) for e in episodes]
+            driving = sum(r.steps - 12 * len(r.reasoning) for r in recs)  # scans are 12 turns
+            assert all(r.failure_cause is None or r.failure_cause == "step_budget" for r in recs)
+            assert driving > 20
+            if every == 1:
+                assert client.plans >= driving
+            else:
+                assert client.plans <= driving / 2
