@@ -170,6 +170,8 @@ def run_config(args, methods, stop, workers, model, env, meta, episodes, wall) -
         "workers": workers,
         "checkpoint": model.checkpoint,
         "trained": model.trained,
+        "runtime": model.runtime,
+        "strong_checkpoint": str(args.strong_checkpoint) if args.strong_checkpoint else None,
         "simulator": env.name,
         "camera": asdict(env.camera),
         "wall_s": wall,
@@ -286,12 +288,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     # The value-learning pipeline (issue 5): each module adds its own subcommand. Imported
     # here, not at the top: spawned eval workers re-import this module and need no torch.
-    from sim_runner.learning import branching, tours, train, value_map
+    from sim_runner.learning import branching, probe, tours, train, value_map
 
     tours.add_parser(sub)
     train.add_parser(sub)
     value_map.add_parser(sub)
     branching.add_parser(sub)
+    probe.add_parser(sub)
     return p
 
 

@@ -20,15 +20,21 @@ training reports it and benchmarks compare models with it; SPL in episodes stays
 
 from __future__ import annotations
 
+import argparse
+import json
 import math
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from service.categories import CATEGORIES
+from service.config import Settings
 from service.model.runtime import ModelRuntime
+from service.value_model import load_runtime
 from sim_runner.embedded import EmbeddedEnv
+from sim_runner.env import CameraSpec
 from sim_runner.learning.value_map import spearman, view_values
 
 FAR_M = 3.0
@@ -141,3 +147,44 @@ def direction_ranking(
             for c in CATEGORIES
         },
     }
+
+
+def add_parser(subparsers: Any) -> None:
+    """Add the ``probe`` command: the direction ranking of a checkpoint, printed and saved."""
+    p = subparsers.add_parser("probe", help="rank 12 directions with a model vs the ground truth")
+    p.add_argument("--checkpoint", type=Path, help="default: what the server loads")
+    p.add_argument("--untrained", action="store_true", help="the untrained network instead")
+    p.add_argument("--split", choices=["train", "test", "video"], default="test")
+    p.add_argument("--houses", type=int, default=10)
+    p.add_argument("--points-per-house", type=int, default=6)
+    p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", type=Path, help="write the statistics here")
+    p.set_defaults(func=main_probe)
+
+
+def main_probe(args: argparse.Namespace) -> int:
+    """The ``probe`` command."""
+    settings = Settings(checkpoint=args.checkpoint, untrained=args.untrained)
+    runtime, label = load_runtime(settings)
+    env = EmbeddedEnv(camera=CameraSpec(width=args.resolution, height=args.resolution))
+    stats = direction_ranking(
+        env, runtime, args.split, args.houses, args.points_per_house, args.seed, progress=True
+    )
+    stats["checkpoint"] = label
+    stats["trained"] = runtime.metadata.trained
+    print(
+        f"{label}: {stats['points']} points of {args.houses} {args.split} houses: spearman "
+        f"{stats['spearman']:+.3f}, category-specific {stats['specific']:+.3f}, best direction "
+        f"gets closer {stats['top1_good']:.2f}"
+    )
+    for c, v in stats["by_category"].items():
+        if v["n"]:
+            print(
+                f"  {c:<13} spearman {v['spearman']:+.3f}  specific {v['specific'] or 0:+.3f}  "
+                f"top1 {v['top1_good']:.2f}  n {v['n']}"
+            )
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(stats, indent=2) + "\n")
+    return 0
