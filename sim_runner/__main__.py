@@ -27,7 +27,7 @@ from sim_runner.embedded import EmbeddedEnv
 from sim_runner.env import CameraSpec
 from sim_runner.episodes import generate_episodes, load_episodes, save_episodes
 from sim_runner.metrics import summarise
-from sim_runner.report import format_tables, write_run
+from sim_runner.report import format_tables, read_jsonl, write_run
 from sim_runner.runner import Job, run_episodes
 
 METHODS = ("vlv", "detection_seeker", "topological_exploration", "strong_supervision")
@@ -229,6 +229,33 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    """Merge the records of several run folders (e.g. one per method) into one report."""
+    records, configs = [], []
+    for run in args.runs:
+        records += read_jsonl(run / "episodes.jsonl")
+        summary = json.loads((run / "summary.json").read_text())
+        configs.append({"run": str(run), **summary.get("config", {})})
+    stops = {c.get("stop") for c in configs}
+    splits = {c.get("split") for c in configs}
+    config = {
+        "runs": configs,
+        "stop": stops.pop() if len(stops) == 1 else "mixed",
+        "split": splits.pop() if len(splits) == 1 else "mixed",
+        "methods": list(dict.fromkeys(r.method for r in records)),
+    }
+    env = make_env(args)()
+
+    def top_down(scene_id: str):
+        env.load(scene_id)
+        return env.top_down_map()
+
+    write_run(args.out, records, config, top_down=top_down)
+    print(format_tables(summarise(records), config))
+    print(f"\n{len(records)} records from {len(args.runs)} runs; report folder: {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m sim_runner", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -285,6 +312,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--episodes", type=int, default=1075)
     g.add_argument("--out", type=Path, required=True)
     g.set_defaults(func=cmd_episodes)
+
+    r = sub.add_parser("report", help="merge the records of run folders into one report")
+    sim_options(r)
+    r.add_argument("runs", type=Path, nargs="+", help="run folders (eval --out)")
+    r.add_argument("--out", type=Path, required=True, help="report folder")
+    r.set_defaults(func=cmd_report)
 
     # The value-learning pipeline (issue 5): each module adds its own subcommand. Imported
     # here, not at the top: spawned eval workers re-import this module and need no torch.

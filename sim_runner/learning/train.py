@@ -68,6 +68,13 @@ def bn_frames(tours: Any, limit: int, stride: int = 7) -> Iterator[np.ndarray]:
                     return
 
 
+def command_line() -> str:
+    """This process's command, as a user would type it (``python -m sim_runner ...``)."""
+    if sys.argv and sys.argv[0].endswith(("__main__.py", "sim_runner")):
+        return " ".join(["python -m sim_runner", *sys.argv[1:]])
+    return " ".join(sys.argv)
+
+
 def git_commit() -> str | None:
     """The working tree's commit (with -dirty), or None outside a git checkout."""
     try:
@@ -126,7 +133,7 @@ def train(args: argparse.Namespace) -> dict:
     # and oversubscribed cores make them many times slower).
     extract_threads = torch.get_num_threads()
     torch.manual_seed(args.seed)
-    report: dict[str, Any] = {"command": " ".join(sys.argv), "args": _jsonable(vars(args))}
+    report: dict[str, Any] = {"command": command_line(), "args": _jsonable(vars(args))}
     timings: dict[str, float] = {}
 
     tours = load_tours(args.tours)

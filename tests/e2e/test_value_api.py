@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import asyncio
 import re
+from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
 
 from client import AsyncClient, Client, encode_image
+from service.model import DEFAULT_CHECKPOINT
 
 CLASSES = ["bed", "chair", "couch", "dining_table", "toilet"]
 
@@ -34,9 +36,11 @@ def test_health_ready_and_model(base_url: str) -> None:
         info = c.model()
     assert list(info.classes) == CLASSES
     assert list(info.actions) == ["move_forward", "turn_left", "turn_right"]
-    assert info.trained is False  # no trained default is shipped yet
-    assert info.checkpoint == "untrained"
-    assert info.input_size == (128, 128)
+    # The shipped default model (issue 5), made by `python -m sim_runner train`.
+    assert info.trained is True
+    assert Path(info.checkpoint) == DEFAULT_CHECKPOINT
+    assert info.input_size == (96, 96)
+    assert info.metadata["training"]["supervision"] == "vlv"
     assert info.runtime == "torch"
     assert info.metadata["architecture"] == info.architecture
 
