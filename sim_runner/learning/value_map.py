@@ -388,7 +388,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--checkpoint",
         type=Path,
         help="Q-network checkpoint (default: what the server loads: VLV_CHECKPOINT, else the "
-        "untrained model)",
+        "shipped default model)",
     )
     p.add_argument("--category", action="append", choices=CATEGORIES, help="repeatable; all")
     p.add_argument("--spacing", type=float, default=0.5, help="grid spacing (m, default 0.5)")
@@ -421,7 +421,9 @@ def main_value_map(args: argparse.Namespace) -> int:
         categories = args.category or list(CATEGORIES)
         # The server's own resolution of its default model (VLV_* settings), so the map shows
         # what a served robot would get.
-        settings = Settings(checkpoint=args.checkpoint) if args.checkpoint else Settings()
+        # An explicit --checkpoint wins over VLV_UNTRAINED.
+        explicit = {"checkpoint": args.checkpoint, "untrained": False} if args.checkpoint else {}
+        settings = Settings(**explicit)
         runtime, label = load_runtime(settings)
     except ValueError as exc:  # CheckpointError is a ValueError
         print(f"error: {exc}", file=sys.stderr)

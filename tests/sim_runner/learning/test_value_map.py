@@ -218,6 +218,7 @@ def cli(argv: list[str]) -> argparse.Namespace:
 
 def test_cli_writes_files_and_table(tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("VLV_CHECKPOINT", raising=False)
+    monkeypatch.setenv("VLV_UNTRAINED", "true")  # not the shipped model: a tiny untrained one
     monkeypatch.setenv("VLV_UNTRAINED_INPUT_SIZE", "32")
     monkeypatch.setenv("VLV_TORCH_THREADS", "1")
     out = tmp_path / "run"
