@@ -415,10 +415,12 @@ def plot_learning_curve(history: list[dict[str, float]], path: str | Path, title
     return path
 
 
-def discount_value(distance_m: np.ndarray, gamma: float = 0.99, step_m: float = 0.25) -> np.ndarray:
+def discount_value(
+    distance_m: np.ndarray, gamma: float = 0.99, step_m: float = 0.25, dtype: type = np.float32
+) -> np.ndarray:
     """Strong-supervision value gamma^(d / step): 1 at the object, 0 where d is inf."""
     d = np.asarray(distance_m, np.float64)
     out = np.zeros_like(d)
     finite = np.isfinite(d)
     out[finite] = np.power(gamma, np.maximum(d[finite], 0.0) / step_m)
-    return out.astype(np.float32)
+    return out.astype(dtype)

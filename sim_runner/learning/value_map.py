@@ -33,6 +33,7 @@ from service.value_model import load_runtime
 from sim_runner.embedded import EmbeddedEnv, HouseObject
 from sim_runner.embedded.render import render
 from sim_runner.env import FORWARD_STEP_M, CameraSpec
+from sim_runner.learning.qlearning import discount_value
 from sim_runner.report import _map_image, _save
 
 GAMMA = 0.99
@@ -109,11 +110,6 @@ class ValueMap:
 
 def _finite_or_none(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
-
-
-def ground_truth_value(geodesic_m: np.ndarray) -> np.ndarray:
-    """GAMMA^(d / 0.25) of geodesic metres d (one forward step is 0.25 m); 0 where d is inf."""
-    return np.power(GAMMA, np.asarray(geodesic_m, np.float64) / FORWARD_STEP_M)
 
 
 def _ranks(x: np.ndarray) -> np.ndarray:
@@ -231,7 +227,7 @@ def value_maps(
         per_direction = scores[:, :, runtime.metadata.classes.index(category)].astype(np.float64)
         reduced = per_direction.max(axis=1) if reduce == "max" else per_direction.mean(axis=1)
         geodesic = env.geodesic_field(category)[cells[:, 0], cells[:, 1]].astype(np.float64)
-        gt = ground_truth_value(geodesic)
+        gt = discount_value(geodesic, GAMMA, FORWARD_STEP_M, np.float64)
         maps[category] = ValueMap(
             scene_id=scene_id,
             category=category,
