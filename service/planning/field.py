@@ -104,7 +104,19 @@ def _march(
             # The march measures from the rim, r0 cells out; one more cell keeps the band's
             # edge outside the cut so that cells just inside it are exact.
             narrow = max(max_distance_m / resolution_m - r0 + 1.0, 1.0)
-        d = skfmm.distance(np.ma.MaskedArray(phi, mask=~traversible), dx=1.0, narrow=narrow)
+        try:
+            d = skfmm.distance(np.ma.MaskedArray(phi, mask=~traversible), dx=1.0, narrow=narrow)
+        except ValueError as exc:
+            if "zero contour" not in str(exc):
+                raise
+            # No traversible cell inside a disk borders one outside it: every source sits in a
+            # pocket its disk covers (a one-cell sliver of free space). Nothing beyond is
+            # reachable; inside, the straight line is the geodesic.
+            inside_disks = traversible & (phi <= 0)
+            field = np.where(inside_disks, np.maximum(phi + r0, 0.0) * resolution_m, np.inf)
+            if max_distance_m is not None:
+                field[field > max_distance_m] = np.inf
+            return field
         # skfmm's result is a fresh array: shift, scale and clip it in place.
         field = np.asarray(d.data if isinstance(d, np.ma.MaskedArray) else d)
         field += r0

@@ -142,6 +142,18 @@ def test_enclosed_goal_has_no_valid_path() -> None:
     assert "1.000" in err.value.message
 
 
+@pytest.mark.parametrize("max_distance_m", [None, 2.0])
+def test_a_source_in_a_one_cell_pocket_reaches_nothing_else(max_distance_m: float | None) -> None:
+    # skfmm finds no zero contour here (no free cell borders the source's): this once escaped
+    # /v1/plan as an unhandled ValueError (seen in a 1075-episode run).
+    free = np.zeros((20, 20), bool)
+    free[5, 5] = True
+    free[10:15, 10:15] = True
+    field = distance_field(free, np.array([[5.5, 5.5]]), RES, max_distance_m)
+    assert np.isfinite(field[5, 5]) and field[5, 5] == pytest.approx(0.0, abs=RES)
+    assert np.isinf(np.delete(field.ravel(), 5 * 20 + 5)).all()
+
+
 @pytest.mark.parametrize("start", [(-0.1, 1.0), (1.0, 6.0), (float("nan"), 1.0), (math.inf, 1.0)])
 def test_start_outside_map(start: tuple[float, float]) -> None:
     with pytest.raises(PlanningError) as err:
