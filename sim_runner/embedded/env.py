@@ -263,29 +263,35 @@ class EmbeddedEnv:
 
     def _forward(self, distance_m: float) -> tuple[float, bool]:
         """Sweep the disk forward; move to the last free point. (metres moved, collided)."""
-        scene = self._current()
         heading = self._heading()
-        start = np.array(self._to_rc(self._x, self._y))
-        step = np.array([math.sin(heading), math.cos(heading)]) * distance_m / self.resolution_m
+        moved = self.reach((self._x, self._y), heading, distance_m)
+        self._x += moved * math.cos(heading)
+        self._y += moved * math.sin(heading)
+        return moved, moved < distance_m
+
+    def reach(self, xy: tuple[float, float], angle_rad: float, distance_m: float) -> float:
+        """Metres the agent's disk can travel from xy (metres) along angle_rad (CCW from +x),
+        up to distance_m: swept in 1 cm sub-steps, then bisected to the contact point. The
+        collision check of every forward move; planners may probe with it too."""
+        scene = self._current()
+        start = np.array(self._to_rc(*xy))
+        step = np.array([math.sin(angle_rad), math.cos(angle_rad)]) * distance_m
+        step /= self.resolution_m
         n = max(1, math.ceil(distance_m / _SUBSTEP_M))
         fractions = np.arange(1, n + 1) / n
         free = scene.disk_free(start + fractions[:, None] * step)
         if free.all():
-            done = 1.0
-        else:
-            first_blocked = int(np.argmin(free))
-            lo = fractions[first_blocked - 1] if first_blocked > 0 else 0.0
-            hi = fractions[first_blocked]
-            for _ in range(_BISECTIONS):
-                m = 0.5 * (lo + hi)
-                if scene.disk_free((start + m * step)[None, :])[0]:
-                    lo = m
-                else:
-                    hi = m
-            done = lo
-        self._x += done * distance_m * math.cos(heading)
-        self._y += done * distance_m * math.sin(heading)
-        return done * distance_m, done < 1.0
+            return distance_m
+        first_blocked = int(np.argmin(free))
+        lo = fractions[first_blocked - 1] if first_blocked > 0 else 0.0
+        hi = fractions[first_blocked]
+        for _ in range(_BISECTIONS):
+            m = 0.5 * (lo + hi)
+            if scene.disk_free((start + m * step)[None, :])[0]:
+                lo = m
+            else:
+                hi = m
+        return float(lo) * distance_m
 
     # -- ground truth ------------------------------------------------------------------------
 

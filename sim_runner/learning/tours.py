@@ -50,8 +50,6 @@ BODY_ACTIONS = ACTIONS[:3]  # move_forward, turn_left, turn_right: the Q-network
 DEFAULT_CAMERA = CameraSpec()
 GOAL_RADIUS_M = 0.5  # a tour ends when the goal is this close (geodesic)
 VIEW_REACH_M = 1.5  # geodesic_view looks this far along each view direction
-_SWEEP_STEP_M = 0.01  # the straight-line reach is swept like a forward move: 1 cm, then
-_BISECTIONS = 8  # bisection to the contact point
 _SNAP_CELLS = 6  # how far off the planning mask the agent may stray, in cells
 _MAX_TURNS = 6  # the action search's longest turn sequence (next_action's default)
 _PLAN_OPENING = 5  # cells: navigable slivers narrower than this are not planned through
@@ -100,24 +98,8 @@ def straight_reach(
     env: EmbeddedEnv, xy: tuple[float, float], angle: float, dist_m: float = FORWARD_STEP_M
 ) -> float:
     """Metres the agent's disk can travel from xy along angle (radians CCW from +x), up to
-    dist_m, swept in 1 cm sub-steps and bisected to the contact point like a forward move."""
-    scene = env._current()  # the collision check the env's own forward moves use
-    start = np.array(_to_rc(env, xy))
-    step = np.array([math.sin(angle), math.cos(angle)]) * dist_m / env.resolution_m
-    n = max(1, math.ceil(dist_m / _SWEEP_STEP_M))
-    fractions = np.arange(1, n + 1) / n
-    free = scene.disk_free(start + fractions[:, None] * step)
-    if free.all():
-        return dist_m
-    blocked = int(np.argmin(free))
-    lo, hi = (fractions[blocked - 1] if blocked > 0 else 0.0), fractions[blocked]
-    for _ in range(_BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        if scene.disk_free((start + mid * step)[None, :])[0]:
-            lo = mid
-        else:
-            hi = mid
-    return float(lo) * dist_m
+    dist_m: the env's own forward-move sweep (EmbeddedEnv.reach)."""
+    return env.reach(xy, angle, dist_m)
 
 
 def planning_mask(env: EmbeddedEnv) -> np.ndarray:
