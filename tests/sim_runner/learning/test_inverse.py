@@ -53,15 +53,6 @@ def synthetic(tours: int, steps: int, channels: int = 32, views: int = 4, seed: 
     return features, FakeTours(np.array(actions, np.int8), np.array(ids, np.int32))
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    # Two intra-op threads on a shared 2-core machine can be 50x slower than one.
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 def test_shapes_and_float16_input():
     model = InverseModel((512, 3, 3)).eval()
     f0 = torch.rand(5, 512, 3, 3)

@@ -6,20 +6,11 @@ import math
 
 import numpy as np
 import pytest
-import torch
 
 from service.model import make_runtime, untrained_model
 from sim_runner.embedded import EmbeddedEnv, House
 from sim_runner.env import CameraSpec
 from sim_runner.learning.probe import DIRECTIONS, direction_ranking, direction_values, far_points
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def room_env() -> EmbeddedEnv:

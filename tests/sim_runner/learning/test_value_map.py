@@ -9,7 +9,6 @@ import math
 
 import numpy as np
 import pytest
-import torch
 
 from service.model import TorchRuntime, preprocess, save_checkpoint, untrained_model
 from sim_runner.embedded import EmbeddedEnv
@@ -28,15 +27,6 @@ from sim_runner.learning.value_map import (
 )
 
 CATS = ("bed", "toilet")
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    # Two intra-op threads on a shared 2-core machine can be 50x slower than one.
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 @pytest.fixture(scope="module")
