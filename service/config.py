@@ -47,6 +47,48 @@ class Settings(BaseSettings):
     max_sessions: int = Field(
         1000, ge=1, description="Open sessions, at most (the least recently used is evicted)."
     )
+    session_store: str = Field(
+        "memory",
+        description="Where sessions live: 'memory' (this process only) or a redis://, rediss:// "
+        "or unix:// URL of a Redis that several replicas share.",
+    )
+    session_key_prefix: str = Field(
+        "vlv:", min_length=1, description="Prefix of every key the server writes in Redis."
+    )
+    session_lock_timeout_s: float = Field(
+        30.0,
+        gt=0,
+        description="Lease of a session lock in Redis: a holder that died (SIGKILL) frees it "
+        "after this long.",
+    )
+
+    api_keys: str | None = Field(
+        None,
+        description="Comma-separated bearer tokens; set, every /v1 request needs one "
+        "(Authorization: Bearer <key>) and a session belongs to the key that made it.",
+    )
+    api_keys_file: Path | None = Field(
+        None, description="A file of bearer tokens, one per line (# comments); adds to api_keys."
+    )
+    max_sessions_per_key: int = Field(
+        100, ge=1, description="Open sessions per API key (or in all, without keys), at most."
+    )
+    max_nodes_per_session: int = Field(
+        500, ge=1, description="Topological-graph nodes (panoramas) per session, at most."
+    )
+    cors_origins: str = Field(
+        "", description="Comma-separated origins allowed by CORS ('*' for any); empty: none."
+    )
+
+    log_format: Literal["text", "json"] = Field(
+        "text", description="Log lines as text or as one JSON object per line."
+    )
+    request_id_header: str = Field(
+        "X-Request-ID", description="Header echoing the request id (the client's, or a fresh one)."
+    )
+    shutdown_grace_s: float = Field(
+        10.0, gt=0, description="On SIGTERM, how long in-flight requests get to finish."
+    )
 
     max_images: int = Field(64, ge=1, le=4096, description="Images per /v1/value request, at most.")
     max_image_side: int = Field(2048, ge=16, description="Largest image width or height, pixels.")
