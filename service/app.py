@@ -18,7 +18,7 @@ from service.api.routes import sessions as sessions_routes
 from service.config import Settings
 from service.errors import BodySizeLimit, install_error_handlers
 from service.metrics import Metrics
-from service.sessions import InMemorySessionStore
+from service.sessions.factory import open_store
 from service.value_model import build_value_model
 
 log = logging.getLogger("service")
@@ -27,9 +27,7 @@ log = logging.getLogger("service")
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The server's app; the model loads in the background and /readyz says when it is in."""
     settings = settings or Settings()
-    sessions = InMemorySessionStore(
-        ttl_s=settings.session_ttl_s, max_sessions=settings.max_sessions
-    )
+    sessions = open_store(settings)
     state = AppState(settings=settings, metrics=Metrics(), sessions=sessions)
 
     @asynccontextmanager
