@@ -17,6 +17,26 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+# Worked examples for /docs ("Try it out" sends them as they are) and for the fuzz tests, which
+# start from them: a 2 x 2 m room (40 x 40 cells of 5 cm) with a wall at x = 1 m and its east
+# strip unexplored, as an 8-bit PNG; an 8 x 8 RGB image.
+EXAMPLE_GRID = {
+    "encoding": "png",
+    "data": "iVBORw0KGgoAAAANSUhEUgAAACgAAAAoCAAAAACpleexAAAAS0lEQVQ4EWNMYSAOsDDMIaTwP0hB"
+    "KhMhZTD5UYWwkMBKYw0ebLGFVSE2I0cVYgsVuNho8MCDAhtjyAYPtnJryHpmkMUMI7YCCZsbAbNaBBm0O0OL"
+    "AAAAAElFTkSuQmCC",
+    "resolution_m": 0.05,
+    "origin_xy": [0.0, 0.0],
+}
+EXAMPLE_IMAGE = (
+    "iVBORw0KGgoAAAANSUhEUgAAAAgAAAAICAIAAABLbSncAAAAHklEQVQIHWNkqGDACpiwigIFSZdgOYHDLNKNwqkDALH4"
+    "AVKKmHNLAAAAAElFTkSuQmCC"
+)
+EXAMPLE_VALUES = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2]
+#: A panorama has one image or value per 30-degree direction.
+PANORAMA_SIZE = 12
+
+
 class Pose(_Strict):
     """World pose: metres, heading in radians counter-clockwise from +x (REP 103)."""
 
@@ -35,6 +55,8 @@ class Position(_Strict):
 class Grid(_Strict):
     """An occupancy grid (nav_msgs/OccupancyGrid semantics) as PNG or .npy, base64."""
 
+    model_config = ConfigDict(json_schema_extra={"examples": [EXAMPLE_GRID]})
+
     encoding: Literal["png", "npy"]
     data: str = Field(description="base64 of an 8-bit grey PNG (255 unknown) or an int8 .npy")
     resolution_m: FiniteFloat = Field(gt=0, le=10, examples=[0.05])
@@ -50,6 +72,8 @@ class Grid(_Strict):
 
 
 class ValueRequest(_Strict):
+    model_config = ConfigDict(json_schema_extra={"examples": [{"images": [EXAMPLE_IMAGE] * 2}]})
+
     images: list[str] = Field(
         min_length=1, description="base64 PNG or JPEG images (a data-URL prefix is accepted)"
     )
@@ -67,6 +91,18 @@ class ValueResponse(BaseModel):
 
 
 class PlanRequest(_Strict):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "map": EXAMPLE_GRID,
+                    "start": {"x": 0.3, "y": 0.3, "heading_rad": 0.0},
+                    "goal_xy": [1.6, 1.6],
+                }
+            ]
+        }
+    )
+
     map: Grid
     start: Pose | Position
     goal_xy: Point | None = None
@@ -151,12 +187,22 @@ class SessionCreated(BaseModel):
     config: dict = Field(description="the session's full configuration")
 
 
+# The count is checked by the route (422 INVALID_PANORAMA, a code robots rely on), not by
+# pydantic; the document states it all the same.
+_TWELVE = {"minItems": PANORAMA_SIZE, "maxItems": PANORAMA_SIZE}
+
+
 class PanoramaImages(_Strict):
-    images: list[str] = Field(description="12 base64 images; image i faces heading + i * 30 deg")
+    images: list[str] = Field(
+        description="12 base64 images; image i faces heading + i * 30 deg",
+        json_schema_extra=_TWELVE,
+    )
 
 
 class PanoramaValues(_Strict):
-    values: list[FiniteFloat] = Field(description="12 values f(I, c), scored by the robot")
+    values: list[FiniteFloat] = Field(
+        description="12 values f(I, c), scored by the robot", json_schema_extra=_TWELVE
+    )
 
 
 class DetectionIn(_Strict):
@@ -166,6 +212,18 @@ class DetectionIn(_Strict):
 
 
 class NextGoalRequest(_Strict):
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [
+                {
+                    "pose": {"x": 0.5, "y": 1.0, "heading_rad": 0.0},
+                    "panorama": {"values": EXAMPLE_VALUES},
+                    "map": EXAMPLE_GRID,
+                }
+            ]
+        }
+    )
+
     pose: Pose
     panorama: PanoramaImages | PanoramaValues | None = None
     detections: list[list[DetectionIn]] | None = Field(
