@@ -4,6 +4,7 @@
     python -m sim_runner eval --method vlv --method topological_exploration \\
         --split test --episodes 200 --workers 2 --out runs/test200
     python -m sim_runner episodes --split test --episodes 1075 --out episodes/test.json.gz
+    python -m sim_runner eval --ray --workers 4 --episodes 200   # episodes as Ray tasks
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from sim_runner.env import CameraSpec
 from sim_runner.episodes import generate_episodes, load_episodes, save_episodes
 from sim_runner.metrics import summarise
 from sim_runner.report import format_tables, read_jsonl, write_run
-from sim_runner.runner import Job, run_episodes
+from sim_runner.runner import LOCAL_RAY, Job, ray_session, run_episodes
 
 METHODS = ("vlv", "detection_seeker", "topological_exploration", "strong_supervision")
 # The server's scoring preset of a method, where it is not the method's own name: the
@@ -38,6 +39,14 @@ SPLITS = {"train": "train", "test": "test", "video": "video"}
 QUICK = {"episodes": 9, "workers": 2, "methods": list(METHODS[:3])}
 RUNTIMES = ("auto", "torch", "onnx")
 RUNTIME_HELP = "model runtime of a spawned server (auto: VLV_RUNTIME, else onnx if installed)"
+RAY_HELP = (
+    "run the episodes as Ray tasks (the optional extra: pip install 'vlv-nav[ray]'). Alone (or "
+    "'local'): a private local Ray with --workers CPUs (default: all cores); ADDRESS: an "
+    "existing cluster, as ray.init takes it ('auto', 'ray://host:10001', 'host:6379'), at most "
+    "--workers episodes at a time (default: all its CPUs). The workers must have this package "
+    "installed and reach the server: a spawned server listens on 127.0.0.1, so for a cluster "
+    "of other machines run one they can reach and pass --server URL"
+)
 
 
 def make_env(args: argparse.Namespace) -> functools.partial:
@@ -114,8 +123,11 @@ def run_methods(
     stop: str,
     workers: int,
     stop_distances: dict | None = None,
+    on_ray: bool = False,
 ) -> tuple[list, object]:
     """Every method on every episode: (records, the main server's ModelInfo).
+
+    on_ray: the episodes run as tasks on the connected Ray cluster, `workers` at a time.
 
     The methods that score with the main model share one server; strong_supervision scores
     with its own model, so it gets a second server (--strong-checkpoint or --strong-server).
@@ -137,7 +149,8 @@ def run_methods(
             model = model if strong and model is not None else info
             print(
                 f"model: {info.checkpoint} (trained={info.trained}, input {info.input_size}); "
-                f"{len(episodes)} episodes x {len(group)} methods, {workers} workers",
+                f"{len(episodes)} episodes x {len(group)} methods, {workers} workers"
+                + (" on Ray" if on_ray else ""),
                 file=sys.stderr,
             )
             for method in group:
@@ -148,7 +161,7 @@ def run_methods(
                     stop_distances_m=(stop_distances or {}).get(method, {}),
                 )
                 job = Job(make_env(args), url, config, args.seed)
-                records += run_episodes(job, episodes, workers, desc=method)
+                records += run_episodes(job, episodes, workers, desc=method, on_ray=on_ray)
     order = {e.episode_id: i for i, e in enumerate(episodes)}
     records.sort(key=lambda r: (methods.index(r.method), order[r.episode_id]))
     return records, model
@@ -168,6 +181,7 @@ def run_config(args, methods, stop, workers, model, env, meta, episodes, wall) -
         "episodes": len(episodes),
         "seed": args.seed,
         "workers": workers,
+        "ray": getattr(args, "ray", None),
         "checkpoint": model.checkpoint,
         "trained": model.trained,
         "runtime": model.runtime,
@@ -184,12 +198,16 @@ def cmd_eval(args: argparse.Namespace) -> int:
         args.workers = args.workers or QUICK["workers"]
         args.method = args.method or QUICK["methods"]
     methods = args.method or ["vlv"]
-    workers = args.workers or 1
     out, env, episodes, meta = prepare_run(args, "eval", 50)
     stop_distances = json.loads(args.stop_distances.read_text()) if args.stop_distances else {}
 
     t0 = time.perf_counter()
-    records, model = run_methods(args, out, episodes, methods, args.stop, workers, stop_distances)
+    with _ray_or_not(args) as ray_cpus:
+        workers = args.workers or ray_cpus or 1
+        args.workers = workers  # a spawned server's model threads leave each worker a core
+        records, model = run_methods(
+            args, out, episodes, methods, args.stop, workers, stop_distances, on_ray=bool(ray_cpus)
+        )
     wall = time.perf_counter() - t0
     config = run_config(args, methods, args.stop, workers, model, env, meta, episodes, wall)
     config["stop_distances"] = stop_distances
@@ -202,6 +220,25 @@ def cmd_eval(args: argparse.Namespace) -> int:
     print(format_tables(summarise(records), config))
     print(f"\n{len(records)} episodes in {wall:.0f} s; run folder: {out}")
     return 0
+
+
+@contextlib.contextmanager
+def _ray_or_not(args: argparse.Namespace):
+    """Without --ray: None. With it: connected to Ray for the run, yields its CPU count."""
+    if not args.ray:
+        yield None
+        return
+    local = args.ray == LOCAL_RAY
+    if not local and not args.server:
+        print(
+            "ray: the spawned server listens on 127.0.0.1; workers on other machines cannot "
+            "reach it (pass --server URL)",
+            file=sys.stderr,
+        )
+    with ray_session(args.ray, args.workers if local else None) as cpus:
+        where = f"local, {cpus} CPUs" if local else f"{args.ray}, {cpus} CPUs"
+        print(f"ray: {where}", file=sys.stderr)
+        yield max(cpus, 1)
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
@@ -280,6 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--stop-distances", type=Path, help="d_c per method and category (calibrate)")
     e.add_argument("--workers", type=int, help="worker processes (default 1; quick 2)")
     e.add_argument("--server", help="URL of a running server (default: spawn one)")
+    e.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS", help=RAY_HELP)
     e.add_argument("--runtime", choices=RUNTIMES, default="auto", help=RUNTIME_HELP)
     e.add_argument("--out", type=Path, help="run folder (default runs/eval-<time>)")
     e.add_argument("--quick", action="store_true", help="3 methods x 9 test episodes, 2 workers")

@@ -1,12 +1,17 @@
-"""Run many episodes against one server, in this process or in worker processes."""
+"""Run many episodes against one server: in this process, in worker processes, or on Ray."""
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import multiprocessing
 import os
+import sys
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 from tqdm import tqdm
 
@@ -49,32 +54,45 @@ def _run_one(args: tuple[Job, Episode]) -> EpisodeRecord:
 
 
 def run_episodes(
-    job: Job, episodes: Sequence[Episode], workers: int = 1, desc: str = "episodes"
+    job: Job,
+    episodes: Sequence[Episode],
+    workers: int = 1,
+    desc: str = "episodes",
+    *,
+    on_ray: bool = False,
 ) -> list[EpisodeRecord]:
-    """Records in episode order; the same for any number of workers (per-episode seeds)."""
+    """Records in episode order; the same for any number of workers (per-episode seeds).
+
+    on_ray: each episode is a task on the Ray cluster this process is connected to (see
+    ray_session), at most `workers` of them in flight.
+    """
     bar = tqdm(total=len(episodes), desc=desc, unit="ep")
-    records: list[EpisodeRecord] = []
+    done: dict[int, EpisodeRecord] = {}
+    results = _ray_results(job, episodes, workers) if on_ray else _results(job, episodes, workers)
     try:
-        for record in _results(job, episodes, workers):
-            records.append(record)
+        for i, record in results:
+            done[i] = record
             bar.update(1)
             bar.set_postfix(
-                success=f"{sum(r.success for r in records) / len(records):.2f}",
-                spl=f"{sum(r.spl for r in records) / len(records):.3f}",
+                success=f"{sum(r.success for r in done.values()) / len(done):.2f}",
+                spl=f"{sum(r.spl for r in done.values()) / len(done):.3f}",
             )
     finally:
         bar.close()
-    return records
+    return [done[i] for i in range(len(episodes))]
 
 
-def _results(job: Job, episodes: Sequence[Episode], workers: int) -> Iterator[EpisodeRecord]:
+def _results(
+    job: Job, episodes: Sequence[Episode], workers: int
+) -> Iterator[tuple[int, EpisodeRecord]]:
+    """(index, record) in episode order."""
     if workers <= 1:
         global _worker
         _worker = None
         _init_worker(job)
         try:
-            for e in episodes:
-                yield _run_one((job, e))
+            for i, e in enumerate(episodes):
+                yield i, _run_one((job, e))
         finally:
             _close_worker()
         return
@@ -84,7 +102,7 @@ def _results(job: Job, episodes: Sequence[Episode], workers: int) -> Iterator[Ep
         max_workers=workers, mp_context=context, initializer=_init_worker, initargs=(job,)
     ) as pool:
         # map keeps episode order whatever finishes first.
-        yield from pool.map(_run_one, [(job, e) for e in episodes], chunksize=1)
+        yield from enumerate(pool.map(_run_one, [(job, e) for e in episodes], chunksize=1))
 
 
 def _close_worker() -> None:
@@ -94,3 +112,86 @@ def _close_worker() -> None:
         runner.env.close()
         client.close()
         _worker = None
+
+
+# --------------------------------------------------------------------------- Ray (optional)
+
+RAY_MISSING = "--ray needs Ray, an optional extra: pip install 'vlv-nav[ray]'"
+#: The --ray value that starts a private local Ray (Ray's own name for it).
+LOCAL_RAY = "local"
+
+
+def _import_ray() -> Any:
+    # Ray would otherwise send usage statistics to anyscale.com.
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    try:
+        import ray
+    except ImportError as e:
+        raise SystemExit(RAY_MISSING) from e
+    return ray
+
+
+@contextlib.contextmanager
+def ray_session(address: str = LOCAL_RAY, num_cpus: int | None = None) -> Iterator[int]:
+    """Connect to Ray for the duration; yields the cluster's CPU count.
+
+    address: "local" starts a private Ray on loopback with num_cpus CPUs (None: this machine's
+    cores), no dashboard; anything else is ray.init's address ("auto", "ray://host:10001",
+    "host:6379"). A Ray this process was already connected to is used as it is and left
+    running; otherwise the connection is shut down at the end (a local Ray with it).
+    """
+    ray = _import_ray()
+    started = not ray.is_initialized()
+    if started:
+        # No runtime_env for one thread per task: Ray already sets OMP_NUM_THREADS=1 for a
+        # 1-CPU task (the workers need no torch), and a runtime_env costs each worker ~1 s.
+        options: dict[str, Any] = {"logging_level": logging.WARNING}
+        if address == LOCAL_RAY:
+            # Loopback only: no dashboard, no node address looked up on the network.
+            options |= {"num_cpus": num_cpus, "include_dashboard": False}
+            options |= {"_node_ip_address": "127.0.0.1"}
+        ray.init(address=address, **options)
+    try:
+        yield int(ray.cluster_resources().get("CPU", 0))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+#: In a Ray worker: which job its cached runner (_worker) belongs to.
+_ray_job: str | None = None
+
+
+def _ray_task(job_id: str, job: Job, episode: Episode) -> EpisodeRecord:
+    """One episode in a Ray worker: the local workers' _run_one, its env and client kept for
+    the worker's next episode of the same job (a worker process serves many jobs in turn)."""
+    global _ray_job
+    if _ray_job != job_id:
+        _close_worker()
+        _init_worker(job)
+        _ray_job = job_id
+    return _run_one((job, episode))
+
+
+def _ray_results(
+    job: Job, episodes: Sequence[Episode], workers: int
+) -> Iterator[tuple[int, EpisodeRecord]]:
+    """(index, record) as the tasks finish, at most max(workers, 1) in flight."""
+    ray = _import_ray()
+    task = ray.remote(num_cpus=1)(_ray_task)
+    job_id, job_ref = uuid.uuid4().hex, ray.put(job)
+    todo = list(enumerate(episodes))[::-1]
+    pending: dict[Any, int] = {}
+    try:
+        while todo or pending:
+            while todo and len(pending) < max(workers, 1):
+                i, episode = todo.pop()
+                pending[task.remote(job_id, job_ref, episode)] = i
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                yield pending.pop(ref), ray.get(ref)
+    finally:
+        for ref in pending:  # an error or an interrupt: stop what is still queued or running
+            ray.cancel(ref)
+        if pending:
+            print(f"ray: cancelled {len(pending)} episodes", file=sys.stderr)
