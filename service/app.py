@@ -8,16 +8,20 @@ import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager, suppress
 
-from fastapi import FastAPI
+from fastapi import Depends, FastAPI
+from fastapi.middleware.cors import CORSMiddleware
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service import __version__
 from service.api.deps import AppState
+from service.api.openapi import install_openapi
 from service.api.routes import health, model, plan, value
 from service.api.routes import sessions as sessions_routes
 from service.config import Settings
 from service.errors import BodySizeLimit, install_error_handlers
+from service.logs import RequestContext
 from service.metrics import Metrics
+from service.security import BEARER, ApiKeyAuth, KeyRing
 from service.sessions.factory import open_store
 from service.value_model import build_value_model
 
@@ -25,8 +29,12 @@ log = logging.getLogger("service")
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
-    """The server's app; the model loads in the background and /readyz says when it is in."""
+    """The server's app; the model loads in the background and /readyz says when it is in.
+
+    Raises ``ValueError`` for unusable settings (API keys, session store) before serving.
+    """
     settings = settings or Settings()
+    keys = KeyRing.from_settings(settings)
     sessions = open_store(settings)
     state = AppState(settings=settings, metrics=Metrics(), sessions=sessions)
 
@@ -51,11 +59,27 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.vlv = state
     install_error_handlers(app)
-    routers = (health.router, model.router, value.router, plan.router, sessions_routes.router)
-    for router in routers:
-        app.include_router(router)
+    install_openapi(app)
+    app.include_router(health.router)
+    # The bearer scheme enters the OpenAPI document only while keys are on; ApiKeyAuth enforces.
+    v1_dependencies = [Depends(BEARER)] if keys.enabled else []
+    for router in (model.router, value.router, plan.router, sessions_routes.router):
+        app.include_router(router, dependencies=v1_dependencies)
+    # Outermost last: request id > metrics > CORS > API key > body limit > the routes. The id
+    # is on every response; CORS answers preflights (which carry no key) and decorates 401s.
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(ApiKeyAuth, keys=keys)
+    origins = [o.strip() for o in settings.cors_origins.split(",") if o.strip()]
+    if origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=origins,
+            allow_methods=["GET", "POST", "DELETE"],
+            allow_headers=["Authorization", "Content-Type", settings.request_id_header],
+            expose_headers=[settings.request_id_header],
+        )
     app.add_middleware(RequestMetrics, metrics=state.metrics)
+    app.add_middleware(RequestContext, header=settings.request_id_header)
     return app
 
 

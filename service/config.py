@@ -71,7 +71,10 @@ class Settings(BaseSettings):
         None, description="A file of bearer tokens, one per line (# comments); adds to api_keys."
     )
     max_sessions_per_key: int = Field(
-        100, ge=1, description="Open sessions per API key (or in all, without keys), at most."
+        100,
+        ge=1,
+        description="Open sessions per API key, at most (429 above it); without keys there is no "
+        "such cap: max_sessions, with LRU eviction, bounds the store.",
     )
     max_nodes_per_session: int = Field(
         500, ge=1, description="Topological-graph nodes (panoramas) per session, at most."

@@ -17,7 +17,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from client.wire import WireError
 from service.planning import PlanningError
 from service.policy.high_level import PolicyInputError
-from service.sessions import SessionNotFound
+from service.sessions import SessionLimitReached, SessionNotFound, SessionStoreUnavailable
 
 log = logging.getLogger("service")
 
@@ -88,6 +88,10 @@ _STATUS_CODES = {
 }
 
 
+#: The detail of the 400 FastAPI raises when reading or decoding a request body fails.
+_FASTAPI_BODY_ERROR = "There was an error parsing the body"
+
+
 def _validation_message(errors: list[dict[str, Any]]) -> tuple[str, str]:
     first = errors[0] if errors else {}
     if first.get("type") == "json_invalid":
@@ -122,6 +126,25 @@ def install_error_handlers(app: FastAPI) -> None:
             404, "SESSION_NOT_FOUND", "no such session (unknown, expired, evicted or deleted)"
         )
 
+    @app.exception_handler(SessionStoreUnavailable)
+    async def _store_unavailable(_: Request, exc: SessionStoreUnavailable) -> JSONResponse:
+        log.warning("session store unavailable: %s", exc)  # where and why: for the log only
+        response = error_response(
+            503, "SESSION_STORE_UNAVAILABLE", "the session store is unavailable; retry shortly"
+        )
+        response.headers["Retry-After"] = "1"
+        return response
+
+    @app.exception_handler(SessionLimitReached)
+    async def _session_limit(_: Request, exc: SessionLimitReached) -> JSONResponse:
+        return error_response(
+            429,
+            "SESSION_LIMIT",
+            f"this API key already has {exc.limit} open sessions, the most it may have; "
+            "delete one (DELETE /v1/sessions/{id}) or let one expire",
+            {"limit": exc.limit},
+        )
+
     @app.exception_handler(PolicyInputError)
     async def _policy_input(_: Request, exc: PolicyInputError) -> JSONResponse:
         return error_response(exc.status, exc.code, exc.message, exc.details)
@@ -143,6 +166,10 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if exc.status_code == 400 and exc.detail == _FASTAPI_BODY_ERROR:
+            # FastAPI's answer to a body it cannot even decode (not UTF-8, say): the same
+            # 422 INVALID_JSON as a body that decodes but does not parse.
+            return error_response(422, "INVALID_JSON", "request body is not valid JSON text")
         code = _STATUS_CODES.get(exc.status_code, f"HTTP_{exc.status_code}")
         response = error_response(exc.status_code, code, str(exc.detail))
         if exc.headers:

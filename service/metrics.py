@@ -64,3 +64,8 @@ class Metrics:
             registry=r,
         )
         self.model_ready = Gauge("vlv_model_ready", "1 once the model is loaded.", registry=r)
+        self.sessions_open = Gauge(
+            "vlv_sessions_open",
+            "Live sessions in the session store (all replicas' with Redis), read at each scrape.",
+            registry=r,
+        )

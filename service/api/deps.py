@@ -10,6 +10,7 @@ from fastapi import Depends, Request
 from service.config import Settings
 from service.errors import ApiError
 from service.metrics import Metrics
+from service.security import get_principal
 from service.sessions import SessionStore
 from service.value_model import ValueModel
 
@@ -58,3 +59,5 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]
 ValueModelDep = Annotated[ValueModel, Depends(get_value_model)]
 StoreDep = Annotated[SessionStore, Depends(get_store)]
+#: The caller's principal (its API key's id, the sessions' owner); None while keys are off.
+PrincipalDep = Annotated[str | None, Depends(get_principal)]

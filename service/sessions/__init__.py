@@ -4,14 +4,18 @@ from service.sessions.store import (
     ID_BYTES,
     InMemorySessionStore,
     SessionInfo,
+    SessionLimitReached,
     SessionNotFound,
     SessionStore,
+    SessionStoreUnavailable,
 )
 
 __all__ = [
     "ID_BYTES",
     "InMemorySessionStore",
     "SessionInfo",
+    "SessionLimitReached",
     "SessionNotFound",
     "SessionStore",
+    "SessionStoreUnavailable",
 ]

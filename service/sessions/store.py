@@ -45,6 +45,27 @@ class SessionNotFound(KeyError):
         return f"session not found: {self.session_id}"
 
 
+class SessionLimitReached(Exception):
+    """``create(..., max_owned=limit)`` refused: ``owner`` already has ``limit`` live sessions.
+
+    ``owner`` is ``None`` when the limit counted every session (see :meth:`SessionStore.create`).
+    """
+
+    def __init__(self, owner: str | None, limit: int) -> None:
+        self.owner = owner
+        self.limit = limit
+        whose = "in all" if owner is None else f"for owner {owner!r}"
+        super().__init__(f"session limit reached: {limit} open sessions {whose}")
+
+
+class SessionStoreUnavailable(Exception):
+    """The store's backend (Redis) cannot be reached or did not answer in time.
+
+    The operation may or may not have happened; the HTTP layer answers 503
+    ``SESSION_STORE_UNAVAILABLE`` so the client retries later.
+    """
+
+
 @dataclass(frozen=True)
 class SessionInfo:
     """Metadata of one session; ``created`` and ``last_used`` are wall-clock ``time.time()``."""
@@ -62,14 +83,20 @@ class SessionStore(abc.ABC):
     :class:`SessionNotFound`. ``load`` and ``save`` count as use: they refresh the idle TTL and
     the least-recently-used order; ``info`` does not. Implementations decide where state lives;
     callers must assume nothing beyond this interface (in particular, not that a lock or a state
-    is local to the process).
+    is local to the process). A store whose data lives elsewhere (Redis) may raise
+    :class:`SessionStoreUnavailable` from any call.
     """
 
     @abc.abstractmethod
-    async def create(self, state: bytes, owner: str | None = None) -> str:
+    async def create(
+        self, state: bytes, owner: str | None = None, *, max_owned: int | None = None
+    ) -> str:
         """Store a new session and return its fresh, unguessable id.
 
-        When the store is full, the least recently used session is evicted to make room.
+        With ``max_owned``, raise :class:`SessionLimitReached` instead when ``count(owner)`` is
+        already ``max_owned`` or more (``owner=None`` counts every session); the check and the
+        write are one atomic step, so concurrent creates never overshoot. When the store is
+        full (``max_sessions``), the least recently used session is evicted to make room.
         """
 
     @abc.abstractmethod
@@ -102,8 +129,12 @@ class SessionStore(abc.ABC):
         """
 
     @abc.abstractmethod
-    async def count(self) -> int:
-        """Return how many sessions are live (expired ones excluded)."""
+    async def count(self, owner: str | None = None) -> int:
+        """Return how many sessions are live (expired ones excluded), of ``owner`` when given."""
+
+    @abc.abstractmethod
+    async def ping(self) -> None:
+        """Raise :class:`SessionStoreUnavailable` if the backend cannot be reached now (/readyz)."""
 
     @abc.abstractmethod
     async def close(self) -> None:
@@ -164,6 +195,7 @@ class InMemorySessionStore(SessionStore):
         self._clock = clock
         self._wall_clock = wall_clock
         self._sessions: OrderedDict[str, _Entry] = OrderedDict()
+        self._owned: dict[str, int] = {}  # live sessions per owner; owners with none are absent
         # Only ids that some task holds or waits on have a slot, so this stays as small as the
         # number of in-flight requests, however many sessions come and go.
         self._locks: dict[str, _LockSlot] = {}
@@ -171,17 +203,24 @@ class InMemorySessionStore(SessionStore):
 
     # -- SessionStore ---------------------------------------------------------------------------
 
-    async def create(self, state: bytes, owner: str | None = None) -> str:
+    async def create(
+        self, state: bytes, owner: str | None = None, *, max_owned: int | None = None
+    ) -> str:
         """Store a new session and return its fresh id (see :meth:`SessionStore.create`)."""
         state = _frozen(state)
         now = self._sweep()
+        # No await between this check and the write below: atomic on the one event loop.
+        if max_owned is not None and self._count(owner) >= max_owned:
+            raise SessionLimitReached(owner, max_owned)
         while len(self._sessions) >= self.max_sessions:
-            self._sessions.popitem(last=False)  # the least recently used
+            self._pop_oldest()  # the least recently used
         session_id = secrets.token_urlsafe(ID_BYTES)
         while session_id in self._sessions:  # 2**-128 per pair; cheap enough to rule out anyway
             session_id = secrets.token_urlsafe(ID_BYTES)
         wall = self._wall_clock()
         self._sessions[session_id] = _Entry(state, owner, wall, wall, now)
+        if owner is not None:
+            self._owned[owner] = self._owned.get(owner, 0) + 1
         return session_id
 
     async def load(self, session_id: str) -> bytes:
@@ -198,7 +237,7 @@ class InMemorySessionStore(SessionStore):
     async def delete(self, session_id: str) -> None:
         """Remove the session (see :meth:`SessionStore.delete`)."""
         self._get(session_id)
-        del self._sessions[session_id]
+        self._disown(self._sessions.pop(session_id))
         # A lock slot of this id, if any, belongs to tasks still inside or waiting; it goes
         # when the last of them leaves, and their load/save raise SessionNotFound.
 
@@ -212,15 +251,20 @@ class InMemorySessionStore(SessionStore):
         self._check_open()
         return self._locked(session_id)
 
-    async def count(self) -> int:
+    async def count(self, owner: str | None = None) -> int:
         """Return how many sessions are live (see :meth:`SessionStore.count`)."""
         self._sweep()
-        return len(self._sessions)
+        return self._count(owner)
+
+    async def ping(self) -> None:
+        """Always reachable: the sessions are in this process (see :meth:`SessionStore.ping`)."""
+        self._check_open()
 
     async def close(self) -> None:
         """Drop every session (see :meth:`SessionStore.close`)."""
         self._closed = True
         self._sessions.clear()
+        self._owned.clear()
 
     # -- internals ------------------------------------------------------------------------------
 
@@ -254,8 +298,26 @@ class InMemorySessionStore(SessionStore):
             oldest = next(iter(sessions.values()))
             if now - oldest.touched < self.ttl_s:
                 break
-            sessions.popitem(last=False)
+            self._pop_oldest()
         return now
+
+    def _pop_oldest(self) -> None:
+        """Drop the least recently used session (expired or evicted)."""
+        _, entry = self._sessions.popitem(last=False)
+        self._disown(entry)
+
+    def _disown(self, entry: _Entry) -> None:
+        """Take a removed session off its owner's count."""
+        if entry.owner is None:
+            return
+        left = self._owned[entry.owner] - 1
+        if left:
+            self._owned[entry.owner] = left
+        else:
+            del self._owned[entry.owner]
+
+    def _count(self, owner: str | None) -> int:
+        return len(self._sessions) if owner is None else self._owned.get(owner, 0)
 
     def _get(self, session_id: str) -> _Entry:
         self._sweep()

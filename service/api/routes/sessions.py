@@ -5,13 +5,21 @@ from __future__ import annotations
 import asyncio
 import time
 from dataclasses import asdict
+from typing import Annotated
 
 import numpy as np
-from fastapi import APIRouter, Response
+from fastapi import APIRouter, Query, Response
 
 from client.grid import OccupancyGrid
 from client.wire import decode_image
-from service.api.deps import MetricsDep, SettingsDep, StateDep, StoreDep, require_value_model
+from service.api.deps import (
+    MetricsDep,
+    PrincipalDep,
+    SettingsDep,
+    StateDep,
+    StoreDep,
+    require_value_model,
+)
 from service.api.schemas import (
     NextGoalRequest,
     NextGoalResponse,
@@ -27,15 +35,26 @@ from service.errors import ApiError, error_responses
 from service.policy import Decision, Detection, SessionConfig, SessionState
 from service.policy.render import SessionPicture, render_session_png
 from service.policy.topological_graph import DIRECTIONS
+from service.sessions import SessionNotFound, SessionStore
 
 router = APIRouter(tags=["sessions"])
 
 
 @router.post(
-    "/v1/sessions", status_code=201, response_model=SessionCreated, responses=error_responses(422)
+    "/v1/sessions",
+    status_code=201,
+    response_model=SessionCreated,
+    responses=error_responses(422, 429),
 )
-async def create_session(body: SessionCreate, store: StoreDep) -> SessionCreated:
-    """Start a search for one category; returns an unguessable session id."""
+async def create_session(
+    body: SessionCreate, store: StoreDep, settings: SettingsDep, principal: PrincipalDep
+) -> SessionCreated:
+    """Start a search for one category; returns an unguessable session id.
+
+    With API keys on, the session belongs to the caller's key (other keys get 404 for it), and a
+    key may hold ``max_sessions_per_key`` open sessions: one more is 429 ``SESSION_LIMIT``.
+    Without keys there is no per-key cap (``max_sessions`` with LRU eviction bounds the store).
+    """
     if body.category not in CATEGORIES:
         raise ApiError(
             422,
@@ -49,7 +68,10 @@ async def create_session(body: SessionCreate, store: StoreDep) -> SessionCreated
         config = SessionConfig.create(body.category, body.method, body.lambdas, **options)
     except ValueError as exc:
         raise ApiError(422, "INVALID_SESSION_CONFIG", str(exc)) from None
-    session_id = await store.create(SessionState(config).to_bytes())
+    max_owned = settings.max_sessions_per_key if principal is not None else None
+    session_id = await store.create(
+        SessionState(config).to_bytes(), owner=principal, max_owned=max_owned
+    )
     return SessionCreated(session_id=session_id, config=asdict(config))
 
 
@@ -65,9 +87,10 @@ async def next_goal(
     app_state: StateDep,
     settings: SettingsDep,
     metrics: MetricsDep,
+    principal: PrincipalDep,
 ) -> NextGoalResponse:
     """Add the panorama's node (and maybe stop), then pop the best direction and return goals."""
-    await store.info(session_id)  # 404 before any decoding or model time is spent
+    await _check_owner(store, session_id, principal)  # 404 before decoding or model time
     panorama = body.panorama
     if panorama is not None:
         count = len(panorama.images if isinstance(panorama, PanoramaImages) else panorama.values)
@@ -99,7 +122,14 @@ async def next_goal(
     async with store.lock(session_id):
         state_bytes = await store.load(session_id)
         decision, state, new_bytes = await asyncio.to_thread(
-            _advance, state_bytes, body, grid, all_values, images is not None, detections
+            _advance,
+            state_bytes,
+            body,
+            grid,
+            all_values,
+            images is not None,
+            detections,
+            settings.max_nodes_per_session,
         )
         await store.save(session_id, new_bytes)
     t3 = time.perf_counter()
@@ -135,9 +165,22 @@ def _advance(
     all_values: np.ndarray | None,
     from_model: bool,
     detections: list[list[Detection]] | None,
+    max_nodes: int,
 ) -> tuple[Decision, SessionState, bytes]:
-    """Load, step and re-serialise the session (on a worker thread)."""
+    """Load, step and re-serialise the session (on a worker thread).
+
+    A panorama adds a node: at ``max_nodes`` already that is 409 ``NODE_LIMIT``, raised before
+    the state changes (the caller saves nothing).
+    """
     state = SessionState.from_bytes(state_bytes)
+    if all_values is not None and len(state.graph) >= max_nodes:
+        raise ApiError(
+            409,
+            "NODE_LIMIT",
+            f"the session already has {len(state.graph)} nodes, the most it may have; "
+            "start a new session",
+            {"nodes": len(state.graph), "max_nodes": max_nodes},
+        )
     values = None
     if all_values is not None:
         column = CATEGORIES.index(state.config.category) if from_model else 0
@@ -154,8 +197,9 @@ def _advance(
 
 
 @router.get("/v1/sessions/{session_id}", response_model=SessionView, responses=error_responses(404))
-async def get_session(session_id: str, store: StoreDep) -> SessionView:
+async def get_session(session_id: str, store: StoreDep, principal: PrincipalDep) -> SessionView:
     """The graph: nodes with their 12 values and current scores, the open heap, the status."""
+    await _check_owner(store, session_id, principal)
     state = SessionState.from_bytes(await store.load(session_id))
     scores = await asyncio.to_thread(state.current_scores)
     g = state.graph
@@ -201,11 +245,15 @@ async def get_session(session_id: str, store: StoreDep) -> SessionView:
     response_class=Response,
     responses={200: {"content": {"image/png": {}}}, **error_responses(404, 422)},
 )
-async def session_map(session_id: str, store: StoreDep, max_side_px: int = 800) -> Response:
+async def session_map(
+    session_id: str,
+    store: StoreDep,
+    principal: PrincipalDep,
+    max_side_px: Annotated[int, Query(ge=64, le=4096, description="Longer side, pixels.")] = 800,
+) -> Response:
     """A picture of the session (like the seed's Figure S1): the map, the nodes and edges, each
     node's 12 direction scores as rays, the agent's pose and the last goals."""
-    if not 64 <= max_side_px <= 4096:
-        raise ApiError(422, "VALIDATION_ERROR", "max_side_px must be between 64 and 4096")
+    await _check_owner(store, session_id, principal)
     state = SessionState.from_bytes(await store.load(session_id))
     png = await asyncio.to_thread(_picture_png, state, max_side_px)
     return Response(png, media_type="image/png")
@@ -235,8 +283,19 @@ def _picture_png(state: SessionState, max_side_px: int) -> bytes:
 
 
 @router.delete("/v1/sessions/{session_id}", status_code=204, responses=error_responses(404))
-async def delete_session(session_id: str, store: StoreDep) -> Response:
+async def delete_session(session_id: str, store: StoreDep, principal: PrincipalDep) -> Response:
     """Forget the session; later calls get 404 SESSION_NOT_FOUND."""
+    await _check_owner(store, session_id, principal)
     async with store.lock(session_id):
         await store.delete(session_id)
     return Response(status_code=204)
+
+
+async def _check_owner(store: SessionStore, session_id: str, principal: str | None) -> None:
+    """404 SESSION_NOT_FOUND, exactly as for an unknown id, unless the caller owns the session.
+
+    Without keys every session's owner and every caller's principal are None. An owner never
+    changes, so checking once before the lock is enough.
+    """
+    if (await store.info(session_id)).owner != principal:
+        raise SessionNotFound(session_id)

@@ -1,0 +1,196 @@
+"""API keys: optional bearer tokens, and the principal (session owner) each one stands for.
+
+Choices, in one place:
+
+- Keys come from ``VLV_API_KEYS`` (comma-separated) and ``VLV_API_KEYS_FILE`` (one per line,
+  ``#`` starts a comment, blank lines ignored); both add up and duplicates collapse. No key at
+  all means auth is off and every route is open, as before keys existed. A key file that yields
+  no key, or a key that could not travel in an ``Authorization`` header (whitespace, non-ASCII),
+  is a startup error: a typo must not silently open the server.
+- With keys on, :class:`ApiKeyAuth` (ASGI middleware) answers every request outside
+  :data:`OPEN_PATHS` without ``Authorization: Bearer <known key>`` with 401 ``UNAUTHORIZED``
+  and ``WWW-Authenticate: Bearer``, before routing, before the body is read and before any
+  session lookup, so an unauthenticated request learns nothing (not even whether a path or a
+  session exists, nor whether its body was valid). Missing, malformed and wrong keys get the
+  same bytes. Open: liveness, readiness, metrics and the API documents; keep ``/metrics`` off
+  the public network if route counts are sensitive.
+- A key is never stored or logged as such: the server keeps SHA-256 digests, compares the
+  digest of the presented token with every one of them (``hmac.compare_digest``, no early exit,
+  so timing says nothing about which key or how much of it matched), and names the caller by
+  the :func:`principal_id` of its key (16 hex digits of the digest): that id is the sessions'
+  owner, in the store and in logs.
+- :data:`BEARER` is FastAPI's ``HTTPBearer(auto_error=False)``: as a router dependency (only
+  while keys are on, so the document never claims auth the server does not ask for) it puts the
+  bearer scheme into /openapi.json and the /docs "Authorize" button; it enforces nothing itself.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import re
+from collections.abc import Iterable
+from pathlib import Path
+
+from fastapi import Request
+from fastapi.security import HTTPBearer
+from starlette.types import ASGIApp, Receive, Scope, Send
+
+from service.config import Settings
+from service.errors import error_response
+
+#: Paths that never need a key: probes, metrics, the OpenAPI document and its viewers.
+OPEN_PATHS = frozenset(
+    {"/healthz", "/readyz", "/metrics", "/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}
+)
+
+#: Where the middleware leaves the caller's principal (``request.state.principal``).
+PRINCIPAL_KEY = "principal"
+
+UNAUTHORIZED_MESSAGE = "missing or invalid API key: send 'Authorization: Bearer <key>'"
+
+BEARER = HTTPBearer(
+    auto_error=False,
+    scheme_name="ApiKey",
+    description="An API key of the server (VLV_API_KEYS), as 'Authorization: Bearer <key>'.",
+)
+
+_KEY_CHARS = re.compile(r"[\x21-\x7e]+")  # visible ASCII: what a header value can carry as is
+
+
+class ApiKeyError(ValueError):
+    """The configured keys are unusable (an empty key file, a key with whitespace...)."""
+
+
+def principal_id(key: str) -> str:
+    """The non-secret name of a key: the first 16 hex digits of its SHA-256."""
+    return _digest(key).hex()[:16]
+
+
+def _digest(key: str) -> bytes:
+    return hashlib.sha256(key.encode()).digest()
+
+
+def load_api_keys(settings: Settings) -> list[str]:
+    """The keys of ``api_keys`` and ``api_keys_file``, in order, without duplicates.
+
+    Raises :class:`ApiKeyError` for a missing or unreadable file, a file with no key, or a key
+    that is not visible ASCII.
+    """
+    keys: list[tuple[str, str]] = []  # (key, where it came from)
+    if settings.api_keys:
+        keys += [(k.strip(), "VLV_API_KEYS") for k in settings.api_keys.split(",")]
+        keys = [(k, where) for k, where in keys if k]
+    if settings.api_keys_file is not None:
+        path = Path(settings.api_keys_file)
+        try:
+            lines = path.read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ApiKeyError(f"VLV_API_KEYS_FILE {str(path)!r} cannot be read: {exc}") from exc
+        from_file = [
+            (line.strip(), f"{path}:{n}")
+            for n, line in enumerate(lines, 1)
+            if line.strip() and not line.strip().startswith("#")
+        ]
+        if not from_file:
+            raise ApiKeyError(
+                f"VLV_API_KEYS_FILE {str(path)!r} holds no key (one per line; # comments); "
+                "unset it to run without API keys"
+            )
+        keys += from_file
+    for key, where in keys:
+        if not _KEY_CHARS.fullmatch(key):
+            raise ApiKeyError(
+                f"API key from {where} has whitespace or non-ASCII characters; it could not be "
+                "sent as 'Authorization: Bearer <key>'"
+            )
+    return list(dict.fromkeys(k for k, _ in keys))
+
+
+class KeyRing:
+    """The server's keys as digests; empty means auth is off."""
+
+    def __init__(self, keys: Iterable[str] = ()) -> None:
+        self._digests = [_digest(k) for k in dict.fromkeys(keys)]
+
+    @classmethod
+    def from_settings(cls, settings: Settings) -> KeyRing:
+        """The keys :func:`load_api_keys` finds (raises :class:`ApiKeyError` as it does)."""
+        return cls(load_api_keys(settings))
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self._digests)
+
+    def __len__(self) -> int:
+        return len(self._digests)
+
+    def principal(self, authorization: str | None) -> str | None:
+        """The principal of an ``Authorization`` header value, or None if it names no key."""
+        token = bearer_token(authorization)
+        if token is None:
+            return None
+        digest = _digest(token)
+        found: bytes | None = None
+        for known in self._digests:  # all of them, match or not: constant work per request
+            if hmac.compare_digest(digest, known):
+                found = known
+        return found.hex()[:16] if found is not None else None
+
+
+def bearer_token(authorization: str | None) -> str | None:
+    """The token of ``Bearer <token>`` (scheme case-insensitive), or None for anything else."""
+    if not authorization:
+        return None
+    scheme, _, token = authorization.strip().partition(" ")
+    token = token.strip()
+    if scheme.lower() != "bearer" or not token or not _KEY_CHARS.fullmatch(token):
+        return None
+    return token
+
+
+def is_open_path(path: str) -> bool:
+    """Whether ``path`` is served without a key (see :data:`OPEN_PATHS`)."""
+    return path in OPEN_PATHS
+
+
+class ApiKeyAuth:
+    """ASGI middleware: 401 for requests without a known key; records the caller's principal.
+
+    Every HTTP request gets ``scope["state"]["principal"]``: the key's :func:`principal_id`, or
+    None when auth is off or the path is open. Deny by default: any path outside
+    :data:`OPEN_PATHS` (unknown ones too) needs a key while keys are on.
+    """
+
+    def __init__(self, app: ASGIApp, keys: KeyRing) -> None:
+        self.app = app
+        self.keys = keys
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        principal = None
+        if self.keys.enabled and not is_open_path(scope["path"]):
+            authorization = None
+            for name, value in scope.get("headers", ()):
+                if name == b"authorization":
+                    authorization = value.decode("latin-1")
+                    break
+            principal = self.keys.principal(authorization)
+            if principal is None:
+                response = error_response(401, "UNAUTHORIZED", UNAUTHORIZED_MESSAGE)
+                response.headers["WWW-Authenticate"] = "Bearer"
+                await response(scope, receive, send)
+                return
+        scope.setdefault("state", {})[PRINCIPAL_KEY] = principal
+        await self.app(scope, receive, send)
+
+
+def get_principal(request: Request) -> str | None:
+    """Route dependency: the caller's principal (None without keys), as ApiKeyAuth found it."""
+    state = request.scope.get("state") or {}
+    if PRINCIPAL_KEY not in state:
+        # Fail closed: a route reached without the middleware must not act as "no owner".
+        raise RuntimeError("ApiKeyAuth middleware is not installed")
+    return state[PRINCIPAL_KEY]

@@ -1,0 +1,476 @@
+"""Sessions in Redis: one store that several server processes (replicas) share.
+
+Any replica can serve any session because the whole policy state (graph, heap, map) is the
+opaque ``bytes`` of ``SessionState.to_bytes()``, kept in Redis; a replica holds nothing between
+requests, so one that is killed (SIGKILL) or restarted loses no session.
+
+Layout (every key starts with ``prefix``; ``vlv:`` by default):
+
+* ``{prefix}s:{id}``: a hash ``state``, ``owner`` (absent for none), ``created``, ``last_used``
+  (integer microseconds of Redis's clock). Its Redis TTL (``PEXPIRE``) is the idle TTL, reset by
+  every load and save: Redis itself forgets an idle session, whichever replica touched it last.
+* ``{prefix}lru``: a sorted set of ids scored by last use (LRU order for ``max_sessions``).
+* ``{prefix}o:{owner}``: the same for one owner's sessions (``count(owner)``, ``max_owned``).
+* ``{prefix}lock:{id}``: a session's lock (a token with a lease, see below).
+
+Time comes from Redis (``TIME`` inside the scripts), never from a replica, so replicas whose
+clocks disagree still agree on the LRU order, on expiry and on ``created``/``last_used``.
+
+Accounting: every change (create, load, save, delete, LRU eviction) is one Lua script, so the
+hash and its set members change together and two replicas never interleave inside one. Expired
+hashes leave their set members behind; since a member's score is its last use and the TTL is
+idle time, members scored ``< now - ttl`` are exactly the dead ones, and ``create``/``count``
+trim them lazily with one ``ZREMRANGEBYSCORE``. The sets get the TTL too (reset on each touch:
+when the most recent member is dead, all are), so nothing outlives the sessions. ``create`` is
+one script: trim, check ``max_owned``, evict the LRU while at ``max_sessions``, write; so two
+replicas can never both pass a limit check.
+
+Locks: ``SET NX PX`` with a random token (redis-py's ``Lock``; release and renewal are Lua
+scripts that check the token). The lease (``lock_timeout_s``) bounds how long a dead holder
+(SIGKILL) keeps a session locked. A live holder renews its lease every third of it, so a slow
+request keeps its lock; if the lease lapses anyway (Redis unreachable or the event loop stalled
+for a whole lease) another replica may enter, and then the first holder's ``save`` is fenced:
+it checks the lock still holds its token, in the same script as the write, and raises
+:class:`SessionStoreUnavailable` instead of overwriting the newer state. Waiters poll every
+``LOCK_POLL_S`` (not FIFO, unlike the in-memory store) and give up after ``lock_wait_s``
+(default: two leases) with :class:`SessionStoreUnavailable`, never waiting forever. A request
+cancelled (client gone) while its ``SET`` is in flight may leave a lock to its lease.
+
+Failures: connection errors, timeouts, a read-only replica or an out-of-memory Redis raise
+:class:`SessionStoreUnavailable` (503 ``SESSION_STORE_UNAVAILABLE``). The client retries twice
+with a short backoff, so a blip does not fail a request; every script is safe to run twice
+(``create`` recognises its own write; a repeated ``delete`` answers not found).
+
+Deployment: one Redis (or a primary), not Redis Cluster (the scripts name keys they compute).
+Use ``maxmemory-policy noeviction``: a Redis that evicts keys on its own would evict sessions
+(and the sets that count them) behind the store's back. Sessions survive a replica's restart
+always, and a Redis restart only with Redis persistence (AOF or RDB) turned on.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import contextvars
+import logging
+import math
+import secrets
+from collections.abc import AsyncIterator, Iterator
+from contextlib import AbstractAsyncContextManager
+
+import redis.asyncio as aioredis
+from redis.asyncio.lock import Lock
+from redis.asyncio.retry import Retry
+from redis.backoff import ExponentialBackoff
+from redis.exceptions import ConnectionError as RedisConnectionError
+from redis.exceptions import (
+    LockNotOwnedError,
+    OutOfMemoryError,
+    ReadOnlyError,
+    RedisError,
+)
+from redis.exceptions import TimeoutError as RedisTimeoutError
+
+from service.sessions.store import (
+    ID_BYTES,
+    SessionInfo,
+    SessionLimitReached,
+    SessionNotFound,
+    SessionStore,
+    SessionStoreUnavailable,
+    _frozen,
+)
+
+log = logging.getLogger("service.sessions")
+
+#: Seconds between a waiter's attempts to take a held lock.
+LOCK_POLL_S = 0.02
+
+_UNAVAILABLE = (RedisConnectionError, RedisTimeoutError, ReadOnlyError, OutOfMemoryError)
+
+#: Lock tokens the current task holds, by lock key: what ``save`` fences with.
+_HELD: contextvars.ContextVar[dict[str, str]] = contextvars.ContextVar("vlv_session_locks")
+
+# Shared by the scripts. TIME is Redis's clock; string.format('%.0f') writes an integer exactly
+# (Lua's own number-to-string keeps 14 digits; microsecond timestamps have 16).
+_LUA_COMMON = """
+local function now_us()
+  local t = redis.call('TIME')
+  return tonumber(t[1]) * 1000000 + tonumber(t[2])
+end
+local function num(x) return string.format('%.0f', x) end
+local function touch(skey, lru, id, ttl_ms, oprefix)
+  local now = num(now_us())
+  redis.call('HSET', skey, 'last_used', now)
+  redis.call('PEXPIRE', skey, ttl_ms)
+  redis.call('ZADD', lru, now, id)
+  redis.call('PEXPIRE', lru, ttl_ms)
+  local owner = redis.call('HGET', skey, 'owner')
+  if owner then
+    redis.call('ZADD', oprefix .. owner, now, id)
+    redis.call('PEXPIRE', oprefix .. owner, ttl_ms)
+  end
+end
+"""
+
+# KEYS: session, lru, owner set (lru again without owner). ARGV: id, state, owner, has_owner,
+# ttl_ms, max_sessions, max_owned (-1: none), session-key prefix, owner-key prefix.
+# Returns 1 created, 0 id taken, -1 limit reached.
+_CREATE = (
+    _LUA_COMMON
+    + """
+local skey, lru, okey = KEYS[1], KEYS[2], KEYS[3]
+local id, state, owner, has_owner = ARGV[1], ARGV[2], ARGV[3], ARGV[4] == '1'
+local ttl_ms, max_sessions, max_owned = tonumber(ARGV[5]), tonumber(ARGV[6]), tonumber(ARGV[7])
+local sprefix, oprefix = ARGV[8], ARGV[9]
+if redis.call('EXISTS', skey) == 1 then
+  -- A live 128-bit random id: in practice only this very call, retried after a lost reply.
+  local old = redis.call('HMGET', skey, 'state', 'owner')
+  local same_owner = (has_owner and old[2] == owner) or (not has_owner and not old[2])
+  if old[1] == state and same_owner then return 1 end
+  return 0
+end
+local now = now_us()
+local dead = '(' .. num(now - ttl_ms * 1000)
+redis.call('ZREMRANGEBYSCORE', lru, '-inf', dead)
+if max_owned >= 0 then
+  local n
+  if has_owner then
+    redis.call('ZREMRANGEBYSCORE', okey, '-inf', dead)
+    n = redis.call('ZCARD', okey)
+  else
+    n = redis.call('ZCARD', lru)
+  end
+  if n >= max_owned then return -1 end
+end
+while redis.call('ZCARD', lru) >= max_sessions do
+  local victim = redis.call('ZPOPMIN', lru)[1]
+  local vowner = redis.call('HGET', sprefix .. victim, 'owner')
+  redis.call('DEL', sprefix .. victim)
+  if vowner then redis.call('ZREM', oprefix .. vowner, victim) end
+end
+redis.call('HSET', skey, 'state', state, 'created', num(now), 'last_used', num(now))
+if has_owner then
+  redis.call('HSET', skey, 'owner', owner)
+  redis.call('ZADD', okey, num(now), id)
+  redis.call('PEXPIRE', okey, ttl_ms)
+end
+redis.call('PEXPIRE', skey, ttl_ms)
+redis.call('ZADD', lru, num(now), id)
+redis.call('PEXPIRE', lru, ttl_ms)
+return 1
+"""
+)
+
+# KEYS: session, lru. ARGV: id, ttl_ms, owner-key prefix. Returns the state, or nil.
+_LOAD = (
+    _LUA_COMMON
+    + """
+if redis.call('EXISTS', KEYS[1]) == 0 then return false end
+touch(KEYS[1], KEYS[2], ARGV[1], ARGV[2], ARGV[3])
+return redis.call('HGET', KEYS[1], 'state')
+"""
+)
+
+# KEYS: session, lru, lock. ARGV: id, ttl_ms, owner-key prefix, state, lock token ('': none).
+# Returns 1 saved, 0 no such session, -1 the lock is no longer this holder's.
+_SAVE = (
+    _LUA_COMMON
+    + """
+if redis.call('EXISTS', KEYS[1]) == 0 then return 0 end
+if ARGV[5] ~= '' and redis.call('GET', KEYS[3]) ~= ARGV[5] then return -1 end
+redis.call('HSET', KEYS[1], 'state', ARGV[4])
+touch(KEYS[1], KEYS[2], ARGV[1], ARGV[2], ARGV[3])
+return 1
+"""
+)
+
+# KEYS: session, lru. ARGV: id, owner-key prefix. Returns 1 deleted, 0 no such session.
+_DELETE = """
+local owner = redis.call('HGET', KEYS[1], 'owner')
+if redis.call('DEL', KEYS[1]) == 0 then return 0 end
+redis.call('ZREM', KEYS[2], ARGV[1])
+if owner then redis.call('ZREM', ARGV[2] .. owner, ARGV[1]) end
+return 1
+"""
+
+# KEYS: a set (lru or one owner's). ARGV: ttl_ms. Returns its live members' count.
+_COUNT = (
+    _LUA_COMMON
+    + """
+redis.call('ZREMRANGEBYSCORE', KEYS[1], '-inf', '(' .. num(now_us() - tonumber(ARGV[1]) * 1000))
+return redis.call('ZCARD', KEYS[1])
+"""
+)
+
+
+class RedisSessionStore(SessionStore):
+    """Sessions in one Redis that every replica shares (see the module docstring).
+
+    ttl_s: idle time after which Redis forgets a session (millisecond resolution).
+    max_sessions: creating one more evicts the least recently used session (of all owners).
+    prefix: starts every key, so several deployments (or tests) can share one Redis.
+    lock_timeout_s: lease of a session lock; a holder that died frees it after this long.
+    lock_wait_s: how long ``lock`` waits for a held lock; default ``2 * lock_timeout_s``.
+    """
+
+    def __init__(
+        self,
+        client: aioredis.Redis,
+        *,
+        ttl_s: float = 3600.0,
+        max_sessions: int = 1000,
+        prefix: str = "vlv:",
+        lock_timeout_s: float = 30.0,
+        lock_wait_s: float | None = None,
+    ) -> None:
+        if not ttl_s > 0:  # also rejects NaN
+            raise ValueError(f"ttl_s must be > 0, got {ttl_s}")
+        if max_sessions < 1:
+            raise ValueError(f"max_sessions must be >= 1, got {max_sessions}")
+        if not prefix:
+            raise ValueError("prefix must not be empty")
+        if not lock_timeout_s > 0:
+            raise ValueError(f"lock_timeout_s must be > 0, got {lock_timeout_s}")
+        lock_wait_s = 2.0 * lock_timeout_s if lock_wait_s is None else lock_wait_s
+        if not lock_wait_s > 0:
+            raise ValueError(f"lock_wait_s must be > 0, got {lock_wait_s}")
+        self.ttl_s = float(ttl_s)
+        self.max_sessions = int(max_sessions)
+        self.prefix = prefix
+        self.lock_timeout_s = float(lock_timeout_s)
+        self.lock_wait_s = float(lock_wait_s)
+        self._ttl_ms = max(1, math.ceil(self.ttl_s * 1000))
+        self._redis = client
+        self._lru = f"{prefix}lru"
+        self._sprefix = f"{prefix}s:"
+        self._oprefix = f"{prefix}o:"
+        self._create = client.register_script(_CREATE)
+        self._load = client.register_script(_LOAD)
+        self._save = client.register_script(_SAVE)
+        self._delete = client.register_script(_DELETE)
+        self._count = client.register_script(_COUNT)
+        kwargs = client.connection_pool.connection_kwargs
+        # For messages: where, without the URL's password.
+        self._where = kwargs.get("path") or f"{kwargs.get('host')}:{kwargs.get('port')}"
+        self._closed = False
+
+    @classmethod
+    def from_url(
+        cls,
+        url: str,
+        *,
+        ttl_s: float = 3600.0,
+        max_sessions: int = 1000,
+        prefix: str = "vlv:",
+        lock_timeout_s: float = 30.0,
+        lock_wait_s: float | None = None,
+        socket_timeout_s: float = 5.0,
+        connect_timeout_s: float = 2.0,
+    ) -> RedisSessionStore:
+        """A store on its own connection pool to ``url`` (redis://, rediss:// or unix://).
+
+        Nothing connects yet: a Redis that is down makes calls (and /readyz) fail, not this.
+        socket_timeout_s: longest wait for one reply; connect_timeout_s: for one connection.
+        """
+        client = aioredis.Redis.from_url(
+            url,
+            socket_timeout=socket_timeout_s,
+            socket_connect_timeout=connect_timeout_s,
+            retry=Retry(ExponentialBackoff(cap=0.2, base=0.02), retries=2),
+        )
+        return cls(
+            client,
+            ttl_s=ttl_s,
+            max_sessions=max_sessions,
+            prefix=prefix,
+            lock_timeout_s=lock_timeout_s,
+            lock_wait_s=lock_wait_s,
+        )
+
+    # -- SessionStore ---------------------------------------------------------------------------
+
+    async def create(
+        self, state: bytes, owner: str | None = None, *, max_owned: int | None = None
+    ) -> str:
+        """Store a new session and return its fresh id (see :meth:`SessionStore.create`)."""
+        state = _frozen(state)
+        self._check_open()
+        owner_key = self._lru if owner is None else self._oprefix + owner
+        for _ in range(3):  # a second try already means a 2**-128 event
+            session_id = secrets.token_urlsafe(ID_BYTES)
+            with self._mapped():
+                created = await self._create(
+                    keys=[self._sprefix + session_id, self._lru, owner_key],
+                    args=[
+                        session_id,
+                        state,
+                        owner or "",
+                        "0" if owner is None else "1",
+                        self._ttl_ms,
+                        self.max_sessions,
+                        -1 if max_owned is None else max_owned,
+                        self._sprefix,
+                        self._oprefix,
+                    ],
+                )
+            if created == 1:
+                return session_id
+            if created == -1:
+                assert max_owned is not None
+                raise SessionLimitReached(owner, max_owned)
+        raise RuntimeError("three fresh random session ids were all taken")
+
+    async def load(self, session_id: str) -> bytes:
+        """Return the session's state and refresh its TTL (see :meth:`SessionStore.load`)."""
+        self._check_open()
+        with self._mapped():
+            state = await self._load(
+                keys=[self._sprefix + session_id, self._lru],
+                args=[session_id, self._ttl_ms, self._oprefix],
+            )
+        if state is None:
+            raise SessionNotFound(session_id)
+        return state
+
+    async def save(self, session_id: str, state: bytes) -> None:
+        """Replace the session's state and refresh its TTL (see :meth:`SessionStore.save`).
+
+        Inside ``lock(session_id)``, raises :class:`SessionStoreUnavailable` (and writes
+        nothing) when the lock's lease lapsed and so another holder may have saved meanwhile.
+        """
+        state = _frozen(state)
+        self._check_open()
+        lock_key = self._lock_key(session_id)
+        token = _HELD.get({}).get(lock_key, "")
+        with self._mapped():
+            saved = await self._save(
+                keys=[self._sprefix + session_id, self._lru, lock_key],
+                args=[session_id, self._ttl_ms, self._oprefix, state, token],
+            )
+        if saved == 0:
+            raise SessionNotFound(session_id)
+        if saved == -1:
+            raise SessionStoreUnavailable(
+                f"the lock of session {session_id} lapsed before its state was saved "
+                f"(lease {self.lock_timeout_s:g} s); the update was dropped, retry it"
+            )
+
+    async def delete(self, session_id: str) -> None:
+        """Remove the session (see :meth:`SessionStore.delete`)."""
+        self._check_open()
+        with self._mapped():
+            deleted = await self._delete(
+                keys=[self._sprefix + session_id, self._lru], args=[session_id, self._oprefix]
+            )
+        if not deleted:
+            raise SessionNotFound(session_id)
+
+    async def info(self, session_id: str) -> SessionInfo:
+        """Return the session's metadata (see :meth:`SessionStore.info`)."""
+        self._check_open()
+        with self._mapped():
+            owner, created, last_used = await self._redis.hmget(
+                self._sprefix + session_id, ["owner", "created", "last_used"]
+            )
+        if created is None or last_used is None:
+            raise SessionNotFound(session_id)
+        return SessionInfo(
+            session_id,
+            None if owner is None else owner.decode(),
+            int(created) / 1e6,
+            int(last_used) / 1e6,
+        )
+
+    def lock(self, session_id: str) -> AbstractAsyncContextManager[None]:
+        """Hold the session's lock in Redis, across processes (see :meth:`SessionStore.lock`).
+
+        Raises :class:`SessionStoreUnavailable` after ``lock_wait_s`` without the lock.
+        """
+        self._check_open()
+        return self._locked(session_id)
+
+    async def count(self, owner: str | None = None) -> int:
+        """Return how many sessions are live (see :meth:`SessionStore.count`)."""
+        self._check_open()
+        key = self._lru if owner is None else self._oprefix + owner
+        with self._mapped():
+            return int(await self._count(keys=[key], args=[self._ttl_ms]))
+
+    async def ping(self) -> None:
+        """Raise :class:`SessionStoreUnavailable` unless Redis answers now."""
+        self._check_open()
+        with self._mapped():
+            await self._redis.ping()
+
+    async def close(self) -> None:
+        """Close the connection pool; sessions stay in Redis (see :meth:`SessionStore.close`)."""
+        if self._closed:
+            return
+        self._closed = True
+        with contextlib.suppress(RedisError, OSError):
+            await self._redis.aclose()
+
+    # -- internals ------------------------------------------------------------------------------
+
+    def _lock_key(self, session_id: str) -> str:
+        return f"{self.prefix}lock:{session_id}"
+
+    @contextlib.asynccontextmanager
+    async def _locked(self, session_id: str) -> AsyncIterator[None]:
+        key = self._lock_key(session_id)
+        token = secrets.token_hex(16)
+        lock = Lock(
+            self._redis,
+            key,
+            timeout=self.lock_timeout_s,
+            sleep=LOCK_POLL_S,
+            blocking_timeout=self.lock_wait_s,
+            thread_local=False,
+        )
+        with self._mapped():
+            acquired = await lock.acquire(token=token)
+        if not acquired:
+            raise SessionStoreUnavailable(
+                f"session {session_id} stayed locked for {self.lock_wait_s:g} s; retry later"
+            )
+        held = _HELD.get({})
+        _HELD.set({**held, key: token})
+        renewer = asyncio.create_task(self._renew(lock, session_id), name=f"renew-{key}")
+        try:
+            yield
+        finally:
+            renewer.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await renewer
+            _HELD.set(held)
+            try:
+                await lock.release()
+            except RedisError as exc:
+                # The body's outcome stands: a lapsed lease is someone else's now, and one we
+                # could not release frees itself after the lease.
+                log.warning("session %s: lock not released: %s", session_id, exc)
+
+    async def _renew(self, lock: Lock, session_id: str) -> None:
+        """Reset the lease every third of it while the holder works; ends when cancelled."""
+        while True:
+            await asyncio.sleep(self.lock_timeout_s / 3)
+            try:
+                await lock.reacquire()
+            except LockNotOwnedError:
+                log.warning("session %s: the lock's lease lapsed while held", session_id)
+                return  # the holder's save is fenced off
+            except _UNAVAILABLE as exc:
+                log.warning("session %s: could not renew the lock: %s", session_id, exc)
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("session store is closed")
+
+    @contextlib.contextmanager
+    def _mapped(self) -> Iterator[None]:
+        """Turn Redis being unreachable (or refusing writes) into SessionStoreUnavailable."""
+        try:
+            yield
+        except _UNAVAILABLE as exc:
+            raise SessionStoreUnavailable(f"Redis at {self._where}: {exc}") from exc
