@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -153,8 +154,22 @@ def _model_info(data: dict[str, Any]) -> ModelInfo:
     )
 
 
+#: The environment variable a client takes its API key from when none is passed.
+API_KEY_ENV = "VLV_API_KEY"
+
+
+def _auth(api_key: str | None) -> dict[str, str]:
+    """The Authorization header for ``api_key``, else for ``$VLV_API_KEY``; none without either."""
+    key = api_key if api_key is not None else os.environ.get(API_KEY_ENV)
+    return {"Authorization": f"Bearer {key}"} if key else {}
+
+
 class Client:
-    """Blocking client. ``Client("http://127.0.0.1:8000")``; use as a context manager."""
+    """Blocking client. ``Client("http://127.0.0.1:8000")``; use as a context manager.
+
+    ``api_key`` is the bearer token of a server that has API keys on (default: the
+    ``VLV_API_KEY`` environment variable, so the sim runner and its workers pick it up).
+    """
 
     def __init__(
         self,
@@ -164,10 +179,13 @@ class Client:
         image_format: str = "png",
         grid_encoding: str = "png",
         transport: httpx.BaseTransport | None = None,
+        api_key: str | None = None,
     ) -> None:
         self.image_format = image_format
         self.grid_encoding = grid_encoding
-        self._http = httpx.Client(base_url=base_url, timeout=timeout, transport=transport)
+        self._http = httpx.Client(
+            base_url=base_url, timeout=timeout, transport=transport, headers=_auth(api_key)
+        )
 
     def __enter__(self) -> Client:
         return self
@@ -272,12 +290,17 @@ class AsyncClient:
         grid_encoding: str = "png",
         transport: httpx.AsyncBaseTransport | None = None,
         max_connections: int = 100,
+        api_key: str | None = None,
     ) -> None:
         self.image_format = image_format
         self.grid_encoding = grid_encoding
         limits = httpx.Limits(max_connections=max_connections)
         self._http = httpx.AsyncClient(
-            base_url=base_url, timeout=timeout, transport=transport, limits=limits
+            base_url=base_url,
+            timeout=timeout,
+            transport=transport,
+            limits=limits,
+            headers=_auth(api_key),
         )
 
     async def __aenter__(self) -> AsyncClient:

@@ -39,6 +39,10 @@ SPLITS = {"train": "train", "test": "test", "video": "video"}
 QUICK = {"episodes": 9, "workers": 2, "methods": list(METHODS[:3])}
 RUNTIMES = ("auto", "torch", "onnx")
 RUNTIME_HELP = "model runtime of a spawned server (auto: VLV_RUNTIME, else onnx if installed)"
+SERVER_HELP = (
+    "URL of a running server (default: spawn one); a server with API keys on takes the key from "
+    "the VLV_API_KEY environment variable"
+)
 RAY_HELP = (
     "run the episodes as Ray tasks (the optional extra: pip install 'vlv-nav[ray]'). Alone (or "
     "'local'): a private local Ray with --workers CPUs (default: all cores); ADDRESS: an "
@@ -316,7 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--episodes-file", type=Path, help="run the episodes of this file")
     e.add_argument("--stop-distances", type=Path, help="d_c per method and category (calibrate)")
     e.add_argument("--workers", type=int, help="worker processes (default 1; quick 2)")
-    e.add_argument("--server", help="URL of a running server (default: spawn one)")
+    e.add_argument("--server", help=SERVER_HELP)
     e.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS", help=RAY_HELP)
     e.add_argument("--runtime", choices=RUNTIMES, default="auto", help=RUNTIME_HELP)
     e.add_argument("--out", type=Path, help="run folder (default runs/eval-<time>)")
@@ -333,7 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--episodes", type=int, help="episodes (default 100, as the paper)")
     c.add_argument("--episodes-file", type=Path, help="calibrate on the episodes of this file")
     c.add_argument("--workers", type=int, help="worker processes (default 1)")
-    c.add_argument("--server", help="URL of a running server (default: spawn one)")
+    c.add_argument("--server", help=SERVER_HELP)
     c.add_argument("--runtime", choices=RUNTIMES, default="auto", help=RUNTIME_HELP)
     c.add_argument("--out", type=Path, help="run folder (default runs/calibrate-<time>)")
     c.add_argument(

@@ -192,3 +192,21 @@ def test_next_goal_images_and_maps_over_the_limits_are_413(
     view = httpx.get(f"{base_url}/v1/sessions/{sid}").json()
     assert view["nodes"] == [] and view["calls"] == 0
     httpx.delete(f"{base_url}/v1/sessions/{sid}")
+
+
+def test_the_client_sends_its_api_key(
+    json_server: ServerProcess, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from client import ApiError, Client
+
+    monkeypatch.delenv("VLV_API_KEY", raising=False)
+    with Client(json_server.url) as anonymous, pytest.raises(ApiError) as info:
+        anonymous.create_session("chair")
+    assert (info.value.status, info.value.code) == (401, "UNAUTHORIZED")
+    with Client(json_server.url, api_key=KEY) as keyed:
+        sid = keyed.create_session("chair")
+        keyed.delete_session(sid)
+    # The environment variable is the default, as the sim runner's workers use it.
+    monkeypatch.setenv("VLV_API_KEY", KEY)
+    with Client(json_server.url) as from_env:
+        from_env.delete_session(from_env.create_session("bed"))
