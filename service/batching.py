@@ -36,6 +36,8 @@ class DynamicBatcher:
     predict: (B, ...) float32 -> (B, ...) outputs, row i for input row i; called on one thread.
     enabled=False runs every request as its own forward pass (on the same worker thread), the
     baseline the benchmark compares against.
+    on_idle: called once on the worker thread when no request has come for ``idle_after_s``
+    after a forward pass (the server gives freed memory back to the OS there); batching only.
     """
 
     def __init__(
@@ -47,6 +49,8 @@ class DynamicBatcher:
         enabled: bool = True,
         on_batch: OnBatch | None = None,
         on_queue: Callable[[int], None] | None = None,
+        on_idle: Callable[[], object] | None = None,
+        idle_after_s: float = 2.0,
     ) -> None:
         if max_batch_size < 1:
             raise ValueError("max_batch_size must be >= 1")
@@ -56,6 +60,8 @@ class DynamicBatcher:
         self.enabled = enabled
         self._on_batch = on_batch
         self._on_queue = on_queue
+        self._on_idle = on_idle
+        self.idle_after_s = idle_after_s
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="forward")
         self._pending: deque[_Item] = deque()
         self._queued_rows = 0
@@ -122,9 +128,18 @@ class DynamicBatcher:
     async def _run(self) -> None:
         assert self._wakeup is not None
         loop = asyncio.get_running_loop()
+        busy = False  # a forward pass ran since on_idle last did
         while True:
             if not self._pending:
                 self._wakeup.clear()
+                if busy and self._on_idle is not None:
+                    try:
+                        await asyncio.wait_for(self._wakeup.wait(), self.idle_after_s)
+                    except TimeoutError:
+                        busy = False
+                        with contextlib.suppress(Exception):
+                            await loop.run_in_executor(self._executor, self._on_idle)
+                    continue
                 await self._wakeup.wait()
                 continue
             # Wait for the batch to fill, up to max_wait after the oldest request arrived.
@@ -151,6 +166,7 @@ class DynamicBatcher:
                     if not item.future.done():
                         item.future.set_exception(exc)
                 continue
+            busy = True
             if self._on_batch:
                 self._on_batch(len(inputs), len(items), seconds)
             start = 0

@@ -11,6 +11,7 @@ import numpy as np
 
 from service.batching import DynamicBatcher
 from service.config import Settings
+from service.memory import release_memory
 from service.metrics import Metrics
 from service.model import (
     DEFAULT_CHECKPOINT,
@@ -92,5 +93,6 @@ def build_value_model(settings: Settings, metrics: Metrics) -> ValueModel:
         enabled=settings.batching,
         on_batch=on_batch,
         on_queue=metrics.queue_depth.set,
+        on_idle=release_memory,
     )
     return ValueModel(runtime, batcher, label)

@@ -152,3 +152,45 @@ def test_submit_before_start_is_an_error() -> None:
     b = DynamicBatcher(Recorder())
     with pytest.raises(RuntimeError, match="start"):
         run(b.submit(np.ones((1, 1), np.float32)))
+
+
+def test_on_idle_runs_once_per_idle_spell_on_the_worker_thread() -> None:
+    rec = Recorder()
+    idle: list[tuple[float, str]] = []
+
+    async def main() -> None:
+        b = DynamicBatcher(
+            rec,
+            max_wait_s=0.001,
+            on_idle=lambda: idle.append((time.monotonic(), threading.current_thread().name)),
+            idle_after_s=0.1,
+        )
+        await b.start()
+        await asyncio.sleep(0.3)
+        assert idle == []  # never before a first forward pass
+        t0 = time.monotonic()
+        await b.submit(np.ones((2, 3), np.float32))
+        await asyncio.sleep(0.05)
+        assert idle == []  # not yet idle long enough
+        await asyncio.sleep(0.4)
+        assert len(idle) == 1  # once per idle spell, not every idle_after_s
+        assert idle[0][0] - t0 >= 0.1
+        await b.submit(np.ones((1, 3), np.float32))  # busy again: one more after it
+        await asyncio.sleep(0.3)
+        await b.stop()
+
+    run(main())
+    assert len(idle) == 2
+    assert {name for _, name in idle} == rec.threads  # the forward thread, not the event loop
+
+
+def test_release_memory_runs_where_glibc_is() -> None:
+    from service.memory import _malloc_trim, release_memory
+
+    assert isinstance(release_memory(), bool)
+    if _malloc_trim() is None:
+        pytest.skip("this C library has no malloc_trim (not glibc)")
+    # 64 MiB in blocks under the mmap threshold (heap, not mmap), freed: something to give back.
+    junk = [bytearray(1 << 16) for _ in range(1024)]
+    del junk
+    assert release_memory() is True
