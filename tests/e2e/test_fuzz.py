@@ -4,7 +4,8 @@ Every operation gets a bounded number of generated requests, valid and invalid (
 positive and negative modes), derandomised so a CI failure reproduces. Each response must:
 
 - not be a 5xx (API.md: no input, however malformed, yields a 5xx);
-- have a status code, content type, headers and body that the document declares for it.
+- have a status code, content type, headers and body that the document declares for it;
+- be refused (401) when sent again without the key or with a wrong one (``ignored_auth``).
 
 Session operations are fuzzed twice: with generated ids (all unknown: the 404 path) and with the
 id of a live session, so the generated bodies reach the policy itself. The server runs with API
@@ -22,6 +23,7 @@ import schemathesis
 from hypothesis import HealthCheck, settings
 from schemathesis.checks import (
     content_type_conformance,
+    ignored_auth,
     not_a_server_error,
     response_headers_conformance,
     response_schema_conformance,
@@ -52,6 +54,7 @@ CHECKS = [
     content_type_conformance,
     response_headers_conformance,
     response_schema_conformance,
+    ignored_auth,  # the same request without the key (and with a wrong one) must be a 401
 ]
 AUTH = {"Authorization": f"Bearer {API_KEY}"}
 
