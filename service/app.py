@@ -35,6 +35,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     """
     settings = settings or Settings()
     keys = KeyRing.from_settings(settings)
+    if keys.enabled and len(keys) * settings.max_sessions_per_key > settings.max_sessions:
+        # Eviction is least-recently-used over all keys: one busy key could push out the
+        # sessions of the others before reaching its own cap.
+        log.warning(
+            "%d API keys x VLV_MAX_SESSIONS_PER_KEY=%d exceeds VLV_MAX_SESSIONS=%d: one key's "
+            "new sessions can evict other keys' idle ones",
+            len(keys),
+            settings.max_sessions_per_key,
+            settings.max_sessions,
+        )
     sessions = open_store(settings)
     state = AppState(settings=settings, metrics=Metrics(), sessions=sessions)
 

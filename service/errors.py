@@ -178,7 +178,9 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
-        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        # The route template, not the path: without API keys a session id is a credential.
+        where = getattr(request.scope.get("route"), "path", "an unmatched path")
+        log.exception("unhandled error on %s %s", request.method, where)
         return error_response(500, "INTERNAL", "internal server error")
 
 

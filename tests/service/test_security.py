@@ -378,3 +378,12 @@ def test_an_unusable_key_file_is_refused_at_startup(
 def test_a_missing_key_file_is_refused_at_startup(tmp_path: Path) -> None:
     with pytest.raises(ApiKeyError, match="cannot be read"):
         create_app(settings(api_keys_file=tmp_path / "absent.txt"))
+
+
+def test_caps_that_overbook_the_store_are_warned_about(caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level("WARNING", logger="service")
+    create_app(Settings(api_keys="k1,k2", max_sessions=10, max_sessions_per_key=8))
+    assert any("exceeds VLV_MAX_SESSIONS=10" in r.getMessage() for r in caplog.records)
+    caplog.clear()
+    create_app(Settings(api_keys="k1,k2", max_sessions=16, max_sessions_per_key=8))
+    assert not any("VLV_MAX_SESSIONS" in r.getMessage() for r in caplog.records)
