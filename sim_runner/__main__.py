@@ -246,11 +246,15 @@ def _ray_or_not(args: argparse.Namespace):
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    workers = args.workers or 1
     out, env, episodes, meta = prepare_run(args, "calibrate", 100)
     t0 = time.perf_counter()
-    # No stopping at all: the whole search is recorded and Policy Stop is replayed on it.
-    records, model = run_methods(args, out, episodes, [args.method], "none", workers)
+    with _ray_or_not(args) as ray_cpus:
+        workers = args.workers or ray_cpus or 1
+        args.workers = workers
+        # No stopping at all: the whole search is recorded and Policy Stop is replayed on it.
+        records, model = run_methods(
+            args, out, episodes, [args.method], "none", workers, on_ray=bool(ray_cpus)
+        )
     wall = time.perf_counter() - t0
     write_run(
         out,
@@ -338,6 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--episodes-file", type=Path, help="calibrate on the episodes of this file")
     c.add_argument("--workers", type=int, help="worker processes (default 1)")
     c.add_argument("--server", help=SERVER_HELP)
+    c.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS", help=RAY_HELP)
     c.add_argument("--runtime", choices=RUNTIMES, default="auto", help=RUNTIME_HELP)
     c.add_argument("--out", type=Path, help="run folder (default runs/calibrate-<time>)")
     c.add_argument(

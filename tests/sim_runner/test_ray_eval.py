@@ -30,10 +30,11 @@ EVAL = ["--method", "topological_exploration", "--episodes", "4", "--seed", "0",
         (["--ray=127.0.0.1:6379"], "127.0.0.1:6379"),
     ],
 )
+@pytest.mark.parametrize("command", ["eval", "calibrate"])
 def test_ray_option_parses_with_and_without_an_address(
-    argv: list[str], expected: str | None
+    command: str, argv: list[str], expected: str | None
 ) -> None:
-    args = build_parser().parse_args(["eval", *argv])
+    args = build_parser().parse_args([command, *argv])
     assert args.ray == expected
     assert args.episodes == (3 if "--episodes" in argv else None)
 
