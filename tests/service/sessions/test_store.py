@@ -1,9 +1,12 @@
-"""InMemorySessionStore: round trips, ids, idle TTL, LRU eviction, per-session locks."""
+"""InMemorySessionStore's own behaviour, on a fake clock: exact TTL edges, sweeps, FIFO locks.
+
+What every store must do (round trips, ids, copies, LRU, caps, locks) is in
+test_store_contract.py, which runs on this store and on Redis alike.
+"""
 
 from __future__ import annotations
 
 import asyncio
-import re
 from collections.abc import Awaitable, Callable
 from typing import Any
 
@@ -11,7 +14,6 @@ import pytest
 
 from service.sessions import (
     InMemorySessionStore,
-    SessionInfo,
     SessionNotFound,
     SessionStore,
 )
@@ -53,81 +55,6 @@ def run(coro_fn: Callable[[], Awaitable[None]]) -> None:
 # -- basics ------------------------------------------------------------------------------------
 
 
-def test_round_trip_create_load_save_delete() -> None:
-    async def body() -> None:
-        store = make_store()
-        sid = await store.create(b"state-0", owner="robot-7")
-        assert await store.load(sid) == b"state-0"
-        await store.save(sid, b"state-1")
-        assert await store.load(sid) == b"state-1"
-        info = await store.info(sid)
-        assert isinstance(info, SessionInfo)
-        assert (info.session_id, info.owner) == (sid, "robot-7")
-        assert await store.count() == 1
-        await store.delete(sid)
-        assert await store.count() == 0
-        for call in (store.load(sid), store.save(sid, b"x"), store.delete(sid), store.info(sid)):
-            with pytest.raises(SessionNotFound):
-                await call
-
-    run(body)
-
-
-def test_owner_defaults_to_none_and_empty_state_is_fine() -> None:
-    async def body() -> None:
-        store = make_store()
-        sid = await store.create(b"")
-        assert await store.load(sid) == b""
-        assert (await store.info(sid)).owner is None
-
-    run(body)
-
-
-def test_store_keeps_its_own_immutable_copy() -> None:
-    async def body() -> None:
-        store = make_store()
-        buf = bytearray(b"abc")
-        sid = await store.create(buf)
-        buf[0] = ord("X")
-        loaded = await store.load(sid)
-        assert loaded == b"abc"
-        assert type(loaded) is bytes
-
-        buf2 = bytearray(b"def")
-        await store.save(sid, memoryview(buf2))
-        buf2[:] = b"zzz"
-        assert await store.load(sid) == b"def"
-        assert type(await store.load(sid)) is bytes
-
-    run(body)
-
-
-@pytest.mark.parametrize("bad", ["a string", 5, [1, 2, 3], None])
-def test_non_bytes_state_is_rejected(bad: Any) -> None:
-    async def body() -> None:
-        store = make_store()
-        with pytest.raises(TypeError):
-            await store.create(bad)
-        sid = await store.create(b"ok")
-        with pytest.raises(TypeError):
-            await store.save(sid, bad)
-        assert await store.load(sid) == b"ok"
-
-    run(body)
-
-
-def test_ids_are_unique_long_and_url_safe() -> None:
-    async def body() -> None:
-        store = make_store(max_sessions=1000)
-        ids = [await store.create(b"s") for _ in range(1000)]
-        assert len(set(ids)) == 1000
-        assert all(len(i) >= 22 for i in ids)
-        assert all(re.fullmatch(r"[A-Za-z0-9_-]+", i) for i in ids)
-        assert await store.count() == 1000  # none evicted at exactly max_sessions
-
-    run(body)
-
-
 def test_session_not_found_carries_the_id() -> None:
     async def body() -> None:
         store = make_store()
@@ -147,22 +74,6 @@ def test_is_a_session_store_and_validates_arguments() -> None:
     for kwargs in ({"ttl_s": 0}, {"ttl_s": -1}, {"ttl_s": float("nan")}, {"max_sessions": 0}):
         with pytest.raises(ValueError):
             InMemorySessionStore(**kwargs)
-
-
-def test_close_is_idempotent_and_later_calls_fail() -> None:
-    async def body() -> None:
-        store = make_store()
-        sid = await store.create(b"s")
-        await store.close()
-        await store.close()
-        with pytest.raises(RuntimeError):
-            await store.load(sid)
-        with pytest.raises(RuntimeError):
-            await store.count()
-        with pytest.raises(RuntimeError):
-            store.lock(sid)
-
-    run(body)
 
 
 # -- idle TTL ----------------------------------------------------------------------------------
@@ -263,32 +174,6 @@ def test_count_excludes_expired_and_sweep_frees_memory() -> None:
 
 
 # -- LRU eviction ------------------------------------------------------------------------------
-
-
-def test_lru_evicts_the_least_recently_used_not_the_oldest() -> None:
-    async def body() -> None:
-        clock = FakeClock()
-        store = make_store(clock, max_sessions=3)
-        a = await store.create(b"a")
-        b = await store.create(b"b")
-        c = await store.create(b"c")
-        clock.advance(1)
-        await store.load(a)  # a is now the most recently used; b the least
-        d = await store.create(b"d")
-        assert await store.count() == 3
-        with pytest.raises(SessionNotFound) as exc:
-            await store.load(b)
-        assert exc.value.session_id == b
-
-        await store.save(c, b"c2")  # save counts as use too: a is now the LRU
-        await store.info(d)  # info does not: d stays more recent than a only by creation
-        e = await store.create(b"e")
-        for gone in (a, b):
-            with pytest.raises(SessionNotFound):
-                await store.info(gone)
-        assert [await store.load(s) for s in (c, d, e)] == [b"c2", b"d", b"e"]
-
-    run(body)
 
 
 def test_expired_sessions_make_room_before_any_eviction() -> None:
