@@ -227,20 +227,13 @@ def test_lock_serialises_critical_sections_on_one_id() -> None:
     run(body)
 
 
-def test_locks_on_different_ids_do_not_block_each_other() -> None:
+def test_locks_on_different_ids_have_a_slot_each_and_leave_none() -> None:
+    # That they do not block each other is in test_store_contract.py, for every store.
     async def body() -> None:
         store = make_store()
         a, b = await store.create(b"a"), await store.create(b"b")
-        a_in, b_in = asyncio.Event(), asyncio.Event()
-
-        async def hold(sid: str, mine: asyncio.Event, other: asyncio.Event) -> None:
-            async with store.lock(sid):
-                mine.set()
-                # Only returns if the other task got into its own section meanwhile, i.e. both
-                # sections were open at once; serialised locks would time out here.
-                await asyncio.wait_for(other.wait(), timeout=2.0)
-
-        await asyncio.gather(hold(a, a_in, b_in), hold(b, b_in, a_in))
+        async with store.lock(a), store.lock(b):
+            assert set(store._locks) == {a, b}
         assert store._locks == {}
 
     run(body)
