@@ -51,10 +51,10 @@ import numpy as np
 from tqdm import tqdm
 
 from client import encode_grid, encode_image
-from service.categories import CATEGORIES
 from service.launcher import ServerProcess, free_port, spawn_server
+from service.vocabulary import CATEGORIES
 from sim_runner.embedded import EmbeddedEnv
-from sim_runner.env import AgentState, CameraSpec
+from sim_runner.nav_env import AgentState, SimCamera
 
 EXPECTED = {"create": 201, "next_goal": 200, "delete": 204}
 JSON = {"content-type": "application/json"}
@@ -76,7 +76,7 @@ class Robot:
 def prepare_robots(robots: int, steps: int, image_size: int, seed: int) -> list[Robot]:
     """Robot k lives in test house k (of the embedded simulator) and scans at ``steps``
     random navigable points: 12 frames 30 degrees apart as PNG, the house's grid as PNG."""
-    env = EmbeddedEnv(camera=CameraSpec(width=image_size, height=image_size))
+    env = EmbeddedEnv(camera=SimCamera(width=image_size, height=image_size))
     scenes = env.scenes("test")
     rng = np.random.default_rng(seed)
     out = []

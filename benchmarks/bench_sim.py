@@ -32,12 +32,12 @@ from pathlib import Path
 
 import numpy as np
 
-from service.categories import CATEGORIES
+from service.vocabulary import CATEGORIES
 from sim_runner.embedded import ROOM_TYPES, EmbeddedEnv, generate_house, split_seeds
 from sim_runner.embedded.render import render
-from sim_runner.env import AgentState, CameraSpec
 from sim_runner.learning.probe import FAR_M, direction_values
 from sim_runner.learning.value_map import spearman
+from sim_runner.nav_env import AgentState, SimCamera
 
 # ---- frames/s --------------------------------------------------------------------------------
 
@@ -45,7 +45,7 @@ from sim_runner.learning.value_map import spearman
 def frames_per_second(size: int, frames: int, seed: int, repeats: int = 3) -> dict[str, float]:
     """Render-only and step (move + render) rates at size x size in the house of seed: the
     median and the best of `repeats` runs of `frames` frames (the machine is shared)."""
-    env = EmbeddedEnv(camera=CameraSpec(width=size, height=size))
+    env = EmbeddedEnv(camera=SimCamera(width=size, height=size))
     env.load_house(generate_house(seed), "bench")
     rng = np.random.default_rng(0)
     points = [env.sample_navigable(rng) for _ in range(frames)]
@@ -227,7 +227,7 @@ def save_frames(seed: int, path: Path, size: int = 128, count: int = 6) -> None:
     """A strip of RGB | depth | semantic frames from random points of a house (PNG via cv2)."""
     import cv2
 
-    env = EmbeddedEnv(camera=CameraSpec(width=size, height=size))
+    env = EmbeddedEnv(camera=SimCamera(width=size, height=size))
     env.load_house(generate_house(seed), "frames")
     rng = np.random.default_rng(1)
     palette = np.array(

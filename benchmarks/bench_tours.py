@@ -24,8 +24,9 @@ import time
 from pathlib import Path
 
 from sim_runner.embedded import DEFAULT_HOUSES_PER_SPLIT
-from sim_runner.env import CameraSpec
-from sim_runner.learning.tours import VIEWS, generate_tours
+from sim_runner.learning.tour_data import VIEWS
+from sim_runner.learning.tours import generate_tours
+from sim_runner.nav_env import SimCamera
 
 
 def _cpu_s() -> float:
@@ -45,7 +46,7 @@ def measure(houses: int, tours_per_house: int, resolution: int, workers: int) ->
             out,
             houses=houses,
             tours_per_house=tours_per_house,
-            camera=CameraSpec(width=resolution, height=resolution),
+            camera=SimCamera(width=resolution, height=resolution),
             workers=workers,
             progress=False,
         )

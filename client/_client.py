@@ -9,9 +9,9 @@ from typing import Any
 import httpx
 import numpy as np
 
-from client._errors import ApiError
 from client._models import ModelInfo, NextGoal, PlanResult, ValueResult
 from client.detections import Detection
+from client.errors import ApiError
 from client.grid import OccupancyGrid
 from client.wire import b64encode, encode_grid, encode_image
 

@@ -19,19 +19,14 @@ from typing import Any
 import cv2
 import numpy as np
 
+from client.errors import CodedError
 from client.grid import OccupancyGrid
 
 _PNG_UNKNOWN = 255
 
 
-class WireError(ValueError):
+class WireError(CodedError, ValueError):
     """A payload that does not decode; ``code`` is the API error code."""
-
-    def __init__(self, code: str, message: str, details: Any = None) -> None:
-        super().__init__(message)
-        self.code = code
-        self.message = message
-        self.details = details
 
 
 def b64decode(text: str, *, what: str = "data") -> bytes:

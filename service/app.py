@@ -9,8 +9,6 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager, suppress
 
 from fastapi import Depends, FastAPI
-from fastapi.middleware.cors import CORSMiddleware
-from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service import __version__
 from service.api.deps import AppState
@@ -18,11 +16,11 @@ from service.api.openapi import install_openapi
 from service.api.routes import health, model, plan, value
 from service.api.routes import sessions as sessions_routes
 from service.config import Settings
-from service.errors import BodySizeLimit, install_error_handlers
-from service.logs import RequestContext
-from service.metrics import Metrics
-from service.security import BEARER, ApiKeyAuth, KeyRing
+from service.errors import install_error_handlers
+from service.middleware import install_middleware
+from service.security import BEARER, KeyRing
 from service.sessions.factory import open_store
+from service.telemetry import Metrics
 from service.value_model import build_value_model
 
 log = logging.getLogger("service")
@@ -75,21 +73,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     v1_dependencies = [Depends(BEARER)] if keys.enabled else []
     for router in (model.router, value.router, plan.router, sessions_routes.router):
         app.include_router(router, dependencies=v1_dependencies)
-    # Outermost last: request id > metrics > CORS > API key > body limit > the routes. The id
-    # is on every response; CORS answers preflights (which carry no key) and decorates 401s.
-    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
-    app.add_middleware(ApiKeyAuth, keys=keys)
-    origins = [o.strip() for o in settings.cors_origins.split(",") if o.strip()]
-    if origins:
-        app.add_middleware(
-            CORSMiddleware,
-            allow_origins=origins,
-            allow_methods=["GET", "POST", "DELETE"],
-            allow_headers=["Authorization", "Content-Type", settings.request_id_header],
-            expose_headers=[settings.request_id_header],
-        )
-    app.add_middleware(RequestMetrics, metrics=state.metrics)
-    app.add_middleware(RequestContext, header=settings.request_id_header)
+    install_middleware(app, settings, keys, state.metrics)
     return app
 
 
@@ -111,33 +95,3 @@ async def _load_model(state: AppState) -> None:
         value_model.metadata.input_size,
         value_model.runtime.name,
     )
-
-
-class RequestMetrics:
-    """ASGI middleware: request count and latency per route template."""
-
-    def __init__(self, app: ASGIApp, metrics: Metrics) -> None:
-        self.app = app
-        self.metrics = metrics
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-        t0 = time.perf_counter()
-        status = 500
-
-        async def send_with_status(message: Message) -> None:
-            nonlocal status
-            if message["type"] == "http.response.start":
-                status = message["status"]
-            await send(message)
-
-        try:
-            await self.app(scope, receive, send_with_status)
-        finally:
-            # The router writes the matched route into the shared scope.
-            route = scope.get("route")
-            template = getattr(route, "path", "unmatched")
-            self.metrics.requests.labels(template, scope["method"], str(status)).inc()
-            self.metrics.request_latency.labels(template).observe(time.perf_counter() - t0)

@@ -7,7 +7,7 @@ Choices, in one place:
   all means auth is off and every route is open, as before keys existed. A key file that yields
   no key, or a key that could not travel in an ``Authorization`` header (whitespace, non-ASCII),
   is a startup error: a typo must not silently open the server.
-- With keys on, :class:`ApiKeyAuth` (ASGI middleware) answers every request outside
+- With keys on, ``service.middleware.ApiKeyAuth`` answers every request outside
   :data:`OPEN_PATHS` without ``Authorization: Bearer <known key>`` with 401 ``UNAUTHORIZED``
   and ``WWW-Authenticate: Bearer``, before routing, before the body is read and before any
   session lookup, so an unauthenticated request learns nothing (not even whether a path or a
@@ -34,10 +34,8 @@ from pathlib import Path
 
 from fastapi import Request
 from fastapi.security import HTTPBearer
-from starlette.types import ASGIApp, Receive, Scope, Send
 
 from service.config import Settings
-from service.errors import error_response
 
 #: Paths that never need a key: probes, metrics, the OpenAPI document and its viewers.
 OPEN_PATHS = frozenset(
@@ -152,39 +150,6 @@ def bearer_token(authorization: str | None) -> str | None:
 def is_open_path(path: str) -> bool:
     """Whether ``path`` is served without a key (see :data:`OPEN_PATHS`)."""
     return path in OPEN_PATHS
-
-
-class ApiKeyAuth:
-    """ASGI middleware: 401 for requests without a known key; records the caller's principal.
-
-    Every HTTP request gets ``scope["state"]["principal"]``: the key's :func:`principal_id`, or
-    None when auth is off or the path is open. Deny by default: any path outside
-    :data:`OPEN_PATHS` (unknown ones too) needs a key while keys are on.
-    """
-
-    def __init__(self, app: ASGIApp, keys: KeyRing) -> None:
-        self.app = app
-        self.keys = keys
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-        principal = None
-        if self.keys.enabled and not is_open_path(scope["path"]):
-            authorization = None
-            for name, value in scope.get("headers", ()):
-                if name == b"authorization":
-                    authorization = value.decode("latin-1")
-                    break
-            principal = self.keys.principal(authorization)
-            if principal is None:
-                response = error_response(401, "UNAUTHORIZED", UNAUTHORIZED_MESSAGE)
-                response.headers["WWW-Authenticate"] = "Bearer"
-                await response(scope, receive, send)
-                return
-        scope.setdefault("state", {})[PRINCIPAL_KEY] = principal
-        await self.app(scope, receive, send)
 
 
 def get_principal(request: Request) -> str | None:

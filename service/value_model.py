@@ -5,23 +5,15 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
 from service.batching import DynamicBatcher
 from service.config import Settings
 from service.memory import release_memory
-from service.metrics import Metrics
-from service.model import (
-    DEFAULT_CHECKPOINT,
-    ModelMetadata,
-    ModelRuntime,
-    load_checkpoint,
-    make_runtime,
-    preprocess,
-    untrained_model,
-)
+from service.model import ModelMetadata, ModelRuntime, preprocess
+from service.model.loading import load_runtime
+from service.telemetry import Metrics
 
 log = logging.getLogger("service")
 
@@ -53,32 +45,20 @@ class ValueModel:
         return await self.batcher.submit(batch)
 
 
-def resolve_checkpoint(checkpoint: Path | None) -> Path | None:
-    """The configured checkpoint, else the shipped default if it is installed, else None."""
-    if checkpoint is not None:
-        return checkpoint
-    return DEFAULT_CHECKPOINT if DEFAULT_CHECKPOINT.is_file() else None
-
-
-def load_runtime(settings: Settings) -> tuple[ModelRuntime, str]:
-    """Build the configured runtime on the configured checkpoint (or the untrained model)."""
-    checkpoint = None if settings.untrained else resolve_checkpoint(settings.checkpoint)
-    if checkpoint is None:
-        side = settings.untrained_input_size
-        model, metadata = untrained_model(input_size=(side, side))
-        label = "untrained"
-        why = "VLV_UNTRAINED is set" if settings.untrained else "no default model is installed"
-        log.warning("%s: serving an explicitly untrained model", why)
-    else:
-        model, metadata = load_checkpoint(checkpoint)
-        label = str(checkpoint)
-    # The runtime runs one warm-up forward pass, so the first request pays no lazy set-up.
-    return make_runtime(settings.runtime, model, metadata, threads=settings.torch_threads), label
+def runtime_from_settings(settings: Settings) -> tuple[ModelRuntime, str]:
+    """The runtime the settings ask for (``VLV_CHECKPOINT``, ``VLV_UNTRAINED``, ``VLV_RUNTIME``)."""
+    return load_runtime(
+        settings.checkpoint,
+        untrained=settings.untrained,
+        untrained_input_size=settings.untrained_input_size,
+        runtime=settings.runtime,
+        threads=settings.torch_threads,
+    )
 
 
 def build_value_model(settings: Settings, metrics: Metrics) -> ValueModel:
     """Load the model and wire its batcher to the metrics (the batcher is started separately)."""
-    runtime, label = load_runtime(settings)
+    runtime, label = runtime_from_settings(settings)
 
     def on_batch(images: int, requests: int, seconds: float) -> None:
         metrics.batch_size.observe(images)

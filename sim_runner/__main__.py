@@ -25,17 +25,17 @@ from service.launcher import spawn_server
 from sim_runner.agent import AgentConfig
 from sim_runner.calibrate import calibrate
 from sim_runner.embedded import EmbeddedEnv
-from sim_runner.env import CameraSpec
 from sim_runner.episodes import generate_episodes, load_episodes, save_episodes
 from sim_runner.metrics import summarise
+from sim_runner.nav_env import SPLITS, SimCamera
 from sim_runner.report import format_tables, read_jsonl, write_run
 from sim_runner.runner import LOCAL_RAY, Job, ray_session, run_episodes
 
 METHODS = ("vlv", "detection_seeker", "topological_exploration", "strong_supervision")
-# The server's scoring preset of a method, where it is not the method's own name: the
-# strong-supervision baseline scores as vlv does (Eq. 1, lambdas 1, 1, 1), with its own model.
-PRESETS = {"strong_supervision": "vlv"}
-SPLITS = {"train": "train", "test": "test", "video": "video"}
+#: The session method (lambda preset) a harness method asks the server for, where it is not the
+#: method's own name: the strong-supervision baseline scores as vlv does (lambdas 1, 1, 1), with
+#: its own model.
+SERVER_METHOD = {"strong_supervision": "vlv"}
 QUICK = {"episodes": 9, "workers": 2, "methods": list(METHODS[:3])}
 RUNTIMES = ("auto", "torch", "onnx")
 RUNTIME_HELP = "model runtime of a spawned server (auto: VLV_RUNTIME, else onnx if installed)"
@@ -54,7 +54,7 @@ RAY_HELP = (
 
 
 def make_env(args: argparse.Namespace) -> functools.partial:
-    camera = CameraSpec(width=args.resolution, height=args.resolution, hfov_deg=args.hfov)
+    camera = SimCamera(width=args.resolution, height=args.resolution, hfov_deg=args.hfov)
     return functools.partial(EmbeddedEnv, camera=camera)
 
 
@@ -160,7 +160,7 @@ def run_methods(
             for method in group:
                 config = AgentConfig(
                     method=method,
-                    preset=PRESETS.get(method),
+                    preset=SERVER_METHOD.get(method),
                     stop=stop,
                     stop_distances_m=(stop_distances or {}).get(method, {}),
                 )
@@ -310,41 +310,42 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
         q.add_argument("--seed", type=int, default=0, help="which episodes are drawn")
 
+    def server_options(q: argparse.ArgumentParser) -> None:
+        """Which server the episodes go to, and the model a spawned one serves."""
+        q.add_argument("--checkpoint", type=Path, help="Q-network checkpoint for a spawned server")
+        q.add_argument(
+            "--strong-checkpoint", type=Path, help="the strong-supervision baseline's checkpoint"
+        )
+        q.add_argument(
+            "--strong-server", help="URL of a server running the strong-supervision model"
+        )
+        q.add_argument("--server", help=SERVER_HELP)
+        q.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS", help=RAY_HELP)
+        q.add_argument("--runtime", choices=RUNTIMES, default="auto", help=RUNTIME_HELP)
+
+    def run_options(q: argparse.ArgumentParser, split: str, name: str, defaults: str) -> None:
+        """Which episodes, in how many workers, into which run folder."""
+        q.add_argument("--split", choices=SPLITS, default=split)
+        q.add_argument("--episodes", type=int, help=f"episodes to run (default {defaults})")
+        q.add_argument("--episodes-file", type=Path, help="run the episodes of this file")
+        q.add_argument("--workers", type=int, help="worker processes (default 1)")
+        q.add_argument("--out", type=Path, help=f"run folder (default runs/{name}-<time>)")
+
     e = sub.add_parser("eval", help="run episodes through the server, print SPL and success")
     sim_options(e)
+    server_options(e)
     e.add_argument("--method", action="append", choices=METHODS, help="repeatable; default vlv")
-    e.add_argument("--checkpoint", type=Path, help="Q-network checkpoint for a spawned server")
-    e.add_argument(
-        "--strong-checkpoint", type=Path, help="the strong-supervision baseline's checkpoint"
-    )
-    e.add_argument("--strong-server", help="URL of a server running the strong-supervision model")
+    run_options(e, "test", "eval", "50; quick 9")
     e.add_argument("--stop", choices=["oracle", "policy"], default="oracle")
-    e.add_argument("--split", choices=sorted(SPLITS), default="test")
-    e.add_argument("--episodes", type=int, help="episodes to run (default 50; quick 9)")
-    e.add_argument("--episodes-file", type=Path, help="run the episodes of this file")
     e.add_argument("--stop-distances", type=Path, help="d_c per method and category (calibrate)")
-    e.add_argument("--workers", type=int, help="worker processes (default 1; quick 2)")
-    e.add_argument("--server", help=SERVER_HELP)
-    e.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS", help=RAY_HELP)
-    e.add_argument("--runtime", choices=RUNTIMES, default="auto", help=RUNTIME_HELP)
-    e.add_argument("--out", type=Path, help="run folder (default runs/eval-<time>)")
     e.add_argument("--quick", action="store_true", help="3 methods x 9 test episodes, 2 workers")
     e.set_defaults(func=cmd_eval)
 
     c = sub.add_parser("calibrate", help="tune Policy Stop's d_c per category (S1.3)")
     sim_options(c)
+    server_options(c)
+    run_options(c, "train", "calibrate", "100, as the paper")
     c.add_argument("--method", choices=METHODS, default="vlv")
-    c.add_argument("--checkpoint", type=Path, help="Q-network checkpoint for a spawned server")
-    c.add_argument("--strong-checkpoint", type=Path, help="for --method strong_supervision")
-    c.add_argument("--strong-server", help="for --method strong_supervision: a server's URL")
-    c.add_argument("--split", choices=sorted(SPLITS), default="train")
-    c.add_argument("--episodes", type=int, help="episodes (default 100, as the paper)")
-    c.add_argument("--episodes-file", type=Path, help="calibrate on the episodes of this file")
-    c.add_argument("--workers", type=int, help="worker processes (default 1)")
-    c.add_argument("--server", help=SERVER_HELP)
-    c.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS", help=RAY_HELP)
-    c.add_argument("--runtime", choices=RUNTIMES, default="auto", help=RUNTIME_HELP)
-    c.add_argument("--out", type=Path, help="run folder (default runs/calibrate-<time>)")
     c.add_argument(
         "--write",
         type=Path,
@@ -355,7 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     g = sub.add_parser("episodes", help="generate an episode file")
     sim_options(g)
-    g.add_argument("--split", choices=sorted(SPLITS), default="test")
+    g.add_argument("--split", choices=SPLITS, default="test")
     g.add_argument("--episodes", type=int, default=1075)
     g.add_argument("--out", type=Path, required=True)
     g.set_defaults(func=cmd_episodes)
@@ -366,11 +367,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, required=True, help="report folder")
     r.set_defaults(func=cmd_report)
 
-    # The value-learning pipeline (issue 5): each module adds its own subcommand. Imported
+    # The value-learning pipeline: each module adds its own subcommand. Imported
     # here, not at the top: spawned eval workers re-import this module and need no torch.
-    from sim_runner.learning import branching, probe, tours, train, value_map
+    from sim_runner.learning import branching, probe, tours_cli, train, value_map
 
-    tours.add_parser(sub)
+    tours_cli.add_parser(sub)
     train.add_parser(sub)
     value_map.add_parser(sub)
     branching.add_parser(sub)

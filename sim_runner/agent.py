@@ -31,18 +31,17 @@ from client.detections import Detection
 from client.grid import OccupancyGrid
 from client.mapping import (
     COLLISION_MIN_ADVANCE_M,
-    CameraIntrinsics,
     MapperConfig,
     OccupancyMapper,
 )
 from service.planning import segment_is_traversible, traversible_mask
+from service.vocabulary import DIRECTIONS, FORWARD_STEP_M, TURN_RAD
 from sim_runner.detector import GroundTruthDetector
-from sim_runner.env import FORWARD_STEP_M, TURN_RAD, NavEnv, Observation
 from sim_runner.episodes import Episode, start_state
 from sim_runner.metrics import EpisodeRecord, path_length, spl
+from sim_runner.nav_env import NavEnv, Observation
 
 SUCCESS_DISTANCE_M = 1.0
-SCAN_TURNS = 12
 _INFEASIBLE = ("NO_VALID_PATH", "GOAL_OCCUPIED", "GOAL_OUTSIDE_MAP", "START_OCCUPIED")
 _OPPOSITE = {"turn_left": "turn_right", "turn_right": "turn_left"}
 
@@ -98,7 +97,7 @@ class EpisodeRunner:
         self.client = client
         self.config = config
         cam = env.camera
-        self.intrinsics = CameraIntrinsics(cam.width, cam.height, math.radians(cam.hfov_deg))
+        self.intrinsics = cam.intrinsics
         self.mapper_config = MapperConfig(
             camera_height_m=cam.height_m,
             size_m=config.map_size_m,
@@ -252,10 +251,10 @@ class _Episode:
     def scan(self) -> tuple[list[np.ndarray], list[list[Detection]]]:
         """12 images at heading + i * 30 degrees (turning left), back to the start heading."""
         images, detections = [], []
-        for i in range(SCAN_TURNS):
+        for i in range(DIRECTIONS):
             images.append(self.obs.rgb)
             detections.append(self.detect(self.obs))
-            if i < SCAN_TURNS - 1:
+            if i < DIRECTIONS - 1:
                 self.act("turn_left")
         self.act("turn_left")  # the 12th turn faces the first direction again
         target = [

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from client.detections import Detection, detection_from_mask
-from service.categories import CATEGORIES
-from sim_runner.env import Observation
+from service.vocabulary import CATEGORIES
+from sim_runner.nav_env import Observation
 
 
 @dataclass(frozen=True)

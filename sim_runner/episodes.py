@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from service.categories import CATEGORIES
-from sim_runner.env import AgentState, NavEnv
+from service.vocabulary import CATEGORIES
 from sim_runner.metrics import difficulty
+from sim_runner.nav_env import AgentState, NavEnv
 
 #: The paper's test set (S2.2): 1075 episodes.
 TEST_SET_COUNTS: dict[str, int] = {

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from service.categories import CATEGORIES
+from service.vocabulary import CATEGORIES
 
 DIFFICULTIES: tuple[str, ...] = ("easy", "medium", "hard")
 #: Upper bounds (inclusive, metres) of the easy and medium bins; hard is everything above.

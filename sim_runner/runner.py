@@ -17,9 +17,9 @@ from tqdm import tqdm
 
 from client import Client
 from sim_runner.agent import AgentConfig, EpisodeRunner
-from sim_runner.env import NavEnv
 from sim_runner.episodes import Episode
 from sim_runner.metrics import EpisodeRecord
+from sim_runner.nav_env import NavEnv
 
 EnvFactory = Callable[[], NavEnv]
 

@@ -9,9 +9,9 @@ from fastapi import Depends, Request
 
 from service.config import Settings
 from service.errors import ApiError
-from service.metrics import Metrics
 from service.security import get_principal
 from service.sessions import SessionStore
+from service.telemetry import Metrics
 from service.value_model import ValueModel
 
 

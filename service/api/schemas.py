@@ -4,12 +4,23 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    FiniteFloat,
+    Tag,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
 
 from client.grid import OccupancyGrid
 from client.wire import decode_grid
+from service.vocabulary import ACTIONS, CATEGORIES, DIRECTIONS
 
-Action = Literal["move_forward", "turn_left", "turn_right", "stop"]
+Action = Literal[ACTIONS]  # type: ignore[valid-type]
 Point = Annotated[list[FiniteFloat], Field(min_length=2, max_length=2, examples=[[1.0, 2.0]])]
 
 
@@ -33,8 +44,6 @@ EXAMPLE_IMAGE = (
     "AVKKmHNLAAAAAElFTkSuQmCC"
 )
 EXAMPLE_VALUES = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2]
-#: A panorama has one image or value per 30-degree direction.
-PANORAMA_SIZE = 12
 
 
 class Pose(_Strict):
@@ -159,9 +168,7 @@ Feedback = Literal["reached", "infeasible", "timeout"]
 class SessionCreate(_Strict):
     """A search for one category; every field but the category has the seed's default."""
 
-    category: str = Field(
-        examples=["toilet"], description="bed, chair, couch, dining_table, toilet"
-    )
+    category: str = Field(examples=["toilet"], description=", ".join(CATEGORIES))
     method: Method | None = Field(None, description="lambda preset; default vlv")
     lambdas: list[FiniteFloat] | None = Field(
         None, min_length=3, max_length=3, description="(l1, l2, l3) of f_comb; overrides method"
@@ -181,15 +188,36 @@ class SessionCreate(_Strict):
     backtrack_radius_m: FiniteFloat = Field(0.9, ge=0, le=10)
     seed: int = Field(0, ge=0, le=2**63 - 1, description="goal sampling is deterministic per seed")
 
+    @field_validator("category")
+    @classmethod
+    def _known_category(cls, category: str) -> str:
+        if category not in CATEGORIES:
+            raise PydanticCustomError(
+                "unknown_category",
+                "unknown category '{category}'; one of {categories}",
+                {"category": category, "categories": ", ".join(CATEGORIES)},
+            )
+        return category
+
 
 class SessionCreated(BaseModel):
     session_id: str
     config: dict = Field(description="the session's full configuration")
 
 
-# The count is checked by the route (422 INVALID_PANORAMA, a code robots rely on), not by
-# pydantic; the document states it all the same.
-_TWELVE = {"minItems": PANORAMA_SIZE, "maxItems": PANORAMA_SIZE}
+# The count is checked by a validator of our own, so that a wrong one is 422 INVALID_PANORAMA
+# (a code robots rely on) rather than a generic length error; the document states it as well.
+_TWELVE = {"minItems": DIRECTIONS, "maxItems": DIRECTIONS}
+
+
+def _panorama_size(items: list) -> list:
+    if len(items) != DIRECTIONS:
+        raise PydanticCustomError(
+            "panorama_size",
+            "a panorama has {expected} images or values, got {count}",
+            {"expected": DIRECTIONS, "count": len(items)},
+        )
+    return items
 
 
 class PanoramaImages(_Strict):
@@ -197,12 +225,35 @@ class PanoramaImages(_Strict):
         description="12 base64 images; image i faces heading + i * 30 deg",
         json_schema_extra=_TWELVE,
     )
+    _twelve = field_validator("images")(_panorama_size)
 
 
 class PanoramaValues(_Strict):
     values: list[FiniteFloat] = Field(
         description="12 values f(I, c), scored by the robot", json_schema_extra=_TWELVE
     )
+    _twelve = field_validator("values")(_panorama_size)
+
+
+def _panorama_kind(value: object) -> str | None:
+    """Which panorama a body holds, so a malformed one reports only its own errors.
+
+    None (pydantic's "no tag" error) for a body with both kinds.
+    """
+    if isinstance(value, dict):
+        kinds = [k for k in ("images", "values") if k in value]
+        return kinds[0] if len(kinds) == 1 else None if kinds else "values"
+    return "images" if isinstance(value, PanoramaImages) else "values"
+
+
+Panorama = Annotated[
+    Annotated[PanoramaImages, Tag("images")] | Annotated[PanoramaValues, Tag("values")],
+    Discriminator(
+        _panorama_kind,
+        custom_error_type="panorama_kind",
+        custom_error_message="a panorama holds either 'images' or 'values', not both",
+    ),
+]
 
 
 class DetectionIn(_Strict):
@@ -225,7 +276,7 @@ class NextGoalRequest(_Strict):
     )
 
     pose: Pose
-    panorama: PanoramaImages | PanoramaValues | None = None
+    panorama: Panorama | None = None
     detections: list[list[DetectionIn]] | None = Field(
         None, description="one list per panorama image (12), with the panorama"
     )

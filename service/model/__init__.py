@@ -14,7 +14,6 @@ from service.model.checkpoint import (
 )
 from service.model.preprocess import preprocess
 from service.model.qnetwork import (
-    ACTIONS,
     CLASSES,
     IMAGENET_MEAN,
     IMAGENET_STD,
@@ -33,7 +32,6 @@ from service.model.runtime import (
 )
 
 __all__ = [
-    "ACTIONS",
     "ARCHITECTURE",
     "CLASSES",
     "DEFAULT_CHECKPOINT",

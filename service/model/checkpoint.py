@@ -21,7 +21,8 @@ from typing import Any
 
 import torch
 
-from service.model.qnetwork import ACTIONS, CLASSES, IMAGENET_MEAN, IMAGENET_STD, QNetwork
+from service.model.qnetwork import CLASSES, IMAGENET_MEAN, IMAGENET_STD, QNetwork
+from service.vocabulary import MOVE_ACTIONS
 
 FORMAT = "vlv-qnet"
 FORMAT_VERSION = 1
@@ -48,7 +49,7 @@ class ModelMetadata:
     """
 
     classes: tuple[str, ...] = CLASSES
-    actions: tuple[str, ...] = ACTIONS
+    actions: tuple[str, ...] = MOVE_ACTIONS
     input_size: tuple[int, int] = (128, 128)
     mean: tuple[float, float, float] = IMAGENET_MEAN
     std: tuple[float, float, float] = IMAGENET_STD
@@ -112,9 +113,10 @@ def check_compatible(model: QNetwork, metadata: ModelMetadata) -> None:
         raise CheckpointError(
             f"metadata classes {list(metadata.classes)} disagree with the network's {list(CLASSES)}"
         )
-    if metadata.actions != ACTIONS:
+    if metadata.actions != MOVE_ACTIONS:
         raise CheckpointError(
-            f"metadata actions {list(metadata.actions)} disagree with the network's {list(ACTIONS)}"
+            f"metadata actions {list(metadata.actions)} disagree with the network's "
+            f"{list(MOVE_ACTIONS)}"
         )
     if metadata.input_size != model.input_size:
         raise CheckpointError(

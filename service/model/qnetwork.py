@@ -13,11 +13,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from service.categories import CATEGORIES
 from service.model.resnet import TRUNK_CHANNELS, ResNet18Trunk
+from service.vocabulary import CATEGORIES, MOVE_ACTIONS
 
 CLASSES: tuple[str, ...] = CATEGORIES
-ACTIONS: tuple[str, ...] = ("move_forward", "turn_left", "turn_right")
 # ImageNet statistics of RGB in [0, 1]: what the torchvision trunk was trained with.
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
@@ -35,7 +34,7 @@ class QNetwork(nn.Module):
     """Q(I, a, c) for the 5 classes x 3 actions.
 
     forward: x (B, 3, H, W) float32, ImageNet-normalised RGB, (H, W) == input_size
-    -> q (B, 5, 3), q[b, c, a] with c indexing CLASSES and a indexing ACTIONS.
+    -> q (B, 5, 3), q[b, c, a] with c indexing CLASSES and a indexing MOVE_ACTIONS.
     """
 
     def __init__(self, input_size: tuple[int, int] = (128, 128)) -> None:
@@ -45,7 +44,7 @@ class QNetwork(nn.Module):
             raise ValueError(f"input_size must be positive (h, w), got {input_size!r}")
         self.input_size = (h, w)
         self.num_classes = len(CLASSES)
-        self.num_actions = len(ACTIONS)
+        self.num_actions = len(MOVE_ACTIONS)
 
         self.trunk = ResNet18Trunk()
         # The 3x3 conv keeps the stride-32 grid (padding 1); the FC layers then see where in the

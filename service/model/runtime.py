@@ -36,70 +36,30 @@ class ModelRuntime(Protocol):
     def predict(self, batch: np.ndarray) -> np.ndarray: ...
 
 
-class TorchRuntime:
-    """The Q-network in eval mode under torch.inference_mode, channels_last on the CPU.
+class _Runtime:
+    """What every runtime does around its own forward pass.
 
-    threads, if given, sets torch's intra-op thread count, which is process-wide.
+    At construction: check the model against its metadata, build (``_build``), run one warm-up
+    pass so the first request pays no lazy set-up. ``predict`` checks the batch, answers an
+    empty one without running, and serialises calls with a lock.
     """
 
-    name = "torch"
+    name = "base"
 
     def __init__(
         self, model: QNetwork, metadata: ModelMetadata, threads: int | None = None
     ) -> None:
         check_compatible(model, metadata)
         self.metadata = metadata
-        if threads is not None:
-            torch.set_num_threads(threads)
-        # A private copy: eval() and channels_last must not change the caller's (maybe
-        # training) model, and the caller's later updates must not leak into serving.
-        self._model = copy.deepcopy(model).cpu().eval().to(memory_format=torch.channels_last)
         self._lock = threading.Lock()
-        self.predict(np.zeros((1, 3, *metadata.input_size), np.float32))  # warm up oneDNN
+        self._build(model, threads)
+        self.predict(np.zeros((1, 3, *metadata.input_size), np.float32))
 
-    def predict(self, batch: np.ndarray) -> np.ndarray:
-        """q-values: (B, 3, h, w) float32 normalised -> (B, 5, 3) float32."""
-        batch = _check_batch(batch, self.metadata)
-        if len(batch) == 0:
-            return _empty(self.metadata)
-        if not batch.flags.writeable:  # torch.from_numpy warns on read-only memory
-            batch = batch.copy()
-        x = torch.from_numpy(batch).contiguous(memory_format=torch.channels_last)
-        with self._lock, torch.inference_mode():
-            q = self._model(x)
-        return q.numpy()
+    def _build(self, model: QNetwork, threads: int | None) -> None:
+        raise NotImplementedError
 
-
-class OnnxRuntime:
-    """The Q-network exported once to ONNX (in memory, dynamic batch) on onnxruntime's CPU EP.
-
-    threads, if given, is onnxruntime's intra-op thread count for this session only.
-    """
-
-    name = "onnx"
-
-    def __init__(
-        self, model: QNetwork, metadata: ModelMetadata, threads: int | None = None
-    ) -> None:
-        try:
-            import onnxruntime as ort
-        except ImportError as exc:
-            raise RuntimeUnavailableError(
-                "the 'onnx' runtime needs onnxruntime (pip install 'vlv-nav[onnx]')"
-            ) from exc
-        check_compatible(model, metadata)
-        self.metadata = metadata
-        options = ort.SessionOptions()
-        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        if threads is not None:
-            options.intra_op_num_threads = threads
-        self._session = ort.InferenceSession(
-            _export_onnx(model, metadata.input_size), options, providers=["CPUExecutionProvider"]
-        )
-        self._input = self._session.get_inputs()[0].name
-        self._lock = threading.Lock()
-        self.predict(np.zeros((1, 3, *metadata.input_size), np.float32))  # warm up allocations
+    def _forward(self, batch: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
 
     def predict(self, batch: np.ndarray) -> np.ndarray:
         """q-values: (B, 3, h, w) float32 normalised -> (B, 5, 3) float32."""
@@ -107,7 +67,61 @@ class OnnxRuntime:
         if len(batch) == 0:
             return _empty(self.metadata)
         with self._lock:
-            (q,) = self._session.run(None, {self._input: batch})
+            return self._forward(batch)
+
+
+class TorchRuntime(_Runtime):
+    """The Q-network in eval mode under torch.inference_mode, channels_last on the CPU.
+
+    threads, if given, sets torch's intra-op thread count, which is process-wide.
+    """
+
+    name = "torch"
+
+    def _build(self, model: QNetwork, threads: int | None) -> None:
+        if threads is not None:
+            torch.set_num_threads(threads)
+        # A private copy: eval() and channels_last must not change the caller's (maybe
+        # training) model, and the caller's later updates must not leak into serving.
+        self._model = copy.deepcopy(model).cpu().eval().to(memory_format=torch.channels_last)
+
+    def _forward(self, batch: np.ndarray) -> np.ndarray:
+        if not batch.flags.writeable:  # torch.from_numpy warns on read-only memory
+            batch = batch.copy()
+        x = torch.from_numpy(batch).contiguous(memory_format=torch.channels_last)
+        with torch.inference_mode():
+            return self._model(x).numpy()
+
+
+class OnnxRuntime(_Runtime):
+    """The Q-network exported once to ONNX (in memory, dynamic batch) on onnxruntime's CPU EP.
+
+    threads, if given, is onnxruntime's intra-op thread count for this session only.
+    """
+
+    name = "onnx"
+
+    def _build(self, model: QNetwork, threads: int | None) -> None:
+        try:
+            import onnxruntime as ort
+        except ImportError as exc:
+            raise RuntimeUnavailableError(
+                "the 'onnx' runtime needs onnxruntime (pip install 'vlv-nav[onnx]')"
+            ) from exc
+        options = ort.SessionOptions()
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        if threads is not None:
+            options.intra_op_num_threads = threads
+        self._session = ort.InferenceSession(
+            _export_onnx(model, self.metadata.input_size),
+            options,
+            providers=["CPUExecutionProvider"],
+        )
+        self._input = self._session.get_inputs()[0].name
+
+    def _forward(self, batch: np.ndarray) -> np.ndarray:
+        (q,) = self._session.run(None, {self._input: batch})
         return q
 
 

@@ -1,11 +1,9 @@
 """The low-level planner: obstacle inflation, FMM distance fields, paths and next actions."""
 
+from service.planning.errors import ERROR_CODES, PlanningError
 from service.planning.field import distance_field, sample_field
 from service.planning.fmm_planner import (
-    ACTIONS,
-    ERROR_CODES,
     Plan,
-    PlanningError,
     descend,
     next_action,
     plan,
@@ -14,7 +12,6 @@ from service.planning.fmm_planner import (
 from service.planning.traversible import inflation_kernel, segment_is_traversible, traversible_mask
 
 __all__ = [
-    "ACTIONS",
     "ERROR_CODES",
     "Plan",
     "PlanningError",

@@ -18,30 +18,10 @@ from typing import Literal
 import numpy as np
 
 from client.grid import OccupancyGrid
+from service.planning import errors
 from service.planning.field import distance_field, sample_field
 from service.planning.traversible import segment_is_traversible, traversible_mask
-
-ACTIONS = ("move_forward", "turn_left", "turn_right", "stop")
-
-# Nav2's planner error codes.
-ERROR_CODES = (
-    "START_OUTSIDE_MAP",
-    "GOAL_OUTSIDE_MAP",
-    "START_OCCUPIED",
-    "GOAL_OCCUPIED",
-    "NO_VALID_PATH",
-    "INVALID_MAP",
-)
-
-
-class PlanningError(Exception):
-    """A plan that cannot be made; code is one of ERROR_CODES (Nav2's planner error codes)."""
-
-    def __init__(self, code: str, message: str, details: dict | None = None):
-        super().__init__(f"{code}: {message}")
-        self.code = code
-        self.message = message
-        self.details = details
+from service.vocabulary import FORWARD_STEP_M, TURN_RAD
 
 
 @dataclass(frozen=True)
@@ -50,7 +30,8 @@ class Plan:
 
     distance_m: geodesic start -> nearest goal, metres.
     path_xy: (N, 2) world waypoints in metres; first = start, last within tolerance of the goal.
-    next_action: one of ACTIONS; None when no heading was given and the goal is not reached.
+    next_action: one of service.vocabulary.ACTIONS; None when no heading was given and the goal
+        is not reached.
     goal_index: index of the nearest goal in the goals given.
     reached: the start is already within the goal tolerance of that goal.
     """
@@ -68,7 +49,7 @@ def next_action(
     start_rc: tuple[float, float],
     heading_rad: float,
     step_cells: float,
-    turn_rad: float = math.radians(30),
+    turn_rad: float = TURN_RAD,
     *,
     max_turns: int = 6,
     stop_distance_m: float | None = None,
@@ -213,8 +194,8 @@ def plan(
     agent_radius_m: float = 0.1,
     goal_tolerance_m: float = 0.25,
     unknown: Literal["free", "occupied"] = "free",
-    step_m: float = 0.25,
-    turn_rad: float = math.radians(30),
+    step_m: float = FORWARD_STEP_M,
+    turn_rad: float = TURN_RAD,
 ) -> Plan:
     """Plan from start_xy to the nearest of goals_xy over the traversible cells of a grid.
 
@@ -225,139 +206,120 @@ def plan(
     PlanningError (INVALID_MAP, START_OUTSIDE_MAP, GOAL_OUTSIDE_MAP, START_OCCUPIED,
     GOAL_OCCUPIED, NO_VALID_PATH).
     """
-    # Bad options are the caller's bug (the HTTP layer validates them), not a planning outcome.
+    _check_options(goal_tolerance_m, step_m, turn_rad, heading_rad)
+    frame = _Frame.of(grid)
+    sxy = (float(start_xy[0]), float(start_xy[1]))
+    start = frame.to_rc(*sxy)
+    if not frame.on_grid(*start):
+        raise errors.start_outside(grid, sxy)
+    goals = np.asarray(goals_xy, dtype=np.float64).reshape(-1, 2)
+    inside = [k for k, (gx, gy) in enumerate(goals) if frame.on_grid(*frame.to_rc(gx, gy))]
+    if not inside:
+        raise errors.goals_outside(grid, goals)
+
+    traversible = traversible_mask(grid, agent_radius_m, unknown)
+    si, sj = math.floor(start[0]), math.floor(start[1])
+    if not traversible[si, sj]:
+        raise errors.start_occupied(sxy, (si, sj), agent_radius_m)
+    # Each kept goal gets a source point: the goal itself, or the nearest traversible cell
+    # centre within the tolerance when the goal's own cell is blocked.
+    tol_cells = goal_tolerance_m / frame.res
+    kept, sources = [], []
+    for k in inside:
+        source = _reachable_point(traversible, frame.to_rc(*goals[k]), tol_cells)
+        if source is not None:
+            kept.append(k)
+            sources.append(source)
+    if not kept:
+        raise errors.goals_occupied(grid, goals[inside], agent_radius_m, goal_tolerance_m)
+
+    field = distance_field(traversible, np.asarray(sources), frame.res)
+    distance = sample_field(field, start)
+    if not math.isfinite(field[si, sj]):
+        raise errors.unreachable(sxy, goals[kept], unknown)
+    nearest, points, bottom = _descend_to_goal(field, traversible, start, sources)
+    goal_rc = frame.to_rc(*goals[kept[nearest]])
+    if math.dist(points[-1], goal_rc) > tol_cells + 1e-9:
+        raise errors.stalled(sxy, bottom, math.dist(points[-1], goal_rc) * frame.res)
+    path = shorten(points, traversible)
+
+    # A substitute source lies short of its goal: count that gap against the tolerance.
+    reached = distance + math.dist(sources[nearest], goal_rc) * frame.res <= goal_tolerance_m
+    action = None
+    if reached:
+        action = "stop"
+    elif heading_rad is not None:
+        toward = path[1] if len(path) > 1 else None
+        step_cells = step_m / frame.res
+        action = next_action(
+            field, traversible, start, heading_rad, step_cells, turn_rad, toward_rc=toward
+        )
+    return Plan(
+        distance_m=float(distance),
+        path_xy=frame.to_xy(path),
+        next_action=action,
+        goal_index=kept[nearest],
+        reached=bool(reached),
+    )
+
+
+def _check_options(
+    goal_tolerance_m: float, step_m: float, turn_rad: float, heading_rad: float | None
+) -> None:
+    """Bad options are the caller's bug (the HTTP layer validates them), not a planning outcome."""
     for name, value in (("goal_tolerance_m", goal_tolerance_m), ("step_m", step_m)):
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"{name} must be finite and >= 0, got {value}")
     if not math.isfinite(turn_rad) or (heading_rad is not None and not math.isfinite(heading_rad)):
         raise ValueError(f"turn_rad and heading_rad must be finite, got {turn_rad}, {heading_rad}")
 
-    h, w = grid.shape
-    res = grid.resolution_m
-    if h == 0 or w == 0:
-        raise PlanningError("INVALID_MAP", f"the map is empty ({h} x {w} cells)", {"shape": [h, w]})
-    x0, y0 = grid.origin_xy
 
-    def to_rc(x: float, y: float) -> tuple[float, float]:
-        return (y - y0) / res, (x - x0) / res
+@dataclass(frozen=True)
+class _Frame:
+    """A grid's geometry: world (x, y) metres <-> continuous (row, col)."""
 
-    def to_xy(points: list[tuple[float, float]]) -> np.ndarray:
+    h: int
+    w: int
+    res: float
+    x0: float
+    y0: float
+
+    @classmethod
+    def of(cls, grid: OccupancyGrid) -> _Frame:
+        h, w = grid.shape
+        if h == 0 or w == 0:
+            raise errors.empty_map(grid)
+        return cls(h, w, grid.resolution_m, *grid.origin_xy)
+
+    def to_rc(self, x: float, y: float) -> tuple[float, float]:
+        return (y - self.y0) / self.res, (x - self.x0) / self.res
+
+    def to_xy(self, points: list[tuple[float, float]]) -> np.ndarray:
         rc = np.asarray(points, dtype=np.float64)
-        return np.column_stack([x0 + rc[:, 1] * res, y0 + rc[:, 0] * res])
+        return np.column_stack([self.x0 + rc[:, 1] * self.res, self.y0 + rc[:, 0] * self.res])
 
-    def on_grid(r: float, c: float) -> bool:
+    def on_grid(self, r: float, c: float) -> bool:
         # NaN fails every comparison, so a non-finite point is simply off the grid.
-        return 0.0 <= r < h and 0.0 <= c < w
+        return 0.0 <= r < self.h and 0.0 <= c < self.w
 
-    sx, sy = float(start_xy[0]), float(start_xy[1])
-    start = to_rc(sx, sy)
-    if not on_grid(*start):
-        raise PlanningError(
-            "START_OUTSIDE_MAP",
-            f"start ({sx:.3f}, {sy:.3f}) m is outside the map, which spans x in "
-            f"[{x0:.3f}, {x0 + w * res:.3f}) and y in [{y0:.3f}, {y0 + h * res:.3f}) m",
-            {"start_xy": [sx, sy], "shape": [h, w], "origin_xy": [x0, y0], "resolution_m": res},
-        )
 
-    goals = np.asarray(goals_xy, dtype=np.float64).reshape(-1, 2)
-    inside = [k for k, (gx, gy) in enumerate(goals) if on_grid(*to_rc(gx, gy))]
-    if not inside:
-        raise PlanningError(
-            "GOAL_OUTSIDE_MAP",
-            f"no goal lies on the map ({len(goals)} given); the map spans x in "
-            f"[{x0:.3f}, {x0 + w * res:.3f}) and y in [{y0:.3f}, {y0 + h * res:.3f}) m",
-            {"goals_xy": goals.tolist(), "shape": [h, w], "origin_xy": [x0, y0]},
-        )
+def _descend_to_goal(
+    field: np.ndarray,
+    traversible: np.ndarray,
+    start: tuple[float, float],
+    sources: list[tuple[float, float]],
+) -> tuple[int, list[tuple[float, float]], tuple[int, int]]:
+    """Down the field to the bottom of the nearest goal's basin, then onto its source point.
 
-    traversible = traversible_mask(grid, agent_radius_m, unknown)
-    si, sj = math.floor(start[0]), math.floor(start[1])
-    if not traversible[si, sj]:
-        raise PlanningError(
-            "START_OCCUPIED",
-            f"start ({sx:.3f}, {sy:.3f}) m is in cell (row {si}, col {sj}), which is occupied "
-            f"or within the agent radius {agent_radius_m} m of an obstacle",
-            {"start_xy": [sx, sy], "cell": [si, sj], "agent_radius_m": agent_radius_m},
-        )
-
-    # Each kept goal gets a source point: the goal itself, or the nearest traversible cell
-    # centre within the tolerance when the goal's own cell is blocked.
-    tol_cells = goal_tolerance_m / res
-    kept, sources = [], []
-    for k in inside:
-        source = _reachable_point(traversible, to_rc(*goals[k]), tol_cells)
-        if source is not None:
-            kept.append(k)
-            sources.append(source)
-    if not kept:
-        k = inside[0]
-        gi, gj = grid.world_to_cell(*goals[k])
-        raise PlanningError(
-            "GOAL_OCCUPIED",
-            f"goal ({goals[k][0]:.3f}, {goals[k][1]:.3f}) m is in cell (row {gi}, col {gj}), "
-            f"which is occupied or within the agent radius {agent_radius_m} m of an obstacle, "
-            f"and no traversible cell lies within the goal tolerance {goal_tolerance_m} m"
-            + (
-                f" (nor for the other {len(inside) - 1} goals on the map)"
-                if len(inside) > 1
-                else ""
-            ),
-            {
-                "goals_xy": goals[inside].tolist(),
-                "cell": [gi, gj],
-                "goal_tolerance_m": goal_tolerance_m,
-            },
-        )
-
-    field = distance_field(traversible, np.asarray(sources), res)
-    distance = sample_field(field, start)
-    if not math.isfinite(field[si, sj]):
-        raise PlanningError(
-            "NO_VALID_PATH",
-            f"no goal can be reached from start ({sx:.3f}, {sy:.3f}) m: obstacles or unknown "
-            f"space (counted as {unknown}) cut it off",
-            {"start_xy": [sx, sy], "goals_xy": goals[kept].tolist()},
-        )
-
-    # Down the field to the bottom of the nearest goal's basin, then onto the goal point.
-    cells = descend(field, (si, sj))
+    Returns the index of that source, the path's points from the start, and the bottom cell.
+    """
+    cells = descend(field, (math.floor(start[0]), math.floor(start[1])))
     end = (cells[-1][0] + 0.5, cells[-1][1] + 0.5)
-    gaps = [math.dist(end, s) for s in sources]
-    nearest = int(np.argmin(gaps))
-    goal_rc = to_rc(*goals[kept[nearest]])
+    nearest = int(np.argmin([math.dist(end, s) for s in sources]))
     points = [start] + [(i + 0.5, j + 0.5) for i, j in cells]
     if sources[nearest] != end and segment_is_traversible(traversible, end, sources[nearest]):
         points.append(sources[nearest])
-    if math.dist(points[-1], goal_rc) > tol_cells + 1e-9:
-        raise PlanningError(
-            "NO_VALID_PATH",
-            f"the path from start ({sx:.3f}, {sy:.3f}) m stalls at cell (row {cells[-1][0]}, "
-            f"col {cells[-1][1]}), {math.dist(points[-1], goal_rc) * res:.3f} m from the goal",
-            {"start_xy": [sx, sy], "stall_cell": list(cells[-1])},
-        )
-    path = shorten(points, traversible)
-
-    # A substitute source lies short of its goal: count that gap against the tolerance.
-    reached = distance + math.dist(sources[nearest], goal_rc) * res <= goal_tolerance_m
-    action = None
-    if reached:
-        action = "stop"
-    elif heading_rad is not None:
-        action = next_action(
-            field,
-            traversible,
-            start,
-            heading_rad,
-            step_m / res,
-            turn_rad,
-            toward_rc=path[1] if len(path) > 1 else None,
-        )
-    return Plan(
-        distance_m=float(distance),
-        path_xy=to_xy(path),
-        next_action=action,
-        goal_index=kept[nearest],
-        reached=bool(reached),
-    )
+    return nearest, points, cells[-1]
 
 
 def _reachable_point(

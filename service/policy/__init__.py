@@ -13,8 +13,7 @@ from service.policy.stopping import (
     should_stop,
 )
 from service.policy.topological_graph import (
-    DIRECTIONS,
-    PRESETS,
+    METHOD_LAMBDAS,
     ScoreWeights,
     TopologicalGraph,
     sample_goals,
@@ -22,8 +21,7 @@ from service.policy.topological_graph import (
 
 __all__ = [
     "DEFAULT_STOP_DISTANCES_M",
-    "DIRECTIONS",
-    "PRESETS",
+    "METHOD_LAMBDAS",
     "STOP_SCORE_THRESHOLD",
     "Decision",
     "Detection",

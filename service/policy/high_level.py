@@ -24,8 +24,8 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
+from client.errors import CodedError
 from client.grid import OccupancyGrid
-from service.categories import CATEGORIES
 from service.planning import distance_field, traversible_mask
 from service.policy.stopping import (
     DEFAULT_STOP_DISTANCES_M,
@@ -35,27 +35,32 @@ from service.policy.stopping import (
     should_stop,
 )
 from service.policy.topological_graph import (
-    DIRECTIONS,
-    PRESETS,
+    METHOD_LAMBDAS,
     ScoreWeights,
     TopologicalGraph,
     near_visited,
     sample_goals,
 )
+from service.vocabulary import CATEGORIES, DIRECTIONS
 
 Feedback = Literal["reached", "infeasible", "timeout"]
 STATE_FORMAT = "vlv-session/1"
 
 
-class PolicyInputError(ValueError):
-    """A call the session cannot take; ``status`` and ``code`` go to the HTTP error envelope."""
+#: The codes of PolicyInputError: the session has stopped, or the call is malformed for it.
+POLICY_INPUT_CODES = (
+    "SESSION_STOPPED",
+    "INVALID_POSE",
+    "INVALID_PANORAMA",
+    "INVALID_DETECTIONS",
+    "PANORAMA_REQUIRED",
+    "MAP_RESOLUTION_MISMATCH",
+    "POSE_OUTSIDE_MAP",
+)
 
-    def __init__(self, status: int, code: str, message: str, details: Any = None) -> None:
-        super().__init__(message)
-        self.status = status
-        self.code = code
-        self.message = message
-        self.details = details
+
+class PolicyInputError(CodedError, ValueError):
+    """A call the session cannot take; ``code`` is one of POLICY_INPUT_CODES."""
 
 
 @dataclass(frozen=True)
@@ -64,7 +69,7 @@ class SessionConfig:
 
     category: str
     method: str = "vlv"
-    lambdas: tuple[float, float, float] = PRESETS["vlv"]
+    lambdas: tuple[float, float, float] = METHOD_LAMBDAS["vlv"]
     policy_stop: bool = True
     stop_distance_m: float = DEFAULT_STOP_DISTANCES_M["bed"]
     stop_score_threshold: float = STOP_SCORE_THRESHOLD
@@ -94,14 +99,14 @@ class SessionConfig:
         **kw: Any,
     ) -> SessionConfig:
         """A config from a preset name and/or explicit lambdas (explicit lambdas win)."""
-        if method is not None and method not in PRESETS:
-            raise ValueError(f"unknown method {method!r}; one of {', '.join(PRESETS)}")
+        if method is not None and method not in METHOD_LAMBDAS:
+            raise ValueError(f"unknown method {method!r}; one of {', '.join(METHOD_LAMBDAS)}")
         if lambdas is not None:
             lam = tuple(float(v) for v in lambdas)
-            name = method if method is not None and PRESETS[method] == lam else "custom"
+            name = method if method is not None and METHOD_LAMBDAS[method] == lam else "custom"
         else:
             name = method or "vlv"
-            lam = PRESETS[name]
+            lam = METHOD_LAMBDAS[name]
         if "stop_distance_m" not in kw or kw["stop_distance_m"] is None:
             kw["stop_distance_m"] = DEFAULT_STOP_DISTANCES_M.get(category, 1.0)
         return cls(category=category, method=name, lambdas=lam, **kw)  # type: ignore[arg-type]
@@ -162,32 +167,29 @@ class SessionState:
     ) -> None:
         """Raise PolicyInputError for a call the session cannot take; changes nothing."""
         if self.status == "stopped":
-            raise PolicyInputError(409, "SESSION_STOPPED", "the session has already stopped")
+            raise PolicyInputError("SESSION_STOPPED", "the session has already stopped")
         if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
-            raise PolicyInputError(422, "INVALID_POSE", f"pose must be 3 finite numbers: {pose}")
+            raise PolicyInputError("INVALID_POSE", f"pose must be 3 finite numbers: {pose}")
         if panorama_values is not None and (
             panorama_values.shape != (DIRECTIONS,) or not np.isfinite(panorama_values).all()
         ):
             raise PolicyInputError(
-                422,
                 "INVALID_PANORAMA",
                 f"a panorama has {DIRECTIONS} finite values, got shape {panorama_values.shape}",
             )
         if detections is not None and len(detections) != DIRECTIONS:
             raise PolicyInputError(
-                422,
                 "INVALID_DETECTIONS",
                 f"detections must hold one list per panorama image ({DIRECTIONS}), "
                 f"got {len(detections)}",
             )
         if detections is not None and panorama_values is None:
             raise PolicyInputError(
-                422, "PANORAMA_REQUIRED", "detections come with the panorama they belong to"
+                "PANORAMA_REQUIRED", "detections come with the panorama they belong to"
             )
         if panorama_values is None and (len(self.graph) == 0 or feedback in ("reached", "timeout")):
             why = "the first call" if len(self.graph) == 0 else f"feedback {feedback!r}"
             raise PolicyInputError(
-                422,
                 "PANORAMA_REQUIRED",
                 f"{why} needs a panorama of the agent's location",
             )
@@ -195,7 +197,6 @@ class SessionState:
             grid.resolution_m, self.config.map_resolution_m, rel_tol=1e-6
         ):
             raise PolicyInputError(
-                422,
                 "MAP_RESOLUTION_MISMATCH",
                 f"map resolution {grid.resolution_m} m differs from the session's "
                 f"{self.config.map_resolution_m} m",
@@ -204,7 +205,6 @@ class SessionState:
         current = grid if grid is not None else self.grid
         if current is not None and not current.contains(pose[0], pose[1]):
             raise PolicyInputError(
-                422,
                 "POSE_OUTSIDE_MAP",
                 f"pose ({pose[0]:.3f}, {pose[1]:.3f}) lies outside the map",
             )

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
+
+from client.detections import Detection
 
 #: tau_c of S1.3: detections count for stopping above this score.
 STOP_SCORE_THRESHOLD = 0.75
@@ -20,15 +21,6 @@ DEFAULT_STOP_DISTANCES_M: dict[str, float] = {
     "dining_table": 1.5,
     "toilet": 1.2,
 }
-
-
-@dataclass(frozen=True)
-class Detection:
-    """One detected instance in one panorama image; distance_m is its median depth (metres)."""
-
-    category: str
-    score: float
-    distance_m: float | None = None
 
 
 def max_scores(detections: Sequence[Sequence[Detection]], category: str) -> np.ndarray:

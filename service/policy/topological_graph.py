@@ -22,8 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-DIRECTIONS = 12
-DIRECTION_STEP_RAD = 2.0 * math.pi / DIRECTIONS
+from service.vocabulary import DIRECTION_STEP_RAD, DIRECTIONS
 
 
 @dataclass(frozen=True)
@@ -39,7 +38,7 @@ class ScoreWeights:
 
 
 #: The seed's methods (S2.4 item 1) as lambda presets.
-PRESETS: dict[str, tuple[float, float, float]] = {
+METHOD_LAMBDAS: dict[str, tuple[float, float, float]] = {
     "vlv": (1.0, 1.0, 1.0),
     "detection_seeker": (0.0, 1.0, 1.0),
     "topological_exploration": (0.0, 0.0, 1.0),

@@ -5,17 +5,10 @@ raycaster is sim_runner.embedded.render.render (not re-exported here: the name w
 the module).
 """
 
-from sim_runner.embedded.env import DEFAULT_HOUSES_PER_SPLIT, EmbeddedEnv
-from sim_runner.embedded.house import (
-    ROOM_TYPES,
-    Door,
-    House,
-    HouseObject,
-    Room,
-    RoomLook,
-    generate_house,
-    split_seeds,
-)
+from sim_runner.embedded.generate import generate_house
+from sim_runner.embedded.house import ROOM_TYPES, Door, House, HouseObject, Room, split_seeds
+from sim_runner.embedded.looks import RoomLook
+from sim_runner.embedded.simulator import DEFAULT_HOUSES_PER_SPLIT, EmbeddedEnv
 
 __all__ = [
     "DEFAULT_HOUSES_PER_SPLIT",

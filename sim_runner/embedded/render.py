@@ -25,16 +25,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_runner.embedded.house import (
-    FLOOR_PATTERNS,
     SURFACE_ACCENT,
     SURFACE_FRAME,
     SURFACE_MAIN,
     SURFACE_WALL,
     WALL_HEIGHT_M,
     House,
-    RoomLook,
 )
-from sim_runner.env import CameraSpec, Observation
+from sim_runner.embedded.looks import FLOOR_PATTERNS, RoomLook
+from sim_runner.nav_env import Observation, SimCamera
 
 DEFAULT_MAX_RANGE_M = 12.0
 # Ray lengths tried before max_range_m, metres: most views close within the first.
@@ -175,12 +174,54 @@ def _floor_texture(look: RoomLook | None) -> tuple[np.ndarray, tuple[float, floa
     return (rgb * gain[..., None]).astype(np.float32), period
 
 
+@dataclass
+class _Rays:
+    """One ray per image column, walked through the grid (see _walk_staged).
+
+    dx, dy: (cols,) direction; cos_col: (cols,) z-depth factor f / hypot(f, du). t_in: (cols, L)
+    entry distances in cells; t_in_m, t_out_m: entry and exit distances in metres; col: grid
+    column, cell: flat cell index, top: the cell's top height (m), each (cols, L).
+    """
+
+    dx: np.ndarray
+    dy: np.ndarray
+    cos_col: np.ndarray
+    t_in: np.ndarray
+    t_in_m: np.ndarray
+    t_out_m: np.ndarray
+    col: np.ndarray
+    cell: np.ndarray
+    top: np.ndarray
+
+
+@dataclass
+class _Pixels:
+    """What each pixel's ray stops at, every array (cols, rows bottom-up).
+
+    seg: flat index into the rays' (cols, L) segments of the cell it meets (a harmless one for
+    a miss); first: its column's first segment; hit: whether a cell stops it; pix_slope: its
+    elevation slope; h_hit: the met cell's top (m); tin: distance (m) where the ray enters that
+    cell; on_top: it meets the top of a low box rather than a face; ceiling: it sees the
+    ceiling instead; dist: horizontal distance (m) to what it sees, 0 for nothing.
+    """
+
+    seg: np.ndarray
+    first: np.ndarray
+    hit: np.ndarray
+    pix_slope: np.ndarray
+    h_hit: np.ndarray
+    tin: np.ndarray
+    on_top: np.ndarray
+    ceiling: np.ndarray
+    dist: np.ndarray
+
+
 def render(
     house: House,
     x: float,
     y: float,
     heading_rad: float,
-    camera: CameraSpec | None = None,
+    camera: SimCamera | None = None,
     max_range_m: float = DEFAULT_MAX_RANGE_M,
 ) -> Observation:
     """The camera's view from world (x, y) metres, heading radians CCW from +x.
@@ -189,12 +230,46 @@ def render(
     camera.height_m above the floor, zero pitch. Nothing beyond max_range_m (metres,
     horizontal) is seen: such pixels have depth 0 and a dark colour.
     """
-    camera = camera or CameraSpec()
+    camera = camera or SimCamera()
     tab = _tables(house)
+    rays = _cast(tab, house, x, y, heading_rad, camera, max_range_m)
+    pix = _pixels(rays, camera, max_range_m, house.resolution_m)
+    depth = (pix.dist * rays.cos_col[:, None]).astype(np.float32)
+
+    hit_cell = np.take(rays.cell, pix.seg)
+    surface = np.take(tab.surface, hit_cell)
+    furniture = pix.hit & (surface >= SURFACE_MAIN)
+    semantic = (np.take(tab.semantic, hit_cell) * furniture - ~furniture).astype(np.int16)
+    known = semantic >= 0
+    instance = (np.take(tab.instance, hit_cell) * known - ~known).astype(np.int32)
+
+    rgb_u8 = _colours(tab, rays, pix, x, y, hit_cell, surface, furniture, camera.height_m)
+    return Observation(
+        rgb=_image(rgb_u8),
+        depth=_image(depth),
+        semantic=_image(semantic),
+        instance=_image(instance),
+    )
+
+
+def _image(a: np.ndarray) -> np.ndarray:
+    """(cols, rows bottom-up) -> (rows top-down, cols)."""
+    return np.ascontiguousarray(np.swapaxes(a, 0, 1)[::-1])
+
+
+def _cast(
+    tab: _Tables,
+    house: House,
+    x: float,
+    y: float,
+    heading_rad: float,
+    camera: SimCamera,
+    max_range_m: float,
+) -> _Rays:
+    """The rays of the image columns from world (x, y), walked out to max_range_m."""
     res = house.resolution_m
-    cols, rows = camera.width, camera.height
+    cols = camera.width
     f = camera.focal_px
-    cam_h = camera.height_m
     px = (x - house.origin_xy[0]) / res
     py = (y - house.origin_xy[1]) / res
 
@@ -205,20 +280,30 @@ def render(
 
     limits = [r / res for r in _STAGES_M if r < max_range_m] + [max_range_m / res]
     t_in, t_out, col, cell, top = _walk_staged(tab, px, py, dx, dy, limits)
-    length = t_in.shape[1]
     t_in_m, t_out_m = t_in * np.float32(res), t_out * np.float32(res)
+    return _Rays(dx, dy, cos_col, t_in, t_in_m, t_out_m, col, cell, top)
+
+
+def _pixels(rays: _Rays, camera: SimCamera, max_range_m: float, res: float) -> _Pixels:
+    """Which cell each pixel sees (the first whose occluding slope reaches the pixel's), and
+    where its ray meets it: the front face, the top of a low box, or else the ceiling."""
+    cols, rows = camera.width, camera.height
+    f = camera.focal_px
+    cam_h = camera.height_m
+    length = rays.t_in.shape[1]
+    top, t_in_m, t_out_m = rays.top, rays.t_in_m, rays.t_out_m
 
     # Occluding slope of each cell along the ray, then its running maximum.
     rise = top - np.float32(cam_h)
     with np.errstate(divide="ignore", invalid="ignore"):
         slope = np.where(rise >= 0, rise / t_in_m, rise / t_out_m)
-    slope[~(t_in < max_range_m / res)] = -_SLOPE_CLIP  # zero-length ends past the range
+    slope[~(rays.t_in < max_range_m / res)] = -_SLOPE_CLIP  # zero-length ends past the range
     np.clip(slope, -_SLOPE_CLIP, _SLOPE_CLIP, out=slope)
     occlude = np.maximum.accumulate(slope, axis=1)
 
     # Pixel j of a column (j = 0 the bottom row) has slope (j + 0.5 - rows / 2) * c, so the
     # rows a cell hides, counted from the bottom, follow from its occluding slope alone.
-    c = cos_col / f
+    c = rays.cos_col / f
     counts = np.floor(occlude / c[:, None].astype(np.float32) + (rows / 2.0 - 0.5)) + 1
     counts = np.clip(counts, 0, rows).astype(np.intp)
     taken = np.diff(counts, axis=1, prepend=0)
@@ -237,52 +322,51 @@ def render(
         t_ceiling = (WALL_HEIGHT_M - cam_h) / pix_slope
     ceiling = ~hit & (pix_slope > 0) & (t_ceiling <= max_range_m)
     dist = np.where(on_top, t_top, tin) * hit + np.where(ceiling, t_ceiling, 0.0)
-    depth = (dist * cos_col[:, None]).astype(np.float32)
+    return _Pixels(seg, first, hit, pix_slope, h_hit, tin, on_top, ceiling, dist)
 
-    hit_cell = np.take(cell, seg)
-    surface = np.take(tab.surface, hit_cell)
-    furniture = hit & (surface >= SURFACE_MAIN)
-    semantic = (np.take(tab.semantic, hit_cell) * furniture - ~furniture).astype(np.int16)
-    known = semantic >= 0
-    instance = (np.take(tab.instance, hit_cell) * known - ~known).astype(np.int32)
 
+def _colours(
+    tab: _Tables,
+    rays: _Rays,
+    pix: _Pixels,
+    x: float,
+    y: float,
+    hit_cell: np.ndarray,
+    surface: np.ndarray,
+    furniture: np.ndarray,
+    cam_h: float,
+) -> np.ndarray:
+    """(cols, rows bottom-up, 3) uint8 colour of every pixel, shaded."""
+    seg, dist = pix.seg, pix.dist
     # The palette index of every pixel (its kinds are exclusive), then one lookup. A wall
     # shows the colour of the room the ray comes from: the cell before the hit.
-    face = hit & ~on_top
-    prev_seg = np.maximum(seg - 1, first)
+    face = pix.hit & ~pix.on_top
+    prev_seg = np.maximum(seg - 1, pix.first)
     room = np.take(tab.room, hit_cell) % (tab.n_rooms + 1)  # -1 -> the fallback row
-    floor = on_top & (h_hit <= 0.0)
+    floor = pix.on_top & (pix.h_hit <= 0.0)
     wall = face & (surface == SURFACE_WALL)
     frame = face & (surface == SURFACE_FRAME)
-    wx = (x + dist * dx[:, None]) / np.take(tab.period_x, room)
-    wy = (y + dist * dy[:, None]) / np.take(tab.period_y, room)
+    wx = (x + dist * rays.dx[:, None]) / np.take(tab.period_x, room)
+    wy = (y + dist * rays.dy[:, None]) / np.take(tab.period_y, room)
     tu = np.minimum(((wx - np.floor(wx)) * _TEXELS).astype(np.intp), _TEXELS - 1)
     tv = np.minimum(((wy - np.floor(wy)) * _TEXELS).astype(np.intp), _TEXELS - 1)
     texel = tab.base_floor + (room * _TEXELS + tv) * _TEXELS + tu
     object_id = np.take(tab.instance, hit_cell) % (tab.n_objects + 1)
     part = surface == SURFACE_ACCENT
-    prev_room = np.take(tab.room, np.take(cell, prev_seg)) % (tab.n_rooms + 1)
+    prev_room = np.take(tab.room, np.take(rays.cell, prev_seg)) % (tab.n_rooms + 1)
     index = floor * texel + furniture * (tab.base_object + 2 * object_id + part)
-    index += wall * prev_room + frame * tab.base_frame + ceiling * tab.base_ceiling
-    index += ~(floor | furniture | wall | frame | ceiling) * tab.base_none
+    index += wall * prev_room + frame * tab.base_frame + pix.ceiling * tab.base_ceiling
+    index += ~(floor | furniture | wall | frame | pix.ceiling) * tab.base_none
     rgb = np.take(tab.palette, index, axis=0)
 
     # Shading so that geometry reads: faces across x lit more than faces across y, a dark
     # skirting at the foot of walls, everything dimmer with distance.
-    x_face = np.take(col, seg) != np.take(col, prev_seg)
+    x_face = np.take(rays.col, seg) != np.take(rays.col, prev_seg)
     shade = 1.0 - face * np.where(x_face, 0.1, 0.28).astype(np.float32)
-    shade *= 1.0 - 0.4 * (wall & (cam_h + pix_slope * tin < 0.08))
+    shade *= 1.0 - 0.4 * (wall & (cam_h + pix.pix_slope * pix.tin < 0.08))
     shade /= 1.0 + 0.06 * dist
     rgb *= shade[..., None]
-    rgb_u8 = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-
-    def image(a: np.ndarray) -> np.ndarray:
-        """(cols, rows bottom-up) -> (rows top-down, cols)."""
-        return np.ascontiguousarray(np.swapaxes(a, 0, 1)[::-1])
-
-    return Observation(
-        rgb=image(rgb_u8), depth=image(depth), semantic=image(semantic), instance=image(instance)
-    )
+    return (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
 
 def _walk_staged(

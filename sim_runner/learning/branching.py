@@ -36,7 +36,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from service.model.qnetwork import ACTIONS, CLASSES
+from service.model.qnetwork import CLASSES
+from service.vocabulary import MOVE_ACTIONS
 from sim_runner.learning.labels import Transitions
 from sim_runner.learning.qlearning import QConfig, QTrainer
 
@@ -180,7 +181,7 @@ def _dp(env: BranchingEnv, gamma: float, policy: float | None) -> np.ndarray:
         new = np.zeros_like(v)
         for s in range(env.n_states - 1):
             q = []
-            for a in range(len(ACTIONS)):
+            for a in range(len(MOVE_ACTIONS)):
                 nxt, r, done = env.step(s, a)
                 q.append(r + gamma * v[nxt] * (not done))
             if policy is None:
@@ -198,7 +199,7 @@ class TabularQ(nn.Module):
 
     def __init__(self, n_states: int) -> None:
         super().__init__()
-        self.n_classes, self.n_actions = len(CLASSES), len(ACTIONS)
+        self.n_classes, self.n_actions = len(CLASSES), len(MOVE_ACTIONS)
         self.table = nn.Linear(n_states, self.n_classes * self.n_actions, bias=False)
         nn.init.zeros_(self.table.weight)
 
@@ -257,18 +258,6 @@ def state_values(method: str, model: TabularQ) -> np.ndarray:
     q = model(torch.eye(model.table.in_features))  # (n_states, 5, 3)
     v = q.amax(dim=-1) if method == "double_dqn" else q.mean(dim=-1)
     return v.mean(dim=-1).numpy().astype(np.float64)
-
-
-def fit_branching(
-    method: str,
-    env: BranchingEnv,
-    data: Transitions,
-    steps: int = 3000,
-    seed: int = 0,
-    gamma: float = GAMMA,
-) -> np.ndarray:
-    """Train with QTrainer in mode method (train_tabular); the learned V per state (n_states,)."""
-    return state_values(method, train_tabular(method, env, data, steps, seed, gamma))
 
 
 # -- Figure S8 and the CLI ----------------------------------------------------------------------
@@ -359,7 +348,8 @@ def main_branching(args: argparse.Namespace) -> int:
     wall: dict[str, float] = {}
     for method in METHODS:
         t0 = time.perf_counter()
-        values[method] = fit_branching(method, env, data, args.steps, args.seed, args.gamma)
+        model = train_tabular(method, env, data, args.steps, args.seed, args.gamma)
+        values[method] = state_values(method, model)
         wall[method] = time.perf_counter() - t0
     at_b = data.before == env.branch
     report = {

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -19,8 +19,9 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from service.model.qnetwork import ACTIONS
 from service.model.resnet import TRUNK_CHANNELS
+from service.vocabulary import MOVE_ACTIONS
+from sim_runner.learning.formats import check_format, config_from_dict, config_to_dict
 
 INVERSE_FORMAT = "vlv-inverse"
 INVERSE_VERSION = 1
@@ -30,7 +31,7 @@ class InverseModel(nn.Module):
     """Action logits from two trunk feature maps.
 
     forward: f0, f1 (B, C, fh, fw) float32 or float16, (C, fh, fw) == feature_shape
-    -> logits (B, 3) in ACTIONS order (move_forward, turn_left, turn_right).
+    -> logits (B, 3) in MOVE_ACTIONS order (move_forward, turn_left, turn_right).
     """
 
     def __init__(self, feature_shape: tuple[int, int, int] = (TRUNK_CHANNELS, 3, 3)) -> None:
@@ -44,7 +45,7 @@ class InverseModel(nn.Module):
         self.conv3 = nn.Conv2d(256, 64, kernel_size=3, padding=1)
         self.fc1 = nn.Linear(64 * fh * fw, 128)
         self.dropout = nn.Dropout(0.5)
-        self.fc2 = nn.Linear(128, len(ACTIONS))
+        self.fc2 = nn.Linear(128, len(MOVE_ACTIONS))
 
     def forward(self, f0: torch.Tensor, f1: torch.Tensor) -> torch.Tensor:
         for f in (f0, f1):
@@ -96,17 +97,11 @@ class InverseConfig:
             raise ValueError(f"views must be a non-empty tuple of view indices, got {self.views}")
 
     def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["betas"] = list(self.betas)
-        d["views"] = list(self.views)
-        return d
+        return config_to_dict(self, ("betas", "views"))
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> InverseConfig:
-        d = dict(d)
-        d["betas"] = tuple(d["betas"])
-        d["views"] = tuple(d["views"])
-        return cls(**d)
+        return config_from_dict(cls, d, ("betas", "views"))
 
 
 def _pairs(action: np.ndarray, views: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
@@ -155,9 +150,49 @@ def _split_tours(tour: np.ndarray, fraction: float, seed: int) -> np.ndarray:
 
 
 def _confusion(true: np.ndarray, pred: np.ndarray) -> np.ndarray:
-    """(3, 3) int64 counts, rows true action, columns predicted, ACTIONS order."""
-    k = len(ACTIONS)
+    """(3, 3) int64 counts, rows true action, columns predicted, MOVE_ACTIONS order."""
+    k = len(MOVE_ACTIONS)
     return np.bincount(true * k + pred, minlength=k * k).reshape(k, k)
+
+
+@dataclass(frozen=True)
+class _TrainingPairs:
+    """The true-action pairs (n, v) -> (n + 1, v) of a training run, with their action label
+    and tour, the train / held-out split (indices into the pairs), the training pairs' action
+    counts and the cross-entropy's class weights."""
+
+    n: np.ndarray
+    v: np.ndarray
+    label: np.ndarray
+    tour: np.ndarray
+    train_idx: np.ndarray
+    held_idx: np.ndarray
+    counts: np.ndarray
+    weight: np.ndarray
+
+
+def _training_pairs(features: np.ndarray, tours: Any, config: InverseConfig) -> _TrainingPairs:
+    """The pairs train_inverse trains and evaluates on; ValueError when features and tours
+    disagree or there is nothing to train on."""
+    action = np.asarray(tours.action)
+    if features.shape[0] != len(action):
+        raise ValueError(f"features have {features.shape[0]} steps, tours {len(action)}")
+    if max(config.views) >= features.shape[1]:
+        raise ValueError(f"views {config.views} out of range of {features.shape[1]} views")
+    n, v = _pairs(action, config.views)
+    if len(n) == 0:
+        raise ValueError("no pairs with a true action to train on")
+    label = action[n].astype(np.int64)
+    pair_tour = np.asarray(tours.tour)[n]
+    held = _split_tours(pair_tour, config.holdout_fraction, config.seed)
+    train_idx, held_idx = np.flatnonzero(~held), np.flatnonzero(held)
+    k = len(MOVE_ACTIONS)
+    counts = np.bincount(label[train_idx], minlength=k)
+    if config.class_balanced:
+        weight = np.where(counts > 0, counts.sum() / (k * np.maximum(counts, 1)), 0.0)
+    else:
+        weight = np.ones(k)
+    return _TrainingPairs(n, v, label, pair_tour, train_idx, held_idx, counts, weight)
 
 
 def train_inverse(
@@ -172,91 +207,105 @@ def train_inverse(
     config.seed on CPU.
     """
     t0 = time.perf_counter()
-    action = np.asarray(tours.action)
-    if features.shape[0] != len(action):
-        raise ValueError(f"features have {features.shape[0]} steps, tours {len(action)}")
-    if max(config.views) >= features.shape[1]:
-        raise ValueError(f"views {config.views} out of range of {features.shape[1]} views")
-    n, v = _pairs(action, config.views)
-    if len(n) == 0:
-        raise ValueError("no pairs with a true action to train on")
-    label = action[n].astype(np.int64)
-    pair_tour = np.asarray(tours.tour)[n]
-    held = _split_tours(pair_tour, config.holdout_fraction, config.seed)
-    train_idx, held_idx = np.flatnonzero(~held), np.flatnonzero(held)
-    k = len(ACTIONS)
-    counts = np.bincount(label[train_idx], minlength=k)
-    if config.class_balanced:
-        weight = np.where(counts > 0, counts.sum() / (k * np.maximum(counts, 1)), 0.0)
-    else:
-        weight = np.ones(k)
-
+    pairs = _training_pairs(features, tours, config)
+    per_epoch = math.ceil(len(pairs.train_idx) / config.batch_size)
+    total = config.steps if config.steps is not None else config.epochs * per_epoch
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(config.seed)
         model = InverseModel(tuple(features.shape[2:]))
-        optimizer = torch.optim.Adam(
-            model.parameters(), lr=config.lr, betas=config.betas, weight_decay=config.weight_decay
-        )
-        loss_fn = nn.CrossEntropyLoss(weight=torch.tensor(weight, dtype=torch.float32))
-        generator = torch.Generator().manual_seed(config.seed)
-        per_epoch = math.ceil(len(train_idx) / config.batch_size)
-        total = config.steps if config.steps is not None else config.epochs * per_epoch
-        losses = np.empty(total)
-        labels_t = torch.from_numpy(label)
-        model.train()
         t_train = time.perf_counter()
-        bar = tqdm(total=total, desc="inverse", unit="step", disable=not progress)
-        order = torch.empty(0, dtype=torch.int64)
-        pos = correct = seen = 0
-        try:
-            for step in range(total):
-                if pos >= len(order):
-                    order = torch.from_numpy(train_idx)[
-                        torch.randperm(len(train_idx), generator=generator)
-                    ]
-                    pos = 0
-                batch = order[pos : pos + config.batch_size].numpy()
-                pos += config.batch_size
-                nb, vb = n[batch], v[batch]
-                logits = model(_gather(features, nb, vb), _gather(features, nb + 1, vb))
-                y = labels_t[batch]
-                loss = loss_fn(logits, y)
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-                losses[step] = loss.item()
-                correct += int((logits.argmax(1) == y).sum())
-                seen += len(batch)
-                if step % 20 == 0 or step == total - 1:
-                    bar.set_postfix(loss=f"{losses[step]:.3f}", acc=f"{correct / seen:.3f}")
-                    correct = seen = 0
-                bar.update(1)
-        finally:
-            bar.close()
+        losses = _fit(model, features, pairs, config, total, progress)
         train_s = time.perf_counter() - t_train
     model.eval()
+    report = _evaluate(model, features, pairs, losses, per_epoch)
+    report["wall_s"] = time.perf_counter() - t0
+    report["steps_per_s"] = total / max(train_s, 1e-9)
+    return model, report
 
-    train_pred = _predict(model, features, n[train_idx], v[train_idx], 256)
-    held_pred = _predict(model, features, n[held_idx], v[held_idx], 256)
+
+def _fit(
+    model: InverseModel,
+    features: np.ndarray,
+    pairs: _TrainingPairs,
+    config: InverseConfig,
+    total: int,
+    progress: bool,
+) -> np.ndarray:
+    """`total` Adam steps of the weighted cross-entropy on minibatches of the training pairs,
+    in a seeded random order per pass; the loss of every step. train_inverse runs it under a
+    forked, seeded torch RNG (dropout draws from it)."""
+    optimizer = torch.optim.Adam(
+        model.parameters(), lr=config.lr, betas=config.betas, weight_decay=config.weight_decay
+    )
+    loss_fn = nn.CrossEntropyLoss(weight=torch.tensor(pairs.weight, dtype=torch.float32))
+    generator = torch.Generator().manual_seed(config.seed)
+    train_idx, n, v = pairs.train_idx, pairs.n, pairs.v
+    losses = np.empty(total)
+    labels_t = torch.from_numpy(pairs.label)
+    model.train()
+    bar = tqdm(total=total, desc="inverse", unit="step", disable=not progress)
+    order = torch.empty(0, dtype=torch.int64)
+    pos = correct = seen = 0
+    try:
+        for step in range(total):
+            if pos >= len(order):
+                order = torch.from_numpy(train_idx)[
+                    torch.randperm(len(train_idx), generator=generator)
+                ]
+                pos = 0
+            batch = order[pos : pos + config.batch_size].numpy()
+            pos += config.batch_size
+            nb, vb = n[batch], v[batch]
+            logits = model(_gather(features, nb, vb), _gather(features, nb + 1, vb))
+            y = labels_t[batch]
+            loss = loss_fn(logits, y)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            losses[step] = loss.item()
+            correct += int((logits.argmax(1) == y).sum())
+            seen += len(batch)
+            if step % 20 == 0 or step == total - 1:
+                bar.set_postfix(loss=f"{losses[step]:.3f}", acc=f"{correct / seen:.3f}")
+                correct = seen = 0
+            bar.update(1)
+    finally:
+        bar.close()
+    return losses
+
+
+def _evaluate(
+    model: InverseModel,
+    features: np.ndarray,
+    pairs: _TrainingPairs,
+    losses: np.ndarray,
+    per_epoch: int,
+) -> dict[str, Any]:
+    """train_inverse's report but for the timings: counts, accuracies (the model in eval mode),
+    the held-out confusion matrix and the loss at the start and end of training."""
+    train_idx, held_idx, label = pairs.train_idx, pairs.held_idx, pairs.label
+    train_pred = _predict(model, features, pairs.n[train_idx], pairs.v[train_idx], 256)
+    held_pred = _predict(model, features, pairs.n[held_idx], pairs.v[held_idx], 256)
     held_true = label[held_idx]
     confusion = _confusion(held_true, held_pred)
     per_action = {
         name: (float(confusion[a, a] / confusion[a].sum()) if confusion[a].sum() else None)
-        for a, name in enumerate(ACTIONS)
+        for a, name in enumerate(MOVE_ACTIONS)
     }
     present = [x for x in per_action.values() if x is not None]
+    total = len(losses)
     window = max(1, total // 10)
-    report = {
+    return {
         "pairs": {"train": len(train_idx), "heldout": len(held_idx)},
         "tours": {
-            "train": len(np.unique(pair_tour[train_idx])),
-            "heldout": len(np.unique(pair_tour[held_idx])),
+            "train": len(np.unique(pairs.tour[train_idx])),
+            "heldout": len(np.unique(pairs.tour[held_idx])),
         },
         "action_counts": {
-            "train": counts.tolist(),
-            "heldout": np.bincount(held_true, minlength=k).tolist(),
+            "train": pairs.counts.tolist(),
+            "heldout": np.bincount(held_true, minlength=len(MOVE_ACTIONS)).tolist(),
         },
-        "class_weights": [float(w) for w in weight],
+        "class_weights": [float(w) for w in pairs.weight],
         "steps": int(total),
         "epochs": total / per_epoch,
         "loss_start": float(losses[:window].mean()),
@@ -266,10 +315,7 @@ def train_inverse(
         "heldout_accuracy_per_action": per_action,
         "heldout_balanced_accuracy": float(np.mean(present)) if present else None,
         "confusion": confusion.tolist(),
-        "wall_s": time.perf_counter() - t0,
-        "steps_per_s": total / max(train_s, 1e-9),
     }
-    return model, report
 
 
 def predict_actions(
@@ -319,13 +365,7 @@ def save_inverse(
 def load_inverse(path: str | Path) -> tuple[InverseModel, InverseConfig, dict[str, Any]]:
     """Read a save_inverse file on the CPU -> (model in eval mode, config, report)."""
     payload = torch.load(path, weights_only=True, map_location="cpu")
-    if not isinstance(payload, dict) or payload.get("format") != INVERSE_FORMAT:
-        raise ValueError(f"{path} is not a {INVERSE_FORMAT} file")
-    if payload.get("format_version") != INVERSE_VERSION:
-        raise ValueError(
-            f"{path} has format_version {payload.get('format_version')!r}; "
-            f"this build reads {INVERSE_VERSION}"
-        )
+    check_format(payload, str(path), "saved inverse model", INVERSE_FORMAT, INVERSE_VERSION)
     model = InverseModel(tuple(payload["feature_shape"]))
     model.load_state_dict(payload["state_dict"])
     return model.eval(), InverseConfig.from_dict(payload["config"]), payload["report"]

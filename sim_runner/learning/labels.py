@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from service.categories import CATEGORIES
-from service.model.qnetwork import ACTIONS
+from service.vocabulary import CATEGORIES, MOVE_ACTIONS
+from sim_runner.learning.formats import config_from_dict, config_to_dict
 
 # Thresholds on the detector's score, 1 - exp(-f / 0.02) + N(0, 0.05) for an instance covering
 # a fraction f of the image: t stands for f ~ -0.02 ln(1 - t), so 0.90 ~ 4.6%, 0.92 ~ 5.1%,
@@ -73,16 +73,11 @@ class LabelConfig:
         return np.array([self.thresholds[c] for c in CATEGORIES], dtype=np.float64)
 
     def to_dict(self) -> dict[str, Any]:
-        d = {f.name: getattr(self, f.name) for f in fields(self)}
-        d["thresholds"] = dict(self.thresholds)
-        d["views"] = list(self.views)
-        return d
+        return config_to_dict(self, ("views",))
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> LabelConfig:
-        d = dict(d)
-        d["views"] = tuple(d["views"])
-        return cls(**d)
+        return config_from_dict(cls, d, ("views",))
 
 
 @dataclass
@@ -90,7 +85,7 @@ class Transitions:
     """M transitions, grouped by stream (one per tour and view), in time order within each.
 
     before, after (M,) int64: flat frame indices n * V + v into the features seen as
-    (N * V, C, fh, fw); action (M,) int64 (ACTIONS order); reward, terminal (M, 5) float32 in
+    (N * V, C, fh, fw); action (M,) int64 (MOVE_ACTIONS order); reward, terminal (M, 5) float32 in
     {0, 1} (terminal = reward); next_action (M,) int64, the stream's next transition's action,
     -1 at the stream's end; mc_return (M, 5) float32, the discounted return from here to the
     class's first terminal (0 when none before the stream ends); stream (M,) int64.
@@ -186,7 +181,7 @@ def build_transitions(
         if pseudo.shape != (count, nviews):
             raise ValueError(f"pseudo_actions must be ({count}, {nviews}), got {pseudo.shape}")
         act = pseudo[n, v].astype(np.int64)
-        if len(act) and (act.min() < 0 or act.max() >= len(ACTIONS)):
+        if len(act) and (act.min() < 0 or act.max() >= len(MOVE_ACTIONS)):
             raise ValueError(f"pseudo_actions lack an action for some pair of views {views}")
 
     reward = frame_rewards(tours, config)[n + 1, v]  # (M, 5) on the after-frame
@@ -239,7 +234,7 @@ def label_report(
             for view in np.unique(v).tolist()
         },
         "action_counts": dict(
-            zip(ACTIONS, np.bincount(transitions.action, minlength=3).tolist(), strict=True)
+            zip(MOVE_ACTIONS, np.bincount(transitions.action, minlength=3).tolist(), strict=True)
         ),
     }
     per_class = (

@@ -29,17 +29,15 @@ from typing import Any
 
 import numpy as np
 
-from service.categories import CATEGORIES
-from service.config import Settings
+from service.model.loading import load_runtime
 from service.model.runtime import ModelRuntime
-from service.value_model import load_runtime
+from service.vocabulary import CATEGORIES, DIRECTIONS
 from sim_runner.embedded import EmbeddedEnv
-from sim_runner.env import CameraSpec
 from sim_runner.learning.value_map import spearman, view_values
+from sim_runner.nav_env import SPLITS, SimCamera
 
 FAR_M = 3.0
 PROBE_M = 1.5
-DIRECTIONS = 12
 
 
 def probe_point(
@@ -154,7 +152,7 @@ def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser("probe", help="rank 12 directions with a model vs the ground truth")
     p.add_argument("--checkpoint", type=Path, help="default: what the server loads")
     p.add_argument("--untrained", action="store_true", help="the untrained network instead")
-    p.add_argument("--split", choices=["train", "test", "video"], default="test")
+    p.add_argument("--split", choices=SPLITS, default="test")
     p.add_argument("--houses", type=int, default=10)
     p.add_argument("--points-per-house", type=int, default=6)
     p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
@@ -165,9 +163,8 @@ def add_parser(subparsers: Any) -> None:
 
 def main_probe(args: argparse.Namespace) -> int:
     """The ``probe`` command."""
-    settings = Settings(checkpoint=args.checkpoint, untrained=args.untrained)
-    runtime, label = load_runtime(settings)
-    env = EmbeddedEnv(camera=CameraSpec(width=args.resolution, height=args.resolution))
+    runtime, label = load_runtime(args.checkpoint, untrained=args.untrained)
+    env = EmbeddedEnv(camera=SimCamera(width=args.resolution, height=args.resolution))
     stats = direction_ranking(
         env, runtime, args.split, args.houses, args.points_per_house, args.seed, progress=True
     )

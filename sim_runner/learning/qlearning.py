@@ -28,7 +28,7 @@ from __future__ import annotations
 import copy
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -36,6 +36,8 @@ import numpy as np
 import torch
 from torch import nn
 from tqdm import tqdm
+
+from sim_runner.learning.formats import config_from_dict, config_to_dict
 
 Mode = Literal["double_dqn", "td0", "mc", "regress"]
 MODES: tuple[str, ...] = ("double_dqn", "td0", "mc", "regress")
@@ -74,17 +76,16 @@ class QConfig:
             raise ValueError(f"clamp must be (low, high) with low <= high, got {self.clamp}")
 
     def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["betas"] = list(self.betas)
+        d = config_to_dict(self, ("betas",))
         d["clamp"] = None if self.clamp is None else list(self.clamp)
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> QConfig:
         d = dict(d)
-        d["betas"] = tuple(d["betas"])
+        # clamp None, or absent: no clamping.
         d["clamp"] = None if d.get("clamp") is None else tuple(d["clamp"])
-        return cls(**d)
+        return config_from_dict(cls, d, ("betas",))
 
 
 # -- targets and loss (pure functions, unit-tested) ----------------------------------------------

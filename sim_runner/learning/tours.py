@@ -13,22 +13,20 @@ back, right) and the ground truth beside it: detections, visible fractions, geod
 distances. With random_action_prob 0.5 in E_train houses the same generator gives the active
 frames, with their true actions, for the inverse model.
 
-Dataset (format v1): manifest.json plus one np.savez_compressed shard per house, the arrays
-listed in Tours; load_tours reads it.
+This module holds the walker (planner_action, walk_tour), what each step records (panorama,
+view_distances, detections) and the generation (generate_tours, one worker job per house). The
+dataset's files (shards, manifest) and load_tours live in sim_runner.learning.tour_data, the
+``tours`` command in sim_runner.learning.tours_cli.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import multiprocessing
 import os
 import time
-from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -36,18 +34,23 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from service.categories import CATEGORIES
 from service.planning import distance_field, next_action, sample_field
+from service.vocabulary import CATEGORIES, FORWARD_STEP_M, MOVE_ACTIONS, TURN_RAD
 from sim_runner.detector import GroundTruthDetector
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.embedded.render import render
-from sim_runner.env import ACTIONS, FORWARD_STEP_M, TURN_RAD, AgentState, CameraSpec, Observation
+from sim_runner.learning.tour_data import (
+    VIEWS,
+    clear_dataset,
+    concat_steps,
+    shard_layout,
+    shard_name,
+    write_manifest,
+    write_shard,
+)
+from sim_runner.nav_env import AgentState, Observation, SimCamera
 
-FORMAT = "vlv-tours"
-FORMAT_VERSION = 1
-VIEWS = 4  # front, left, back, right: headings h + k * 90 degrees, CCW
-BODY_ACTIONS = ACTIONS[:3]  # move_forward, turn_left, turn_right: the Q-network's order
-DEFAULT_CAMERA = CameraSpec()
+DEFAULT_CAMERA = SimCamera()
 GOAL_RADIUS_M = 0.5  # a tour ends when the goal is this close (geodesic)
 VIEW_REACH_M = 1.5  # geodesic_view looks this far along each view direction
 _SNAP_CELLS = 6  # how far off the planning mask the agent may stray, in cells
@@ -66,7 +69,7 @@ class TourConfig:
     max_dist_m: float = 10.0
     max_steps: int = 80
     random_action_prob: float = 0.2
-    camera: CameraSpec = DEFAULT_CAMERA
+    camera: SimCamera = DEFAULT_CAMERA
     seed: int = 0
     goal_radius_m: float = GOAL_RADIUS_M
     max_pair_tries: int = 100
@@ -78,7 +81,7 @@ class TourConfig:
 @dataclass
 class TourWalk:
     """One tour's poses and actions, T steps: xy (T, 2) float64 metres, heading (T,) float64
-    radians, action (T,) int8 into BODY_ACTIONS (-1 on the last step), random_action (T,)
+    radians, action (T,) int8 into MOVE_ACTIONS (-1 on the last step), random_action (T,)
     bool, frames the T front views; reached: it ended within goal_radius_m of the goal."""
 
     xy: np.ndarray
@@ -166,7 +169,7 @@ def planner_action(
     xy: tuple[float, float],
     heading: float,
 ) -> int:
-    """The planner's body action (index into BODY_ACTIONS) at pose (xy metres, heading rad).
+    """The planner's body action (index into MOVE_ACTIONS) at pose (xy metres, heading rad).
 
     On the mask: service.planning.next_action on field and mask. Off it (a bump or a random
     move left the disk's centre against furniture), or when the disk could not carry the
@@ -179,7 +182,7 @@ def planner_action(
         step_cells = FORWARD_STEP_M / env.resolution_m
         name = next_action(field, mask, point, heading, step_cells, TURN_RAD)
         if name != "move_forward" or straight_reach(env, xy, heading) >= 0.5 * FORWARD_STEP_M:
-            return BODY_ACTIONS.index(name)
+            return MOVE_ACTIONS.index(name)
     best_score, best, longest, longest_reach = _to_goal(env, mask, field, xy), None, 0, -1.0
     for turns in range(_MAX_TURNS + 1):
         for sign, action in ((1, 1), (-1, 2)):
@@ -226,12 +229,12 @@ def walk_tour(
             break
         is_random = bool(rng.random() < config.random_action_prob)
         if is_random:
-            action = int(rng.integers(len(BODY_ACTIONS)))
+            action = int(rng.integers(len(MOVE_ACTIONS)))
         else:
             action = planner_action(env, mask, field, s.xy, s.heading_rad)
         actions.append(action)
         randoms.append(is_random)
-        obs = env.step(BODY_ACTIONS[action]).observation
+        obs = env.step(MOVE_ACTIONS[action]).observation
     return TourWalk(
         xy=np.asarray(xy, np.float64).reshape(-1, 2),
         heading=np.asarray(heading, np.float64),
@@ -279,7 +282,9 @@ def detector_scores(
     return scores
 
 
-def panorama(env: EmbeddedEnv, front: Observation, xy: tuple[float, float], heading: float):
+def panorama(
+    env: EmbeddedEnv, front: Observation, xy: tuple[float, float], heading: float
+) -> list[Observation]:
     """The V views at a pose, front first (the frame the env already rendered)."""
     others = [
         render(env.house, xy[0], xy[1], heading + v * math.pi / 2, env.camera)
@@ -314,15 +319,15 @@ def _init_worker(config: TourConfig) -> None:
 
 
 def house_tours(env: EmbeddedEnv, job: _HouseJob) -> tuple[dict[str, np.ndarray], int]:
-    """All tours of one house: the shard's arrays (N steps, as Tours lists them) and how many
-    tours reached their goal."""
+    """All tours of one house: the shard's arrays (N steps, as shard_layout lists them) and how
+    many tours reached their goal."""
     config = job.config
     walk_seed, det_seed = np.random.SeedSequence([config.seed, job.position]).spawn(2)
     rng, det_rng = np.random.default_rng(walk_seed), np.random.default_rng(det_seed)
     detector = GroundTruthDetector()
     env.load(job.scene_id)
     mask = planning_mask(env)
-    layout = _layout(config.camera)
+    layout = shard_layout(config.camera)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in layout}
     reached = 0
     for k in range(config.tours_per_house):
@@ -355,31 +360,7 @@ def house_tours(env: EmbeddedEnv, job: _HouseJob) -> tuple[dict[str, np.ndarray]
         parts["geodesic_view"].append(
             np.stack([view_distances(env, p, h) for p, h in zip(poses, walk.heading, strict=True)])
         )
-    return {k: _concat(v, *layout[k]) for k, v in parts.items()}, reached
-
-
-def _layout(camera: CameraSpec) -> dict[str, tuple[tuple[int, ...], type]]:
-    """Each shard array's shape after the step axis, and its dtype."""
-    v, c = VIEWS, len(CATEGORIES)
-    return {
-        "rgb": ((v, camera.height, camera.width, 3), np.uint8),
-        "tour": ((), np.int32),
-        "t": ((), np.int16),
-        "xy": ((2,), np.float32),
-        "heading": ((), np.float32),
-        "action": ((), np.int8),
-        "random_action": ((), np.bool_),
-        "det_score": ((v, c), np.float32),
-        "visible": ((v, c), np.float32),
-        "geodesic": ((c,), np.float32),
-        "geodesic_view": ((v, c), np.float32),
-    }
-
-
-def _concat(arrays: list[np.ndarray], shape: tuple[int, ...], dtype: type) -> np.ndarray:
-    return (
-        np.concatenate(arrays).astype(dtype, copy=False) if arrays else np.zeros((0, *shape), dtype)
-    )
+    return {k: concat_steps(v, *layout[k]) for k, v in parts.items()}, reached
 
 
 def _run_house(job: _HouseJob) -> dict[str, Any]:
@@ -389,20 +370,10 @@ def _run_house(job: _HouseJob) -> dict[str, Any]:
         _init_worker(job.config)
     assert _env is not None
     arrays, reached = house_tours(_env, job)
-    tmp = job.path + ".tmp"
-    with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)
-    os.replace(tmp, job.path)
-    return {
-        "file": os.path.basename(job.path),
-        "scene": job.scene_id,
-        "tours": len(np.unique(arrays["tour"])),
-        "steps": len(arrays["action"]),
-        "reached": reached,
-    }
+    return write_shard(job.path, job.scene_id, arrays, reached)
 
 
-# ---- the dataset ------------------------------------------------------------------------------
+# ---- every house, then the manifest -----------------------------------------------------------
 
 
 def generate_tours(
@@ -414,7 +385,7 @@ def generate_tours(
     max_dist_m: float = 10.0,
     max_steps: int = 80,
     random_action_prob: float = 0.2,
-    camera: CameraSpec = DEFAULT_CAMERA,
+    camera: SimCamera = DEFAULT_CAMERA,
     seed: int = 0,
     workers: int = 1,
     progress: bool = True,
@@ -442,30 +413,14 @@ def generate_tours(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # A rerun replaces the dataset: drop the old one's files first, the manifest last written.
-    for old in [out / "manifest.json", *out.glob("shard-*.npz")]:
-        old.unlink(missing_ok=True)
+    clear_dataset(out)
     scenes = _make_env(config).scenes(split)
-    jobs = [_HouseJob(i, s, str(out / f"shard-{i:05d}.npz"), config) for i, s in enumerate(scenes)]
+    jobs = [_HouseJob(i, s, str(out / shard_name(i)), config) for i, s in enumerate(scenes)]
     t0 = time.perf_counter()
     shards = _run_jobs(jobs, workers, progress)
-    manifest = {
-        "format": FORMAT,
-        "format_version": FORMAT_VERSION,
-        "split": split,
-        "scenes": scenes,
-        "camera": asdict(camera),
-        "views": VIEWS,
-        "config": {**asdict(config), "workers": workers},
-        "seed": seed,
-        "tours": sum(s["tours"] for s in shards),
-        "steps": sum(s["steps"] for s in shards),
-        "reached": sum(s["reached"] for s in shards),
-        "shards": shards,
-        "created": datetime.now(UTC).isoformat(timespec="seconds"),
-        "wall_s": time.perf_counter() - t0,
-    }
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
-    return manifest
+    run_config = {**asdict(config), "workers": workers}
+    wall_s = time.perf_counter() - t0
+    return write_manifest(out, split, scenes, camera, run_config, seed, shards, wall_s)
 
 
 def _run_jobs(jobs: list[_HouseJob], workers: int, progress: bool) -> list[dict[str, Any]]:
@@ -503,176 +458,3 @@ def _run_jobs(jobs: list[_HouseJob], workers: int, progress: bool) -> list[dict[
     finally:
         bar.close()
     return [entries[j.position] for j in jobs]
-
-
-@dataclass
-class Tours:
-    """A tours dataset, all arrays but rgb in memory, concatenated over shards (N steps).
-
-    tour (N,) int32, t (N,) int16, xy (N, 2) float32 m, heading (N,) float32 rad, action (N,)
-    int8 (-1 ends a tour), random_action (N,) bool, det_score and visible (N, V, 5) float32,
-    geodesic (N, 5) float32 m, geodesic_view (N, V, 5) float32 m, scene (N,) int32 index into
-    manifest["scenes"]. Frames stay on disk: iter_rgb streams them, rgb reads a few.
-    """
-
-    root: Path
-    manifest: dict[str, Any]
-    offsets: np.ndarray  # (shards + 1,) first global step of each shard, then N
-    tour: np.ndarray
-    t: np.ndarray
-    xy: np.ndarray
-    heading: np.ndarray
-    action: np.ndarray
-    random_action: np.ndarray
-    det_score: np.ndarray
-    visible: np.ndarray
-    geodesic: np.ndarray
-    geodesic_view: np.ndarray
-    scene: np.ndarray
-
-    def __len__(self) -> int:
-        return int(self.offsets[-1])
-
-    def _shard_rgb(self, k: int) -> np.ndarray:
-        with np.load(self.root / self.manifest["shards"][k]["file"]) as z:
-            return z["rgb"]
-
-    def iter_rgb(self, chunk_steps: int = 256) -> Iterator[tuple[int, np.ndarray]]:
-        """(start_step, rgb (n, V, H, W, 3) uint8) in global step order, n = chunk_steps but
-        for the last chunk; holds at most one shard's frames and one chunk."""
-        if chunk_steps < 1:
-            raise ValueError(f"chunk_steps must be >= 1, got {chunk_steps}")
-        pending: list[np.ndarray] = []
-        have, start = 0, 0
-        for k in range(len(self.manifest["shards"])):
-            rgb = self._shard_rgb(k)
-            pos = 0
-            while pos < len(rgb):
-                take = min(chunk_steps - have, len(rgb) - pos)
-                pending.append(rgb[pos : pos + take])
-                pos += take
-                have += take
-                if have == chunk_steps:
-                    yield start, pending[0] if len(pending) == 1 else np.concatenate(pending)
-                    start += have
-                    pending, have = [], 0
-        if pending:
-            yield start, np.concatenate(pending)
-
-    def rgb(self, indices: Sequence[int] | np.ndarray) -> np.ndarray:
-        """(k, V, H, W, 3) uint8 frames of the global steps indices, in that order (each shard
-        holding one is decompressed whole: meant for small index sets)."""
-        idx = np.asarray(indices, dtype=np.int64).reshape(-1)
-        if idx.size and (idx.min() < 0 or idx.max() >= len(self)):
-            raise IndexError(f"step indices must be in [0, {len(self)}), got {idx.tolist()}")
-        cam = self.manifest["camera"]
-        out = np.empty((idx.size, self.manifest["views"], cam["height"], cam["width"], 3), np.uint8)
-        shard = np.searchsorted(self.offsets, idx, side="right") - 1
-        for k in np.unique(shard):
-            rows = shard == k
-            out[rows] = self._shard_rgb(int(k))[idx[rows] - self.offsets[k]]
-        return out
-
-
-def load_tours(root: str | Path) -> Tours:
-    """Open a tours dataset written by generate_tours; ValueError if root is not one (v1)."""
-    root = Path(root)
-    path = root / "manifest.json"
-    if not path.is_file():
-        raise ValueError(f"{root} is not a tours dataset: no manifest.json")
-    try:
-        manifest = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path} is not valid JSON: {exc}") from exc
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise ValueError(f"{root} is not a tours dataset: format is not {FORMAT!r}")
-    if manifest.get("format_version") != FORMAT_VERSION:
-        raise ValueError(
-            f"{root}: tours format_version {manifest.get('format_version')!r}, this reader "
-            f"reads {FORMAT_VERSION}"
-        )
-    scenes = manifest["scenes"]
-    layout = _layout(CameraSpec(**manifest["camera"]))
-    layout["scene"] = ((), np.int32)
-    names = [k for k in layout if k not in ("rgb", "scene")]
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in [*names, "scene"]}
-    offsets = [0]
-    for entry in manifest["shards"]:
-        shard_path = root / entry["file"]
-        if not shard_path.is_file():
-            raise ValueError(f"{root}: shard {entry['file']} is missing")
-        with np.load(shard_path) as z:
-            for k in names:
-                parts[k].append(z[k])
-        n = len(parts["action"][-1])
-        parts["scene"].append(np.full(n, scenes.index(entry["scene"]), np.int32))
-        offsets.append(offsets[-1] + n)
-    if offsets[-1] != manifest["steps"]:
-        raise ValueError(
-            f"{root}: the shards hold {offsets[-1]} steps, the manifest {manifest['steps']}"
-        )
-    arrays = {k: _concat(v, *layout[k]) for k, v in parts.items()}
-    return Tours(root=root, manifest=manifest, offsets=np.asarray(offsets), **arrays)
-
-
-# ---- command line -----------------------------------------------------------------------------
-
-
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add the `tours` subcommand (runs main_tours)."""
-    p = subparsers.add_parser("tours", help="generate synthetic tours (V_syn) or active frames")
-    p.add_argument("--out", type=Path, required=True, help="dataset folder")
-    p.add_argument("--split", choices=["video", "train"], default="video")
-    p.add_argument("--houses", type=int, help="first N houses of the split (default all)")
-    p.add_argument("--tours-per-house", type=int, default=4)
-    p.add_argument("--min-dist", type=float, default=3.0, help="min geodesic start-goal (m)")
-    p.add_argument("--max-dist", type=float, default=10.0, help="max geodesic start-goal (m)")
-    p.add_argument("--max-steps", type=int, default=80, help="steps per tour at most")
-    p.add_argument("--random-action-prob", type=float, default=0.2)
-    p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
-    p.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1, help="worker processes")
-    p.set_defaults(func=main_tours)
-    return p
-
-
-def main_tours(args: argparse.Namespace) -> int:
-    """Generate the tours of args and print a summary paragraph."""
-    t0 = time.perf_counter()
-    generate_tours(
-        args.out,
-        split=args.split,
-        houses=args.houses,
-        tours_per_house=args.tours_per_house,
-        min_dist_m=args.min_dist,
-        max_dist_m=args.max_dist,
-        max_steps=args.max_steps,
-        random_action_prob=args.random_action_prob,
-        camera=CameraSpec(width=args.resolution, height=args.resolution, hfov_deg=args.hfov),
-        seed=args.seed,
-        workers=args.workers,
-    )
-    wall = time.perf_counter() - t0
-    print(summary(load_tours(args.out), wall))
-    return 0
-
-
-def summary(tours: Tours, wall_s: float) -> str:
-    """One paragraph on a dataset: sizes, tour lengths, the action mix, the rate."""
-    m = tours.manifest
-    acted = tours.action >= 0
-    hist = np.bincount(tours.action[acted].astype(np.intp), minlength=len(BODY_ACTIONS))
-    share = float(tours.random_action[acted].mean()) if acted.any() else 0.0
-    frames = len(tours) * m["views"]
-    per_tour = max(m["tours"], 1)
-    actions = ", ".join(f"{a} {n}" for a, n in zip(BODY_ACTIONS, hist.tolist(), strict=True))
-    size_mb = sum((tours.root / s["file"]).stat().st_size for s in m["shards"]) / 1e6
-    return (
-        f"{m['split']} tours in {tours.root}: {len(m['scenes'])} houses, {m['tours']} tours, "
-        f"{len(tours)} steps, {frames} frames ({m['views']} views of "
-        f"{m['camera']['width']}x{m['camera']['height']}, {size_mb:.0f} MB); mean tour "
-        f"{len(tours) / per_tour:.1f} steps, {m['reached'] / per_tour:.0%} reached their goal; "
-        f"random actions {share:.1%} of {int(acted.sum())}; actions "
-        f"{actions}; {wall_s:.1f} s wall, {frames / max(wall_s, 1e-9):.0f} frames/s."
-    )

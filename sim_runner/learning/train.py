@@ -20,13 +20,14 @@ Stages, each cached in the work folder so a rerun picks up where it stopped:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import platform
 import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -111,18 +112,40 @@ def strong_targets(tours: Any, gamma: float) -> dict[str, np.ndarray]:
     }
 
 
+@dataclass
+class _Run:
+    """One train() call as its stages see it: the options, the cache folder, the report being
+    built and the wall time of each stage so far."""
+
+    args: argparse.Namespace
+    work: Path
+    report: dict[str, Any]
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @contextlib.contextmanager
+    def timed(self, key: str) -> Iterator[None]:
+        """Record the wall time of the block in timings[key] (not when it raises)."""
+        t = time.perf_counter()
+        yield
+        self.timings[key] = time.perf_counter() - t
+
+
+@dataclass
+class _Inputs:
+    """What the trunk stage hands on: the tours, the frozen trunk (inside the Q-network) and
+    the features of every view of the tours and of the active frames' front views."""
+
+    tours: Any
+    spec: TrunkSpec
+    net: QNetwork
+    fingerprint: str
+    features: np.ndarray
+    active: Any = None
+    active_features: np.ndarray | None = None
+
+
 def train(args: argparse.Namespace) -> dict:
     """Run the stages; returns the report (also written to out/report.json)."""
-    from sim_runner.learning.inverse import (
-        InverseConfig,
-        load_inverse,
-        predict_actions,
-        save_inverse,
-        train_inverse,
-    )
-    from sim_runner.learning.labels import LabelConfig, build_transitions, label_report
-    from sim_runner.learning.tours import load_tours
-
     t_all = time.perf_counter()
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -133,121 +156,22 @@ def train(args: argparse.Namespace) -> dict:
     # and oversubscribed cores make them many times slower).
     extract_threads = torch.get_num_threads()
     torch.manual_seed(args.seed)
-    report: dict[str, Any] = {"command": command_line(), "args": _jsonable(vars(args))}
-    timings: dict[str, float] = {}
+    run = _Run(args, work, {"command": command_line(), "args": _jsonable(vars(args))})
+    report, timings = run.report, run.timings
 
-    tours = load_tours(args.tours)
-    spec = TrunkSpec(
-        seed=args.seed,
-        input_size=(args.input_size, args.input_size),
-        weights=str(args.trunk_weights) if args.trunk_weights else None,
-        bn_images=args.bn_images,
-    )
-    t = time.perf_counter()
-    net = make_network(spec, bn_frames(tours, spec.bn_images))
-    timings["trunk_s"] = time.perf_counter() - t
-    fingerprint = trunk_fingerprint(net)
-    print(f"trunk {fingerprint}: {spec}", file=sys.stderr)
-
-    t = time.perf_counter()
-    features = extract_features(net, tours, work / f"features-tours-{fingerprint}.npy")
-    timings["features_tours_s"] = time.perf_counter() - t
-    active = None
-    if args.supervision == "vlv" and not args.true_actions:
-        if args.active is None:
-            raise SystemExit("--active is needed for the inverse model (or --true-actions)")
-        active = load_tours(args.active)
-        t = time.perf_counter()
-        active_features = extract_features(
-            net, active, work / f"features-active-{fingerprint}.npy", views=(0,)
-        )
-        timings["features_active_s"] = time.perf_counter() - t
+    inputs = _trunk_and_features(run)
     torch.set_num_threads(args.threads or extract_threads)
+    features = inputs.features
     n, views = features.shape[:2]
     table = torch.from_numpy(np.array(features).reshape(n * views, *features.shape[2:]))
-
-    gamma = args.gamma
-    labels_info: dict[str, Any] = {}
-    if args.supervision == "vlv":
-        label_cfg = LabelConfig(
-            true_actions=args.true_actions,
-            true_detections=args.true_detections,
-            true_rewards=args.true_rewards,
-            gamma=gamma,
-        )
-        pseudo = None
-        if active is not None:
-            inv_name = f"inverse-{fingerprint}-s{args.seed}-e{args.inverse_epochs}"
-            inv_path = work / f"{inv_name}-lr{args.inverse_lr:g}.pt"
-            t = time.perf_counter()
-            if inv_path.is_file():
-                inverse, _, inv_report = load_inverse(inv_path)
-            else:
-                inv_cfg = InverseConfig(
-                    seed=args.seed, epochs=args.inverse_epochs, lr=args.inverse_lr
-                )
-                inverse, inv_report = train_inverse(active_features, active, inv_cfg)
-                save_inverse(inv_path, inverse, inv_cfg, inv_report)
-            timings["inverse_s"] = time.perf_counter() - t
-            report["inverse"] = inv_report
-            print(f"inverse model: held-out accuracy {inv_report.get('heldout_accuracy')}")
-            pseudo = predict_actions(inverse, features, tours)
-        transitions = build_transitions(tours, pseudo, label_cfg)
-        labels_info = {
-            "config": _jsonable(asdict(label_cfg)),
-            "report": label_report(transitions, tours),
-        }
-        data: Any = transitions
-        mode = "double_dqn"
-    else:
-        data = strong_targets(tours, gamma)
-        mode = "regress"
-        labels_info = {"targets": "gamma^(geodesic_view / 0.25)", "gamma": gamma}
+    data, mode, labels_info = _training_data(run, inputs)
     report["labels"] = labels_info
-
-    config = QConfig(
-        mode=mode,
-        gamma=gamma,
-        lr=args.lr,
-        batch_size=args.batch_size,
-        steps=args.steps,
-        target_sync=args.target_sync,
-        seed=args.seed,
-        log_every=max(1, min(args.log_every, args.steps)),
-        checkpoint_every=args.checkpoint_every,
-    )
-    model = HeadOnly(net)
-    trainer = QTrainer(model, table, data, config, params=head_parameters(net))
-    state_path = out / "trainer.pt"
-    if args.resume and state_path.is_file():
-        trainer.load(state_path)
-        print(f"resumed at step {trainer.state.step}", file=sys.stderr)
-    t = time.perf_counter()
-    history = trainer.fit(progress=True, checkpoint=state_path)
-    timings["q_learning_s"] = time.perf_counter() - t
-    plot_learning_curve(history, out / "learning_curve.png", f"{args.supervision}: {mode}")
-    _write_csv(out / "learning_curve.csv", history)
+    trainer, history = _fit_head(run, inputs.net, table, data, mode)
 
     timings["total_s"] = time.perf_counter() - t_all
-    training = {
-        "pipeline": "sim_runner.learning.train",
-        "supervision": args.supervision,
-        "mode": mode,
-        "q_config": config.to_dict(),
-        "trunk": {**spec_dict(spec), "fingerprint": fingerprint, "frozen": True},
-        "tours": {k: tours.manifest.get(k) for k in ("split", "seed", "tours", "steps", "views")},
-        "transitions": int(len(data["before"]) if isinstance(data, dict) else len(data.before)),
-        "labels": labels_info.get("config"),
-        "inverse_heldout_accuracy": report.get("inverse", {}).get("heldout_accuracy"),
-        "steps": trainer.state.step,
-        "wall_s": round(timings["total_s"], 1),
-        "commit": git_commit(),
-        "command": report["command"],
-        "host": f"{platform.machine()} {platform.processor() or platform.system()}",
-        "torch": torch.__version__,
-    }
-    metadata = ModelMetadata(input_size=net.input_size, trained=True, training=training)
-    checkpoint = save_half(out / "vlv-qnet.pt", net, metadata)
+    training = _training_metadata(run, inputs, trainer, data, labels_info)
+    metadata = ModelMetadata(input_size=inputs.net.input_size, trained=True, training=training)
+    checkpoint = save_half(out / "vlv-qnet.pt", inputs.net, metadata)
     report.update({"timings_s": timings, "checkpoint": str(checkpoint), "training": training})
     report["final"] = history[-1] if history else {}
     (out / "report.json").write_text(json.dumps(_jsonable(report), indent=2) + "\n")
@@ -257,6 +181,142 @@ def train(args: argparse.Namespace) -> dict:
         f"{timings['total_s']:.0f} s; report {out / 'report.json'}"
     )
     return report
+
+
+def _trunk_and_features(run: _Run) -> _Inputs:
+    """Stage 1: the trunk (BatchNorm statistics from the tours) and the cached features of the
+    tours, and of the active frames when the inverse model will need them."""
+    from sim_runner.learning.tour_data import load_tours
+
+    args, work = run.args, run.work
+    tours = load_tours(args.tours)
+    spec = TrunkSpec(
+        seed=args.seed,
+        input_size=(args.input_size, args.input_size),
+        weights=str(args.trunk_weights) if args.trunk_weights else None,
+        bn_images=args.bn_images,
+    )
+    with run.timed("trunk_s"):
+        net = make_network(spec, bn_frames(tours, spec.bn_images))
+    fingerprint = trunk_fingerprint(net)
+    print(f"trunk {fingerprint}: {spec}", file=sys.stderr)
+
+    with run.timed("features_tours_s"):
+        features = extract_features(net, tours, work / f"features-tours-{fingerprint}.npy")
+    inputs = _Inputs(tours, spec, net, fingerprint, features)
+    if args.supervision == "vlv" and not args.true_actions:
+        if args.active is None:
+            raise SystemExit("--active is needed for the inverse model (or --true-actions)")
+        inputs.active = load_tours(args.active)
+        with run.timed("features_active_s"):
+            inputs.active_features = extract_features(
+                net, inputs.active, work / f"features-active-{fingerprint}.npy", views=(0,)
+            )
+    return inputs
+
+
+def _training_data(run: _Run, inputs: _Inputs) -> tuple[Any, str, dict[str, Any]]:
+    """Stages 2-3: (data, Q-learning mode, labels info). vlv: transitions labelled by the
+    inverse model's pseudo-actions (or the true ones); strong: regression targets."""
+    from sim_runner.learning.labels import LabelConfig, build_transitions, label_report
+
+    args = run.args
+    if args.supervision != "vlv":
+        labels_info = {"targets": "gamma^(geodesic_view / 0.25)", "gamma": args.gamma}
+        return strong_targets(inputs.tours, args.gamma), "regress", labels_info
+    label_cfg = LabelConfig(
+        true_actions=args.true_actions,
+        true_detections=args.true_detections,
+        true_rewards=args.true_rewards,
+        gamma=args.gamma,
+    )
+    pseudo = _pseudo_actions(run, inputs) if inputs.active is not None else None
+    transitions = build_transitions(inputs.tours, pseudo, label_cfg)
+    labels_info = {
+        "config": _jsonable(asdict(label_cfg)),
+        "report": label_report(transitions, inputs.tours),
+    }
+    return transitions, "double_dqn", labels_info
+
+
+def _pseudo_actions(run: _Run, inputs: _Inputs) -> np.ndarray:
+    """Stage 2: the inverse model (cached in the work folder, else trained on the active
+    frames; its report into report["inverse"]) and its pseudo-actions for the tours."""
+    from sim_runner.learning.inverse import (
+        InverseConfig,
+        load_inverse,
+        predict_actions,
+        save_inverse,
+        train_inverse,
+    )
+
+    args = run.args
+    inv_name = f"inverse-{inputs.fingerprint}-s{args.seed}-e{args.inverse_epochs}"
+    inv_path = run.work / f"{inv_name}-lr{args.inverse_lr:g}.pt"
+    with run.timed("inverse_s"):
+        if inv_path.is_file():
+            inverse, _, inv_report = load_inverse(inv_path)
+        else:
+            inv_cfg = InverseConfig(seed=args.seed, epochs=args.inverse_epochs, lr=args.inverse_lr)
+            inverse, inv_report = train_inverse(inputs.active_features, inputs.active, inv_cfg)
+            save_inverse(inv_path, inverse, inv_cfg, inv_report)
+    run.report["inverse"] = inv_report
+    print(f"inverse model: held-out accuracy {inv_report.get('heldout_accuracy')}")
+    return predict_actions(inverse, inputs.features, inputs.tours)
+
+
+def _fit_head(
+    run: _Run, net: QNetwork, table: torch.Tensor, data: Any, mode: str
+) -> tuple[QTrainer, list[dict[str, float]]]:
+    """Stage 4: Q-learning (or regression) of the head on the feature table, resumable from
+    out/trainer.pt; the learning curve as PNG and CSV. Returns (trainer, history)."""
+    args = run.args
+    out: Path = args.out
+    config = QConfig(
+        mode=mode,
+        gamma=args.gamma,
+        lr=args.lr,
+        batch_size=args.batch_size,
+        steps=args.steps,
+        target_sync=args.target_sync,
+        seed=args.seed,
+        log_every=max(1, min(args.log_every, args.steps)),
+        checkpoint_every=args.checkpoint_every,
+    )
+    trainer = QTrainer(HeadOnly(net), table, data, config, params=head_parameters(net))
+    state_path = out / "trainer.pt"
+    if args.resume and state_path.is_file():
+        trainer.load(state_path)
+        print(f"resumed at step {trainer.state.step}", file=sys.stderr)
+    with run.timed("q_learning_s"):
+        history = trainer.fit(progress=True, checkpoint=state_path)
+    plot_learning_curve(history, out / "learning_curve.png", f"{args.supervision}: {mode}")
+    _write_csv(out / "learning_curve.csv", history)
+    return trainer, history
+
+
+def _training_metadata(
+    run: _Run, inputs: _Inputs, trainer: QTrainer, data: Any, labels_info: dict[str, Any]
+) -> dict[str, Any]:
+    """Stage 5: the checkpoint's training record (how to reproduce it, what it saw)."""
+    tours, spec, report = inputs.tours, inputs.spec, run.report
+    return {
+        "pipeline": "sim_runner.learning.train",
+        "supervision": run.args.supervision,
+        "mode": trainer.config.mode,
+        "q_config": trainer.config.to_dict(),
+        "trunk": {**spec_dict(spec), "fingerprint": inputs.fingerprint, "frozen": True},
+        "tours": {k: tours.manifest.get(k) for k in ("split", "seed", "tours", "steps", "views")},
+        "transitions": int(len(data["before"]) if isinstance(data, dict) else len(data.before)),
+        "labels": labels_info.get("config"),
+        "inverse_heldout_accuracy": report.get("inverse", {}).get("heldout_accuracy"),
+        "steps": trainer.state.step,
+        "wall_s": round(run.timings["total_s"], 1),
+        "commit": git_commit(),
+        "command": report["command"],
+        "host": f"{platform.machine()} {platform.processor() or platform.system()}",
+        "torch": torch.__version__,
+    }
 
 
 def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:

@@ -26,15 +26,14 @@ import numpy as np
 from tqdm import tqdm
 
 from client.grid import OccupancyGrid
-from service.categories import CATEGORIES
-from service.config import Settings
 from service.model import ModelRuntime, preprocess, values
-from service.value_model import load_runtime
+from service.model.loading import load_runtime
+from service.vocabulary import CATEGORIES, DIRECTIONS, FORWARD_STEP_M
 from sim_runner.embedded import EmbeddedEnv, HouseObject
 from sim_runner.embedded.render import render
-from sim_runner.env import FORWARD_STEP_M, CameraSpec
 from sim_runner.learning.qlearning import discount_value
-from sim_runner.report import _map_image, _save
+from sim_runner.nav_env import SPLITS, SimCamera
+from sim_runner.report_plots import map_image, save_figure
 
 GAMMA = 0.99
 REDUCTIONS = ("max", "mean")
@@ -207,7 +206,7 @@ def value_maps(
     *,
     scene_id: str,
     spacing_m: float = 0.5,
-    directions: int = 12,
+    directions: int = DIRECTIONS,
     reduce: str = "max",
     batch_size: int = 48,
     progress: bool = True,
@@ -243,31 +242,9 @@ def value_maps(
     return maps
 
 
-def value_map(
-    env: EmbeddedEnv,
-    runtime: ModelRuntime,
-    category: str,
-    *,
-    scene_id: str,
-    spacing_m: float = 0.5,
-    directions: int = 12,
-    reduce: str = "max",
-    batch_size: int = 48,
-    progress: bool = True,
-) -> ValueMap:
-    """The value map of one category of scene_id (loaded into env); see ValueMap."""
-    maps = value_maps(
-        env,
-        runtime,
-        [category],
-        scene_id=scene_id,
-        spacing_m=spacing_m,
-        directions=directions,
-        reduce=reduce,
-        batch_size=batch_size,
-        progress=progress,
-    )
-    return maps[category]
+def value_map(env: EmbeddedEnv, runtime: ModelRuntime, category: str, **options: Any) -> ValueMap:
+    """The value map of one category of scene_id (loaded into env): value_maps' options."""
+    return value_maps(env, runtime, [category], **options)[category]
 
 
 # -- output ---------------------------------------------------------------------------------
@@ -316,7 +293,7 @@ def render_value_map(
         (vm.values, f"predicted: {vm.reduce} over {vm.directions} directions"),
         (vm.gt_values, "ground truth: 0.99^(d / 0.25 m)"),
     ]
-    grey = _map_image(top_down)
+    grey = map_image(top_down)
     pixels = {"origin": "lower", "interpolation": "nearest"}  # cells stay crisp squares
     for ax, (v, subtitle) in zip(axes, panels, strict=True):
         ax.imshow(grey, cmap="gray", vmin=0, vmax=1, extent=map_extent, **pixels)
@@ -340,7 +317,7 @@ def render_value_map(
     fig.suptitle(title + (f"\n{model_label}" if model_label else ""), fontsize=11)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def write_value_map(vm: ValueMap, out: str | Path, config: dict[str, Any]) -> dict[str, Path]:
@@ -378,17 +355,22 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     where = p.add_mutually_exclusive_group()
     where.add_argument("--scene", help=f"scene id (default {DEFAULT_SCENE}, the first E_test)")
-    where.add_argument("--split", choices=["train", "test", "video"], help="with --house-index")
+    where.add_argument("--split", choices=SPLITS, help="with --house-index")
     p.add_argument("--house-index", type=int, help="the split's house index (default 0)")
     p.add_argument(
         "--checkpoint",
         type=Path,
-        help="Q-network checkpoint (default: what the server loads: VLV_CHECKPOINT, else the "
-        "shipped default model)",
+        help="Q-network checkpoint (default: the shipped default model)",
+    )
+    p.add_argument("--untrained", action="store_true", help="the untrained network instead")
+    p.add_argument(
+        "--untrained-input-size", type=int, default=128, help="its input side (px, default 128)"
     )
     p.add_argument("--category", action="append", choices=CATEGORIES, help="repeatable; all")
     p.add_argument("--spacing", type=float, default=0.5, help="grid spacing (m, default 0.5)")
-    p.add_argument("--directions", type=int, default=12, help="headings per point (default 12)")
+    p.add_argument(
+        "--directions", type=int, default=DIRECTIONS, help="headings per point (default 12)"
+    )
     p.add_argument("--reduce", choices=REDUCTIONS, default="max", help="over directions")
     p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
     p.add_argument("--batch-size", type=int, default=48, help="views per forward pass")
@@ -411,16 +393,17 @@ def _scene_id(args: argparse.Namespace, env: EmbeddedEnv) -> str:
 
 def main_value_map(args: argparse.Namespace) -> int:
     """The ``value-map`` command: per category a PNG, a JSON and a CSV; prints Spearman."""
-    env = EmbeddedEnv(camera=CameraSpec(width=args.resolution, height=args.resolution))
+    env = EmbeddedEnv(camera=SimCamera(width=args.resolution, height=args.resolution))
     try:
         scene_id = _scene_id(args, env)
         categories = args.category or list(CATEGORIES)
-        # The server's own resolution of its default model (VLV_* settings), so the map shows
-        # what a served robot would get.
-        # An explicit --checkpoint wins over VLV_UNTRAINED.
-        explicit = {"checkpoint": args.checkpoint, "untrained": False} if args.checkpoint else {}
-        settings = Settings(**explicit)
-        runtime, label = load_runtime(settings)
+        # The server's own resolution of its default model, so the map shows what a served
+        # robot would get.
+        runtime, label = load_runtime(
+            args.checkpoint,
+            untrained=args.untrained,
+            untrained_input_size=args.untrained_input_size,
+        )
     except ValueError as exc:  # CheckpointError is a ValueError
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -13,7 +13,6 @@ import pytest
 import torch
 
 from service.model import (
-    ACTIONS,
     CLASSES,
     IMAGENET_MEAN,
     IMAGENET_STD,
@@ -33,6 +32,7 @@ from service.model import (
     untrained_model,
     values,
 )
+from service.vocabulary import MOVE_ACTIONS
 
 SMALL = (64, 64)
 HAS_ONNXRUNTIME = importlib.util.find_spec("onnxruntime") is not None
@@ -70,7 +70,7 @@ def _with_running_stats(model: QNetwork) -> QNetwork:
 def test_q_shape_for_input_sizes(size):
     model = QNetwork(size).eval()
     q = _q(model, _batch(2, size))
-    assert q.shape == (2, len(CLASSES), len(ACTIONS)) == (2, 5, 3)
+    assert q.shape == (2, len(CLASSES), len(MOVE_ACTIONS)) == (2, 5, 3)
     assert q.dtype == torch.float32
     assert torch.isfinite(q).all()
 
@@ -107,7 +107,7 @@ def test_values_are_the_max_over_actions():
 
 def test_constants():
     assert CLASSES == ("bed", "chair", "couch", "dining_table", "toilet")
-    assert ACTIONS == ("move_forward", "turn_left", "turn_right")
+    assert MOVE_ACTIONS == ("move_forward", "turn_left", "turn_right")
     assert IMAGENET_MEAN == (0.485, 0.456, 0.406)
     assert IMAGENET_STD == (0.229, 0.224, 0.225)
 
@@ -336,7 +336,7 @@ def test_untrained_model_is_deterministic_and_says_so():
     c, _ = untrained_model(SMALL, seed=1)
     assert torch.equal(torch.random.get_rng_state(), state)  # global RNG untouched
     assert meta.trained is False
-    assert meta.input_size == SMALL and meta.classes == CLASSES and meta.actions == ACTIONS
+    assert meta.input_size == SMALL and meta.classes == CLASSES and meta.actions == MOVE_ACTIONS
     assert meta.architecture == "qnet-resnet18"
     assert not a.training
     x = _batch(2)

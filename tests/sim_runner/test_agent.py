@@ -17,8 +17,8 @@ from client import Client
 from service.planning import plan
 from sim_runner.agent import AgentConfig, EpisodeRunner, _Episode, _Route
 from sim_runner.embedded import EmbeddedEnv
-from sim_runner.env import AgentState
 from sim_runner.episodes import generate_episodes
+from sim_runner.nav_env import AgentState
 
 RADIUS = 0.15
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from sim_runner.detector import GroundTruthDetector
-from sim_runner.env import Observation
+from sim_runner.nav_env import Observation
 
 
 def frame(instances: dict[int, tuple[int, slice, slice, float]]) -> Observation:

@@ -15,11 +15,9 @@ import os
 import numpy as np
 import pytest
 
-from service.categories import CATEGORIES
-from sim_runner.env import FORWARD_STEP_M, TURN_RAD, AgentState, NavEnv
-from sim_runner.habitat_env import (
-    DEFAULT_CATEGORY_MAP,
-    HabitatEnv,
+from service.vocabulary import CATEGORIES, FORWARD_STEP_M, TURN_RAD
+from sim_runner.habitat_env import DEFAULT_CATEGORY_MAP, HabitatEnv, target_category
+from sim_runner.habitat_geometry import (
     footprint_candidates,
     habitat_to_world,
     heading_to_quaternion,
@@ -27,10 +25,10 @@ from sim_runner.habitat_env import (
     nearest_ring,
     quaternion_to_heading,
     rotate_by_quaternion,
-    target_category,
     topdown_view_to_grid,
     world_to_habitat,
 )
+from sim_runner.nav_env import AgentState, NavEnv
 
 HABITAT_MISSING = "habitat-sim is not installed (conda only); the Habitat backend is untested here"
 HAS_HABITAT = importlib.util.find_spec("habitat_sim") is not None

@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from client.grid import OccupancyGrid
-from sim_runner.env import ObjectInstance
 from sim_runner.metrics import (
     CATEGORIES,
     DIFFICULTIES,
@@ -24,6 +23,7 @@ from sim_runner.metrics import (
     spl,
     summarise,
 )
+from sim_runner.nav_env import ObjectInstance
 from sim_runner.report import (
     CSV_COLUMNS,
     EPISODES_CSV,
@@ -36,9 +36,9 @@ from sim_runner.report import (
     compact_actions,
     format_tables,
     read_jsonl,
-    sample_episodes,
     write_run,
 )
+from sim_runner.report_plots import sample_episodes
 
 METHODS = ("vlv", "detection_seeker")
 RES = 0.05

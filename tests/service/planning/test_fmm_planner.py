@@ -10,7 +10,6 @@ import pytest
 
 from client.grid import OccupancyGrid
 from service.planning import (
-    ACTIONS,
     PlanningError,
     descend,
     distance_field,
@@ -20,6 +19,7 @@ from service.planning import (
     segment_is_traversible,
     traversible_mask,
 )
+from service.vocabulary import ACTIONS
 
 RES = 0.05
 

@@ -11,7 +11,7 @@ from client.grid import OccupancyGrid
 from service.planning import traversible_mask
 from service.policy.high_level import PolicyInputError, SessionConfig, SessionState
 from service.policy.stopping import Detection
-from service.policy.topological_graph import DIRECTIONS
+from service.vocabulary import DIRECTIONS
 
 RES = 0.05
 

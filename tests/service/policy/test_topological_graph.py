@@ -10,7 +10,7 @@ import pytest
 from service.policy.topological_graph import (
     DIRECTION_STEP_RAD,
     DIRECTIONS,
-    PRESETS,
+    METHOD_LAMBDAS,
     ScoreWeights,
     TopologicalGraph,
     near_visited,
@@ -46,7 +46,7 @@ def f_comb(g: TopologicalGraph, w: ScoreWeights, d: np.ndarray) -> np.ndarray:
 def test_scores_are_eq1() -> None:
     g = graph_with(4)
     d = np.random.default_rng(1).uniform(0, 14, (4, DIRECTIONS))
-    for lam in PRESETS.values():
+    for lam in METHOD_LAMBDAS.values():
         w = ScoreWeights(*lam)
         np.testing.assert_allclose(g.scores(w, d), f_comb(g, w, d))
 
@@ -80,7 +80,7 @@ def test_heap_size_after_pops_and_new_nodes() -> None:
 def test_topological_exploration_pops_the_nearest_open_direction() -> None:
     g = graph_with(5, seed=3)
     d = np.random.default_rng(4).uniform(0.5, 9.5, (5, DIRECTIONS))
-    w = ScoreWeights(*PRESETS["topological_exploration"])
+    w = ScoreWeights(*METHOD_LAMBDAS["topological_exploration"])
     for _ in range(10):
         node, direction, _ = g.pop(g.scores(w, d))
         remaining = np.where(g.open, d, np.inf)
@@ -90,7 +90,7 @@ def test_topological_exploration_pops_the_nearest_open_direction() -> None:
 def test_spatial_term_changes_when_the_agent_moves() -> None:
     g = TopologicalGraph()
     g.add_node((0.0, 0.0), 0.0, np.zeros(DIRECTIONS))
-    w = ScoreWeights(*PRESETS["topological_exploration"])
+    w = ScoreWeights(*METHOD_LAMBDAS["topological_exploration"])
     proposals = g.proposal_points(1.5)
     near_east = np.linalg.norm(proposals - np.array([2.0, 0.0]), axis=-1)
     near_west = np.linalg.norm(proposals - np.array([-2.0, 0.0]), axis=-1)

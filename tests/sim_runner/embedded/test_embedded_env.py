@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from service.categories import CATEGORIES
+from service.vocabulary import CATEGORIES, FORWARD_STEP_M, TURN_RAD
 from sim_runner.embedded import EmbeddedEnv, House
 from sim_runner.embedded.render import render
-from sim_runner.env import FORWARD_STEP_M, TURN_RAD, AgentState, CameraSpec, NavEnv
+from sim_runner.nav_env import AgentState, NavEnv, SimCamera
 
-SMALL = CameraSpec(width=16, height=16)
+SMALL = SimCamera(width=16, height=16)
 
 
 def _env(house: House | None = None, **kwargs) -> EmbeddedEnv:
@@ -225,7 +225,7 @@ def test_sample_navigable_objects_and_map() -> None:
 def test_observation_is_the_render_and_instances_match_objects() -> None:
     house = House.empty_room(6.0, 6.0)
     house.add_object("couch", (3.0, 2.0, 4.0, 4.0))
-    cam = CameraSpec(width=32, height=32)
+    cam = SimCamera(width=32, height=32)
     env = _env(house, camera=cam)
     obs = env.reset(AgentState(1.0, 3.0, 0.0))
     ref = render(house, 1.0, 3.0, 0.0, cam)

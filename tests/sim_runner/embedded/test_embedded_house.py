@@ -6,8 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from service.categories import CATEGORIES
 from service.planning import inflation_kernel
+from service.vocabulary import CATEGORIES
+from sim_runner.embedded.generate import generate_house
 from sim_runner.embedded.house import (
     DESIGN_AGENT_RADIUS_M,
     ROOM_TYPES,
@@ -16,7 +17,6 @@ from sim_runner.embedded.house import (
     TARGET_MARGIN_M,
     WALL_HEIGHT_M,
     House,
-    generate_house,
     split_seeds,
 )
 

@@ -7,12 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from service.categories import CATEGORIES
-from sim_runner.embedded.house import WALL_HEIGHT_M, House, generate_house, split_seeds
+from service.vocabulary import CATEGORIES
+from sim_runner.embedded.generate import generate_house
+from sim_runner.embedded.house import WALL_HEIGHT_M, House, split_seeds
 from sim_runner.embedded.render import render
-from sim_runner.env import CameraSpec
+from sim_runner.nav_env import SimCamera
 
-CAM = CameraSpec(width=128, height=128, hfov_deg=90.0, height_m=0.88)
+CAM = SimCamera(width=128, height=128, hfov_deg=90.0, height_m=0.88)
 
 
 def _room() -> House:
@@ -21,13 +22,13 @@ def _room() -> House:
     return House.empty_room(6.0, 12.0)
 
 
-def _floor_depth(v: int, cam: CameraSpec = CAM) -> float:
+def _floor_depth(v: int, cam: SimCamera = CAM) -> float:
     """z-depth of the floor at pixel row v (below the horizon), the same in every column."""
     return cam.height_m * cam.focal_px / (v + 0.5 - cam.height / 2)
 
 
 def test_output_types_and_shapes() -> None:
-    cam = CameraSpec(width=96, height=64, hfov_deg=79.0)
+    cam = SimCamera(width=96, height=64, hfov_deg=79.0)
     obs = render(_room(), 1.0, 6.0, 0.0, cam)
     assert obs.rgb.shape == (64, 96, 3) and obs.rgb.dtype == np.uint8
     assert obs.depth.shape == (64, 96) and obs.depth.dtype == np.float32
@@ -114,7 +115,7 @@ def test_low_object_does_not_hide_the_wall_above_it() -> None:
 def test_turning_30_degrees_shifts_the_view_consistently() -> None:
     house = _room()
     house.add_object("wardrobe", (4.5, 7.0, 5.5, 7.6))
-    cam = CameraSpec(width=256, height=8)
+    cam = SimCamera(width=256, height=8)
     f, w = cam.focal_px, cam.width
     du = np.arange(w) + 0.5 - w / 2
     row = cam.height // 2 - 1  # just above the horizon: walls and the wardrobe

@@ -9,14 +9,14 @@ import pytest
 
 from service.model import make_runtime, untrained_model
 from sim_runner.embedded import EmbeddedEnv, House
-from sim_runner.env import CameraSpec
 from sim_runner.learning.probe import DIRECTIONS, direction_ranking, direction_values, far_points
+from sim_runner.nav_env import SimCamera
 
 
 def room_env() -> EmbeddedEnv:
     house = House.empty_room(10.0, 4.0)
     house.add_object("toilet", (9.0, 1.6, 9.6, 2.4))
-    env = EmbeddedEnv(camera=CameraSpec(width=32, height=32))
+    env = EmbeddedEnv(camera=SimCamera(width=32, height=32))
     env.load_house(house, "embedded/custom")
     return env
 
@@ -45,7 +45,7 @@ def test_far_points_are_far_from_every_target() -> None:
 def test_direction_ranking_statistics_are_bounded_and_deterministic() -> None:
     model, meta = untrained_model((32, 32))
     runtime = make_runtime("torch", model, meta, threads=1)
-    env = EmbeddedEnv(camera=CameraSpec(width=32, height=32))
+    env = EmbeddedEnv(camera=SimCamera(width=32, height=32))
     a = direction_ranking(env, runtime, "test", houses=1, points_per_house=2, seed=0)
     b = direction_ranking(env, runtime, "test", houses=1, points_per_house=2, seed=0)
     assert a == b

@@ -10,25 +10,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.categories import CATEGORIES
 from service.planning import distance_field, sample_field
+from service.vocabulary import CATEGORIES, FORWARD_STEP_M, MOVE_ACTIONS, TURN_RAD
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.embedded.render import render
-from sim_runner.env import FORWARD_STEP_M, TURN_RAD, CameraSpec
+from sim_runner.learning.tour_data import VIEWS, load_tours
 from sim_runner.learning.tours import (
-    BODY_ACTIONS,
     VIEW_REACH_M,
-    VIEWS,
     TourConfig,
-    add_parser,
     generate_tours,
-    load_tours,
     planning_mask,
     sample_endpoints,
     walk_tour,
 )
+from sim_runner.learning.tours_cli import add_parser
+from sim_runner.nav_env import SimCamera
 
-CAMERA = CameraSpec(width=48, height=48)
+CAMERA = SimCamera(width=48, height=48)
 TINY = {"houses": 2, "tours_per_house": 2, "camera": CAMERA, "seed": 3, "progress": False}
 
 
@@ -242,7 +240,7 @@ def test_geodesic_view_reaches_as_far_as_the_disk_goes(noisy: Path, env: Embedde
 
 def test_random_action_share_is_near_the_probability() -> None:
     # Tiny frames: only the walk matters here.
-    small = EmbeddedEnv(camera=CameraSpec(width=8, height=8), cache_houses=1)
+    small = EmbeddedEnv(camera=SimCamera(width=8, height=8), cache_houses=1)
     config = TourConfig(camera=small.camera, random_action_prob=0.3, max_steps=60)
     small.load("embedded/video/0003")
     mask = planning_mask(small)
@@ -258,7 +256,7 @@ def test_random_action_share_is_near_the_probability() -> None:
     assert len(share) > 1800
     sigma = math.sqrt(0.3 * 0.7 / len(share))
     assert abs(share.mean() - 0.3) < 3 * sigma
-    counts = np.bincount(np.concatenate(random_actions), minlength=len(BODY_ACTIONS))
+    counts = np.bincount(np.concatenate(random_actions), minlength=len(MOVE_ACTIONS))
     assert counts.min() > 0.2 * counts.sum()  # the random one is uniform over the 3
 
 

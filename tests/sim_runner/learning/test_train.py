@@ -13,10 +13,10 @@ import torch
 
 from service.model import load_checkpoint
 from sim_runner.__main__ import build_parser
-from sim_runner.env import CameraSpec
 from sim_runner.learning.tours import generate_tours
+from sim_runner.nav_env import SimCamera
 
-CAMERA = CameraSpec(width=32, height=32)
+CAMERA = SimCamera(width=32, height=32)
 
 
 @pytest.fixture(scope="module")

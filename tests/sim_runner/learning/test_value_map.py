@@ -13,7 +13,6 @@ import pytest
 from service.model import TorchRuntime, preprocess, save_checkpoint, untrained_model
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.embedded.render import render
-from sim_runner.env import CameraSpec
 from sim_runner.learning.value_map import (
     DEFAULT_SCENE,
     ValueMap,
@@ -25,13 +24,14 @@ from sim_runner.learning.value_map import (
     value_maps,
     write_value_map,
 )
+from sim_runner.nav_env import SimCamera
 
 CATS = ("bed", "toilet")
 
 
 @pytest.fixture(scope="module")
 def env() -> EmbeddedEnv:
-    return EmbeddedEnv(camera=CameraSpec(width=32, height=32))
+    return EmbeddedEnv(camera=SimCamera(width=32, height=32))
 
 
 @pytest.fixture(scope="module")
@@ -206,14 +206,12 @@ def cli(argv: list[str]) -> argparse.Namespace:
     return parser.parse_args(["value-map", *argv])
 
 
-def test_cli_writes_files_and_table(tmp_path, monkeypatch, capsys):
-    monkeypatch.delenv("VLV_CHECKPOINT", raising=False)
-    monkeypatch.setenv("VLV_UNTRAINED", "true")  # not the shipped model: a tiny untrained one
-    monkeypatch.setenv("VLV_UNTRAINED_INPUT_SIZE", "32")
-    monkeypatch.setenv("VLV_TORCH_THREADS", "1")
+def test_cli_writes_files_and_table(tmp_path, capsys):
     out = tmp_path / "run"
     small = ["--spacing", "3", "--directions", "2", "--resolution", "32", "--out", str(out)]
-    args = cli(["--split", "test", "--house-index", "0", "--category", "bed", *small])
+    # Not the shipped model: a tiny untrained one.
+    untrained = ["--untrained", "--untrained-input-size", "32"]
+    args = cli(["--split", "test", "--house-index", "0", "--category", "bed", *untrained, *small])
     assert args.func(args) == 0
     printed = capsys.readouterr()
     assert "untrained" in printed.err

@@ -15,16 +15,21 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from client.grid import OccupancyGrid
-from service.categories import CATEGORIES
+from client.mapping import CameraIntrinsics
+from service.vocabulary import CATEGORIES
 
-ACTIONS = ("move_forward", "turn_left", "turn_right", "stop")
-FORWARD_STEP_M = 0.25
-TURN_RAD = math.radians(30.0)
+#: The scene splits every simulator serves, disjoint: training houses, test houses (the
+#: reported tables), and the houses the video tours are rendered in.
+SPLITS: tuple[str, ...] = ("train", "test", "video")
 
 
 @dataclass(frozen=True)
-class CameraSpec:
-    """Pinhole camera: image size, horizontal field of view, height above the floor."""
+class SimCamera:
+    """The simulated robot's camera: image size, field of view and height above the floor.
+
+    Its field of view is in degrees, as simulators take it (habitat-sim's ``hfov``); the
+    pinhole model the mapper uses, in radians, is :attr:`intrinsics`.
+    """
 
     width: int = 128
     height: int = 128
@@ -32,9 +37,14 @@ class CameraSpec:
     height_m: float = 0.88
 
     @property
+    def intrinsics(self) -> CameraIntrinsics:
+        """The same camera as the mapper's pinhole model (HFOV in radians)."""
+        return CameraIntrinsics(self.width, self.height, math.radians(self.hfov_deg))
+
+    @property
     def focal_px(self) -> float:
         """(W / 2) / tan(HFOV / 2), square pixels."""
-        return (self.width / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
+        return self.intrinsics.focal_px
 
 
 @dataclass(frozen=True)
@@ -87,11 +97,11 @@ class NavEnv(Protocol):
     """A simulator of one scene at a time, with an agent of 4 discrete actions."""
 
     name: str
-    camera: CameraSpec
+    camera: SimCamera
     agent_radius_m: float
 
     def scenes(self, split: str) -> list[str]:
-        """Scene ids of a split ("train", "test", "video"); the splits are disjoint."""
+        """Scene ids of a split (one of SPLITS); the splits are disjoint."""
         ...
 
     def load(self, scene_id: str) -> None:
@@ -103,7 +113,7 @@ class NavEnv(Protocol):
         ...
 
     def step(self, action: str) -> StepResult:
-        """Execute one of ACTIONS; every forward move is collision-checked."""
+        """Execute one of service.vocabulary.ACTIONS; every forward move is collision-checked."""
         ...
 
     @property

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from client.grid import OccupancyGrid
-from service.policy.render import (
+from service.pictures.canvas import world_to_px
+from service.pictures.session_map import (
     AGENT_BGR,
     BEST_BGR,
     CLOSED_BGR,
-    DIRECTIONS,
     GOAL_BGR,
     OPEN_BGR,
     POPPED_BGR,
@@ -27,8 +27,8 @@ from service.policy.render import (
     SessionPicture,
     picture_view,
     render_session_png,
-    world_to_px,
 )
+from service.vocabulary import DIRECTIONS
 
 STEP = 2 * math.pi / DIRECTIONS
 

@@ -15,20 +15,12 @@ import cv2
 import numpy as np
 
 from client.grid import OccupancyGrid
-from service.categories import CATEGORIES
 from service.planning import distance_field, inflation_kernel, sample_field, traversible_mask
-from sim_runner.embedded.house import SPLIT_BASES, TARGET_MARGIN_M, House, generate_house
+from service.vocabulary import ACTIONS, CATEGORIES, FORWARD_STEP_M, TURN_RAD
+from sim_runner.embedded.generate import generate_house
+from sim_runner.embedded.house import SPLIT_BASES, TARGET_MARGIN_M, House
 from sim_runner.embedded.render import render
-from sim_runner.env import (
-    ACTIONS,
-    FORWARD_STEP_M,
-    TURN_RAD,
-    AgentState,
-    CameraSpec,
-    ObjectInstance,
-    Observation,
-    StepResult,
-)
+from sim_runner.nav_env import AgentState, ObjectInstance, Observation, SimCamera, StepResult
 
 DEFAULT_HOUSES_PER_SPLIT = {"train": 40, "test": 20, "video": 120}
 # Forward moves are checked every centimetre, then the contact point is found by bisection.
@@ -135,7 +127,7 @@ class EmbeddedEnv:
 
     def __init__(
         self,
-        camera: CameraSpec | None = None,
+        camera: SimCamera | None = None,
         agent_radius_m: float = 0.18,
         resolution_m: float = 0.05,
         houses_per_split: dict[str, int] | None = None,
@@ -143,7 +135,7 @@ class EmbeddedEnv:
     ):
         if not (math.isfinite(agent_radius_m) and agent_radius_m > 0):
             raise ValueError(f"agent_radius_m must be > 0, got {agent_radius_m}")
-        self.camera = camera or CameraSpec()
+        self.camera = camera or SimCamera()
         self.agent_radius_m = agent_radius_m
         self.resolution_m = resolution_m
         self.houses_per_split = dict(DEFAULT_HOUSES_PER_SPLIT)

@@ -14,17 +14,27 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from client.grid import FREE_THRESHOLD, OCCUPIED_THRESHOLD, OccupancyGrid
-
-DIRECTIONS = 12
-DIRECTION_STEP_RAD = 2.0 * math.pi / DIRECTIONS
-
-# Map greys (one channel, so the map is built grey and widened to BGR in one cheap step).
-FREE_GRAY = 250
-OCCUPIED_GRAY = 40
-UNKNOWN_GRAY = 180
-CANVAS_GRAY = 255  # no map yet
-GRID_LINE_FACTOR = 0.9  # the 1 m grid darkens whatever is under it, so it shows on any cell
+from client.grid import OccupancyGrid
+from service.pictures.canvas import (
+    FONT,
+    LABEL_SCALE,
+    LEGEND_SCALE,
+    ONE,
+    PAD,
+    SHIFT,
+    TEXT_BGR,
+    TITLE_SCALE,
+    PictureView,
+    draw_map_border,
+    draw_scale_bar,
+    fit_text,
+    fixed_point,
+    map_gray,
+    put_text,
+    world_to_px,
+)
+from service.policy import SessionState
+from service.vocabulary import DIRECTION_STEP_RAD, DIRECTIONS
 
 # Drawing colours, BGR.
 EDGE_BGR = (95, 95, 95)
@@ -36,7 +46,6 @@ POPPED_BGR = (0, 100, 255)  # orange: the last pop
 AGENT_BGR = (170, 20, 200)  # purple: the hollow agent circle and its heading
 GOAL_BGR = (30, 160, 30)  # green: the last short-term goals
 TRAIL_BGR = (215, 175, 225)  # faint purple: where the agent has been
-TEXT_BGR = (30, 30, 30)
 HEADER_BGR = (245, 245, 245)
 
 RAY_M_PER_SCORE = 0.5
@@ -48,14 +57,6 @@ MAX_PIXELS_PER_M = 200.0  # a tiny map is not blown up past 1 cm per pixel
 MAX_SIDE_PX = 8192  # guards pixels_per_m overrides from building an enormous picture
 NO_MAP_MARGIN_M = 2.0
 CONTENT_MARGIN_M = 0.3  # slack kept around things drawn outside the map
-
-_SHIFT = 4  # cv2 fixed-point bits: sub-pixel positions keep anti-aliased lines exact
-_ONE = 1 << _SHIFT
-_FONT = cv2.FONT_HERSHEY_SIMPLEX
-_TITLE_SCALE = 0.5
-_LEGEND_SCALE = 0.4
-_LABEL_SCALE = 0.38
-_PAD = 6
 
 
 @dataclass(frozen=True)
@@ -81,46 +82,6 @@ class SessionPicture:
     popped: tuple[int, int] | None
     visited_xy: np.ndarray | None = None
     title: str = ""
-
-
-@dataclass(frozen=True)
-class PictureView:
-    """How world metres map onto the picture.
-
-    The map area spans world x in [x_min_m, x_min_m + width_px / pixels_per_m) and y downwards
-    from y_max_m; it sits below header_px rows of title and legend.
-    """
-
-    x_min_m: float
-    y_max_m: float
-    pixels_per_m: float
-    width_px: int
-    map_height_px: int
-    header_px: int
-
-    @property
-    def height_px(self) -> int:
-        return self.header_px + self.map_height_px
-
-    @property
-    def y_min_m(self) -> float:
-        return self.y_max_m - self.map_height_px / self.pixels_per_m
-
-    @property
-    def x_max_m(self) -> float:
-        return self.x_min_m + self.width_px / self.pixels_per_m
-
-
-def world_to_px(view: PictureView, xy: np.ndarray | Sequence[float]) -> np.ndarray:
-    """Pixel (u = column, v = row) of world points, as floats in cv2's convention.
-
-    xy: (..., 2) metres. Returns (..., 2); integer values are pixel centres, so
-    image[round(v), round(u)] is the pixel holding the point.
-    """
-    p = np.asarray(xy, dtype=np.float64)
-    u = (p[..., 0] - view.x_min_m) * view.pixels_per_m - 0.5
-    v = (view.y_max_m - p[..., 1]) * view.pixels_per_m - 0.5 + view.header_px
-    return np.stack([u, v], axis=-1)
 
 
 # --- validation ------------------------------------------------------------------------------
@@ -266,60 +227,6 @@ def _bounds(c: _Checked, grid: OccupancyGrid | None) -> tuple[float, float, floa
     return (x0, y0, x1, y1)
 
 
-# --- text -------------------------------------------------------------------------------------
-
-_DOT = "\u00b7"
-_ASCII = {"\u2013": "-", "\u2014": "-", "\u2026": "...", "\u00d7": "x", "\u00b0": " deg"}
-
-
-def _segments(text: str) -> list[str]:
-    """Text split at middle dots (drawn as discs: Hershey fonts have no such glyph)."""
-    clean = "".join(ch if ord(ch) < 128 or ch == _DOT else _ASCII.get(ch, "?") for ch in text)
-    return clean.split(_DOT)
-
-
-def _text_width(text: str, scale: float) -> int:
-    segs = _segments(text)
-    dot_w = round(12 * scale / 0.5)
-    return sum(cv2.getTextSize(s, _FONT, scale, 1)[0][0] for s in segs) + dot_w * (len(segs) - 1)
-
-
-def _put_text(img: np.ndarray, text: str, org: tuple[int, int], scale: float, color) -> int:
-    """Draw text with its baseline at org; returns the x just past it."""
-    x, y = org
-    dot_w = round(12 * scale / 0.5)
-    segs = _segments(text)
-    for k, seg in enumerate(segs):
-        if seg:
-            cv2.putText(img, seg, (x, y), _FONT, scale, color, 1, cv2.LINE_AA)
-            x += cv2.getTextSize(seg, _FONT, scale, 1)[0][0]
-        if k < len(segs) - 1:
-            _soft_dot(img, x + dot_w / 2, y - 5 * scale / 0.5, 1.8 * scale / 0.5, color)
-            x += dot_w
-    return x
-
-
-def _soft_dot(img: np.ndarray, cx: float, cy: float, r: float, color) -> None:
-    """A small round dot: cv2's anti-aliased circles of 1-2 px radius come out star-shaped."""
-    x0, y0 = max(math.floor(cx - r - 1), 0), max(math.floor(cy - r - 1), 0)
-    x1, y1 = min(math.ceil(cx + r + 2), img.shape[1]), min(math.ceil(cy + r + 2), img.shape[0])
-    if x0 >= x1 or y0 >= y1:
-        return
-    yy, xx = np.mgrid[y0:y1, x0:x1]
-    cover = np.clip(r + 0.5 - np.hypot(xx - cx, yy - cy), 0.0, 1.0)[..., None]
-    patch = img[y0:y1, x0:x1].astype(np.float32)
-    img[y0:y1, x0:x1] = (patch * (1 - cover) + np.float32(color) * cover).astype(np.uint8)
-
-
-def _fit(text: str, scale: float, width: int) -> str:
-    """Text cut with '...' so it fits in width pixels."""
-    if _text_width(text, scale) <= width:
-        return text
-    while text and _text_width(text + "...", scale) > width:
-        text = text[:-1]
-    return text + "..."
-
-
 # Legend: (key, label); each key is drawn by _legend_glyph.
 _LEGEND = (
     ("node", "node"),
@@ -340,12 +247,12 @@ _TITLE_H = 22
 def _legend_rows(width: int) -> list[list[tuple[str, str, int]]]:
     """Legend items wrapped to the picture's width: rows of (key, label, x)."""
     rows: list[list[tuple[str, str, int]]] = [[]]
-    x = _PAD
+    x = PAD
     for key, label in _LEGEND:
-        w = _GLYPH_W + 4 + cv2.getTextSize(label, _FONT, _LEGEND_SCALE, 1)[0][0]
-        if rows[-1] and x + w > width - _PAD:
+        w = _GLYPH_W + 4 + cv2.getTextSize(label, FONT, LEGEND_SCALE, 1)[0][0]
+        if rows[-1] and x + w > width - PAD:
             rows.append([])
-            x = _PAD
+            x = PAD
         rows[-1].append((key, label, x))
         x += w + _ITEM_GAP
     return rows
@@ -390,78 +297,6 @@ def _view(
 # --- drawing ----------------------------------------------------------------------------------
 
 
-def _fx(uv: np.ndarray) -> tuple[int, int]:
-    """A pixel position in cv2's fixed point."""
-    return (round(float(uv[0]) * _ONE), round(float(uv[1]) * _ONE))
-
-
-def _map_gray(grid: OccupancyGrid | None, view: PictureView) -> np.ndarray:
-    """(map_height_px, width_px) uint8 map area: greys for free / occupied / unknown."""
-    out = np.full(
-        (view.map_height_px, view.width_px),
-        CANVAS_GRAY if grid is None else UNKNOWN_GRAY,
-        np.uint8,
-    )
-    if grid is not None:
-        lut = np.full(256, UNKNOWN_GRAY, np.uint8)  # -1 reads as 255 through the uint8 view
-        lut[: FREE_THRESHOLD + 1] = FREE_GRAY
-        lut[OCCUPIED_THRESHOLD:101] = OCCUPIED_GRAY
-        cells = lut[grid.data.view(np.uint8)]
-        h, w = grid.shape
-        res, (ox, oy) = grid.resolution_m, grid.origin_xy
-        ppm = view.pixels_per_m
-        # Nearest neighbour: each pixel takes the cell under its centre.
-        xs = view.x_min_m + (np.arange(view.width_px) + 0.5) / ppm
-        ys = view.y_max_m - (np.arange(view.map_height_px) + 0.5) / ppm
-        cols = np.floor((xs - ox) / res).astype(np.int64)
-        rows = np.floor((ys - oy) / res).astype(np.int64)
-        cu = np.nonzero((cols >= 0) & (cols < w))[0]
-        rv = np.nonzero((rows >= 0) & (rows < h))[0]
-        if cu.size and rv.size:
-            # Both index runs are contiguous, so the map lands in one rectangle.
-            block = cells.take(rows[rv], axis=0).take(cols[cu], axis=1)
-            out[rv[0] : rv[-1] + 1, cu[0] : cu[-1] + 1] = block
-    _darken_grid_lines(out, view)
-    return out
-
-
-def _grid_step_m(ppm: float) -> float:
-    """Spacing of the faint grid: 1 m unless that would crowd the picture."""
-    for step in (1.0, 2.0, 5.0, 10.0, 20.0, 50.0):
-        if step * ppm >= 14:
-            return step
-    return 100.0
-
-
-def _darken_grid_lines(gray: np.ndarray, view: PictureView) -> None:
-    step = _grid_step_m(view.pixels_per_m)
-    ppm = view.pixels_per_m
-    k0 = math.ceil(view.x_min_m / step)
-    k1 = math.floor(view.x_max_m / step)
-    cols = [math.floor((k * step - view.x_min_m) * ppm) for k in range(k0, k1 + 1)]
-    k0 = math.ceil(view.y_min_m / step)
-    k1 = math.floor(view.y_max_m / step)
-    rows = [math.floor((view.y_max_m - k * step) * ppm) for k in range(k0, k1 + 1)]
-    cols = [u for u in cols if 0 <= u < gray.shape[1]]
-    rows = [v for v in rows if 0 <= v < gray.shape[0]]
-    if cols:
-        gray[:, cols] = (gray[:, cols] * GRID_LINE_FACTOR).astype(np.uint8)
-    if rows:
-        gray[rows, :] = (gray[rows, :] * GRID_LINE_FACTOR).astype(np.uint8)
-
-
-def _draw_map_border(img: np.ndarray, grid: OccupancyGrid, view: PictureView) -> None:
-    """Outline the map's extent when the picture reaches beyond it."""
-    h, w = grid.shape
-    ox, oy = grid.origin_xy
-    x1, y1 = ox + w * grid.resolution_m, oy + h * grid.resolution_m
-    if (ox, oy, x1, y1) == (view.x_min_m, view.y_min_m, view.x_max_m, view.y_max_m):
-        return
-    a = world_to_px(view, (ox, y1)) + 0.5
-    b = world_to_px(view, (x1, oy)) - 0.5
-    cv2.rectangle(img, _fx(a), _fx(b), (120, 120, 120), 1, cv2.LINE_AA, _SHIFT)
-
-
 def _disc_radius_px(score: float, ui: float) -> float:
     """Tip disc radius: grows with the score, as Figure S1's blue node size does."""
     return ui * (2.0 + 2.0 * min(max(score, 0.0), 3.0))
@@ -491,8 +326,12 @@ def _draw_rays(img: np.ndarray, c: _Checked, view: PictureView, ui: float) -> No
     closed = np.argwhere(~c.open)
     for i, d in closed:
         if (int(i), int(d)) != c.popped:
-            cv2.line(img, _fx(base[i]), _fx(tips[i, d]), CLOSED_BGR, thin, aa, _SHIFT)
-            cv2.circle(img, _fx(tips[i, d]), round(1.5 * ui * _ONE), CLOSED_BGR, -1, aa, _SHIFT)
+            cv2.line(
+                img, fixed_point(base[i]), fixed_point(tips[i, d]), CLOSED_BGR, thin, aa, SHIFT
+            )
+            cv2.circle(
+                img, fixed_point(tips[i, d]), round(1.5 * ui * ONE), CLOSED_BGR, -1, aa, SHIFT
+            )
 
     # Low scores first, so the more promising discs lie on top where they overlap.
     opened = np.argwhere(c.open)
@@ -501,26 +340,26 @@ def _draw_rays(img: np.ndarray, c: _Checked, view: PictureView, ui: float) -> No
         i, d = int(i), int(d)
         if (i, d) == best:
             continue
-        tip = _fx(tips[i, d])
-        r = round(_disc_radius_px(c.scores[i, d], ui) * _ONE)
-        cv2.line(img, _fx(base[i]), tip, OPEN_BGR, thin + 1, aa, _SHIFT)
-        cv2.circle(img, tip, r, OPEN_BGR, -1, aa, _SHIFT)
-        cv2.circle(img, tip, r, (255, 255, 255), 1, aa, _SHIFT)
+        tip = fixed_point(tips[i, d])
+        r = round(_disc_radius_px(c.scores[i, d], ui) * ONE)
+        cv2.line(img, fixed_point(base[i]), tip, OPEN_BGR, thin + 1, aa, SHIFT)
+        cv2.circle(img, tip, r, OPEN_BGR, -1, aa, SHIFT)
+        cv2.circle(img, tip, r, (255, 255, 255), 1, aa, SHIFT)
 
     for key, color in ((best, BEST_BGR), (c.popped, POPPED_BGR)):
         if key is None:
             continue
         i, d = key
-        tip = _fx(tips[i, d])
+        tip = fixed_point(tips[i, d])
         r = _disc_radius_px(c.scores[i, d], ui) + 1.5 * ui
-        cv2.line(img, _fx(base[i]), tip, color, thin + 2, aa, _SHIFT)
-        cv2.circle(img, tip, round(r * _ONE), color, -1, aa, _SHIFT)
-        cv2.circle(img, tip, round((r + 1) * _ONE), (255, 255, 255), 1, aa, _SHIFT)
+        cv2.line(img, fixed_point(base[i]), tip, color, thin + 2, aa, SHIFT)
+        cv2.circle(img, tip, round(r * ONE), color, -1, aa, SHIFT)
+        cv2.circle(img, tip, round((r + 1) * ONE), (255, 255, 255), 1, aa, SHIFT)
 
 
 def _node_radius_px(view: PictureView, ui: float, n: int) -> float:
     """Radius of every node's dot: at least wide enough for the longest index inside it."""
-    tw = cv2.getTextSize(str(max(n - 1, 0)), _FONT, _LABEL_SCALE, 1)[0][0]
+    tw = cv2.getTextSize(str(max(n - 1, 0)), FONT, LABEL_SCALE, 1)[0][0]
     return max(max(4.0, min(0.1 * view.pixels_per_m, 8.0)) * ui, tw / 2 + 2.5)
 
 
@@ -530,18 +369,26 @@ def _draw_nodes(img: np.ndarray, c: _Checked, view: PictureView, ui: float) -> N
     aa = cv2.LINE_AA
     for k, uv in enumerate(px):
         label = str(k)
-        (tw, th), _ = cv2.getTextSize(label, _FONT, _LABEL_SCALE, 1)
-        cv2.circle(img, _fx(uv), round((r + 1.5) * _ONE), (255, 255, 255), -1, aa, _SHIFT)
-        cv2.circle(img, _fx(uv), round(r * _ONE), NODE_BGR, -1, aa, _SHIFT)
+        (tw, th), _ = cv2.getTextSize(label, FONT, LABEL_SCALE, 1)
+        cv2.circle(img, fixed_point(uv), round((r + 1.5) * ONE), (255, 255, 255), -1, aa, SHIFT)
+        cv2.circle(img, fixed_point(uv), round(r * ONE), NODE_BGR, -1, aa, SHIFT)
         # The index sits inside the dot in white, so labels never clutter the rays.
         org = (round(uv[0] - tw / 2), round(uv[1] + th / 2))
-        cv2.putText(img, label, org, _FONT, _LABEL_SCALE, (255, 255, 255), 1, aa)
+        cv2.putText(img, label, org, FONT, LABEL_SCALE, (255, 255, 255), 1, aa)
 
 
 def _draw_edges(img: np.ndarray, c: _Checked, view: PictureView, ui: float) -> None:
     px = world_to_px(view, c.nodes)
     for a, b in c.edges:
-        cv2.line(img, _fx(px[a]), _fx(px[b]), EDGE_BGR, max(2, round(2 * ui)), cv2.LINE_AA, _SHIFT)
+        cv2.line(
+            img,
+            fixed_point(px[a]),
+            fixed_point(px[b]),
+            EDGE_BGR,
+            max(2, round(2 * ui)),
+            cv2.LINE_AA,
+            SHIFT,
+        )
 
 
 def _agent_radius_px(view: PictureView, ui: float) -> float:
@@ -556,11 +403,18 @@ def _draw_agent(img: np.ndarray, pose: tuple[float, float, float], view: Picture
     tip = uv + reach * np.array([math.cos(th), -math.sin(th)])
     start = uv + r * np.array([math.cos(th), -math.sin(th)])
     width = max(2, round(2 * ui))
-    cv2.circle(img, _fx(uv), round((r + 1.5) * _ONE), (255, 255, 255), 2, cv2.LINE_AA, _SHIFT)
-    cv2.circle(img, _fx(uv), round(r * _ONE), AGENT_BGR, width, cv2.LINE_AA, _SHIFT)
+    cv2.circle(img, fixed_point(uv), round((r + 1.5) * ONE), (255, 255, 255), 2, cv2.LINE_AA, SHIFT)
+    cv2.circle(img, fixed_point(uv), round(r * ONE), AGENT_BGR, width, cv2.LINE_AA, SHIFT)
     tip_len = min(0.5, 8 * ui / max(reach - r, 1.0))
     cv2.arrowedLine(
-        img, _fx(start), _fx(tip), AGENT_BGR, width, cv2.LINE_AA, _SHIFT, tipLength=tip_len
+        img,
+        fixed_point(start),
+        fixed_point(tip),
+        AGENT_BGR,
+        width,
+        cv2.LINE_AA,
+        SHIFT,
+        tipLength=tip_len,
     )
 
 
@@ -569,37 +423,21 @@ def _draw_goals(img: np.ndarray, goals: np.ndarray, view: PictureView, ui: float
     r = 3.0 * ui
     # Reversed so the first goal (the one the low-level policy pursues) lies on top.
     for k in range(len(px) - 1, -1, -1):
-        p = _fx(px[k])
-        cv2.circle(img, p, round((r + 1) * _ONE), (255, 255, 255), -1, cv2.LINE_AA, _SHIFT)
-        cv2.circle(img, p, round(r * _ONE), GOAL_BGR, -1, cv2.LINE_AA, _SHIFT)
+        p = fixed_point(px[k])
+        cv2.circle(img, p, round((r + 1) * ONE), (255, 255, 255), -1, cv2.LINE_AA, SHIFT)
+        cv2.circle(img, p, round(r * ONE), GOAL_BGR, -1, cv2.LINE_AA, SHIFT)
     if len(px):
-        ring = round((r + 4 * ui) * _ONE)
-        cv2.circle(img, _fx(px[0]), ring, GOAL_BGR, max(1, round(1.5 * ui)), cv2.LINE_AA, _SHIFT)
+        ring = round((r + 4 * ui) * ONE)
+        cv2.circle(
+            img, fixed_point(px[0]), ring, GOAL_BGR, max(1, round(1.5 * ui)), cv2.LINE_AA, SHIFT
+        )
 
 
 def _draw_trail(img: np.ndarray, visited: np.ndarray, view: PictureView, ui: float) -> None:
     if len(visited) < 2:
         return
-    pts = np.round(world_to_px(view, visited) * _ONE).astype(np.int32).reshape(-1, 1, 2)
-    cv2.polylines(img, [pts], False, TRAIL_BGR, max(2, round(2 * ui)), cv2.LINE_AA, _SHIFT)
-
-
-def _draw_scale_bar(img: np.ndarray, view: PictureView) -> None:
-    step = _grid_step_m(view.pixels_per_m)
-    length = step * view.pixels_per_m
-    label = f"{step:g} m"
-    tw, th = cv2.getTextSize(label, _FONT, _LEGEND_SCALE, 1)[0]
-    x0 = _PAD + 4
-    y0 = view.height_px - _PAD - 4
-    box_w = max(round(length), tw) + 8
-    if box_w + x0 > view.width_px or th + 14 > view.map_height_px:
-        return
-    cv2.rectangle(img, (x0 - 4, y0 - th - 14), (x0 + box_w - 4, y0 + 5), (255, 255, 255), -1)
-    x1 = x0 + round(length)
-    cv2.line(img, (x0, y0), (x1, y0), TEXT_BGR, 2)
-    cv2.line(img, (x0, y0 - 4), (x0, y0 + 2), TEXT_BGR, 1)
-    cv2.line(img, (x1, y0 - 4), (x1, y0 + 2), TEXT_BGR, 1)
-    cv2.putText(img, label, (x0, y0 - 7), _FONT, _LEGEND_SCALE, TEXT_BGR, 1, cv2.LINE_AA)
+    pts = np.round(world_to_px(view, visited) * ONE).astype(np.int32).reshape(-1, 1, 2)
+    cv2.polylines(img, [pts], False, TRAIL_BGR, max(2, round(2 * ui)), cv2.LINE_AA, SHIFT)
 
 
 def _legend_glyph(img: np.ndarray, key: str, x: int, cy: int) -> None:
@@ -626,8 +464,8 @@ def _legend_glyph(img: np.ndarray, key: str, x: int, cy: int) -> None:
 def _draw_header(img: np.ndarray, title: str, view: PictureView) -> None:
     img[: view.header_px] = HEADER_BGR
     cv2.line(img, (0, view.header_px - 1), (view.width_px, view.header_px - 1), (200, 200, 200))
-    _put_text(
-        img, _fit(title, _TITLE_SCALE, view.width_px - 2 * _PAD), (_PAD, 16), _TITLE_SCALE, TEXT_BGR
+    put_text(
+        img, fit_text(title, TITLE_SCALE, view.width_px - 2 * PAD), (PAD, 16), TITLE_SCALE, TEXT_BGR
     )
     for r, row in enumerate(_legend_rows(view.width_px)):
         cy = _TITLE_H + r * _LINE_H + _LINE_H // 2 - 2
@@ -637,8 +475,8 @@ def _draw_header(img: np.ndarray, title: str, view: PictureView) -> None:
                 img,
                 label,
                 (x + _GLYPH_W + 4, cy + 4),
-                _FONT,
-                _LEGEND_SCALE,
+                FONT,
+                LEGEND_SCALE,
                 TEXT_BGR,
                 1,
                 cv2.LINE_AA,
@@ -656,12 +494,12 @@ def render_session_image(
     view = _view(picture, c, max_side_px, pixels_per_m)
     # One grey page widened to BGR by cv2: much faster than a numpy broadcast into 3 channels.
     gray = np.empty((view.height_px, view.width_px), np.uint8)
-    gray[view.header_px :] = _map_gray(picture.grid, view)
+    gray[view.header_px :] = map_gray(picture.grid, view)
     img = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
     # Glyphs grow a little on large pictures so they stay legible next to long rays.
     ui = float(np.clip(view.pixels_per_m / 40.0, 1.0, 1.5))
     if picture.grid is not None:
-        _draw_map_border(img, picture.grid, view)
+        draw_map_border(img, picture.grid, view)
     _draw_trail(img, c.visited, view, ui)
     _draw_edges(img, c, view, ui)
     _draw_rays(img, c, view, ui)
@@ -669,7 +507,7 @@ def render_session_image(
     _draw_goals(img, c.goals, view, ui)
     if c.pose is not None:
         _draw_agent(img, c.pose, view, ui)
-    _draw_scale_bar(img, view)
+    draw_scale_bar(img, view)
     _draw_header(img, picture.title, view)
     return img
 
@@ -696,3 +534,26 @@ def render_session_png(
     if not ok:  # pragma: no cover - cv2 only fails here on out-of-memory
         raise RuntimeError("PNG encoding failed")
     return buf.tobytes()
+
+
+def session_picture(state: SessionState) -> SessionPicture:
+    """What the picture of a session shows: its map, graph, scores, pose and last goals."""
+    g, cfg, last = state.graph, state.config, state.last
+    scores = state.current_scores()
+    popped = None
+    if last is not None and last.action == "goal":
+        popped = (last.node, last.direction)
+    return SessionPicture(
+        grid=state.grid,
+        nodes_xy=g.xy,
+        heading0_rad=g.heading0,
+        scores=np.where(np.isfinite(scores), scores, 0.0),
+        open=g.open,
+        edges=g.edges(),
+        pose=state.pose,
+        goals_xy=last.goals_xy if last is not None else np.zeros((0, 2)),
+        popped=popped,
+        visited_xy=state.visited_xy,
+        title=f"{cfg.category} | {cfg.method} | {len(g)} nodes | heap {g.heap_size} | "
+        f"{state.status}",
+    )

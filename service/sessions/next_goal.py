@@ -1,0 +1,157 @@
+"""One ``next_goal`` call, end to end: decode, score, then lock, load, step and save the session.
+
+The web layer validates the request and hands it over as a :class:`GoalCall`; :func:`next_goal`
+does the work in order and says where the time went:
+
+1. decode the map and the panorama's images (on a worker thread: PNG and JPEG decoding is CPU
+   work);
+2. score the images with the value model (every class: the session picks its own), or take the
+   robot's own panorama values;
+3. under the session's lock: load its state, check the node cap, step the high-level policy and
+   save the new state. A call the policy refuses (``PolicyInputError``) or one over the node cap
+   (:class:`NodeLimitReached`) raises before the save, so the stored session is unchanged.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from client.grid import OccupancyGrid
+from client.wire import decode_image
+from service.config import Settings
+from service.policy import Decision, Detection, SessionState
+from service.policy.high_level import Feedback
+from service.sessions.store import SessionStore
+from service.vocabulary import CATEGORIES
+
+if TYPE_CHECKING:
+    from service.value_model import ValueModel
+
+
+class NodeLimitReached(Exception):
+    """The session already holds ``max_nodes`` nodes; a panorama would add one more."""
+
+    def __init__(self, nodes: int, max_nodes: int) -> None:
+        super().__init__(f"the session already has {nodes} nodes, the most it may have")
+        self.nodes = nodes
+        self.max_nodes = max_nodes
+
+
+class EncodedGrid(Protocol):
+    """A map as it travels (the API's ``Grid``): decoded on demand, within a cell budget."""
+
+    def decode(self, max_cells: int) -> OccupancyGrid: ...
+
+
+@dataclass(frozen=True)
+class GoalCall:
+    """One validated ``next_goal`` request.
+
+    At most one of ``images`` (base64 panorama images, scored by the value model) and
+    ``values`` (the robot's own 12 values for the session's category) is given.
+    """
+
+    pose: tuple[float, float, float]
+    images: Sequence[str] | None = None
+    values: Sequence[float] | None = None
+    detections: Sequence[Sequence[Detection]] | None = None
+    map: EncodedGrid | None = None
+    feedback: Feedback | None = None
+
+
+@dataclass(frozen=True)
+class GoalOutcome:
+    """The policy's answer, the session as saved, and the time per phase in milliseconds."""
+
+    decision: Decision
+    state: SessionState
+    timings_ms: dict[str, float]
+
+
+async def next_goal(
+    store: SessionStore,
+    session_id: str,
+    call: GoalCall,
+    settings: Settings,
+    value_model: ValueModel | None = None,
+) -> GoalOutcome:
+    """Run one call on the session; ``value_model`` is needed only when ``call.images`` is set.
+
+    The settings bound what the call may cost: ``max_grid_cells``, ``max_image_side`` and
+    ``max_nodes_per_session``.
+
+    Raises the store's errors (``SessionNotFound``, ``SessionStoreUnavailable``), the wire's
+    ``WireError`` for an undecodable map or image, ``PolicyInputError`` and
+    :class:`NodeLimitReached`; in every case the stored session is left as it was.
+    """
+    t0 = time.perf_counter()
+    grid, images = await asyncio.to_thread(_decode, call, settings)
+    t1 = time.perf_counter()
+    all_values = None  # (12, classes) from the model, or (12, 1) given by the robot
+    if images is not None:
+        if value_model is None:
+            raise ValueError("a panorama of images needs the value model")
+        all_values = (await value_model.predict(images)).max(axis=2)
+    elif call.values is not None:
+        all_values = np.asarray(call.values, np.float64)[:, None]
+    t2 = time.perf_counter()
+    async with store.lock(session_id):
+        state_bytes = await store.load(session_id)
+        decision, state, new_bytes = await asyncio.to_thread(
+            _advance,
+            state_bytes,
+            call,
+            grid,
+            all_values,
+            images is not None,
+            settings.max_nodes_per_session,
+        )
+        await store.save(session_id, new_bytes)
+    t3 = time.perf_counter()
+    timings = {"decode": (t1 - t0) * 1e3, "model": (t2 - t1) * 1e3, "policy": (t3 - t2) * 1e3}
+    return GoalOutcome(decision, state, timings)
+
+
+def _decode(
+    call: GoalCall, settings: Settings
+) -> tuple[OccupancyGrid | None, list[np.ndarray] | None]:
+    grid = call.map.decode(settings.max_grid_cells) if call.map is not None else None
+    images = None
+    if call.images is not None:
+        images = [
+            decode_image(text, max_side=settings.max_image_side, index=i)
+            for i, text in enumerate(call.images)
+        ]
+    return grid, images
+
+
+def _advance(
+    state_bytes: bytes,
+    call: GoalCall,
+    grid: OccupancyGrid | None,
+    all_values: np.ndarray | None,
+    from_model: bool,
+    max_nodes: int,
+) -> tuple[Decision, SessionState, bytes]:
+    """Load, step and re-serialise the session (on a worker thread)."""
+    state = SessionState.from_bytes(state_bytes)
+    if all_values is not None and len(state.graph) >= max_nodes:
+        raise NodeLimitReached(len(state.graph), max_nodes)
+    values = None
+    if all_values is not None:
+        column = CATEGORIES.index(state.config.category) if from_model else 0
+        values = all_values[:, column]
+    decision = state.step(
+        call.pose,
+        panorama_values=values,
+        detections=call.detections,
+        grid=grid,
+        feedback=call.feedback,
+    )
+    return decision, state, state.to_bytes()

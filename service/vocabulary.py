@@ -1,0 +1,26 @@
+"""The terms the robot, the server and the harness share (standard library only).
+
+- ``CATEGORIES``: the object categories of ObjectGoal, in the Q-network's class order.
+- ``ACTIONS``: the agent's four discrete actions, as the planner's ``next_action`` names them and
+  the simulators execute them; ``MOVE_ACTIONS``, the three that move the camera, is the
+  Q-network's action axis (the value of an image is the max over those three).
+- ``FORWARD_STEP_M`` and ``TURN_DEG``: what one ``move_forward`` and one turn do.
+- ``DIRECTIONS``: a panorama's images, one every ``TURN_DEG`` degrees, which is also the number
+  of directions each node of the topological graph scores.
+"""
+
+from __future__ import annotations
+
+import math
+
+CATEGORIES: tuple[str, ...] = ("bed", "chair", "couch", "dining_table", "toilet")
+
+ACTIONS: tuple[str, ...] = ("move_forward", "turn_left", "turn_right", "stop")
+MOVE_ACTIONS: tuple[str, ...] = ACTIONS[:3]
+
+FORWARD_STEP_M = 0.25
+TURN_DEG = 30.0
+TURN_RAD = math.radians(TURN_DEG)
+
+DIRECTIONS = round(360.0 / TURN_DEG)
+DIRECTION_STEP_RAD = 2.0 * math.pi / DIRECTIONS

@@ -1,0 +1,115 @@
+"""Looks of the embedded houses: wall colour families, floor patterns, furniture colours.
+
+Each room type has a wall colour family (tinted once per house by house_tints, jittered per room
+by room_look) and a floor pattern (FLOOR_PATTERNS: planks, tiles, checker, carpet), held in a
+RoomLook. Each furniture kind (KINDS) has a main and an accent colour family (KIND_LOOK). Colours
+are RGB in 0-1, made from HSV with the hue in degrees (hsv). Nothing here knows about grids.
+"""
+
+from __future__ import annotations
+
+import colorsys
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Floor patterns, by the id in RoomLook.floor_pattern_id.
+FLOOR_PATTERNS = ("planks", "tiles", "checker", "carpet")
+
+# Wall colour families (hue degrees, saturation range, value range) per room type.
+_WALL_FAMILY = {
+    "bedroom": (215.0, (0.40, 0.60), (0.70, 0.85)),
+    "bathroom": (178.0, (0.45, 0.65), (0.70, 0.85)),
+    "kitchen": (55.0, (0.50, 0.70), (0.75, 0.88)),
+    "dining": (25.0, (0.50, 0.70), (0.75, 0.88)),
+    "living": (118.0, (0.35, 0.55), (0.60, 0.78)),
+    "hallway": (295.0, (0.30, 0.50), (0.65, 0.80)),
+}
+
+# Furniture: (main HSV, accent HSV); hue in degrees. Target categories get distinct families so
+# they are recognisable: red beds, white toilets, violet couches, walnut tables, black chairs.
+KIND_LOOK: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
+    "bed": ((355.0, 0.75, 0.72), (40.0, 0.05, 0.95)),
+    "toilet": ((200.0, 0.02, 0.97), (200.0, 0.06, 0.84)),
+    "couch": ((268.0, 0.55, 0.50), (268.0, 0.60, 0.36)),
+    "dining_table": ((20.0, 0.65, 0.36), (20.0, 0.65, 0.30)),
+    "chair": ((30.0, 0.35, 0.18), (30.0, 0.35, 0.11)),
+    "wardrobe": ((35.0, 0.30, 0.78), (35.0, 0.30, 0.70)),
+    "nightstand": ((30.0, 0.45, 0.55), (30.0, 0.45, 0.50)),
+    "desk": ((35.0, 0.30, 0.70), (35.0, 0.30, 0.62)),
+    "dresser": ((28.0, 0.40, 0.60), (28.0, 0.40, 0.55)),
+    "counter": ((0.0, 0.02, 0.88), (0.0, 0.0, 0.45)),
+    "fridge": ((210.0, 0.04, 0.80), (210.0, 0.04, 0.70)),
+    "island": ((0.0, 0.0, 0.45), (0.0, 0.0, 0.40)),
+    "sink": ((0.0, 0.0, 0.92), (0.0, 0.0, 0.85)),
+    "bathtub": ((190.0, 0.06, 0.93), (190.0, 0.06, 0.86)),
+    "shower": ((190.0, 0.15, 0.80), (190.0, 0.15, 0.72)),
+    "tv_stand": ((0.0, 0.0, 0.30), (0.0, 0.0, 0.08)),
+    "coffee_table": ((35.0, 0.40, 0.62), (35.0, 0.40, 0.55)),
+    "bookshelf": ((25.0, 0.55, 0.42), (25.0, 0.55, 0.36)),
+    "sideboard": ((35.0, 0.35, 0.66), (35.0, 0.35, 0.60)),
+    "cabinet": ((0.0, 0.0, 0.62), (0.0, 0.0, 0.55)),
+}
+KINDS: tuple[str, ...] = tuple(KIND_LOOK)
+
+RGB = tuple[float, float, float]
+
+
+def hsv(h_deg: float, s: float, v: float) -> RGB:
+    """RGB (0-1) of an HSV colour: hue in degrees (wrapped), s and v clipped to [0, 1]."""
+    r, g, b = colorsys.hsv_to_rgb((h_deg / 360.0) % 1.0, min(max(s, 0.0), 1.0), min(max(v, 0), 1))
+    return (r, g, b)
+
+
+@dataclass(frozen=True)
+class RoomLook:
+    """How a room looks: wall colour and floor pattern (colours are RGB in 0-1).
+
+    floor_pattern_id indexes FLOOR_PATTERNS; floor_scale_m is the tile, square or plank width;
+    floor_axis 0 runs planks along x, 1 along y.
+    """
+
+    wall_rgb: RGB
+    floor_pattern_id: int
+    floor_rgb: RGB
+    floor_rgb2: RGB
+    floor_scale_m: float
+    floor_axis: int = 0
+
+
+def house_tints(rng: np.random.Generator) -> dict[str, tuple[float, float, float]]:
+    """Per-house wall tint of each room type: (hue, saturation, value)."""
+    tints = {}
+    for kind, (hue, s_range, v_range) in _WALL_FAMILY.items():
+        tints[kind] = (hue + rng.uniform(-12, 12), rng.uniform(*s_range), rng.uniform(*v_range))
+    return tints
+
+
+def room_look(
+    rng: np.random.Generator, kind: str, tints: dict[str, tuple[float, float, float]]
+) -> RoomLook:
+    """A room's wall colour (its type's family, this house's tint) and floor pattern."""
+    h, s, v = tints[kind]
+    wall = hsv(h + rng.uniform(-3, 3), s, v + rng.uniform(-0.03, 0.03))
+    u = rng.uniform
+    axis = int(rng.integers(2))
+    if kind == "bedroom":  # wood planks
+        wood = hsv(u(22, 38), u(0.45, 0.6), u(0.45, 0.62))
+        seam = tuple(0.55 * c for c in wood)
+        return RoomLook(wall, 0, wood, seam, u(0.14, 0.2), axis)  # type: ignore[arg-type]
+    if kind == "bathroom":  # small pale tiles, grey grout
+        tile = hsv(u(170, 210), u(0.03, 0.15), u(0.86, 0.96))
+        return RoomLook(wall, 1, tile, hsv(0, 0, u(0.45, 0.6)), u(0.15, 0.25), axis)
+    if kind == "kitchen":  # checker
+        hue = u(0, 360)
+        dark, light = hsv(hue, u(0, 0.2), u(0.15, 0.3)), hsv(hue, u(0, 0.08), u(0.85, 0.95))
+        return RoomLook(wall, 2, light, dark, u(0.3, 0.45), axis)
+    if kind == "dining":  # large terracotta tiles
+        tile = hsv(u(12, 25), u(0.5, 0.65), u(0.55, 0.7))
+        return RoomLook(wall, 1, tile, hsv(40, 0.15, 0.85), u(0.4, 0.55), axis)
+    if kind == "living":  # carpet
+        carpet = hsv(u(0, 360), u(0.1, 0.25), u(0.5, 0.65))
+        return RoomLook(wall, 3, carpet, carpet, 0.05, axis)
+    # hallway: big slate tiles
+    tile = hsv(u(200, 230), u(0.1, 0.2), u(0.38, 0.5))
+    return RoomLook(wall, 1, tile, hsv(0, 0, u(0.7, 0.8)), u(0.5, 0.7), axis)

@@ -1,0 +1,83 @@
+"""``python -m sim_runner tours``: generate a tours dataset and print a summary of it.
+
+add_parser registers the subcommand (sim_runner.__main__ calls it, as for the other learning
+commands); main_tours runs generate_tours (sim_runner.learning.tours) with the options and
+prints summary of the dataset load_tours (sim_runner.learning.tour_data) reads back.
+
+    python -m sim_runner tours --out data/tours
+    python -m sim_runner tours --split train --random-action-prob 0.5 --out data/active
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from service.vocabulary import MOVE_ACTIONS
+from sim_runner.learning.tour_data import Tours, load_tours
+from sim_runner.learning.tours import generate_tours
+from sim_runner.nav_env import SimCamera
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the `tours` subcommand (runs main_tours)."""
+    p = subparsers.add_parser("tours", help="generate synthetic tours (V_syn) or active frames")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder")
+    p.add_argument("--split", choices=["video", "train"], default="video")
+    p.add_argument("--houses", type=int, help="first N houses of the split (default all)")
+    p.add_argument("--tours-per-house", type=int, default=4)
+    p.add_argument("--min-dist", type=float, default=3.0, help="min geodesic start-goal (m)")
+    p.add_argument("--max-dist", type=float, default=10.0, help="max geodesic start-goal (m)")
+    p.add_argument("--max-steps", type=int, default=80, help="steps per tour at most")
+    p.add_argument("--random-action-prob", type=float, default=0.2)
+    p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
+    p.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1, help="worker processes")
+    p.set_defaults(func=main_tours)
+    return p
+
+
+def main_tours(args: argparse.Namespace) -> int:
+    """Generate the tours of args and print a summary paragraph."""
+    t0 = time.perf_counter()
+    generate_tours(
+        args.out,
+        split=args.split,
+        houses=args.houses,
+        tours_per_house=args.tours_per_house,
+        min_dist_m=args.min_dist,
+        max_dist_m=args.max_dist,
+        max_steps=args.max_steps,
+        random_action_prob=args.random_action_prob,
+        camera=SimCamera(width=args.resolution, height=args.resolution, hfov_deg=args.hfov),
+        seed=args.seed,
+        workers=args.workers,
+    )
+    wall = time.perf_counter() - t0
+    print(summary(load_tours(args.out), wall))
+    return 0
+
+
+def summary(tours: Tours, wall_s: float) -> str:
+    """One paragraph on a dataset: sizes, tour lengths, the action mix, the rate."""
+    m = tours.manifest
+    acted = tours.action >= 0
+    hist = np.bincount(tours.action[acted].astype(np.intp), minlength=len(MOVE_ACTIONS))
+    share = float(tours.random_action[acted].mean()) if acted.any() else 0.0
+    frames = len(tours) * m["views"]
+    per_tour = max(m["tours"], 1)
+    actions = ", ".join(f"{a} {n}" for a, n in zip(MOVE_ACTIONS, hist.tolist(), strict=True))
+    size_mb = sum((tours.root / s["file"]).stat().st_size for s in m["shards"]) / 1e6
+    return (
+        f"{m['split']} tours in {tours.root}: {len(m['scenes'])} houses, {m['tours']} tours, "
+        f"{len(tours)} steps, {frames} frames ({m['views']} views of "
+        f"{m['camera']['width']}x{m['camera']['height']}, {size_mb:.0f} MB); mean tour "
+        f"{len(tours) / per_tour:.1f} steps, {m['reached'] / per_tour:.0%} reached their goal; "
+        f"random actions {share:.1%} of {int(acted.sum())}; actions "
+        f"{actions}; {wall_s:.1f} s wall, {frames / max(wall_s, 1e-9):.0f} frames/s."
+    )
