@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import functools
 import importlib.util
 import json
 import os
@@ -24,12 +23,17 @@ from client import Client
 from service.launcher import spawn_server
 from sim_runner.agent import AgentConfig
 from sim_runner.calibrate import calibrate
-from sim_runner.embedded import EmbeddedEnv
-from sim_runner.episodes import generate_episodes, load_episodes, save_episodes
+from sim_runner.episodes import generate_episodes, save_episodes
 from sim_runner.metrics import summarise
-from sim_runner.nav_env import SPLITS, SimCamera
+from sim_runner.nav_env import SPLITS
 from sim_runner.report import format_tables, read_jsonl, write_run
 from sim_runner.runner import LOCAL_RAY, Job, ray_session, run_episodes
+from sim_runner.simulators import (
+    SimulatorUnavailable,
+    add_sim_options,
+    env_factory,
+    episodes_for,
+)
 
 METHODS = ("vlv", "detection_seeker", "topological_exploration", "strong_supervision")
 #: The session method (lambda preset) a harness method asks the server for, where it is not the
@@ -53,13 +57,13 @@ RAY_HELP = (
 )
 
 
-def make_env(args: argparse.Namespace) -> functools.partial:
-    camera = SimCamera(width=args.resolution, height=args.resolution, hfov_deg=args.hfov)
-    return functools.partial(EmbeddedEnv, camera=camera)
-
-
 def cmd_episodes(args: argparse.Namespace) -> int:
-    env = make_env(args)()
+    if args.sim != "embedded":
+        raise SimulatorUnavailable(
+            "habitat episodes come from a habitat-lab ObjectNav dataset: pass its split file to "
+            "eval or calibrate as --episodes-file"
+        )
+    env = env_factory(args)()
     episodes = generate_episodes(env, args.split, args.episodes, args.seed)
     meta = {"split": args.split, "seed": args.seed, "simulator": env.name}
     save_episodes(args.out, episodes, meta)
@@ -99,24 +103,15 @@ def server_url(
         yield server.url
 
 
-def episodes_for(args: argparse.Namespace, env, default_count: int):
-    """The --episodes-file episodes, or --episodes generated for --split with --seed."""
-    if args.episodes_file:
-        episodes, meta = load_episodes(args.episodes_file)
-        return (episodes[: args.episodes] if args.episodes else episodes), meta
-    count = args.episodes or default_count
-    meta = {"split": args.split, "seed": args.seed, "simulator": env.name}
-    return generate_episodes(env, args.split, count, args.seed), meta
-
-
 def prepare_run(args: argparse.Namespace, kind: str, default_count: int):
-    """The run folder, the env, and its episodes (saved there, so the run can be repeated)."""
+    """The run folder, the env factory, an env, and the episodes (saved in the folder, so an
+    embedded run can be repeated; a habitat run is repeated from its dataset file)."""
+    factory, episodes, meta = episodes_for(args, default_count)
     out = args.out or Path("runs") / time.strftime(f"{kind}-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
-    env = make_env(args)()
-    episodes, meta = episodes_for(args, env, default_count)
     save_episodes(out / "episodes.json.gz", episodes, meta)
-    return out, env, episodes, meta
+    args.env_factory = factory
+    return out, factory(), episodes, meta
 
 
 def run_methods(
@@ -164,7 +159,7 @@ def run_methods(
                     stop=stop,
                     stop_distances_m=(stop_distances or {}).get(method, {}),
                 )
-                job = Job(make_env(args), url, config, args.seed)
+                job = Job(args.env_factory, url, config, args.seed)
                 records += run_episodes(job, episodes, workers, desc=method, on_ray=on_ray)
     order = {e.episode_id: i for i, e in enumerate(episodes)}
     records.sort(key=lambda r: (methods.index(r.method), order[r.episode_id]))
@@ -192,6 +187,8 @@ def run_config(args, methods, stop, workers, model, env, meta, episodes, wall) -
         "strong_checkpoint": str(args.strong_checkpoint) if args.strong_checkpoint else None,
         "simulator": env.name,
         "camera": asdict(env.camera),
+        "success": env.success.to_dict(),
+        "skipped_categories": meta.get("skipped_categories", {}),
         "wall_s": wall,
     }
 
@@ -261,7 +258,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         records,
         run_config(args, [args.method], "none", workers, model, env, meta, episodes, wall),
     )
-    table = calibrate(records)
+    table = calibrate(records, success_distance_m=env.success.distance_m)
     values = json.loads(args.write.read_text()) if args.write.exists() else {}
     values[args.method] = {c: v["d_c"] for c, v in table.items()}
     args.write.parent.mkdir(parents=True, exist_ok=True)
@@ -289,7 +286,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         "split": splits.pop() if len(splits) == 1 else "mixed",
         "methods": list(dict.fromkeys(r.method for r in records)),
     }
-    env = make_env(args)()
+    env = env_factory(args)()
 
     def top_down(scene_id: str):
         env.load(scene_id)
@@ -305,10 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m sim_runner", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
 
-    def sim_options(q: argparse.ArgumentParser) -> None:
-        q.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
-        q.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
-        q.add_argument("--seed", type=int, default=0, help="which episodes are drawn")
+    sim_options = add_sim_options
 
     def server_options(q: argparse.ArgumentParser) -> None:
         """Which server the episodes go to, and the model a spawned one serves."""
@@ -381,7 +375,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except SimulatorUnavailable as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

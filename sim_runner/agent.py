@@ -41,7 +41,6 @@ from sim_runner.episodes import Episode, start_state
 from sim_runner.metrics import EpisodeRecord, path_length, spl
 from sim_runner.nav_env import NavEnv, Observation
 
-SUCCESS_DISTANCE_M = 1.0
 _INFEASIBLE = ("NO_VALID_PATH", "GOAL_OCCUPIED", "GOAL_OUTSIDE_MAP", "START_OCCUPIED")
 _OPPOSITE = {"turn_left": "turn_right", "turn_right": "turn_left"}
 
@@ -53,7 +52,8 @@ class AgentConfig:
     method: str = "vlv"  # the records' label
     preset: str | None = None  # the server's scoring preset (None: method)
     stop: Literal["oracle", "policy", "none"] = "oracle"
-    max_steps: int = 500  # scan turns included (S2)
+    # Actions per episode, scan turns included; None: the simulator's (env.success.max_steps).
+    max_steps: int | None = None
     plan_radius_m: float = 0.15  # obstacle inflation for planning (the body is 0.18 m)
     goal_tolerance_m: float = 0.25
     map_size_m: float = 40.0
@@ -142,6 +142,7 @@ class _Episode:
         self.env = runner.env
         self.client = runner.client
         self.cfg = runner.config
+        self.max_steps = self.cfg.max_steps or runner.env.success.max_steps
         self.episode = episode
         self.seed = episode_seed(episode, seed)
         self.rng = np.random.default_rng(self.seed)
@@ -166,7 +167,7 @@ class _Episode:
         """Execute one action, update the map and check for the end of the episode.
 
         Returns whether it was a forward move that collided."""
-        if len(self.actions) >= self.cfg.max_steps:
+        if len(self.actions) >= self.max_steps:
             raise _EpisodeOver("step_budget")
         before = self.env.state
         t0 = time.perf_counter()
@@ -183,7 +184,7 @@ class _Episode:
         self.mapper.mark_visited(*state.xy)
         self._integrate(self.obs)
         self.timings["mapping"] += time.perf_counter() - t0
-        if self.cfg.stop == "oracle" and self.distance_to_goal() < SUCCESS_DISTANCE_M:
+        if self.cfg.stop == "oracle" and self.distance_to_goal() < self.env.success.distance_m:
             raise _EpisodeOver(None)
         return collided
 
@@ -235,7 +236,7 @@ class _Episode:
                 self.timings["http_next_goal"] += time.perf_counter() - t0
                 self.timings["model"] += answer.timings_ms.get("model", 0.0) / 1e3
                 if answer.action == "stop":
-                    ok = self.distance_to_goal() < SUCCESS_DISTANCE_M
+                    ok = self.distance_to_goal() < self.env.success.distance_m
                     raise _EpisodeOver(None if ok else "stopped_too_far")
                 if answer.action == "exhausted":
                     return

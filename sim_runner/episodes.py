@@ -37,7 +37,11 @@ FORMAT = "vlv-episodes/1"
 
 @dataclass(frozen=True)
 class Episode:
-    """One search: start pose, target category, shortest geodesic distance to it (metres)."""
+    """One search: start pose, target category, shortest geodesic distance to it (metres).
+
+    start_floor_height_m: the height of the start's floor in the simulator's own frame (Habitat's
+    y), for scenes of several storeys; None where a scene has one floor.
+    """
 
     episode_id: str
     scene_id: str
@@ -45,6 +49,7 @@ class Episode:
     start: tuple[float, float, float]
     shortest_m: float
     difficulty: str
+    start_floor_height_m: float | None = None
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Episode:
@@ -142,4 +147,4 @@ def load_episodes(path: Path) -> tuple[list[Episode], dict[str, Any]]:
 
 def start_state(episode: Episode) -> AgentState:
     x, y, h = episode.start
-    return AgentState(x, y, h)
+    return AgentState(x, y, h, episode.start_floor_height_m)

@@ -12,6 +12,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+import cv2
 import numpy as np
 
 from client.grid import OccupancyGrid
@@ -32,6 +33,7 @@ from sim_runner.nav_env import (
     Observation,
     SimCamera,
     StepResult,
+    SuccessCriterion,
     category_index,
 )
 
@@ -45,6 +47,12 @@ DEFAULT_CATEGORY_MAP: dict[str, str] = {
     "table": "dining_table",
     "toilet": "toilet",
 }
+
+#: habitat-lab's ObjectNav (objectnav_hm3d.yaml, objectnav_mp3d.yaml): success within 0.1 m
+#: of a goal's view point, 500 steps.
+OBJECTNAV_SUCCESS = SuccessCriterion(distance_m=0.1, max_steps=500, measured_to="view_points")
+#: Starts further than this (m) from the navmesh are refused, as EmbeddedEnv refuses them.
+START_SNAP_TOLERANCE_M = 0.1
 
 #: The camera of nav_env.py's defaults (a module-level instance: defaults are evaluated once).
 DEFAULT_CAMERA = SimCamera()
@@ -101,11 +109,17 @@ class HabitatEnv:
     scene_dataset_config); the splits must be disjoint. camera: all three sensors share it.
     agent_radius_m, agent_height_m: the agent's cylinder, also used to (re)build the navmesh.
     category_map: scene category name -> one of CATEGORIES (default DEFAULT_CATEGORY_MAP).
-    allow_sliding: habitat-sim's wall sliding on blocked moves (its default, True).
+    allow_sliding: habitat-sim's wall sliding on blocked moves (habitat-lab's ObjectNav turns it
+    off, and so does the default here).
+    view_points: (scene id, category) -> (N, 3) Habitat positions the goal distance is measured
+    to (an ObjectNav dataset's view points); where given, success is judged as habitat-lab's
+    ObjectNav does (``success``), elsewhere to navigable points beside the objects' boxes.
+    success: how episodes are judged (default: habitat-lab's ObjectNav, 0.1 m, 500 steps).
 
-    Positions are 2-D, so a scene's floor is chosen for an (x, y): the agent's own point when it
-    stands there, else the height of the point sample_navigable returned there (remembered per
-    scene for this process), else the lowest floor navigable at (x, y).
+    Positions are 2-D, so a scene's floor is chosen for an (x, y): the floor a start names
+    (``AgentState.floor_height_m``), the agent's own point when it stands there, else the height
+    of the point sample_navigable returned there (remembered per scene for this process), else
+    the lowest floor navigable at (x, y).
     """
 
     name = "habitat"
@@ -119,8 +133,10 @@ class HabitatEnv:
         agent_height_m: float = 0.88,
         category_map: dict[str, str] | None = None,
         *,
-        allow_sliding: bool = True,
+        allow_sliding: bool = False,
         gpu_device_id: int = 0,
+        view_points: Mapping[tuple[str, str], np.ndarray] | None = None,
+        success: SuccessCriterion = OBJECTNAV_SUCCESS,
     ) -> None:
         self._scenes_by_split = {s: list(ids) for s, ids in scenes_by_split.items()}
         seen: dict[str, str] = {}
@@ -152,6 +168,11 @@ class HabitatEnv:
         self._category_map = {_normalise(k): v for k, v in mapping.items()}
         self._allow_sliding = bool(allow_sliding)
         self._gpu_device_id = int(gpu_device_id)
+        self._view_points = {
+            k: np.asarray(v, dtype=np.float32).reshape(-1, 3)
+            for k, v in (view_points or {}).items()
+        }
+        self.success = success
 
         self._sim: Any = None
         self._scene_id: str | None = None
@@ -189,11 +210,21 @@ class HabitatEnv:
         self._largest_island = self._find_largest_island()
 
     def reset(self, start: AgentState) -> Observation:
-        """Place the agent at start (snapped onto the navmesh) and return its first frame."""
+        """Place the agent at start, on the floor it names, and return its first frame.
+
+        ValueError if no navmesh point lies within START_SNAP_TOLERANCE_M of the start.
+        """
         sim = self._require_sim()
-        point = self._navmesh_point(start.xy)
-        if point is None:
-            raise ValueError(f"no navigable point near {start.xy} in {self._scene_id!r}")
+        point = self._navmesh_point(start.xy, start.floor_height_m)
+        gap = math.inf
+        if point is not None:
+            px, py = habitat_to_world(point)
+            gap = math.hypot(px - start.x, py - start.y)
+        if point is None or gap > START_SNAP_TOLERANCE_M:
+            raise ValueError(
+                f"start ({start.x:.3f}, {start.y:.3f}) is not navigable in {self._scene_id!r} "
+                f"(nearest navmesh point {gap:.2f} m away)"
+            )
         state = self._hs.AgentState(
             position=point.astype(np.float32), rotation=heading_to_quaternion(start.heading_rad)
         )
@@ -219,13 +250,17 @@ class HabitatEnv:
 
     @property
     def state(self) -> AgentState:
-        """The agent's world pose (metres, radians) read back from the simulator.
+        """The agent's world pose (metres, radians) and floor height, read back from habitat-sim.
 
-        Before reset it is where habitat-sim put the agent on load (a random navigable point).
+        Before reset it is where habitat-sim put the agent on load (a random navigable point);
+        before load (0, 0, 0): it must not raise, since a Protocol isinstance check reads it.
         """
-        s = self._require_sim().get_agent(0).get_state()
+        if self._sim is None:
+            return AgentState(0.0, 0.0, 0.0)
+        s = self._sim.get_agent(0).get_state()
         x, y = habitat_to_world(s.position)
-        return AgentState(x, y, quaternion_to_heading(self._coeffs(s.rotation)))
+        heading = quaternion_to_heading(self._coeffs(s.rotation))
+        return AgentState(x, y, heading, float(np.asarray(s.position)[1]))
 
     def objects(self) -> list[ObjectInstance]:
         """The current scene's objects of our categories (instance_id = semantic id)."""
@@ -271,15 +306,19 @@ class HabitatEnv:
         raise RuntimeError(f"could not sample a navigable point in {self._scene_id!r}")
 
     def top_down_map(self, resolution_m: float = TOP_DOWN_RESOLUTION_M) -> OccupancyGrid:
-        """Navigable cells (0; 100 elsewhere) of the agent's floor (the lowest one before reset).
+        """Occupancy (0 free, 100 obstacle) of the agent's floor (the lowest one before reset).
 
-        Navigable means an agent centre fits there, so walls look thicker by the agent radius.
+        The navmesh holds where the agent's centre may be; free space is that grown by the
+        agent's radius (a disk around each navigable cell), so walls keep their thickness.
         """
         pf = self._require_sim().pathfinder
         bounds_min = np.asarray(pf.get_bounds()[0], dtype=np.float64)
         height = self._agent_position()[1] if self._placed else float(bounds_min[1])
-        view = np.asarray(pf.get_topdown_view(resolution_m, height))
-        return topdown_view_to_grid(view, bounds_min, resolution_m)
+        navigable = np.asarray(pf.get_topdown_view(resolution_m, height), dtype=bool)
+        k = round(self.agent_radius_m / resolution_m)
+        disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
+        free = cv2.dilate(navigable.astype(np.uint8), disk).astype(bool)
+        return topdown_view_to_grid(free, bounds_min, resolution_m)
 
     def close(self) -> None:
         """Release the simulator (and its GL context)."""
@@ -408,9 +447,13 @@ class HabitatEnv:
             return None
         return s if y_tol_m is None or abs(s[1] - point[1]) <= y_tol_m else None
 
-    def _navmesh_point(self, xy: tuple[float, float]) -> np.ndarray | None:
+    def _navmesh_point(
+        self, xy: tuple[float, float], floor_height_m: float | None = None
+    ) -> np.ndarray | None:
         """A Habitat navmesh point (3,) for world xy, on the floor the class docstring chooses."""
         x, y = float(xy[0]), float(xy[1])
+        if floor_height_m is not None:
+            return self._snap(world_to_habitat(x, y, float(floor_height_m)))
         if self._placed:
             here = self._agent_position()
             if math.hypot(here[0] - x, -here[2] - y) < 1e-6:
@@ -435,6 +478,10 @@ class HabitatEnv:
         cached = self._goal_points.get(category)
         if cached is not None:
             return cached
+        given = self._view_points.get((str(self._scene_id), category))
+        if given is not None:
+            self._goal_points[category] = given
+            return given
         points: list[np.ndarray] = []
         for o in self._objects:
             if o.category != category:

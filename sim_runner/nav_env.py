@@ -49,9 +49,16 @@ class SimCamera:
 
 @dataclass(frozen=True)
 class AgentState:
+    """A pose on the floor: x, y metres, heading radians CCW from +x.
+
+    floor_height_m: the height of the floor it stands on in the simulator's own frame, where a
+    scene has several storeys (None: the simulator chooses, e.g. its lowest floor there).
+    """
+
     x: float
     y: float
     heading_rad: float
+    floor_height_m: float | None = None
 
     @property
     def xy(self) -> tuple[float, float]:
@@ -71,6 +78,27 @@ class Observation:
     depth: np.ndarray
     semantic: np.ndarray
     instance: np.ndarray
+
+
+@dataclass(frozen=True)
+class SuccessCriterion:
+    """How an episode is judged: success within ``distance_m`` (geodesic) of the goal, measured
+    to ``measured_to``, within ``max_steps`` actions (scan turns included).
+
+    The embedded simulator measures to the nearest navigable point beside an instance, 1 m;
+    habitat-lab's ObjectNav measures to the goals' view points, 0.1 m, 500 steps.
+    """
+
+    distance_m: float = 1.0
+    max_steps: int = 500
+    measured_to: str = "instance"
+
+    def to_dict(self) -> dict[str, float | int | str]:
+        return {
+            "success_distance_m": self.distance_m,
+            "max_steps": self.max_steps,
+            "measured_to": self.measured_to,
+        }
 
 
 @dataclass(frozen=True)
@@ -99,6 +127,7 @@ class NavEnv(Protocol):
     name: str
     camera: SimCamera
     agent_radius_m: float
+    success: SuccessCriterion
 
     def scenes(self, split: str) -> list[str]:
         """Scene ids of a split (one of SPLITS); the splits are disjoint."""

@@ -20,7 +20,14 @@ from service.vocabulary import ACTIONS, CATEGORIES, FORWARD_STEP_M, TURN_RAD
 from sim_runner.embedded.generate import generate_house
 from sim_runner.embedded.house import SPLIT_BASES, TARGET_MARGIN_M, House
 from sim_runner.embedded.render import render
-from sim_runner.nav_env import AgentState, ObjectInstance, Observation, SimCamera, StepResult
+from sim_runner.nav_env import (
+    AgentState,
+    ObjectInstance,
+    Observation,
+    SimCamera,
+    StepResult,
+    SuccessCriterion,
+)
 
 DEFAULT_HOUSES_PER_SPLIT = {"train": 40, "test": 20, "video": 120}
 # Forward moves are checked every centimetre, then the contact point is found by bisection.
@@ -124,6 +131,8 @@ class EmbeddedEnv:
     """
 
     name = "embedded"
+    #: Within 1 m (geodesic) of the nearest navigable point beside an instance.
+    success = SuccessCriterion()
 
     def __init__(
         self,

@@ -1,0 +1,185 @@
+"""habitat-lab's ObjectNav episode datasets, read directly (no habitat-lab import).
+
+A dataset split is a gzipped JSON file (``objectnav/hm3d/v1/val/val.json.gz``) and, beside it, a
+``content/`` folder with one ``<scene>.json.gz`` per scene. habitat-lab reads the split file,
+then every content file when the folder exists; the split file then usually holds no episodes,
+only the category tables. Each content file holds its scene's ``episodes`` and the goals they
+share, ``goals_by_category``, keyed ``"<basename of scene_id>_<object_category>"``.
+
+An episode gives ``scene_id`` (relative to the scenes folder; habitat-lab strips a leading
+``data/scene_datasets/`` and joins its ``scenes_dir``), ``start_position`` (Habitat x, y up, z),
+``start_rotation`` (a quaternion, [x, y, z, w]), ``object_category`` and
+``info.geodesic_distance``. Each goal has ``view_points``: agent states around the object
+whose positions the success measure's distance is taken to.
+
+The categories are the dataset's own: HM3D ObjectNav has chair, bed, plant, toilet,
+tv_monitor and sofa; MP3D's 21 include table, which covers desks, coffee and side tables.
+:data:`DATASET_CATEGORIES` maps the ones the value model has a head for; episodes of the others
+are skipped and counted (:attr:`ObjectNavSplit.skipped`), never relabelled.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+from collections import Counter
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim_runner.episodes import Episode
+from sim_runner.habitat_geometry import habitat_to_world, quaternion_to_heading
+from sim_runner.metrics import difficulty
+
+#: ObjectNav dataset categories -> the value model's. Not here, so skipped: plant, tv_monitor,
+#: MP3D's table (desks, coffee and side tables) and its other non-target classes.
+DATASET_CATEGORIES: dict[str, str] = {
+    "bed": "bed",
+    "chair": "chair",
+    "couch": "couch",
+    "sofa": "couch",
+    "dining_table": "dining_table",
+    "dining table": "dining_table",
+    "toilet": "toilet",
+}
+
+#: habitat-lab's default prefix of scene ids, stripped before its scenes folder is joined.
+SCENE_PATH_PREFIX = "data/scene_datasets/"
+
+
+@dataclass
+class ObjectNavSplit:
+    """The episodes of a dataset split, in file order, with their goals' view points.
+
+    view_points: (scene_id, our category) -> (N, 3) float32 Habitat positions, every view point
+    of every goal object of that category in the scene. skipped: the dataset's category ->
+    episodes left out because the value model has no head for it. scene_dataset_config: the
+    episodes' ``scene_dataset_config`` (habitat-lab takes the first episode's), or None.
+    """
+
+    episodes: list[Episode] = field(default_factory=list)
+    view_points: dict[tuple[str, str], np.ndarray] = field(default_factory=dict)
+    skipped: dict[str, int] = field(default_factory=dict)
+    scene_dataset_config: str | None = None
+
+    @property
+    def scenes(self) -> list[str]:
+        """The scene ids of the episodes, in first-seen order."""
+        return list(dict.fromkeys(e.scene_id for e in self.episodes))
+
+
+def is_objectnav_file(path: str | Path) -> bool:
+    """Whether path is a habitat-lab episode file (gzipped JSON with an ``episodes`` list and
+    no ``format`` of ours)."""
+    try:
+        body = _read(Path(path))
+    except (OSError, ValueError):
+        return False
+    return isinstance(body, dict) and "format" not in body and "episodes" in body
+
+
+def read_objectnav(
+    path: str | Path,
+    *,
+    scenes_dir: str | Path | None = None,
+    scenes: Iterable[str] | None = None,
+    limit: int | None = None,
+) -> ObjectNavSplit:
+    """Read a split file and its content files.
+
+    scenes_dir: joined before each scene id, as habitat-lab's ``dataset.scenes_dir`` (default:
+    the ids as written). scenes: keep only episodes whose scene id, or its file name without
+    extensions, or its folder name, is one of these. limit: the first ``limit`` episodes in file
+    order (content files sorted by name, as habitat-lab lists them), after the scene filter and
+    after skipped categories. Raises ValueError for a file that is not an ObjectNav split.
+    """
+    path = Path(path)
+    top = _read(path)
+    if not isinstance(top, dict) or not isinstance(top.get("episodes"), list):
+        raise ValueError(f"{path} is not a habitat-lab episode dataset (no 'episodes' list)")
+    files = [(path, top)]
+    content = path.parent / "content"
+    if content.is_dir():
+        files += [(p, _read(p)) for p in sorted(content.glob("*.json.gz"))]
+    wanted = set(scenes) if scenes is not None else None
+    split = ObjectNavSplit()
+    skipped: Counter[str] = Counter()
+    for file, body in files:
+        goals = body.get("goals_by_category") or {}
+        for index, raw in enumerate(body.get("episodes", [])):
+            if limit is not None and len(split.episodes) >= limit:
+                break
+            scene_id = _scene_path(str(raw["scene_id"]), scenes_dir)
+            if wanted is not None and not wanted & _scene_names(scene_id):
+                continue
+            category = DATASET_CATEGORIES.get(str(raw["object_category"]))
+            if category is None:
+                skipped[str(raw["object_category"])] += 1
+                continue
+            episode = _episode(raw, scene_id, category, index, file)
+            split.episodes.append(episode)
+            key = (scene_id, category)
+            if key not in split.view_points:
+                goals_key = f"{os.path.basename(str(raw['scene_id']))}_{raw['object_category']}"
+                split.view_points[key] = _view_points(goals.get(goals_key) or raw.get("goals"))
+            if split.scene_dataset_config is None and raw.get("scene_dataset_config"):
+                split.scene_dataset_config = str(raw["scene_dataset_config"])
+    split.skipped = dict(sorted(skipped.items()))
+    return split
+
+
+def _read(path: Path) -> Any:
+    with gzip.open(path, "rt", encoding="utf-8") as f:
+        try:
+            return json.load(f)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path} is not valid JSON: {exc}") from exc
+
+
+def _scene_path(scene_id: str, scenes_dir: str | Path | None) -> str:
+    if scenes_dir is None:
+        return scene_id
+    if scene_id.startswith(SCENE_PATH_PREFIX):
+        scene_id = scene_id[len(SCENE_PATH_PREFIX) :]
+    return str(Path(scenes_dir) / scene_id)
+
+
+def _scene_names(scene_id: str) -> set[str]:
+    """The names a scene goes by: its id, its file name without extensions, its folder."""
+    p = Path(scene_id)
+    return {scene_id, p.name.split(".")[0], p.parent.name}
+
+
+def _episode(raw: Mapping[str, Any], scene_id: str, category: str, index: int, file: Path):
+    position = np.asarray(raw["start_position"], dtype=np.float64).reshape(3)
+    x, y = habitat_to_world(position)
+    heading = quaternion_to_heading(np.asarray(raw["start_rotation"], dtype=np.float64))
+    shortest = (raw.get("info") or {}).get("geodesic_distance")
+    if not isinstance(shortest, int | float) or not np.isfinite(shortest) or shortest < 0:
+        raise ValueError(
+            f"{file}: episode {index} has no usable info.geodesic_distance ({shortest!r})"
+        )
+    # habitat-lab numbers episodes per content file, so the scene keeps ids unique.
+    scene = Path(scene_id).name.split(".")[0]
+    return Episode(
+        episode_id=f"{scene}-{raw.get('episode_id', index)}",
+        scene_id=scene_id,
+        category=category,
+        start=(x, y, heading),
+        shortest_m=float(shortest),
+        difficulty=difficulty(float(shortest)),
+        start_floor_height_m=float(position[1]),
+    )
+
+
+def _view_points(goals: Any) -> np.ndarray:
+    points = [
+        vp["agent_state"]["position"]
+        for goal in goals or []
+        for vp in goal.get("view_points") or []
+    ]
+    return np.asarray(points, dtype=np.float32).reshape(-1, 3)

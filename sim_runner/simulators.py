@@ -1,0 +1,138 @@
+"""Which simulator a command drives, and its episodes: ``--sim embedded|habitat``.
+
+- ``embedded`` (the default): the procedural houses, their episodes generated per split (or
+  read from a file ``sim_runner episodes`` wrote).
+- ``habitat``: habitat-sim over a habitat-lab ObjectNav dataset. ``--episodes-file`` names the
+  split file (``objectnav/hm3d/v1/val/val.json.gz``), ``--scenes-dir`` the folder its scene ids
+  are relative to (habitat-lab's ``data/scene_datasets``), ``--scene-dataset`` the
+  ``*.scene_dataset_config.json`` (default: the episodes' own), ``--scenes`` keeps some scenes.
+  Episodes are judged as habitat-lab's ObjectNav judges them (distance to the goals' view
+  points, 0.1 m, 500 steps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib.util
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from sim_runner.embedded import EmbeddedEnv
+from sim_runner.episodes import Episode, generate_episodes, load_episodes
+from sim_runner.nav_env import NavEnv, SimCamera
+from sim_runner.objectnav import ObjectNavSplit, is_objectnav_file, read_objectnav
+
+SIMULATORS = ("embedded", "habitat")
+HABITAT_INSTALL = (
+    "habitat-sim is not installed in this Python: install it with conda (conda install "
+    "habitat-sim -c conda-forge -c aihabitat), or use --sim embedded"
+)
+
+EnvFactory = Callable[[], NavEnv]
+
+
+class SimulatorUnavailable(RuntimeError):
+    """The chosen simulator, or the data it needs, is not there; the message says what."""
+
+
+def add_sim_options(parser: argparse.ArgumentParser) -> None:
+    """--sim, --scene-dataset, --scenes-dir, --scenes, and the camera options."""
+    parser.add_argument("--sim", choices=SIMULATORS, default="embedded", help="the simulator")
+    parser.add_argument(
+        "--scene-dataset", type=Path, help="habitat: the *.scene_dataset_config.json"
+    )
+    parser.add_argument(
+        "--scenes-dir", type=Path, help="habitat: the folder the dataset's scene ids are under"
+    )
+    parser.add_argument(
+        "--scenes", action="append", help="habitat: keep only these scenes (repeatable)"
+    )
+    parser.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
+    parser.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
+    parser.add_argument("--seed", type=int, default=0, help="which episodes are drawn")
+
+
+def camera_of(args: argparse.Namespace) -> SimCamera:
+    return SimCamera(width=args.resolution, height=args.resolution, hfov_deg=args.hfov)
+
+
+def read_habitat_split(args: argparse.Namespace) -> ObjectNavSplit:
+    """The --episodes-file ObjectNav split, filtered by --scenes and cut to --episodes."""
+    path = getattr(args, "episodes_file", None)
+    if path is None:
+        raise SimulatorUnavailable(
+            "--sim habitat needs --episodes-file: a habitat-lab ObjectNav split file "
+            "(e.g. data/datasets/objectnav/hm3d/v1/val/val.json.gz)"
+        )
+    if not Path(path).is_file():
+        raise SimulatorUnavailable(f"--episodes-file {path}: no such file")
+    if not is_objectnav_file(path):
+        raise SimulatorUnavailable(
+            f"--episodes-file {path} is not a habitat-lab ObjectNav dataset file"
+        )
+    split = read_objectnav(
+        path,
+        scenes_dir=args.scenes_dir,
+        scenes=args.scenes,
+        limit=getattr(args, "episodes", None),
+    )
+    if not split.episodes:
+        raise SimulatorUnavailable(f"{path} has no episode of bed, chair, couch or toilet here")
+    return split
+
+
+def env_factory(args: argparse.Namespace, split: ObjectNavSplit | None = None) -> EnvFactory:
+    """A picklable factory of the --sim environment (workers build their own)."""
+    camera = camera_of(args)
+    if args.sim == "embedded":
+        return functools.partial(EmbeddedEnv, camera=camera)
+    if importlib.util.find_spec("habitat_sim") is None:
+        raise SimulatorUnavailable(HABITAT_INSTALL)
+    if split is None:
+        split = read_habitat_split(args)
+    missing = [s for s in split.scenes if not Path(s).exists()]
+    if missing and not (args.scene_dataset or split.scene_dataset_config):
+        raise SimulatorUnavailable(
+            f"scene {missing[0]} is not there ({len(missing)} of {len(split.scenes)} missing): "
+            "pass --scenes-dir (the folder of the dataset's scenes) or --scene-dataset"
+        )
+    from sim_runner.habitat_env import HabitatEnv
+
+    config = str(args.scene_dataset) if args.scene_dataset else split.scene_dataset_config
+    split_name = getattr(args, "split", None) or "test"
+    return functools.partial(
+        HabitatEnv,
+        {split_name: split.scenes},
+        scene_dataset_config=config,
+        camera=camera,
+        view_points=split.view_points,
+    )
+
+
+def episodes_for(
+    args: argparse.Namespace, default_count: int
+) -> tuple[EnvFactory, list[Episode], dict[str, Any]]:
+    """The factory, the episodes and their metadata for a command's options.
+
+    Embedded: --episodes-file (ours), else --episodes generated for --split with --seed.
+    Habitat: the --episodes-file ObjectNav split (first --episodes in file order).
+    """
+    if args.sim == "habitat":
+        split = read_habitat_split(args)
+        meta = {
+            "split": getattr(args, "split", None),
+            "simulator": "habitat",
+            "dataset": str(args.episodes_file),
+            "scenes_dir": str(args.scenes_dir) if args.scenes_dir else None,
+            "skipped_categories": split.skipped,
+        }
+        return env_factory(args, split), split.episodes, meta
+    factory = env_factory(args)
+    if getattr(args, "episodes_file", None):
+        episodes, meta = load_episodes(args.episodes_file)
+        return factory, (episodes[: args.episodes] if args.episodes else episodes), meta
+    count = args.episodes or default_count
+    meta = {"split": args.split, "seed": args.seed, "simulator": "embedded"}
+    return factory, generate_episodes(factory(), args.split, count, args.seed), meta
