@@ -17,17 +17,11 @@ import numpy as np
 from client.grid import OccupancyGrid
 from service.planning import distance_field, inflation_kernel, sample_field, traversible_mask
 from service.vocabulary import ACTIONS, CATEGORIES, FORWARD_STEP_M, TURN_RAD
+from sim_runner import nav_env
 from sim_runner.embedded.generate import generate_house
 from sim_runner.embedded.house import SPLIT_BASES, TARGET_MARGIN_M, House
 from sim_runner.embedded.render import render
-from sim_runner.nav_env import (
-    AgentState,
-    ObjectInstance,
-    Observation,
-    SimCamera,
-    StepResult,
-    SuccessCriterion,
-)
+from sim_runner.nav_env import AgentState, ObjectInstance, Observation, SimCamera, StepResult
 
 DEFAULT_HOUSES_PER_SPLIT = {"train": 40, "test": 20, "video": 120}
 # Forward moves are checked every centimetre, then the contact point is found by bisection.
@@ -132,7 +126,7 @@ class EmbeddedEnv:
 
     name = "embedded"
     #: Within 1 m (geodesic) of the nearest navigable point beside an instance.
-    success = SuccessCriterion()
+    success = nav_env.SuccessCriterion()
 
     def __init__(
         self,
