@@ -17,6 +17,7 @@ import numpy as np
 
 from client.grid import OccupancyGrid
 from service.vocabulary import ACTIONS, CATEGORIES, FORWARD_STEP_M, TURN_RAD
+from sim_runner.habitat_categories import DEFAULT_CATEGORY_MAP, normalise, target_category
 from sim_runner.habitat_geometry import (
     footprint_candidates,
     habitat_to_world,
@@ -36,17 +37,6 @@ from sim_runner.nav_env import (
     SuccessCriterion,
     category_index,
 )
-
-#: Scene category names (Gibson's COCO-style and MP3D's mpcat40) -> our categories.
-DEFAULT_CATEGORY_MAP: dict[str, str] = {
-    "bed": "bed",
-    "chair": "chair",
-    "couch": "couch",
-    "sofa": "couch",
-    "dining table": "dining_table",
-    "table": "dining_table",
-    "toilet": "toilet",
-}
 
 #: habitat-lab's ObjectNav (objectnav_hm3d.yaml, objectnav_mp3d.yaml): success within 0.1 m
 #: of a goal's view point, 500 steps.
@@ -70,17 +60,6 @@ _MAX_REMEMBERED_HEIGHTS = 200_000  # per scene: floor heights of points sample_n
 _UUID_RGB = "rgb"
 _UUID_DEPTH = "depth"
 _UUID_SEMANTIC = "semantic"
-
-
-def target_category(name: str | None, category_map: Mapping[str, str]) -> str | None:
-    """Our category for a scene's object category name (case and spaces ignored), or None."""
-    if not name:
-        return None
-    return category_map.get(_normalise(name))
-
-
-def _normalise(name: str) -> str:
-    return " ".join(name.replace("_", " ").lower().split())
 
 
 def _aabb_center_size(aabb: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -108,7 +87,8 @@ class HabitatEnv:
     scenes_by_split: split name -> scene ids (a .glb path, or a scene name of
     scene_dataset_config); the splits must be disjoint. camera: all three sensors share it.
     agent_radius_m, agent_height_m: the agent's cylinder, also used to (re)build the navmesh.
-    category_map: scene category name -> one of CATEGORIES (default DEFAULT_CATEGORY_MAP).
+    category_map: object label -> one of CATEGORIES (default DEFAULT_CATEGORY_MAP; a scene
+    dataset's own table: sim_runner.habitat_categories.read_category_table).
     allow_sliding: habitat-sim's wall sliding on blocked moves (habitat-lab's ObjectNav turns it
     off, and so does the default here).
     view_points: (scene id, category) -> (N, 3) Habitat positions the goal distance is measured
@@ -165,7 +145,7 @@ class HabitatEnv:
         self.agent_radius_m = float(agent_radius_m)
         self.agent_height_m = float(agent_height_m)
         self._scene_dataset_config = scene_dataset_config
-        self._category_map = {_normalise(k): v for k, v in mapping.items()}
+        self._category_map = {normalise(k): v for k, v in mapping.items()}
         self._allow_sliding = bool(allow_sliding)
         self._gpu_device_id = int(gpu_device_id)
         self._view_points = {

@@ -21,6 +21,7 @@ from typing import Any
 
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import Episode, generate_episodes, load_episodes
+from sim_runner.habitat_categories import read_category_table
 from sim_runner.nav_env import NavEnv, SimCamera
 from sim_runner.objectnav import ObjectNavSplit, is_objectnav_file, read_objectnav
 
@@ -48,6 +49,13 @@ def add_sim_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--scenes", action="append", help="habitat: keep only these scenes (repeatable)"
+    )
+    parser.add_argument(
+        "--category-table",
+        type=Path,
+        help="habitat: the scene dataset's category table (habitat-sim's "
+        "hm3dsem_category_mappings.tsv or matterport_category_mappings.tsv), to know its raw "
+        "object labels (default: exact names only)",
     )
     parser.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
     parser.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
@@ -101,12 +109,16 @@ def env_factory(args: argparse.Namespace, split: ObjectNavSplit | None = None) -
     from sim_runner.habitat_env import HabitatEnv
 
     config = str(args.scene_dataset) if args.scene_dataset else split.scene_dataset_config
+    table = getattr(args, "category_table", None)
+    if table is not None and not Path(table).is_file():
+        raise SimulatorUnavailable(f"--category-table {table}: no such file")
     split_name = getattr(args, "split", None) or "test"
     return functools.partial(
         HabitatEnv,
         {split_name: split.scenes},
         scene_dataset_config=config,
         camera=camera,
+        category_map=read_category_table(table) if table is not None else None,
         view_points=split.view_points,
     )
 

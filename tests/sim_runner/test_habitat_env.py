@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from service.vocabulary import CATEGORIES, FORWARD_STEP_M, TURN_RAD
-from sim_runner.habitat_env import DEFAULT_CATEGORY_MAP, HabitatEnv, target_category
+from sim_runner.habitat_categories import DEFAULT_CATEGORY_MAP, target_category
+from sim_runner.habitat_env import HabitatEnv
 from sim_runner.habitat_geometry import (
     footprint_candidates,
     habitat_to_world,
@@ -202,7 +203,7 @@ def test_lookup_ids() -> None:
 def test_target_category() -> None:
     assert target_category("Sofa", DEFAULT_CATEGORY_MAP) == "couch"
     assert target_category(" dining  Table ", DEFAULT_CATEGORY_MAP) == "dining_table"
-    assert target_category("table", DEFAULT_CATEGORY_MAP) == "dining_table"  # mpcat40
+    assert target_category("table", DEFAULT_CATEGORY_MAP) is None  # mpcat40's: any table
     assert target_category("lamp", DEFAULT_CATEGORY_MAP) is None
     assert target_category(None, DEFAULT_CATEGORY_MAP) is None
     assert set(DEFAULT_CATEGORY_MAP.values()) == set(CATEGORIES)

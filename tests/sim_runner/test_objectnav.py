@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sim_runner.habitat_categories import read_category_table, target_category
 from sim_runner.habitat_geometry import quaternion_to_heading
 from sim_runner.objectnav import is_objectnav_file, read_objectnav
 from sim_runner.simulators import SimulatorUnavailable, env_factory, read_habitat_split
@@ -133,3 +134,25 @@ def test_habitat_options_say_what_is_missing(tmp_path: Path) -> None:
 def test_without_habitat_sim_the_factory_says_how_to_get_it() -> None:
     with pytest.raises(SimulatorUnavailable, match="conda install habitat-sim"):
         env_factory(habitat_args())
+
+
+TABLES = SPLIT.parents[2] / "category_tables"
+
+
+def test_category_tables_map_raw_labels_through_mpcat40() -> None:
+    hm3d = read_category_table(TABLES / "hm3dsem_category_mappings.tsv")
+    mp3d = read_category_table(TABLES / "matterport_category_mappings.tsv")
+    for table in (hm3d, mp3d):
+        assert table["armchair"] == "chair" and table["couch"] == "couch"
+        assert "table" not in table and "wall tv" not in table  # mpcat40 table is any table
+    assert hm3d["sofa chair"] == "chair" and hm3d["toilet seat"] == "toilet"
+    assert hm3d["bed frame"] == "bed" and "flowers" not in hm3d
+    assert target_category("Toilet_Seat", hm3d) == "toilet"
+    assert target_category("office desk", mp3d) is None
+
+
+def test_a_file_in_neither_format_is_refused(tmp_path: Path) -> None:
+    bad = tmp_path / "t.csv"
+    bad.write_text("raw,category\nchair,chair\n")
+    with pytest.raises(ValueError, match="neither"):
+        read_category_table(bad)
