@@ -14,6 +14,7 @@ import base64
 import binascii
 import io
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import cv2
@@ -68,44 +69,100 @@ def encode_image(rgb: np.ndarray, fmt: str = "png", jpeg_quality: int = 95) -> s
 def decode_image(text: str, *, max_side: int = 4096, index: int | None = None) -> np.ndarray:
     """Base64 PNG/JPEG -> (H, W, 3) uint8 RGB; grey and alpha images are converted.
 
-    Raises WireError INVALID_BASE64, INVALID_IMAGE or IMAGE_TOO_LARGE.
+    The size is read from the header before decoding, so a huge image is refused without being
+    allocated; an image whose header cannot be read is refused too. Raises WireError
+    INVALID_BASE64, INVALID_IMAGE or IMAGE_TOO_LARGE.
     """
-    what = "image" if index is None else f"images[{index}]"
-    raw = b64decode(text, what=what)
-    if not (raw.startswith(b"\x89PNG\r\n\x1a\n") or raw.startswith(b"\xff\xd8")):
-        raise WireError("INVALID_IMAGE", f"{what}: not a PNG or JPEG file", {"index": index})
-    # Read the header before decoding so a huge image is refused without allocating it.
-    side = _image_side(raw)
-    if side is not None and max(side) > max_side:
-        raise WireError(
-            "IMAGE_TOO_LARGE",
-            f"{what}: {side[1]}x{side[0]} exceeds the {max_side}-pixel side limit",
-            {"index": index, "height": side[0], "width": side[1], "max_side": max_side},
-        )
-    img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
-    if img is None or img.size == 0:
-        raise WireError(
-            "INVALID_IMAGE", f"{what}: the image data does not decode", {"index": index}
-        )
-    return img[:, :, ::-1]
+    return decode_images([text], max_side=max_side, first_index=index)[0]
 
 
-def _image_side(raw: bytes) -> tuple[int, int] | None:
-    """(height, width) from a PNG IHDR or a JPEG SOF header, None when not found."""
+def decode_images(
+    texts: Sequence[str],
+    *,
+    max_side: int = 4096,
+    max_pixels: int | None = None,
+    first_index: int | None = 0,
+) -> list[np.ndarray]:
+    """decode_image for each text; first every header is read and checked, then all decode.
+
+    max_pixels: the most pixels all the images may have together (IMAGES_TOO_LARGE above it),
+    checked before any is decoded.
+    """
+    raws, sides = [], []
+    for k, text in enumerate(texts):
+        index = None if first_index is None else first_index + k
+        what = "image" if index is None else f"images[{index}]"
+        raw = b64decode(text, what=what)
+        if not (raw.startswith(b"\x89PNG\r\n\x1a\n") or raw.startswith(b"\xff\xd8")):
+            raise WireError("INVALID_IMAGE", f"{what}: not a PNG or JPEG file", {"index": index})
+        side = image_side(raw)
+        if side is None:
+            raise WireError(
+                "INVALID_IMAGE",
+                f"{what}: no image header (PNG IHDR, JPEG SOF) found",
+                {"index": index},
+            )
+        if max(side) > max_side:
+            raise WireError(
+                "IMAGE_TOO_LARGE",
+                f"{what}: {side[1]}x{side[0]} exceeds the {max_side}-pixel side limit",
+                {"index": index, "height": side[0], "width": side[1], "max_side": max_side},
+            )
+        raws.append((raw, what, index))
+        sides.append(side)
+    pixels = sum(h * w for h, w in sides)
+    if max_pixels is not None and pixels > max_pixels:
+        raise WireError(
+            "IMAGES_TOO_LARGE",
+            f"the images hold {pixels} pixels together, more than the {max_pixels} a request may",
+            {"pixels": pixels, "max_pixels": max_pixels},
+        )
+    out = []
+    for (raw, what, index), side in zip(raws, sides, strict=True):
+        img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
+        if img is None or img.size == 0 or img.shape[:2] != side:
+            raise WireError(
+                "INVALID_IMAGE", f"{what}: the image data does not decode", {"index": index}
+            )
+        out.append(img[:, :, ::-1])
+    return out
+
+
+def image_side(raw: bytes) -> tuple[int, int] | None:
+    """(height, width) from a PNG IHDR or a JPEG frame header, None when not found.
+
+    JPEG follows the marker grammar: any number of 0xFF fill bytes before a marker, standalone
+    markers (TEM, RST0-7, SOI) without a length, segments skipped by their length, and the
+    frame header (SOF0-15 but DHT, JPG, DAC) before the first scan; anything else is None.
+    """
     if raw.startswith(b"\x89PNG"):
         if len(raw) < 24 or raw[12:16] != b"IHDR":
             return None
         return int.from_bytes(raw[20:24], "big"), int.from_bytes(raw[16:20], "big")
-    i = 2
-    while i + 9 < len(raw):
+    i, n = 2, len(raw)
+    while i < n:
         if raw[i] != 0xFF:
             return None
-        marker = raw[i + 1]
-        seg_len = int.from_bytes(raw[i + 2 : i + 4], "big")
+        while i < n and raw[i] == 0xFF:
+            i += 1
+        if i >= n:
+            return None
+        marker = raw[i]
+        i += 1
+        if marker == 0x01 or 0xD0 <= marker <= 0xD8:
+            continue
+        if marker in (0xD9, 0xDA) or i + 2 > n:
+            return None  # the image ended, or a scan began, before any frame header
+        seg_len = int.from_bytes(raw[i : i + 2], "big")
+        if seg_len < 2:
+            return None
         if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
-            height = int.from_bytes(raw[i + 5 : i + 7], "big")
-            return height, int.from_bytes(raw[i + 7 : i + 9], "big")
-        i += 2 + seg_len
+            if i + 7 > n:
+                return None
+            return int.from_bytes(raw[i + 3 : i + 5], "big"), int.from_bytes(
+                raw[i + 5 : i + 7], "big"
+            )
+        i += seg_len
     return None
 
 
@@ -179,11 +236,12 @@ def _check_cells(shape: tuple[int, ...], max_cells: int) -> None:
 def _decode_png_grid(raw: bytes, max_cells: int) -> np.ndarray:
     if not raw.startswith(b"\x89PNG\r\n\x1a\n"):
         raise WireError("INVALID_MAP", "map.data is not a PNG file")
-    side = _image_side(raw)
-    if side is not None:
-        _check_cells(side, max_cells)
+    side = image_side(raw)
+    if side is None:
+        raise WireError("INVALID_MAP", "map PNG has no IHDR header")
+    _check_cells(side, max_cells)
     img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
-    if img is None:
+    if img is None or img.shape[:2] != side:
         raise WireError("INVALID_MAP", "map PNG does not decode")
     if img.dtype != np.uint8 or img.ndim != 2:
         raise WireError(

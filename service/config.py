@@ -95,6 +95,11 @@ class Settings(BaseSettings):
 
     max_images: int = Field(64, ge=1, le=4096, description="Images per /v1/value request, at most.")
     max_image_side: int = Field(2048, ge=16, description="Largest image width or height, pixels.")
+    max_request_pixels: int = Field(
+        16 * 1024 * 1024,
+        ge=1,
+        description="Pixels of all the images of one request together, at most (64 of 512x512).",
+    )
     max_grid_cells: int = Field(
         2048 * 2048, ge=1, description="Largest occupancy grid (rows x columns)."
     )

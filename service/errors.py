@@ -95,7 +95,11 @@ _FASTAPI_BODY_ERROR = "There was an error parsing the body"
 
 #: Validation error types the schemas raise (``service.api.schemas``) with a code of their own,
 #: one robots rely on, instead of the generic VALIDATION_ERROR.
-ERROR_TYPE_CODES = {"unknown_category": "UNKNOWN_CATEGORY", "panorama_size": "INVALID_PANORAMA"}
+ERROR_TYPE_CODES = {
+    "unknown_category": "UNKNOWN_CATEGORY",
+    "panorama_size": "INVALID_PANORAMA",
+    "resolution_too_fine": "RESOLUTION_TOO_FINE",
+}
 
 
 def _validation_message(errors: list[dict[str, Any]]) -> tuple[str, str]:
@@ -117,7 +121,7 @@ def _validation_message(errors: list[dict[str, Any]]) -> tuple[str, str]:
 #: PolicyInputError codes that are not 422: a stopped session is a conflict, not bad input.
 POLICY_CODE_STATUS = {"SESSION_STOPPED": 409}
 #: WireError codes that are 413: the payload decodes, but is larger than the server takes.
-WIRE_CODE_STATUS = {"GRID_TOO_LARGE": 413, "IMAGE_TOO_LARGE": 413}
+WIRE_CODE_STATUS = {"GRID_TOO_LARGE": 413, "IMAGE_TOO_LARGE": 413, "IMAGES_TOO_LARGE": 413}
 
 
 async def _api_error(_: Request, exc: ApiError) -> JSONResponse:

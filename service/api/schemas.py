@@ -21,7 +21,45 @@ from client.wire import decode_grid
 from service.vocabulary import ACTIONS, CATEGORIES, DIRECTIONS
 
 Action = Literal[ACTIONS]  # type: ignore[valid-type]
-Point = Annotated[list[FiniteFloat], Field(min_length=2, max_length=2, examples=[[1.0, 2.0]])]
+# Physical bounds: every quantity within a range a robot can mean, so that the cell-space sizes
+# the algorithms derive from them (kernels, windows, pictures) stay within a stated cost.
+#: World coordinates, metres: a building, not a continent.
+MAX_COORD_M = 10_000.0
+#: Map cells, metres: 1 mm to 10 m.
+MIN_RESOLUTION_M, MAX_RESOLUTION_M = 0.001, 10.0
+#: The obstacle inflation's radius, in cells: its kernel is (2k+1)^2, and inflating a map costs
+#: about its cells times the kernel's side.
+MAX_INFLATION_CELLS = 50
+#: The goal tolerance, in cells: the window searched for a free cell near a blocked goal.
+MAX_TOLERANCE_CELLS = 200
+#: Headings, radians (an unwrapped odometry heading is fine; 1e300 is not).
+MAX_HEADING_RAD = 10_000.0
+#: Panorama values and lambdas: finite after any product in the score.
+MAX_VALUE = 1e6
+
+Coordinate = Annotated[FiniteFloat, Field(ge=-MAX_COORD_M, le=MAX_COORD_M)]
+Heading = Annotated[FiniteFloat, Field(ge=-MAX_HEADING_RAD, le=MAX_HEADING_RAD)]
+Resolution = Annotated[FiniteFloat, Field(ge=MIN_RESOLUTION_M, le=MAX_RESOLUTION_M)]
+Point = Annotated[list[Coordinate], Field(min_length=2, max_length=2, examples=[[1.0, 2.0]])]
+
+
+def check_cells(what: str, metres: float, resolution_m: float, most: int) -> None:
+    """422 RESOLUTION_TOO_FINE when metres / resolution_m exceeds ``most`` cells."""
+    cells = metres / resolution_m
+    if cells > most:
+        raise PydanticCustomError(
+            "resolution_too_fine",
+            "{what} of {metres} m is {cells} cells at {resolution} m, more than {most}: use a "
+            "coarser map (resolution_m >= {coarsest}) or a smaller {what}",
+            {
+                "what": what,
+                "metres": metres,
+                "cells": round(cells),
+                "resolution": resolution_m,
+                "most": most,
+                "coarsest": metres / most,
+            },
+        )
 
 
 class _Strict(BaseModel):
@@ -49,16 +87,16 @@ EXAMPLE_VALUES = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2]
 class Pose(_Strict):
     """World pose: metres, heading in radians counter-clockwise from +x (REP 103)."""
 
-    x: FiniteFloat
-    y: FiniteFloat
-    heading_rad: FiniteFloat
+    x: Coordinate
+    y: Coordinate
+    heading_rad: Heading
 
 
 class Position(_Strict):
     """World position without a heading."""
 
-    x: FiniteFloat
-    y: FiniteFloat
+    x: Coordinate
+    y: Coordinate
 
 
 class Grid(_Strict):
@@ -68,7 +106,7 @@ class Grid(_Strict):
 
     encoding: Literal["png", "npy"]
     data: str = Field(description="base64 of an 8-bit grey PNG (255 unknown) or an int8 .npy")
-    resolution_m: FiniteFloat = Field(gt=0, le=10, examples=[0.05])
+    resolution_m: Resolution = Field(examples=[0.05])
     origin_xy: Point = Field(description="world (x, y) of the outer corner of cell (0, 0)")
 
     def decode(self, max_cells: int) -> OccupancyGrid:
@@ -124,6 +162,9 @@ class PlanRequest(_Strict):
     def _one_goal_field(self) -> PlanRequest:
         if (self.goal_xy is None) == (self.goals_xy is None):
             raise ValueError("give exactly one of goal_xy or goals_xy")
+        res = self.map.resolution_m
+        check_cells("agent_radius_m", self.agent_radius_m, res, MAX_INFLATION_CELLS)
+        check_cells("goal_tolerance_m", self.goal_tolerance_m, res, MAX_TOLERANCE_CELLS)
         return self
 
     def goals(self) -> list[list[float]]:
@@ -170,7 +211,7 @@ class SessionCreate(_Strict):
 
     category: str = Field(examples=["toilet"], description=", ".join(CATEGORIES))
     method: Method | None = Field(None, description="lambda preset; default vlv")
-    lambdas: list[FiniteFloat] | None = Field(
+    lambdas: list[Annotated[FiniteFloat, Field(ge=-MAX_VALUE, le=MAX_VALUE)]] | None = Field(
         None, min_length=3, max_length=3, description="(l1, l2, l3) of f_comb; overrides method"
     )
     policy_stop: bool = Field(True, description="stop on a close confident detection (S1.3)")
@@ -178,7 +219,7 @@ class SessionCreate(_Strict):
         None, gt=0, le=20, description="d_c for the category; default per category"
     )
     stop_score_threshold: FiniteFloat = Field(0.75, ge=0, le=1, description="tau_c")
-    map_resolution_m: FiniteFloat = Field(0.05, gt=0, le=10, description="maps must have this")
+    map_resolution_m: Resolution = Field(0.05, description="maps must have this")
     agent_radius_m: FiniteFloat = Field(0.1, ge=0, le=2)
     unknown: Literal["free", "occupied"] = "free"
     k: int = Field(100, ge=1, le=1000, description="goals sampled per pop")
@@ -198,6 +239,12 @@ class SessionCreate(_Strict):
                 {"category": category, "categories": ", ".join(CATEGORIES)},
             )
         return category
+
+    @model_validator(mode="after")
+    def _cells_within_bounds(self) -> SessionCreate:
+        res = self.map_resolution_m
+        check_cells("agent_radius_m", self.agent_radius_m, res, MAX_INFLATION_CELLS)
+        return self
 
 
 class SessionCreated(BaseModel):
@@ -229,7 +276,7 @@ class PanoramaImages(_Strict):
 
 
 class PanoramaValues(_Strict):
-    values: list[FiniteFloat] = Field(
+    values: list[Annotated[FiniteFloat, Field(ge=-MAX_VALUE, le=MAX_VALUE)]] = Field(
         description="12 values f(I, c), scored by the robot", json_schema_extra=_TWELVE
     )
     _twelve = field_validator("values")(_panorama_size)
@@ -259,7 +306,9 @@ Panorama = Annotated[
 class DetectionIn(_Strict):
     category: str
     score: FiniteFloat = Field(ge=0, le=1)
-    distance_m: FiniteFloat | None = Field(None, ge=0, description="median depth in the mask")
+    distance_m: FiniteFloat | None = Field(
+        None, ge=0, le=1000, description="median depth in the mask"
+    )
 
 
 class NextGoalRequest(_Strict):

@@ -166,27 +166,31 @@ def map_gray(grid: OccupancyGrid | None, view: PictureView) -> np.ndarray:
 
 
 def grid_step_m(ppm: float) -> float:
-    """Spacing of the faint grid: 1 m unless that would crowd the picture."""
-    for step in (1.0, 2.0, 5.0, 10.0, 20.0, 50.0):
-        if step * ppm >= 14:
+    """Spacing of the faint grid: 1 m unless that would crowd the picture, then the smallest
+    of 2, 5, 10, 20, 50, 100 ... m at least 14 pixels apart (so at most width / 14 lines)."""
+    if ppm * 1.0 >= 14:
+        return 1.0
+    exponent = math.floor(math.log10(14.0 / ppm))
+    for mantissa in (1.0, 2.0, 5.0, 10.0):
+        step = mantissa * 10.0**exponent
+        if step * ppm >= 14 and step >= 1.0:
             return step
-    return 100.0
+    return 10.0 ** (exponent + 1)
 
 
 def darken_grid_lines(gray: np.ndarray, view: PictureView) -> None:
+    """Darken the metric grid's lines; the work is bounded by the picture's pixels."""
     step = grid_step_m(view.pixels_per_m)
     ppm = view.pixels_per_m
-    k0 = math.ceil(view.x_min_m / step)
-    k1 = math.floor(view.x_max_m / step)
-    cols = [math.floor((k * step - view.x_min_m) * ppm) for k in range(k0, k1 + 1)]
-    k0 = math.ceil(view.y_min_m / step)
-    k1 = math.floor(view.y_max_m / step)
-    rows = [math.floor((view.y_max_m - k * step) * ppm) for k in range(k0, k1 + 1)]
-    cols = [u for u in cols if 0 <= u < gray.shape[1]]
-    rows = [v for v in rows if 0 <= v < gray.shape[0]]
-    if cols:
+    k = np.arange(math.ceil(view.x_min_m / step), math.floor(view.x_max_m / step) + 1)
+    cols = np.floor((k * step - view.x_min_m) * ppm).astype(np.int64)
+    k = np.arange(math.ceil(view.y_min_m / step), math.floor(view.y_max_m / step) + 1)
+    rows = np.floor((view.y_max_m - k * step) * ppm).astype(np.int64)
+    cols = np.unique(cols[(cols >= 0) & (cols < gray.shape[1])])
+    rows = np.unique(rows[(rows >= 0) & (rows < gray.shape[0])])
+    if cols.size:
         gray[:, cols] = (gray[:, cols] * GRID_LINE_FACTOR).astype(np.uint8)
-    if rows:
+    if rows.size:
         gray[rows, :] = (gray[rows, :] * GRID_LINE_FACTOR).astype(np.uint8)
 
 

@@ -17,7 +17,7 @@ from typing import Literal
 
 import numpy as np
 
-from client.grid import OccupancyGrid
+from client.grid import FREE_THRESHOLD, OCCUPIED_THRESHOLD, OccupancyGrid
 from service.planning import errors
 from service.planning.field import distance_field, sample_field
 from service.planning.traversible import segment_is_traversible, traversible_mask
@@ -217,8 +217,10 @@ def plan(
     if not inside:
         raise errors.goals_outside(grid, goals)
 
-    traversible = traversible_mask(grid, agent_radius_m, unknown)
     si, sj = math.floor(start[0]), math.floor(start[1])
+    if _blocked_cell(int(grid.data[si, sj]), unknown):  # before paying for the inflation
+        raise errors.start_occupied(sxy, (si, sj), agent_radius_m)
+    traversible = traversible_mask(grid, agent_radius_m, unknown)
     if not traversible[si, sj]:
         raise errors.start_occupied(sxy, (si, sj), agent_radius_m)
     # Each kept goal gets a source point: the goal itself, or the nearest traversible cell
@@ -260,6 +262,13 @@ def plan(
         next_action=action,
         goal_index=kept[nearest],
         reached=bool(reached),
+    )
+
+
+def _blocked_cell(value: int, unknown: str) -> bool:
+    """Whether a cell of this value blocks the agent before any inflation."""
+    return value >= OCCUPIED_THRESHOLD or (
+        unknown == "occupied" and not 0 <= value <= FREE_THRESHOLD
     )
 
 

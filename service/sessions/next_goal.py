@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from client.grid import OccupancyGrid
-from client.wire import decode_image
+from client.wire import decode_images
 from service.config import Settings
 from service.policy import Decision, Detection, SessionState
 from service.policy.high_level import Feedback
@@ -83,8 +83,8 @@ async def next_goal(
 ) -> GoalOutcome:
     """Run one call on the session; ``value_model`` is needed only when ``call.images`` is set.
 
-    The settings bound what the call may cost: ``max_grid_cells``, ``max_image_side`` and
-    ``max_nodes_per_session``.
+    The settings bound what the call may cost: ``max_grid_cells``, ``max_image_side``,
+    ``max_request_pixels`` and ``max_nodes_per_session``.
 
     Raises the store's errors (``SessionNotFound``, ``SessionStoreUnavailable``), the wire's
     ``WireError`` for an undecodable map or image, ``PolicyInputError`` and
@@ -124,10 +124,9 @@ def _decode(
     grid = call.map.decode(settings.max_grid_cells) if call.map is not None else None
     images = None
     if call.images is not None:
-        images = [
-            decode_image(text, max_side=settings.max_image_side, index=i)
-            for i, text in enumerate(call.images)
-        ]
+        images = decode_images(
+            call.images, max_side=settings.max_image_side, max_pixels=settings.max_request_pixels
+        )
     return grid, images
 
 

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import asyncio
 
-import numpy as np
 from fastapi import APIRouter
 
-from client.wire import decode_image
+from client.wire import decode_images
 from service.api.deps import SettingsDep, ValueModelDep
 from service.api.schemas import ValueRequest, ValueResponse
 from service.errors import ApiError, error_responses
@@ -25,14 +24,15 @@ async def value(body: ValueRequest, model: ValueModelDep, settings: SettingsDep)
             f"{len(body.images)} images exceed the limit of {settings.max_images} per request",
             {"count": len(body.images), "max_images": settings.max_images},
         )
-    images = await asyncio.to_thread(_decode_all, body.images, settings.max_image_side)
+    images = await asyncio.to_thread(
+        decode_images,
+        body.images,
+        max_side=settings.max_image_side,
+        max_pixels=settings.max_request_pixels,
+    )
     q = await model.predict(images)  # (N, classes, actions)
     return ValueResponse(
         classes=list(model.metadata.classes),
         values=q.max(axis=2).tolist(),
         q_values=q.tolist(),
     )
-
-
-def _decode_all(images: list[str], max_side: int) -> list[np.ndarray]:
-    return [decode_image(text, max_side=max_side, index=i) for i, text in enumerate(images)]
