@@ -4,7 +4,8 @@ A request passes through, outermost first:
 
 1. :class:`RequestContext`: gives the request its id (the client's ``X-Request-ID`` when sane,
    else a fresh one), puts it in the log context and on every response, writes the access line,
-   and answers an exception that escaped everything below with the 500 envelope;
+   and answers an exception that escaped everything below with the 500 envelope, logged, on a
+   connection that stays open;
 2. :class:`RequestMetrics`: request count and latency per route template;
 3. CORS (Starlette's ``CORSMiddleware``), only when ``VLV_CORS_ORIGINS`` is set: it answers
    preflights, which carry no key, and decorates 401s so browsers can read them;
@@ -33,6 +34,8 @@ from service.errors import error_response
 from service.logs import REQUEST_ID, access_log, sane_request_id
 from service.security import PRINCIPAL_KEY, UNAUTHORIZED_MESSAGE, KeyRing, is_open_path
 from service.telemetry import Metrics
+
+log = logging.getLogger("service")
 
 
 def install_middleware(app: FastAPI, settings: Settings, keys: KeyRing, metrics: Metrics) -> None:
@@ -113,12 +116,15 @@ class RequestContext(_HttpMiddleware):
         try:
             await self.app(scope, receive, send_with_id)
         except Exception:
-            # Starlette's error middleware answers outside every user middleware; this one
-            # sends the envelope itself so the 500 carries the id too.
-            if not started:
-                response = error_response(500, "INTERNAL", "internal server error")
-                await response(scope, receive, send_with_id)
-            raise
+            if started:
+                raise  # mid-response: only dropping the connection can tell the client
+            # Answered here, not by Starlette's error middleware outside: the 500 carries the
+            # request id, and the exception stops here, so the server keeps the connection
+            # open (re-raised, uvicorn would close it and the client's next request on it
+            # would fail).
+            log.exception("unhandled error on %s %s", scope["method"], _route_template(scope))
+            response = error_response(500, "INTERNAL", "internal server error")
+            await response(scope, receive, send_with_id)
         finally:
             if access_log.isEnabledFor(logging.INFO):
                 _log_access(scope, status, (time.perf_counter() - t0) * 1e3)
