@@ -2,22 +2,35 @@
 
 On SIGTERM the server stops accepting connections at once, lets in-flight requests finish for
 up to ``VLV_SHUTDOWN_GRACE_S`` (then cancels them), runs the app's shutdown (batcher, session
-store) and exits with status 0. Unusable settings (API keys, session store) exit with status 1
-and a one-line reason.
+store) and exits with status 0. The grace is a hard bound: work still running on a worker
+thread then (a thread cannot be cancelled) does not hold the process; a warning names the
+requests cut off, and the process exits at most ``HARD_EXIT_MARGIN_S`` after the grace.
+Unusable settings (API keys, session store) exit with status 1 and a one-line reason.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
+import os
 import signal
 import sys
+import threading
+import time
 from types import FrameType
 
 import uvicorn
+from fastapi import FastAPI
 
 from service.app import create_app
 from service.config import Settings
 from service.logs import configure_logging
+from service.middleware import CANCELLED, IN_FLIGHT
+
+log = logging.getLogger("service")
+
+#: After the grace, the app's own shutdown (batcher, session store) gets this much more.
+HARD_EXIT_MARGIN_S = 5.0
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -37,10 +50,28 @@ def main(argv: list[str] | None = None) -> None:
         app = create_app(settings)
     except ValueError as exc:
         sys.exit(f"python -m service: {exc}")
-    # uvicorn catches SIGTERM, shuts down gracefully, then raises the signal again under the
-    # handler that was there before it: this one, so a clean shutdown exits 0, not -SIGTERM.
-    signal.signal(signal.SIGTERM, _exit_cleanly)
-    uvicorn.run(
+    serve(app, settings)
+
+
+class _Server(uvicorn.Server):
+    """uvicorn's server, whose exit signal also arms a watchdog: the grace is a hard bound."""
+
+    def __init__(self, config: uvicorn.Config, grace_s: float) -> None:
+        super().__init__(config)
+        self._grace_s = grace_s
+        self._watchdog: threading.Timer | None = None
+
+    def handle_exit(self, sig: int, frame: FrameType | None) -> None:
+        if self._watchdog is None:
+            self._watchdog = threading.Timer(self._grace_s + HARD_EXIT_MARGIN_S, _hard_exit)
+            self._watchdog.daemon = True
+            self._watchdog.start()
+        super().handle_exit(sig, frame)
+
+
+def serve(app: FastAPI, settings: Settings) -> None:
+    """Run app with uvicorn on the settings' host and port until SIGTERM or SIGINT; exit 0."""
+    config = uvicorn.Config(
         app,
         host=settings.host,
         port=settings.port,
@@ -52,10 +83,43 @@ def main(argv: list[str] | None = None) -> None:
         # with their connection pools and resets connections mid-request.
         timeout_keep_alive=settings.keep_alive_s,
     )
+    # uvicorn catches SIGTERM, shuts down gracefully, then raises the signal again under the
+    # handler that was there before it: this one, so a clean shutdown exits 0, not -SIGTERM.
+    signal.signal(signal.SIGTERM, _exit_cleanly)
+    _Server(config, settings.shutdown_grace_s).run()
+    _exit_cleanly(signal.SIGTERM, None)
+
+
+def _cut_off(now: float) -> list[str]:
+    requests = [*CANCELLED, *IN_FLIGHT.values()]
+    return [f"{m} {path} ({now - t0:.1f} s)" for m, path, t0 in dict.fromkeys(requests)]
+
+
+def _hard_exit() -> None:
+    """The watchdog: the grace and its margin are over and the process is still here."""
+    cut = _cut_off(time.perf_counter())
+    log.warning(
+        "shutdown took longer than the grace: exiting now, cutting off %d requests: %s",
+        len(cut),
+        ", ".join(cut) or "none (the app's shutdown hung)",
+    )
+    _exit_now()
+
+
+def _exit_now() -> None:
+    """Exit 0 without joining worker threads (a thread cannot be cancelled)."""
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _exit_cleanly(signum: int, frame: FrameType | None) -> None:
-    sys.exit(0)
+    cut = _cut_off(time.perf_counter())
+    if cut:
+        log.warning("shut down with %d requests cut off by the grace: %s", len(cut), ", ".join(cut))
+    # Worker threads of cut-off requests may still run: interpreter exit would wait for them.
+    _exit_now()
 
 
 if __name__ == "__main__":

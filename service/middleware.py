@@ -19,6 +19,7 @@ then the routes and their exception handlers (``service.errors``).
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import time
 import uuid
@@ -36,6 +37,11 @@ from service.security import PRINCIPAL_KEY, UNAUTHORIZED_MESSAGE, KeyRing, is_op
 from service.telemetry import Metrics
 
 log = logging.getLogger("service")
+
+#: The requests being served now: request id -> (method, path, start time), and those whose
+#: handling was cancelled (a shutdown's grace ran out): the shutdown names them.
+IN_FLIGHT: dict[str, tuple[str, str, float]] = {}
+CANCELLED: list[tuple[str, str, float]] = []
 
 
 def install_middleware(app: FastAPI, settings: Settings, keys: KeyRing, metrics: Metrics) -> None:
@@ -102,6 +108,8 @@ class RequestContext(_HttpMiddleware):
         # what is logged after this returns (the 500 handler, uvicorn's traceback) keeps the id.
         REQUEST_ID.set(request_id)
         t0 = time.perf_counter()
+        key = f"{request_id}@{id(scope)}"  # clients may reuse their ids
+        IN_FLIGHT[key] = (scope["method"], scope["path"], t0)
         status = 500
         started = False
 
@@ -115,6 +123,9 @@ class RequestContext(_HttpMiddleware):
 
         try:
             await self.app(scope, receive, send_with_id)
+        except asyncio.CancelledError:
+            CANCELLED.append(IN_FLIGHT[key])
+            raise
         except Exception:
             if started:
                 raise  # mid-response: only dropping the connection can tell the client
@@ -126,6 +137,7 @@ class RequestContext(_HttpMiddleware):
             response = error_response(500, "INTERNAL", "internal server error")
             await response(scope, receive, send_with_id)
         finally:
+            IN_FLIGHT.pop(key, None)
             if access_log.isEnabledFor(logging.INFO):
                 _log_access(scope, status, (time.perf_counter() - t0) * 1e3)
 
