@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import asyncio
 import os
+import random
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -21,6 +24,22 @@ ImageLike = np.ndarray | bytes | str
 StartLike = Sequence[float]
 
 DEFAULT_TIMEOUT = httpx.Timeout(30.0, connect=5.0)
+#: 503 answers with Retry-After (OVERLOADED, SESSION_STORE_UNAVAILABLE) are retried this many
+#: times, after the server's Retry-After (at most MAX_RETRY_WAIT_S) with up to 50% jitter.
+DEFAULT_RETRIES = 3
+MAX_RETRY_WAIT_S = 10.0
+
+
+def retry_wait(response: httpx.Response, attempt: int, retries: int) -> float | None:
+    """Seconds to wait before retrying a 503 with Retry-After, or None to give up."""
+    after = response.headers.get("retry-after")
+    if response.status_code != 503 or after is None or attempt >= retries:
+        return None
+    try:
+        seconds = min(max(float(after), 0.0), MAX_RETRY_WAIT_S)
+    except ValueError:
+        return None
+    return seconds * (1.0 + 0.5 * random.random())
 
 
 def _image_b64(image: ImageLike, fmt: str) -> str:
@@ -169,6 +188,8 @@ class Client:
 
     ``api_key`` is the bearer token of a server that has API keys on (default: the
     ``VLV_API_KEY`` environment variable, so the sim runner and its workers pick it up).
+    ``retries``: how often a 503 with Retry-After (the server overloaded, its session store
+    away) is tried again, after the time it asks for plus jitter.
     """
 
     def __init__(
@@ -180,9 +201,11 @@ class Client:
         grid_encoding: str = "png",
         transport: httpx.BaseTransport | None = None,
         api_key: str | None = None,
+        retries: int = DEFAULT_RETRIES,
     ) -> None:
         self.image_format = image_format
         self.grid_encoding = grid_encoding
+        self.retries = retries
         self._http = httpx.Client(
             base_url=base_url, timeout=timeout, transport=transport, headers=_auth(api_key)
         )
@@ -196,11 +219,20 @@ class Client:
     def close(self) -> None:
         self._http.close()
 
+    def _send(self, method: str, path: str, body: dict[str, Any] | None = None) -> Any:
+        for attempt in range(self.retries + 1):
+            response = self._http.request(method, path, json=body)
+            wait = retry_wait(response, attempt, self.retries)
+            if wait is None:
+                return _check(response)
+            time.sleep(wait)
+        raise AssertionError("unreachable")
+
     def _get(self, path: str) -> Any:
-        return _check(self._http.get(path))
+        return self._send("GET", path)
 
     def _post(self, path: str, body: dict[str, Any]) -> Any:
-        return _check(self._http.post(path, json=body))
+        return self._send("POST", path, body)
 
     def health(self) -> bool:
         """True when /healthz answers 200."""
@@ -291,9 +323,11 @@ class AsyncClient:
         transport: httpx.AsyncBaseTransport | None = None,
         max_connections: int = 100,
         api_key: str | None = None,
+        retries: int = DEFAULT_RETRIES,
     ) -> None:
         self.image_format = image_format
         self.grid_encoding = grid_encoding
+        self.retries = retries
         limits = httpx.Limits(max_connections=max_connections)
         self._http = httpx.AsyncClient(
             base_url=base_url,
@@ -312,11 +346,20 @@ class AsyncClient:
     async def aclose(self) -> None:
         await self._http.aclose()
 
+    async def _send(self, method: str, path: str, body: dict[str, Any] | None = None) -> Any:
+        for attempt in range(self.retries + 1):
+            response = await self._http.request(method, path, json=body)
+            wait = retry_wait(response, attempt, self.retries)
+            if wait is None:
+                return _check(response)
+            await asyncio.sleep(wait)
+        raise AssertionError("unreachable")
+
     async def _get(self, path: str) -> Any:
-        return _check(await self._http.get(path))
+        return await self._send("GET", path)
 
     async def _post(self, path: str, body: dict[str, Any]) -> Any:
-        return _check(await self._http.post(path, json=body))
+        return await self._send("POST", path, body)
 
     async def health(self) -> bool:
         return (await self._get("/healthz"))["status"] == "ok"

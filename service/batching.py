@@ -23,7 +23,18 @@ Predict = Callable[[np.ndarray], np.ndarray]
 OnBatch = Callable[[int, int, float], None]
 
 
-@dataclass
+class Overloaded(Exception):
+    """The queue holds ``queued`` images; ``requested`` more would pass ``max_queued``."""
+
+    def __init__(self, queued: int, requested: int, max_queued: int, retry_after_s: float) -> None:
+        super().__init__(f"{queued} images are queued; {requested} more would pass {max_queued}")
+        self.queued = queued
+        self.requested = requested
+        self.max_queued = max_queued
+        self.retry_after_s = retry_after_s
+
+
+@dataclass(eq=False)  # compared by identity: removed from the queue by identity
 class _Item:
     batch: np.ndarray  # (n, ...) inputs of one request (or one chunk of it)
     future: asyncio.Future[np.ndarray]
@@ -38,6 +49,9 @@ class DynamicBatcher:
     baseline the benchmark compares against.
     on_idle: called once on the worker thread when no request has come for ``idle_after_s``
     after a forward pass (the server gives freed memory back to the OS there); batching only.
+    max_queued: the most images waiting for a forward pass; a request that would pass it is
+    refused at once with :class:`Overloaded` (admission control, as Triton's queue policy), and
+    a caller that stops waiting (cancelled) leaves the queue.
     """
 
     def __init__(
@@ -51,9 +65,12 @@ class DynamicBatcher:
         on_queue: Callable[[int], None] | None = None,
         on_idle: Callable[[], object] | None = None,
         idle_after_s: float = 2.0,
+        max_queued: int | None = None,
     ) -> None:
         if max_batch_size < 1:
             raise ValueError("max_batch_size must be >= 1")
+        self.max_queued = max_queued
+        self._seconds_per_image = 0.01  # a running estimate, for Retry-After
         self.predict = predict
         self.max_batch_size = max_batch_size
         self.max_wait_s = max_wait_s
@@ -93,20 +110,26 @@ class DynamicBatcher:
             raise RuntimeError("DynamicBatcher.start() was not called")
         if not self.enabled:
             return await self._forward_alone(batch)
+        if self.max_queued is not None and self._queued_rows + len(batch) > self.max_queued:
+            wait = max(1.0, self._queued_rows * self._seconds_per_image)
+            raise Overloaded(self._queued_rows, len(batch), self.max_queued, wait)
         loop = asyncio.get_running_loop()
         # A request larger than one forward pass is cut into chunks that batch independently.
         chunks = [
             batch[i : i + self.max_batch_size] for i in range(0, len(batch), self.max_batch_size)
         ]
-        futures = []
-        for chunk in chunks:
-            item = _Item(chunk, loop.create_future())
+        items = [_Item(chunk, loop.create_future()) for chunk in chunks]
+        for item in items:
             self._pending.append(item)
-            self._queued_rows += len(chunk)
-            futures.append(item.future)
+            self._queued_rows += len(item.batch)
+        futures = [item.future for item in items]
         self._report_queue()
         self._wakeup.set()
-        results = await asyncio.gather(*futures)
+        try:
+            results = await asyncio.gather(*futures)
+        except asyncio.CancelledError:
+            self._drop(items)  # the caller is gone: its queued chunks never run
+            raise
         return results[0] if len(results) == 1 else np.concatenate(results)
 
     async def _forward_alone(self, batch: np.ndarray) -> np.ndarray:
@@ -167,6 +190,7 @@ class DynamicBatcher:
                         item.future.set_exception(exc)
                 continue
             busy = True
+            self._seconds_per_image = 0.8 * self._seconds_per_image + 0.2 * seconds / len(inputs)
             if self._on_batch:
                 self._on_batch(len(inputs), len(items), seconds)
             start = 0
@@ -175,6 +199,16 @@ class DynamicBatcher:
                 if not item.future.done():  # the caller may have gone (cancelled)
                     item.future.set_result(out[start : start + n])
                 start += n
+
+    def _drop(self, items: list[_Item]) -> None:
+        for item in items:
+            item.future.cancel()
+            try:
+                self._pending.remove(item)
+            except ValueError:  # already taken into a forward pass
+                continue
+            self._queued_rows -= len(item.batch)
+        self._report_queue()
 
     def _take_batch(self) -> list[_Item]:
         """Pop whole requests, oldest first, while they fit in one forward pass."""

@@ -94,6 +94,11 @@ class Settings(BaseSettings):
     )
 
     max_images: int = Field(64, ge=1, le=4096, description="Images per /v1/value request, at most.")
+    max_queued_images: int = Field(
+        256,
+        ge=1,
+        description="Images waiting for the model, at most; more is 503 OVERLOADED (Retry-After).",
+    )
     max_image_side: int = Field(2048, ge=16, description="Largest image width or height, pixels.")
     max_request_pixels: int = Field(
         16 * 1024 * 1024,

@@ -15,6 +15,7 @@ from pydantic import BaseModel
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from client.wire import WireError
+from service.batching import Overloaded
 from service.planning import PlanningError
 from service.policy.high_level import PolicyInputError
 from service.sessions import SessionLimitReached, SessionNotFound, SessionStoreUnavailable
@@ -154,6 +155,18 @@ async def _node_limit(_: Request, exc: NodeLimitReached) -> JSONResponse:
     )
 
 
+async def _overloaded(_: Request, exc: Overloaded) -> JSONResponse:
+    response = error_response(
+        503,
+        "OVERLOADED",
+        f"the model's queue is full ({exc.queued} images waiting, at most {exc.max_queued}); "
+        "retry after the Retry-After seconds",
+        {"queued": exc.queued, "requested": exc.requested, "max_queued": exc.max_queued},
+    )
+    response.headers["Retry-After"] = str(math.ceil(exc.retry_after_s))
+    return response
+
+
 async def _no_session(_: Request, exc: SessionNotFound) -> JSONResponse:
     return error_response(
         404, "SESSION_NOT_FOUND", "no such session (unknown, expired, evicted or deleted)"
@@ -219,6 +232,7 @@ HANDLERS: tuple[tuple[type[Exception], Callable[[Request, Any], Awaitable[JSONRe
     (PlanningError, _planning_error),
     (PolicyInputError, _policy_input),
     (NodeLimitReached, _node_limit),
+    (Overloaded, _overloaded),
     (SessionNotFound, _no_session),
     (SessionStoreUnavailable, _store_unavailable),
     (SessionLimitReached, _session_limit),

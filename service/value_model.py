@@ -74,5 +74,6 @@ def build_value_model(settings: Settings, metrics: Metrics) -> ValueModel:
         on_batch=on_batch,
         on_queue=metrics.queue_depth.set,
         on_idle=release_memory,
+        max_queued=settings.max_queued_images,
     )
     return ValueModel(runtime, batcher, label)

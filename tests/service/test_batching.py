@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from service.batching import DynamicBatcher
+from service.batching import DynamicBatcher, Overloaded
 
 
 class Recorder:
@@ -194,3 +194,49 @@ def test_release_memory_runs_where_glibc_is() -> None:
     junk = [bytearray(1 << 16) for _ in range(1024)]
     del junk
     assert release_memory() is True
+
+
+def test_a_full_queue_refuses_at_once_and_says_when_to_retry() -> None:
+    rec = Recorder(delay_s=0.05)
+    depths: list[int] = []
+
+    async def body() -> tuple[int, float]:
+        b = DynamicBatcher(
+            rec, max_batch_size=4, max_wait_s=0.0, max_queued=6, on_queue=depths.append
+        )
+        await b.start()
+        running = asyncio.ensure_future(b.submit(np.ones((4, 2), np.float32)))  # taken at once
+        await asyncio.sleep(0.01)
+        waiting = asyncio.ensure_future(b.submit(np.ones((4, 2), np.float32)))
+        await asyncio.sleep(0)
+        with pytest.raises(Overloaded) as err:
+            await b.submit(np.ones((3, 2), np.float32))  # 4 queued + 3 > 6
+        await asyncio.gather(running, waiting)
+        await b.stop()
+        return err.value.queued, err.value.retry_after_s
+
+    queued, retry = run(body())
+    assert queued == 4 and retry >= 1.0
+    assert max(depths) <= 6
+
+
+def test_a_caller_that_leaves_takes_its_images_out_of_the_queue() -> None:
+    rec = Recorder(delay_s=0.1)
+    depths: list[int] = []
+
+    async def body() -> None:
+        b = DynamicBatcher(rec, max_batch_size=2, max_wait_s=0.0, on_queue=depths.append)
+        await b.start()
+        first = asyncio.ensure_future(b.submit(np.ones((2, 2), np.float32)))
+        await asyncio.sleep(0.02)  # the first is in its forward pass
+        gone = asyncio.ensure_future(b.submit(np.full((6, 2), 7.0, np.float32)))
+        await asyncio.sleep(0.01)
+        gone.cancel()
+        await asyncio.sleep(0.01)
+        assert depths[-1] == 0  # its three chunks left the queue unrun
+        await first
+        await asyncio.sleep(0.15)
+        await b.stop()
+
+    run(body())
+    assert rec.sizes == [2]  # only the first request ever ran

@@ -7,7 +7,7 @@ from dataclasses import asdict
 from typing import Annotated
 
 import numpy as np
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, Query, Request, Response
 
 from client.detections import Detection
 from service.api.deps import (
@@ -29,6 +29,7 @@ from service.api.schemas import (
     SessionCreated,
     SessionView,
 )
+from service.api.waiting import while_wanted
 from service.errors import ApiError, error_responses
 from service.pictures import render_session_png, session_picture
 from service.policy import SessionConfig, SessionState
@@ -80,6 +81,7 @@ async def next_goal(
     settings: SettingsDep,
     metrics: MetricsDep,
     principal: PrincipalDep,
+    request: Request,
 ) -> NextGoalResponse:
     """Add the panorama's node (and maybe stop), then pop the best direction and return goals.
 
@@ -100,7 +102,8 @@ async def next_goal(
         feedback=body.feedback,
     )
     value_model = require_value_model(app_state) if images is not None else None
-    outcome = await run_next_goal(store, session_id, call, settings, value_model)
+    work = run_next_goal(store, session_id, call, settings, value_model)
+    outcome = await while_wanted(request, work) if images is not None else await work
     for phase, ms in outcome.timings_ms.items():
         metrics.next_goal_phase.labels(phase).observe(ms / 1e3)
     state = outcome.state

@@ -4,19 +4,26 @@ from __future__ import annotations
 
 import asyncio
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from client.wire import decode_images
 from service.api.deps import SettingsDep, ValueModelDep
 from service.api.schemas import ValueRequest, ValueResponse
+from service.api.waiting import while_wanted
 from service.errors import ApiError, error_responses
 
 router = APIRouter(tags=["value"])
 
 
 @router.post("/v1/value", response_model=ValueResponse, responses=error_responses(413, 422, 503))
-async def value(body: ValueRequest, model: ValueModelDep, settings: SettingsDep) -> ValueResponse:
-    """One row of per-class values (max over actions) per image, in request order."""
+async def value(
+    body: ValueRequest, model: ValueModelDep, settings: SettingsDep, request: Request
+) -> ValueResponse:
+    """One row of per-class values (max over actions) per image, in request order.
+
+    503 OVERLOADED (with Retry-After) when the model's queue is full; an X-Request-Timeout
+    deadline that passes is 503 DEADLINE_EXCEEDED, and a client that leaves has its work dropped.
+    """
     if len(body.images) > settings.max_images:
         raise ApiError(
             422,
@@ -30,7 +37,7 @@ async def value(body: ValueRequest, model: ValueModelDep, settings: SettingsDep)
         max_side=settings.max_image_side,
         max_pixels=settings.max_request_pixels,
     )
-    q = await model.predict(images)  # (N, classes, actions)
+    q = await while_wanted(request, model.predict(images))  # (N, classes, actions)
     return ValueResponse(
         classes=list(model.metadata.classes),
         values=q.max(axis=2).tolist(),

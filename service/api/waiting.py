@@ -1,0 +1,78 @@
+"""Waiting for model work on behalf of a client that may go away or set a deadline.
+
+``X-Request-Timeout: <seconds>`` (0 < s <= 600) sets a request's deadline: work still queued or
+running then is dropped and the answer is 503 ``DEADLINE_EXCEEDED``. A client that disconnects
+has its queued work dropped too (its images leave the batcher's queue unrun), so abandoned
+requests do not keep the model busy after their clients stop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import inspect
+import math
+from collections.abc import Awaitable
+from typing import TypeVar
+
+from fastapi import Request
+
+from service.errors import ApiError
+
+T = TypeVar("T")
+TIMEOUT_HEADER = "x-request-timeout"
+MAX_TIMEOUT_S = 600.0
+
+
+def request_timeout(request: Request) -> float | None:
+    """The request's deadline in seconds from now, or None; 422 for a value that is not one."""
+    raw = request.headers.get(TIMEOUT_HEADER)
+    if raw is None:
+        return None
+    try:
+        seconds = float(raw)
+    except ValueError:
+        seconds = math.nan
+    if not (0 < seconds <= MAX_TIMEOUT_S):
+        raise ApiError(
+            422,
+            "INVALID_TIMEOUT",
+            f"X-Request-Timeout must be seconds in (0, {MAX_TIMEOUT_S:g}], got {raw!r}",
+        )
+    return seconds
+
+
+async def _disconnected(request: Request) -> None:
+    """Returns when the client has gone (the body is read already: only disconnects come)."""
+    while (await request.receive())["type"] != "http.disconnect":
+        pass
+
+
+async def while_wanted(request: Request, work: Awaitable[T]) -> T:
+    """work's result, unless the deadline passes (503) or the client leaves (work cancelled)."""
+    try:
+        timeout = request_timeout(request)
+    except ApiError:
+        if inspect.iscoroutine(work):
+            work.close()  # never started
+        raise
+    task = asyncio.ensure_future(work)
+    gone = asyncio.ensure_future(_disconnected(request))
+    try:
+        done, _ = await asyncio.wait({task, gone}, timeout=timeout, return_when="FIRST_COMPLETED")
+    finally:
+        gone.cancel()
+        if not task.done():
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+    if task in done:
+        return task.result()
+    if gone in done:
+        raise ApiError(499, "CLIENT_GONE", "the client closed the connection")  # never seen
+    raise ApiError(
+        503,
+        "DEADLINE_EXCEEDED",
+        f"the request's deadline of {timeout:g} s passed before the model answered",
+        {"timeout_s": timeout},
+    )

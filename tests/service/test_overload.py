@@ -1,0 +1,77 @@
+"""Admission control at the API: a full model queue is 503 OVERLOADED with Retry-After, a
+request's X-Request-Timeout deadline is 503 DEADLINE_EXCEEDED, and the client retries a 503
+that says when to."""
+
+from __future__ import annotations
+
+import time
+
+import httpx
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from client import ApiError, Client, encode_image
+from service.app import create_app
+from service.config import Settings
+
+IMAGES = [encode_image(np.full((32, 32, 3), i * 20, np.uint8)) for i in range(12)]
+
+
+class ReadyClient(TestClient):
+    """A TestClient that waits (bounded) for the model to load on entering."""
+
+    def __enter__(self) -> ReadyClient:
+        super().__enter__()
+        deadline = time.monotonic() + 60
+        while self.get("/readyz").status_code != 200:
+            assert time.monotonic() < deadline, "the model did not load"
+            time.sleep(0.05)
+        return self
+
+
+def app_with(**kw) -> ReadyClient:
+    settings = Settings(untrained=True, untrained_input_size=32, torch_threads=1, **kw)
+    return ReadyClient(create_app(settings))
+
+
+def test_a_request_larger_than_the_queue_is_overloaded() -> None:
+    with app_with(max_queued_images=8) as c:
+        r = c.post("/v1/value", json={"images": IMAGES})
+        assert r.status_code == 503 and r.json()["error"]["code"] == "OVERLOADED"
+        assert int(r.headers["retry-after"]) >= 1
+        assert c.post("/v1/value", json={"images": IMAGES[:8]}).status_code == 200
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "abc", "1e9", "nan"])
+def test_a_bad_timeout_header_is_422(value: str) -> None:
+    with app_with() as c:
+        r = c.post("/v1/value", json={"images": IMAGES[:1]}, headers={"X-Request-Timeout": value})
+        assert r.status_code == 422 and r.json()["error"]["code"] == "INVALID_TIMEOUT"
+
+
+def test_a_passed_deadline_is_503_and_a_generous_one_answers() -> None:
+    with app_with() as c:
+        r = c.post("/v1/value", json={"images": IMAGES}, headers={"X-Request-Timeout": "1e-6"})
+        assert r.status_code == 503 and r.json()["error"]["code"] == "DEADLINE_EXCEEDED"
+        r = c.post("/v1/value", json={"images": IMAGES}, headers={"X-Request-Timeout": "60"})
+        assert r.status_code == 200 and len(r.json()["values"]) == 12
+
+
+def test_the_client_retries_a_503_with_retry_after_a_bounded_number_of_times() -> None:
+    calls: list[int] = []
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        calls.append(1)
+        if len(calls) <= 2:
+            error = {"code": "OVERLOADED", "message": "full", "details": None}
+            return httpx.Response(503, json={"error": error}, headers={"Retry-After": "0"})
+        return httpx.Response(200, json={"status": "ok"})
+
+    with Client("http://test", transport=httpx.MockTransport(handler)) as c:
+        assert c.health() and len(calls) == 3
+    calls.clear()
+    with Client("http://test", transport=httpx.MockTransport(handler), retries=1) as c:
+        with pytest.raises(ApiError) as err:
+            c.health()
+        assert err.value.code == "OVERLOADED" and len(calls) == 2
