@@ -55,9 +55,9 @@ def check_cells(what: str, metres: float, resolution_m: float, most: int) -> Non
                 "what": what,
                 "metres": metres,
                 "cells": round(cells),
-                "resolution": resolution_m,
+                "resolution": f"{resolution_m:g}",
                 "most": most,
-                "coarsest": metres / most,
+                "coarsest": f"{metres / most:.3g}",
             },
         )
 
