@@ -332,7 +332,10 @@ def _jsonable(value: Any) -> Any:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("train", help="learn the value function from tours (issue 5 pipeline)")
+    p = sub.add_parser(
+        "train",
+        help="learn the value function from tours (inverse model, pseudo-labels, Q-learning)",
+    )
     p.add_argument("--tours", type=Path, required=True, help="tours dataset (V_syn)")
     p.add_argument("--active", type=Path, help="active frames with true actions (E_train)")
     p.add_argument("--out", type=Path, required=True, help="output folder (checkpoint, report)")
