@@ -67,3 +67,22 @@ def test_a_500_keeps_the_connection_open(port: int) -> None:
             assert headers["x-request-id"]
             status, _, body = exchange(sock, "/healthz")  # the same connection
             assert status == 200 and json.loads(body) == {"status": "ok"}
+
+
+@pytest.mark.parametrize(
+    "raw",
+    [
+        b"GET /healthz HTTP/1.1\r\nno colon here\r\n\r\n",
+        b"\x00\x01\x02 bad\r\n\r\n",
+        b"GET /healthz HTTP/1.1\r\nHost: a\r\nContent-Length: x\r\n\r\n",
+    ],
+)
+def test_malformed_http_gets_uvicorns_plain_400_as_documented(port: int, raw: bytes) -> None:
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as sock:
+        sock.sendall(raw)
+        data = b""
+        while chunk := sock.recv(65536):  # uvicorn closes the connection after it
+            data += chunk
+    head, _, body = data.partition(b"\r\n\r\n")
+    assert head.startswith(b"HTTP/1.1 400") and b"text/plain" in head
+    assert body.strip() == b"Invalid HTTP request received."
