@@ -26,8 +26,10 @@ OnBatch = Callable[[int, int, float], None]
 class Overloaded(Exception):
     """The queue holds ``queued`` images; ``requested`` more would pass ``max_queued``."""
 
-    def __init__(self, queued: int, requested: int, max_queued: int, retry_after_s: float) -> None:
-        super().__init__(f"{queued} images are queued; {requested} more would pass {max_queued}")
+    def __init__(
+        self, queued: int, requested: int, max_queued: int | None, retry_after_s: float
+    ) -> None:
+        super().__init__(f"{queued} images are queued; {requested} more would wait too long")
         self.queued = queued
         self.requested = requested
         self.max_queued = max_queued
@@ -102,17 +104,20 @@ class DynamicBatcher:
             self._worker = None
         self._executor.shutdown(wait=True)
 
-    async def submit(self, batch: np.ndarray) -> np.ndarray:
-        """Run ``predict`` on ``batch`` (n >= 1 rows), sharing forward passes with other callers."""
+    async def submit(self, batch: np.ndarray, deadline_s: float | None = None) -> np.ndarray:
+        """Run ``predict`` on ``batch`` (n >= 1 rows), sharing forward passes with other callers.
+
+        deadline_s: the caller waits at most this long; a request the queue ahead of it would
+        already keep waiting longer (at the measured seconds per image) is refused at once with
+        :class:`Overloaded`, rather than queued only to be dropped.
+        """
         if len(batch) == 0:
             raise ValueError("empty batch")
         if self._wakeup is None:
             raise RuntimeError("DynamicBatcher.start() was not called")
         if not self.enabled:
             return await self._forward_alone(batch)
-        if self.max_queued is not None and self._queued_rows + len(batch) > self.max_queued:
-            wait = max(1.0, self._queued_rows * self._seconds_per_image)
-            raise Overloaded(self._queued_rows, len(batch), self.max_queued, wait)
+        self.admit(len(batch), deadline_s)
         loop = asyncio.get_running_loop()
         # A request larger than one forward pass is cut into chunks that batch independently.
         chunks = [
@@ -131,6 +136,17 @@ class DynamicBatcher:
             self._drop(items)  # the caller is gone: its queued chunks never run
             raise
         return results[0] if len(results) == 1 else np.concatenate(results)
+
+    def admit(self, images: int, deadline_s: float | None = None) -> None:
+        """Raise :class:`Overloaded` unless ``images`` more fit the queue (and its deadline);
+        callers check before spending work on a request (decoding its images)."""
+        if not self.enabled:
+            return
+        expected_s = (self._queued_rows + images) * self._seconds_per_image
+        full = self.max_queued is not None and self._queued_rows + images > self.max_queued
+        if full or (deadline_s is not None and expected_s > deadline_s):
+            wait = max(1.0, self._queued_rows * self._seconds_per_image)
+            raise Overloaded(self._queued_rows, images, self.max_queued, wait)
 
     async def _forward_alone(self, batch: np.ndarray) -> np.ndarray:
         loop = asyncio.get_running_loop()

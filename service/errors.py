@@ -159,8 +159,8 @@ async def _overloaded(_: Request, exc: Overloaded) -> JSONResponse:
     response = error_response(
         503,
         "OVERLOADED",
-        f"the model's queue is full ({exc.queued} images waiting, at most {exc.max_queued}); "
-        "retry after the Retry-After seconds",
+        f"the model's queue is full ({exc.queued} images waiting): retry after the "
+        "Retry-After seconds",
         {"queued": exc.queued, "requested": exc.requested, "max_queued": exc.max_queued},
     )
     response.headers["Retry-After"] = str(math.ceil(exc.retry_after_s))

@@ -39,10 +39,13 @@ class ValueModel:
         m = self.metadata
         return preprocess(images, tuple(m.input_size), m.mean, m.std)
 
-    async def predict(self, images: Sequence[np.ndarray]) -> np.ndarray:
-        """(N, classes, actions) q-values for N RGB images, in order."""
+    async def predict(
+        self, images: Sequence[np.ndarray], deadline_s: float | None = None
+    ) -> np.ndarray:
+        """(N, classes, actions) q-values for N RGB images, in order; deadline_s as the
+        batcher's ``submit`` takes it (Overloaded when the queue would keep them longer)."""
         batch = await asyncio.to_thread(self.prepare, images)
-        return await self.batcher.submit(batch)
+        return await self.batcher.submit(batch, deadline_s)
 
 
 def runtime_from_settings(settings: Settings) -> tuple[ModelRuntime, str]:

@@ -3,14 +3,14 @@
 ``X-Request-Timeout: <seconds>`` (0 < s <= 600) sets a request's deadline: work still queued or
 running then is dropped and the answer is 503 ``DEADLINE_EXCEEDED``. A client that disconnects
 has its queued work dropped too (its images leave the batcher's queue unrun), so abandoned
-requests do not keep the model busy after their clients stop.
+requests do not keep the model busy after their clients stop. A request whose deadline the
+queue ahead of it already exceeds is refused at once (503 OVERLOADED with Retry-After).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import inspect
 import math
 from collections.abc import Awaitable
 from typing import TypeVar
@@ -48,14 +48,9 @@ async def _disconnected(request: Request) -> None:
         pass
 
 
-async def while_wanted(request: Request, work: Awaitable[T]) -> T:
-    """work's result, unless the deadline passes (503) or the client leaves (work cancelled)."""
-    try:
-        timeout = request_timeout(request)
-    except ApiError:
-        if inspect.iscoroutine(work):
-            work.close()  # never started
-        raise
+async def while_wanted(request: Request, work: Awaitable[T], timeout: float | None) -> T:
+    """work's result, unless the deadline ``timeout`` (request_timeout's) passes (503), or the
+    client leaves (work cancelled)."""
     task = asyncio.ensure_future(work)
     gone = asyncio.ensure_future(_disconnected(request))
     try:
