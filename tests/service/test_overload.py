@@ -4,6 +4,7 @@ that says when to."""
 
 from __future__ import annotations
 
+import asyncio
 import time
 
 import httpx
@@ -11,9 +12,12 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from client import ApiError, Client, encode_image
+from client import ApiError as ClientApiError
+from client import Client, encode_image
+from service.api.waiting import while_wanted
 from service.app import create_app
 from service.config import Settings
+from service.errors import ApiError
 
 IMAGES = [encode_image(np.full((32, 32, 3), i * 20, np.uint8)) for i in range(12)]
 
@@ -50,12 +54,49 @@ def test_a_bad_timeout_header_is_422(value: str) -> None:
         assert r.status_code == 422 and r.json()["error"]["code"] == "INVALID_TIMEOUT"
 
 
-def test_a_passed_deadline_is_503_and_a_generous_one_answers() -> None:
+def test_a_deadline_the_queue_cannot_meet_is_refused_at_admission() -> None:
     with app_with() as c:
         r = c.post("/v1/value", json={"images": IMAGES}, headers={"X-Request-Timeout": "1e-6"})
-        assert r.status_code == 503 and r.json()["error"]["code"] == "DEADLINE_EXCEEDED"
+        assert r.status_code == 503 and r.json()["error"]["code"] == "OVERLOADED"
+        assert "retry-after" in r.headers
         r = c.post("/v1/value", json={"images": IMAGES}, headers={"X-Request-Timeout": "60"})
         assert r.status_code == 200 and len(r.json()["values"]) == 12
+
+
+class StaysConnected:
+    """A request whose client never leaves: receive() waits forever."""
+
+    async def receive(self) -> dict:
+        await asyncio.Event().wait()
+        return {"type": "http.disconnect"}
+
+
+class LeavesAfter(StaysConnected):
+    def __init__(self, seconds: float) -> None:
+        self.seconds = seconds
+
+    async def receive(self) -> dict:
+        await asyncio.sleep(self.seconds)
+        return {"type": "http.disconnect"}
+
+
+def test_work_past_its_deadline_or_its_client_is_cancelled() -> None:
+    async def body(request, timeout: float | None) -> tuple[str, bool]:
+        cancelled = asyncio.Event()
+
+        async def work() -> None:
+            try:
+                await asyncio.sleep(30)
+            except asyncio.CancelledError:
+                cancelled.set()
+                raise
+
+        with pytest.raises(ApiError) as err:
+            await while_wanted(request, work(), timeout)
+        return err.value.code, cancelled.is_set()
+
+    assert asyncio.run(body(StaysConnected(), 0.05)) == ("DEADLINE_EXCEEDED", True)
+    assert asyncio.run(body(LeavesAfter(0.05), None)) == ("CLIENT_GONE", True)
 
 
 def test_the_client_retries_a_503_with_retry_after_a_bounded_number_of_times() -> None:
@@ -72,6 +113,6 @@ def test_the_client_retries_a_503_with_retry_after_a_bounded_number_of_times() -
         assert c.health() and len(calls) == 3
     calls.clear()
     with Client("http://test", transport=httpx.MockTransport(handler), retries=1) as c:
-        with pytest.raises(ApiError) as err:
+        with pytest.raises(ClientApiError) as err:
             c.health()
         assert err.value.code == "OVERLOADED" and len(calls) == 2
