@@ -24,6 +24,7 @@ from fastapi import FastAPI
 
 from service.app import create_app
 from service.config import Settings
+from service.connections import protocol_settings
 from service.logs import configure_logging
 from service.middleware import CANCELLED, IN_FLIGHT
 
@@ -82,6 +83,9 @@ def serve(app: FastAPI, settings: Settings) -> None:
         # Robots and workers pause between calls (a scan, a slow step); a 5 s keep-alive races
         # with their connection pools and resets connections mid-request.
         timeout_keep_alive=settings.keep_alive_s,
+        **protocol_settings(
+            settings.header_timeout_s, settings.max_connections, settings.max_header_bytes
+        ),
     )
     # uvicorn catches SIGTERM, shuts down gracefully, then raises the signal again under the
     # handler that was there before it: this one, so a clean shutdown exits 0, not -SIGTERM.

@@ -20,6 +20,18 @@ class Settings(BaseSettings):
     keep_alive_s: float = Field(
         75.0, gt=0, description="Idle keep-alive of client connections (uvicorn's default is 5 s)."
     )
+    header_timeout_s: float = Field(
+        10.0, gt=0, description="A request's line and headers must arrive within this (408)."
+    )
+    body_timeout_s: float = Field(
+        60.0, gt=0, description="A request's body must arrive within this after its head (408)."
+    )
+    max_header_bytes: int = Field(
+        16 * 1024, ge=1024, description="Largest request head, bytes (uvicorn's 400 above it)."
+    )
+    max_connections: int = Field(
+        512, ge=1, description="Open client connections, at most; more get 503 OVERLOADED."
+    )
 
     checkpoint: Path | None = Field(
         None,

@@ -11,8 +11,8 @@ A request passes through, outermost first:
    preflights, which carry no key, and decorates 401s so browsers can read them;
 4. :class:`ApiKeyAuth`: 401 for a request without a known key, before routing and before the
    body is read; it records the caller's principal for the routes;
-5. :class:`BodySizeLimit`: 413 for a body over ``max_body_bytes``, by Content-Length or while
-   streaming;
+5. :class:`BodyLimits`: 413 for a body over ``max_body_bytes`` (by Content-Length or while
+   streaming), 408 for one that has not arrived ``body_timeout_s`` after the request's head;
 
 then the routes and their exception handlers (``service.errors``).
 """
@@ -28,6 +28,7 @@ from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from starlette.datastructures import MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service.config import Settings
@@ -46,7 +47,9 @@ CANCELLED: list[tuple[str, str, float]] = []
 
 def install_middleware(app: FastAPI, settings: Settings, keys: KeyRing, metrics: Metrics) -> None:
     """Wrap the app in the stack above (Starlette adds middleware outermost last)."""
-    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(
+        BodyLimits, max_bytes=settings.max_body_bytes, timeout_s=settings.body_timeout_s
+    )
     app.add_middleware(ApiKeyAuth, keys=keys)
     origins = [o.strip() for o in settings.cors_origins.split(",") if o.strip()]
     if origins:
@@ -210,12 +213,18 @@ class ApiKeyAuth(_HttpMiddleware):
         await self.app(scope, receive, send)
 
 
-class BodySizeLimit(_HttpMiddleware):
-    """413 for bodies over ``max_bytes``, by Content-Length or while streaming."""
+class BodyLimits(_HttpMiddleware):
+    """413 for bodies over ``max_bytes``; 408 for bodies not in ``timeout_s`` after the head.
 
-    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+    The deadline covers the whole body, not each read: a client that dribbles a byte a second
+    is cut off as surely as one that stops. Once the body is in, reads (the routes' wait for a
+    disconnect) are not timed.
+    """
+
+    def __init__(self, app: ASGIApp, max_bytes: int, timeout_s: float) -> None:
         super().__init__(app)
         self.max_bytes = max_bytes
+        self.timeout_s = timeout_s
 
     async def handle(self, scope: Scope, receive: Receive, send: Send) -> None:
         declared = _header(scope, b"content-length")
@@ -225,16 +234,24 @@ class BodySizeLimit(_HttpMiddleware):
             except ValueError:
                 length = -1
             if length > self.max_bytes:
-                await self._reject(send, length)
+                await _send_now(send, _too_large(length, self.max_bytes))
                 return
+        deadline = time.monotonic() + self.timeout_s
         received = 0
+        body_done = False
         started = False
 
         async def limited_receive() -> Message:
-            nonlocal received
-            message = await receive()
+            nonlocal received, body_done
+            if body_done:
+                return await receive()
+            try:
+                message = await asyncio.wait_for(receive(), deadline - time.monotonic())
+            except TimeoutError:
+                raise BodyTimeout(received, self.timeout_s) from None
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
+                body_done = not message.get("more_body", False)
                 if received > self.max_bytes:
                     raise BodyTooLarge(received, self.max_bytes)
             return message
@@ -248,20 +265,36 @@ class BodySizeLimit(_HttpMiddleware):
         try:
             await self.app(scope, limited_receive, tracking_send)
         except BodyTooLarge:
-            # Raised while reading outside a route's handling (a route turns it into the 413
-            # envelope itself, since it is an HTTPException).
+            # Raised while reading outside a route's handling (a route turns these into their
+            # envelopes itself, since they are HTTPExceptions).
             if not started:
-                await self._reject(send, received)
+                await _send_now(send, _too_large(received, self.max_bytes))
+        except BodyTimeout as exc:
+            if not started:
+                response = error_response(408, "REQUEST_TIMEOUT", str(exc.detail))
+                response.headers["Connection"] = "close"
+                await _send_now(send, response)
 
-    async def _reject(self, send: Send, length: int) -> None:
-        response = error_response(
-            413,
-            "PAYLOAD_TOO_LARGE",
-            f"request body of {length} bytes exceeds the limit of {self.max_bytes} bytes",
-            {"max_bytes": self.max_bytes},
-        )
-        await send({"type": "http.response.start", "status": 413, "headers": response.raw_headers})
-        await send({"type": "http.response.body", "body": response.body})
+
+def _too_large(length: int, max_bytes: int) -> Response:
+    return error_response(
+        413,
+        "PAYLOAD_TOO_LARGE",
+        f"request body of {length} bytes exceeds the limit of {max_bytes} bytes",
+        {"max_bytes": max_bytes},
+    )
+
+
+async def _send_now(send: Send, response: Response) -> None:
+    """Send a small complete response through the raw ASGI ``send``."""
+    await send(
+        {
+            "type": "http.response.start",
+            "status": response.status_code,
+            "headers": response.raw_headers,
+        }
+    )
+    await send({"type": "http.response.body", "body": response.body})
 
 
 class BodyTooLarge(StarletteHTTPException):
@@ -270,4 +303,15 @@ class BodyTooLarge(StarletteHTTPException):
     def __init__(self, received: int, max_bytes: int) -> None:
         super().__init__(
             413, f"request body of over {received} bytes exceeds the limit of {max_bytes} bytes"
+        )
+
+
+class BodyTimeout(StarletteHTTPException):
+    """The body did not arrive in time; the connection is closed after the 408."""
+
+    def __init__(self, received: int, timeout_s: float) -> None:
+        super().__init__(
+            408,
+            f"the request body did not arrive within {timeout_s:g} s ({received} bytes came)",
+            headers={"Connection": "close"},
         )
