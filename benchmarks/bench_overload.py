@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import random
 import tempfile
 import threading
 import time
@@ -32,7 +31,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from client import encode_image
+from client import encode_image, retry_wait
 from service.launcher import spawn_server
 
 IMAGES = [encode_image(np.full((96, 96, 3), 10 * i, np.uint8)) for i in range(12)]
@@ -77,8 +76,8 @@ def phase(url: str, clients: int, seconds: float, deadline_s: float | None, pid:
                         delivered.append(took)
                     elif r.status_code == 503:
                         refused[0] += 1
-                if r.status_code == 503:  # as the client library does: Retry-After, jittered
-                    wait = float(r.headers.get("retry-after", "1")) * (1 + 0.5 * random.random())
+                if r.status_code == 503:  # as the client library does: its wait, jittered
+                    wait = retry_wait(r, 0, 1) or 1.0
                     time.sleep(min(wait, max(stop_at - time.monotonic(), 0.0)))
 
     peak_queue, peak_rss = 0.0, 0.0

@@ -16,7 +16,7 @@ from client.grid import FREE_THRESHOLD, OCCUPIED_THRESHOLD, UNKNOWN, OccupancyGr
 from client.wire import WireError, decode_grid, decode_image, encode_grid, encode_image
 
 if TYPE_CHECKING:
-    from client._client import AsyncClient, Client
+    from client._client import AsyncClient, Client, retry_wait
     from client._models import ModelInfo, NextGoal, PlanResult, ValueResult
     from client.errors import ApiError
 
@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 _LAZY = {
     "AsyncClient": "client._client",
     "Client": "client._client",
+    "retry_wait": "client._client",
     "ApiError": "client.errors",
     "ModelInfo": "client._models",
     "NextGoal": "client._models",
@@ -60,4 +61,5 @@ __all__ = [
     "detection_from_mask",
     "encode_grid",
     "encode_image",
+    "retry_wait",
 ]

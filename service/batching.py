@@ -36,11 +36,33 @@ class Overloaded(Exception):
         self.retry_after_s = retry_after_s
 
 
+class DeadlineMissed(Exception):
+    """A queued request's deadline would pass before its forward pass ended: dropped unrun."""
+
+    def __init__(self, late_s: float) -> None:
+        super().__init__(f"dropped from the queue: it would have been {late_s:.2f} s late")
+        self.late_s = late_s
+
+
+@dataclass(frozen=True)
+class Admission:
+    """A request let into the queue: when, and how long the queue was expected to keep it.
+
+    base_s is the queue's own estimate (the forward pass running, the images ahead, its own);
+    the batcher learns how far requests' real times, from admission to answer (decoding
+    included), fall from it.
+    """
+
+    at: float  # time.monotonic()
+    base_s: float
+
+
 @dataclass(eq=False)  # compared by identity: removed from the queue by identity
 class _Item:
     batch: np.ndarray  # (n, ...) inputs of one request (or one chunk of it)
     future: asyncio.Future[np.ndarray]
     enqueued: float = field(default_factory=time.monotonic)
+    deadline: float | None = None  # time.monotonic() by which its caller wants the answer
 
 
 class DynamicBatcher:
@@ -73,6 +95,11 @@ class DynamicBatcher:
             raise ValueError("max_batch_size must be >= 1")
         self.max_queued = max_queued
         self._seconds_per_image = 0.01  # a running estimate, for Retry-After
+        # How far admitted requests' times fall from the queue's estimate: mean and deviation.
+        self._error_mean_s = 0.0
+        self._error_dev_s = 0.0
+        self._running_rows = 0  # images in the forward pass running now
+        self._running_since = 0.0
         self.predict = predict
         self.max_batch_size = max_batch_size
         self.max_wait_s = max_wait_s
@@ -104,12 +131,19 @@ class DynamicBatcher:
             self._worker = None
         self._executor.shutdown(wait=True)
 
-    async def submit(self, batch: np.ndarray, deadline_s: float | None = None) -> np.ndarray:
+    async def submit(
+        self,
+        batch: np.ndarray,
+        deadline: float | None = None,
+        admission: Admission | None = None,
+    ) -> np.ndarray:
         """Run ``predict`` on ``batch`` (n >= 1 rows), sharing forward passes with other callers.
 
-        deadline_s: the caller waits at most this long; a request the queue ahead of it would
-        already keep waiting longer (at the measured seconds per image) is refused at once with
-        :class:`Overloaded`, rather than queued only to be dropped.
+        deadline: the ``time.monotonic()`` by which the caller wants the answer; a request the
+        queue would keep past it (see :meth:`admit`) is refused at once with
+        :class:`Overloaded`, rather than queued only to be dropped. admission: the caller's
+        earlier :meth:`admit` for these images (before it decoded them), which the batcher
+        learns from.
         """
         if len(batch) == 0:
             raise ValueError("empty batch")
@@ -117,13 +151,16 @@ class DynamicBatcher:
             raise RuntimeError("DynamicBatcher.start() was not called")
         if not self.enabled:
             return await self._forward_alone(batch)
-        self.admit(len(batch), deadline_s)
+        if admission is None:
+            admission = self.admit(len(batch), deadline)
+        else:  # the queue may have grown while the caller decoded: its own estimate only
+            self._check(len(batch), deadline, margin_s=0.0)
         loop = asyncio.get_running_loop()
         # A request larger than one forward pass is cut into chunks that batch independently.
         chunks = [
             batch[i : i + self.max_batch_size] for i in range(0, len(batch), self.max_batch_size)
         ]
-        items = [_Item(chunk, loop.create_future()) for chunk in chunks]
+        items = [_Item(chunk, loop.create_future(), deadline=deadline) for chunk in chunks]
         for item in items:
             self._pending.append(item)
             self._queued_rows += len(item.batch)
@@ -132,21 +169,47 @@ class DynamicBatcher:
         self._wakeup.set()
         try:
             results = await asyncio.gather(*futures)
-        except asyncio.CancelledError:
-            self._drop(items)  # the caller is gone: its queued chunks never run
+        except (asyncio.CancelledError, DeadlineMissed):
+            self._drop(items)  # the caller is gone, or too late: its other chunks never run
+            self._learn(admission)  # a lower bound on its time: it took at least this long
             raise
+        self._learn(admission)
         return results[0] if len(results) == 1 else np.concatenate(results)
 
-    def admit(self, images: int, deadline_s: float | None = None) -> None:
-        """Raise :class:`Overloaded` unless ``images`` more fit the queue (and its deadline);
-        callers check before spending work on a request (decoding its images)."""
+    def admit(self, images: int, deadline: float | None = None) -> Admission:
+        """Let ``images`` more in, or raise :class:`Overloaded`; callers ask before spending
+        work on a request (decoding its images).
+
+        Refused: images that would pass ``max_queued``, and a request with a ``deadline``
+        (``time.monotonic()``) that it would pass by the expected time: the forward pass
+        running, the images queued ahead and its own at the measured seconds per image, plus
+        (unless the model is idle) the mean and mean deviation of how far earlier requests'
+        real times fell from that. A request let in whose deadline would still pass before
+        its forward pass ends is dropped when its turn comes (:class:`DeadlineMissed`), unrun.
+        """
+        return self._check(images, deadline, self._error_mean_s + self._error_dev_s)
+
+    def _check(self, images: int, deadline: float | None, margin_s: float) -> Admission:
+        now = time.monotonic()
+        per_image = self._seconds_per_image
+        running_left = max(0.0, self._running_rows * per_image - (now - self._running_since))
+        base = running_left + (self._queued_rows + images) * per_image + self.max_wait_s
         if not self.enabled:
-            return
-        expected_s = (self._queued_rows + images) * self._seconds_per_image
+            return Admission(now, base)
         full = self.max_queued is not None and self._queued_rows + images > self.max_queued
-        if full or (deadline_s is not None and expected_s > deadline_s):
-            wait = max(1.0, self._queued_rows * self._seconds_per_image)
+        if self._queued_rows == 0 and self._running_rows == 0:
+            # An idle model takes what its own estimate lets in, whatever it learned: refusing
+            # there would leave it idle, and it would never learn again.
+            margin_s = 0.0
+        if full or (deadline is not None and now + base + margin_s > deadline):
+            wait = max(1.0, self._queued_rows * per_image)
             raise Overloaded(self._queued_rows, images, self.max_queued, wait)
+        return Admission(now, base)
+
+    def _learn(self, admission: Admission) -> None:
+        error = time.monotonic() - admission.at - admission.base_s
+        self._error_mean_s += 0.2 * (error - self._error_mean_s)
+        self._error_dev_s += 0.2 * (abs(error - self._error_mean_s) - self._error_dev_s)
 
     async def _forward_alone(self, batch: np.ndarray) -> np.ndarray:
         loop = asyncio.get_running_loop()
@@ -196,6 +259,7 @@ class DynamicBatcher:
             if not items:  # every waiting request was cancelled
                 continue
             inputs = items[0].batch if len(items) == 1 else np.concatenate([i.batch for i in items])
+            self._running_rows, self._running_since = len(inputs), time.monotonic()
             try:
                 out, seconds = await loop.run_in_executor(
                     self._executor, self._timed_predict, inputs
@@ -205,6 +269,8 @@ class DynamicBatcher:
                     if not item.future.done():
                         item.future.set_exception(exc)
                 continue
+            finally:
+                self._running_rows = 0
             busy = True
             self._seconds_per_image = 0.8 * self._seconds_per_image + 0.2 * seconds / len(inputs)
             if self._on_batch:
@@ -218,7 +284,10 @@ class DynamicBatcher:
 
     def _drop(self, items: list[_Item]) -> None:
         for item in items:
-            item.future.cancel()
+            if not item.future.done():
+                item.future.cancel()
+            if not item.future.cancelled():
+                continue  # answered, failed, or dropped at its turn: out of the queue already
             try:
                 self._pending.remove(item)
             except ValueError:  # already taken into a forward pass
@@ -230,10 +299,17 @@ class DynamicBatcher:
         """Pop whole requests, oldest first, while they fit in one forward pass."""
         items: list[_Item] = []
         rows = 0
+        now = time.monotonic()
         while self._pending and rows + len(self._pending[0].batch) <= self.max_batch_size:
             item = self._pending.popleft()
             if item.future.cancelled():
                 self._queued_rows -= len(item.batch)
+                continue
+            # Its answer would come after this pass: too late for its caller, drop it unrun.
+            end = now + (rows + len(item.batch)) * self._seconds_per_image
+            if item.deadline is not None and end > item.deadline:
+                self._queued_rows -= len(item.batch)
+                item.future.set_exception(DeadlineMissed(end - item.deadline))
                 continue
             items.append(item)
             rows += len(item.batch)

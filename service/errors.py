@@ -15,7 +15,7 @@ from pydantic import BaseModel
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from client.wire import WireError
-from service.batching import Overloaded
+from service.batching import DeadlineMissed, Overloaded
 from service.planning import PlanningError
 from service.policy.high_level import PolicyInputError
 from service.sessions import SessionLimitReached, SessionNotFound, SessionStoreUnavailable
@@ -168,6 +168,15 @@ async def _overloaded(_: Request, exc: Overloaded) -> JSONResponse:
     return response
 
 
+async def _deadline_missed(_: Request, exc: DeadlineMissed) -> JSONResponse:
+    return error_response(
+        503,
+        "DEADLINE_EXCEEDED",
+        "the request's deadline would have passed before the model answered: dropped unrun",
+        {"late_s": round(exc.late_s, 3)},
+    )
+
+
 async def _no_session(_: Request, exc: SessionNotFound) -> JSONResponse:
     return error_response(
         404, "SESSION_NOT_FOUND", "no such session (unknown, expired, evicted or deleted)"
@@ -234,6 +243,7 @@ HANDLERS: tuple[tuple[type[Exception], Callable[[Request, Any], Awaitable[JSONRe
     (PolicyInputError, _policy_input),
     (NodeLimitReached, _node_limit),
     (Overloaded, _overloaded),
+    (DeadlineMissed, _deadline_missed),
     (SessionNotFound, _no_session),
     (SessionStoreUnavailable, _store_unavailable),
     (SessionLimitReached, _session_limit),

@@ -31,6 +31,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from service.api.waiting import ARRIVED_KEY
 from service.config import Settings
 from service.errors import error_response
 from service.logs import REQUEST_ID, access_log, sane_request_id
@@ -111,6 +112,7 @@ class RequestContext(_HttpMiddleware):
         # what is logged after this returns (the 500 handler, uvicorn's traceback) keeps the id.
         REQUEST_ID.set(request_id)
         t0 = time.perf_counter()
+        scope.setdefault("state", {})[ARRIVED_KEY] = time.monotonic()  # deadlines count from it
         key = f"{request_id}@{id(scope)}"  # clients may reuse their ids
         IN_FLIGHT[key] = (scope["method"], scope["path"], t0)
         status = 500

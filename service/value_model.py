@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from service.batching import DynamicBatcher
+from service.batching import Admission, DynamicBatcher
 from service.config import Settings
 from service.memory import release_memory
 from service.model import ModelMetadata, ModelRuntime, preprocess
@@ -40,12 +40,16 @@ class ValueModel:
         return preprocess(images, tuple(m.input_size), m.mean, m.std)
 
     async def predict(
-        self, images: Sequence[np.ndarray], deadline_s: float | None = None
+        self,
+        images: Sequence[np.ndarray],
+        deadline: float | None = None,
+        admission: Admission | None = None,
     ) -> np.ndarray:
-        """(N, classes, actions) q-values for N RGB images, in order; deadline_s as the
-        batcher's ``submit`` takes it (Overloaded when the queue would keep them longer)."""
+        """(N, classes, actions) q-values for N RGB images, in order; deadline and admission
+        as the batcher's ``submit`` takes them (Overloaded when the queue would keep them
+        past the deadline)."""
         batch = await asyncio.to_thread(self.prepare, images)
-        return await self.batcher.submit(batch, deadline_s)
+        return await self.batcher.submit(batch, deadline, admission)
 
 
 def runtime_from_settings(settings: Settings) -> tuple[ModelRuntime, str]:

@@ -80,20 +80,22 @@ async def next_goal(
     call: GoalCall,
     settings: Settings,
     value_model: ValueModel | None = None,
-    deadline_s: float | None = None,
+    deadline: float | None = None,
 ) -> GoalOutcome:
     """Run one call on the session; ``value_model`` is needed only when ``call.images`` is set.
 
-    deadline_s: how long the caller waits for the model (the batcher refuses at once what its
-    queue would keep longer). The settings bound what the call may cost: ``max_grid_cells``,
-    ``max_image_side``, ``max_request_pixels`` and ``max_nodes_per_session``.
+    deadline: the ``time.monotonic()`` until which the caller waits for the model (the batcher
+    refuses at once what its queue would keep longer). The settings bound what the call may
+    cost: ``max_grid_cells``, ``max_image_side``, ``max_request_pixels`` and
+    ``max_nodes_per_session``.
 
     Raises the store's errors (``SessionNotFound``, ``SessionStoreUnavailable``), the wire's
     ``WireError`` for an undecodable map or image, ``PolicyInputError`` and
     :class:`NodeLimitReached`; in every case the stored session is left as it was.
     """
+    admission = None
     if call.images is not None and value_model is not None:
-        value_model.batcher.admit(len(call.images), deadline_s)  # before decoding them
+        admission = value_model.batcher.admit(len(call.images), deadline)  # before decoding
     t0 = time.perf_counter()
     grid, images = await asyncio.to_thread(_decode, call, settings)
     t1 = time.perf_counter()
@@ -101,7 +103,7 @@ async def next_goal(
     if images is not None:
         if value_model is None:
             raise ValueError("a panorama of images needs the value model")
-        all_values = (await value_model.predict(images, deadline_s)).max(axis=2)
+        all_values = (await value_model.predict(images, deadline, admission)).max(axis=2)
     elif call.values is not None:
         all_values = np.asarray(call.values, np.float64)[:, None]
     t2 = time.perf_counter()

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from service.batching import DynamicBatcher, Overloaded
+from service.batching import DeadlineMissed, DynamicBatcher, Overloaded
 
 
 class Recorder:
@@ -240,3 +240,90 @@ def test_a_caller_that_leaves_takes_its_images_out_of_the_queue() -> None:
 
     run(body())
     assert rec.sizes == [2]  # only the first request ever ran
+
+
+def test_admission_counts_the_forward_pass_already_running() -> None:
+    rec = Recorder(delay_s=0.2)
+
+    async def body() -> bool:
+        b = DynamicBatcher(rec, max_batch_size=4, max_wait_s=0.0, max_queued=64)
+        await b.start()
+        await b.submit(np.ones((4, 2), np.float32))  # learns about 0.05 s per image
+        running = asyncio.ensure_future(b.submit(np.ones((4, 2), np.float32)))
+        await asyncio.sleep(0.02)  # taken into a pass: nothing is queued, 0.18 s are left
+        try:
+            b.admit(1, time.monotonic() + 0.12)
+            refused_while_running = False
+        except Overloaded:
+            refused_while_running = True
+        await running
+        b.admit(1, time.monotonic() + 0.12)  # idle again: one image fits
+        await b.stop()
+        return refused_while_running
+
+    assert run(body()) is True
+
+
+def test_admission_learns_how_much_longer_requests_take_than_the_queue_alone() -> None:
+    """Callers that spend 0.2 s between admission and submit (decoding, say) teach the batcher
+    to refuse, while the model is busy, a deadline the queue's own estimate would meet; an
+    idle model still takes it (or it would stay idle and never learn again)."""
+    rec = Recorder(delay_s=0.05)
+
+    async def admitted(b: DynamicBatcher, deadline_in_s: float) -> bool:
+        try:
+            b.admit(1, time.monotonic() + deadline_in_s)
+            return True
+        except Overloaded:
+            return False
+
+    async def body() -> list[tuple[bool, bool]]:
+        fresh = DynamicBatcher(rec, max_batch_size=4, max_wait_s=0.0)
+        taught = DynamicBatcher(rec, max_batch_size=4, max_wait_s=0.0)
+        for b in (fresh, taught):
+            await b.start()
+            await b.submit(np.ones((1, 2), np.float32))  # about 0.05 s per image
+        for _ in range(8):
+            admission = taught.admit(1)
+            await asyncio.sleep(0.2)  # the caller's own work before submitting
+            await taught.submit(np.ones((1, 2), np.float32), admission=admission)
+        outcome = []
+        for b in (fresh, taught):
+            idle = await admitted(b, 0.15)
+            running = asyncio.ensure_future(b.submit(np.ones((1, 2), np.float32)))
+            await asyncio.sleep(0.01)  # in its pass: about 0.04 s left, then 0.05 s for one
+            outcome.append((idle, await admitted(b, 0.15)))
+            await running
+            await b.stop()
+        return outcome
+
+    assert run(body()) == [(True, True), (True, False)]
+
+
+def test_a_request_whose_deadline_would_pass_in_its_pass_is_dropped_unrun() -> None:
+    """Admitted on the estimate, then the pass ahead of it runs long: at its turn its answer
+    would come too late, so it is dropped rather than computed for nobody."""
+    sizes: list[int] = []
+    delays = iter([0.02, 0.3, 0.02])
+
+    def predict(batch: np.ndarray) -> np.ndarray:
+        sizes.append(len(batch))
+        time.sleep(next(delays))
+        return batch
+
+    async def body() -> float:
+        b = DynamicBatcher(predict, max_batch_size=4, max_wait_s=0.0)
+        await b.start()
+        await b.submit(np.ones((4, 2), np.float32))  # learns a fast pass
+        running = asyncio.ensure_future(b.submit(np.ones((4, 2), np.float32)))  # a slow one
+        await asyncio.sleep(0.01)
+        late = asyncio.ensure_future(b.submit(np.ones((4, 2), np.float32), time.monotonic() + 0.1))
+        with pytest.raises(DeadlineMissed) as err:
+            await late
+        await running
+        await b.submit(np.ones((4, 2), np.float32))  # the batcher goes on
+        await b.stop()
+        return err.value.late_s
+
+    assert run(body()) > 0
+    assert sizes == [4, 4, 4]  # the late request never ran

@@ -13,8 +13,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from client import ApiError as ClientApiError
-from client import Client, encode_image
-from service.api.waiting import while_wanted
+from client import Client, encode_image, retry_wait
+from service.api.waiting import Deadline, while_wanted
 from service.app import create_app
 from service.config import Settings
 from service.errors import ApiError
@@ -81,7 +81,7 @@ class LeavesAfter(StaysConnected):
 
 
 def test_work_past_its_deadline_or_its_client_is_cancelled() -> None:
-    async def body(request, timeout: float | None) -> tuple[str, bool]:
+    async def body(request, budget_s: float | None) -> tuple[str, bool]:
         cancelled = asyncio.Event()
 
         async def work() -> None:
@@ -91,8 +91,9 @@ def test_work_past_its_deadline_or_its_client_is_cancelled() -> None:
                 cancelled.set()
                 raise
 
+        deadline = None if budget_s is None else Deadline(budget_s, time.monotonic() + budget_s)
         with pytest.raises(ApiError) as err:
-            await while_wanted(request, work(), timeout)
+            await while_wanted(request, work(), deadline)
         return err.value.code, cancelled.is_set()
 
     assert asyncio.run(body(StaysConnected(), 0.05)) == ("DEADLINE_EXCEEDED", True)
@@ -116,3 +117,11 @@ def test_the_client_retries_a_503_with_retry_after_a_bounded_number_of_times() -
         with pytest.raises(ClientApiError) as err:
             c.health()
         assert err.value.code == "OVERLOADED" and len(calls) == 2
+
+
+def test_the_retry_wait_follows_retry_after_with_jitter_and_gives_up() -> None:
+    busy = httpx.Response(503, text="busy", headers={"Retry-After": "2"})
+    assert all(2.0 <= retry_wait(busy, 0, 3) <= 3.0 for _ in range(50))
+    assert retry_wait(busy, 3, 3) is None  # out of attempts
+    assert retry_wait(httpx.Response(503, text="busy"), 0, 3) is None  # no Retry-After
+    assert retry_wait(httpx.Response(500, headers={"Retry-After": "1"}), 0, 3) is None

@@ -29,7 +29,7 @@ from service.api.schemas import (
     SessionCreated,
     SessionView,
 )
-from service.api.waiting import request_timeout, while_wanted
+from service.api.waiting import request_deadline, while_wanted
 from service.errors import ApiError, error_responses
 from service.pictures import render_session_png, session_picture
 from service.policy import SessionConfig, SessionState
@@ -102,9 +102,9 @@ async def next_goal(
         feedback=body.feedback,
     )
     value_model = require_value_model(app_state) if images is not None else None
-    timeout = request_timeout(request) if images is not None else None
-    work = run_next_goal(store, session_id, call, settings, value_model, timeout)
-    outcome = await while_wanted(request, work, timeout) if images is not None else await work
+    deadline = request_deadline(request) if images is not None else None
+    work = run_next_goal(store, session_id, call, settings, value_model, deadline and deadline.at)
+    outcome = await while_wanted(request, work, deadline) if images is not None else await work
     for phase, ms in outcome.timings_ms.items():
         metrics.next_goal_phase.labels(phase).observe(ms / 1e3)
     state = outcome.state

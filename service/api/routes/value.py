@@ -9,7 +9,7 @@ from fastapi import APIRouter, Request
 from client.wire import decode_images
 from service.api.deps import SettingsDep, ValueModelDep
 from service.api.schemas import ValueRequest, ValueResponse
-from service.api.waiting import request_timeout, while_wanted
+from service.api.waiting import request_deadline, while_wanted
 from service.errors import ApiError, error_responses
 
 router = APIRouter(tags=["value"])
@@ -31,15 +31,17 @@ async def value(
             f"{len(body.images)} images exceed the limit of {settings.max_images} per request",
             {"count": len(body.images), "max_images": settings.max_images},
         )
-    timeout = request_timeout(request)
-    model.batcher.admit(len(body.images), timeout)  # before paying for the decoding
+    deadline = request_deadline(request)
+    # Before paying for the decoding.
+    admission = model.batcher.admit(len(body.images), deadline and deadline.at)
     images = await asyncio.to_thread(
         decode_images,
         body.images,
         max_side=settings.max_image_side,
         max_pixels=settings.max_request_pixels,
     )
-    q = await while_wanted(request, model.predict(images, timeout), timeout)  # (N, C, A)
+    work = model.predict(images, deadline and deadline.at, admission)
+    q = await while_wanted(request, work, deadline)  # (N, C, A)
     return ValueResponse(
         classes=list(model.metadata.classes),
         values=q.max(axis=2).tolist(),
