@@ -7,7 +7,7 @@ import os
 import random
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Union
 
 import httpx
 import numpy as np
@@ -19,7 +19,7 @@ from client.grid import OccupancyGrid
 from client.wire import b64encode, encode_grid, encode_image
 
 #: An image as the caller has it: RGB uint8 (H, W, 3), PNG/JPEG file bytes, or base64 text.
-ImageLike = np.ndarray | bytes | str
+ImageLike = Union[np.ndarray, bytes, str]
 #: A start as (x, y) or (x, y, heading_rad).
 StartLike = Sequence[float]
 
@@ -31,7 +31,8 @@ MAX_RETRY_WAIT_S = 10.0
 
 
 def retry_wait(response: httpx.Response, attempt: int, retries: int) -> float | None:
-    """Seconds to wait before retrying a 503 with Retry-After, or None to give up."""
+    """Seconds to wait before retrying a 503 with Retry-After (at most MAX_RETRY_WAIT_S, plus
+    up to 50% jitter), or None to give up."""
     after = response.headers.get("retry-after")
     if response.status_code != 503 or after is None or attempt >= retries:
         return None
@@ -45,7 +46,7 @@ def retry_wait(response: httpx.Response, attempt: int, retries: int) -> float | 
 def _image_b64(image: ImageLike, fmt: str) -> str:
     if isinstance(image, str):
         return image
-    if isinstance(image, bytes | bytearray):
+    if isinstance(image, (bytes, bytearray)):
         return b64encode(bytes(image))
     return encode_image(np.asarray(image), fmt)
 
@@ -71,7 +72,7 @@ def _plan_body(
         raise ValueError("start must be (x, y) or (x, y, heading_rad)")
     body: dict[str, Any] = {
         "map": grid if isinstance(grid, dict) else encode_grid(grid, grid_encoding),
-        "start": dict(zip(("x", "y", "heading_rad"), start, strict=False)),
+        "start": dict(zip(("x", "y", "heading_rad"), start)),
         "agent_radius_m": agent_radius_m,
         "goal_tolerance_m": goal_tolerance_m,
         "unknown": unknown,

@@ -118,7 +118,7 @@ def decode_images(
             {"pixels": pixels, "max_pixels": max_pixels},
         )
     out = []
-    for (raw, what, index), side in zip(raws, sides, strict=True):
+    for (raw, what, index), side in zip(raws, sides):
         img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
         if img is None or img.size == 0 or img.shape[:2] != side:
             raise WireError(

@@ -361,16 +361,42 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, required=True, help="report folder")
     r.set_defaults(func=cmd_report)
 
-    # The value-learning pipeline: each module adds its own subcommand. Imported
-    # here, not at the top: spawned eval workers re-import this module and need no torch.
-    from sim_runner.learning import branching, probe, tours_cli, train, value_map
-
-    tours_cli.add_parser(sub)
-    train.add_parser(sub)
-    value_map.add_parser(sub)
-    branching.add_parser(sub)
-    probe.add_parser(sub)
+    add_learning_commands(sub)
     return p
+
+
+#: The value-learning pipeline's commands and their modules; each module adds its own.
+LEARNING_COMMANDS = {
+    "tours": "tours_cli",
+    "train": "train",
+    "value-map": "value_map",
+    "branching": "branching",
+    "probe": "probe",
+}
+
+
+def add_learning_commands(sub: argparse._SubParsersAction) -> None:
+    """Add the learning commands. Imported here, not at the top: spawned eval workers
+    re-import this module, and the harness also runs where torch is not installed (a
+    habitat-sim environment, say), where the commands that need it say so."""
+    for command, name in LEARNING_COMMANDS.items():
+        try:
+            module = importlib.import_module(f"sim_runner.learning.{name}")
+        except ImportError as exc:  # torch absent, or a Python the model code does not run on
+            why = f"{type(exc).__name__}: {exc}"
+            stub = sub.add_parser(command, help="(unavailable in this Python: needs torch)")
+            stub.set_defaults(func=lambda _args, c=command, w=why: _unavailable(c, w))
+            continue
+        module.add_parser(sub)
+
+
+def _unavailable(command: str, why: str) -> int:
+    print(
+        f"error: '{command}' needs the full project (torch, on Python 3.10 or later), which "
+        f"this Python cannot import ({why}); run it where `pip install -e .` was done",
+        file=sys.stderr,
+    )
+    return 2
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import itertools
 import math
 import time
 from collections import defaultdict
@@ -372,7 +371,8 @@ class _Episode:
             dx, dy = waypoint - here
             turn = math.atan2(dy, dx) - s.heading_rad
             turn = math.atan2(math.sin(turn), math.cos(turn))  # wrap to (-pi, pi]
-            segments = list(itertools.pairwise([here, *path[route.target :]]))
+            corners = [here, *path[route.target :]]
+            segments = list(zip(corners[:-1], corners[1:]))
             if abs(turn) <= TURN_RAD / 2 + 1e-9:
                 action = "move_forward"
                 step = FORWARD_STEP_M * np.array([math.cos(s.heading_rad), math.sin(s.heading_rad)])

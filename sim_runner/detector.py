@@ -35,7 +35,7 @@ class GroundTruthDetector:
         """Detections of the target categories in one frame, most confident first."""
         ids, counts = np.unique(obs.instance[obs.instance >= 0], return_counts=True)
         out = []
-        for instance_id, n in zip(ids.tolist(), counts.tolist(), strict=True):
+        for instance_id, n in zip(ids.tolist(), counts.tolist()):
             if n < self.min_pixels:
                 continue
             mask = obs.instance == instance_id

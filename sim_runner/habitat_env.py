@@ -470,14 +470,14 @@ class HabitatEnv:
             floor = center[1] - 0.5 * size[1]  # the box's bottom: the floor it stands on
             xz, dist = footprint_candidates(center[[0, 2]], size[[0, 2]])
             found, found_dist = [], []
-            for (px, pz), d in zip(xz, dist, strict=True):
+            for (px, pz), d in zip(xz, dist):
                 s = self._on_navmesh_at(np.array([px, floor, pz]))
                 if s is not None:
                     found.append(s)
                     found_dist.append(d)
             if found:
                 keep = nearest_ring(np.asarray(found_dist))
-                points.extend(p for p, k in zip(found, keep, strict=True) if k)
+                points.extend(p for p, k in zip(found, keep) if k)
             else:
                 fallback = self._snap(np.array([center[0], floor, center[2]]))
                 if fallback is not None:
@@ -510,7 +510,7 @@ class HabitatEnv:
 
     def _coeffs(self, rotation: Any) -> np.ndarray:
         """[x, y, z, w] of a rotation habitat returns (numpy-quaternion) or an array."""
-        if isinstance(rotation, np.ndarray | list | tuple):
+        if isinstance(rotation, (np.ndarray, list, tuple)):
             return np.asarray(rotation, dtype=np.float64)
         from habitat_sim.utils.common import quat_to_coeffs
 

@@ -159,7 +159,7 @@ def _episode(raw: Mapping[str, Any], scene_id: str, category: str, index: int, f
     x, y = habitat_to_world(position)
     heading = quaternion_to_heading(np.asarray(raw["start_rotation"], dtype=np.float64))
     shortest = (raw.get("info") or {}).get("geodesic_distance")
-    if not isinstance(shortest, int | float) or not np.isfinite(shortest) or shortest < 0:
+    if not isinstance(shortest, (int, float)) or not np.isfinite(shortest) or shortest < 0:
         raise ValueError(
             f"{file}: episode {index} has no usable info.geodesic_distance ({shortest!r})"
         )

@@ -11,7 +11,9 @@ module stays light.
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
+import sys
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -110,7 +112,15 @@ def write_run(
     path.write_text(format_markdown(summary, config), "utf-8")
     out[TABLES_MD] = path
 
-    if records:
+    if records and importlib.util.find_spec("matplotlib") is None:
+        # The harness also runs in a simulator's own environment, which may lack it.
+        print(
+            f"note: matplotlib is not installed here: {run_dir} has the tables and records, "
+            "no plots (pip install matplotlib, or run `python -m sim_runner report` on the "
+            "folder where it is)",
+            file=sys.stderr,
+        )
+    elif records:
         # Imported here: report_plots imports this module's titles (and draws with matplotlib).
         from sim_runner.report_plots import plot_by_difficulty, plot_trajectories
 
@@ -208,7 +218,7 @@ def _episode_line(methods: Mapping[str, Any]) -> str:
     n_methods = f"{len(methods)} method{'s' if len(methods) != 1 else ''}"
     if len(set(per_bin.values())) == 1:
         bins = next(iter(per_bin.values()))
-        split = ", ".join(f"{d} {k}" for d, k in zip(DIFFICULTIES, bins, strict=True))
+        split = ", ".join(f"{d} {k}" for d, k in zip(DIFFICULTIES, bins))
         return f"{n_methods}, {sum(bins)} episodes each ({split})"
     return f"{n_methods}; episodes: " + ", ".join(f"{m} {g['n']}" for m, g in methods.items())
 
@@ -295,7 +305,7 @@ def format_tables(summary: Mapping[str, Any], config: Mapping[str, Any] | None =
 
             def fmt(row: list[str], widths: list[int] = widths) -> str:
                 cells = [row[0].ljust(widths[0])]
-                cells += [c.rjust(w) for c, w in zip(row[1:], widths[1:], strict=True)]
+                cells += [c.rjust(w) for c, w in zip(row[1:], widths[1:])]
                 return "  ".join(cells).rstrip()
 
             lines += [title, fmt(header), "  ".join("-" * w for w in widths)]

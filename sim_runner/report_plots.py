@@ -66,7 +66,7 @@ def plot_by_difficulty(
     width_in = max(6.0, 2.0 + 0.55 * len(keys) * len(methods))
     fig = Figure(figsize=(width_in * len(stops), 4.8), layout="constrained")
     axes = fig.subplots(1, len(stops), squeeze=False)[0]
-    for ax, stop in zip(axes, stops, strict=True):
+    for ax, stop in zip(axes, stops):
         groups = summary["stops"][stop]
         _difficulty_bars(ax, groups, methods, colours, metric, keys, multi_stop=len(stops) > 1)
         _difficulty_axes(ax, groups, metric, keys, STOP_TITLES[stop])
@@ -115,7 +115,7 @@ def _difficulty_bars(
             # Counts differ between stop modes, so the legend gives n only for one.
             label=method if multi_stop else f"{method} (n = {groups[method]['n']})",
         )
-        for xi, s in zip(xs, stats, strict=True):
+        for xi, s in zip(xs, stats):
             # Value labels only while they fit; "n=0" marks a bin the method never saw.
             text = "n=0" if s.n == 0 else (f"{s.mean:.2f}" if len(methods) <= 4 else None)
             if text is not None:
@@ -148,7 +148,7 @@ def _figure_legend(fig: Any, axes: Sequence[Any]) -> None:
     """One legend below the panels, each label once (first panel's handle)."""
     handles, labels = [], []
     for ax in axes:
-        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+        for h, lab in zip(*ax.get_legend_handles_labels()):
             if lab not in labels:
                 handles.append(h)
                 labels.append(lab)
@@ -241,7 +241,7 @@ def plot_trajectories(
     style = _path_style(records)
     fig, axes, grids = _trajectory_figure(episodes, top_down)
     time_lines = None
-    for ax, group in zip(axes, episodes, strict=False):
+    for ax, group in zip(axes, episodes):
         drawn = _draw_episode(ax, group, grids[group[0].scene_id], style, objects)
         time_lines = drawn if drawn is not None else time_lines
     for ax in axes[len(episodes) :]:

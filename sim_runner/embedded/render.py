@@ -389,7 +389,7 @@ def _walk_staged(
         part = _walk(tab, px, py, dx[open_cols], dy[open_cols], start, limit)
         if len(open_cols) < cols:
             padded = []
-            for a, pad in zip(part, (start, start, 0, 0, -np.inf), strict=True):
+            for a, pad in zip(part, (start, start, 0, 0, -np.inf)):
                 full = np.full((cols, a.shape[1]), pad, dtype=a.dtype)
                 full[open_cols] = a
                 padded.append(full)
@@ -403,7 +403,7 @@ def _walk_staged(
         start = limit
         if len(open_cols) == 0:
             break
-    merged = [np.concatenate(arrays, axis=1) for arrays in zip(*parts, strict=True)]
+    merged = [np.concatenate(arrays, axis=1) for arrays in zip(*parts)]
     if len(open_cols) == 0:
         length = int(first_wall.max()) + 1
         merged = [a[:, :length] for a in merged]

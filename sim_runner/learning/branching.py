@@ -282,13 +282,13 @@ def plot_branching(
         "V^pi (demonstrator)": behaviour_values(env, gamma, p_long),
     }
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
-    for ax, branch in zip(axes, ("short", "long"), strict=True):
+    for ax, branch in zip(axes, ("short", "long")):
         states = env.path(branch)[:-1]  # G's value is 0 by definition and never learned
         x = np.arange(len(states))
         for method, v in results.items():
             ax.plot(x, v[states], "-", marker=".", ms=4, lw=1.2, label=LABELS.get(method, method))
         # On top: where a method is exact its line would hide the reference.
-        for (label, v), colour in zip(reference.items(), ("black", "dimgrey"), strict=True):
+        for (label, v), colour in zip(reference.items(), ("black", "dimgrey")):
             ax.plot(x, v[states], "--", color=colour, lw=1.6, label=label, zorder=5)
         ax.axvline(env.branch, color="tab:red", lw=0.8, ls=":")
         ax.annotate(

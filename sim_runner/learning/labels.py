@@ -234,7 +234,7 @@ def label_report(
             for view in np.unique(v).tolist()
         },
         "action_counts": dict(
-            zip(MOVE_ACTIONS, np.bincount(transitions.action, minlength=3).tolist(), strict=True)
+            zip(MOVE_ACTIONS, np.bincount(transitions.action, minlength=3).tolist())
         ),
     }
     per_class = (

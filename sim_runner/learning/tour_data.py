@@ -14,7 +14,7 @@ import json
 import os
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
-from datetime import UTC, datetime
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -108,7 +108,7 @@ def write_manifest(
         "steps": sum(s["steps"] for s in shards),
         "reached": sum(s["reached"] for s in shards),
         "shards": shards,
-        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "wall_s": wall_s,
     }
     (out / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")

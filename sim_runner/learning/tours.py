@@ -342,7 +342,7 @@ def house_tours(env: EmbeddedEnv, job: _HouseJob) -> tuple[dict[str, np.ndarray]
         det = np.empty((n, VIEWS, len(CATEGORIES)), np.float32)
         visible = np.empty_like(det)
         poses = [(float(x), float(y)) for x, y in walk.xy]
-        for t, (xy, h) in enumerate(zip(poses, walk.heading.tolist(), strict=True)):
+        for t, (xy, h) in enumerate(zip(poses, walk.heading.tolist())):
             for v, obs in enumerate(panorama(env, walk.frames[t], xy, h)):
                 rgb[t, v] = obs.rgb
                 det[t, v] = detector_scores(detector, obs, det_rng)
@@ -358,7 +358,7 @@ def house_tours(env: EmbeddedEnv, job: _HouseJob) -> tuple[dict[str, np.ndarray]
         parts["visible"].append(visible)
         parts["geodesic"].append(np.stack([_geodesics(env, p) for p in poses]))
         parts["geodesic_view"].append(
-            np.stack([view_distances(env, p, h) for p, h in zip(poses, walk.heading, strict=True)])
+            np.stack([view_distances(env, p, h) for p, h in zip(poses, walk.heading)])
         )
     return {k: concat_steps(v, *layout[k]) for k, v in parts.items()}, reached
 

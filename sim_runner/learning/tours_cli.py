@@ -71,7 +71,7 @@ def summary(tours: Tours, wall_s: float) -> str:
     share = float(tours.random_action[acted].mean()) if acted.any() else 0.0
     frames = len(tours) * m["views"]
     per_tour = max(m["tours"], 1)
-    actions = ", ".join(f"{a} {n}" for a, n in zip(MOVE_ACTIONS, hist.tolist(), strict=True))
+    actions = ", ".join(f"{a} {n}" for a, n in zip(MOVE_ACTIONS, hist.tolist()))
     size_mb = sum((tours.root / s["file"]).stat().st_size for s in m["shards"]) / 1e6
     return (
         f"{m['split']} tours in {tours.root}: {len(m['scenes'])} houses, {m['tours']} tours, "

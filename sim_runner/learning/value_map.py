@@ -295,7 +295,7 @@ def render_value_map(
     ]
     grey = map_image(top_down)
     pixels = {"origin": "lower", "interpolation": "nearest"}  # cells stay crisp squares
-    for ax, (v, subtitle) in zip(axes, panels, strict=True):
+    for ax, (v, subtitle) in zip(axes, panels):
         ax.imshow(grey, cmap="gray", vmin=0, vmax=1, extent=map_extent, **pixels)
         image, extent = _raster(vm, v)
         shown = ax.imshow(image, cmap="viridis", norm=norm, extent=extent, **pixels)

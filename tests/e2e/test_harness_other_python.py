@@ -1,0 +1,151 @@
+"""The harness in a Python of its own: `sim_runner eval --server URL` from a fresh Python 3.9
+venv holding only the client distribution and the harness's few requirements (no torch, no
+fastapi), against a server started from the project's environment.
+
+This is how a habitat-sim user runs the evaluation: habitat-sim's builds are Python 3.9 up to
+v0.3.3, and the server runs elsewhere. The venv gets the packages from the package index
+(`sim_runner/requirements-harness.txt`), so the test skips when no Python 3.9 is found or the
+index cannot be reached. The records must equal those of the same episodes run from this
+Python: the harness is the same program on both.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import shutil
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.e2e, pytest.mark.slow]
+
+ROOT = Path(__file__).resolve().parents[2]
+HARNESS_PYTHON = "3.9"
+
+
+def find_python(version: str) -> str | None:
+    """An interpreter of that version that runs: one of pyenv's builds, or on PATH."""
+    builds = sorted(glob.glob(os.path.expanduser(f"~/.pyenv/versions/{version}.*/bin/python")))
+    for candidate in [*reversed(builds), shutil.which(f"python{version}")]:
+        if candidate and subprocess.run([candidate, "-c", ""], check=False).returncode == 0:
+            return candidate
+    return None
+
+
+@pytest.fixture(scope="module")
+def harness(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, Path]]:
+    """(the venv's python, a folder holding the harness's code but not the client's)."""
+    python = find_python(HARNESS_PYTHON)
+    if python is None:
+        pytest.skip(f"no Python {HARNESS_PYTHON} here (on PATH or under ~/.pyenv/versions)")
+    base = tmp_path_factory.mktemp("py39")
+    venv = base / "venv"
+    subprocess.run([python, "-m", "venv", str(venv)], check=True, timeout=120)
+    vpython = venv / "bin" / "python"
+    # The code: sim_runner and the service modules it imports, not client/ (that one must
+    # come from the installed distribution), copied so no build files land in the checkout.
+    code = base / "code"
+    for name in ("sim_runner", "service", "client"):
+        shutil.copytree(ROOT / name, code / name, ignore=shutil.ignore_patterns("__pycache__"))
+    requirements = (ROOT / "sim_runner" / "requirements-harness.txt").read_text()
+    (code / "requirements-harness.txt").write_text(requirements)
+    install = subprocess.run(
+        [str(vpython), "-m", "pip", "install", "-q", "-r", "requirements-harness.txt"],
+        cwd=code,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
+    if install.returncode != 0:
+        pytest.skip(f"could not install the harness's requirements: {install.stderr[-800:]}")
+    shutil.rmtree(code / "client")  # from now on, `import client` is the installed one
+    yield vpython, code
+
+
+def modules_of(vpython: Path, code: Path, statement: str) -> set[str]:
+    probe = f"import sys; {statement}; print(' '.join(sorted(sys.modules)))"
+    done = subprocess.run(
+        [str(vpython), "-c", probe], cwd=code, capture_output=True, text=True, check=True
+    )
+    return set(done.stdout.split())
+
+
+def run_eval(python: Path | str, cwd: Path, url: str, out: Path, *extra: str) -> str:
+    cmd = [str(python), "-m", "sim_runner", "eval", "--server", url, "--out", str(out)]
+    done = subprocess.run(
+        [*cmd, *extra], cwd=cwd, capture_output=True, text=True, timeout=900, check=False
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done.stderr
+
+
+def records(out: Path) -> list[dict]:
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    return [{k: v for k, v in json.loads(line).items() if k != "timings_s"} for line in lines]
+
+
+def test_the_harness_needs_neither_torch_nor_fastapi(harness: tuple[Path, Path]) -> None:
+    vpython, code = harness
+    version = subprocess.run(
+        [str(vpython), "-c", "import sys; print('%d.%d' % sys.version_info[:2])"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    assert version == HARNESS_PYTHON
+    loaded = modules_of(vpython, code, "import sim_runner.__main__, sim_runner.runner, client")
+    assert not {"torch", "fastapi", "starlette", "uvicorn", "pydantic"} & loaded
+    client_file = subprocess.run(
+        [str(vpython), "-c", "import client; print(client.__file__)"],
+        cwd=code,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    assert "site-packages" in client_file  # the installed distribution, not a source copy
+
+
+def test_eval_from_python_3_9_matches_this_python(
+    harness: tuple[Path, Path], base_url: str, tmp_path: Path
+) -> None:
+    vpython, code = harness
+    args = ("--episodes", "2", "--method", "vlv")
+    old = tmp_path / "py39"
+    notes = run_eval(vpython, code, base_url, old, *args, "--workers", "2")
+    assert "matplotlib is not installed" in notes  # tables and records, no plots
+    assert {"summary.json", "tables.md", "episodes.jsonl"} <= {p.name for p in old.iterdir()}
+    assert not list(old.glob("*.png"))
+    here = tmp_path / "here"
+    episodes = str(old / "episodes.json.gz")
+    run_eval(sys.executable, ROOT, base_url, here, *args, "--episodes-file", episodes)
+    assert len(records(old)) == 2
+    by_key = {(r["method"], r["episode_id"]): r for r in records(here)}
+    for r in records(old):
+        assert r == by_key[(r["method"], r["episode_id"])]
+
+
+def test_the_learning_commands_say_what_they_need(harness: tuple[Path, Path]) -> None:
+    vpython, code = harness
+    done = subprocess.run(
+        [str(vpython), "-m", "sim_runner", "train", "--help"],
+        cwd=code,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0  # --help of the stand-in parser
+    done = subprocess.run(
+        [str(vpython), "-m", "sim_runner", "train"],
+        cwd=code,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 2
+    assert "needs the full project" in done.stderr
