@@ -247,13 +247,16 @@ class HabitatEnv:
         self._require_sim()
         return list(self._objects)
 
-    def geodesic_distance(self, xy: tuple[float, float], category: str) -> float:
-        """Navmesh path length (m) from xy to the nearest goal point of category; inf if none."""
+    def geodesic_distance(
+        self, xy: tuple[float, float], category: str, floor_height_m: float | None = None
+    ) -> float:
+        """Navmesh path length (m) from xy (on the floor at floor_height_m if given, else the
+        class docstring's floor) to the nearest goal point of category; inf if none."""
         if category not in CATEGORIES:
             raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES}")
         sim = self._require_sim()
         ends = self._goals(category)
-        start = self._navmesh_point(xy)
+        start = self._navmesh_point(xy, floor_height_m)
         if ends.shape[0] == 0 or start is None:
             return math.inf
         path = self._goal_paths.get(category)
@@ -272,6 +275,11 @@ class HabitatEnv:
 
         Deterministic per rng: the pathfinder (which seeds C's rand()) is seeded from it.
         """
+        return habitat_to_world(self.sample_point(rng))
+
+    def sample_point(self, rng: np.random.Generator) -> np.ndarray:
+        """sample_navigable's point as habitat has it, (x, y_up, z): its height names the floor
+        (remembered, so a reset at its (x, y) starts on that floor)."""
         pf = self._require_sim().pathfinder
         for _ in range(_MAX_SAMPLE_TRIES):
             pf.seed(int(rng.integers(0, 2**32 - 1)))
@@ -282,7 +290,7 @@ class HabitatEnv:
                 if len(heights) >= _MAX_REMEMBERED_HEIGHTS:
                     heights.clear()
                 heights[_height_key(x, y)] = float(point[1])
-                return x, y
+                return np.asarray(point, dtype=np.float64)
         raise RuntimeError(f"could not sample a navigable point in {self._scene_id!r}")
 
     def top_down_map(self, resolution_m: float = TOP_DOWN_RESOLUTION_M) -> OccupancyGrid:
@@ -485,6 +493,47 @@ class HabitatEnv:
         ends = np.asarray(points, dtype=np.float32).reshape(-1, 3)
         self._goal_points[category] = ends
         return ends
+
+    # -- probes for the tour walker (sim_runner.learning.tour_worlds) ---------------------------
+
+    def floor_mask(
+        self, floor_height_m: float, resolution_m: float = TOP_DOWN_RESOLUTION_M
+    ) -> OccupancyGrid:
+        """Where the agent's centre may be on the floor at that height: 0 navigable, 100 not."""
+        pf = self._require_sim().pathfinder
+        bounds_min = np.asarray(pf.get_bounds()[0], dtype=np.float64)
+        navigable = np.asarray(pf.get_topdown_view(resolution_m, floor_height_m), dtype=bool)
+        return topdown_view_to_grid(navigable, bounds_min, resolution_m)
+
+    def reach(self, xy: tuple[float, float], angle_rad: float, distance_m: float) -> float:
+        """Metres the agent can go from xy (on its floor) along angle_rad, up to distance_m:
+        habitat's own no-sliding step filter (PathFinder.try_step_no_sliding); 0 off the
+        navmesh."""
+        sim = self._require_placed()
+        start = self._navmesh_point(xy, self._agent_position()[1])
+        if start is None:
+            return 0.0
+        end = start + distance_m * np.array([math.cos(angle_rad), 0.0, -math.sin(angle_rad)])
+        got = np.asarray(
+            sim.pathfinder.try_step_no_sliding(start.astype(np.float32), end.astype(np.float32)),
+            dtype=np.float64,
+        )
+        return min(float(np.hypot(got[0] - start[0], got[2] - start[2])), distance_m)
+
+    def view(self, xy: tuple[float, float], heading_rad: float) -> Observation:
+        """The frame at a pose on the agent's floor, the agent left where it was."""
+        sim = self._require_placed()
+        agent = sim.get_agent(0)
+        saved = agent.get_state()
+        point = self._navmesh_point(xy, self._agent_position()[1])
+        if point is None:
+            raise ValueError(f"({xy[0]:.2f}, {xy[1]:.2f}) is off the navmesh")
+        rotation = heading_to_quaternion(heading_rad)
+        agent.set_state(self._hs.AgentState(position=point.astype(np.float32), rotation=rotation))
+        try:
+            return self._observation(sim.get_sensor_observations())
+        finally:
+            agent.set_state(saved)
 
     # -- plumbing ------------------------------------------------------------------------------
 

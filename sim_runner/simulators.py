@@ -39,7 +39,15 @@ class SimulatorUnavailable(RuntimeError):
 
 
 def add_sim_options(parser: argparse.ArgumentParser) -> None:
-    """--sim, --scene-dataset, --scenes-dir, --scenes, and the camera options."""
+    """--sim, --scene-dataset, --scenes-dir, --scenes, --category-table, the camera, --seed."""
+    add_scene_options(parser)
+    parser.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
+    parser.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
+    parser.add_argument("--seed", type=int, default=0, help="which episodes are drawn")
+
+
+def add_scene_options(parser: argparse.ArgumentParser) -> None:
+    """--sim, --scene-dataset, --scenes-dir, --scenes and --category-table."""
     parser.add_argument("--sim", choices=SIMULATORS, default="embedded", help="the simulator")
     parser.add_argument(
         "--scene-dataset", type=Path, help="habitat: the *.scene_dataset_config.json"
@@ -57,9 +65,6 @@ def add_sim_options(parser: argparse.ArgumentParser) -> None:
         "hm3dsem_category_mappings.tsv or matterport_category_mappings.tsv), to know its raw "
         "object labels (default: exact names only)",
     )
-    parser.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
-    parser.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
-    parser.add_argument("--seed", type=int, default=0, help="which episodes are drawn")
 
 
 def camera_of(args: argparse.Namespace) -> SimCamera:

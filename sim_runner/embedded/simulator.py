@@ -340,6 +340,14 @@ class EmbeddedEnv:
         ox, oy = scene.house.origin_xy
         return (ox + c * self.resolution_m, oy + r * self.resolution_m)
 
+    def mask_origin_xy(self) -> tuple[float, float]:
+        """World (x, y) metres of the corner of navigable_mask's cell (0, 0)."""
+        return self._current().house.origin_xy
+
+    def view(self, xy: tuple[float, float], heading_rad: float) -> Observation:
+        """The frame at a pose, the agent left where it was."""
+        return render(self._current().house, xy[0], xy[1], heading_rad, self.camera)
+
     def navigable_mask(self) -> np.ndarray:
         """(H, W) bool: cells the agent's centre may occupy, all reachable from each other."""
         return self._current().navigable

@@ -21,10 +21,12 @@ dataset's files (shards, manifest) and load_tours live in sim_runner.learning.to
 
 from __future__ import annotations
 
+import functools
 import math
 import multiprocessing
 import os
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -38,7 +40,6 @@ from service.planning import distance_field, next_action, sample_field
 from service.vocabulary import CATEGORIES, FORWARD_STEP_M, MOVE_ACTIONS, TURN_RAD
 from sim_runner.detector import GroundTruthDetector
 from sim_runner.embedded import EmbeddedEnv
-from sim_runner.embedded.render import render
 from sim_runner.learning.tour_data import (
     VIEWS,
     clear_dataset,
@@ -48,6 +49,7 @@ from sim_runner.learning.tour_data import (
     write_manifest,
     write_shard,
 )
+from sim_runner.learning.tour_worlds import TourWorld
 from sim_runner.nav_env import AgentState, Observation, SimCamera
 
 DEFAULT_CAMERA = SimCamera()
@@ -92,20 +94,20 @@ class TourWalk:
     reached: bool
 
 
-def _to_rc(env: EmbeddedEnv, xy: tuple[float, float]) -> tuple[float, float]:
-    ox, oy = env.house.origin_xy
+def _to_rc(env: TourWorld, xy: tuple[float, float]) -> tuple[float, float]:
+    ox, oy = env.mask_origin_xy()
     return (xy[1] - oy) / env.resolution_m, (xy[0] - ox) / env.resolution_m
 
 
 def straight_reach(
-    env: EmbeddedEnv, xy: tuple[float, float], angle: float, dist_m: float = FORWARD_STEP_M
+    env: TourWorld, xy: tuple[float, float], angle: float, dist_m: float = FORWARD_STEP_M
 ) -> float:
     """Metres the agent's disk can travel from xy along angle (radians CCW from +x), up to
-    dist_m: the env's own forward-move sweep (EmbeddedEnv.reach)."""
+    dist_m: the env's own forward-move sweep (EmbeddedEnv.reach; habitat's step filter)."""
     return env.reach(xy, angle, dist_m)
 
 
-def planning_mask(env: EmbeddedEnv) -> np.ndarray:
+def planning_mask(env: TourWorld) -> np.ndarray:
     """(H, W) bool: the current house's navigable cells less the slivers narrower than
     _PLAN_OPENING cells, where the ground-truth grid lets the disk's centre squeeze between
     two pieces of furniture along one row but no 30-degree heading can follow."""
@@ -120,7 +122,7 @@ def _on(mask: np.ndarray, rc: tuple[float, float]) -> bool:
 
 
 def sample_endpoints(
-    env: EmbeddedEnv, mask: np.ndarray, rng: np.random.Generator, config: TourConfig
+    env: TourWorld, mask: np.ndarray, rng: np.random.Generator, config: TourConfig
 ) -> tuple[tuple[float, float], tuple[float, float], np.ndarray] | None:
     """Uniform random (start, goal) navigable points of the current house on mask (the
     planning_mask) with the geodesic between them over mask in [min_dist_m, max_dist_m], by
@@ -154,16 +156,14 @@ def _planning_point(mask: np.ndarray, rc: tuple[float, float]) -> tuple[tuple[fl
     return (float(rows[best]), float(cols[best])), float(gaps[best])
 
 
-def _to_goal(
-    env: EmbeddedEnv, mask: np.ndarray, field: np.ndarray, xy: tuple[float, float]
-) -> float:
+def _to_goal(env: TourWorld, mask: np.ndarray, field: np.ndarray, xy: tuple[float, float]) -> float:
     """Metres from xy to the goal: the field at the planning point plus the gap to it."""
     point, gap = _planning_point(mask, _to_rc(env, xy))
     return sample_field(field, point) + gap * env.resolution_m
 
 
 def planner_action(
-    env: EmbeddedEnv,
+    env: TourWorld,
     mask: np.ndarray,
     field: np.ndarray,
     xy: tuple[float, float],
@@ -203,7 +203,7 @@ def planner_action(
 
 
 def walk_tour(
-    env: EmbeddedEnv,
+    env: TourWorld,
     mask: np.ndarray,
     start_xy: tuple[float, float],
     field: np.ndarray,
@@ -248,12 +248,12 @@ def walk_tour(
 # ---- what each step records -------------------------------------------------------------------
 
 
-def _geodesics(env: EmbeddedEnv, xy: tuple[float, float]) -> np.ndarray:
+def _geodesics(env: TourWorld, xy: tuple[float, float]) -> np.ndarray:
     """(5,) ground-truth geodesic metres from xy to each category (inf when absent)."""
     return np.array([env.geodesic_distance(xy, c) for c in CATEGORIES])
 
 
-def view_distances(env: EmbeddedEnv, xy: tuple[float, float], heading: float) -> np.ndarray:
+def view_distances(env: TourWorld, xy: tuple[float, float], heading: float) -> np.ndarray:
     """(V, 5) value distance of each view direction: |p_v - xy| + geodesic(p_v, c), p_v the
     farthest point within VIEW_REACH_M along heading + v * 90 deg that the disk reaches."""
     out = np.empty((VIEWS, len(CATEGORIES)))
@@ -283,14 +283,10 @@ def detector_scores(
 
 
 def panorama(
-    env: EmbeddedEnv, front: Observation, xy: tuple[float, float], heading: float
+    env: TourWorld, front: Observation, xy: tuple[float, float], heading: float
 ) -> list[Observation]:
     """The V views at a pose, front first (the frame the env already rendered)."""
-    others = [
-        render(env.house, xy[0], xy[1], heading + v * math.pi / 2, env.camera)
-        for v in range(1, VIEWS)
-    ]
-    return [front, *others]
+    return [front, *(env.view(xy, heading + v * math.pi / 2) for v in range(1, VIEWS))]
 
 
 # ---- one house, one shard ---------------------------------------------------------------------
@@ -304,21 +300,24 @@ class _HouseJob:
     config: TourConfig
 
 
-_env: EmbeddedEnv | None = None
+_env: TourWorld | None = None
 
 
-def _make_env(config: TourConfig) -> EmbeddedEnv:
+def embedded_world(config: TourConfig) -> Callable[[], TourWorld]:
+    """The default world: the embedded houses of config's split (picklable, for workers)."""
     counts = {config.split: config.houses} if config.houses is not None else None
-    return EmbeddedEnv(camera=config.camera, houses_per_split=counts, cache_houses=1)
+    return functools.partial(
+        EmbeddedEnv, camera=config.camera, houses_per_split=counts, cache_houses=1
+    )
 
 
-def _init_worker(config: TourConfig) -> None:
+def _init_worker(make_world: Callable[[], TourWorld]) -> None:
     global _env
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    _env = _make_env(config)
+    _env = make_world()
 
 
-def house_tours(env: EmbeddedEnv, job: _HouseJob) -> tuple[dict[str, np.ndarray], int]:
+def house_tours(env: TourWorld, job: _HouseJob) -> tuple[dict[str, np.ndarray], int]:
     """All tours of one house: the shard's arrays (N steps, as shard_layout lists them) and how
     many tours reached their goal."""
     config = job.config
@@ -364,11 +363,8 @@ def house_tours(env: EmbeddedEnv, job: _HouseJob) -> tuple[dict[str, np.ndarray]
 
 
 def _run_house(job: _HouseJob) -> dict[str, Any]:
-    """Generate and write one shard; its manifest entry."""
-    global _env
-    if _env is None:
-        _init_worker(job.config)
-    assert _env is not None
+    """Generate and write one shard (in the worker's world); its manifest entry."""
+    assert _env is not None, "the worker's world is made by _init_worker"
     arrays, reached = house_tours(_env, job)
     return write_shard(job.path, job.scene_id, arrays, reached)
 
@@ -389,10 +385,16 @@ def generate_tours(
     seed: int = 0,
     workers: int = 1,
     progress: bool = True,
+    world: Callable[[], TourWorld] | None = None,
+    world_info: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Write a tours dataset for the first `houses` scenes of split (all by default) to out_dir
     and return its manifest. The same arguments give the same arrays for any `workers`
-    (per-house seeds from (seed, house position)); one spawn-context process per worker."""
+    (per-house seeds from (seed, house position)); one spawn-context process per worker.
+
+    world: a picklable factory of the simulator to walk in (default: the embedded houses);
+    world_info: what to record of it in the manifest's config (its "simulator" and data).
+    """
     if not 0.0 <= random_action_prob <= 1.0:
         raise ValueError(f"random_action_prob must be in [0, 1], got {random_action_prob}")
     if not 0.0 <= min_dist_m <= max_dist_m:
@@ -414,16 +416,25 @@ def generate_tours(
     out.mkdir(parents=True, exist_ok=True)
     # A rerun replaces the dataset: drop the old one's files first, the manifest last written.
     clear_dataset(out)
-    scenes = _make_env(config).scenes(split)
+    make_world = world or embedded_world(config)
+    lister = make_world()
+    scenes = lister.scenes(split)[:houses]
+    lister.close()
     jobs = [_HouseJob(i, s, str(out / shard_name(i)), config) for i, s in enumerate(scenes)]
     t0 = time.perf_counter()
-    shards = _run_jobs(jobs, workers, progress)
-    run_config = {**asdict(config), "workers": workers}
+    shards = _run_jobs(jobs, workers, progress, make_world)
+    info = world_info or {"simulator": "embedded"}
+    run_config = {**asdict(config), **info, "workers": workers}
     wall_s = time.perf_counter() - t0
     return write_manifest(out, split, scenes, camera, run_config, seed, shards, wall_s)
 
 
-def _run_jobs(jobs: list[_HouseJob], workers: int, progress: bool) -> list[dict[str, Any]]:
+def _run_jobs(
+    jobs: list[_HouseJob],
+    workers: int,
+    progress: bool,
+    make_world: Callable[[], TourWorld],
+) -> list[dict[str, Any]]:
     """Manifest entries of the jobs in job order; tqdm over houses, steps/s in the postfix."""
     bar = tqdm(total=len(jobs), desc="tours", unit="house", disable=not progress)
     entries: dict[int, dict[str, Any]] = {}
@@ -438,19 +449,18 @@ def _run_jobs(jobs: list[_HouseJob], workers: int, progress: bool) -> list[dict[
     try:
         if workers <= 1:
             global _env
-            _env = None
+            _init_worker(make_world)
             for job in jobs:
                 done(job.position, _run_house(job))
             _env = None
         else:
             # spawn, not fork: the parent may hold threads (the progress bar) a fork would copy.
             context = multiprocessing.get_context("spawn")
-            config = jobs[0].config if jobs else TourConfig()
             with ProcessPoolExecutor(
                 max_workers=workers,
                 mp_context=context,
                 initializer=_init_worker,
-                initargs=(config,),
+                initargs=(make_world,),
             ) as pool:
                 futures = {pool.submit(_run_house, job): job.position for job in jobs}
                 for future in as_completed(futures):

@@ -6,11 +6,14 @@ prints summary of the dataset load_tours (sim_runner.learning.tour_data) reads b
 
     python -m sim_runner tours --out data/tours
     python -m sim_runner tours --split train --random-action-prob 0.5 --out data/active
+    python -m sim_runner tours --sim habitat --episodes-file .../train/train.json.gz \
+        --scenes-dir data/scene_datasets --out data/tours-hm3d
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 from pathlib import Path
 from typing import Any
@@ -19,8 +22,10 @@ import numpy as np
 
 from service.vocabulary import MOVE_ACTIONS
 from sim_runner.learning.tour_data import Tours, load_tours
+from sim_runner.learning.tour_worlds import habitat_world
 from sim_runner.learning.tours import generate_tours
 from sim_runner.nav_env import SimCamera
+from sim_runner.simulators import add_scene_options, env_factory, read_habitat_split
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -38,12 +43,28 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=1, help="worker processes")
+    add_scene_options(p)
+    p.add_argument(
+        "--episodes-file",
+        type=Path,
+        help="habitat: a habitat-lab ObjectNav split file; the tours walk its scenes (the "
+        "main floor of each), --houses the first N of them",
+    )
     p.set_defaults(func=main_tours)
     return p
 
 
 def main_tours(args: argparse.Namespace) -> int:
     """Generate the tours of args and print a summary paragraph."""
+    world, info = None, None
+    if args.sim == "habitat":
+        split = read_habitat_split(args)
+        world = functools.partial(habitat_world, env_factory(args, split))
+        info = {
+            "simulator": "habitat",
+            "dataset": str(args.episodes_file),
+            "scenes_dir": str(args.scenes_dir) if args.scenes_dir else None,
+        }
     t0 = time.perf_counter()
     generate_tours(
         args.out,
@@ -57,6 +78,8 @@ def main_tours(args: argparse.Namespace) -> int:
         camera=SimCamera(width=args.resolution, height=args.resolution, hfov_deg=args.hfov),
         seed=args.seed,
         workers=args.workers,
+        world=world,
+        world_info=info,
     )
     wall = time.perf_counter() - t0
     print(summary(load_tours(args.out), wall))

@@ -30,10 +30,11 @@ from service.model import ModelRuntime, preprocess, values
 from service.model.loading import load_runtime
 from service.vocabulary import CATEGORIES, DIRECTIONS, FORWARD_STEP_M
 from sim_runner.embedded import EmbeddedEnv, HouseObject
-from sim_runner.embedded.render import render
 from sim_runner.learning.qlearning import discount_value
-from sim_runner.nav_env import SPLITS, SimCamera
+from sim_runner.learning.tour_worlds import TourWorld, habitat_world
+from sim_runner.nav_env import SPLITS, ObjectInstance, SimCamera
 from sim_runner.report_plots import map_image, save_figure
+from sim_runner.simulators import add_scene_options, env_factory, read_habitat_split
 
 GAMMA = 0.99
 REDUCTIONS = ("max", "mean")
@@ -135,7 +136,7 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.clip((ra @ rb) / denominator, -1.0, 1.0))
 
 
-def grid_points(env: EmbeddedEnv, spacing_m: float) -> tuple[np.ndarray, np.ndarray, float]:
+def grid_points(env: TourWorld, spacing_m: float) -> tuple[np.ndarray, np.ndarray, float]:
     """Navigable cell centres on a regular lattice of the current house.
 
     The lattice step is spacing_m rounded to whole cells (at least one). Returns points_xy
@@ -143,8 +144,7 @@ def grid_points(env: EmbeddedEnv, spacing_m: float) -> tuple[np.ndarray, np.ndar
     """
     if not (math.isfinite(spacing_m) and spacing_m > 0):
         raise ValueError(f"spacing must be > 0 metres, got {spacing_m}")
-    house, navigable = env.house, env.navigable_mask()
-    res = house.resolution_m
+    navigable, res = env.navigable_mask(), env.resolution_m
     step = max(1, round(spacing_m / res))
     h, w = navigable.shape
     rows = np.arange(step // 2, h, step)
@@ -152,7 +152,7 @@ def grid_points(env: EmbeddedEnv, spacing_m: float) -> tuple[np.ndarray, np.ndar
     rr, cc = np.meshgrid(rows, cols, indexing="ij")
     keep = navigable[rr, cc]
     cells = np.stack([rr[keep], cc[keep]], axis=1)
-    ox, oy = house.origin_xy
+    ox, oy = env.mask_origin_xy()
     points = np.stack([ox + (cells[:, 1] + 0.5) * res, oy + (cells[:, 0] + 0.5) * res], axis=1)
     return points, cells, step * res
 
@@ -174,7 +174,7 @@ def _check_options(
 
 
 def view_values(
-    env: EmbeddedEnv,
+    env: TourWorld,
     runtime: ModelRuntime,
     points_xy: np.ndarray,
     directions: int,
@@ -192,7 +192,7 @@ def view_values(
     with tqdm(total=len(points_xy), desc="value map", unit="pt", disable=not progress) as bar:
         for start in range(0, len(points_xy), per_batch):
             chunk = points_xy[start : start + per_batch]
-            rgb = [render(env.house, x, y, h, env.camera).rgb for x, y in chunk for h in headings]
+            rgb = [env.view((x, y), h).rgb for x, y in chunk for h in headings]
             q = runtime.predict(preprocess(rgb, m.input_size, m.mean, m.std))  # (n * D, C, A)
             out[start : start + len(chunk)] = values(q).reshape(len(chunk), directions, -1)
             bar.update(len(chunk))
@@ -200,7 +200,7 @@ def view_values(
 
 
 def value_maps(
-    env: EmbeddedEnv,
+    env: TourWorld,
     runtime: ModelRuntime,
     categories: Sequence[str],
     *,
@@ -225,7 +225,7 @@ def value_maps(
     for category in categories:
         per_direction = scores[:, :, runtime.metadata.classes.index(category)].astype(np.float64)
         reduced = per_direction.max(axis=1) if reduce == "max" else per_direction.mean(axis=1)
-        geodesic = env.geodesic_field(category)[cells[:, 0], cells[:, 1]].astype(np.float64)
+        geodesic = _geodesics(env, category, points, cells)
         gt = discount_value(geodesic, GAMMA, FORWARD_STEP_M, np.float64)
         maps[category] = ValueMap(
             scene_id=scene_id,
@@ -242,7 +242,16 @@ def value_maps(
     return maps
 
 
-def value_map(env: EmbeddedEnv, runtime: ModelRuntime, category: str, **options: Any) -> ValueMap:
+def _geodesics(env: TourWorld, category: str, points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """(P,) geodesic metres to category: one field over the grid where the simulator has it
+    (the embedded one), else a navmesh query per point (habitat)."""
+    field = getattr(env, "geodesic_field", None)
+    if field is not None:
+        return field(category)[cells[:, 0], cells[:, 1]].astype(np.float64)
+    return np.array([env.geodesic_distance((float(x), float(y)), category) for x, y in points])
+
+
+def value_map(env: TourWorld, runtime: ModelRuntime, category: str, **options: Any) -> ValueMap:
     """The value map of one category of scene_id (loaded into env): value_maps' options."""
     return value_maps(env, runtime, [category], **options)[category]
 
@@ -265,15 +274,16 @@ def _raster(vm: ValueMap, v: np.ndarray) -> tuple[np.ndarray, tuple[float, float
 def render_value_map(
     vm: ValueMap,
     top_down: OccupancyGrid,
-    objects: Sequence[HouseObject],
+    objects: Sequence[HouseObject | ObjectInstance],
     path: str | Path,
     model_label: str | None = None,
 ) -> Path:
     """Save a PNG: the predicted values over the house's map beside the ground truth.
 
     Both panels share one viridis scale; walls are drawn dark over the values and the
-    category's instances (objects' footprints bbox_xy) outlined in red. model_label, if
-    given, joins the title (e.g. the checkpoint, or a warning that it is untrained).
+    category's instances outlined in red (their footprints, bbox_xy, where the simulator has
+    them; else a ring at their centres). model_label, if given, joins the title (e.g. the
+    checkpoint, or a warning that it is untrained).
     """
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure
@@ -301,9 +311,13 @@ def render_value_map(
         shown = ax.imshow(image, cmap="viridis", norm=norm, extent=extent, **pixels)
         ax.imshow(walls, extent=map_extent, **pixels)
         for o in objects:
-            if o.category == vm.category:
+            if o.category != vm.category:
+                continue
+            if isinstance(o, HouseObject):
                 x0, y0, x1, y1 = o.bbox_xy
                 ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="red", lw=1.8))
+            else:
+                ax.plot(*o.center_xy, "o", ms=9, mfc="none", mec="red", mew=1.8)
         ax.set_xlim(map_extent[:2])
         ax.set_ylim(map_extent[2:])
         ax.set_aspect("equal")
@@ -373,27 +387,48 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--reduce", choices=REDUCTIONS, default="max", help="over directions")
     p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
+    p.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
     p.add_argument("--batch-size", type=int, default=48, help="views per forward pass")
+    add_scene_options(p)
+    p.add_argument(
+        "--episodes-file",
+        type=Path,
+        help="habitat: a habitat-lab ObjectNav split file; --scene picks one of its scenes "
+        "(default its first; the map covers the scene's main floor)",
+    )
     p.add_argument("--out", type=Path, help="output folder (default runs/value-map-<time>)")
     p.set_defaults(func=main_value_map)
     return p
 
 
-def _scene_id(args: argparse.Namespace, env: EmbeddedEnv) -> str:
-    if args.split is None:
+def _world(args: argparse.Namespace) -> TourWorld:
+    """The --sim simulator the map is drawn in."""
+    camera = SimCamera(width=args.resolution, height=args.resolution, hfov_deg=args.hfov)
+    if args.sim == "embedded":
+        return EmbeddedEnv(camera=camera)
+    split = read_habitat_split(args)
+    return habitat_world(env_factory(args, split))
+
+
+def _scene_id(args: argparse.Namespace, env: TourWorld) -> str:
+    """--scene; else the --house-index'th scene of --split (habitat: of the dataset)."""
+    if args.scene is not None:
+        return args.scene
+    if args.split is None and args.sim == "embedded":
         if args.house_index is not None:
             raise ValueError("--house-index needs --split")
-        return args.scene or DEFAULT_SCENE
-    scenes = env.scenes(args.split)
+        return DEFAULT_SCENE
+    split = args.split or "test"  # habitat: the dataset's scenes, under that name
+    scenes = env.scenes(split)
     index = args.house_index or 0
     if not 0 <= index < len(scenes):
-        raise ValueError(f"--house-index {index} out of range: {args.split} has {len(scenes)}")
+        raise ValueError(f"--house-index {index} out of range: {split} has {len(scenes)}")
     return scenes[index]
 
 
 def main_value_map(args: argparse.Namespace) -> int:
     """The ``value-map`` command: per category a PNG, a JSON and a CSV; prints Spearman."""
-    env = EmbeddedEnv(camera=SimCamera(width=args.resolution, height=args.resolution))
+    env = _world(args)
     try:
         scene_id = _scene_id(args, env)
         categories = args.category or list(CATEGORIES)
@@ -442,7 +477,8 @@ def main_value_map(args: argparse.Namespace) -> int:
         "input_size": list(m.input_size),
         "wall_s": round(wall, 2),
     }
-    top_down, objects = env.top_down_map(), env.house.target_objects()
+    top_down = env.top_down_map()
+    objects = env.house.target_objects() if isinstance(env, EmbeddedEnv) else env.objects()
     print(f"{'category':<13} {'spearman':>9} {'points':>7}")
     for category, vm in maps.items():
         write_value_map(vm, out, config)

@@ -11,8 +11,6 @@ test_habitat_env.py and skip without it.
 from __future__ import annotations
 
 import math
-import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -25,27 +23,11 @@ from sim_runner.nav_env import AgentState, NavEnv, SimCamera
 from sim_runner.objectnav import read_objectnav
 
 TESTS = Path(__file__).resolve().parents[1]
-FAKES = TESTS / "fakes"
 DATA = TESTS / "data"
 SCENES = DATA / "objectnav" / "scenes"
 SCENE_A = str(SCENES / "hm3d/val/00800-sceneA/sceneA.basis.glb")
 SCENE_B = str(SCENES / "mp3d/sceneB/sceneB.glb")
 HM3D_TABLE = DATA / "category_tables" / "hm3dsem_category_mappings.tsv"
-
-
-@pytest.fixture(scope="module")
-def habitat_sim() -> Iterator[object]:
-    """The test double as habitat_sim, for this module only."""
-    sys.path.insert(0, str(FAKES))
-    try:
-        import habitat_sim
-
-        assert habitat_sim.__version__.endswith("-fake")
-        yield habitat_sim
-    finally:
-        sys.path.remove(str(FAKES))
-        for name in [m for m in sys.modules if m.split(".")[0] == "habitat_sim"]:
-            del sys.modules[name]
 
 
 def make_env(habitat_sim, **kw):

@@ -201,6 +201,22 @@ class PathFinder:
         s = self.snap_point(point)
         return bool(np.all(np.isfinite(s)) and math.hypot(s[0] - point[0], s[2] - point[2]) < 0.01)
 
+    def try_step_no_sliding(self, start: Any, end: Any) -> np.ndarray:
+        """The farthest point of the segment whose 1 cm sub-steps all stay navigable: habitat's
+        filter stops at the navmesh's edge instead of sliding along it."""
+        a, b = np.asarray(start, np.float64), np.asarray(end, np.float64)
+        floor = self._floor_near(float(a[1]))
+        nav = floor.navigable
+        n = max(1, math.ceil(float(np.hypot(*(b - a)[[0, 2]])) / 0.01))
+        last = a
+        for k in range(1, n + 1):
+            p = a + (b - a) * (k / n)
+            r, c = self._cell(floor, p[0], p[2])
+            if not (0 <= r < nav.shape[0] and 0 <= c < nav.shape[1] and nav[r, c]):
+                break
+            last = p
+        return np.array([last[0], floor.height, last[2]], np.float32)
+
     def get_topdown_view(self, meters_per_pixel: float, height: float) -> np.ndarray:
         floor = self._floor_near(height)
         lo, hi = self.get_bounds()
