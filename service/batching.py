@@ -183,11 +183,12 @@ class DynamicBatcher:
         Refused: images that would pass ``max_queued``, and a request with a ``deadline``
         (``time.monotonic()``) that it would pass by the expected time: the forward pass
         running, the images queued ahead and its own at the measured seconds per image, plus
-        (unless the model is idle) the mean and mean deviation of how far earlier requests'
-        real times fell from that. A request let in whose deadline would still pass before
-        its forward pass ends is dropped when its turn comes (:class:`DeadlineMissed`), unrun.
+        (unless the model is idle) the mean and twice the mean deviation of how far earlier
+        requests' real times fell from that. A request let in whose deadline would still pass
+        before its forward pass ends is dropped when its turn comes (:class:`DeadlineMissed`),
+        unrun.
         """
-        return self._check(images, deadline, self._error_mean_s + self._error_dev_s)
+        return self._check(images, deadline, self._error_mean_s + 2.0 * self._error_dev_s)
 
     def _check(self, images: int, deadline: float | None, margin_s: float) -> Admission:
         now = time.monotonic()
