@@ -171,6 +171,11 @@ def _model_info(data: dict[str, Any]) -> ModelInfo:
         trained=bool(data["trained"]),
         runtime=data["runtime"],
         metadata=dict(data.get("metadata", {})),
+        stop_distances={
+            m: {c: float(d) for c, d in per.items()}
+            for m, per in data.get("stop_distances", {}).items()
+        },
+        stop_distances_source=str(data.get("stop_distances_source", "defaults")),
     )
 
 

@@ -60,3 +60,7 @@ class ModelInfo:
     trained: bool
     runtime: str
     metadata: dict[str, Any] = field(default_factory=dict)
+    #: Policy Stop's calibrated stop distances (method -> category -> metres) sessions get
+    #: unless they set stop_distance_m, and the file they come from ("defaults" if none).
+    stop_distances: dict[str, dict[str, float]] = field(default_factory=dict)
+    stop_distances_source: str = "defaults"

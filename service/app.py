@@ -18,6 +18,8 @@ from service.api.routes import sessions as sessions_routes
 from service.config import Settings
 from service.errors import install_error_handlers
 from service.middleware import install_middleware
+from service.model.loading import resolve_checkpoint
+from service.policy.calibration import served_stop_distances
 from service.security import BEARER, KeyRing
 from service.sessions.factory import open_store
 from service.telemetry import Metrics
@@ -29,7 +31,8 @@ log = logging.getLogger("service")
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The server's app; the model loads in the background and /readyz says when it is in.
 
-    Raises ``ValueError`` for unusable settings (API keys, session store) before serving.
+    Raises ``ValueError`` for unusable settings (API keys, session store, stop distances)
+    before serving.
     """
     settings = settings or Settings()
     keys = KeyRing.from_settings(settings)
@@ -43,8 +46,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             settings.max_sessions_per_key,
             settings.max_sessions,
         )
+    checkpoint = None if settings.untrained else resolve_checkpoint(settings.checkpoint)
+    stop_distances = served_stop_distances(checkpoint, settings.stop_distances)
     sessions = open_store(settings)
-    state = AppState(settings=settings, metrics=Metrics(), sessions=sessions)
+    state = AppState(
+        settings=settings, metrics=Metrics(), sessions=sessions, stop_distances=stop_distances
+    )
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

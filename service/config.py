@@ -88,6 +88,12 @@ class Settings(BaseSettings):
         description="Open sessions per API key, at most (429 above it); without keys there is no "
         "such cap: max_sessions, with LRU eviction, bounds the store.",
     )
+    stop_distances: Path | None = Field(
+        None,
+        description="Policy Stop's calibrated stop distances, JSON {method: {category: metres}} "
+        "(sim_runner calibrate writes it); unset: the stop_distances.json beside the served "
+        "checkpoint, else the defaults.",
+    )
     max_nodes_per_session: int = Field(
         500, ge=1, description="Topological-graph nodes (panoramas) per session, at most."
     )

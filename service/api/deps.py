@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated
 
 from fastapi import Depends, Request
 
 from service.config import Settings
 from service.errors import ApiError
+from service.policy.calibration import StopDistances
 from service.security import get_principal
 from service.sessions import SessionStore
 from service.telemetry import Metrics
@@ -22,6 +23,7 @@ class AppState:
     settings: Settings
     metrics: Metrics
     sessions: SessionStore
+    stop_distances: StopDistances = field(default_factory=StopDistances)
     value_model: ValueModel | None = None
     load_error: str | None = None
 

@@ -194,6 +194,13 @@ class ModelInfo(BaseModel):
     trained: bool
     runtime: str
     metadata: dict = Field(description="everything the checkpoint records")
+    stop_distances: dict[str, dict[str, float]] = Field(
+        description="Policy Stop's calibrated stop distances, method -> category -> metres, "
+        "that sessions without their own stop_distance_m get (others: the defaults)"
+    )
+    stop_distances_source: str = Field(
+        description="the calibration file they come from, or 'defaults'"
+    )
 
 
 class Status(BaseModel):

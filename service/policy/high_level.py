@@ -27,6 +27,7 @@ import numpy as np
 from client.errors import CodedError
 from client.grid import OccupancyGrid
 from service.planning import distance_field, traversible_mask
+from service.policy.calibration import StopDistances
 from service.policy.stopping import (
     DEFAULT_STOP_DISTANCES_M,
     STOP_SCORE_THRESHOLD,
@@ -96,9 +97,14 @@ class SessionConfig:
         category: str,
         method: str | None = None,
         lambdas: Sequence[float] | None = None,
+        stop_distances: StopDistances | None = None,
         **kw: Any,
     ) -> SessionConfig:
-        """A config from a preset name and/or explicit lambdas (explicit lambdas win)."""
+        """A config from a preset name and/or explicit lambdas (explicit lambdas win).
+
+        Without a stop_distance_m, the session gets the calibrated one of its method and
+        category from stop_distances (a preset's name; custom lambdas: the defaults).
+        """
         if method is not None and method not in METHOD_LAMBDAS:
             raise ValueError(f"unknown method {method!r}; one of {', '.join(METHOD_LAMBDAS)}")
         if lambdas is not None:
@@ -108,7 +114,7 @@ class SessionConfig:
             name = method or "vlv"
             lam = METHOD_LAMBDAS[name]
         if "stop_distance_m" not in kw or kw["stop_distance_m"] is None:
-            kw["stop_distance_m"] = DEFAULT_STOP_DISTANCES_M.get(category, 1.0)
+            kw["stop_distance_m"] = (stop_distances or StopDistances()).for_session(name, category)
         return cls(category=category, method=name, lambdas=lam, **kw)  # type: ignore[arg-type]
 
     def weights(self) -> ScoreWeights:

@@ -43,6 +43,9 @@ def test_health_ready_and_model(base_url: str) -> None:
     assert info.metadata["training"]["supervision"] == "vlv"
     assert info.runtime == "torch"
     assert info.metadata["architecture"] == info.architecture
+    # Its calibration ships beside it, and the client reads it back.
+    assert info.stop_distances["vlv"]["toilet"] == 1.15
+    assert info.stop_distances_source.endswith("stop_distances.json")
 
 
 def test_values_one_finite_row_per_image_in_request_order(base_url: str) -> None:
@@ -110,3 +113,20 @@ def test_openapi_documents_the_contract(base_url: str) -> None:
         assert path in spec["paths"], path
     plan_422 = spec["paths"]["/v1/plan"]["post"]["responses"]["422"]
     assert "ErrorResponse" in str(plan_422)
+
+
+def test_the_unversioned_value_path_is_the_same_operation(base_url: str) -> None:
+    images = [encode_image(im) for im in random_images(3, seed=5)]
+    with httpx.Client(base_url=base_url, timeout=60) as c:
+        versioned = c.post("/v1/value", json={"images": images})
+        plain = c.post("/value", json={"images": images})
+        assert versioned.status_code == plain.status_code == 200
+        assert plain.json() == versioned.json()
+        bad = c.post("/value", json={"images": ["aGVsbG8="]})  # base64 of "hello"
+        assert bad.status_code == 422 and bad.json()["error"]["code"] == "INVALID_IMAGE"
+        paths = c.get("/openapi.json").json()["paths"]
+    assert {"/value", "/v1/value"} <= set(paths)
+    assert (
+        paths["/value"]["post"]["responses"].keys()
+        == paths["/v1/value"]["post"]["responses"].keys()
+    )

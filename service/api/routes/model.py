@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from service.api.deps import ValueModelDep
+from service.api.deps import StateDep, ValueModelDep
 from service.api.schemas import ModelInfo
 from service.errors import error_responses
 
@@ -12,8 +12,9 @@ router = APIRouter(tags=["model"])
 
 
 @router.get("/v1/model", response_model=ModelInfo, responses=error_responses(503))
-async def model_info(model: ValueModelDep) -> ModelInfo:
+async def model_info(model: ValueModelDep, state: StateDep) -> ModelInfo:
     m = model.metadata
+    calibration = state.stop_distances
     return ModelInfo(
         classes=list(m.classes),
         actions=list(m.actions),
@@ -23,4 +24,6 @@ async def model_info(model: ValueModelDep) -> ModelInfo:
         trained=m.trained,
         runtime=model.runtime.name,
         metadata=m.to_dict(),
+        stop_distances={k: dict(v) for k, v in calibration.table.items()},
+        stop_distances_source=calibration.source,
     )

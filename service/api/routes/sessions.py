@@ -47,18 +47,30 @@ router = APIRouter(tags=["sessions"])
     responses=error_responses(422, 429),
 )
 async def create_session(
-    body: SessionCreate, store: StoreDep, settings: SettingsDep, principal: PrincipalDep
+    body: SessionCreate,
+    store: StoreDep,
+    settings: SettingsDep,
+    principal: PrincipalDep,
+    app_state: StateDep,
 ) -> SessionCreated:
     """Start a search for one category; returns an unguessable session id.
 
     With API keys on, the session belongs to the caller's key (other keys get 404 for it), and a
     key may hold ``max_sessions_per_key`` open sessions: one more is 429 ``SESSION_LIMIT``.
     Without keys there is no per-key cap (``max_sessions`` with LRU eviction bounds the store).
+    Without ``stop_distance_m``, the session stops at the served calibration's distance for its
+    method and category (``GET /v1/model`` lists them).
     """
     options = body.model_dump(exclude={"category", "method", "lambdas"})
     options["distance_range_m"] = tuple(options["distance_range_m"])
     try:
-        config = SessionConfig.create(body.category, body.method, body.lambdas, **options)
+        config = SessionConfig.create(
+            body.category,
+            body.method,
+            body.lambdas,
+            stop_distances=app_state.stop_distances,
+            **options,
+        )
     except ValueError as exc:
         raise ApiError(422, "INVALID_SESSION_CONFIG", str(exc)) from None
     max_owned = settings.max_sessions_per_key if principal is not None else None

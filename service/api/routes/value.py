@@ -1,4 +1,8 @@
-"""POST /v1/value: score images with the learned value function."""
+"""POST /v1/value: score images with the learned value function.
+
+``POST /value`` is the same operation under the unversioned path the service was first
+specified with; ``/v1/...`` is the versioned form every other route has.
+"""
 
 from __future__ import annotations
 
@@ -15,6 +19,14 @@ from service.errors import ApiError, error_responses
 router = APIRouter(tags=["value"])
 
 
+@router.post(
+    "/value",
+    response_model=ValueResponse,
+    responses=error_responses(413, 422, 503),
+    summary="Value (unversioned path)",
+    description="The same operation as POST /v1/value, under the unversioned path.",
+    operation_id="value_unversioned",
+)
 @router.post("/v1/value", response_model=ValueResponse, responses=error_responses(413, 422, 503))
 async def value(
     body: ValueRequest, model: ValueModelDep, settings: SettingsDep, request: Request
