@@ -10,10 +10,12 @@ queue bound) and two phases of ``--clients`` threads posting 12-image ``/v1/valu
 In both, a 503 is retried after its Retry-After with up to 50% jitter, as the client library
 does.
 
-Per phase: goodput (answers delivered within the client's deadline per second), p50/p99 of the
-delivered latencies, 503 count, peak queue depth (the server's ``vlv_batch_queue_depth``,
-sampled every 0.1 s), peak server RSS over its idle RSS, and the seconds the server keeps
-scoring images after the clients stop (``vlv_images_scored`` still rising).
+Per phase: goodput (answers delivered within the client's deadline, and within the phase, per
+second of the phase: answers to requests still queued when it ends do not count), p50/p99 of
+the delivered latencies, 503 count, peak queue depth (the server's ``vlv_batch_queue_depth``,
+sampled every 0.1 s), peak server RSS over its idle RSS, the seconds the server keeps scoring
+images after the clients stop (``vlv_images_scored`` still rising), and the model's images/s
+over the phase with the share of them delivered in time.
 
     python benchmarks/bench_overload.py --seconds 20 --out benchmarks/results/overload.json
 """
@@ -54,6 +56,7 @@ def rss_mb(pid: int) -> float:
 
 def phase(url: str, clients: int, seconds: float, deadline_s: float | None, pid: int) -> dict:
     delivered: list[float] = []
+    after_window = [0]  # answers that came after the phase ended: not in its goodput
     refused = [0]
     timed_out = [0]
     lock = threading.Lock()
@@ -71,9 +74,13 @@ def phase(url: str, clients: int, seconds: float, deadline_s: float | None, pid:
                         timed_out[0] += 1
                     continue
                 took = time.perf_counter() - t0
+                in_window = time.monotonic() <= stop_at
                 with lock:
-                    if r.status_code == 200 and (deadline_s is None or took <= deadline_s):
+                    in_time = r.status_code == 200 and (deadline_s is None or took <= deadline_s)
+                    if in_time and in_window:
                         delivered.append(took)
+                    elif in_time:
+                        after_window[0] += 1
                     elif r.status_code == 503:
                         refused[0] += 1
                 if r.status_code == 503:  # as the client library does: its wait, jittered
@@ -81,6 +88,7 @@ def phase(url: str, clients: int, seconds: float, deadline_s: float | None, pid:
                     time.sleep(min(wait, max(stop_at - time.monotonic(), 0.0)))
 
     peak_queue, peak_rss = 0.0, 0.0
+    scored_before = metric(url, "vlv_images_scored")
     threads = [threading.Thread(target=client, daemon=True) for _ in range(clients)]
     for t in threads:
         t.start()
@@ -88,6 +96,7 @@ def phase(url: str, clients: int, seconds: float, deadline_s: float | None, pid:
         peak_queue = max(peak_queue, metric(url, "vlv_batch_queue_depth"))
         peak_rss = max(peak_rss, rss_mb(pid))
         time.sleep(0.1)
+    scored = metric(url, "vlv_images_scored") - scored_before
     for t in threads:
         t.join(timeout=(deadline_s or 120) + 5)
     # After the clients stop: how long the server goes on scoring.
@@ -106,6 +115,7 @@ def phase(url: str, clients: int, seconds: float, deadline_s: float | None, pid:
         "seconds": seconds,
         "client_deadline_s": deadline_s,
         "delivered": len(delivered),
+        "delivered_after_the_phase": after_window[0],
         "goodput_rps": len(delivered) / seconds,
         "p50_s": float(np.percentile(lat, 50)),
         "p99_s": float(np.percentile(lat, 99)),
@@ -114,6 +124,9 @@ def phase(url: str, clients: int, seconds: float, deadline_s: float | None, pid:
         "peak_queue_images": peak_queue,
         "peak_rss_mb": peak_rss,
         "work_after_stop_s": busy_until - t_stop,
+        # The model's own rate over the phase, and the share of its work the clients received.
+        "model_images_per_s": scored / seconds,
+        "delivered_share_of_model_work": 12 * len(delivered) / max(scored, 1.0),
     }
 
 
