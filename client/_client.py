@@ -280,7 +280,8 @@ class Client:
         return _plan_result(self._post("/v1/plan", body))
 
     def create_session(self, category: str, **options: Any) -> str:
-        """POST /v1/sessions; options as API.md (method, lambdas, stop_distance_m, seed, ...)."""
+        """POST /v1/sessions; options as docs/http-api.md lists them (method, lambdas,
+        stop_distance_m, seed, ...)."""
         return self._post("/v1/sessions", _session_body(category, options))["session_id"]
 
     def next_goal(

@@ -22,7 +22,7 @@ class CodedError(Exception):
 
 
 class ApiError(CodedError):
-    """A non-2xx answer: HTTP status, UPPER_SNAKE code (API.md), message and details."""
+    """A non-2xx answer: HTTP status, UPPER_SNAKE code (docs/http-api.md), message and details."""
 
     def __init__(self, status: int, code: str, message: str, details: Any = None) -> None:
         super().__init__(code, message, details)

@@ -1,10 +1,10 @@
-"""Depth-to-occupancy mapping: the Elfes-style grid a robot builds and uploads (DESIGN.md).
+"""Depth-to-occupancy mapping: the Elfes-style grid a robot builds and uploads.
 
 Conventions
 -----------
-World frame (API.md, ROS REP 103): metres, x and y on the floor plane, z up; a pose is
-``(x, y, heading)`` with heading in radians counter-clockwise from +x. The camera sits at the
-pose's (x, y), ``camera_height_m`` above the floor, and looks along the heading.
+World frame (ROS REP 103; docs/sensor-contract.md): metres, x and y on the floor plane, z up; a
+pose is ``(x, y, heading)`` with heading in radians counter-clockwise from +x. The camera sits
+at the pose's (x, y), ``camera_height_m`` above the floor, and looks along the heading.
 
 Camera frame: x right, y down, z forward (OpenCV). Depth is the *z-depth* along the optical axis
 (what Habitat's depth sensor and most RGB-D cameras return), not the length of the ray. Pixel
@@ -56,7 +56,7 @@ OCCUPIED = 100
 FREE = 0
 UNKNOWN = -1
 
-#: DESIGN.md: a forward move (0.25 m) that advanced less than this is a collision.
+#: A forward move (0.25 m) that advanced less than this is a collision.
 COLLISION_MIN_ADVANCE_M = 0.24
 
 # cv2.fillPoly's fixed-point shift: vertices carry 1/16 cell of sub-cell precision.

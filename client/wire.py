@@ -1,4 +1,4 @@
-"""Wire codecs: images and occupancy grids as the HTTP contract carries them (API.md).
+"""Wire codecs: images and occupancy grids as the HTTP contract carries them (docs/http-api.md).
 
 Images are base64 PNG or JPEG strings (a ``data:image/...;base64,`` prefix is accepted).
 Grids are ``{"encoding": "png" | "npy", "data": b64, "resolution_m": r, "origin_xy": [x0, y0]}``:
@@ -170,7 +170,7 @@ def image_side(raw: bytes) -> tuple[int, int] | None:
 
 
 def encode_grid(grid: OccupancyGrid, encoding: str = "png") -> dict[str, Any]:
-    """OccupancyGrid -> the JSON Grid object of API.md."""
+    """OccupancyGrid -> the JSON Grid object of the HTTP contract."""
     if encoding == "png":
         img = grid.data.astype(np.int16)
         img = np.where(img < 0, _PNG_UNKNOWN, img).astype(np.uint8)

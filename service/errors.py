@@ -1,4 +1,5 @@
-"""The error envelope of API.md: every failure is ``{"error": {"code", "message", "details"}}``."""
+"""The error envelope of the HTTP contract (docs/http-api.md): every failure is
+``{"error": {"code", "message", "details"}}``."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """ObjectGoal metrics: SPL, success, difficulty bins, episode records and their summary.
 
 Pure numpy (no plotting, no HTTP). Distances are metres; SPL and success are fractions in
-[0, 1]. The protocol is DESIGN.md "Evaluation protocol": success within 1 m (geodesic) of an
+[0, 1]. The protocol (the README's "The evaluation"): success within 1 m (geodesic) of an
 instance of the target category; SPL = S * l / max(l, p) (habitat-lab); difficulty by the
 start's geodesic distance l: easy <= 3 m, medium 3-5 m, hard 5-15 m.
 """

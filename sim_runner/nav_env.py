@@ -1,6 +1,7 @@
 """The environment interface the agent drives: one seam, two simulators (embedded, Habitat).
 
-Frames: world metres, x and y on the floor, heading radians CCW from +x (REP 103), as API.md.
+Frames: world metres, x and y on the floor, heading radians CCW from +x (REP 103), as the
+server's (docs/sensor-contract.md).
 The camera sits at the agent's (x, y), ``camera.height_m`` above the floor, looking along the
 heading with zero pitch. Depth is z-depth along the optical axis in metres (what Habitat's depth
 sensor and RGB-D cameras give), 0 where nothing is within range.

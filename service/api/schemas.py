@@ -1,4 +1,4 @@
-"""Request and response bodies of the HTTP contract (API.md), as pydantic models."""
+"""Request and response bodies of the HTTP contract (docs/http-api.md), as pydantic models."""
 
 from __future__ import annotations
 

@@ -34,7 +34,7 @@ DEFAULT_THRESHOLDS: dict[str, float] = {
     "dining_table": 0.92,
     "toilet": 0.90,
 }
-#: The success criterion's radius (DESIGN.md): true rewards and the reports use it.
+#: The success criterion's radius (the embedded simulator's): true rewards and the reports use it.
 SUCCESS_RADIUS_M = 1.0
 
 

@@ -3,7 +3,7 @@
 Every operation gets a bounded number of generated requests, valid and invalid (schemathesis's
 positive and negative modes), derandomised so a CI failure reproduces. Each response must:
 
-- not be a 5xx (API.md: no input, however malformed, yields a 5xx);
+- not be a 500 (the HTTP contract: no input, however malformed, yields a 500);
 - have a status code, content type, headers and body that the document declares for it;
 - be refused (401) when sent again without the key or with a wrong one (``ignored_auth``).
 

@@ -44,7 +44,7 @@ router = APIRouter(tags=["sessions"])
     "/v1/sessions",
     status_code=201,
     response_model=SessionCreated,
-    responses=error_responses(422, 429),
+    responses=error_responses(422, 429, 503),
 )
 async def create_session(
     body: SessionCreate,
@@ -129,7 +129,9 @@ async def next_goal(
     )
 
 
-@router.get("/v1/sessions/{session_id}", response_model=SessionView, responses=error_responses(404))
+@router.get(
+    "/v1/sessions/{session_id}", response_model=SessionView, responses=error_responses(404, 503)
+)
 async def get_session(session_id: str, store: StoreDep, principal: PrincipalDep) -> SessionView:
     """The graph: nodes with their 12 values and current scores, the open heap, the status."""
     await _check_owner(store, session_id, principal)
@@ -176,7 +178,7 @@ async def get_session(session_id: str, store: StoreDep, principal: PrincipalDep)
 @router.get(
     "/v1/sessions/{session_id}/map.png",
     response_class=Response,
-    responses={200: {"content": {"image/png": {}}}, **error_responses(404, 422)},
+    responses={200: {"content": {"image/png": {}}}, **error_responses(404, 422, 503)},
 )
 async def session_map(
     session_id: str,
@@ -196,7 +198,7 @@ def _map_png(state: SessionState, max_side_px: int) -> bytes:
     return render_session_png(session_picture(state), max_side_px=max_side_px)
 
 
-@router.delete("/v1/sessions/{session_id}", status_code=204, responses=error_responses(404))
+@router.delete("/v1/sessions/{session_id}", status_code=204, responses=error_responses(404, 503))
 async def delete_session(session_id: str, store: StoreDep, principal: PrincipalDep) -> Response:
     """Forget the session; later calls get 404 SESSION_NOT_FOUND."""
     await _check_owner(store, session_id, principal)
