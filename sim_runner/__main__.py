@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import importlib.util
 import json
 import os
@@ -20,9 +21,11 @@ from dataclasses import asdict
 from pathlib import Path
 
 from client import Client
+from client.grid import OccupancyGrid
 from service.launcher import spawn_server
 from sim_runner.agent import AgentConfig
 from sim_runner.calibrate import calibrate
+from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import generate_episodes, save_episodes
 from sim_runner.metrics import summarise
 from sim_runner.nav_env import SPLITS
@@ -286,11 +289,13 @@ def cmd_report(args: argparse.Namespace) -> int:
         "split": splits.pop() if len(splits) == 1 else "mixed",
         "methods": list(dict.fromkeys(r.method for r in records)),
     }
-    env = env_factory(args)()
+    top_down = None
+    if records and all(r.scene_id.startswith("embedded/") for r in records):
+        env = EmbeddedEnv()
 
-    def top_down(scene_id: str):
-        env.load(scene_id)
-        return env.top_down_map()
+        def top_down(scene_id: str) -> OccupancyGrid:
+            env.load(scene_id)
+            return env.top_down_map()
 
     write_run(args.out, records, config, top_down=top_down)
     print(format_tables(summarise(records), config))
@@ -298,9 +303,29 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows every option's default, unless its help says it already or it has none."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        none = default is None or default is False or default is argparse.SUPPRESS
+        if none or "default" in text.lower() or not action.option_strings:
+            return text
+        return super()._get_help_string(action) or text
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m sim_runner", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True)
+    p = argparse.ArgumentParser(
+        prog="python -m sim_runner",
+        description=__doc__.splitlines()[0],
+        formatter_class=HelpFormatter,
+    )
+    sub = p.add_subparsers(
+        dest="command",
+        required=True,
+        parser_class=functools.partial(argparse.ArgumentParser, formatter_class=HelpFormatter),
+    )
 
     sim_options = add_sim_options
 
@@ -319,7 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     def run_options(q: argparse.ArgumentParser, split: str, name: str, defaults: str) -> None:
         """Which episodes, in how many workers, into which run folder."""
-        q.add_argument("--split", choices=SPLITS, default=split)
+        q.add_argument(
+            "--split", choices=SPLITS, default=split, help="which houses' episodes (embedded)"
+        )
         q.add_argument("--episodes", type=int, help=f"episodes to run (default {defaults})")
         q.add_argument("--episodes-file", type=Path, help="run the episodes of this file")
         q.add_argument("--workers", type=int, help="worker processes (default 1)")
@@ -330,33 +357,50 @@ def build_parser() -> argparse.ArgumentParser:
     server_options(e)
     e.add_argument("--method", action="append", choices=METHODS, help="repeatable; default vlv")
     run_options(e, "test", "eval", "50; quick 9")
-    e.add_argument("--stop", choices=["oracle", "policy"], default="oracle")
-    e.add_argument("--stop-distances", type=Path, help="d_c per method and category (calibrate)")
+    e.add_argument(
+        "--stop",
+        choices=["oracle", "policy"],
+        default="oracle",
+        help="oracle: an episode succeeds when the agent comes near the object; policy: the "
+        "agent must also stop there itself (Policy Stop)",
+    )
+    e.add_argument(
+        "--stop-distances",
+        type=Path,
+        help="Policy Stop's stop distances per method and category, as calibrate writes them "
+        "(default: the server's)",
+    )
     e.add_argument("--quick", action="store_true", help="3 methods x 9 test episodes, 2 workers")
     e.set_defaults(func=cmd_eval)
 
-    c = sub.add_parser("calibrate", help="tune Policy Stop's d_c per category (S1.3)")
+    c = sub.add_parser(
+        "calibrate",
+        help="tune Policy Stop's stop distance per category (how close a detection must be)",
+    )
     sim_options(c)
     server_options(c)
     run_options(c, "train", "calibrate", "100, as the paper")
-    c.add_argument("--method", choices=METHODS, default="vlv")
+    c.add_argument("--method", choices=METHODS, default="vlv", help="the method to tune for")
     c.add_argument(
         "--write",
         type=Path,
         default=Path("stop_distances.json"),
-        help="JSON of d_c per method and category, merged (default stop_distances.json)",
+        help="JSON of stop distances per method and category, merged into the file",
     )
     c.set_defaults(func=cmd_calibrate)
 
     g = sub.add_parser("episodes", help="generate an episode file")
     sim_options(g)
-    g.add_argument("--split", choices=SPLITS, default="test")
-    g.add_argument("--episodes", type=int, default=1075)
-    g.add_argument("--out", type=Path, required=True)
+    g.add_argument("--split", choices=SPLITS, default="test", help="which houses")
+    g.add_argument("--episodes", type=int, default=1075, help="how many episodes")
+    g.add_argument("--out", type=Path, required=True, help="episode file to write (.json.gz)")
     g.set_defaults(func=cmd_episodes)
 
-    r = sub.add_parser("report", help="merge the records of run folders into one report")
-    sim_options(r)
+    r = sub.add_parser(
+        "report",
+        help="merge the records of run folders into one report (the trajectory maps of "
+        "embedded runs are redrawn; a Habitat run's need the simulator: eval draws them)",
+    )
     r.add_argument("runs", type=Path, nargs="+", help="run folders (eval --out)")
     r.add_argument("--out", type=Path, required=True, help="report folder")
     r.set_defaults(func=cmd_report)

@@ -315,17 +315,21 @@ def plot_branching(
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``branching`` command to a subparsers action; returns its parser."""
     p = subparsers.add_parser(
-        "branching", help="Q-learning vs TD(0) vs Monte Carlo past a branch point (Figure S8)"
+        "branching",
+        help="why Q-learning: it learns the best values from sub-optimal demonstrations past a "
+        "branch point, where TD(0) and Monte Carlo learn the demonstrator's",
     )
     p.add_argument("--out", type=Path, help="output folder (default runs/branching-<time>)")
-    p.add_argument("--n1", type=int, default=5, help="corridor states before B (default 5)")
+    p.add_argument(
+        "--n1", type=int, default=5, help="corridor states before the branch point (default 5)"
+    )
     p.add_argument("--k1", type=int, default=4, help="short branch states (default 4)")
     p.add_argument("--k2", type=int, default=40, help="long branch states (default 40)")
     p.add_argument("--episodes", type=int, default=40, help="demonstrations (default 40)")
     p.add_argument("--p-long", type=float, default=0.8, help="P(long branch) (default 0.8)")
-    p.add_argument("--gamma", type=float, default=GAMMA)
+    p.add_argument("--gamma", type=float, default=GAMMA, help="discount per step")
     p.add_argument("--steps", type=int, default=3000, help="training steps per method")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed")
     p.set_defaults(func=main_branching)
     return p
 

@@ -30,18 +30,33 @@ from sim_runner.simulators import add_scene_options, env_factory, read_habitat_s
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the `tours` subcommand (runs main_tours)."""
-    p = subparsers.add_parser("tours", help="generate synthetic tours (V_syn) or active frames")
+    p = subparsers.add_parser(
+        "tours",
+        help="render synthetic walkthrough videos (shortest paths with random actions) to learn "
+        "from, or frames with their true actions for the inverse model",
+    )
     p.add_argument("--out", type=Path, required=True, help="dataset folder")
-    p.add_argument("--split", choices=["video", "train"], default="video")
+    p.add_argument(
+        "--split",
+        choices=["video", "train"],
+        default="video",
+        help="video: the houses the videos are made in; train: the training houses (for "
+        "frames with true actions)",
+    )
     p.add_argument("--houses", type=int, help="first N houses of the split (default all)")
-    p.add_argument("--tours-per-house", type=int, default=4)
+    p.add_argument("--tours-per-house", type=int, default=4, help="tours in each house")
     p.add_argument("--min-dist", type=float, default=3.0, help="min geodesic start-goal (m)")
     p.add_argument("--max-dist", type=float, default=10.0, help="max geodesic start-goal (m)")
     p.add_argument("--max-steps", type=int, default=80, help="steps per tour at most")
-    p.add_argument("--random-action-prob", type=float, default=0.2)
+    p.add_argument(
+        "--random-action-prob",
+        type=float,
+        default=0.2,
+        help="chance of a random action instead of the planner's at each step",
+    )
     p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
     p.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of the tours")
     p.add_argument("--workers", type=int, default=1, help="worker processes")
     add_scene_options(p)
     p.add_argument(

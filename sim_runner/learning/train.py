@@ -336,27 +336,40 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "train",
         help="learn the value function from tours (inverse model, pseudo-labels, Q-learning)",
     )
-    p.add_argument("--tours", type=Path, required=True, help="tours dataset (V_syn)")
-    p.add_argument("--active", type=Path, help="active frames with true actions (E_train)")
+    p.add_argument(
+        "--tours", type=Path, required=True, help="the videos to learn from (a tours dataset)"
+    )
+    p.add_argument(
+        "--active",
+        type=Path,
+        help="frames with their true actions, for the inverse model (tours --split train)",
+    )
     p.add_argument("--out", type=Path, required=True, help="output folder (checkpoint, report)")
     p.add_argument("--work", type=Path, help="cache of features/inverse (default OUT/work)")
-    p.add_argument("--supervision", choices=SUPERVISION, default="vlv")
+    p.add_argument(
+        "--supervision",
+        choices=SUPERVISION,
+        default="vlv",
+        help="vlv: Q-learning from the videos; strong: regress the true distances (a baseline)",
+    )
     p.add_argument("--true-actions", action="store_true", help="ablation: the tours' actions")
     p.add_argument("--true-detections", action="store_true", help="ablation: noise-free scores")
     p.add_argument("--true-rewards", action="store_true", help="ablation: geodesic < 1 m")
     p.add_argument("--input-size", type=int, default=96, help="network input side (px)")
     p.add_argument("--trunk-weights", type=Path, help="torchvision ResNet-18 state dict")
     p.add_argument("--bn-images", type=int, default=4096, help="frames for BN statistics")
-    p.add_argument("--inverse-epochs", type=int, default=10)
+    p.add_argument("--inverse-epochs", type=int, default=10, help="inverse model epochs")
     p.add_argument("--inverse-lr", type=float, default=1e-4, help="Adam lr of the inverse model")
-    p.add_argument("--gamma", type=float, default=0.99)
-    p.add_argument("--lr", type=float, default=1e-4)
-    p.add_argument("--batch-size", type=int, default=16)
-    p.add_argument("--steps", type=int, default=300_000)
-    p.add_argument("--target-sync", type=int, default=8000)
-    p.add_argument("--log-every", type=int, default=500)
-    p.add_argument("--checkpoint-every", type=int, default=20_000)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--gamma", type=float, default=0.99, help="discount per step")
+    p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate of the Q-network")
+    p.add_argument("--batch-size", type=int, default=16, help="transitions per step")
+    p.add_argument("--steps", type=int, default=300_000, help="Q-learning steps")
+    p.add_argument(
+        "--target-sync", type=int, default=8000, help="steps between target-network copies"
+    )
+    p.add_argument("--log-every", type=int, default=500, help="steps between progress lines")
+    p.add_argument("--checkpoint-every", type=int, default=20_000, help="steps between checkpoints")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument(
         "--threads", type=int, default=1, help="torch threads when training (extraction: all)"
     )

@@ -365,10 +365,11 @@ def read_value_map(path: str | Path) -> ValueMap:
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add the ``value-map`` command to a subparsers action; returns its parser."""
     p = subparsers.add_parser(
-        "value-map", help="colour a house's map by the predicted value (Figure S7)"
+        "value-map",
+        help="colour a house's map by the value the model predicts there, beside the truth",
     )
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--scene", help=f"scene id (default {DEFAULT_SCENE}, the first E_test)")
+    where.add_argument("--scene", help=f"scene id (default {DEFAULT_SCENE}, the first test house)")
     where.add_argument("--split", choices=SPLITS, help="with --house-index")
     p.add_argument("--house-index", type=int, help="the split's house index (default 0)")
     p.add_argument(
