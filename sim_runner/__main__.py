@@ -315,6 +315,29 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action) or text
 
 
+def _server_options(q: argparse.ArgumentParser) -> None:
+    """Which server the episodes go to, and the model a spawned one serves."""
+    q.add_argument("--checkpoint", type=Path, help="Q-network checkpoint for a spawned server")
+    q.add_argument(
+        "--strong-checkpoint", type=Path, help="the strong-supervision baseline's checkpoint"
+    )
+    q.add_argument("--strong-server", help="URL of a server running the strong-supervision model")
+    q.add_argument("--server", help=SERVER_HELP)
+    q.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS", help=RAY_HELP)
+    q.add_argument("--runtime", choices=RUNTIMES, default="auto", help=RUNTIME_HELP)
+
+
+def _run_options(q: argparse.ArgumentParser, split: str, name: str, defaults: str) -> None:
+    """Which episodes, in how many workers, into which run folder."""
+    q.add_argument(
+        "--split", choices=SPLITS, default=split, help="which houses' episodes (embedded)"
+    )
+    q.add_argument("--episodes", type=int, help=f"episodes to run (default {defaults})")
+    q.add_argument("--episodes-file", type=Path, help="run the episodes of this file")
+    q.add_argument("--workers", type=int, help="worker processes (default 1)")
+    q.add_argument("--out", type=Path, help=f"run folder (default runs/{name}-<time>)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m sim_runner",
@@ -327,30 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
         parser_class=functools.partial(argparse.ArgumentParser, formatter_class=HelpFormatter),
     )
 
-    sim_options = add_sim_options
-
-    def server_options(q: argparse.ArgumentParser) -> None:
-        """Which server the episodes go to, and the model a spawned one serves."""
-        q.add_argument("--checkpoint", type=Path, help="Q-network checkpoint for a spawned server")
-        q.add_argument(
-            "--strong-checkpoint", type=Path, help="the strong-supervision baseline's checkpoint"
-        )
-        q.add_argument(
-            "--strong-server", help="URL of a server running the strong-supervision model"
-        )
-        q.add_argument("--server", help=SERVER_HELP)
-        q.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS", help=RAY_HELP)
-        q.add_argument("--runtime", choices=RUNTIMES, default="auto", help=RUNTIME_HELP)
-
-    def run_options(q: argparse.ArgumentParser, split: str, name: str, defaults: str) -> None:
-        """Which episodes, in how many workers, into which run folder."""
-        q.add_argument(
-            "--split", choices=SPLITS, default=split, help="which houses' episodes (embedded)"
-        )
-        q.add_argument("--episodes", type=int, help=f"episodes to run (default {defaults})")
-        q.add_argument("--episodes-file", type=Path, help="run the episodes of this file")
-        q.add_argument("--workers", type=int, help="worker processes (default 1)")
-        q.add_argument("--out", type=Path, help=f"run folder (default runs/{name}-<time>)")
+    sim_options, server_options, run_options = add_sim_options, _server_options, _run_options
 
     e = sub.add_parser("eval", help="run episodes through the server, print SPL and success")
     sim_options(e)
