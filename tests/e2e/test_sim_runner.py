@@ -70,6 +70,21 @@ def test_run_folder_and_tables(two_methods: Path) -> None:
     assert "vlv" in tables and "topological_exploration" in tables and "±" in tables
 
 
+def test_report_merges_run_folders_and_redraws_their_maps(
+    two_methods: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "report"
+    cmd = [sys.executable, "-m", "sim_runner", "report", str(two_methods), "--out", str(out)]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+    merged = json.loads((out / "summary.json").read_text())
+    alone = json.loads((two_methods / "summary.json").read_text())
+    assert merged["counts"] == alone["counts"]
+    assert merged["config"]["runs"][0]["run"] == str(two_methods)
+    assert (out / "trajectories.png").stat().st_size > 0  # embedded scenes: maps redrawn
+    assert "vlv" in done.stdout and "topological_exploration" in done.stdout
+
+
 def test_records_are_consistent(two_methods: Path) -> None:
     recs = records(two_methods)
     assert len(recs) == 8 and {r.method for r in recs} == {"vlv", "topological_exploration"}
