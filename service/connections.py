@@ -11,8 +11,7 @@ second) is held for ever. The protocol class here, a subclass of uvicorn's, adds
   as before;
 - **a connection cap** (``VLV_MAX_CONNECTIONS``): a connection opened while the cap is reached
   gets ``503 OVERLOADED`` with ``Retry-After`` and ``Connection: close`` for its first request
-  (its head is bounded by the deadline above, so such connections do not pile up either).
-
+  (its head is bounded by the deadline above, so such connections do not pile up either);
 - **a head size cap** (``VLV_MAX_HEADER_BYTES``): a request line and headers longer than it
   get ``431 HEADERS_TOO_LARGE`` and a closed connection (h11's own bound on what it buffers
   applies only to a head that arrives in pieces).
