@@ -12,6 +12,7 @@ from fastapi import Depends, FastAPI
 
 from service import __version__
 from service.api.deps import AppState
+from service.api.docs_page import install_docs
 from service.api.openapi import install_openapi
 from service.api.routes import health, model, plan, value
 from service.api.routes import sessions as sessions_routes
@@ -71,10 +72,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         summary="Value scoring, topological high-level policy and FMM planning for ObjectGoal.",
         lifespan=lifespan,
+        docs_url=None,  # install_docs serves it, from local assets
+        redoc_url=None,  # ReDoc loads from a CDN, and /docs says the same
     )
     app.state.vlv = state
     install_error_handlers(app)
     install_openapi(app)
+    install_docs(app)
     app.include_router(health.router)
     # The bearer scheme enters the OpenAPI document only while keys are on; ApiKeyAuth enforces.
     v1_dependencies = [Depends(BEARER)] if keys.enabled else []

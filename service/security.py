@@ -38,9 +38,7 @@ from fastapi.security import HTTPBearer
 from service.config import Settings
 
 #: Paths that never need a key: probes, metrics, the OpenAPI document and its viewers.
-OPEN_PATHS = frozenset(
-    {"/healthz", "/readyz", "/metrics", "/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}
-)
+OPEN_PATHS = frozenset({"/healthz", "/readyz", "/metrics", "/openapi.json", "/docs"})
 
 #: Where the middleware leaves the caller's principal (``request.state.principal``).
 PRINCIPAL_KEY = "principal"
@@ -147,9 +145,13 @@ def bearer_token(authorization: str | None) -> str | None:
     return token
 
 
+#: Served without a key too: the documentation page's own assets.
+OPEN_PREFIXES = ("/docs/assets/",)
+
+
 def is_open_path(path: str) -> bool:
-    """Whether ``path`` is served without a key (see :data:`OPEN_PATHS`)."""
-    return path in OPEN_PATHS
+    """Whether ``path`` is served without a key (see :data:`OPEN_PATHS`, OPEN_PREFIXES)."""
+    return path in OPEN_PATHS or path.startswith(OPEN_PREFIXES)
 
 
 def get_principal(request: Request) -> str | None:
