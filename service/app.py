@@ -19,7 +19,7 @@ from service.api.routes import sessions as sessions_routes
 from service.config import Settings
 from service.errors import install_error_handlers
 from service.middleware import install_middleware
-from service.model.loading import resolve_checkpoint
+from service.model.loading import served_checkpoint
 from service.policy.calibration import served_stop_distances
 from service.security import BEARER, KeyRing
 from service.sessions.factory import open_store
@@ -47,7 +47,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             settings.max_sessions_per_key,
             settings.max_sessions,
         )
-    checkpoint = None if settings.untrained else resolve_checkpoint(settings.checkpoint)
+    checkpoint = served_checkpoint(settings.checkpoint, settings.untrained)
     stop_distances = served_stop_distances(checkpoint, settings.stop_distances)
     sessions = open_store(settings)
     state = AppState(

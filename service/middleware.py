@@ -31,7 +31,6 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.api.waiting import ARRIVED_KEY
 from service.config import Settings
 from service.errors import error_response
 from service.logs import REQUEST_ID, access_log, sane_request_id
@@ -39,6 +38,10 @@ from service.security import PRINCIPAL_KEY, UNAUTHORIZED_MESSAGE, KeyRing, is_op
 from service.telemetry import Metrics
 
 log = logging.getLogger("service")
+
+#: Where RequestContext notes a request's arrival (``time.monotonic()``) in its scope's state:
+#: request deadlines (``X-Request-Timeout``) count from it.
+ARRIVED_KEY = "arrived"
 
 #: The requests being served now: request id -> (method, path, start time), and those whose
 #: handling was cancelled (a shutdown's grace ran out): the shutdown names them.

@@ -350,13 +350,11 @@ def build_parser() -> argparse.ArgumentParser:
         parser_class=functools.partial(argparse.ArgumentParser, formatter_class=HelpFormatter),
     )
 
-    sim_options, server_options, run_options = add_sim_options, _server_options, _run_options
-
     e = sub.add_parser("eval", help="run episodes through the server, print SPL and success")
-    sim_options(e)
-    server_options(e)
+    add_sim_options(e)
+    _server_options(e)
     e.add_argument("--method", action="append", choices=METHODS, help="repeatable; default vlv")
-    run_options(e, "test", "eval", "50; quick 9")
+    _run_options(e, "test", "eval", "50; quick 9")
     e.add_argument(
         "--stop",
         choices=["oracle", "policy"],
@@ -377,9 +375,9 @@ def build_parser() -> argparse.ArgumentParser:
         "calibrate",
         help="tune Policy Stop's stop distance per category (how close a detection must be)",
     )
-    sim_options(c)
-    server_options(c)
-    run_options(c, "train", "calibrate", "100, as the paper")
+    add_sim_options(c)
+    _server_options(c)
+    _run_options(c, "train", "calibrate", "100, as the paper")
     c.add_argument("--method", choices=METHODS, default="vlv", help="the method to tune for")
     c.add_argument(
         "--write",
@@ -390,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_calibrate)
 
     g = sub.add_parser("episodes", help="generate an episode file")
-    sim_options(g)
+    add_sim_options(g)
     g.add_argument("--split", choices=SPLITS, default="test", help="which houses")
     g.add_argument("--episodes", type=int, default=1075, help="how many episodes")
     g.add_argument("--out", type=Path, required=True, help="episode file to write (.json.gz)")

@@ -21,14 +21,11 @@ from typing import TypeVar
 from fastapi import Request
 
 from service.errors import ApiError
+from service.middleware import ARRIVED_KEY
 
 T = TypeVar("T")
 TIMEOUT_HEADER = "x-request-timeout"
 MAX_TIMEOUT_S = 600.0
-
-
-#: Where the middleware notes a request's arrival (``time.monotonic()``) in its scope's state.
-ARRIVED_KEY = "arrived"
 
 
 @dataclass(frozen=True)

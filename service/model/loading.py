@@ -26,6 +26,11 @@ def resolve_checkpoint(checkpoint: Path | None) -> Path | None:
     return DEFAULT_CHECKPOINT if DEFAULT_CHECKPOINT.is_file() else None
 
 
+def served_checkpoint(checkpoint: Path | None, untrained: bool = False) -> Path | None:
+    """The checkpoint a server with these settings serves: None for the untrained network."""
+    return None if untrained else resolve_checkpoint(checkpoint)
+
+
 def load_runtime(
     checkpoint: Path | None = None,
     *,
@@ -40,7 +45,7 @@ def load_runtime(
     untrained network is served too, with a warning. Raises ``CheckpointError`` (a ValueError)
     for an unusable checkpoint and ``RuntimeUnavailableError`` for a runtime not installed.
     """
-    path = None if untrained else resolve_checkpoint(checkpoint)
+    path = served_checkpoint(checkpoint, untrained)
     if path is None:
         side = untrained_input_size
         model, metadata = untrained_model(input_size=(side, side))

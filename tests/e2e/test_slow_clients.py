@@ -118,6 +118,15 @@ def assert_envelope(body: bytes, code: str) -> None:
     assert json.loads(body)["error"]["code"] == code, body
 
 
+def assert_cut_off_with_408(sock: socket.socket) -> None:
+    """The server answered 408 REQUEST_TIMEOUT with the envelope and closed the connection."""
+    status, headers, body = read_response(sock)
+    assert status == 408
+    assert headers["connection"] == "close"
+    assert_envelope(body, "REQUEST_TIMEOUT")
+    assert closed_by_server(sock)
+
+
 def healthz_answers(port: int) -> bool:
     with connect(port) as sock:
         sock.sendall(get("/healthz"))
@@ -137,11 +146,7 @@ def test_a_head_dribbled_byte_by_byte_is_cut_off_with_a_408(port: int, gap_s: fl
             if time.monotonic() - t0 > HEAD_S + MARGIN_S:
                 break
             time.sleep(gap_s)
-        status, headers, body = read_response(sock)
-        assert status == 408
-        assert headers["connection"] == "close"
-        assert_envelope(body, "REQUEST_TIMEOUT")
-        assert closed_by_server(sock)
+        assert_cut_off_with_408(sock)
         assert time.monotonic() - t0 < HEAD_S + MARGIN_S
     assert healthz_answers(port)
 
@@ -149,10 +154,7 @@ def test_a_head_dribbled_byte_by_byte_is_cut_off_with_a_408(port: int, gap_s: fl
 def test_a_connection_that_sends_nothing_is_closed_after_the_head_deadline(port: int) -> None:
     with connect(port) as sock:
         t0 = time.monotonic()
-        status, _, body = read_response(sock)
-        assert status == 408
-        assert_envelope(body, "REQUEST_TIMEOUT")
-        assert closed_by_server(sock)
+        assert_cut_off_with_408(sock)
         assert HEAD_S - 0.2 < time.monotonic() - t0 < HEAD_S + MARGIN_S
 
 
@@ -168,11 +170,7 @@ def test_a_body_that_does_not_arrive_in_time_gets_a_408_and_a_closed_connection(
             if time.monotonic() - t0 > BODY_S / 2:
                 break
             time.sleep(0.05)
-        status, headers, body = read_response(sock)
-        assert status == 408
-        assert headers["connection"] == "close"
-        assert_envelope(body, "REQUEST_TIMEOUT")
-        assert closed_by_server(sock)
+        assert_cut_off_with_408(sock)
         assert time.monotonic() - t0 < BODY_S + MARGIN_S
     assert healthz_answers(port)
 
@@ -242,8 +240,7 @@ def test_connections_over_the_cap_get_503_overloaded_until_slots_free(port: int)
         # The held connections send nothing: the head deadline frees their slots.
         time.sleep(HEAD_S + 0.5)
         for sock in held:
-            assert read_response(sock)[0] == 408
-            assert closed_by_server(sock)
+            assert_cut_off_with_408(sock)
     finally:
         for sock in held:
             sock.close()

@@ -19,18 +19,17 @@ INTERNAL = re.compile(
 )
 
 
-def subcommands() -> dict[str, argparse.ArgumentParser]:
+def subcommands_action() -> argparse._SubParsersAction:
     parser = build_parser()
     (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
-    return dict(sub.choices)
+    return sub
 
 
-COMMANDS = subcommands()
+COMMANDS = dict(subcommands_action().choices)
 
 
 def test_every_command_has_a_plain_summary() -> None:
-    parser = build_parser()
-    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    sub = subcommands_action()
     assert set(COMMANDS) >= {"eval", "calibrate", "episodes", "report", "tours", "train"}
     for choice in sub._choices_actions:
         assert choice.help, f"{choice.dest} has no summary"
