@@ -132,6 +132,10 @@ def _next_goal(data: dict[str, Any]) -> NextGoal:
     )
 
 
+def _view_url(base_url: httpx.URL, session_id: str) -> str:
+    return f"{str(base_url).rstrip('/')}/v1/sessions/{session_id}/view"  # as the calls, under it
+
+
 def _check(response: httpx.Response) -> Any:
     if response.is_success:
         return response.json() if response.content else None
@@ -316,6 +320,20 @@ class Client:
         """DELETE /v1/sessions/{id}."""
         _check(self._http.delete(f"/v1/sessions/{session_id}"))
 
+    def sessions(self, limit: int = 100) -> list[dict[str, Any]]:
+        """GET /v1/sessions: this key's live sessions, most recently used first."""
+        return self._get(f"/v1/sessions?limit={int(limit)}")["sessions"]
+
+    def live(self, session_id: str) -> dict[str, Any]:
+        """GET /v1/sessions/{id}/live: what the live view draws (directions with their terms,
+        the planned path, the map image)."""
+        return self._get(f"/v1/sessions/{session_id}/live")
+
+    def view_url(self, session_id: str) -> str:
+        """The address of the session's live view, for a browser (add ``#key=<key>`` with keys
+        on: the fragment never reaches the server)."""
+        return _view_url(self._http.base_url, session_id)
+
 
 class AsyncClient:
     """The same calls as :class:`Client`, awaitable. Use ``async with AsyncClient(url) as c``."""
@@ -433,3 +451,12 @@ class AsyncClient:
 
     async def delete_session(self, session_id: str) -> None:
         _check(await self._http.delete(f"/v1/sessions/{session_id}"))
+
+    async def sessions(self, limit: int = 100) -> list[dict[str, Any]]:
+        return (await self._get(f"/v1/sessions?limit={int(limit)}"))["sessions"]
+
+    async def live(self, session_id: str) -> dict[str, Any]:
+        return await self._get(f"/v1/sessions/{session_id}/live")
+
+    def view_url(self, session_id: str) -> str:
+        return _view_url(self._http.base_url, session_id)

@@ -47,8 +47,15 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
+
+try:
+    import cv2
+except ImportError:  # the client's OpenCV is an extra; this module cannot do without it
+    raise ImportError(
+        "client.mapping (the depth-to-occupancy mapper) needs OpenCV, which is not installed: "
+        "pip install 'vlv-client[opencv]' (or opencv-python-headless)"
+    ) from None
 
 from client.grid import OccupancyGrid
 

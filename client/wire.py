@@ -6,24 +6,74 @@ a PNG is 8-bit grey with 255 for unknown, an .npy is int8 with -1 for unknown. P
 row i (no vertical flip).
 
 Decoders raise :class:`WireError` with an API error code; the server turns it into a 422.
+
+OpenCV is optional here (``pip install 'vlv-client[opencv]'``). Without it, PNG images and grids
+are encoded by a small pure encoder (zlib, no filters), which is what a robot needs to call the
+server; JPEG encoding and all decoding (the server's side) need OpenCV and say so.
 """
 
 from __future__ import annotations
 
 import base64
 import binascii
+import importlib
 import io
 import math
+import struct
+import zlib
 from collections.abc import Sequence
 from typing import Any
 
-import cv2
 import numpy as np
 
 from client.errors import CodedError
 from client.grid import OccupancyGrid
 
 _PNG_UNKNOWN = 255
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_OPENCV_HINT = "pip install 'vlv-client[opencv]' (or opencv-python-headless)"
+
+
+def _cv2(purpose: str | None = None) -> Any:
+    """OpenCV's module, or None when it is not installed and no purpose is given.
+
+    With a purpose, a missing OpenCV raises ImportError saying what needs it and how to get it.
+    """
+    try:
+        return importlib.import_module("cv2")
+    except ImportError:
+        if purpose is None:
+            return None
+        message = f"{purpose} needs OpenCV, which is not installed: {_OPENCV_HINT}"
+        raise ImportError(message) from None
+
+
+def png_bytes(pixels: np.ndarray, compression: int = 1) -> bytes:
+    """(H, W) grey or (H, W, 3) RGB uint8 -> a PNG file, in pure Python (zlib).
+
+    Every row has filter type 0 (none), so the file is larger than OpenCV's for photographs
+    but decodes to exactly the same pixels in any PNG reader.
+    """
+    if pixels.dtype != np.uint8 or pixels.ndim not in (2, 3):
+        raise ValueError(f"expected (H, W) or (H, W, 3) uint8, got {pixels.shape} {pixels.dtype}")
+    if pixels.ndim == 3 and pixels.shape[2] != 3:
+        raise ValueError(f"expected 3 channels (RGB), got {pixels.shape[2]}")
+    height, width = pixels.shape[:2]
+    colour_type = 0 if pixels.ndim == 2 else 2
+    rows = np.ascontiguousarray(pixels).reshape(height, -1)
+    raw = np.hstack([np.zeros((height, 1), np.uint8), rows]).tobytes()  # filter byte 0 per row
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        crc = struct.pack(">I", zlib.crc32(kind + data))
+        return struct.pack(">I", len(data)) + kind + data + crc
+
+    header = struct.pack(">IIBBBBB", width, height, 8, colour_type, 0, 0, 0)
+    return (
+        _PNG_SIGNATURE
+        + chunk(b"IHDR", header)
+        + chunk(b"IDAT", zlib.compress(raw, compression))
+        + chunk(b"IEND", b"")
+    )
 
 
 class WireError(CodedError, ValueError):
@@ -54,13 +104,16 @@ def encode_image(rgb: np.ndarray, fmt: str = "png", jpeg_quality: int = 95) -> s
     """(H, W, 3) uint8 RGB -> base64 PNG or JPEG."""
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise ValueError(f"expected (H, W, 3) uint8 RGB, got {rgb.shape} {rgb.dtype}")
+    if fmt not in ("png", "jpg", "jpeg"):
+        raise ValueError(f"unknown image format {fmt!r}; use 'png' or 'jpeg'")
+    cv2 = _cv2(None if fmt == "png" else "JPEG encoding")
+    if cv2 is None:
+        return b64encode(png_bytes(rgb))
     bgr = np.ascontiguousarray(rgb[:, :, ::-1])
     if fmt == "png":
         ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-    elif fmt in ("jpg", "jpeg"):
-        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
     else:
-        raise ValueError(f"unknown image format {fmt!r}; use 'png' or 'jpeg'")
+        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
     if not ok:
         raise ValueError("image encoding failed")
     return b64encode(buf.tobytes())
@@ -93,7 +146,7 @@ def decode_images(
         index = None if first_index is None else first_index + k
         what = "image" if index is None else f"images[{index}]"
         raw = b64decode(text, what=what)
-        if not (raw.startswith(b"\x89PNG\r\n\x1a\n") or raw.startswith(b"\xff\xd8")):
+        if not (raw.startswith(_PNG_SIGNATURE) or raw.startswith(b"\xff\xd8")):
             raise WireError("INVALID_IMAGE", f"{what}: not a PNG or JPEG file", {"index": index})
         side = image_side(raw)
         if side is None:
@@ -117,6 +170,7 @@ def decode_images(
             f"the images hold {pixels} pixels together, more than the {max_pixels} a request may",
             {"pixels": pixels, "max_pixels": max_pixels},
         )
+    cv2 = _cv2("Decoding images")
     out = []
     for (raw, what, index), side in zip(raws, sides):
         img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
@@ -174,10 +228,14 @@ def encode_grid(grid: OccupancyGrid, encoding: str = "png") -> dict[str, Any]:
     if encoding == "png":
         img = grid.data.astype(np.int16)
         img = np.where(img < 0, _PNG_UNKNOWN, img).astype(np.uint8)
-        ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        if not ok:
-            raise ValueError("grid PNG encoding failed")
-        data = buf.tobytes()
+        cv2 = _cv2()
+        if cv2 is None:
+            data = png_bytes(img)
+        else:
+            ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+            if not ok:
+                raise ValueError("grid PNG encoding failed")
+            data = buf.tobytes()
     elif encoding == "npy":
         out = io.BytesIO()
         np.save(out, np.ascontiguousarray(grid.data), allow_pickle=False)
@@ -234,12 +292,13 @@ def _check_cells(shape: tuple[int, ...], max_cells: int) -> None:
 
 
 def _decode_png_grid(raw: bytes, max_cells: int) -> np.ndarray:
-    if not raw.startswith(b"\x89PNG\r\n\x1a\n"):
+    if not raw.startswith(_PNG_SIGNATURE):
         raise WireError("INVALID_MAP", "map.data is not a PNG file")
     side = image_side(raw)
     if side is None:
         raise WireError("INVALID_MAP", "map PNG has no IHDR header")
     _check_cells(side, max_cells)
+    cv2 = _cv2("Decoding a PNG map")
     img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None or img.shape[:2] != side:
         raise WireError("INVALID_MAP", "map PNG does not decode")

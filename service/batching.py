@@ -238,7 +238,7 @@ class DynamicBatcher:
                 if busy and self._on_idle is not None:
                     try:
                         await asyncio.wait_for(self._wakeup.wait(), self.idle_after_s)
-                    except TimeoutError:
+                    except asyncio.TimeoutError:  # not TimeoutError before 3.11
                         busy = False
                         with contextlib.suppress(Exception):
                             await loop.run_in_executor(self._executor, self._on_idle)
@@ -254,7 +254,7 @@ class DynamicBatcher:
                 self._wakeup.clear()
                 try:
                     await asyncio.wait_for(self._wakeup.wait(), remaining)
-                except TimeoutError:
+                except asyncio.TimeoutError:  # not TimeoutError before 3.11
                     break
             items = self._take_batch()
             if not items:  # every waiting request was cancelled

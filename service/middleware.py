@@ -252,7 +252,7 @@ class BodyLimits(_HttpMiddleware):
                 return await receive()
             try:
                 message = await asyncio.wait_for(receive(), deadline - time.monotonic())
-            except TimeoutError:
+            except asyncio.TimeoutError:  # not TimeoutError before 3.11
                 raise BodyTimeout(received, self.timeout_s) from None
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))

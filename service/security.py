@@ -7,13 +7,14 @@ Choices, in one place:
   all means auth is off and every route is open, as before keys existed. A key file that yields
   no key, or a key that could not travel in an ``Authorization`` header (whitespace, non-ASCII),
   is a startup error: a typo must not silently open the server.
-- With keys on, ``service.middleware.ApiKeyAuth`` answers every request outside
-  :data:`OPEN_PATHS` without ``Authorization: Bearer <known key>`` with 401 ``UNAUTHORIZED``
-  and ``WWW-Authenticate: Bearer``, before routing, before the body is read and before any
-  session lookup, so an unauthenticated request learns nothing (not even whether a path or a
-  session exists, nor whether its body was valid). Missing, malformed and wrong keys get the
-  same bytes. Open: liveness, readiness, metrics and the API documents; keep ``/metrics`` off
-  the public network if route counts are sensitive.
+- With keys on, ``service.middleware.ApiKeyAuth`` answers every request outside the open
+  paths (:func:`is_open_path`) without ``Authorization: Bearer <known key>`` with 401
+  ``UNAUTHORIZED`` and ``WWW-Authenticate: Bearer``, before routing, before the body is read
+  and before any session lookup, so an unauthenticated request learns nothing (not even whether
+  a path or a session exists, nor whether its body was valid). Missing, malformed and wrong
+  keys get the same bytes. Open: liveness, readiness, metrics, the API documents and the live
+  view's pages (which hold no data: their script sends the key); keep ``/metrics`` off the
+  public network if route counts are sensitive.
 - A key is never stored or logged as such: the server keeps SHA-256 digests, compares the
   digest of the presented token with every one of them (``hmac.compare_digest``, no early exit,
   so timing says nothing about which key or how much of it matched), and names the caller by
@@ -145,13 +146,21 @@ def bearer_token(authorization: str | None) -> str | None:
     return token
 
 
-#: Served without a key too: the documentation page's own assets.
-OPEN_PREFIXES = ("/docs/assets/",)
+#: Served without a key too: the documentation page's and the live view's own assets.
+OPEN_PREFIXES = ("/docs/assets/", "/v1/view/assets/")
+
+#: The live view's pages: the same page for every session id, holding no session data; its
+#: script sends the key with the requests that read a session.
+OPEN_PATTERNS = (re.compile(r"/v1/sessions/[^/]+/view"), re.compile(r"/v1/view"))
 
 
 def is_open_path(path: str) -> bool:
-    """Whether ``path`` is served without a key (see :data:`OPEN_PATHS`, OPEN_PREFIXES)."""
-    return path in OPEN_PATHS or path.startswith(OPEN_PREFIXES)
+    """Whether ``path`` is served without a key (OPEN_PATHS, OPEN_PREFIXES, OPEN_PATTERNS)."""
+    return (
+        path in OPEN_PATHS
+        or path.startswith(OPEN_PREFIXES)
+        or any(p.fullmatch(path) for p in OPEN_PATTERNS)
+    )
 
 
 def get_principal(request: Request) -> str | None:

@@ -161,6 +161,8 @@ def run_methods(
                     preset=SERVER_METHOD.get(method),
                     stop=stop,
                     stop_distances_m=(stop_distances or {}).get(method, {}),
+                    max_steps=getattr(args, "max_steps", None),
+                    view_episode=episodes[0].episode_id if getattr(args, "view", False) else None,
                 )
                 job = Job(args.env_factory, url, config, args.seed)
                 records += run_episodes(job, episodes, workers, desc=method, on_ray=on_ray)
@@ -176,6 +178,7 @@ def _server_groups(methods: list[str]) -> list[list[str]]:
 
 
 def run_config(args, methods, stop, workers, model, env, meta, episodes, wall) -> dict:
+    max_steps = getattr(args, "max_steps", None) or env.success.max_steps
     return {
         "methods": methods,
         "stop": stop,
@@ -190,7 +193,7 @@ def run_config(args, methods, stop, workers, model, env, meta, episodes, wall) -
         "strong_checkpoint": str(args.strong_checkpoint) if args.strong_checkpoint else None,
         "simulator": env.name,
         "camera": asdict(env.camera),
-        "success": env.success.to_dict(),
+        "success": {**env.success.to_dict(), "max_steps": max_steps},
         "skipped_categories": meta.get("skipped_categories", {}),
         "wall_s": wall,
     }
@@ -327,14 +330,25 @@ def _server_options(q: argparse.ArgumentParser) -> None:
     q.add_argument("--runtime", choices=RUNTIMES, default="auto", help=RUNTIME_HELP)
 
 
+def positive_int(text: str) -> int:
+    """An argparse type: a whole number of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 def _run_options(q: argparse.ArgumentParser, split: str, name: str, defaults: str) -> None:
     """Which episodes, in how many workers, into which run folder."""
     q.add_argument(
         "--split", choices=SPLITS, default=split, help="which houses' episodes (embedded)"
     )
-    q.add_argument("--episodes", type=int, help=f"episodes to run (default {defaults})")
+    q.add_argument("--episodes", type=positive_int, help=f"episodes to run (default {defaults})")
     q.add_argument("--episodes-file", type=Path, help="run the episodes of this file")
-    q.add_argument("--workers", type=int, help="worker processes (default 1)")
+    q.add_argument("--workers", type=positive_int, help="worker processes (default 1)")
     q.add_argument("--out", type=Path, help=f"run folder (default runs/{name}-<time>)")
 
 
@@ -368,6 +382,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="Policy Stop's stop distances per method and category, as calibrate writes them "
         "(default: the server's)",
     )
+    e.add_argument(
+        "--max-steps",
+        type=positive_int,
+        help="actions per episode, scan turns included, after which it fails (default: the "
+        "simulator's, 500 as in habitat-lab's ObjectNav); a smaller budget makes a quick check",
+    )
+    e.add_argument(
+        "--view",
+        action="store_true",
+        help="print the address of the first episode's live view (a page that draws the "
+        "session as the agent runs it, then follows the next episodes); with API keys on, add "
+        "#key=<key> to it or type the key in the page",
+    )
     e.add_argument("--quick", action="store_true", help="3 methods x 9 test episodes, 2 workers")
     e.set_defaults(func=cmd_eval)
 
@@ -390,7 +417,7 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("episodes", help="generate an episode file")
     add_sim_options(g)
     g.add_argument("--split", choices=SPLITS, default="test", help="which houses")
-    g.add_argument("--episodes", type=int, default=1075, help="how many episodes")
+    g.add_argument("--episodes", type=positive_int, default=1075, help="how many episodes")
     g.add_argument("--out", type=Path, required=True, help="episode file to write (.json.gz)")
     g.set_defaults(func=cmd_episodes)
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import math
+import sys
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -65,6 +66,8 @@ class AgentConfig:
     # after every action); sooner when off it by more than off_path_m, or within
     # waypoint_radius_m of its end.
     replan_every: int = 10
+    # Print the live view's address of this episode's session (eval --view); None: no episode.
+    view_episode: str | None = None
     off_path_m: float = 0.3
     waypoint_radius_m: float = FORWARD_STEP_M
 
@@ -217,6 +220,9 @@ class _Episode:
             agent_radius_m=cfg.plan_radius_m,
             **options,
         )
+        if cfg.view_episode == self.episode.episode_id:
+            url = self.client.view_url(self.session)
+            print(f"\nwatch episode {self.episode.episode_id}: {url}#follow", file=sys.stderr)
         try:
             feedback: str | None = None
             images, detections = self.scan()

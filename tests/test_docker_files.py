@@ -11,12 +11,19 @@ from __future__ import annotations
 import fnmatch
 import json
 import re
-import tomllib
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlparse
 
 import pytest
+
+from service.policy.calibration import CALIBRATION_FILE
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # Python 3.10
+    import tomli as tomllib
 
 from service.config import Settings
 
@@ -275,8 +282,12 @@ def test_default_model_is_in_the_context_and_installed_as_package_data(
     assert not excluded(DEFAULT_MODEL, ignore_rules)
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
     patterns = pyproject["tool"]["setuptools"]["package-data"]["service.model"]
-    inside = DEFAULT_MODEL.removeprefix("service/model/")
-    assert any(fnmatch.fnmatch(inside, p) for p in patterns), patterns
+    # The checkpoint, and what the server reads beside it: a non-editable install has all three.
+    beside = Path(DEFAULT_MODEL).parent
+    for path in (DEFAULT_MODEL, beside / CALIBRATION_FILE, beside / "MODEL_CARD.md"):
+        assert (ROOT / path).is_file(), path
+        inside = str(path).removeprefix("service/model/")
+        assert any(fnmatch.fnmatch(inside, p) for p in patterns), (inside, patterns)
 
 
 @pytest.mark.parametrize(

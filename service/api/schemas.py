@@ -375,3 +375,80 @@ class SessionView(BaseModel):
     pose: Pose | None
     last: dict | None = Field(description="the last answer: action, goals_xy, node, direction")
     map: dict | None = Field(description="shape, resolution_m, origin_xy of the current map")
+
+
+# --- the live view (GET /v1/sessions, /v1/sessions/{id}/live) ---------------------------------
+
+
+class SessionSummary(BaseModel):
+    session_id: str
+    category: str
+    method: str
+    status: Literal["active", "stopped", "exhausted"]
+    nodes: int
+    calls: int
+    created: float = Field(description="Unix time, seconds")
+    last_used: float = Field(description="Unix time of the last load or save, seconds")
+
+
+class SessionList(BaseModel):
+    sessions: list[SessionSummary] = Field(description="most recently used first")
+    count: int = Field(description="how many of the caller's sessions are live in all")
+
+
+class LiveDirection(BaseModel):
+    node: int
+    direction: int
+    heading_rad: float
+    open: bool = Field(description="still in the heap")
+    score: float | None = Field(description="the score the heap ranks by; null once popped")
+    value: float = Field(description="lambda1 x the value of the direction's image")
+    detection: float = Field(description="lambda2 x the detector term")
+    spatial: float = Field(description="lambda3 x 0.05 x max(10 - distance_m, 0)")
+    distance_m: float | None = Field(description="geodesic distance to tip_xy; null: unknown")
+    tip_xy: list[float] = Field(description="the direction's proposed goal, where it is scored")
+
+
+class LiveNode(BaseModel):
+    id: int
+    xy: list[float]
+    heading_rad: float = Field(description="heading of direction 0")
+    parent: int
+
+
+class LiveMapImage(BaseModel):
+    png: str = Field(description="base64 grey PNG; row 0 is the map's lowest y")
+    width_px: int
+    height_px: int
+    pixel_m: float = Field(description="metres per image pixel (a large map is subsampled)")
+
+
+class LiveMap(BaseModel):
+    version: str = Field(description="changes when the map does; send it as ?map_version=")
+    shape: list[int]
+    resolution_m: float
+    origin_xy: list[float]
+    image: LiveMapImage | None = Field(description="null when map_version named this map")
+
+
+class LiveView(BaseModel):
+    session_id: str
+    version: str = Field(description="the ETag: changes whenever the session does")
+    status: Literal["active", "stopped", "exhausted"]
+    category: str
+    method: str
+    lambdas: list[float]
+    calls: int
+    pops: int
+    heap_size: int
+    nodes: list[LiveNode]
+    edges: list[list[int]]
+    directions: list[LiveDirection] = Field(description="every node's 12, open or popped")
+    pose: list[float] | None = Field(description="x, y, heading_rad")
+    trail: list[list[float]] = Field(description="every pose reported, oldest first")
+    goals: list[list[float]] = Field(description="the last answer's short-term goals")
+    path: list[list[float]] = Field(description="fast-marching path from the pose to them")
+    path_note: str | None = Field(description="why there is no path, if there is none")
+    last: dict | None = Field(description="the last answer: action, goals_xy, node, direction")
+    config: dict
+    map: LiveMap | None

@@ -135,6 +135,15 @@ def fixed_point(uv: np.ndarray) -> tuple[int, int]:
     return (round(float(uv[0]) * ONE), round(float(uv[1]) * ONE))
 
 
+def cell_grays(cells: np.ndarray) -> np.ndarray:
+    """int8 occupancy cells -> uint8 greys: free light, occupied dark, unknown (and the values
+    in between) mid-grey."""
+    lut = np.full(256, UNKNOWN_GRAY, np.uint8)  # -1 reads as 255 through the uint8 view
+    lut[: FREE_THRESHOLD + 1] = FREE_GRAY
+    lut[OCCUPIED_THRESHOLD:101] = OCCUPIED_GRAY
+    return lut[cells.view(np.uint8)]
+
+
 def map_gray(grid: OccupancyGrid | None, view: PictureView) -> np.ndarray:
     """(map_height_px, width_px) uint8 map area: greys for free / occupied / unknown."""
     out = np.full(
@@ -143,10 +152,7 @@ def map_gray(grid: OccupancyGrid | None, view: PictureView) -> np.ndarray:
         np.uint8,
     )
     if grid is not None:
-        lut = np.full(256, UNKNOWN_GRAY, np.uint8)  # -1 reads as 255 through the uint8 view
-        lut[: FREE_THRESHOLD + 1] = FREE_GRAY
-        lut[OCCUPIED_THRESHOLD:101] = OCCUPIED_GRAY
-        cells = lut[grid.data.view(np.uint8)]
+        cells = cell_grays(grid.data)
         h, w = grid.shape
         res, (ox, oy) = grid.resolution_m, grid.origin_xy
         ppm = view.pixels_per_m

@@ -284,6 +284,20 @@ class SessionState:
             return np.zeros((len(self.graph), DIRECTIONS))
         return self._scores(_Feasibility(self.grid, self.pose, self.config))
 
+    def current_terms(self) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The f_comb terms of every entry from the current pose and map (see
+        :meth:`TopologicalGraph.score_terms`), and the (N, 12) distances they used (inf where
+        unknown or unreachable)."""
+        if self.pose is None or len(self.graph) == 0:
+            zeros = np.zeros((len(self.graph), DIRECTIONS))
+            return {"value": zeros, "detection": zeros, "spatial": zeros}, zeros + np.inf
+        cfg = self.config
+        planner = _Feasibility(self.grid, self.pose, cfg)
+        distances = planner.distances(
+            self.graph.proposal_points(float(np.mean(cfg.distance_range_m)))
+        )
+        return self.graph.score_terms(cfg.weights(), distances), distances
+
     def _scores(self, planner: _Feasibility) -> np.ndarray:
         """f_comb of every entry, d measured to its point mid-way through the goal range."""
         cfg = self.config
@@ -325,6 +339,24 @@ class SessionState:
         out = io.BytesIO()
         np.savez(out, **arrays)
         return out.getvalue()
+
+    @staticmethod
+    def summary(data: bytes) -> dict[str, Any]:
+        """category, method, status, nodes and calls of a to_bytes state, reading only its
+        small parts (not the map): what a list of sessions shows."""
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            meta = json.loads(z["meta"].tobytes())
+            nodes = len(z["xy"])
+        if meta.get("format") != STATE_FORMAT:
+            raise ValueError(f"not a {STATE_FORMAT} state: {meta.get('format')!r}")
+        config = meta["config"]
+        return {
+            "category": config["category"],
+            "method": config["method"],
+            "status": meta["status"],
+            "nodes": nodes,
+            "calls": meta["calls"],
+        }
 
     @classmethod
     def from_bytes(cls, data: bytes) -> SessionState:

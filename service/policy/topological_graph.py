@@ -117,15 +117,24 @@ class TopologicalGraph:
         distances_m: (N, 12) estimated geodesic distance from the agent to each entry's
         proposed goal (inf where unknown or unreachable, which zeroes the spatial term).
         """
+        terms = self.score_terms(weights, distances_m)
+        f = terms["value"] + terms["detection"] + terms["spatial"]
+        return np.where(self.open, f, -np.inf)
+
+    def score_terms(self, weights: ScoreWeights, distances_m: np.ndarray) -> dict[str, np.ndarray]:
+        """The three weighted terms of f_comb, each (N, 12), open or not; f_comb is their sum.
+
+        value: l1 * f(I, c); detection: l2 * 1[D >= 0.5] * (1 + D); spatial:
+        l3 * 0.05 * max(10 - d, 0), d as in :meth:`scores`.
+        """
         d = np.where(np.isfinite(distances_m), distances_m, np.inf)
         detector = (self.detections >= weights.detection_threshold) * (1.0 + self.detections)
         spatial = np.maximum(weights.spatial_horizon_m - d, 0.0)
-        f = (
-            weights.l1 * self.values
-            + weights.l2 * detector
-            + weights.spatial_weight * weights.l3 * spatial
-        )
-        return np.where(self.open, f, -np.inf)
+        return {
+            "value": weights.l1 * self.values,
+            "detection": weights.l2 * detector,
+            "spatial": weights.spatial_weight * weights.l3 * spatial,
+        }
 
     def pop(self, scores: np.ndarray) -> tuple[int, int, float] | None:
         """Take the best open entry out of the heap: (node, direction, score), None if empty.

@@ -194,6 +194,27 @@ if owner then redis.call('ZREM', ARGV[2] .. owner, ARGV[1]) end
 return 1
 """
 
+# KEYS: a set (lru or one owner's). ARGV: ttl_ms, limit, session-key prefix. Returns its live
+# members, most recently used first, as flat (id, owner or '', created, last_used) quadruples.
+_LIST = (
+    _LUA_COMMON
+    + """
+local live = '(' .. num(now_us() - tonumber(ARGV[1]) * 1000)
+local ids = redis.call('ZREVRANGEBYSCORE', KEYS[1], '+inf', live, 'LIMIT', 0, tonumber(ARGV[2]))
+local out = {}
+for _, id in ipairs(ids) do
+  local h = redis.call('HMGET', ARGV[3] .. id, 'owner', 'created', 'last_used')
+  if h[2] then
+    table.insert(out, id)
+    table.insert(out, h[1] or '')
+    table.insert(out, h[2])
+    table.insert(out, h[3])
+  end
+end
+return out
+"""
+)
+
 # KEYS: a set (lru or one owner's). ARGV: ttl_ms. Returns its live members' count.
 _COUNT = (
     _LUA_COMMON
@@ -250,6 +271,7 @@ class RedisSessionStore(SessionStore):
         self._save = client.register_script(_SAVE)
         self._delete = client.register_script(_DELETE)
         self._count = client.register_script(_COUNT)
+        self._list = client.register_script(_LIST)
         kwargs = client.connection_pool.connection_kwargs
         # For messages: where, without the URL's password.
         self._where = kwargs.get("path") or f"{kwargs.get('host')}:{kwargs.get('port')}"
@@ -356,6 +378,15 @@ class RedisSessionStore(SessionStore):
                 f"(lease {self.lock_timeout_s:g} s); the update was dropped, retry it"
             )
 
+    async def peek(self, session_id: str) -> bytes:
+        """Return the session's state, not counting as use (see :meth:`SessionStore.peek`)."""
+        self._check_open()
+        with self._mapped():
+            state = await self._redis.hget(self._sprefix + session_id, "state")
+        if state is None:
+            raise SessionNotFound(session_id)
+        return state
+
     async def delete(self, session_id: str) -> None:
         """Remove the session (see :meth:`SessionStore.delete`)."""
         self._check_open()
@@ -396,6 +427,22 @@ class RedisSessionStore(SessionStore):
         key = self._lru if owner is None else self._oprefix + owner
         with self._mapped():
             return int(await self._count(keys=[key], args=[self._ttl_ms]))
+
+    async def list(self, owner: str | None = None, limit: int = 100) -> list[SessionInfo]:
+        """The live sessions, newest use first (see :meth:`SessionStore.list`)."""
+        self._check_open()
+        key = self._lru if owner is None else self._oprefix + owner
+        with self._mapped():
+            flat = await self._list(keys=[key], args=[self._ttl_ms, int(limit), self._sprefix])
+        return [
+            SessionInfo(
+                sid.decode(),
+                who.decode() or None,
+                int(created) / 1e6,
+                int(last_used) / 1e6,
+            )
+            for sid, who, created, last_used in zip(*[iter(flat)] * 4, strict=True)
+        ]
 
     async def ping(self) -> None:
         """Raise :class:`SessionStoreUnavailable` unless Redis answers now."""

@@ -112,6 +112,11 @@ class SessionStore(abc.ABC):
         """
 
     @abc.abstractmethod
+    async def peek(self, session_id: str) -> bytes:
+        """Return the session's state without counting as use (a viewer's read): the idle TTL
+        and the LRU order stay as they were, so watching a session never keeps it alive."""
+
+    @abc.abstractmethod
     async def delete(self, session_id: str) -> None:
         """Remove the session."""
 
@@ -131,6 +136,11 @@ class SessionStore(abc.ABC):
     @abc.abstractmethod
     async def count(self, owner: str | None = None) -> int:
         """Return how many sessions are live (expired ones excluded), of ``owner`` when given."""
+
+    @abc.abstractmethod
+    async def list(self, owner: str | None = None, limit: int = 100) -> list[SessionInfo]:
+        """The live sessions, most recently used first, at most ``limit`` of them; of
+        ``owner`` when given (None: every session). Does not count as use."""
 
     @abc.abstractmethod
     async def ping(self) -> None:
@@ -234,6 +244,10 @@ class InMemorySessionStore(SessionStore):
         state = _frozen(state)
         self._touch(session_id).state = state
 
+    async def peek(self, session_id: str) -> bytes:
+        """Return the session's state, not counting as use (see :meth:`SessionStore.peek`)."""
+        return self._get(session_id).state
+
     async def delete(self, session_id: str) -> None:
         """Remove the session (see :meth:`SessionStore.delete`)."""
         self._get(session_id)
@@ -255,6 +269,18 @@ class InMemorySessionStore(SessionStore):
         """Return how many sessions are live (see :meth:`SessionStore.count`)."""
         self._sweep()
         return self._count(owner)
+
+    async def list(self, owner: str | None = None, limit: int = 100) -> list[SessionInfo]:
+        """The live sessions, newest use first (see :meth:`SessionStore.list`)."""
+        self._sweep()
+        found: list[SessionInfo] = []
+        for session_id in reversed(self._sessions):  # most recently used first
+            if len(found) >= limit:
+                break
+            entry = self._sessions[session_id]
+            if owner is None or entry.owner == owner:
+                found.append(SessionInfo(session_id, entry.owner, entry.created, entry.last_used))
+        return found
 
     async def ping(self) -> None:
         """Always reachable: the sessions are in this process (see :meth:`SessionStore.ping`)."""

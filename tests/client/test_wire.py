@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import base64
+import importlib
+import sys
 
 import cv2
 import numpy as np
 import pytest
 
 from client import OccupancyGrid, WireError, decode_grid, decode_image, encode_grid, encode_image
+from client.wire import image_side, png_bytes
 
 
 def grid(seed: int = 0, shape: tuple[int, int] = (37, 53)) -> OccupancyGrid:
@@ -125,3 +128,50 @@ def test_crop_keeps_world_coordinates() -> None:
     wide = g.crop_to_known(margin_m=0.0, include_xy=[g.cell_to_world(90, 70)])
     assert wide.shape == (90 - 40 + 1, 70 - 30 + 1)
     assert OccupancyGrid.empty((5, 5), 0.05).crop_to_known().shape == (5, 5)
+
+
+# --- without OpenCV (the client distribution's extra) ------------------------------------------
+
+
+@pytest.fixture
+def no_opencv(monkeypatch: pytest.MonkeyPatch) -> None:
+    """As if OpenCV were not installed: `import cv2` raises ImportError."""
+    monkeypatch.setitem(sys.modules, "cv2", None)
+
+
+@pytest.mark.parametrize("shape", [(1, 1, 3), (7, 13, 3), (64, 48, 3), (5, 9), (1, 200)])
+def test_the_pure_png_encoder_gives_the_same_pixels_as_opencv_reads(shape: tuple) -> None:
+    pixels = np.random.default_rng(sum(shape)).integers(0, 256, shape, dtype=np.uint8)
+    raw = png_bytes(pixels)
+    assert image_side(raw) == shape[:2]
+    back = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+    expected = pixels[:, :, ::-1] if pixels.ndim == 3 else pixels  # OpenCV reads BGR
+    np.testing.assert_array_equal(back, expected)
+
+
+def test_png_encoder_refuses_what_png_cannot_hold() -> None:
+    bad_arrays = (np.zeros((4, 4, 3), np.float32), np.zeros((4, 4, 4), np.uint8), np.zeros(4))
+    for bad in bad_arrays:
+        with pytest.raises(ValueError, match="expected"):
+            png_bytes(bad)
+
+
+def test_without_opencv_png_images_and_grids_encode_to_the_same_pixels(no_opencv: None) -> None:
+    rgb = np.random.default_rng(3).integers(0, 256, (30, 40, 3), dtype=np.uint8)
+    image_wire = encode_image(rgb)
+    g = grid()
+    grid_wire = encode_grid(g, "png")
+    with pytest.raises(ImportError, match=r"needs OpenCV.*vlv-client\[opencv\]"):
+        encode_image(rgb, "jpeg")
+    with pytest.raises(ImportError, match="Decoding images needs OpenCV"):
+        decode_image(image_wire)
+    with pytest.raises(ImportError, match="Decoding a PNG map needs OpenCV"):
+        decode_grid(**grid_wire)
+    mapping = importlib.import_module("client.mapping")
+    with pytest.raises(ImportError, match=r"mapper\) needs OpenCV"):
+        importlib.reload(mapping)
+    encode_grid(g, "npy")  # needs numpy only
+    sys.modules.pop("cv2")  # OpenCV back: the server's side decodes what the robot sent
+    importlib.reload(mapping)
+    np.testing.assert_array_equal(decode_image(image_wire), rgb)
+    np.testing.assert_array_equal(decode_grid(**grid_wire).data, g.data)

@@ -21,6 +21,8 @@ from sim_runner.metrics import EpisodeRecord
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "tests" / "data"
 pytestmark = pytest.mark.e2e
+#: A step budget below habitat-lab's 500 (eval --max-steps) keeps the run short.
+BUDGET = 200
 
 
 @pytest.fixture(scope="module")
@@ -33,6 +35,7 @@ def run(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Path:
         "--scenes-dir", str(DATA / "objectnav/scenes"),
         "--category-table", str(DATA / "category_tables/hm3dsem_category_mappings.tsv"),
         "--method", "detection_seeker", "--workers", "1", "--resolution", "32",
+        "--max-steps", str(BUDGET),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "tests/fakes"), str(ROOT)])}
     done = subprocess.run(
@@ -52,7 +55,7 @@ def test_the_datasets_episodes_run_in_file_order(run: Path) -> None:
     assert [r.episode_id for r in got] == ["sceneA-0", "sceneA-1", "sceneA-3", "sceneB-0"]
     assert [r.category for r in got] == ["chair", "couch", "toilet", "bed"]
     assert [r.shortest_m for r in got] == [2.5, 4.0, 7.5, 5.5]  # info.geodesic_distance
-    assert all(r.steps <= 500 for r in got)
+    assert all(r.steps <= BUDGET for r in got)
 
 
 def test_summary_states_habitats_success_and_the_skipped_classes(run: Path) -> None:
@@ -60,7 +63,7 @@ def test_summary_states_habitats_success_and_the_skipped_classes(run: Path) -> N
     assert config["simulator"] == "habitat"
     assert config["success"] == {
         "success_distance_m": 0.1,
-        "max_steps": 500,
+        "max_steps": BUDGET,
         "measured_to": "view_points",
     }
     assert config["skipped_categories"] == {"plant": 1, "tv_monitor": 1}

@@ -1,6 +1,12 @@
-"""The harness in a Python of its own: `sim_runner eval --server URL` from a fresh Python 3.9
-venv holding only the client distribution and the harness's few requirements (no torch, no
-fastapi), against a server started from the project's environment.
+"""The client and the harness in a Python of their own, against a server started from the
+project's environment.
+
+The client: a fresh Python 3.9 venv holding only the client distribution without its OpenCV
+extra (httpx and numpy), as on a robot, drives a session and must get the answers this Python
+gets for the same calls.
+
+The harness: `sim_runner eval --server URL` from a fresh Python 3.9 venv holding only the client
+distribution and the harness's few requirements (no torch, no fastapi).
 
 This is how a habitat-sim user runs the evaluation: habitat-sim's builds are Python 3.9 up to
 v0.3.3, and the server runs elsewhere. The venv gets the packages from the package index
@@ -37,6 +43,20 @@ def find_python(version: str) -> str | None:
     return None
 
 
+def pip_install(vpython: Path, cwd: Path, what: str, *args: str) -> None:
+    """pip install into a test venv from the package index; skips the test when it cannot."""
+    done = subprocess.run(
+        [str(vpython), "-m", "pip", "install", "-q", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        check=False,
+    )
+    if done.returncode != 0:
+        pytest.skip(f"could not install {what}: {done.stderr[-800:]}")
+
+
 @pytest.fixture(scope="module")
 def harness(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, Path]]:
     """(the venv's python, a folder holding the harness's code but not the client's)."""
@@ -54,18 +74,91 @@ def harness(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, Pa
         shutil.copytree(ROOT / name, code / name, ignore=shutil.ignore_patterns("__pycache__"))
     requirements = (ROOT / "sim_runner" / "requirements-harness.txt").read_text()
     (code / "requirements-harness.txt").write_text(requirements)
-    install = subprocess.run(
-        [str(vpython), "-m", "pip", "install", "-q", "-r", "requirements-harness.txt"],
-        cwd=code,
-        capture_output=True,
-        text=True,
-        timeout=900,
-        check=False,
-    )
-    if install.returncode != 0:
-        pytest.skip(f"could not install the harness's requirements: {install.stderr[-800:]}")
+    pip_install(vpython, code, "the harness's requirements", "-r", "requirements-harness.txt")
     shutil.rmtree(code / "client")  # from now on, `import client` is the installed one
     yield vpython, code
+
+
+#: A robot's calls: values, a plan on a map, two steps of a session. Prints the answers as JSON
+#: and the modules it loaded. Python 3.9 syntax.
+ROBOT_SCRIPT = """
+import json, sys
+import numpy as np
+from client import Client, OccupancyGrid
+
+rng = np.random.default_rng(7)
+images = [rng.integers(0, 256, (96, 96, 3), dtype=np.uint8) for _ in range(12)]
+cells = np.zeros((60, 60), np.int8)
+cells[:, 40] = 100
+cells[50:, :] = -1
+grid = OccupancyGrid(cells, 0.05, (-1.0, -1.0))
+out = {}
+with Client(sys.argv[1]) as c:
+    out["values"] = c.value(images[:4]).values.round(5).tolist()
+    plan = c.plan(grid, (0.0, 0.0, 0.0), (0.5, 0.5))
+    out["plan"] = [round(plan.distance_m, 4), plan.next_action, len(plan.path_xy)]
+    sid = c.create_session("bed", method="vlv")
+    try:
+        steps = []
+        step = c.next_goal(sid, (0.0, 0.0, 0.0), images=images, grid=grid)
+        steps.append([step.action, step.goals_xy.round(4).tolist(), round(step.score, 4)])
+        step = c.next_goal(sid, (0.1, 0.0, 0.0), images=images[::-1], grid=grid)
+        steps.append([step.action, step.goals_xy.round(4).tolist(), round(step.score, 4)])
+        out["steps"] = steps
+    finally:
+        c.delete_session(sid)
+out["modules"] = sorted(m for m in sys.modules if m.split(".")[0] in ("cv2", "torch", "fastapi"))
+print(json.dumps(out))
+"""
+
+
+@pytest.fixture(scope="module")
+def client_only(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A fresh Python 3.9 venv's python with `pip install ./client` and nothing else."""
+    python = find_python(HARNESS_PYTHON)
+    if python is None:
+        pytest.skip(f"no Python {HARNESS_PYTHON} here (on PATH or under ~/.pyenv/versions)")
+    base = tmp_path_factory.mktemp("client-only")
+    subprocess.run([python, "-m", "venv", str(base / "venv")], check=True, timeout=120)
+    vpython = base / "venv" / "bin" / "python"
+    shutil.copytree(ROOT / "client", base / "client", ignore=shutil.ignore_patterns("__pycache__"))
+    pip_install(vpython, base, "the client distribution", "./client")
+    shutil.rmtree(base / "client")
+    return vpython
+
+
+def robot_answers(python: Path | str, cwd: Path, url: str) -> dict:
+    done = subprocess.run(
+        [str(python), "-c", ROBOT_SCRIPT, url],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout)
+
+
+def test_the_client_alone_on_python_3_9_gets_this_pythons_answers(
+    client_only: Path, base_url: str, tmp_path: Path
+) -> None:
+    installed = subprocess.run(
+        [str(client_only), "-m", "pip", "list", "--format", "json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    names = {p["name"].lower() for p in json.loads(installed)}
+    assert "vlv-client" in names
+    assert not names & {"torch", "fastapi", "opencv-python-headless", "opencv-python"}
+    there = robot_answers(client_only, tmp_path, base_url)
+    assert there["modules"] == []  # no OpenCV: its PNGs came from the pure encoder
+    here = robot_answers(sys.executable, ROOT, base_url)
+    assert "cv2" in here["modules"]  # this Python encodes with OpenCV
+    assert there["steps"][0][0] == "goal"
+    for key in ("values", "plan", "steps"):
+        assert there[key] == here[key], key  # the same pixels reach the server
 
 
 def modules_of(vpython: Path, code: Path, statement: str) -> set[str]:
@@ -115,7 +208,7 @@ def test_eval_from_python_3_9_matches_this_python(
     harness: tuple[Path, Path], base_url: str, tmp_path: Path
 ) -> None:
     vpython, code = harness
-    args = ("--episodes", "2", "--method", "vlv")
+    args = ("--episodes", "2", "--method", "vlv", "--max-steps", "150")
     old = tmp_path / "py39"
     notes = run_eval(vpython, code, base_url, old, *args, "--workers", "2")
     assert "matplotlib is not installed" in notes  # tables and records, no plots

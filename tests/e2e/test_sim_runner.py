@@ -18,6 +18,8 @@ from sim_runner.episodes import generate_episodes
 from sim_runner.metrics import EpisodeRecord
 
 ROOT = Path(__file__).resolve().parents[2]
+#: A step budget (eval --max-steps) that keeps these runs short; the runs compare each other.
+BUDGET = 150
 
 
 def run_eval(base_url: str, out: Path, *extra: str) -> subprocess.CompletedProcess:
@@ -48,6 +50,8 @@ def two_methods(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Path
         "1",
         "--seed",
         "3",
+        "--max-steps",
+        str(BUDGET),
     )
     assert done.returncode == 0, done.stderr[-3000:]
     return out
@@ -66,6 +70,7 @@ def test_run_folder_and_tables(two_methods: Path) -> None:
         assert (two_methods / name).stat().st_size > 0, name
     summary = json.loads((two_methods / "summary.json").read_text())
     assert summary["config"]["methods"] == ["vlv", "topological_exploration"]
+    assert summary["config"]["success"]["max_steps"] == BUDGET
     tables = (two_methods / "tables.md").read_text()
     assert "vlv" in tables and "topological_exploration" in tables and "±" in tables
 
@@ -90,7 +95,7 @@ def test_records_are_consistent(two_methods: Path) -> None:
     assert len(recs) == 8 and {r.method for r in recs} == {"vlv", "topological_exploration"}
     for r in recs:
         assert len(r.path_xy) == r.steps + 1 == len(r.actions) + 1
-        assert r.steps <= 500
+        assert r.steps <= BUDGET
         assert (r.failure_cause is None) == r.success
         assert 0.0 <= r.spl <= 1.0
         assert r.reasoning and r.reasoning[0]["step"] == 12  # the first scan is 12 turns
@@ -124,7 +129,8 @@ def test_one_or_two_workers_give_the_same_results(base_url: str, tmp_path: Path)
     outs = []
     for workers in ("1", "2"):
         out = tmp_path / f"w{workers}"
-        done = run_eval(base_url, out, "--episodes", "3", "--workers", workers, "--seed", "5")
+        args = ("--episodes", "3", "--workers", workers, "--seed", "5", "--max-steps", str(BUDGET))
+        done = run_eval(base_url, out, *args)
         assert done.returncode == 0, done.stderr[-3000:]
         outs.append(records(out))
     for a, b in zip(*outs, strict=True):

@@ -17,6 +17,7 @@ from sim_runner.runner import RAY_MISSING, ray_session
 
 ROOT = Path(__file__).resolve().parents[2]
 EVAL = ["--method", "topological_exploration", "--episodes", "4", "--seed", "0", "--workers", "2"]
+EVAL += ["--max-steps", "150"]  # short episodes: the two runs are compared with each other
 
 
 @pytest.mark.parametrize(

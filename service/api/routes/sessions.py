@@ -33,7 +33,7 @@ from service.api.waiting import request_deadline, while_wanted
 from service.errors import ApiError, error_responses
 from service.pictures import render_session_png, session_picture
 from service.policy import SessionConfig, SessionState
-from service.sessions import SessionNotFound, SessionStore
+from service.sessions import SessionInfo, SessionNotFound, SessionStore
 from service.sessions.next_goal import GoalCall
 from service.sessions.next_goal import next_goal as run_next_goal
 
@@ -100,7 +100,7 @@ async def next_goal(
     A panorama adds a node: at ``max_nodes_per_session`` already that is 409 ``NODE_LIMIT``,
     and the session is left as it was.
     """
-    await _check_owner(store, session_id, principal)  # 404 before decoding or model time
+    await check_owner(store, session_id, principal)  # 404 before decoding or model time
     panorama = body.panorama
     images = panorama.images if isinstance(panorama, PanoramaImages) else None
     call = GoalCall(
@@ -134,7 +134,7 @@ async def next_goal(
 )
 async def get_session(session_id: str, store: StoreDep, principal: PrincipalDep) -> SessionView:
     """The graph: nodes with their 12 values and current scores, the open heap, the status."""
-    await _check_owner(store, session_id, principal)
+    await check_owner(store, session_id, principal)
     state = SessionState.from_bytes(await store.load(session_id))
     scores = await asyncio.to_thread(state.current_scores)
     g = state.graph
@@ -188,7 +188,7 @@ async def session_map(
 ) -> Response:
     """A picture of the session (like the seed's Figure S1): the map, the nodes and edges, each
     node's 12 direction scores as rays, the agent's pose and the last goals."""
-    await _check_owner(store, session_id, principal)
+    await check_owner(store, session_id, principal)
     state = SessionState.from_bytes(await store.load(session_id))
     png = await asyncio.to_thread(_map_png, state, max_side_px)
     return Response(png, media_type="image/png")
@@ -201,17 +201,20 @@ def _map_png(state: SessionState, max_side_px: int) -> bytes:
 @router.delete("/v1/sessions/{session_id}", status_code=204, responses=error_responses(404, 503))
 async def delete_session(session_id: str, store: StoreDep, principal: PrincipalDep) -> Response:
     """Forget the session; later calls get 404 SESSION_NOT_FOUND."""
-    await _check_owner(store, session_id, principal)
+    await check_owner(store, session_id, principal)
     async with store.lock(session_id):
         await store.delete(session_id)
     return Response(status_code=204)
 
 
-async def _check_owner(store: SessionStore, session_id: str, principal: str | None) -> None:
-    """404 SESSION_NOT_FOUND, exactly as for an unknown id, unless the caller owns the session.
+async def check_owner(store: SessionStore, session_id: str, principal: str | None) -> SessionInfo:
+    """The session's info, or 404 SESSION_NOT_FOUND (exactly as for an unknown id) unless the
+    caller owns the session.
 
     Without keys every session's owner and every caller's principal are None. An owner never
     changes, so checking once before the lock is enough.
     """
-    if (await store.info(session_id)).owner != principal:
+    info = await store.info(session_id)
+    if info.owner != principal:
         raise SessionNotFound(session_id)
+    return info

@@ -236,8 +236,12 @@ def test_a_holder_whose_lease_lapsed_cannot_overwrite_the_next_holder(
         async with a.lock(sid):
             state = await a.load(sid)
             sync_client(redis_stores).delete(lock_key)  # as if a's lease had run out
-            async with asyncio.timeout(2.0), b.lock(sid):
-                await b.save(sid, b"b")
+
+            async def save_as_b() -> None:
+                async with b.lock(sid):
+                    await b.save(sid, b"b")
+
+            await asyncio.wait_for(save_as_b(), 2.0)
             with pytest.raises(SessionStoreUnavailable, match="lapsed"):
                 await a.save(sid, state + b"a")
         assert await b.load(sid) == b"b"

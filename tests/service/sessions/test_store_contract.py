@@ -162,6 +162,63 @@ def test_idle_sessions_expire_and_load_save_refresh_the_ttl(stores: Stores) -> N
     stores.run(body)
 
 
+# -- what a viewer reads: peek and list --------------------------------------------------------
+
+
+def test_peek_reads_the_state_without_counting_as_use(stores: Stores) -> None:
+    async def body() -> None:
+        store = stores.make(max_sessions=2)
+        a = await store.create(b"a")
+        b = await store.create(b"b")
+        await store.load(b)
+        assert await store.peek(a) == b"a"  # a stays the least recently used
+        await store.create(b"c")
+        with pytest.raises(SessionNotFound):
+            await store.peek(a)
+        assert await store.peek(b) == b"b"
+        with pytest.raises(SessionNotFound):
+            await store.peek("no-such-session")
+
+    stores.run(body)
+
+
+def test_list_is_newest_use_first_of_one_owner_or_all_and_bounded(stores: Stores) -> None:
+    async def body() -> None:
+        store = stores.make()
+        a = await store.create(b"a", owner="x")
+        b = await store.create(b"b", owner="x")
+        c = await store.create(b"c")
+        d = await store.create(b"d", owner="y")
+        await store.load(a)
+        listed = await store.list()
+        assert [i.session_id for i in listed] == [a, d, c, b]
+        assert [i.owner for i in listed] == ["x", "y", None, "x"]
+        for info in listed:
+            assert info == await store.info(info.session_id)
+        assert [i.session_id for i in await store.list()] == [a, d, c, b]  # listing is no use
+        assert [i.session_id for i in await store.list("x")] == [a, b]
+        assert [i.session_id for i in await store.list(limit=2)] == [a, d]
+        assert await store.list("nobody") == []
+        await store.delete(a)
+        assert [i.session_id for i in await store.list("x")] == [b]
+
+    stores.run(body)
+
+
+def test_list_leaves_out_expired_sessions(stores: Stores) -> None:
+    async def body() -> None:
+        store = stores.make(ttl_s=0.5)
+        old = await store.create(b"old", owner="x")
+        await asyncio.sleep(0.3)
+        new = await store.create(b"new", owner="x")
+        await asyncio.sleep(0.35)  # old idle 0.65 s: gone; new idle 0.35 s: live
+        assert [i.session_id for i in await store.list("x")] == [new]
+        assert [i.session_id for i in await store.list()] == [new]
+        assert old not in {i.session_id for i in await store.list()}
+
+    stores.run(body)
+
+
 # -- LRU eviction and per-owner limits ---------------------------------------------------------
 
 
@@ -293,8 +350,12 @@ def test_lock_is_released_on_error_and_can_be_taken_again(stores: Stores) -> Non
         with pytest.raises(ZeroDivisionError):
             async with store.lock(sid):
                 1 / 0  # noqa: B018
-        async with asyncio.timeout(2.0), store.lock(sid):
-            await store.save(sid, b"again")
+
+        async def save_again() -> None:
+            async with store.lock(sid):
+                await store.save(sid, b"again")
+
+        await asyncio.wait_for(save_again(), 2.0)
         assert await store.load(sid) == b"again"
 
     stores.run(body)

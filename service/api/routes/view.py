@@ -1,0 +1,141 @@
+"""The live view: a page that shows a session while a robot runs it, and the data it polls.
+
+- ``GET /v1/sessions``: the caller's sessions (with API keys on, only the sessions of the
+  caller's key), for the index page.
+- ``GET /v1/sessions/{id}/live``: one session as the page draws it (the ``LiveView`` schema),
+  with an ``ETag``: a poll that sends it back as ``If-None-Match`` gets ``304`` until the
+  session changes. Reading it does not count as use, so a watched session still expires.
+- ``GET /v1/sessions/{id}/view`` and ``GET /v1/view``: the pages. They hold no session data
+  (the same bytes for any id, so they are served without a key, like ``/docs``); their script
+  sends the key, which the page takes from its address's fragment (``#key=...``, which browsers
+  never send to the server) or asks for, as an ``Authorization`` header.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+from typing import Annotated
+
+from fastapi import APIRouter, FastAPI, Query, Request, Response
+from fastapi.responses import HTMLResponse, JSONResponse
+from starlette.staticfiles import StaticFiles
+
+from service.api.deps import PrincipalDep, StoreDep
+from service.api.routes.sessions import check_owner
+from service.api.schemas import LiveView, SessionList, SessionSummary
+from service.errors import error_responses
+from service.pictures.live import live_view
+from service.policy import SessionState
+from service.sessions import SessionNotFound
+
+router = APIRouter(tags=["view"])
+
+PAGES = Path(__file__).resolve().parents[1] / "view"
+ASSETS_URL = "/v1/view/assets"
+INDEX_URL = "/v1/view"
+
+#: The pages load only what this server serves; nothing reaches another host.
+PAGE_HEADERS = {
+    "Content-Security-Policy": "default-src 'none'; script-src 'self'; style-src 'self'; "
+    "img-src 'self' data:; connect-src 'self'; base-uri 'none'; form-action 'none'; "
+    "frame-ancestors 'none'",
+    "Referrer-Policy": "no-referrer",
+    "X-Content-Type-Options": "nosniff",
+    "Cache-Control": "no-cache",
+}
+
+
+@router.get(
+    "/v1/sessions",
+    response_model=SessionList,
+    responses=error_responses(422, 503),
+)
+async def list_sessions(
+    store: StoreDep,
+    principal: PrincipalDep,
+    limit: Annotated[int, Query(ge=1, le=500, description="At most this many.")] = 100,
+) -> SessionList:
+    """The caller's live sessions, most recently used first: category, method, status, size.
+
+    With API keys on, only the sessions of the caller's key; without keys, every session.
+    Listing does not count as use.
+    """
+    infos = await store.list(principal, limit)
+    summaries = []
+    for info in infos:
+        try:
+            raw = await store.peek(info.session_id)
+        except SessionNotFound:  # deleted or expired since the listing
+            continue
+        meta = SessionState.summary(raw)
+        summaries.append(
+            SessionSummary(
+                session_id=info.session_id,
+                created=info.created,
+                last_used=info.last_used,
+                **meta,
+            )
+        )
+    return SessionList(sessions=summaries, count=await store.count(principal))
+
+
+@router.get(
+    "/v1/sessions/{session_id}/live",
+    response_model=LiveView,
+    responses={304: {"description": "unchanged since the ETag sent"}, **error_responses(404, 503)},
+)
+async def live(
+    session_id: str,
+    request: Request,
+    store: StoreDep,
+    principal: PrincipalDep,
+    map_version: Annotated[
+        str | None,
+        Query(
+            pattern="^[0-9a-f]{0,32}$",
+            description="the map.version the caller has: the map image is left out if current",
+        ),
+    ] = None,
+) -> Response:
+    """The session as the live view draws it: graph, every direction's score and its terms,
+    pose, trail, goals, the planned path, the map. ``If-None-Match`` with the last ``ETag``
+    answers 304 until the session changes."""
+    info = await check_owner(store, session_id, principal)
+    etag = f'"{round(info.last_used * 1e6):x}-{map_version or ""}"'
+    headers = {"ETag": etag, "Cache-Control": "no-cache, private"}
+    if request.headers.get("if-none-match") == etag:
+        return Response(status_code=304, headers=headers)
+    raw = await store.peek(session_id)
+    data = await asyncio.to_thread(_live, raw, session_id, etag, map_version)
+    return JSONResponse(data, headers=headers)
+
+
+def _live(raw: bytes, session_id: str, etag: str, map_version: str | None) -> dict:
+    view = live_view(SessionState.from_bytes(raw), session_id, etag, map_version)
+    return LiveView.model_validate(view).model_dump(mode="json")
+
+
+def _page(name: str) -> HTMLResponse:
+    return HTMLResponse((PAGES / name).read_text(encoding="utf-8"), headers=PAGE_HEADERS)
+
+
+@router.get("/v1/sessions/{session_id}/view", response_class=HTMLResponse)
+async def session_page(session_id: str) -> HTMLResponse:
+    """The live view of one session: an HTML page that polls ``/live`` and draws it.
+
+    Open with ``#key=<API key>`` after the address when keys are on (or type it in the page);
+    ``#follow`` moves on to the newest session when this one ends.
+    """
+    return _page("session.html")
+
+
+@router.get(INDEX_URL, response_class=HTMLResponse)
+async def index_page() -> HTMLResponse:
+    """An HTML page listing the caller's sessions, each linked to its live view."""
+    return _page("index.html")
+
+
+def install_view_assets(app: FastAPI) -> None:
+    """Serve the pages' script and style sheet (open, like the pages themselves)."""
+    app.mount(ASSETS_URL, StaticFiles(directory=str(PAGES)), name="view-assets")
