@@ -16,7 +16,7 @@ from service.api.docs_page import install_docs
 from service.api.openapi import install_openapi
 from service.api.routes import health, model, plan, value, view
 from service.api.routes import sessions as sessions_routes
-from service.api.routes.view import install_view_assets
+from service.api.routes.view import install_view
 from service.config import Settings
 from service.errors import install_error_handlers
 from service.middleware import install_middleware
@@ -85,7 +85,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     v1_dependencies = [Depends(BEARER)] if keys.enabled else []
     for router in (model.router, value.router, plan.router, sessions_routes.router, view.router):
         app.include_router(router, dependencies=v1_dependencies)
-    install_view_assets(app)
+    install_view(app)
     install_middleware(app, settings, keys, state.metrics)
     return app
 

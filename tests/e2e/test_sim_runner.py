@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -22,10 +24,13 @@ ROOT = Path(__file__).resolve().parents[2]
 BUDGET = 150
 
 
-def run_eval(base_url: str, out: Path, *extra: str) -> subprocess.CompletedProcess:
+def run_eval(
+    base_url: str, out: Path, *extra: str, ray: bool = False
+) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "sim_runner", "eval", "--server", base_url, "--out", str(out)]
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"} if ray else None
     return subprocess.run(
-        [*cmd, *extra], cwd=ROOT, capture_output=True, text=True, timeout=600, check=False
+        [*cmd, *extra], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600, check=False
     )
 
 
@@ -52,8 +57,10 @@ def two_methods(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Path
         "3",
         "--max-steps",
         str(BUDGET),
+        "--view",
     )
     assert done.returncode == 0, done.stderr[-3000:]
+    (out / "eval.stderr").write_text(done.stderr)
     return out
 
 
@@ -73,6 +80,17 @@ def test_run_folder_and_tables(two_methods: Path) -> None:
     assert summary["config"]["success"]["max_steps"] == BUDGET
     tables = (two_methods / "tables.md").read_text()
     assert "vlv" in tables and "topological_exploration" in tables and "±" in tables
+
+
+def test_view_prints_the_first_episodes_live_view_for_each_method(
+    two_methods: Path, base_url: str
+) -> None:
+    stderr = (two_methods / "eval.stderr").read_text()
+    first = records(two_methods)[0].episode_id
+    pattern = rf"watch episode {re.escape(first)}: {re.escape(base_url)}/v1/sessions/([\w-]+)/view"
+    sessions = re.findall(pattern + "#follow", stderr)
+    assert len(sessions) == 2 and len(set(sessions)) == 2  # vlv's and topological_exploration's
+    assert stderr.count("watch episode") == 2  # the first episode only
 
 
 def test_report_merges_run_folders_and_redraws_their_maps(
@@ -125,15 +143,43 @@ def test_the_agent_never_walks_through_a_wall(two_methods: Path) -> None:
             )
 
 
-def test_one_or_two_workers_give_the_same_results(base_url: str, tmp_path: Path) -> None:
-    outs = []
-    for workers in ("1", "2"):
-        out = tmp_path / f"w{workers}"
-        args = ("--episodes", "3", "--workers", workers, "--seed", "5", "--max-steps", str(BUDGET))
-        done = run_eval(base_url, out, *args)
-        assert done.returncode == 0, done.stderr[-3000:]
-        outs.append(records(out))
-    for a, b in zip(*outs, strict=True):
+@pytest.fixture(scope="module")
+def two_workers(two_methods: Path, base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The one-worker run's topological_exploration episodes again, in two workers."""
+    out = tmp_path_factory.mktemp("two-workers")
+    done = run_eval(base_url, out, *rerun_args(two_methods))
+    assert done.returncode == 0, done.stderr[-3000:]
+    return out
+
+
+def rerun_args(two_methods: Path) -> tuple[str, ...]:
+    episodes = str(two_methods / "episodes.json.gz")
+    return ("--episodes-file", episodes, "--method", "topological_exploration", "--workers", "2",
+            "--seed", "3", "--max-steps", str(BUDGET))  # fmt: skip
+
+
+def without_timings(out: Path) -> tuple[list[dict], dict, list[str]]:
+    """A run's records, summary and tables, less what wall-clock time decides: the records'
+    timings_s, the summary's config and mean timings, the tables' time columns."""
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    recs = [{k: v for k, v in json.loads(line).items() if k != "timings_s"} for line in lines]
+    summary = json.loads((out / "summary.json").read_text())
+    summary.pop("config")
+    for methods in summary["stops"].values():
+        for block in methods.values():
+            block.pop("mean_timings_s")
+    tables = (out / "tables.md").read_text().splitlines()
+    last = tables.index("### Mean per episode")  # keep its Steps and Travelled columns only
+    tables = tables[:last] + ["|".join(t.split("|")[:4]) for t in tables[last:] if "|" in t]
+    return recs, summary, tables
+
+
+def test_one_or_two_workers_give_the_same_results(two_methods: Path, two_workers: Path) -> None:
+    method = "topological_exploration"
+    one = [r for r in records(two_methods) if r.method == method]
+    two = records(two_workers)
+    assert len(two) == len(one) == 4
+    for a, b in zip(one, two, strict=True):
         assert (a.episode_id, a.actions, a.path_xy, a.success, a.spl) == (
             b.episode_id,
             b.actions,
@@ -141,6 +187,20 @@ def test_one_or_two_workers_give_the_same_results(base_url: str, tmp_path: Path)
             b.success,
             b.spl,
         )
+
+
+def test_a_ray_run_equals_the_local_run(
+    two_methods: Path, two_workers: Path, base_url: str, tmp_path: Path
+) -> None:
+    pytest.importorskip("ray", reason="ray not installed (the optional extra: vlv-nav[ray])")
+    done = run_eval(base_url, tmp_path, *rerun_args(two_methods), "--ray", ray=True)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "ray: local, 2 CPUs" in done.stderr and "2 workers on Ray" in done.stderr
+    on_ray, local = without_timings(tmp_path), without_timings(two_workers)
+    assert sum(r["steps"] for r in on_ray[0]) > 0
+    assert on_ray == local  # records, summary and tables
+    config = json.loads((tmp_path / "summary.json").read_text())["config"]
+    assert (config["ray"], config["workers"]) == ("local", 2)
 
 
 class CountingClient(Client):

@@ -19,6 +19,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from client import OccupancyGrid, encode_grid
+from service.api.routes import view as view_routes
 from service.app import create_app
 from service.config import Settings
 from service.pictures.live import live_view, map_image
@@ -145,6 +146,25 @@ def test_polls_get_304_until_the_session_changes(c: TestClient) -> None:
     changed = live(c, sid, "viewer-a", **{"If-None-Match": etag})
     assert changed.status_code == 200 and changed.headers["etag"] != etag
     assert changed.json()["calls"] == 2 and len(changed.json()["nodes"]) == 2
+
+
+def test_a_view_is_drawn_once_per_change_however_often_it_is_polled(
+    c: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    drawn = []
+
+    def counting(*args: Any) -> dict:  # the real drawing, counted
+        drawn.append(args[1])
+        return real(*args)
+
+    real = view_routes._live
+    monkeypatch.setattr(view_routes, "_live", counting)
+    sid = create(c, "viewer-a")
+    step(c, sid, "viewer-a", 0.0, 6)
+    bodies = [live(c, sid, "viewer-a").content for _ in range(3)]  # no If-None-Match
+    assert bodies[0] == bodies[1] == bodies[2] and drawn == [sid]
+    step(c, sid, "viewer-a", 0.1, 7)
+    assert live(c, sid, "viewer-a").content != bodies[0] and drawn == [sid, sid]
 
 
 def test_the_map_image_is_sent_only_when_the_caller_lacks_it(c: TestClient) -> None:

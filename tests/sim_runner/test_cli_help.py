@@ -60,7 +60,8 @@ def test_report_offers_only_what_it_uses() -> None:
 
 
 def test_help_runs_from_the_command_line() -> None:
-    for argv in (["sim_runner", "--help"], ["sim_runner", "eval", "--help"], ["service", "-h"]):
+    # Each command's text is checked above, in this process; here, that both programs start.
+    for argv in (["sim_runner", "--help"], ["service", "-h"]):
         done = subprocess.run(
             [sys.executable, "-m", *argv], capture_output=True, text=True, timeout=120, check=False
         )

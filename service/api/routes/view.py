@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import asyncio
+from collections import OrderedDict
 from pathlib import Path
 from typing import Annotated
 
@@ -30,6 +31,8 @@ from service.policy import SessionState
 from service.sessions import SessionNotFound
 
 router = APIRouter(tags=["view"])
+#: The pages: open, so the document gives them no security requirement (see install_view).
+pages = APIRouter(tags=["view"])
 
 PAGES = Path(__file__).resolve().parents[1] / "view"
 ASSETS_URL = "/v1/view/assets"
@@ -106,9 +109,33 @@ async def live(
     headers = {"ETag": etag, "Cache-Control": "no-cache, private"}
     if request.headers.get("if-none-match") == etag:
         return Response(status_code=304, headers=headers)
-    raw = await store.peek(session_id)
-    data = await asyncio.to_thread(_live, raw, session_id, etag, map_version)
+    cache: LiveCache = request.app.state.live_cache
+    data = cache.get(session_id, etag)
+    if data is None:  # drawn once per change, however often (or tag-less) the polls come
+        raw = await store.peek(session_id)
+        data = await asyncio.to_thread(_live, raw, session_id, etag, map_version)
+        cache.put(session_id, etag, data)
     return JSONResponse(data, headers=headers)
+
+
+class LiveCache:
+    """The last few live views drawn, by (session, tag): a poll that sends no If-None-Match
+    costs a lookup, not another planning pass over the map."""
+
+    def __init__(self, size: int = 64) -> None:
+        self.size = size
+        self._views: OrderedDict[tuple[str, str], dict] = OrderedDict()
+
+    def get(self, session_id: str, etag: str) -> dict | None:
+        view = self._views.get((session_id, etag))
+        if view is not None:
+            self._views.move_to_end((session_id, etag))
+        return view
+
+    def put(self, session_id: str, etag: str, view: dict) -> None:
+        self._views[(session_id, etag)] = view
+        while len(self._views) > self.size:
+            self._views.popitem(last=False)
 
 
 def _live(raw: bytes, session_id: str, etag: str, map_version: str | None) -> dict:
@@ -120,7 +147,7 @@ def _page(name: str) -> HTMLResponse:
     return HTMLResponse((PAGES / name).read_text(encoding="utf-8"), headers=PAGE_HEADERS)
 
 
-@router.get("/v1/sessions/{session_id}/view", response_class=HTMLResponse)
+@pages.get("/v1/sessions/{session_id}/view", response_class=HTMLResponse)
 async def session_page(session_id: str) -> HTMLResponse:
     """The live view of one session: an HTML page that polls ``/live`` and draws it.
 
@@ -130,12 +157,15 @@ async def session_page(session_id: str) -> HTMLResponse:
     return _page("session.html")
 
 
-@router.get(INDEX_URL, response_class=HTMLResponse)
+@pages.get(INDEX_URL, response_class=HTMLResponse)
 async def index_page() -> HTMLResponse:
     """An HTML page listing the caller's sessions, each linked to its live view."""
     return _page("index.html")
 
 
-def install_view_assets(app: FastAPI) -> None:
-    """Serve the pages' script and style sheet (open, like the pages themselves)."""
+def install_view(app: FastAPI) -> None:
+    """Serve the pages, their script and their style sheet, all open (no key: they hold no
+    data). The data routes (``router``) are included with the other /v1 routes."""
+    app.include_router(pages)
+    app.state.live_cache = LiveCache()
     app.mount(ASSETS_URL, StaticFiles(directory=str(PAGES)), name="view-assets")
