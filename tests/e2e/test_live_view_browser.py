@@ -165,6 +165,11 @@ def test_the_page_follows_a_session_as_a_robot_advances_it(
             robot.live(sid)
         browser.get(robot.view_url(sid))
         wait_until("that the session ended", lambda: "ended" in shown(browser)["connection"])
+        newer = robot.create_session("chair")
+        browser.get(f"{robot.view_url(sid)}#follow")  # an ended session: on to the newest
+        wait_until("the newest session", lambda: newer in browser.current_url)
+        wait_until("its view", lambda: shown(browser)["calls"] == "0")
+        robot.delete_session(newer)
     log = keyed_server.log_path.read_text(errors="replace")
     assert "GET /v1/sessions/{session_id}/live" in log  # the page's polls were logged
     assert KEY not in log  # neither in a path nor anywhere else

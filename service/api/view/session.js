@@ -2,7 +2,8 @@
 "use strict";
 
 const sessionId = decodeURIComponent(location.pathname.split("/")[3]);
-const following = fragment.has("follow");
+// Read at each use: adding #follow to the address takes effect without a reload.
+const following = () => new URLSearchParams(location.hash.slice(1)).has("follow");
 const canvas = document.getElementById("canvas");
 const ctx = canvas.getContext("2d");
 const BODY_RADIUS_M = 0.18;
@@ -10,6 +11,9 @@ const HEADING_M = 0.6;
 const RAY_M_PER_SCORE = 0.5;
 const RAY_MIN_M = 0.15;
 const RAY_MAX_M = 1.5;
+const MAX_WIDTH_PX = 900; // the picture fits this box, keeping the world's proportions
+const MAX_HEIGHT_PX = 760;
+const MIN_SIDE_PX = 300;
 const COLORS = {
   edge: "#5f5f5f", node: "#000000", open: "#1e82d7", best: "#00288c", closed: "#a0a0a0",
   goal: "#1ea01e", agent: "#c814aa", trail: "#e1afd7",
@@ -52,9 +56,9 @@ function extent(view) {
 function draw(view) {
   const e = extent(view);
   const widthM = e.x1 - e.x0, heightM = e.y1 - e.y0;
-  canvas.width = 900;
-  canvas.height = Math.round(clamp(900 * heightM / widthM, 300, 900));
-  const s = Math.min(canvas.width / widthM, canvas.height / heightM);
+  const s = Math.min(MAX_WIDTH_PX / widthM, MAX_HEIGHT_PX / heightM); // pixels per metre
+  canvas.width = Math.max(MIN_SIDE_PX, Math.ceil(widthM * s));
+  canvas.height = Math.max(MIN_SIDE_PX, Math.ceil(heightM * s));
   const X = (x) => (x - e.x0) * s;
   const Y = (y) => (e.y1 - y) * s;
   const line = (points, color, width) => {
@@ -186,7 +190,7 @@ async function poll() {
     document.body.dataset.version = view.version;
     document.body.dataset.calls = String(view.calls);
     setConnection(`updated at ${now}`);
-    if (following && view.status !== "active") return await moveOn();
+    if (following() && view.status !== "active") return await moveOn();
     return view.status === "active" ? 500 : 2000;
   }
   if (r.status === 401) {
@@ -197,7 +201,7 @@ async function poll() {
   }
   if (r.status === 404) {
     setConnection("this session has ended (or never was)", true);
-    if (following) return await moveOn();
+    if (following()) return await moveOn();
     return 2000;
   }
   setConnection(errorText(r), true);
