@@ -290,6 +290,16 @@ def test_default_model_is_in_the_context_and_installed_as_package_data(
         assert any(fnmatch.fnmatch(inside, p) for p in patterns), (inside, patterns)
 
 
+def test_the_live_views_pages_are_installed_as_package_data() -> None:
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    patterns = pyproject["tool"]["setuptools"]["package-data"]["service.api"]
+    pages = sorted((ROOT / "service" / "api" / "view").iterdir())
+    assert {p.suffix for p in pages} == {".html", ".js", ".css"}
+    for page in pages:
+        inside = str(page.relative_to(ROOT / "service" / "api"))
+        assert any(fnmatch.fnmatch(inside, p) for p in patterns), (inside, patterns)
+
+
 @pytest.mark.parametrize(
     "path",
     [
