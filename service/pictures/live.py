@@ -83,13 +83,8 @@ def planned_path(state: SessionState) -> tuple[list[list[float]], str | None]:
     return path.path_xy.tolist(), None
 
 
-def live_view(
-    state: SessionState, session_id: str, version: str, known_map: str | None = None
-) -> dict[str, Any]:
-    """The live view's data of one session (the ``LiveView`` schema).
-
-    known_map: the map_version the page already has; the image is left out when it matches.
-    """
+def live_view(state: SessionState, session_id: str, version: str) -> dict[str, Any]:
+    """The live view's data of one session (the ``LiveView`` schema), map image included."""
     g, cfg = state.graph, state.config
     terms, distances = state.current_terms()
     scores = g.scores(cfg.weights(), distances)
@@ -149,6 +144,6 @@ def live_view(
             "shape": list(grid.shape),
             "resolution_m": grid.resolution_m,
             "origin_xy": list(grid.origin_xy),
-            "image": None if known_map == version_of_map else map_image(grid),
+            "image": map_image(grid),
         },
     }

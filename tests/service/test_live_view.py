@@ -163,6 +163,10 @@ def test_a_view_is_drawn_once_per_change_however_often_it_is_polled(
     step(c, sid, "viewer-a", 0.0, 6)
     bodies = [live(c, sid, "viewer-a").content for _ in range(3)]  # no If-None-Match
     assert bodies[0] == bodies[1] == bodies[2] and drawn == [sid]
+    for known in ("ab", "cd", "0123"):  # nor does any map_version a caller names
+        r = c.get(f"/v1/sessions/{sid}/live?map_version={known}", headers=auth("viewer-a"))
+        assert r.status_code == 200 and r.json()["map"]["image"] is not None
+    assert drawn == [sid]
     step(c, sid, "viewer-a", 0.1, 7)
     assert live(c, sid, "viewer-a").content != bodies[0] and drawn == [sid, sid]
 

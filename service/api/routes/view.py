@@ -105,42 +105,51 @@ async def live(
     pose, trail, goals, the planned path, the map. ``If-None-Match`` with the last ``ETag``
     answers 304 until the session changes."""
     info = await check_owner(store, session_id, principal)
-    etag = f'"{round(info.last_used * 1e6):x}-{map_version or ""}"'
+    changed = f"{round(info.last_used * 1e6):x}"  # moves at every load and save of the session
+    etag = f'"{changed}-{map_version or ""}"'  # the answer also depends on the map the caller has
     headers = {"ETag": etag, "Cache-Control": "no-cache, private"}
     if request.headers.get("if-none-match") == etag:
         return Response(status_code=304, headers=headers)
     cache: LiveCache = request.app.state.live_cache
-    data = cache.get(session_id, etag)
-    if data is None:  # drawn once per change, however often (or tag-less) the polls come
+    view = cache.get(session_id, changed)
+    if view is None:  # drawn once per change, however often (or tag-less) the polls come
         raw = await store.peek(session_id)
-        data = await asyncio.to_thread(_live, raw, session_id, etag, map_version)
-        cache.put(session_id, etag, data)
-    return JSONResponse(data, headers=headers)
+        view = await asyncio.to_thread(_live, raw, session_id)
+        cache.put(session_id, changed, view)
+    return JSONResponse(_for_caller(view, etag, map_version), headers=headers)
 
 
 class LiveCache:
-    """The last few live views drawn, by (session, tag): a poll that sends no If-None-Match
-    costs a lookup, not another planning pass over the map."""
+    """The last few live views drawn, by (session, change): a poll that sends no If-None-Match,
+    or any map_version, costs a lookup, not another planning pass over the map."""
 
     def __init__(self, size: int = 64) -> None:
         self.size = size
         self._views: OrderedDict[tuple[str, str], dict] = OrderedDict()
 
-    def get(self, session_id: str, etag: str) -> dict | None:
-        view = self._views.get((session_id, etag))
+    def get(self, session_id: str, changed: str) -> dict | None:
+        view = self._views.get((session_id, changed))
         if view is not None:
-            self._views.move_to_end((session_id, etag))
+            self._views.move_to_end((session_id, changed))
         return view
 
-    def put(self, session_id: str, etag: str, view: dict) -> None:
-        self._views[(session_id, etag)] = view
+    def put(self, session_id: str, changed: str, view: dict) -> None:
+        self._views[(session_id, changed)] = view
         while len(self._views) > self.size:
             self._views.popitem(last=False)
 
 
-def _live(raw: bytes, session_id: str, etag: str, map_version: str | None) -> dict:
-    view = live_view(SessionState.from_bytes(raw), session_id, etag, map_version)
+def _live(raw: bytes, session_id: str) -> dict:
+    view = live_view(SessionState.from_bytes(raw), session_id, version="")
     return LiveView.model_validate(view).model_dump(mode="json")
+
+
+def _for_caller(view: dict, etag: str, map_version: str | None) -> dict:
+    """The drawn view with this answer's tag, less the map image the caller already has."""
+    out = {**view, "version": etag}
+    if view["map"] is not None and view["map"]["version"] == map_version:
+        out["map"] = {**view["map"], "image": None}
+    return out
 
 
 def _page(name: str) -> HTMLResponse:
