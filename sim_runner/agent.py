@@ -66,10 +66,10 @@ class AgentConfig:
     # after every action); sooner when off it by more than off_path_m, or within
     # waypoint_radius_m of its end.
     replan_every: int = 10
-    # Print the live view's address of this episode's session (eval --view); None: no episode.
-    view_episode: str | None = None
     off_path_m: float = 0.3
     waypoint_radius_m: float = FORWARD_STEP_M
+    # Print the live view's address of this episode's session (eval --view); None: no episode.
+    view_episode: str | None = None
 
 
 class _EpisodeOver(Exception):
