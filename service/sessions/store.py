@@ -179,8 +179,9 @@ class InMemorySessionStore(SessionStore):
 
     Sessions sit in an OrderedDict ordered by last use (oldest first). Because the clock is
     monotonic, the expired sessions are always a prefix of that order, so the sweep is
-    O(expired) and LRU eviction is O(1); no call scans all sessions. Every call sweeps, so
-    expired states do not linger in memory waiting for their ids to be used again.
+    O(expired) and LRU eviction is O(1); no call but ``list`` (a viewer's, at most
+    ``max_sessions`` entries) scans all sessions. Every call sweeps, so expired states do not
+    linger in memory waiting for their ids to be used again.
 
     ttl_s: idle time after which a session that was neither loaded nor saved is gone.
     max_sessions: creating one more evicts the least recently used session.
