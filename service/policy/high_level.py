@@ -291,18 +291,17 @@ class SessionState:
         if self.pose is None or len(self.graph) == 0:
             zeros = np.zeros((len(self.graph), DIRECTIONS))
             return {"value": zeros, "detection": zeros, "spatial": zeros}, zeros + np.inf
-        cfg = self.config
-        planner = _Feasibility(self.grid, self.pose, cfg)
-        distances = planner.distances(
-            self.graph.proposal_points(float(np.mean(cfg.distance_range_m)))
-        )
-        return self.graph.score_terms(cfg.weights(), distances), distances
+        distances = self._distances(_Feasibility(self.grid, self.pose, self.config))
+        return self.graph.score_terms(self.config.weights(), distances), distances
 
     def _scores(self, planner: _Feasibility) -> np.ndarray:
-        """f_comb of every entry, d measured to its point mid-way through the goal range."""
-        cfg = self.config
-        proposals = self.graph.proposal_points(float(np.mean(cfg.distance_range_m)))
-        return self.graph.scores(cfg.weights(), planner.distances(proposals))
+        """f_comb of every entry, d as :meth:`_distances` measures it."""
+        return self.graph.scores(self.config.weights(), self._distances(planner))
+
+    def _distances(self, planner: _Feasibility) -> np.ndarray:
+        """(N, 12) distance to each entry's point mid-way through the goal range."""
+        proposals = self.graph.proposal_points(float(np.mean(self.config.distance_range_m)))
+        return planner.distances(proposals)
 
     # --- serialisation --------------------------------------------------------------------
 
