@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import functools
 import importlib
 import io
 import math
@@ -34,18 +35,25 @@ _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _OPENCV_HINT = "pip install 'vlv-client[opencv]' (or opencv-python-headless)"
 
 
+@functools.cache
+def _opencv() -> Any:
+    """OpenCV's module, or None when it is not installed: looked up once, not at every image
+    (a missing module would be searched for along sys.path each time)."""
+    try:
+        return importlib.import_module("cv2")
+    except ImportError:
+        return None
+
+
 def _cv2(purpose: str | None = None) -> Any:
     """OpenCV's module, or None when it is not installed and no purpose is given.
 
     With a purpose, a missing OpenCV raises ImportError saying what needs it and how to get it.
     """
-    try:
-        return importlib.import_module("cv2")
-    except ImportError:
-        if purpose is None:
-            return None
-        message = f"{purpose} needs OpenCV, which is not installed: {_OPENCV_HINT}"
-        raise ImportError(message) from None
+    cv2 = _opencv()
+    if cv2 is None and purpose is not None:
+        raise ImportError(f"{purpose} needs OpenCV, which is not installed: {_OPENCV_HINT}")
+    return cv2
 
 
 def png_bytes(pixels: np.ndarray, compression: int = 1) -> bytes:

@@ -5,12 +5,21 @@ from __future__ import annotations
 import base64
 import importlib
 import sys
+from collections.abc import Iterator
 
 import cv2
 import numpy as np
 import pytest
 
-from client import OccupancyGrid, WireError, decode_grid, decode_image, encode_grid, encode_image
+from client import (
+    OccupancyGrid,
+    WireError,
+    decode_grid,
+    decode_image,
+    encode_grid,
+    encode_image,
+    wire,
+)
 from client.wire import image_side, png_bytes
 
 
@@ -134,9 +143,13 @@ def test_crop_keeps_world_coordinates() -> None:
 
 
 @pytest.fixture
-def no_opencv(monkeypatch: pytest.MonkeyPatch) -> None:
-    """As if OpenCV were not installed: `import cv2` raises ImportError."""
+def no_opencv(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
+    """As if OpenCV were not installed: `import cv2` raises ImportError (the wire codecs'
+    one-time lookup of it is made again, before and after)."""
     monkeypatch.setitem(sys.modules, "cv2", None)
+    wire._opencv.cache_clear()
+    yield
+    wire._opencv.cache_clear()
 
 
 @pytest.mark.parametrize("shape", [(1, 1, 3), (7, 13, 3), (64, 48, 3), (5, 9), (1, 200)])
@@ -172,6 +185,7 @@ def test_without_opencv_png_images_and_grids_encode_to_the_same_pixels(no_opencv
         importlib.reload(mapping)
     encode_grid(g, "npy")  # needs numpy only
     sys.modules.pop("cv2")  # OpenCV back: the server's side decodes what the robot sent
+    wire._opencv.cache_clear()
     importlib.reload(mapping)
     np.testing.assert_array_equal(decode_image(image_wire), rgb)
     np.testing.assert_array_equal(decode_grid(**grid_wire).data, g.data)
