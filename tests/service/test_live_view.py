@@ -102,6 +102,30 @@ def test_the_list_holds_only_the_callers_sessions_newest_first(c: TestClient) ->
     assert c.get("/v1/sessions").status_code == 401
 
 
+def test_a_listed_sessions_summary_is_read_once_per_change(
+    c: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    read = []
+
+    def counting(raw: bytes) -> dict:  # the real summary, counted
+        read.append(1)
+        return real(raw)
+
+    real = SessionState.summary
+    monkeypatch.setattr(SessionState, "summary", staticmethod(counting))
+    sid = create(c, "viewer-a", "couch")
+
+    def mine() -> dict:
+        listed = c.get("/v1/sessions", headers=auth("viewer-a")).json()["sessions"]
+        return next(s for s in listed if s["session_id"] == sid)
+
+    assert mine()["calls"] == 0
+    before = len(read)
+    assert mine()["calls"] == 0 and len(read) == before  # polled again: nothing read
+    step(c, sid, "viewer-a", 0.0, 8)
+    assert mine()["calls"] == 1 and mine()["nodes"] == 1  # the change is seen at once
+
+
 def test_live_carries_the_graph_scores_terms_path_and_map(c: TestClient) -> None:
     sid = create(c, "viewer-a")
     first = step(c, sid, "viewer-a", 0.0, 2)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import asyncio
 from collections import OrderedDict
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, FastAPI, Query, Request, Response
 from fastapi.responses import HTMLResponse, JSONResponse
@@ -28,7 +28,7 @@ from service.api.schemas import LiveView, SessionList, SessionSummary
 from service.errors import error_responses
 from service.pictures.live import live_view
 from service.policy import SessionState
-from service.sessions import SessionNotFound
+from service.sessions import SessionInfo, SessionNotFound
 
 router = APIRouter(tags=["view"])
 #: The pages: open, so the document gives them no security requirement (see install_view).
@@ -55,6 +55,7 @@ PAGE_HEADERS = {
     responses=error_responses(422, 503),
 )
 async def list_sessions(
+    request: Request,
     store: StoreDep,
     principal: PrincipalDep,
     limit: Annotated[int, Query(ge=1, le=500, description="At most this many.")] = 100,
@@ -65,13 +66,18 @@ async def list_sessions(
     Listing does not count as use.
     """
     infos = await store.list(principal, limit)
+    cache: ChangeCache = request.app.state.summary_cache
     summaries = []
     for info in infos:
-        try:
-            raw = await store.peek(info.session_id)
-        except SessionNotFound:  # deleted or expired since the listing
-            continue
-        meta = SessionState.summary(raw)
+        changed = _change(info)
+        meta = cache.get(info.session_id, changed)
+        if meta is None:  # a session's summary is read once per change, not at every poll
+            try:
+                raw = await store.peek(info.session_id)
+            except SessionNotFound:  # deleted or expired since the listing
+                continue
+            meta = SessionState.summary(raw)
+            cache.put(info.session_id, changed, meta)
         summaries.append(
             SessionSummary(
                 session_id=info.session_id,
@@ -105,12 +111,12 @@ async def live(
     pose, trail, goals, the planned path, the map. ``If-None-Match`` with the last ``ETag``
     answers 304 until the session changes."""
     info = await check_owner(store, session_id, principal)
-    changed = f"{round(info.last_used * 1e6):x}"  # moves at every load and save of the session
+    changed = _change(info)
     etag = f'"{changed}-{map_version or ""}"'  # the answer also depends on the map the caller has
     headers = {"ETag": etag, "Cache-Control": "no-cache, private"}
     if request.headers.get("if-none-match") == etag:
         return Response(status_code=304, headers=headers)
-    cache: LiveCache = request.app.state.live_cache
+    cache: ChangeCache = request.app.state.live_cache
     view = cache.get(session_id, changed)
     if view is None:  # drawn once per change, however often (or tag-less) the polls come
         raw = await store.peek(session_id)
@@ -119,24 +125,31 @@ async def live(
     return JSONResponse(_for_caller(view, etag, map_version), headers=headers)
 
 
-class LiveCache:
-    """The last few live views drawn, by (session, change): a poll that sends no If-None-Match,
-    or any map_version, costs a lookup, not another planning pass over the map."""
+def _change(info: SessionInfo) -> str:
+    """A token that moves at every load and save of the session (its last use, in µs)."""
+    return f"{round(info.last_used * 1e6):x}"
 
-    def __init__(self, size: int = 64) -> None:
+
+class ChangeCache:
+    """What was made of a session, by (session, change), the last ``size`` of them: the live
+    views drawn (so a poll that sends no If-None-Match, or any map_version, costs a lookup, not
+    another planning pass over the map) and the list's summaries (so the index's polls do not
+    read every listed session's whole state)."""
+
+    def __init__(self, size: int) -> None:
         self.size = size
-        self._views: OrderedDict[tuple[str, str], dict] = OrderedDict()
+        self._made: OrderedDict[tuple[str, str], dict[str, Any]] = OrderedDict()
 
-    def get(self, session_id: str, changed: str) -> dict | None:
-        view = self._views.get((session_id, changed))
-        if view is not None:
-            self._views.move_to_end((session_id, changed))
-        return view
+    def get(self, session_id: str, changed: str) -> dict[str, Any] | None:
+        made = self._made.get((session_id, changed))
+        if made is not None:
+            self._made.move_to_end((session_id, changed))
+        return made
 
-    def put(self, session_id: str, changed: str, view: dict) -> None:
-        self._views[(session_id, changed)] = view
-        while len(self._views) > self.size:
-            self._views.popitem(last=False)
+    def put(self, session_id: str, changed: str, made: dict[str, Any]) -> None:
+        self._made[(session_id, changed)] = made
+        while len(self._made) > self.size:
+            self._made.popitem(last=False)
 
 
 def _live(raw: bytes, session_id: str) -> dict:
@@ -176,5 +189,6 @@ def install_view(app: FastAPI) -> None:
     """Serve the pages, their script and their style sheet, all open (no key: they hold no
     data). The data routes (``router``) are included with the other /v1 routes."""
     app.include_router(pages)
-    app.state.live_cache = LiveCache()
+    app.state.live_cache = ChangeCache(64)  # whole views, maps and paths included
+    app.state.summary_cache = ChangeCache(4096)  # a few small fields each
     app.mount(ASSETS_URL, StaticFiles(directory=str(PAGES)), name="view-assets")
