@@ -441,6 +441,7 @@ LEARNING_COMMANDS = {
     "value-map": "value_map",
     "branching": "branching",
     "probe": "probe",
+    "videos": "videos_cli",
 }
 
 

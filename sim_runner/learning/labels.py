@@ -118,7 +118,21 @@ def frame_scores(tours: Any, config: LabelConfig) -> np.ndarray:
 
 
 def frame_rewards(tours: Any, config: LabelConfig) -> np.ndarray:
-    """Reward (N, V, 5) float32 in {0, 1} of arriving at frame (n, v)."""
+    """Reward (N, V, 5) float32 in {0, 1} of arriving at frame (n, v).
+
+    A video dataset's rewards are its detections' (the reward rule its manifest records: the
+    class's confident detections cover more than min_area of the view); it has no ground
+    truth for the true_* switches.
+    """
+    if getattr(tours, "is_video", False):
+        if config.true_detections or config.true_rewards:
+            raise ValueError(
+                f"{tours.root} was ingested from videos: it has no ground truth for "
+                "true detections or true rewards"
+            )
+        from sim_runner.learning.video_detections import frame_rewards as video_rewards
+
+        return video_rewards(tours.det_area, tours.manifest["detections"]["min_area"])
     if config.true_rewards:
         close = np.asarray(tours.geodesic) < config.true_reward_radius_m  # (N, 5)
         views = np.asarray(tours.det_score).shape[1]
@@ -174,6 +188,8 @@ def build_transitions(
 
     if config.true_actions:
         act = action[n]
+        if len(act) and act.min() < 0:
+            raise ValueError("these tours have no true actions (ingested from videos?)")
     else:
         if pseudo_actions is None:
             raise ValueError("pseudo_actions are needed unless config.true_actions")
@@ -217,7 +233,10 @@ def label_report(
     """
     nviews = np.asarray(tours.det_score).shape[1]
     n, v = transitions.before // nviews, transitions.before % nviews
-    agree = transitions.action == np.asarray(tours.action)[n]
+    true_action = np.asarray(tours.action)[n]
+    if len(true_action) and true_action.min() < 0:  # videos: no true actions to agree with
+        return _video_label_report(transitions)
+    agree = transitions.action == true_action
     geodesic = np.asarray(tours.geodesic)
     true = geodesic[transitions.after // nviews] < radius_m  # (M, 5)
     given = transitions.reward > 0
@@ -258,6 +277,58 @@ def label_report(
         report["step_recall"][name] = _ratio((sg & st).sum(), st.sum())
         report["terminal"][name] = int((transitions.terminal[:, c] > 0).sum())
     return report
+
+
+def _video_label_report(transitions: Transitions) -> dict[str, Any]:
+    """label_report of transitions without ground truth: sizes, actions, reward rates."""
+    return {
+        "transitions": len(transitions),
+        "streams": len(np.unique(transitions.stream)),
+        "action_counts": dict(
+            zip(MOVE_ACTIONS, np.bincount(transitions.action, minlength=3).tolist())
+        ),
+        "reward_rate": {
+            name: _ratio(transitions.reward[:, c].sum(), len(transitions))
+            for c, name in enumerate(CATEGORIES)
+        },
+        "terminal": {
+            name: int((transitions.terminal[:, c] > 0).sum()) for c, name in enumerate(CATEGORIES)
+        },
+    }
+
+
+def concat_transitions(parts: list[tuple[Transitions, int]]) -> Transitions:
+    """Transitions of several datasets over one input table: each part's before/after shifted
+    by its offset (its first row in the table), streams renumbered to stay distinct."""
+    out: dict[str, list[np.ndarray]] = {f.name: [] for f in fields(Transitions)}
+    streams = 0
+    for part, offset in parts:
+        for f in fields(Transitions):
+            value = getattr(part, f.name)
+            if f.name in ("before", "after"):
+                value = value + offset
+            elif f.name == "stream":
+                value = value + streams
+            out[f.name].append(value)
+        streams += int(part.stream.max()) + 1 if len(part) else 0
+    return Transitions(**{k: np.concatenate(v) for k, v in out.items()})
+
+
+def mix_index(first: int, second: int, second_share: float) -> np.ndarray:
+    """Indices into the concatenation of two transition sets (first, then second) in which the
+    second makes up second_share of the whole: the smaller side's indices repeated (cycled),
+    none dropped. A uniform sample of the index is a batch with that share."""
+    if not 0.0 < second_share < 1.0:
+        raise ValueError(f"the share must be in (0, 1), got {second_share}")
+    if first == 0 or second == 0:
+        raise ValueError("mixing needs transitions on both sides")
+    a, b = np.arange(first), first + np.arange(second)
+    want_b = second_share / (1.0 - second_share) * first  # b's count for a kept whole
+    if want_b >= second:
+        b = np.resize(b, round(want_b))
+    else:
+        a = np.resize(a, round(second * (1.0 - second_share) / second_share))
+    return np.concatenate([a, b])
 
 
 def _best_f1_threshold(score: np.ndarray, positive: np.ndarray) -> float | None:

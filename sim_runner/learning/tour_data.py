@@ -6,6 +6,12 @@ tours. The manifest records the format and its version, the split, the scenes, t
 generation config, the counts, and one entry per shard (file, scene, tours, steps, reached).
 Tours is a loaded dataset: every array but the frames in memory, the frames read from the
 shards on demand.
+
+A dataset ingested from videos (``videos ingest``; manifest "source": "videos") has the same
+files with one view (the camera's) and what a video carries: no true actions (UNKNOWN_ACTION
+where a step follows, -1 where a segment ends), no poses and no ground truth (NaN), and beside
+the detector's best score per class (det_score) the fraction of the view its confident
+detections cover (det_area), each frame's index in its source file and its time.
 """
 
 from __future__ import annotations
@@ -28,6 +34,9 @@ FORMAT = "vlv-tours"
 FORMAT_VERSION = 1
 VIEWS = 4  # front, left, back, right: headings h + k * 90 degrees, CCW
 MANIFEST = "manifest.json"
+#: A video dataset's action of a step that is followed by another (the action is not known).
+UNKNOWN_ACTION = -2
+VIDEO_SOURCE = "videos"
 
 
 def shard_name(position: int) -> str:
@@ -50,6 +59,21 @@ def shard_layout(camera: SimCamera) -> dict[str, tuple[tuple[int, ...], type]]:
         "visible": ((v, c), np.float32),
         "geodesic": ((c,), np.float32),
         "geodesic_view": ((v, c), np.float32),
+    }
+
+
+def video_layout(camera: SimCamera) -> dict[str, tuple[tuple[int, ...], type]]:
+    """The arrays of a video dataset's shard (one view), as shard_layout."""
+    c = len(CATEGORIES)
+    return {
+        "rgb": ((1, camera.height, camera.width, 3), np.uint8),
+        "tour": ((), np.int32),
+        "t": ((), np.int16),
+        "action": ((), np.int8),
+        "det_score": ((1, c), np.float32),
+        "det_area": ((1, c), np.float32),
+        "source_frame": ((), np.int32),
+        "time_s": ((), np.float32),
     }
 
 
@@ -123,6 +147,8 @@ class Tours:
     int8 (-1 ends a tour), random_action (N,) bool, det_score and visible (N, V, 5) float32,
     geodesic (N, 5) float32 m, geodesic_view (N, V, 5) float32 m, scene (N,) int32 index into
     manifest["scenes"]. Frames stay on disk: iter_rgb streams them, rgb reads a few.
+    A video dataset (is_video) also has det_area (N, 1, 5) float32, source_frame (N,) int32 and
+    time_s (N,) float32; its poses and ground truth are NaN, its random_action False.
     """
 
     root: Path
@@ -139,6 +165,14 @@ class Tours:
     geodesic: np.ndarray
     geodesic_view: np.ndarray
     scene: np.ndarray
+    det_area: np.ndarray | None = None
+    source_frame: np.ndarray | None = None
+    time_s: np.ndarray | None = None
+
+    @property
+    def is_video(self) -> bool:
+        """Ingested from videos: one view, no true actions, no ground truth."""
+        return self.manifest.get("source") == VIDEO_SOURCE
 
     def __len__(self) -> int:
         return int(self.offsets[-1])
@@ -196,7 +230,9 @@ def load_tours(root: str | Path) -> Tours:
         raise ValueError(f"{path} is not valid JSON: {exc}") from exc
     check_format(manifest, str(root), "tours dataset", FORMAT, FORMAT_VERSION)
     scenes = manifest["scenes"]
-    layout = shard_layout(SimCamera(**manifest["camera"]))
+    video = manifest.get("source") == VIDEO_SOURCE
+    camera = SimCamera(**manifest["camera"])
+    layout = video_layout(camera) if video else shard_layout(camera)
     layout["scene"] = ((), np.int32)
     names = [k for k in layout if k not in ("rgb", "scene")]
     parts: dict[str, list[np.ndarray]] = {k: [] for k in [*names, "scene"]}
@@ -216,4 +252,19 @@ def load_tours(root: str | Path) -> Tours:
             f"{root}: the shards hold {offsets[-1]} steps, the manifest {manifest['steps']}"
         )
     arrays = {k: concat_steps(v, *layout[k]) for k, v in parts.items()}
+    if video:
+        arrays.update(_no_ground_truth(offsets[-1]))
     return Tours(root=root, manifest=manifest, offsets=np.asarray(offsets), **arrays)
+
+
+def _no_ground_truth(n: int) -> dict[str, np.ndarray]:
+    """A video dataset's stand-ins for what only a simulator knows: NaN, and no random actions."""
+    c = len(CATEGORIES)
+    return {
+        "xy": np.full((n, 2), np.nan, np.float32),
+        "heading": np.full(n, np.nan, np.float32),
+        "random_action": np.zeros(n, bool),
+        "visible": np.full((n, 1, c), np.nan, np.float32),
+        "geodesic": np.full((n, c), np.nan, np.float32),
+        "geodesic_view": np.full((n, 1, c), np.nan, np.float32),
+    }

@@ -53,6 +53,8 @@ from sim_runner.learning.qlearning import (
 )
 
 SUPERVISION = ("vlv", "strong")
+#: The ablations' switches (args names): each replaces a label by the tours' ground truth.
+TRUTHS = ("true_actions", "true_detections", "true_rewards")
 
 
 def bn_frames(tours: Any, limit: int, stride: int = 7) -> Iterator[np.ndarray]:
@@ -139,9 +141,22 @@ class _Inputs:
     spec: TrunkSpec
     net: QNetwork
     fingerprint: str
-    features: np.ndarray
+    features: np.ndarray | None
     active: Any = None
     active_features: np.ndarray | None = None
+    videos: Any = None
+    video_features: np.ndarray | None = None
+
+    def table(self) -> torch.Tensor:
+        """Every frame's features as one (rows, C, fh, fw) table: the tours' (step-major, all
+        views), then the videos'; transitions index its rows."""
+        parts = [f for f in (self.features, self.video_features) if f is not None]
+        flat = [np.asarray(f).reshape(-1, *f.shape[2:]) for f in parts]
+        return torch.from_numpy(flat[0] if len(flat) == 1 else np.concatenate(flat))
+
+    def tour_rows(self) -> int:
+        """The table's rows from the tours (the videos' start there)."""
+        return 0 if self.features is None else int(np.prod(self.features.shape[:2]))
 
 
 def train(args: argparse.Namespace) -> dict:
@@ -159,11 +174,10 @@ def train(args: argparse.Namespace) -> dict:
     run = _Run(args, work, {"command": command_line(), "args": _jsonable(vars(args))})
     report, timings = run.report, run.timings
 
+    _check_sources(args)
     inputs = _trunk_and_features(run)
     torch.set_num_threads(args.threads or extract_threads)
-    features = inputs.features
-    n, views = features.shape[:2]
-    table = torch.from_numpy(np.array(features).reshape(n * views, *features.shape[2:]))
+    table = inputs.table()
     data, mode, labels_info = _training_data(run, inputs)
     report["labels"] = labels_info
     trainer, history = _fit_head(run, inputs.net, table, data, mode)
@@ -183,13 +197,53 @@ def train(args: argparse.Namespace) -> dict:
     return report
 
 
-def _trunk_and_features(run: _Run) -> _Inputs:
-    """Stage 1: the trunk (BatchNorm statistics from the tours) and the cached features of the
-    tours, and of the active frames when the inverse model will need them."""
+def _check_sources(args: argparse.Namespace) -> None:
+    """SystemExit for a combination of sources and options that cannot train."""
+    if args.tours is None and args.videos is None:
+        raise SystemExit("error: give --tours, --videos or both: the data to learn from")
+    if args.videos is not None:
+        truths = [f"--{k.replace('_', '-')}" for k in TRUTHS if getattr(args, k)]
+        if truths:
+            raise SystemExit(f"error: {', '.join(truths)}: videos carry no ground truth")
+        if args.supervision != "vlv":
+            raise SystemExit("error: --supervision strong needs the tours' maps; videos have none")
+    if args.video_share is not None:
+        if args.tours is None or args.videos is None:
+            raise SystemExit("error: --video-share mixes --tours and --videos: give both")
+        if not 0.0 < args.video_share < 1.0:
+            raise SystemExit(f"error: --video-share must be in (0, 1), got {args.video_share}")
+
+
+def _open_dataset(path: Path, videos: bool) -> Any:
     from sim_runner.learning.tour_data import load_tours
 
+    try:
+        data = load_tours(path)
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}") from exc
+    if data.is_video != videos:
+        given, other = ("--videos", "--tours") if videos else ("--tours", "--videos")
+        kind = "rendered tours" if videos else "ingested from videos"
+        raise SystemExit(f"error: {given} {path} is {kind}: pass it as {other}")
+    return data
+
+
+def _bn_source(tours: Any, videos: Any, limit: int) -> Iterator[np.ndarray]:
+    """BatchNorm frames from the tours and the videos, half each when both are given."""
+    if tours is None or videos is None:
+        yield from bn_frames(tours if videos is None else videos, limit)
+        return
+    yield from bn_frames(tours, limit // 2)
+    yield from bn_frames(videos, limit - limit // 2)
+
+
+def _trunk_and_features(run: _Run) -> _Inputs:
+    """Stage 1: the trunk (BatchNorm statistics from the tours and videos) and the cached
+    features of the tours, the videos, and the active frames when the inverse model will
+    need them."""
     args, work = run.args, run.work
-    tours = load_tours(args.tours)
+    tours = _open_dataset(args.tours, videos=False) if args.tours else None
+    videos = _open_dataset(args.videos, videos=True) if args.videos else None
     spec = TrunkSpec(
         seed=args.seed,
         input_size=(args.input_size, args.input_size),
@@ -197,17 +251,25 @@ def _trunk_and_features(run: _Run) -> _Inputs:
         bn_images=args.bn_images,
     )
     with run.timed("trunk_s"):
-        net = make_network(spec, bn_frames(tours, spec.bn_images))
+        net = make_network(spec, _bn_source(tours, videos, spec.bn_images))
     fingerprint = trunk_fingerprint(net)
     print(f"trunk {fingerprint}: {spec}", file=sys.stderr)
 
-    with run.timed("features_tours_s"):
-        features = extract_features(net, tours, work / f"features-tours-{fingerprint}.npy")
-    inputs = _Inputs(tours, spec, net, fingerprint, features)
+    inputs = _Inputs(tours, spec, net, fingerprint, None, videos=videos)
+    if tours is not None:
+        with run.timed("features_tours_s"):
+            inputs.features = extract_features(
+                net, tours, work / f"features-tours-{fingerprint}.npy"
+            )
+    if videos is not None:
+        with run.timed("features_videos_s"):
+            inputs.video_features = extract_features(
+                net, videos, work / f"features-videos-{fingerprint}.npy"
+            )
     if args.supervision == "vlv" and not args.true_actions:
         if args.active is None:
             raise SystemExit("--active is needed for the inverse model (or --true-actions)")
-        inputs.active = load_tours(args.active)
+        inputs.active = _open_dataset(args.active, videos=False)
         with run.timed("features_active_s"):
             inputs.active_features = extract_features(
                 net, inputs.active, work / f"features-active-{fingerprint}.npy", views=(0,)
@@ -217,8 +279,15 @@ def _trunk_and_features(run: _Run) -> _Inputs:
 
 def _training_data(run: _Run, inputs: _Inputs) -> tuple[Any, str, dict[str, Any]]:
     """Stages 2-3: (data, Q-learning mode, labels info). vlv: transitions labelled by the
-    inverse model's pseudo-actions (or the true ones); strong: regression targets."""
-    from sim_runner.learning.labels import LabelConfig, build_transitions, label_report
+    inverse model's pseudo-actions (or the true ones), the tours' and the videos' over one
+    table, mixed at --video-share when given; strong: regression targets."""
+    from sim_runner.learning.labels import (
+        LabelConfig,
+        build_transitions,
+        concat_transitions,
+        label_report,
+        mix_index,
+    )
 
     args = run.args
     if args.supervision != "vlv":
@@ -230,18 +299,33 @@ def _training_data(run: _Run, inputs: _Inputs) -> tuple[Any, str, dict[str, Any]
         true_rewards=args.true_rewards,
         gamma=args.gamma,
     )
-    pseudo = _pseudo_actions(run, inputs) if inputs.active is not None else None
-    transitions = build_transitions(inputs.tours, pseudo, label_cfg)
-    labels_info = {
-        "config": _jsonable(asdict(label_cfg)),
-        "report": label_report(transitions, inputs.tours),
-    }
+    pseudo, pseudo_videos = (
+        _pseudo_actions(run, inputs) if inputs.active is not None else (None,) * 2
+    )
+    labels_info: dict[str, Any] = {"config": _jsonable(asdict(label_cfg))}
+    parts = []
+    if inputs.tours is not None:
+        from_tours = build_transitions(inputs.tours, pseudo, label_cfg)
+        labels_info["report"] = label_report(from_tours, inputs.tours)
+        parts.append((from_tours, 0))
+    if inputs.videos is not None:
+        video_cfg = LabelConfig(gamma=args.gamma, views=(0,))
+        from_videos = build_transitions(inputs.videos, pseudo_videos, video_cfg)
+        labels_info["videos_report"] = label_report(from_videos, inputs.videos)
+        labels_info["videos_reward_rule"] = inputs.videos.manifest["detections"]
+        parts.append((from_videos, inputs.tour_rows()))
+    transitions = concat_transitions(parts)
+    if args.video_share is not None:
+        first, second = len(parts[0][0]), len(parts[1][0])
+        transitions = transitions.subset(mix_index(first, second, args.video_share))
+        labels_info["video_share"] = args.video_share
     return transitions, "double_dqn", labels_info
 
 
-def _pseudo_actions(run: _Run, inputs: _Inputs) -> np.ndarray:
+def _pseudo_actions(run: _Run, inputs: _Inputs) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Stage 2: the inverse model (cached in the work folder, else trained on the active
-    frames; its report into report["inverse"]) and its pseudo-actions for the tours."""
+    frames; its report into report["inverse"]) and its pseudo-actions for the tours and the
+    videos (None for a source not given)."""
     from sim_runner.learning.inverse import (
         InverseConfig,
         load_inverse,
@@ -262,7 +346,12 @@ def _pseudo_actions(run: _Run, inputs: _Inputs) -> np.ndarray:
             save_inverse(inv_path, inverse, inv_cfg, inv_report)
     run.report["inverse"] = inv_report
     print(f"inverse model: held-out accuracy {inv_report.get('heldout_accuracy')}")
-    return predict_actions(inverse, inputs.features, inputs.tours)
+    tours = videos = None
+    if inputs.tours is not None:
+        tours = predict_actions(inverse, inputs.features, inputs.tours)
+    if inputs.videos is not None:
+        videos = predict_actions(inverse, inputs.video_features, inputs.videos, views=(0,))
+    return tours, videos
 
 
 def _fit_head(
@@ -306,7 +395,10 @@ def _training_metadata(
         "mode": trainer.config.mode,
         "q_config": trainer.config.to_dict(),
         "trunk": {**spec_dict(spec), "fingerprint": inputs.fingerprint, "frozen": True},
-        "tours": {k: tours.manifest.get(k) for k in ("split", "seed", "tours", "steps", "views")},
+        "tours": None
+        if tours is None
+        else {k: tours.manifest.get(k) for k in ("split", "seed", "tours", "steps", "views")},
+        "videos": None if inputs.videos is None else video_sources(inputs.videos),
         "transitions": int(len(data["before"]) if isinstance(data, dict) else len(data.before)),
         "labels": labels_info.get("config"),
         "inverse_heldout_accuracy": report.get("inverse", {}).get("heldout_accuracy"),
@@ -316,6 +408,31 @@ def _training_metadata(
         "command": report["command"],
         "host": f"{platform.machine()} {platform.processor() or platform.system()}",
         "torch": torch.__version__,
+    }
+
+
+def video_sources(videos: Any) -> dict[str, Any]:
+    """What a checkpoint records of the videos it learned from: each file, its length and
+    segments, and the reward rule and decoding the dataset was made with."""
+    m = videos.manifest
+    files = []
+    for shard in m["shards"]:
+        files.append(
+            {
+                "file": shard["scene"],
+                "duration_s": shard["source"].get("duration_s"),
+                "segments": len(shard["segments"]),
+                "frames": shard["steps"],
+                "detections": shard.get("detections"),
+            }
+        )
+    return {
+        "dataset": str(videos.root),
+        "files": files,
+        "steps": m["steps"],
+        "segments": m["tours"],
+        "decoding": {k: m["config"].get(k) for k in ("fps", "size", "decoder", "crop")},
+        "reward_rule": m["detections"],
     }
 
 
@@ -336,8 +453,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "train",
         help="learn the value function from tours (inverse model, pseudo-labels, Q-learning)",
     )
+    p.add_argument("--tours", type=Path, help="rendered tours to learn from (`tours` writes them)")
     p.add_argument(
-        "--tours", type=Path, required=True, help="the videos to learn from (a tours dataset)"
+        "--videos",
+        type=Path,
+        help="walkthrough videos to learn from (a dataset `videos ingest` wrote); alone or "
+        "beside --tours",
+    )
+    p.add_argument(
+        "--video-share",
+        type=float,
+        help="with --tours and --videos: the videos' share of every batch, in (0, 1) "
+        "(default: their share of the transitions)",
     )
     p.add_argument(
         "--active",

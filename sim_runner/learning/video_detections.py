@@ -44,105 +44,20 @@ import numpy as np
 from service.vocabulary import CATEGORIES
 from sim_runner.learning.labels import DEFAULT_THRESHOLDS
 
-#: COCO 2017's 80 detection categories, by their ids in the annotation files.
-COCO_CATEGORIES: dict[int, str] = dict(
-    enumerate(
-        [
-            "person",
-            "bicycle",
-            "car",
-            "motorcycle",
-            "airplane",
-            "bus",
-            "train",
-            "truck",
-            "boat",
-            "traffic light",
-            "fire hydrant",
-            None,
-            "stop sign",
-            "parking meter",
-            "bench",
-            "bird",
-            "cat",
-            "dog",
-            "horse",
-            "sheep",
-            "cow",
-            "elephant",
-            "bear",
-            "zebra",
-            "giraffe",
-            None,
-            "backpack",
-            "umbrella",
-            None,
-            None,
-            "handbag",
-            "tie",
-            "suitcase",
-            "frisbee",
-            "skis",
-            "snowboard",
-            "sports ball",
-            "kite",
-            "baseball bat",
-            "baseball glove",
-            "skateboard",
-            "surfboard",
-            "tennis racket",
-            "bottle",
-            None,
-            "wine glass",
-            "cup",
-            "fork",
-            "knife",
-            "spoon",
-            "bowl",
-            "banana",
-            "apple",
-            "sandwich",
-            "orange",
-            "broccoli",
-            "carrot",
-            "hot dog",
-            "pizza",
-            "donut",
-            "cake",
-            "chair",
-            "couch",
-            "potted plant",
-            "bed",
-            None,
-            "dining table",
-            None,
-            None,
-            "toilet",
-            None,
-            "tv",
-            "laptop",
-            "mouse",
-            "remote",
-            "keyboard",
-            "cell phone",
-            "microwave",
-            "oven",
-            "toaster",
-            "sink",
-            "refrigerator",
-            None,
-            "book",
-            "clock",
-            "vase",
-            "scissors",
-            "teddy bear",
-            "hair drier",
-            "toothbrush",
-        ],  # fmt: skip
-        start=1,
-    )
+#: COCO 2017's 80 detection categories, by their ids in the annotation files (1-90, with gaps).
+_COCO_NAMES = (
+    "person|bicycle|car|motorcycle|airplane|bus|train|truck|boat|traffic light|fire hydrant|"
+    "|stop sign|parking meter|bench|bird|cat|dog|horse|sheep|cow|elephant|bear|zebra|giraffe|"
+    "|backpack|umbrella|||handbag|tie|suitcase|frisbee|skis|snowboard|sports ball|kite|"
+    "baseball bat|baseball glove|skateboard|surfboard|tennis racket|bottle||wine glass|cup|"
+    "fork|knife|spoon|bowl|banana|apple|sandwich|orange|broccoli|carrot|hot dog|pizza|donut|"
+    "cake|chair|couch|potted plant|bed||dining table|||toilet||tv|laptop|mouse|remote|"
+    "keyboard|cell phone|microwave|oven|toaster|sink|refrigerator||book|clock|vase|scissors|"
+    "teddy bear|hair drier|toothbrush"
 )
-COCO_CATEGORIES = {k: v for k, v in COCO_CATEGORIES.items() if v is not None}
+COCO_CATEGORIES: dict[int, str] = {
+    k: name for k, name in enumerate(_COCO_NAMES.split("|"), start=1) if name
+}
 #: The detector's names of the five classes (COCO's by default).
 DEFAULT_CLASS_MAP: dict[str, str] = {
     "bed": "bed",

@@ -211,7 +211,7 @@ def _stream_info(stream: Any, container: Any) -> dict[str, Any]:
 
 def read_video(
     path: str | Path,
-    config: ReadConfig = ReadConfig(),
+    config: ReadConfig | None = None,
     on_frame: FrameHook | None = None,
     progress: bool = True,
 ) -> VideoFrames:
@@ -222,6 +222,7 @@ def read_video(
     """
     import av
 
+    config = config or ReadConfig()
     path = Path(path)
     container = _open(path)
     try:

@@ -1,0 +1,296 @@
+"""``python -m sim_runner videos``: learn from walkthrough videos.
+
+    python -m sim_runner videos ingest walkthroughs/ --detections detections/ --out data/videos
+    python -m sim_runner videos ingest tour.mp4 --detector mypkg.detect:run --out data/videos
+    python -m sim_runner videos export data/tours --out data/tour-videos
+    python -m sim_runner train --videos data/videos --active data/active --out data/train-videos
+
+``ingest`` (sim_runner.learning.video_ingest) turns video files and a detector's output into a
+dataset ``train --videos`` reads; ``export`` (sim_runner.learning.video_export) writes rendered
+tours as MP4 files with an ideal detector's COCO JSON, to try the video path without downloads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from service.vocabulary import CATEGORIES
+from sim_runner.learning.video_detections import (
+    DEFAULT_CLASS_MAP,
+    DEFAULT_MIN_AREA,
+    DEFAULT_MIN_SCORE,
+    DetectionsError,
+    RewardRule,
+    parse_per_class,
+)
+from sim_runner.learning.video_read import DEFAULT_FPS, ReadConfig
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the `videos` command and its `ingest` and `export` subcommands."""
+    p = subparsers.add_parser(
+        "videos",
+        help="learn from walkthrough videos: ingest video files and a detector's output, or "
+        "export rendered tours as videos",
+    )
+    sub = p.add_subparsers(dest="videos_command", metavar="{ingest,export}", required=True)
+    _ingest_parser(sub)
+    _export_parser(sub)
+    return p
+
+
+def _ingest_parser(sub: Any) -> None:
+    q = sub.add_parser(
+        "ingest",
+        help="decode videos into a dataset `train --videos` reads",
+        description="Decode walkthrough videos (any format FFmpeg reads) into a dataset: frames "
+        "resampled to a robot's step rate, centre-cropped and resized, split at shot cuts and "
+        "where a frame is too dark or blurred; per frame, the detector's verdict per class. A "
+        "file that cannot be used is reported and skipped; the exit status is 1 when any was.",
+    )
+    q.add_argument("videos", nargs="+", type=Path, help="video files, or folders of them")
+    q.add_argument("--out", type=Path, required=True, help="dataset folder (replaced)")
+    q.add_argument(
+        "--fps",
+        type=float,
+        default=DEFAULT_FPS,
+        help="frames kept per second of video (default %(default)g: one 0.25 m step apart for a "
+        "camera walking 1 m/s)",
+    )
+    q.add_argument("--size", type=int, default=128, help="side of the kept square frames (px)")
+    q.add_argument("--hfov", type=float, default=90.0, help="the crop's HFOV, recorded (degrees)")
+    defaults = ReadConfig()
+    q.add_argument(
+        "--min-brightness",
+        type=float,
+        default=defaults.min_brightness,
+        help="drop frames whose mean luma is below this, 0-1 (default %(default)g)",
+    )
+    q.add_argument(
+        "--max-blur",
+        type=float,
+        default=defaults.max_blur,
+        help="drop frames blurrier than this, 0 sharp to 1 (default %(default)g)",
+    )
+    q.add_argument(
+        "--cut-threshold",
+        type=float,
+        default=defaults.cut_threshold,
+        help="colour-histogram distance between frames that starts a new shot (default "
+        "%(default)g)",
+    )
+    d = q.add_argument_group("detections (one of --detections or --detector)")
+    d.add_argument(
+        "--detections",
+        type=Path,
+        help="COCO results JSON of the video, or a folder of <video name>.json, one per video",
+    )
+    d.add_argument(
+        "--images",
+        type=Path,
+        help="a COCO file whose 'images' name each image id's frame by file name (default: "
+        "image ids are 0-based frame indices, unless the detections file lists its images)",
+    )
+    d.add_argument(
+        "--first-frame-number",
+        type=int,
+        default=1,
+        help="the number in the first frame's file name (ffmpeg's %%06d.png: 1)",
+    )
+    d.add_argument("--detector", help="module:function run on the kept frames (see docs/videos.md)")
+    d.add_argument(
+        "--labels",
+        type=Path,
+        help="the detector's label set: COCO 'categories' [{id, name}] (default COCO 2017's)",
+    )
+    d.add_argument(
+        "--class-map",
+        help="detector names of the five classes, e.g. 'sofa=couch,table=dining_table' "
+        f"(default COCO's: {', '.join(f'{k}={v}' for k, v in DEFAULT_CLASS_MAP.items())})",
+    )
+    d.add_argument(
+        "--min-score",
+        default=str(DEFAULT_MIN_SCORE),
+        help="least score of a detection that counts: one value or per class, 'bed=0.6,...' "
+        "(default %(default)s)",
+    )
+    d.add_argument(
+        "--min-area",
+        help="fraction of the view a class's detections must cover to reward it: one value or "
+        "per class (default "
+        + ", ".join(f"{c} {DEFAULT_MIN_AREA[c]:.3f}" for c in CATEGORIES)
+        + ")",
+    )
+    q.set_defaults(func=main_ingest)
+
+
+def _export_parser(sub: Any) -> None:
+    q = sub.add_parser(
+        "export",
+        help="write rendered tours as MP4 videos with an ideal detector's COCO JSON",
+    )
+    q.add_argument("tours", type=Path, help="a tours dataset (rendered in the embedded houses)")
+    q.add_argument("--out", type=Path, required=True, help="output folder")
+    q.add_argument("--fps", type=float, default=DEFAULT_FPS, help="robot steps per second of video")
+    q.add_argument("--substeps", type=int, default=6, help="video frames per step")
+    q.add_argument("--crf", type=int, default=18, help="H.264 quality, 0 lossless to 51")
+    q.add_argument("--tours-ids", help="which tours, e.g. '0,3,7' (default all)")
+    q.add_argument(
+        "--one-file", action="store_true", help="all tours in one video, joined end to end"
+    )
+    q.set_defaults(func=main_export)
+
+
+def _class_map(text: str | None) -> dict[str, str] | None:
+    if text is None:
+        return None
+    out = {}
+    for part in text.split(","):
+        name, _, target = part.partition("=")
+        if target.strip() not in CATEGORIES:
+            raise ValueError(
+                f"--class-map: {part!r} must map a detector name to one of {', '.join(CATEGORIES)}"
+            )
+        out[name.strip()] = target.strip()
+    return out
+
+
+def _labels(path: Path | None) -> dict[int, str] | None:
+    if path is None:
+        return None
+    try:
+        found = json.loads(path.read_text())
+        cats = found.get("categories", found) if isinstance(found, dict) else found
+        return {int(c["id"]): str(c["name"]) for c in cats}
+    except (OSError, ValueError, TypeError, KeyError) as exc:
+        raise ValueError(f"--labels {path}: not a COCO categories list ({exc})") from exc
+
+
+def main_ingest(args: argparse.Namespace) -> int:
+    """Ingest args.videos; print a summary; 1 when any file was skipped, 2 on bad options."""
+    from sim_runner.learning.video_ingest import DetectionSource, ingest_videos
+
+    try:
+        if args.detections is not None and args.detector is not None:
+            raise ValueError("give --detections or --detector, not both")
+        if args.detections is not None and not args.detections.exists():
+            raise ValueError(f"--detections {args.detections}: no such file or folder")
+        config = ReadConfig(
+            fps=args.fps,
+            size=args.size,
+            min_brightness=args.min_brightness,
+            max_blur=args.max_blur,
+            cut_threshold=args.cut_threshold,
+        )
+        rule = RewardRule(
+            min_score=parse_per_class(
+                args.min_score, dict.fromkeys(CATEGORIES, DEFAULT_MIN_SCORE), "--min-score"
+            ),
+            min_area=parse_per_class(args.min_area, DEFAULT_MIN_AREA, "--min-area")
+            if args.min_area
+            else dict(DEFAULT_MIN_AREA),
+        )
+        source = DetectionSource(
+            path=args.detections,
+            images=args.images,
+            first_frame_number=args.first_frame_number,
+            detector=args.detector,
+            labels=_labels(args.labels),
+            class_map=_class_map(args.class_map),
+        )
+        if args.detector is not None:
+            from sim_runner.learning.video_detections import load_detector
+
+            load_detector(args.detector)  # fail before decoding anything
+    except (ValueError, DetectionsError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    try:
+        manifest, skipped = ingest_videos(args.videos, args.out, config, rule, source, args.hfov)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if manifest is None:
+        print(f"error: none of the {len(skipped)} videos could be ingested", file=sys.stderr)
+        return 1
+    from sim_runner.learning.tour_data import load_tours
+
+    wall = time.perf_counter() - t0
+    videos = load_tours(args.out)
+    rewards = reward_counts(videos.det_area, manifest["detections"]["min_area"])
+    print(ingest_summary(manifest, wall, rewards))
+    if source.kind == "none":
+        print(
+            "warning: no detections (--detections or --detector): every reward is 0, and a "
+            "value learned from this dataset learns nothing",
+            file=sys.stderr,
+        )
+    return 1 if skipped else 0
+
+
+def ingest_summary(manifest: dict[str, Any], wall_s: float, rewards: dict[str, int]) -> str:
+    """One paragraph on an ingested dataset; rewards: frames rewarding each class."""
+    shards = manifest["shards"]
+    decoded = sum(s["counts"]["decoded"] for s in shards)
+    dropped = {
+        k: sum(s["counts"][k] for s in shards)
+        for k in ("dark", "blurred", "short_segments_dropped")
+    }
+    duration = sum(s["source"].get("duration_s") or 0.0 for s in shards)
+    cfg = manifest["config"]
+    rewarded = ", ".join(f"{c} {n}" for c, n in rewards.items())
+    return (
+        f"ingested {len(shards)} videos ({duration / 60:.1f} min, {decoded} frames decoded) into "
+        f"{manifest['tours']} segments and {manifest['steps']} frames at {cfg['fps']:g}/s, "
+        f"{cfg['size']}x{cfg['size']}; dropped {dropped['dark']} dark and {dropped['blurred']} "
+        f"blurred frames and {dropped['short_segments_dropped']} short segments; detections "
+        f"({manifest['detections']['source']}) reward frames: {rewarded}; "
+        f"{len(manifest['skipped'])} skipped; {wall_s:.1f} s wall, "
+        f"{decoded / max(wall_s, 1e-9):.0f} frames/s."
+    )
+
+
+def main_export(args: argparse.Namespace) -> int:
+    """Export the tours as videos; print where they went."""
+    from sim_runner.learning.video_export import export_tours
+
+    try:
+        ids = None
+        if args.tours_ids:
+            ids = [int(t) for t in args.tours_ids.split(",")]
+        manifest = export_tours(
+            args.tours,
+            args.out,
+            fps=args.fps,
+            substeps=args.substeps,
+            crf=args.crf,
+            tours=ids,
+            one_file=args.one_file,
+        )
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    frames = sum(v["frames"] for v in manifest["videos"])
+    files = len({v["video"] for v in manifest["videos"]})
+    print(
+        f"wrote {files} videos ({len(manifest['videos'])} tours, {frames} frames at "
+        f"{manifest['frame_rate']:g} frames/s) and their COCO detections to {args.out} in "
+        f"{manifest['wall_s']:.0f} s; list: {args.out / 'export.json'}"
+    )
+    return 0
+
+
+def reward_counts(det_area: np.ndarray, min_area: dict[str, float]) -> dict[str, int]:
+    """Frames rewarding each class under the reward rule (for summaries and tests)."""
+    from sim_runner.learning.video_detections import frame_rewards
+
+    rewards = frame_rewards(det_area, min_area).reshape(-1, len(CATEGORIES))
+    return {c: int(rewards[:, k].sum()) for k, c in enumerate(CATEGORIES)}
