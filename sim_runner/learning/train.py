@@ -152,7 +152,8 @@ class _Inputs:
         views), then the videos'; transitions index its rows."""
         parts = [f for f in (self.features, self.video_features) if f is not None]
         flat = [np.asarray(f).reshape(-1, *f.shape[2:]) for f in parts]
-        return torch.from_numpy(flat[0] if len(flat) == 1 else np.concatenate(flat))
+        # A copy either way: the features are read-only memory maps of the cache files.
+        return torch.from_numpy(np.array(flat[0]) if len(flat) == 1 else np.concatenate(flat))
 
     def tour_rows(self) -> int:
         """The table's rows from the tours (the videos' start there)."""
@@ -294,6 +295,7 @@ def _training_data(run: _Run, inputs: _Inputs) -> tuple[Any, str, dict[str, Any]
         labels_info = {"targets": "gamma^(geodesic_view / 0.25)", "gamma": args.gamma}
         return strong_targets(inputs.tours, args.gamma), "regress", labels_info
     label_cfg = LabelConfig(
+        views=tuple(args.views),
         true_actions=args.true_actions,
         true_detections=args.true_detections,
         true_rewards=args.true_rewards,
@@ -482,6 +484,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--true-actions", action="store_true", help="ablation: the tours' actions")
     p.add_argument("--true-detections", action="store_true", help="ablation: noise-free scores")
     p.add_argument("--true-rewards", action="store_true", help="ablation: geodesic < 1 m")
+    p.add_argument(
+        "--views",
+        type=_views,
+        default=(0, 1, 2, 3),
+        help="which of the tours' views make transitions, e.g. '0' for the front camera only "
+        "(as a video has; default all four)",
+    )
     p.add_argument("--input-size", type=int, default=96, help="network input side (px)")
     p.add_argument("--trunk-weights", type=Path, help="torchvision ResNet-18 state dict")
     p.add_argument("--bn-images", type=int, default=4096, help="frames for BN statistics")
@@ -502,6 +511,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--resume", action="store_true", help="continue OUT/trainer.pt")
     p.set_defaults(func=main_train)
+
+
+def _views(text: str) -> tuple[int, ...]:
+    try:
+        views = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        views = ()
+    if not views or min(views) < 0 or max(views) > 3 or len(set(views)) != len(views):
+        raise argparse.ArgumentTypeError(
+            f"views are distinct numbers 0-3, e.g. '0,2'; got {text!r}"
+        )
+    return views
 
 
 def main_train(args: argparse.Namespace) -> int:

@@ -34,6 +34,7 @@ import importlib
 import json
 import math
 import re
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -300,9 +301,17 @@ def from_detector(
     return out
 
 
+def _mask_utils() -> Any:
+    try:
+        from pycocotools import mask as mask_utils
+    except ImportError as exc:
+        raise ImportError("COCO masks need pycocotools: pip install 'vlv-nav[videos]'") from exc
+    return mask_utils
+
+
 def encode_mask(mask: np.ndarray) -> dict[str, Any]:
     """COCO RLE of an (H, W) bool mask, JSON-able (counts as text)."""
-    from pycocotools import mask as mask_utils
+    mask_utils = _mask_utils()
 
     rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
     return {"size": [int(v) for v in rle["size"]], "counts": rle["counts"].decode("ascii")}
@@ -313,8 +322,7 @@ def _mask_of(det: Detection, height: int, width: int) -> np.ndarray | None:
     seg = det.segmentation
     if not seg:
         return None
-    from pycocotools import mask as mask_utils
-
+    mask_utils = _mask_utils()
     try:
         if isinstance(seg, list):  # polygons
             rle = mask_utils.merge(mask_utils.frPyObjects(seg, height, width))
@@ -326,7 +334,9 @@ def _mask_of(det: Detection, height: int, width: int) -> np.ndarray | None:
                 rle = {"size": seg["size"], "counts": counts.encode("ascii")}
             if list(rle["size"]) != [height, width]:
                 raise DetectionsError(f"a {seg['size']} mask on a {height}x{width} video frame")
-        return mask_utils.decode(rle).astype(bool)
+        with warnings.catch_warnings():  # pycocotools' own use of numpy's copy keyword
+            warnings.simplefilter("ignore", DeprecationWarning)
+            return mask_utils.decode(rle).astype(bool)
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise DetectionsError(f"a segmentation pycocotools cannot decode ({exc})") from exc
 

@@ -36,7 +36,7 @@ from sim_runner.learning.video_detections import (
     DEFAULT_CLASS_MAP,
     encode_mask,
 )
-from sim_runner.learning.video_read import DEFAULT_FPS
+from sim_runner.learning.video_read import DEFAULT_FPS, require_av
 from sim_runner.nav_env import Observation, SimCamera
 
 EXPORT_FORMAT = "vlv-video-export"
@@ -91,8 +91,7 @@ class _Writer:
     """One MP4 being written with PyAV (H.264, yuv420p, constant frame rate)."""
 
     def __init__(self, path: Path, rate: int, camera: SimCamera, crf: int) -> None:
-        import av
-
+        av = require_av()
         self.path = path
         self.container = av.open(str(path), "w")
         codec = "libx264" if "libx264" in av.codecs_available else "mpeg4"
@@ -104,8 +103,7 @@ class _Writer:
         self.frames = 0
 
     def add(self, rgb: np.ndarray) -> None:
-        import av
-
+        av = require_av()
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
         frame.pts = self.frames
         for packet in self.stream.encode(frame):

@@ -44,7 +44,13 @@ from sim_runner.learning.video_detections import (
     load_coco,
     load_detector,
 )
-from sim_runner.learning.video_read import ReadConfig, VideoError, VideoFrames, read_video
+from sim_runner.learning.video_read import (
+    ReadConfig,
+    VideoError,
+    VideoFrames,
+    read_video,
+    require_av,
+)
 from sim_runner.nav_env import SimCamera
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".m4v", ".mkv", ".webm", ".avi")
@@ -207,8 +213,7 @@ def ingest_videos(
 ) -> tuple[dict[str, Any] | None, list[dict[str, str]]]:
     """Ingest the videos into out_dir; (the manifest or None when no video could be used, the
     skipped files with their errors). A rerun replaces the dataset in out_dir."""
-    import av
-
+    av = require_av()
     config, rule = config or ReadConfig(), rule or RewardRule()
     detections = detections or DetectionSource()
     paths = expand_videos(videos)

@@ -169,8 +169,19 @@ class VideoFrames:
 FrameHook = Callable[[int, np.ndarray], None]
 
 
+def require_av() -> Any:
+    """The av module (PyAV); ImportError naming the extra that installs it."""
+    try:
+        import av
+    except ImportError as exc:
+        raise ImportError(
+            "reading and writing videos needs PyAV: pip install 'vlv-nav[videos]'"
+        ) from exc
+    return av
+
+
 def _open(path: Path) -> Any:
-    import av
+    av = require_av()
 
     try:
         container = av.open(str(path))
@@ -220,8 +231,7 @@ def read_video(
     on_frame: called with each kept frame's source index and full-resolution RGB (for a
     detector run in-process, before the crop). VideoError when the file cannot be used.
     """
-    import av
-
+    av = require_av()
     config = config or ReadConfig()
     path = Path(path)
     container = _open(path)

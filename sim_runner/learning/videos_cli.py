@@ -13,6 +13,7 @@ tours as MP4 files with an ideal detector's COCO JSON, to try the video path wit
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -40,7 +41,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="learn from walkthrough videos: ingest video files and a detector's output, or "
         "export rendered tours as videos",
     )
-    sub = p.add_subparsers(dest="videos_command", metavar="{ingest,export}", required=True)
+    sub = p.add_subparsers(
+        dest="videos_command",
+        metavar="{ingest,export}",
+        required=True,
+        help="ingest: video files to a dataset; export: rendered tours to video files",
+        parser_class=functools.partial(argparse.ArgumentParser, formatter_class=p.formatter_class),
+    )
     _ingest_parser(sub)
     _export_parser(sub)
     return p
@@ -218,6 +225,9 @@ def main_ingest(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        print(f"error: --out {args.out}: cannot write the dataset there ({exc})", file=sys.stderr)
+        return 2
     if manifest is None:
         print(f"error: none of the {len(skipped)} videos could be ingested", file=sys.stderr)
         return 1
@@ -265,7 +275,12 @@ def main_export(args: argparse.Namespace) -> int:
     try:
         ids = None
         if args.tours_ids:
-            ids = [int(t) for t in args.tours_ids.split(",")]
+            try:
+                ids = [int(t) for t in args.tours_ids.split(",")]
+            except ValueError:
+                raise ValueError(
+                    f"--tours-ids: expected tour numbers such as '0,3,7', got {args.tours_ids!r}"
+                ) from None
         manifest = export_tours(
             args.tours,
             args.out,
@@ -275,7 +290,7 @@ def main_export(args: argparse.Namespace) -> int:
             tours=ids,
             one_file=args.one_file,
         )
-    except ValueError as exc:
+    except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     frames = sum(v["frames"] for v in manifest["videos"])

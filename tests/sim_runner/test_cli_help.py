@@ -26,6 +26,11 @@ def subcommands_action() -> argparse._SubParsersAction:
 
 
 COMMANDS = dict(subcommands_action().choices)
+# Commands with subcommands of their own (videos ingest, videos export): each checked too.
+for _name, _parser in list(COMMANDS.items()):
+    for _action in _parser._actions:
+        if isinstance(_action, argparse._SubParsersAction):
+            COMMANDS.update({f"{_name} {k}": v for k, v in _action.choices.items()})
 
 
 def test_every_command_has_a_plain_summary() -> None:

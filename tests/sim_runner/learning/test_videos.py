@@ -1,0 +1,331 @@
+"""Learning from videos: export rendered tours as MP4 + COCO JSON, ingest them back, train.
+
+Real files throughout: H.264 written and read with PyAV, COCO masks with pycocotools.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from service.model import load_checkpoint
+from service.vocabulary import CATEGORIES
+from sim_runner.__main__ import build_parser, main
+from sim_runner.embedded import EmbeddedEnv
+from sim_runner.learning.features import TrunkSpec, extract_features, make_network
+from sim_runner.learning.inverse import InverseConfig, predict_actions, train_inverse
+from sim_runner.learning.labels import LabelConfig, build_transitions, frame_rewards
+from sim_runner.learning.tour_data import UNKNOWN_ACTION, load_tours
+from sim_runner.learning.tours import generate_tours
+from sim_runner.learning.video_export import export_tours
+from sim_runner.learning.video_ingest import DetectionSource, ingest_videos
+from sim_runner.learning.video_read import ReadConfig, read_video
+from sim_runner.nav_env import SimCamera
+
+pytest.importorskip("av", reason="the video tests need PyAV: pip install -e '.[dev]'")
+pytest.importorskip("pycocotools", reason="the video tests need pycocotools")
+
+CAMERA = SimCamera(width=48, height=48)
+
+
+@pytest.fixture(scope="module")
+def tours(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("tours")
+    generate_tours(
+        out, houses=3, tours_per_house=2, max_steps=20, camera=CAMERA, seed=5, progress=False
+    )
+    return out
+
+
+@pytest.fixture(scope="module")
+def exported(tours: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("mp4")
+    export_tours(tours, out, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def ingested(exported: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("videos")
+    source = DetectionSource(path=exported)
+    manifest, skipped = ingest_videos(
+        [exported], out, ReadConfig(size=48), None, source, progress=False
+    )
+    assert manifest is not None and skipped == []
+    return out
+
+
+@pytest.fixture(scope="module")
+def active(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("active")
+    generate_tours(
+        out,
+        split="train",
+        houses=2,
+        tours_per_house=3,
+        max_steps=30,
+        random_action_prob=0.5,
+        camera=CAMERA,
+        progress=False,
+    )
+    return out
+
+
+def test_exported_step_frames_are_the_recorded_views(tours: Path, exported: Path) -> None:
+    """The ideal detector's masks belong to the frames the tours recorded: the renderer is
+    deterministic, and a step's video frame is rendered at the step's recorded pose."""
+    data = load_tours(tours)
+    listing = json.loads((exported / "export.json").read_text())
+    assert len(listing["videos"]) == len(np.unique(data.tour))
+    entry = listing["videos"][1]
+    steps = np.flatnonzero(data.tour == entry["tour"])
+    assert entry["frames"] == 6 * (len(steps) - 1) + 1 and entry["step_frames"][1] == 6
+    env = EmbeddedEnv(camera=CAMERA, cache_houses=1)
+    env.load(entry["scene"])
+    for k in (0, len(steps) - 1):
+        n = steps[k]
+        view = env.view(tuple(data.xy[n].astype(float)), float(data.heading[n]))
+        assert np.array_equal(view.rgb, data.rgb([n])[0, 0])
+    coco = json.loads((exported / entry["detections"]).read_text())
+    assert coco and {d["score"] for d in coco} == {1.0}
+    assert {d["category_id"] for d in coco} <= {62, 63, 65, 67, 70}
+
+
+def test_round_trip_gives_the_steps_the_rewards_and_the_pseudo_actions(
+    tours: Path, ingested: Path, active: Path, tmp_path: Path
+) -> None:
+    data, videos = load_tours(tours), load_tours(ingested)
+    assert videos.is_video and videos.manifest["views"] == 1
+    # One segment per tour, one frame per step, in order.
+    assert len(videos) == len(data) and videos.manifest["tours"] == len(np.unique(data.tour))
+    assert np.array_equal(videos.t, data.t)
+    assert np.array_equal(videos.action == -1, data.action == -1)
+    assert set(np.unique(videos.action)) == {-1, UNKNOWN_ACTION}
+    # The frames survive the codec (H.264 at crf 18: a few grey levels).
+    error = np.abs(videos.rgb(range(len(videos))).astype(int) - data.rgb(range(len(data)))[:, :1])
+    assert error.mean() < 6.0
+    # Identical rewards: the ideal detector's masks against the tours' noise-free rewards.
+    direct = frame_rewards(data, LabelConfig(true_detections=True))[:, 0]
+    assert direct.sum() > 0
+    assert np.array_equal(frame_rewards(videos, LabelConfig(views=(0,))), direct[:, None])
+    # Pseudo-actions from one inverse model, on the tours' frames and on the decoded ones.
+    active_data = load_tours(active)
+    net = make_network(
+        TrunkSpec(input_size=(48, 48), bn_images=64), active_data.rgb(range(64))[:, 0]
+    )
+    feats = extract_features(net, data, tmp_path / "t.npy", views=(0,), progress=False)
+    vfeats = extract_features(net, videos, tmp_path / "v.npy", progress=False)
+    afeats = extract_features(net, active_data, tmp_path / "a.npy", views=(0,), progress=False)
+    inverse, _ = train_inverse(afeats, active_data, InverseConfig(epochs=3, lr=1e-3), False)
+    a = predict_actions(inverse, feats, data, views=(0,))[:, 0]
+    b = predict_actions(inverse, vfeats, videos, views=(0,))[:, 0]
+    moved = data.action >= 0
+    assert (a[moved] == b[moved]).mean() >= 0.9
+    transitions = build_transitions(videos, b[:, None], LabelConfig(views=(0,)))
+    assert len(transitions) == int(moved.sum())
+
+
+def test_three_tours_joined_give_three_segments_and_no_transition_spans_two(
+    tours: Path, tmp_path: Path
+) -> None:
+    data = load_tours(tours)
+    firsts = [int(data.tour[data.scene == s][0]) for s in range(3)]  # one tour per house
+    listing = export_tours(tours, tmp_path / "joined", tours=firsts, one_file=True, progress=False)
+    read = read_video(tmp_path / "joined" / "tours.mp4", progress=False)
+    assert read.segments == 3 and read.counts["cuts"] == 2
+    starts = [v["first_frame"] for v in listing["videos"]]
+    for s in range(3):
+        frames = read.source_index[read.segment == s]
+        assert frames[0] == starts[s]
+        assert s == 2 or frames[-1] < starts[s + 1]
+        assert len(frames) == listing["videos"][s]["steps"]
+
+
+def _frames_video(path: Path, frames: np.ndarray, rate: int = 4) -> None:
+    import av
+
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("libx264", rate=rate)
+        stream.width, stream.height = frames.shape[2], frames.shape[1]
+        stream.pix_fmt = "yuv420p"
+        for k, rgb in enumerate(frames):
+            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
+            frame.pts = k
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+
+
+def test_dark_and_blurred_frames_are_dropped_and_split_the_segment(
+    tours: Path, tmp_path: Path
+) -> None:
+    import cv2
+
+    data = load_tours(tours)
+    frames = data.rgb(range(12))[:, 0].copy()
+    frames[4] = (frames[4] * 0.05).astype(np.uint8)  # a light switched off
+    frames[8] = cv2.GaussianBlur(frames[8], (0, 0), 2.5)  # a shaken camera
+    _frames_video(tmp_path / "v.mp4", frames)
+    read = read_video(tmp_path / "v.mp4", ReadConfig(cut_threshold=1.0), progress=False)
+    assert read.counts["dark"] == 1 and read.counts["blurred"] == 1
+    assert read.source_index.tolist() == [0, 1, 2, 3, 5, 6, 7, 9, 10, 11]
+    assert read.segment.tolist() == [0, 0, 0, 0, 1, 1, 1, 2, 2, 2]
+
+
+def test_resampling_keeps_one_frame_per_tick_of_the_chosen_rate(
+    tours: Path, tmp_path: Path
+) -> None:
+    frames = load_tours(tours).rgb(range(24))[:, 0]
+    _frames_video(tmp_path / "v.mp4", frames, rate=12)  # 2 s at 12 frames/s
+    read = read_video(tmp_path / "v.mp4", ReadConfig(fps=4, cut_threshold=1.0), progress=False)
+    assert read.source_index.tolist() == list(range(0, 24, 3))
+    assert np.allclose(read.time_s, np.arange(8) * 0.25)
+
+
+def test_a_bad_batch_reports_each_bad_file_and_ingests_the_rest(
+    exported: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = tmp_path / "batch"
+    folder.mkdir()
+    for name in ("tour-00000", "tour-00001", "tour-00002", "tour-00003"):
+        shutil.copy(exported / f"{name}.mp4", folder / f"{name}.mp4")
+        shutil.copy(exported / f"{name}.json", folder / f"{name}.json")
+    # A truncated download, a file that is not a video, and two bad detection files.
+    blob = (folder / "tour-00000.mp4").read_bytes()
+    (folder / "tour-00000.mp4").write_bytes(blob[: len(blob) // 2])
+    (folder / "notes.mp4").write_text("not a video\n")
+    (folder / "notes.json").write_text("[]\n")
+    unknown_frame = json.loads((folder / "tour-00002.json").read_text())
+    unknown_frame.append({**unknown_frame[0], "image_id": 100000})
+    (folder / "tour-00002.json").write_text(json.dumps(unknown_frame))
+    unknown_category = json.loads((folder / "tour-00003.json").read_text())
+    unknown_category[0]["category_id"] = 999
+    (folder / "tour-00003.json").write_text(json.dumps(unknown_category))
+    out = tmp_path / "out"
+    argv = ["videos", "ingest", str(folder), "--detections", str(folder), "--out", str(out)]
+    argv += ["--size", "48"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert [Path(s).name for s in manifest["scenes"]] == ["tour-00001.mp4"]
+    assert len(list(out.glob("shard-*.npz"))) == 1
+    skipped = {Path(s["file"]).name: s["error"] for s in manifest["skipped"]}
+    assert set(skipped) == {"tour-00000.mp4", "notes.mp4", "tour-00002.mp4", "tour-00003.mp4"}
+    assert "truncated" in skipped["tour-00000.mp4"] or "not a readable" in skipped["tour-00000.mp4"]
+    assert "not a readable video" in skipped["notes.mp4"]
+    assert (
+        "tour-00002.json" in skipped["tour-00002.mp4"]
+        and "frame 100000" in skipped["tour-00002.mp4"]
+    )
+    assert "tour-00003.json" in skipped["tour-00003.mp4"] and "999" in skipped["tour-00003.mp4"]
+    for name in skipped:
+        assert name in err
+    assert len(load_tours(out)) == manifest["steps"] > 0
+
+
+@pytest.mark.parametrize(
+    ("extra", "says"),
+    [
+        (["--fps", "0"], "frame rate"),
+        (["--fps", "nan"], "frame rate"),
+        (["--min-score", "bed=2"], "min_score"),
+        (["--min-area", "sofa=0.1"], "unknown class"),
+        (["--detector", "no_such_module:run"], "cannot be imported"),
+    ],
+)
+def test_bad_options_are_refused_before_anything_is_written(
+    exported: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list, says: str
+) -> None:
+    out = tmp_path / "out"
+    argv = ["videos", "ingest", str(exported / "tour-00001.mp4"), "--out", str(out), *extra]
+    assert main(argv) == 2
+    assert says in capsys.readouterr().err
+    assert not (out / "manifest.json").exists()
+
+
+def test_a_detector_function_runs_on_the_full_frames(
+    exported: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """--detector module:function: a user's detector, in-process (here one that sees a chair
+    filling the left half of every frame, and a person it must ignore)."""
+    (tmp_path / "my_detector.py").write_text(
+        "def run(frames):\n"
+        "    out = []\n"
+        "    for f in frames:\n"
+        "        h, w = f.shape[:2]\n"
+        "        out.append([{'category': 'chair', 'score': 0.9, 'bbox': [0, 0, w / 2, h]},\n"
+        "                    {'category': 1, 'score': 0.99, 'bbox': [0, 0, w, h]}])\n"
+        "    return out\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    out = tmp_path / "out"
+    video = exported / "tour-00001.mp4"
+    assert (
+        main(["videos", "ingest", str(video), "--detector", "my_detector:run", "--out", str(out)])
+        == 0
+    )
+    videos = load_tours(out)
+    chair = CATEGORIES.index("chair")
+    assert np.allclose(videos.det_area[:, 0, chair], 0.5)
+    assert np.allclose(videos.det_score[:, 0, chair], 0.9)
+    others = np.delete(videos.det_area[:, 0], chair, axis=1)
+    assert not others.any()
+    assert frame_rewards(videos, LabelConfig(views=(0,)))[:, 0, chair].all()
+
+
+def test_train_from_videos_alone_and_mixed_records_the_sources(
+    tours: Path, ingested: Path, active: Path, tmp_path: Path
+) -> None:
+    from sim_runner.learning.train import train
+
+    common = ["--active", str(active), "--work", str(tmp_path / "work"), "--input-size", "48"]
+    common += ["--bn-images", "64", "--inverse-epochs", "1", "--steps", "60", "--log-every", "20"]
+    common += ["--target-sync", "20", "--threads", "1"]
+    out = tmp_path / "videos"
+    train(
+        build_parser().parse_args(["train", "--videos", str(ingested), "--out", str(out), *common])
+    )
+    _, meta = load_checkpoint(out / "vlv-qnet.pt")
+    sources = meta.training["videos"]
+    assert [Path(f["file"]).name for f in sources["files"]][:2] == [
+        "tour-00000.mp4",
+        "tour-00001.mp4",
+    ]
+    assert sources["reward_rule"]["source"] == "coco" and meta.training["tours"] is None
+    mixed = tmp_path / "mixed"
+    argv = ["train", "--tours", str(tours), "--videos", str(ingested), "--video-share", "0.5"]
+    report = train(build_parser().parse_args([*argv, "--out", str(mixed), *common]))
+    assert report["labels"]["video_share"] == 0.5
+    n_tours = report["labels"]["report"]["transitions"]
+    assert (
+        report["training"]["transitions"] == 2 * n_tours
+    )  # tours 4 views > videos 1: videos cycled
+    assert torch.load(mixed / "vlv-qnet.pt", weights_only=True)["state_dict"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "says"),
+    [
+        (["--videos", "V", "--true-actions"], "videos carry no ground truth"),
+        (["--videos", "V", "--supervision", "strong"], "videos have none"),
+        (["--tours", "V"], "pass it as --videos"),
+        (["--videos", "T"], "pass it as --tours"),
+        (["--videos", "V", "--video-share", "0.5"], "give both"),
+        ([], "give --tours, --videos or both"),
+    ],
+)
+def test_train_refuses_sources_it_cannot_learn_from(
+    tours: Path, ingested: Path, tmp_path: Path, extra: list, says: str
+) -> None:
+    from sim_runner.learning.train import train
+
+    extra = [{"V": str(ingested), "T": str(tours)}.get(a, a) for a in extra]
+    args = build_parser().parse_args(["train", "--out", str(tmp_path / "o"), *extra])
+    with pytest.raises(SystemExit, match=says):
+        train(args)
