@@ -158,42 +158,9 @@ def export_tours(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    entries: list[dict[str, Any]] = []
-    writer: _Writer | None = None
-    results: list[dict[str, Any]] = []
-    bar = tqdm(chosen, desc="export", unit="tour", disable=not progress)
     try:
-        for tour in bar:
-            steps = np.flatnonzero(data.tour == tour)
-            scene = data.manifest["scenes"][int(data.scene[steps[0]])]
-            env.load(scene)
-            if writer is None or not one_file:
-                name = "tours" if one_file else f"tour-{tour:05d}"
-                writer = _Writer(out / f"{name}.mp4", int(rate), camera, crf)
-                results = []
-            first = writer.frames
-            for x, y, heading in _poses(data, steps, substeps):
-                obs = env.view((x, y), heading)
-                results.extend(coco_results(obs, writer.frames))
-                writer.add(obs.rgb)
-            entries.append(
-                {
-                    "tour": tour,
-                    "scene": scene,
-                    "steps": len(steps),
-                    "video": writer.path.name,
-                    "detections": writer.path.with_suffix(".json").name,
-                    "first_frame": first,
-                    "frames": writer.frames - first,
-                    "step_frames": [first + k * substeps for k in range(len(steps))],
-                }
-            )
-            if not one_file:
-                _finish(writer, results)
-        if one_file and writer is not None:
-            _finish(writer, results)
+        entries = _write_videos(data, env, out, chosen, rate, substeps, crf, one_file, progress)
     finally:
-        bar.close()
         env.close()
     manifest = {
         "format": EXPORT_FORMAT,
@@ -210,6 +177,54 @@ def export_tours(
     }
     (out / "export.json").write_text(json.dumps(manifest, indent=2) + "\n")
     return manifest
+
+
+def _write_videos(
+    data: Tours,
+    env: Any,
+    out: Path,
+    chosen: list[int],
+    rate: float,
+    substeps: int,
+    crf: int,
+    one_file: bool,
+    progress: bool,
+) -> list[dict[str, Any]]:
+    """Render and encode the chosen tours (one file each, or one_file); their manifest entries."""
+    camera = SimCamera(**data.manifest["camera"])
+    entries: list[dict[str, Any]] = []
+    writer: _Writer | None = None
+    results: list[dict[str, Any]] = []
+    for tour in tqdm(chosen, desc="export", unit="tour", disable=not progress):
+        steps = np.flatnonzero(data.tour == tour)
+        scene = data.manifest["scenes"][int(data.scene[steps[0]])]
+        env.load(scene)
+        if writer is None or not one_file:
+            name = "tours" if one_file else f"tour-{tour:05d}"
+            writer = _Writer(out / f"{name}.mp4", int(rate), camera, crf)
+            results = []
+        first = writer.frames
+        for x, y, heading in _poses(data, steps, substeps):
+            obs = env.view((x, y), heading)
+            results.extend(coco_results(obs, writer.frames))
+            writer.add(obs.rgb)
+        entries.append(
+            {
+                "tour": tour,
+                "scene": scene,
+                "steps": len(steps),
+                "video": writer.path.name,
+                "detections": writer.path.with_suffix(".json").name,
+                "first_frame": first,
+                "frames": writer.frames - first,
+                "step_frames": [first + k * substeps for k in range(len(steps))],
+            }
+        )
+        if not one_file:
+            _finish(writer, results)
+    if one_file and writer is not None:
+        _finish(writer, results)
+    return entries
 
 
 def _finish(writer: _Writer, results: list[dict[str, Any]]) -> None:

@@ -93,7 +93,11 @@ def _ingest_parser(sub: Any) -> None:
         help="colour-histogram distance between frames that starts a new shot (default "
         "%(default)g)",
     )
-    d = q.add_argument_group("detections (one of --detections or --detector)")
+    _detection_options(q.add_argument_group("detections (one of --detections or --detector)"))
+    q.set_defaults(func=main_ingest)
+
+
+def _detection_options(d: Any) -> None:
     d.add_argument(
         "--detections",
         type=Path,
@@ -135,7 +139,6 @@ def _ingest_parser(sub: Any) -> None:
         + ", ".join(f"{c} {DEFAULT_MIN_AREA[c]:.3f}" for c in CATEGORIES)
         + ")",
     )
-    q.set_defaults(func=main_ingest)
 
 
 def _export_parser(sub: Any) -> None:
