@@ -285,7 +285,8 @@ def test_train_from_videos_alone_and_mixed_records_the_sources(
     from sim_runner.learning.train import train
 
     common = ["--active", str(active), "--work", str(tmp_path / "work"), "--input-size", "48"]
-    common += ["--bn-images", "64", "--inverse-epochs", "1", "--steps", "60", "--log-every", "20"]
+    # BatchNorm statistics kept as initialised: one trunk, so the second run reuses the cache.
+    common += ["--bn-images", "0", "--inverse-epochs", "1", "--steps", "60", "--log-every", "20"]
     common += ["--target-sync", "20", "--threads", "1"]
     out = tmp_path / "videos"
     train(

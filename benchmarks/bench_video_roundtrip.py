@@ -1,0 +1,124 @@
+"""The video round trip: rendered tours -> MP4 + COCO JSON -> ingest, against the tours directly.
+
+    python benchmarks/bench_video_roundtrip.py --tours data/tours --videos data/videos \
+        --active data/active [--runs RUN_DIRECT RUN_VIDEOS] [--json out.json]
+
+--videos is ``videos ingest`` of ``videos export --tours`` (the same tours, default settings).
+It reports:
+
+1. **Steps and segments**: the ingested frames against the tours' steps, one segment per tour.
+2. **Rewards**: the ingested rewards (the ideal detector's COCO masks, the reward rule) against
+   the tours' noise-free rewards on the front view (``--true-detections``): frames that differ.
+3. **Pseudo-actions**: one trunk (BatchNorm statistics from the active frames) and one inverse
+   model (trained on the active frames' true actions, as ``train`` does: 30 epochs, Adam
+   1e-3) label both; the share of transitions they label alike (what the codec flips), and
+   each one's accuracy against the tours' true actions.
+4. With --runs: the paired per-episode SPL and success differences of two ``eval`` runs (a
+   model trained from the tours' front views with true detections, and one trained from the
+   ingested videos, same budget), with 95% bootstrap intervals that resample houses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from sim_runner.learning.features import TrunkSpec, extract_features, make_network
+from sim_runner.learning.inverse import InverseConfig, predict_actions, train_inverse
+from sim_runner.learning.labels import LabelConfig, frame_rewards
+from sim_runner.learning.tour_data import load_tours
+
+
+def pseudo_action_agreement(tours: Any, videos: Any, active: Any) -> dict[str, float]:
+    frames = active.rgb(range(min(4096, len(active))))[:, 0]
+    net = make_network(TrunkSpec(input_size=(96, 96), bn_images=4096), list(frames))
+    with tempfile.TemporaryDirectory() as tmp:
+        f_tours = extract_features(net, tours, Path(tmp) / "t.npy", views=(0,))
+        f_videos = extract_features(net, videos, Path(tmp) / "v.npy")
+        f_active = extract_features(net, active, Path(tmp) / "a.npy", views=(0,))
+        inverse, report = train_inverse(f_active, active, InverseConfig(epochs=30, lr=1e-3))
+        a = predict_actions(inverse, f_tours, tours, views=(0,))[:, 0]
+        b = predict_actions(inverse, f_videos, videos, views=(0,))[:, 0]
+    moved = tours.action >= 0
+    true = tours.action[moved]
+    return {
+        "transitions": int(moved.sum()),
+        "agreement": float((a[moved] == b[moved]).mean()),
+        "accuracy_tours": float((a[moved] == true).mean()),
+        "accuracy_videos": float((b[moved] == true).mean()),
+        "inverse_heldout_accuracy": report.get("heldout_accuracy"),
+    }
+
+
+def _records(run: Path) -> dict[str, dict[str, Any]]:
+    rows = [json.loads(line) for line in (run / "episodes.jsonl").read_text().splitlines() if line]
+    return {r["episode_id"]: r for r in rows}
+
+
+def paired(run_a: Path, run_b: Path, resamples: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """b - a per episode (same episodes), mean and a 95% interval resampling houses."""
+    a, b = _records(run_a), _records(run_b)
+    ids = sorted(set(a) & set(b))
+    scenes = np.array([a[i]["scene_id"] for i in ids])
+    out: dict[str, Any] = {"episodes": len(ids), "houses": len(set(scenes.tolist()))}
+    rng = np.random.default_rng(seed)
+    houses = np.unique(scenes)
+    members = [np.flatnonzero(scenes == h) for h in houses]
+    for key in ("spl", "success"):
+        d = np.array([float(b[i][key]) - float(a[i][key]) for i in ids])
+        boot = []
+        for _ in range(resamples):
+            pick = rng.integers(len(houses), size=len(houses))
+            rows = np.concatenate([members[k] for k in pick])
+            boot.append(d[rows].mean())
+        lo, hi = np.percentile(boot, [2.5, 97.5])
+        out[key] = {
+            "a": float(np.mean([float(a[i][key]) for i in ids])),
+            "b": float(np.mean([float(b[i][key]) for i in ids])),
+            "b_minus_a": float(d.mean()),
+            "interval_95": [float(lo), float(hi)],
+        }
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--tours", type=Path, required=True)
+    p.add_argument("--videos", type=Path, required=True)
+    p.add_argument("--active", type=Path, required=True)
+    p.add_argument("--runs", type=Path, nargs=2, metavar=("DIRECT", "VIDEOS"))
+    p.add_argument("--json", type=Path)
+    args = p.parse_args()
+    torch.set_num_threads(2)
+    tours, videos, active = load_tours(args.tours), load_tours(args.videos), load_tours(args.active)
+    seg_tours = np.unique(tours.tour).size
+    row: dict[str, Any] = {
+        "steps": {"tours": len(tours), "videos": len(videos)},
+        "segments": {"tours": int(seg_tours), "videos": int(videos.manifest["tours"])},
+        "same_step_structure": bool(
+            len(tours) == len(videos) and np.array_equal(tours.action == -1, videos.action == -1)
+        ),
+    }
+    if row["same_step_structure"]:
+        direct = frame_rewards(tours, LabelConfig(true_detections=True))[:, 0]
+        ingested = frame_rewards(videos, LabelConfig(views=(0,)))[:, 0]
+        row["rewards"] = {
+            "frames_differing": int((direct != ingested).any(axis=1).sum()),
+            "rewarded_frames": {"tours": int(direct.sum()), "videos": int(ingested.sum())},
+        }
+        row["pseudo_actions"] = pseudo_action_agreement(tours, videos, active)
+    if args.runs:
+        row["paired_eval"] = paired(*args.runs)
+    print(json.dumps(row, indent=2))
+    if args.json:
+        args.json.write_text(json.dumps(row, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
