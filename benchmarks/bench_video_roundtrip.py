@@ -6,13 +6,14 @@
 --videos is ``videos ingest`` of ``videos export --tours`` (the same tours, default settings).
 It reports:
 
-1. **Steps and segments**: the ingested frames against the tours' steps, one segment per tour.
-2. **Rewards**: the ingested rewards (the ideal detector's COCO masks, the reward rule) against
-   the tours' noise-free rewards on the front view (``--true-detections``): frames that differ.
+1. **Steps and segments**: the ingested frames and segments against the tours' steps and tours;
+   how many ingested frames are a step's frame (export.json says which video frames are).
+2. **Rewards**: on those frames, the ingested rewards (the ideal detector's COCO masks, the
+   reward rule) against the tours' noise-free rewards on the front view: frames that differ.
 3. **Pseudo-actions**: one trunk (BatchNorm statistics from the active frames) and one inverse
-   model (trained on the active frames' true actions, as ``train`` does: 30 epochs, Adam
-   1e-3) label both; the share of transitions they label alike (what the codec flips), and
-   each one's accuracy against the tours' true actions.
+   model (trained on the active frames' true actions: 30 epochs, Adam 1e-3) label both; on the
+   video transitions between two consecutive steps of a tour, the share they label alike
+   (what the codec flips), and the accuracy against the tours' true actions.
 4. With --runs: the paired per-episode SPL and success differences of two ``eval`` runs (a
    model trained from the tours' front views with true detections, and one trained from the
    ingested videos, same budget), with 95% bootstrap intervals that resample houses.
@@ -35,7 +36,29 @@ from sim_runner.learning.labels import LabelConfig, frame_rewards
 from sim_runner.learning.tour_data import load_tours
 
 
-def pseudo_action_agreement(tours: Any, videos: Any, active: Any) -> dict[str, float]:
+def align(tours: Any, videos: Any) -> np.ndarray:
+    """(N_videos,) the tours' global step of each ingested frame, -1 where none: a frame is a
+    step's when its source frame is one of the step frames export.json lists for its video
+    (a false cut restarts the sampling between steps)."""
+    listing_path = Path(videos.manifest["scenes"][0]).parent / "export.json"
+    listing = json.loads(listing_path.read_text())
+    by_video = {v["video"]: v for v in listing["videos"]}
+    out = np.full(len(videos), -1, np.int64)
+    for k, scene in enumerate(videos.manifest["scenes"]):
+        entry = by_video[Path(scene).name]
+        steps = np.flatnonzero(tours.tour == entry["tour"])
+        where = {f: i for i, f in enumerate(entry["step_frames"])}
+        rows = np.arange(videos.offsets[k], videos.offsets[k + 1])
+        for r in rows:
+            i = where.get(int(videos.source_frame[r]))
+            if i is not None:
+                out[r] = steps[i]
+    return out
+
+
+def pseudo_action_agreement(tours: Any, videos: Any, active: Any, step: np.ndarray) -> dict:
+    """One trunk and inverse model label the tours' front views and the ingested frames; the
+    transitions whose two frames are two consecutive steps of one tour are compared."""
     frames = active.rgb(range(min(4096, len(active))))[:, 0]
     net = make_network(TrunkSpec(input_size=(96, 96), bn_images=4096), list(frames))
     with tempfile.TemporaryDirectory() as tmp:
@@ -45,13 +68,17 @@ def pseudo_action_agreement(tours: Any, videos: Any, active: Any) -> dict[str, f
         inverse, report = train_inverse(f_active, active, InverseConfig(epochs=30, lr=1e-3))
         a = predict_actions(inverse, f_tours, tours, views=(0,))[:, 0]
         b = predict_actions(inverse, f_videos, videos, views=(0,))[:, 0]
+    n = np.flatnonzero(videos.action != -1)  # video transitions n -> n + 1
+    ok = (step[n] >= 0) & (step[n + 1] == step[n] + 1) & (tours.action[step[n]] >= 0)
+    n, g = n[ok], step[n[ok]]
     moved = tours.action >= 0
-    true = tours.action[moved]
     return {
-        "transitions": int(moved.sum()),
-        "agreement": float((a[moved] == b[moved]).mean()),
-        "accuracy_tours": float((a[moved] == true).mean()),
-        "accuracy_videos": float((b[moved] == true).mean()),
+        "video_transitions": int((videos.action != -1).sum()),
+        "tour_transitions": int(moved.sum()),
+        "compared": len(n),
+        "agreement": float((a[g] == b[n]).mean()),
+        "accuracy_tours": float((a[moved] == tours.action[moved]).mean()),
+        "accuracy_videos_compared": float((b[n] == tours.action[g]).mean()),
         "inverse_heldout_accuracy": report.get("heldout_accuracy"),
     }
 
@@ -97,22 +124,21 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(2)
     tours, videos, active = load_tours(args.tours), load_tours(args.videos), load_tours(args.active)
-    seg_tours = np.unique(tours.tour).size
+    step = align(tours, videos)
+    aligned = step >= 0
+    direct = frame_rewards(tours, LabelConfig(true_detections=True))[:, 0]
+    ingested = frame_rewards(videos, LabelConfig(views=(0,)))[:, 0]
     row: dict[str, Any] = {
-        "steps": {"tours": len(tours), "videos": len(videos)},
-        "segments": {"tours": int(seg_tours), "videos": int(videos.manifest["tours"])},
-        "same_step_structure": bool(
-            len(tours) == len(videos) and np.array_equal(tours.action == -1, videos.action == -1)
-        ),
+        "steps": {"tours": len(tours), "videos": len(videos), "aligned": int(aligned.sum())},
+        "segments": {"tours": int(np.unique(tours.tour).size), "videos": videos.manifest["tours"]},
+        "rewards": {
+            "aligned_frames_differing": int(
+                (direct[step[aligned]] != ingested[aligned]).any(axis=1).sum()
+            ),
+            "rewarded": {"tours": direct.sum(0).tolist(), "videos": ingested.sum(0).tolist()},
+        },
+        "pseudo_actions": pseudo_action_agreement(tours, videos, active, step),
     }
-    if row["same_step_structure"]:
-        direct = frame_rewards(tours, LabelConfig(true_detections=True))[:, 0]
-        ingested = frame_rewards(videos, LabelConfig(views=(0,)))[:, 0]
-        row["rewards"] = {
-            "frames_differing": int((direct != ingested).any(axis=1).sum()),
-            "rewarded_frames": {"tours": int(direct.sum()), "videos": int(ingested.sum())},
-        }
-        row["pseudo_actions"] = pseudo_action_agreement(tours, videos, active)
     if args.runs:
         row["paired_eval"] = paired(*args.runs)
     print(json.dumps(row, indent=2))

@@ -202,3 +202,28 @@ def test_calibrate_thresholds_maximises_f1_over_the_best_view():
     assert thresholds["toilet"] == DEFAULT_THRESHOLDS["toilet"]  # no close steps
     assert calibrate_thresholds(tours, radius_m=0.1) == DEFAULT_THRESHOLDS
     LabelConfig(thresholds=thresholds)  # usable as a config
+
+
+def test_mixing_two_transition_sets_repeats_the_smaller_side_to_the_share() -> None:
+    from sim_runner.learning.labels import mix_index
+
+    idx = mix_index(100, 10, 0.5)  # 10 video transitions against 100: cycled to 100
+    assert len(idx) == 200 and (idx >= 100).sum() == 100
+    assert set(idx[idx >= 100].tolist()) == set(range(100, 110))
+    idx = mix_index(100, 10, 0.05)  # already over 5%: the first side grows instead
+    assert (idx >= 100).sum() == 10 and abs((idx >= 100).mean() - 0.05) < 0.001
+    with pytest.raises(ValueError, match="share"):
+        mix_index(10, 10, 1.0)
+
+
+def test_concatenated_transitions_index_one_table_and_keep_streams_apart() -> None:
+    from sim_runner.learning.labels import Transitions, concat_transitions
+
+    def part(m: int) -> Transitions:
+        z = np.zeros((m, 5), np.float32)
+        ar = np.arange(m, dtype=np.int64)
+        return Transitions(ar, ar + 1, ar % 3, z, z, ar, z, ar // 2)
+
+    both = concat_transitions([(part(4), 0), (part(3), 40)])
+    assert both.before.tolist() == [0, 1, 2, 3, 40, 41, 42]
+    assert both.stream.tolist() == [0, 0, 1, 1, 2, 2, 3]
