@@ -163,6 +163,7 @@ class _Inputs:
 def train(args: argparse.Namespace) -> dict:
     """Run the stages; returns the report (also written to out/report.json)."""
     t_all = time.perf_counter()
+    _check_sources(args)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     work: Path = args.work or out / "work"
@@ -175,7 +176,6 @@ def train(args: argparse.Namespace) -> dict:
     run = _Run(args, work, {"command": command_line(), "args": _jsonable(vars(args))})
     report, timings = run.report, run.timings
 
-    _check_sources(args)
     inputs = _trunk_and_features(run)
     torch.set_num_threads(args.threads or extract_threads)
     table = inputs.table()

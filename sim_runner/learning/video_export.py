@@ -12,6 +12,10 @@ Each tour becomes an H.264 MP4 and a COCO results JSON, so the video path (``vid
   as RLE, its box, COCO's category id): what an ideal detector would write. The embedded
   simulator's renderer is deterministic, so a step's frame is the frame the tours recorded.
 
+**Codec.** By default lossless (crf 0, colour at full resolution, yuv444p): a frame comes back
+within one grey level (the RGB to YUV rounding). ``crf`` 18 and ``yuv420p`` write what a phone
+would; the pseudo-actions then differ more (the measured figures are in benchmarks/README.md).
+
 Only tours rendered in the embedded simulator can be exported (the houses are regenerated from
 their seeds); the manifest ``export.json`` lists each video with its tour, house and frames.
 """
@@ -41,6 +45,9 @@ from sim_runner.nav_env import Observation, SimCamera
 
 EXPORT_FORMAT = "vlv-video-export"
 EXPORT_VERSION = 1
+#: Pixel formats: yuv420p (what phones and players use; colour at half resolution) or yuv444p
+#: (colour at full resolution, High 4:4:4 profile: FFmpeg-based readers play it).
+CHROMA = ("yuv420p", "yuv444p")
 #: COCO's category id of each target class (the ideal detector writes COCO's label set).
 COCO_ID: dict[str, int] = {
     DEFAULT_CLASS_MAP[name]: cid
@@ -88,16 +95,18 @@ def coco_results(obs: Observation, image_id: int) -> list[dict[str, Any]]:
 
 
 class _Writer:
-    """One MP4 being written with PyAV (H.264, yuv420p, constant frame rate)."""
+    """One MP4 being written with PyAV (H.264, constant frame rate)."""
 
-    def __init__(self, path: Path, rate: int, camera: SimCamera, crf: int) -> None:
+    def __init__(
+        self, path: Path, rate: int, camera: SimCamera, crf: int, chroma: str = "yuv420p"
+    ) -> None:
         av = require_av()
         self.path = path
         self.container = av.open(str(path), "w")
         codec = "libx264" if "libx264" in av.codecs_available else "mpeg4"
         self.stream = self.container.add_stream(codec, rate=rate)
         self.stream.width, self.stream.height = camera.width, camera.height
-        self.stream.pix_fmt = "yuv420p"
+        self.stream.pix_fmt = chroma
         if codec == "libx264":
             self.stream.options = {"crf": str(crf), "preset": "medium"}
         self.frames = 0
@@ -121,7 +130,8 @@ def export_tours(
     out_dir: str | Path,
     fps: float = DEFAULT_FPS,
     substeps: int = 6,
-    crf: int = 18,
+    crf: int = 0,
+    chroma: str = "yuv444p",
     tours: Sequence[int] | None = None,
     one_file: bool = False,
     progress: bool = True,
@@ -148,6 +158,8 @@ def export_tours(
         )
     if not 0 <= crf <= 51:
         raise ValueError(f"crf must be in [0, 51], got {crf}")
+    if chroma not in CHROMA:
+        raise ValueError(f"chroma must be one of {', '.join(CHROMA)}, got {chroma!r}")
     ids = np.unique(data.tour).tolist()
     chosen = ids if tours is None else [int(t) for t in tours]
     missing = sorted(set(chosen) - set(ids))
@@ -159,7 +171,8 @@ def export_tours(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     try:
-        entries = _write_videos(data, env, out, chosen, rate, substeps, crf, one_file, progress)
+        codec = {"substeps": substeps, "crf": crf, "chroma": chroma}
+        entries = _write_videos(data, env, out, chosen, rate, codec, one_file, progress)
     finally:
         env.close()
     manifest = {
@@ -170,6 +183,7 @@ def export_tours(
         "substeps": substeps,
         "frame_rate": rate,
         "crf": crf,
+        "chroma": chroma,
         "camera": data.manifest["camera"],
         "videos": entries,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
@@ -185,12 +199,13 @@ def _write_videos(
     out: Path,
     chosen: list[int],
     rate: float,
-    substeps: int,
-    crf: int,
+    codec: dict[str, Any],
     one_file: bool,
     progress: bool,
 ) -> list[dict[str, Any]]:
-    """Render and encode the chosen tours (one file each, or one_file); their manifest entries."""
+    """Render and encode the chosen tours (one file each, or one_file); their manifest entries.
+    codec: substeps (frames per step), crf and chroma (the pixel format)."""
+    substeps = codec["substeps"]
     camera = SimCamera(**data.manifest["camera"])
     entries: list[dict[str, Any]] = []
     writer: _Writer | None = None
@@ -201,7 +216,7 @@ def _write_videos(
         env.load(scene)
         if writer is None or not one_file:
             name = "tours" if one_file else f"tour-{tour:05d}"
-            writer = _Writer(out / f"{name}.mp4", int(rate), camera, crf)
+            writer = _Writer(out / f"{name}.mp4", int(rate), camera, codec["crf"], codec["chroma"])
             results = []
         first = writer.frames
         for x, y, heading in _poses(data, steps, substeps):

@@ -150,7 +150,15 @@ def _export_parser(sub: Any) -> None:
     q.add_argument("--out", type=Path, required=True, help="output folder")
     q.add_argument("--fps", type=float, default=DEFAULT_FPS, help="robot steps per second of video")
     q.add_argument("--substeps", type=int, default=6, help="video frames per step")
-    q.add_argument("--crf", type=int, default=18, help="H.264 quality, 0 lossless to 51")
+    q.add_argument(
+        "--crf", type=int, default=0, help="H.264 quality, 0 lossless (default) to 51; a phone: 18"
+    )
+    q.add_argument(
+        "--chroma",
+        choices=["yuv444p", "yuv420p"],
+        default="yuv444p",
+        help="pixel format: colour at full resolution, or at half (what phones and players use)",
+    )
     q.add_argument("--tours-ids", help="which tours, e.g. '0,3,7' (default all)")
     q.add_argument(
         "--one-file", action="store_true", help="all tours in one video, joined end to end"
@@ -290,6 +298,7 @@ def main_export(args: argparse.Namespace) -> int:
             fps=args.fps,
             substeps=args.substeps,
             crf=args.crf,
+            chroma=args.chroma,
             tours=ids,
             one_file=args.one_file,
         )

@@ -106,9 +106,9 @@ def test_round_trip_gives_the_steps_the_rewards_and_the_pseudo_actions(
     assert np.array_equal(videos.t, data.t)
     assert np.array_equal(videos.action == -1, data.action == -1)
     assert set(np.unique(videos.action)) == {-1, UNKNOWN_ACTION}
-    # The frames survive the codec (H.264 at crf 18: a few grey levels).
+    # The frames survive the codec (lossless H.264 but for the RGB to YUV rounding).
     error = np.abs(videos.rgb(range(len(videos))).astype(int) - data.rgb(range(len(data)))[:, :1])
-    assert error.mean() < 6.0
+    assert error.max() <= 2 and error.mean() < 0.5
     # Identical rewards: the ideal detector's masks against the tours' noise-free rewards.
     direct = frame_rewards(data, LabelConfig(true_detections=True))[:, 0]
     assert direct.sum() > 0
@@ -125,7 +125,7 @@ def test_round_trip_gives_the_steps_the_rewards_and_the_pseudo_actions(
     a = predict_actions(inverse, feats, data, views=(0,))[:, 0]
     b = predict_actions(inverse, vfeats, videos, views=(0,))[:, 0]
     moved = data.action >= 0
-    assert (a[moved] == b[moved]).mean() >= 0.9
+    assert (a[moved] == b[moved]).mean() >= 0.95
     transitions = build_transitions(videos, b[:, None], LabelConfig(views=(0,)))
     assert len(transitions) == int(moved.sum())
 
