@@ -1,7 +1,7 @@
 """The video round trip: rendered tours -> MP4 + COCO JSON -> ingest, against the tours directly.
 
     python benchmarks/bench_video_roundtrip.py --tours data/tours --videos data/videos \
-        --active data/active [--runs RUN_DIRECT RUN_VIDEOS] [--json out.json]
+        --active data/active [--runs RUN_DIRECT RUN_VIDEOS] [--codecs WORK] [--json out.json]
 
 --videos is ``videos ingest`` of ``videos export --tours`` (the same tours, default settings).
 It reports:
@@ -14,7 +14,10 @@ It reports:
    model (trained on the active frames' true actions: 30 epochs, Adam 1e-3) label both; on the
    video transitions between two consecutive steps of a tour, the share they label alike
    (what the codec flips), and the accuracy against the tours' true actions.
-4. With --runs: the paired per-episode SPL and success differences of two ``eval`` runs (a
+4. With --codecs WORK: the trunk and inverse model are those of the ``train --tours`` run whose
+   work folder is WORK, and the same agreement is measured for four codec settings (lossless
+   and crf 18, each with colour at full and half resolution) on every 10th tour.
+5. With --runs: the paired per-episode SPL and success differences of two ``eval`` runs (a
    model trained from the tours' front views with true detections, and one trained from the
    ingested videos, same budget), with 95% bootstrap intervals that resample houses.
 """
@@ -56,18 +59,38 @@ def align(tours: Any, videos: Any) -> np.ndarray:
     return out
 
 
-def pseudo_action_agreement(tours: Any, videos: Any, active: Any, step: np.ndarray) -> dict:
-    """One trunk and inverse model label the tours' front views and the ingested frames; the
-    transitions whose two frames are two consecutive steps of one tour are compared."""
+def labeller(tours: Any, active: Any, work: Path | None) -> tuple[Any, Any, dict[str, Any]]:
+    """(trunk network, inverse model, its report): a ``train --tours`` run's, cached in work
+    (its seed-0 trunk at 96 px, BatchNorm statistics from the tours, as train makes it), or
+    without work, made here: BatchNorm statistics from the active frames and 30 epochs at 1e-3
+    on their true actions."""
+    from sim_runner.learning.features import trunk_fingerprint
+    from sim_runner.learning.inverse import load_inverse
+    from sim_runner.learning.train import bn_frames
+
+    if work is not None:
+        net = make_network(TrunkSpec(input_size=(96, 96), bn_images=4096), bn_frames(tours, 4096))
+        inverse, _, report = load_inverse(next(work.glob(f"inverse-{trunk_fingerprint(net)}-*.pt")))
+        return net, inverse, report
     frames = active.rgb(range(min(4096, len(active))))[:, 0]
     net = make_network(TrunkSpec(input_size=(96, 96), bn_images=4096), list(frames))
     with tempfile.TemporaryDirectory() as tmp:
-        f_tours = extract_features(net, tours, Path(tmp) / "t.npy", views=(0,))
-        f_videos = extract_features(net, videos, Path(tmp) / "v.npy")
         f_active = extract_features(net, active, Path(tmp) / "a.npy", views=(0,))
         inverse, report = train_inverse(f_active, active, InverseConfig(epochs=30, lr=1e-3))
-        a = predict_actions(inverse, f_tours, tours, views=(0,))[:, 0]
-        b = predict_actions(inverse, f_videos, videos, views=(0,))[:, 0]
+    return net, inverse, report
+
+
+def _labels(net: Any, inverse: Any, data: Any, path: Path, views: tuple[int, ...] | None) -> Any:
+    return predict_actions(inverse, extract_features(net, data, path, views=views), data, (0,))
+
+
+def pseudo_action_agreement(
+    tours: Any, videos: Any, step: np.ndarray, net: Any, inverse: Any, tmp: Path
+) -> dict[str, Any]:
+    """The inverse model labels the tours' front views and the ingested frames; the video
+    transitions whose two frames are two consecutive steps of one tour are compared."""
+    a = _labels(net, inverse, tours, tmp / "t.npy", (0,))[:, 0]
+    b = _labels(net, inverse, videos, tmp / "v.npy", None)[:, 0]
     n = np.flatnonzero(videos.action != -1)  # video transitions n -> n + 1
     ok = (step[n] >= 0) & (step[n + 1] == step[n] + 1) & (tours.action[step[n]] >= 0)
     n, g = n[ok], step[n[ok]]
@@ -79,8 +102,36 @@ def pseudo_action_agreement(tours: Any, videos: Any, active: Any, step: np.ndarr
         "agreement": float((a[g] == b[n]).mean()),
         "accuracy_tours": float((a[moved] == tours.action[moved]).mean()),
         "accuracy_videos_compared": float((b[n] == tours.action[g]).mean()),
-        "inverse_heldout_accuracy": report.get("heldout_accuracy"),
     }
+
+
+#: The codec settings --codecs compares: (crf, chroma), lossless first, a phone's last.
+CODECS = ((0, "yuv444p"), (18, "yuv444p"), (0, "yuv420p"), (18, "yuv420p"))
+
+
+def codec_agreement(tours: Any, net: Any, inverse: Any, every: int, out: Path) -> dict:
+    """Pseudo-action agreement and pixel error per codec setting, on every `every`-th tour
+    re-exported and ingested."""
+    from sim_runner.learning.video_export import export_tours
+    from sim_runner.learning.video_ingest import ingest_videos
+
+    ids = np.unique(tours.tour)[::every].tolist()
+    rows: dict[str, Any] = {"tours": len(ids)}
+    for crf, chroma in CODECS:
+        name = f"crf{crf}-{chroma}"
+        export_tours(tours.root, out / name / "mp4", crf=crf, chroma=chroma, tours=ids)
+        ingest_videos([out / name / "mp4"], out / name / "videos")
+        videos = load_tours(out / name / "videos")
+        step = align(tours, videos)
+        found = pseudo_action_agreement(tours, videos, step, net, inverse, out / name)
+        rows[name] = {k: found[k] for k in ("compared", "agreement")}
+        kept = np.flatnonzero(step >= 0)
+        error = np.abs(videos.rgb(kept)[:, 0].astype(int) - tours.rgb(step[kept])[:, 0])
+        rows[name]["mean_abs_error"] = float(error.mean())
+        size = sum(f.stat().st_size for f in (out / name / "mp4").glob("*.mp4"))
+        rows[name]["bytes_per_frame"] = size / max(len(videos), 1)
+        print(name, rows[name], flush=True)
+    return rows
 
 
 def _records(run: Path) -> dict[str, dict[str, Any]]:
@@ -120,6 +171,13 @@ def main() -> None:
     p.add_argument("--videos", type=Path, required=True)
     p.add_argument("--active", type=Path, required=True)
     p.add_argument("--runs", type=Path, nargs=2, metavar=("DIRECT", "VIDEOS"))
+    p.add_argument(
+        "--codecs",
+        type=Path,
+        metavar="WORK",
+        help="label with the trunk and inverse model cached in WORK (the --work of a `train "
+        "--tours` run on these tours), and compare codec settings on every 10th tour",
+    )
     p.add_argument("--json", type=Path)
     args = p.parse_args()
     torch.set_num_threads(2)
@@ -137,8 +195,18 @@ def main() -> None:
             ),
             "rewarded": {"tours": direct.sum(0).tolist(), "videos": ingested.sum(0).tolist()},
         },
-        "pseudo_actions": pseudo_action_agreement(tours, videos, active, step),
     }
+    net, inverse, report = labeller(tours, active, args.codecs)
+    row["inverse"] = {
+        "from": str(args.codecs) if args.codecs else "made here",
+        "heldout_accuracy": report.get("heldout_accuracy"),
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        row["pseudo_actions"] = pseudo_action_agreement(
+            tours, videos, step, net, inverse, Path(tmp)
+        )
+        if args.codecs:
+            row["codecs"] = codec_agreement(tours, net, inverse, 10, Path(tmp))
     if args.runs:
         row["paired_eval"] = paired(*args.runs)
     print(json.dumps(row, indent=2))
