@@ -14,8 +14,9 @@ One command, one file, every figure a ratio against a baseline measured in the s
    at that index of a sequential decode (exactly equal pixels = accurate).
 3. ``read_video`` (what ``videos ingest`` runs per file: a cut histogram of every frame, the
    frames kept at 4/s centre-cropped and resized to 128 px, brightness and blur): frames/s
-   against PyAV bare on the same file (target: at least 0.8), and the time an hour of 30
-   frames/s video takes to ingest at that rate.
+   against PyAV bare on the same file (target: at least 0.8), in 3 alternating passes of each
+   (the median pass's figures, and every pass's ratio), and the time an hour of 30 frames/s
+   video takes to ingest at that rate.
 4. Cuts: the tours joined in one file at the rendered size; the cuts our histogram test finds
    against the true tour boundaries, and PySceneDetect's content detector (when installed:
    ``pip install scenedetect --no-deps``, it would pull a second OpenCV) on the same file.
@@ -162,7 +163,14 @@ def main() -> None:
         t_rgb, reference = _timed(lambda: pyav_rgb(big))
         t_cv, n_cv = _timed(lambda: opencv_count(big))
         assert n == len(reference) == frames, (n, len(reference), n_cv, frames)
-        t_read, read = _timed(lambda: read_video(big, ReadConfig(fps=4), progress=False))
+        # Bare decode and read_video alternated 3 times; the ratio of each pair, and their median.
+        pairs = []
+        for _ in range(3):
+            t_pass, _n = _timed(lambda: pyav_bare(big))
+            t_read, read = _timed(lambda: read_video(big, ReadConfig(fps=4), progress=False))
+            pairs.append((t_pass, t_read))
+        ratios = sorted(b / r for b, r in pairs)
+        t_bare, t_read = sorted(pairs, key=lambda p: p[0] / p[1])[1]
         picks = np.linspace(5, frames - 5, 20).astype(int).tolist()
         row["decoders_fps"] = {
             "pyav_bare": frames / t_bare,
@@ -173,6 +181,7 @@ def main() -> None:
         row["seek_accuracy"] = seek_accuracy(big, reference, picks)
         row["read_video_fps"] = frames / t_read
         row["read_video_vs_bare"] = t_bare / t_read
+        row["read_video_vs_bare_passes"] = ratios
         row["ingest_s_per_hour_30fps"] = 3600 * 30 / (frames / t_read)
         row["kept"] = read.counts
         # Cuts on the joined tours at the rendered size.
