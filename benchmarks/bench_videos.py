@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 
 from sim_runner.learning.tours import generate_tours
-from sim_runner.learning.video_export import export_tours
+from sim_runner.learning.video_export import VideoWriter, export_tours
 from sim_runner.learning.video_read import ReadConfig, read_video, require_av
 
 
@@ -56,22 +56,14 @@ def _scale_video(src: Path, dst: Path, height: int) -> int:
     """src re-encoded at height lines, 16:9 (the square frame stretched), H.264 crf 18."""
     av = require_av()
     width = round(height * 16 / 9) // 2 * 2
-    with av.open(str(src)) as inp, av.open(str(dst), "w") as out:
-        rate = inp.streams.video[0].average_rate
-        stream = out.add_stream("libx264", rate=rate)
-        stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
-        stream.options = {"crf": "18", "preset": "veryfast"}
-        n = 0
+    with av.open(str(src)) as inp:
+        rate = int(inp.streams.video[0].average_rate)
+        writer = VideoWriter(dst, rate, width, height, crf=18, preset="veryfast")
         for frame in inp.decode(video=0):
-            rgb = cv2.resize(frame.to_ndarray(format="rgb24"), (width, height), cv2.INTER_LINEAR)
-            new = av.VideoFrame.from_ndarray(rgb, format="rgb24")
-            new.pts = n
-            n += 1
-            for packet in stream.encode(new):
-                out.mux(packet)
-        for packet in stream.encode():
-            out.mux(packet)
-    return n
+            rgb = frame.to_ndarray(format="rgb24")
+            writer.add(cv2.resize(rgb, (width, height), interpolation=cv2.INTER_LINEAR))
+        writer.close()
+    return writer.frames
 
 
 def _timed(fn: Any) -> tuple[float, Any]:

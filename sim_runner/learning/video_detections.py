@@ -168,7 +168,7 @@ def load_coco(
     listed_images: Any = None
     if isinstance(found, dict):
         if labels is None and "categories" in found:
-            labels = _labels_from(found["categories"], path)
+            labels = labels_from(found["categories"], path)
         listed_images = found.get("images")
         found = found.get("annotations")
     if not isinstance(found, list):
@@ -205,7 +205,8 @@ def load_coco(
     return out
 
 
-def _labels_from(categories: Any, path: Path) -> dict[int, str]:
+def labels_from(categories: Any, path: Path) -> dict[int, str]:
+    """A COCO "categories" list [{id, name}] as id -> name; DetectionsError naming path."""
     try:
         return {int(c["id"]): str(c["name"]) for c in categories}
     except (TypeError, KeyError, ValueError) as exc:

@@ -94,21 +94,29 @@ def coco_results(obs: Observation, image_id: int) -> list[dict[str, Any]]:
     return out
 
 
-class _Writer:
-    """One MP4 being written with PyAV (H.264, constant frame rate)."""
+class VideoWriter:
+    """One MP4 being written with PyAV from RGB frames: H.264 (MPEG-4 where FFmpeg lacks
+    libx264), constant frame rate, frame k at time k / rate."""
 
     def __init__(
-        self, path: Path, rate: int, camera: SimCamera, crf: int, chroma: str = "yuv420p"
+        self,
+        path: Path,
+        rate: int,
+        width: int,
+        height: int,
+        crf: int = 18,
+        chroma: str = "yuv420p",
+        preset: str = "medium",
     ) -> None:
         av = require_av()
         self.path = path
         self.container = av.open(str(path), "w")
         codec = "libx264" if "libx264" in av.codecs_available else "mpeg4"
         self.stream = self.container.add_stream(codec, rate=rate)
-        self.stream.width, self.stream.height = camera.width, camera.height
+        self.stream.width, self.stream.height = width, height
         self.stream.pix_fmt = chroma
         if codec == "libx264":
-            self.stream.options = {"crf": str(crf), "preset": "medium"}
+            self.stream.options = {"crf": str(crf), "preset": preset}
         self.frames = 0
 
     def add(self, rgb: np.ndarray) -> None:
@@ -208,7 +216,7 @@ def _write_videos(
     substeps = codec["substeps"]
     camera = SimCamera(**data.manifest["camera"])
     entries: list[dict[str, Any]] = []
-    writer: _Writer | None = None
+    writer: VideoWriter | None = None
     results: list[dict[str, Any]] = []
     for tour in tqdm(chosen, desc="export", unit="tour", disable=not progress):
         steps = np.flatnonzero(data.tour == tour)
@@ -216,7 +224,14 @@ def _write_videos(
         env.load(scene)
         if writer is None or not one_file:
             name = "tours" if one_file else f"tour-{tour:05d}"
-            writer = _Writer(out / f"{name}.mp4", int(rate), camera, codec["crf"], codec["chroma"])
+            writer = VideoWriter(
+                out / f"{name}.mp4",
+                int(rate),
+                camera.width,
+                camera.height,
+                codec["crf"],
+                codec["chroma"],
+            )
             results = []
         first = writer.frames
         for x, y, heading in _poses(data, steps, substeps):
@@ -242,6 +257,6 @@ def _write_videos(
     return entries
 
 
-def _finish(writer: _Writer, results: list[dict[str, Any]]) -> None:
+def _finish(writer: VideoWriter, results: list[dict[str, Any]]) -> None:
     writer.close()
     writer.path.with_suffix(".json").write_text(json.dumps(results) + "\n")

@@ -29,6 +29,7 @@ from sim_runner.learning.video_detections import (
     DEFAULT_MIN_SCORE,
     DetectionsError,
     RewardRule,
+    labels_from,
     parse_per_class,
 )
 from sim_runner.learning.video_read import DEFAULT_FPS, ReadConfig
@@ -181,14 +182,14 @@ def _class_map(text: str | None) -> dict[str, str] | None:
 
 
 def _labels(path: Path | None) -> dict[int, str] | None:
+    """--labels: a COCO file's "categories", or a bare categories list."""
     if path is None:
         return None
     try:
         found = json.loads(path.read_text())
-        cats = found.get("categories", found) if isinstance(found, dict) else found
-        return {int(c["id"]): str(c["name"]) for c in cats}
-    except (OSError, ValueError, TypeError, KeyError) as exc:
-        raise ValueError(f"--labels {path}: not a COCO categories list ({exc})") from exc
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"--labels {path}: cannot be read as JSON ({exc})") from exc
+    return labels_from(found.get("categories") if isinstance(found, dict) else found, path)
 
 
 def main_ingest(args: argparse.Namespace) -> int:

@@ -22,7 +22,7 @@ from sim_runner.learning.inverse import InverseConfig, predict_actions, train_in
 from sim_runner.learning.labels import LabelConfig, build_transitions, frame_rewards
 from sim_runner.learning.tour_data import UNKNOWN_ACTION, load_tours
 from sim_runner.learning.tours import generate_tours
-from sim_runner.learning.video_export import export_tours
+from sim_runner.learning.video_export import VideoWriter, export_tours
 from sim_runner.learning.video_ingest import DetectionSource, ingest_videos
 from sim_runner.learning.video_read import ReadConfig, read_video
 from sim_runner.nav_env import SimCamera
@@ -147,19 +147,10 @@ def test_three_tours_joined_give_three_segments_and_no_transition_spans_two(
 
 
 def _frames_video(path: Path, frames: np.ndarray, rate: int = 4) -> None:
-    import av
-
-    with av.open(str(path), "w") as container:
-        stream = container.add_stream("libx264", rate=rate)
-        stream.width, stream.height = frames.shape[2], frames.shape[1]
-        stream.pix_fmt = "yuv420p"
-        for k, rgb in enumerate(frames):
-            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
-            frame.pts = k
-            for packet in stream.encode(frame):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
+    writer = VideoWriter(path, rate, frames.shape[2], frames.shape[1])
+    for rgb in frames:
+        writer.add(rgb)
+    writer.close()
 
 
 def test_dark_and_blurred_frames_are_dropped_and_split_the_segment(
