@@ -1,9 +1,12 @@
 """Episodes per minute of `python -m sim_runner eval`, and where the time goes.
 
     python benchmarks/bench_episodes.py --episodes 9 --methods vlv detection_seeker \\
-        topological_exploration --workers 2 --out runs/bench-quick      # the quick preset
+        topological_exploration --workers 2 --out runs/bench-quick   # 9 val episodes
     python benchmarks/bench_episodes.py --episodes 1075 --methods vlv --workers 2 \\
-        --out runs/bench-full                                            # the full test set
+        --split test --out runs/bench-full                            # the full test set
+
+The episodes come from the val houses unless --split says otherwise (tune on val, report on
+test).
 
 Runs the evaluation as a user would (a spawned server, N worker processes), then reads the
 run folder: wall time, episodes per minute, and the mean seconds per episode spent in each
@@ -30,6 +33,7 @@ def main() -> None:
     parser.add_argument("--methods", nargs="+", default=["vlv"])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--split", default="val", help="which houses (default val: tune there)")
     parser.add_argument("--out", type=Path, default=Path("runs/bench-episodes"))
     args = parser.parse_args()
     cmd = [
@@ -43,6 +47,8 @@ def main() -> None:
         str(args.workers),
         "--seed",
         str(args.seed),
+        "--split",
+        args.split,
         "--out",
         str(args.out),
     ]

@@ -28,7 +28,7 @@ from sim_runner.calibrate import calibrate
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import generate_episodes, save_episodes
 from sim_runner.metrics import summarise
-from sim_runner.nav_env import SPLITS
+from sim_runner.nav_env import SPLIT_HELP, split_arg
 from sim_runner.report import format_tables, read_jsonl, write_run
 from sim_runner.runner import LOCAL_RAY, Job, ray_session, run_episodes
 from sim_runner.simulators import (
@@ -344,7 +344,10 @@ def positive_int(text: str) -> int:
 def _run_options(q: argparse.ArgumentParser, split: str, name: str, defaults: str) -> None:
     """Which episodes, in how many workers, into which run folder."""
     q.add_argument(
-        "--split", choices=SPLITS, default=split, help="which houses' episodes (embedded)"
+        "--split",
+        type=split_arg,
+        default=split,
+        help=f"which houses' episodes (embedded): {SPLIT_HELP}",
     )
     q.add_argument("--episodes", type=positive_int, help=f"episodes to run (default {defaults})")
     q.add_argument("--episodes-file", type=Path, help="run the episodes of this file")
@@ -416,7 +419,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     g = sub.add_parser("episodes", help="generate an episode file")
     add_sim_options(g)
-    g.add_argument("--split", choices=SPLITS, default="test", help="which houses")
+    g.add_argument("--split", type=split_arg, default="test", help=f"which houses: {SPLIT_HELP}")
     g.add_argument("--episodes", type=positive_int, default=1075, help="how many episodes")
     g.add_argument("--out", type=Path, required=True, help="episode file to write (.json.gz)")
     g.set_defaults(func=cmd_episodes)

@@ -9,6 +9,7 @@ sensor and RGB-D cameras give), 0 where nothing is within range.
 
 from __future__ import annotations
 
+import argparse
 import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
@@ -19,9 +20,49 @@ from client.grid import OccupancyGrid
 from client.mapping import CameraIntrinsics
 from service.vocabulary import CATEGORIES
 
-#: The scene splits every simulator serves, disjoint: training houses, test houses (the
-#: reported tables), and the houses the video tours are rendered in.
-SPLITS: tuple[str, ...] = ("train", "test", "video")
+#: The scene splits every simulator serves, disjoint: training houses, validation houses (for
+#: tuning anything), test houses (the reported tables only), and the houses the video tours
+#: are rendered in.
+SPLITS: tuple[str, ...] = ("train", "val", "test", "video")
+#: A split of houses addressed by seed: "seeds:START:COUNT" (embedded simulator only).
+SEED_SPLIT_PREFIX = "seeds:"
+#: What --split takes, in words for --help.
+SPLIT_HELP = (
+    "train, val (tune on these), test (report on these), video, or seeds:START:COUNT "
+    "(COUNT houses from seed START; seeds from 5000000 on belong to no split)"
+)
+
+
+def seed_range(split: str) -> range | None:
+    """The house seeds of a "seeds:START:COUNT" split, None for a named split; ValueError
+    for a malformed one."""
+    if not split.startswith(SEED_SPLIT_PREFIX):
+        return None
+    parts = split[len(SEED_SPLIT_PREFIX) :].split(":")
+    try:
+        start, count = (int(v) for v in parts)
+    except ValueError:
+        raise ValueError(f"expected seeds:START:COUNT with whole numbers, got {split!r}") from None
+    if not (0 <= start < 2**31 and 1 <= count <= 100_000 and start + count <= 2**31):
+        raise ValueError(
+            f"seeds:START:COUNT needs 0 <= START, 1 <= COUNT <= 100000 and "
+            f"START + COUNT <= 2^31, got {split!r}"
+        )
+    return range(start, start + count)
+
+
+def split_arg(text: str) -> str:
+    """argparse type of --split: one of SPLITS, or "seeds:START:COUNT"."""
+    if text in SPLITS:
+        return text
+    try:
+        if seed_range(text) is not None:
+            return text
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    raise argparse.ArgumentTypeError(
+        f"unknown split {text!r}: expected one of {', '.join(SPLITS)} or seeds:START:COUNT"
+    )
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,8 @@ SURFACE_MAIN = 3  # a furniture body
 SURFACE_ACCENT = 4  # a furniture part in its second colour: headboard, backrest, tank
 
 #: The first house seed of each split (one of sim_runner.nav_env.SPLITS).
-SPLIT_BASES = {"train": 1_000_000, "test": 2_000_000, "video": 3_000_000}
+#: Seeds from 5_000_000 on belong to no split: "seeds:START:COUNT" houses nobody has tuned on.
+SPLIT_BASES = {"train": 1_000_000, "test": 2_000_000, "video": 3_000_000, "val": 4_000_000}
 
 #: Default box heights (metres) of objects added by hand (House.add_object).
 KIND_HEIGHT_M = {
@@ -297,8 +298,9 @@ def paint(
 
 
 def split_seeds(split: str, count: int) -> list[int]:
-    """The first count house seeds of a split ("train", "test", "video"); the splits' ranges
-    are disjoint (1_000_000 + i, 2_000_000 + i, 3_000_000 + i)."""
+    """The first count house seeds of a split ("train", "val", "test", "video"); the splits'
+    ranges are disjoint (train 1_000_000 + i, test 2_000_000 + i, video 3_000_000 + i,
+    val 4_000_000 + i)."""
     if split not in SPLIT_BASES:
         raise ValueError(f"unknown split {split!r}; expected one of {sorted(SPLIT_BASES)}")
     if not 0 <= count <= 1_000_000:

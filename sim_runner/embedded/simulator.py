@@ -1,6 +1,7 @@
 """EmbeddedEnv: the NavEnv of procedural houses, raycast sensors and a disk-shaped agent.
 
-Scenes are "embedded/<split>/<index>", the index-th house seed of the split (split_seeds).
+Scenes are "embedded/<split>/<index>", the index-th house seed of the split (split_seeds), or
+"embedded/seed/<seed>", any house by its seed (the split "seeds:START:COUNT").
 Forward moves are swept in sub-steps against the ground-truth grid and stop at the last point
 where the agent's disk touches nothing; geodesic distances come from one fast-marching field
 per (scene, category) over the cells the agent's centre may occupy.
@@ -23,7 +24,7 @@ from sim_runner.embedded.house import SPLIT_BASES, TARGET_MARGIN_M, House
 from sim_runner.embedded.render import render
 from sim_runner.nav_env import AgentState, ObjectInstance, Observation, SimCamera, StepResult
 
-DEFAULT_HOUSES_PER_SPLIT = {"train": 40, "test": 20, "video": 120}
+DEFAULT_HOUSES_PER_SPLIT = {"train": 40, "val": 20, "test": 20, "video": 120}
 # Forward moves are checked every centimetre, then the contact point is found by bisection.
 _SUBSTEP_M = 0.01
 _BISECTIONS = 8
@@ -156,17 +157,29 @@ class EmbeddedEnv:
     # -- scenes ------------------------------------------------------------------------------
 
     def scenes(self, split: str) -> list[str]:
-        """Scene ids "embedded/<split>/<index>" of a split ("train", "test", "video")."""
+        """Scene ids of a split: "embedded/<split>/<index>" for a named one ("train", "val",
+        "test", "video"), "embedded/seed/<seed>" for "seeds:START:COUNT"."""
+        seeds = nav_env.seed_range(split)
+        if seeds is not None:
+            return [f"embedded/seed/{s}" for s in seeds]
         if split not in self.houses_per_split:
-            raise ValueError(f"unknown split {split!r}; expected one of {sorted(SPLIT_BASES)}")
+            raise ValueError(
+                f"unknown split {split!r}; expected one of {sorted(SPLIT_BASES)} "
+                "or seeds:START:COUNT"
+            )
         return [f"embedded/{split}/{i:04d}" for i in range(self.houses_per_split[split])]
 
     @staticmethod
     def scene_seed(scene_id: str) -> int:
         """The house seed of a scene id."""
         parts = scene_id.split("/")
-        if len(parts) != 3 or parts[0] != "embedded" or parts[1] not in SPLIT_BASES:
+        named = len(parts) == 3 and parts[1] in (*SPLIT_BASES, "seed")
+        if not named or parts[0] != "embedded" or not parts[2].isdigit():
             raise ValueError(f"not an embedded scene id: {scene_id!r}")
+        if parts[1] == "seed":
+            if not 0 <= int(parts[2]) < 2**31:
+                raise ValueError(f"house seed out of range: {scene_id!r}")
+            return int(parts[2])
         index = int(parts[2])
         if not 0 <= index < 1_000_000:
             raise ValueError(f"scene index out of range: {scene_id!r}")

@@ -34,7 +34,7 @@ from service.model.runtime import ModelRuntime
 from service.vocabulary import CATEGORIES, DIRECTIONS
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.learning.value_map import spearman, view_values
-from sim_runner.nav_env import SPLITS, SimCamera
+from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
 
 FAR_M = 3.0
 PROBE_M = 1.5
@@ -88,7 +88,7 @@ def far_points(
 def direction_ranking(
     env: EmbeddedEnv,
     runtime: ModelRuntime,
-    split: str = "test",
+    split: str = "val",
     houses: int = 10,
     points_per_house: int = 6,
     seed: int = 0,
@@ -152,7 +152,7 @@ def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser("probe", help="rank 12 directions with a model vs the ground truth")
     p.add_argument("--checkpoint", type=Path, help="default: what the server loads")
     p.add_argument("--untrained", action="store_true", help="the untrained network instead")
-    p.add_argument("--split", choices=SPLITS, default="test", help="which houses")
+    p.add_argument("--split", type=split_arg, default="val", help=f"which houses: {SPLIT_HELP}")
     p.add_argument("--houses", type=int, default=10, help="houses to probe")
     p.add_argument("--points-per-house", type=int, default=6, help="places probed per house")
     p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")

@@ -32,7 +32,7 @@ from service.vocabulary import CATEGORIES, DIRECTIONS, FORWARD_STEP_M
 from sim_runner.embedded import EmbeddedEnv, HouseObject
 from sim_runner.learning.qlearning import discount_value
 from sim_runner.learning.tour_worlds import TourWorld, habitat_world
-from sim_runner.nav_env import SPLITS, ObjectInstance, SimCamera
+from sim_runner.nav_env import SPLIT_HELP, ObjectInstance, SimCamera, split_arg
 from sim_runner.report_plots import map_image, save_figure
 from sim_runner.simulators import add_scene_options, env_factory, read_habitat_split
 
@@ -370,7 +370,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     where = p.add_mutually_exclusive_group()
     where.add_argument("--scene", help=f"scene id (default {DEFAULT_SCENE}, the first test house)")
-    where.add_argument("--split", choices=SPLITS, help="with --house-index")
+    where.add_argument("--split", type=split_arg, help="with --house-index: " + SPLIT_HELP)
     p.add_argument("--house-index", type=int, help="the split's house index (default 0)")
     p.add_argument(
         "--checkpoint",

@@ -39,15 +39,49 @@ def test_is_a_nav_env_and_lists_disjoint_splits() -> None:
     assert len(env.scenes("train")) == 40
     assert len(env.scenes("test")) == 20
     assert len(env.scenes("video")) == 120
+    assert len(env.scenes("val")) == 20
     assert env.scenes("test")[7] == "embedded/test/0007"
-    seeds = {s: {env.scene_seed(i) for i in env.scenes(s)} for s in ("train", "test", "video")}
-    assert not (seeds["train"] & seeds["test"]) and not (seeds["test"] & seeds["video"])
-    assert not (seeds["train"] & seeds["video"])
+    names = ("train", "val", "test", "video")
+    seeds = {s: {env.scene_seed(i) for i in env.scenes(s)} for s in names}
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            assert not (seeds[a] & seeds[b]), (a, b)
     assert len(_env(houses_per_split={"test": 3}).scenes("test")) == 3
     with pytest.raises(ValueError):
-        env.scenes("val")
+        env.scenes("validation")
     with pytest.raises(ValueError):
         env.load("habitat/test/0001")
+
+
+def test_houses_addressed_by_seed() -> None:
+    env = _env()
+    scenes = env.scenes("seeds:5000000:3")
+    assert scenes == ["embedded/seed/5000000", "embedded/seed/5000001", "embedded/seed/5000002"]
+    assert [env.scene_seed(s) for s in scenes] == [5_000_000, 5_000_001, 5_000_002]
+    # A seed names the same house as the split index that has it.
+    assert env.scene_seed("embedded/seed/2000007") == env.scene_seed("embedded/test/0007")
+    env.load("embedded/seed/2000007")
+    by_seed = env.house
+    env.load("embedded/test/0007")
+    assert np.array_equal(by_seed.height, env.house.height)
+    for bad in ("seeds:5:0", "seeds:-1:3", "seeds:a:3", "seeds:5", "seeds:5:3:1"):
+        with pytest.raises(ValueError, match="seeds:START:COUNT"):
+            env.scenes(bad)
+    for bad in ("embedded/seed/x", "embedded/seed/-4", "embedded/seed/4294967296"):
+        with pytest.raises(ValueError):
+            env.scene_seed(bad)
+
+
+def test_split_option_takes_names_and_seed_ranges() -> None:
+    import argparse
+
+    from sim_runner.nav_env import split_arg
+
+    assert split_arg("val") == "val"
+    assert split_arg("seeds:7:2") == "seeds:7:2"
+    for bad in ("validation", "seeds:7", "seeds:7:0"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            split_arg(bad)
 
 
 def test_load_caches_scenes() -> None:

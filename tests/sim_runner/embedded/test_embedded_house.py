@@ -193,6 +193,7 @@ def test_split_seeds_are_disjoint() -> None:
     assert not (splits["train"] & splits["test"])
     assert not (splits["train"] & splits["video"])
     assert not (splits["test"] & splits["video"])
+    assert not (splits["val"] & (splits["train"] | splits["test"] | splits["video"]))
     assert split_seeds("test", 3) == split_seeds("test", 5)[:3]
     with pytest.raises(ValueError):
         split_seeds("validation", 3)
