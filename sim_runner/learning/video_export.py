@@ -1,7 +1,10 @@
-"""``videos export``: rendered tours as walkthrough videos, with an ideal detector's output.
+"""``videos export``: rendered tours or evaluation episodes as videos, with an ideal detector's
+output.
 
-Each tour becomes an H.264 MP4 and a COCO results JSON, so the video path (``videos ingest``,
-``train --videos``) can be exercised and compared here without downloads:
+Each tour of a tours dataset, or each episode of an ``eval`` run folder (its start and actions
+replayed in the embedded simulator, checked against the path the run recorded), becomes an
+H.264 MP4 and a COCO results JSON, so the video path (``videos ingest``, ``train --videos``)
+can be exercised and compared here without downloads, and an episode can be watched:
 
 - **Motion.** The camera moves as a person filming would: ``substeps`` frames per robot step,
   position and heading interpolated from one recorded pose to the next (a 30-degree turn is
@@ -16,8 +19,9 @@ Each tour becomes an H.264 MP4 and a COCO results JSON, so the video path (``vid
 within one grey level (the RGB to YUV rounding). ``crf`` 18 and ``yuv420p`` write what a phone
 would; the pseudo-actions then differ more (the measured figures are in benchmarks/README.md).
 
-Only tours rendered in the embedded simulator can be exported (the houses are regenerated from
-their seeds); the manifest ``export.json`` lists each video with its tour, house and frames.
+Only tours and episodes of the embedded simulator can be exported (the houses are regenerated
+from their seeds); the manifest ``export.json`` lists each video with its tour or episode,
+house and frames.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import json
 import math
 import time
 from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -34,14 +39,14 @@ import numpy as np
 from tqdm import tqdm
 
 from service.vocabulary import CATEGORIES
-from sim_runner.learning.tour_data import Tours, load_tours
+from sim_runner.learning.tour_data import load_tours
 from sim_runner.learning.video_detections import (
     COCO_CATEGORIES,
     DEFAULT_CLASS_MAP,
     encode_mask,
 )
 from sim_runner.learning.video_read import DEFAULT_FPS, require_av
-from sim_runner.nav_env import Observation, SimCamera
+from sim_runner.nav_env import AgentState, Observation, SimCamera
 
 EXPORT_FORMAT = "vlv-video-export"
 EXPORT_VERSION = 1
@@ -56,13 +61,25 @@ COCO_ID: dict[str, int] = {
 }
 
 
-def _poses(tours: Tours, steps: np.ndarray, substeps: int) -> Iterator[tuple[float, float, float]]:
-    """(x, y, heading) of every frame of a tour's video: each step's pose, then substeps - 1
-    poses toward the next step's (the last step alone)."""
-    xy, heading = tours.xy[steps].astype(np.float64), tours.heading[steps].astype(np.float64)
-    for k in range(len(steps)):
+@dataclass(frozen=True)
+class Walk:
+    """One video's camera path: the house, and each recorded pose (x, y metres, heading
+    radians); about: what the manifest says it is ({"tour": 3}, {"episode": ..., ...})."""
+
+    scene: str
+    xy: np.ndarray
+    heading: np.ndarray
+    name: str
+    about: dict[str, Any] = field(default_factory=dict)
+
+
+def _poses(walk: Walk, substeps: int) -> Iterator[tuple[float, float, float]]:
+    """(x, y, heading) of every frame of a walk's video: each recorded pose, then substeps - 1
+    poses toward the next one (the last pose alone)."""
+    xy, heading = walk.xy.astype(np.float64), walk.heading.astype(np.float64)
+    for k in range(len(xy)):
         yield float(xy[k, 0]), float(xy[k, 1]), float(heading[k])
-        if k + 1 == len(steps):
+        if k + 1 == len(xy):
             break
         turn = math.atan2(
             math.sin(heading[k + 1] - heading[k]), math.cos(heading[k + 1] - heading[k])
@@ -133,6 +150,20 @@ class VideoWriter:
         self.container.close()
 
 
+def _check_codec(fps: float, substeps: int, crf: int, chroma: str) -> float:
+    """The video's frame rate (fps * substeps); ValueError for settings no MP4 can have."""
+    rate = fps * substeps
+    if substeps < 1 or not (math.isfinite(rate) and rate > 0 and float(rate).is_integer()):
+        raise ValueError(
+            f"fps * substeps must be a positive whole number of frames/s, got {fps} * {substeps}"
+        )
+    if not 0 <= crf <= 51:
+        raise ValueError(f"crf must be in [0, 51], got {crf}")
+    if chroma not in CHROMA:
+        raise ValueError(f"chroma must be one of {', '.join(CHROMA)}, got {chroma!r}")
+    return rate
+
+
 def export_tours(
     tours_dir: str | Path,
     out_dir: str | Path,
@@ -150,8 +181,6 @@ def export_tours(
     walkthrough with cuts; else one pair per tour (tour-00012.mp4, tour-00012.json).
     Returns the manifest written to out_dir/export.json.
     """
-    from sim_runner.embedded import EmbeddedEnv
-
     data = load_tours(tours_dir)
     simulator = data.manifest.get("config", {}).get("simulator", "embedded")
     if data.manifest.get("source") == "videos" or simulator != "embedded":
@@ -159,40 +188,147 @@ def export_tours(
             f"{tours_dir}: only tours rendered in the embedded simulator can be exported "
             f"(this dataset's source: {data.manifest.get('source') or simulator})"
         )
-    rate = fps * substeps
-    if substeps < 1 or not (math.isfinite(rate) and rate > 0 and float(rate).is_integer()):
-        raise ValueError(
-            f"fps * substeps must be a positive whole number of frames/s, got {fps} * {substeps}"
-        )
-    if not 0 <= crf <= 51:
-        raise ValueError(f"crf must be in [0, 51], got {crf}")
-    if chroma not in CHROMA:
-        raise ValueError(f"chroma must be one of {', '.join(CHROMA)}, got {chroma!r}")
+    rate = _check_codec(fps, substeps, crf, chroma)
     ids = np.unique(data.tour).tolist()
     chosen = ids if tours is None else [int(t) for t in tours]
     missing = sorted(set(chosen) - set(ids))
     if missing:
         raise ValueError(f"{tours_dir} has no tour {missing[0]} (tours: {ids[0]}..{ids[-1]})")
+    walks = []
+    for tour in chosen:
+        steps = np.flatnonzero(data.tour == tour)
+        walks.append(
+            Walk(
+                scene=data.manifest["scenes"][int(data.scene[steps[0]])],
+                xy=data.xy[steps],
+                heading=data.heading[steps],
+                name=f"tour-{tour:05d}",
+                about={"tour": tour},
+            )
+        )
     camera = SimCamera(**data.manifest["camera"])
+    codec = {"substeps": substeps, "crf": crf, "chroma": chroma}
+    source = {"tours": str(tours_dir)}
+    return _export(walks, camera, Path(out_dir), fps, rate, codec, one_file, progress, source)
+
+
+def replay_episode(env: Any, record: Any) -> tuple[np.ndarray, np.ndarray]:
+    """(N + 1, 2) positions and (N + 1,) headings of an eval episode (an EpisodeRecord of
+    episodes.jsonl), its actions replayed in env from its start; ValueError when the replay
+    leaves the path the run recorded (another simulator or agent size made the run)."""
+    env.load(record.scene_id)
+    x, y, h = record.start
+    env.reset(AgentState(float(x), float(y), float(h)))
+    xy, heading = [env.state.xy], [env.state.heading_rad]
+    for action in record.actions:
+        state = env.step(action).state
+        xy.append(state.xy)
+        heading.append(state.heading_rad)
+    path, replayed = np.asarray(record.path_xy, np.float64), np.asarray(xy)
+    if path.shape != replayed.shape or not np.allclose(path, replayed, atol=1e-6):
+        raise ValueError(
+            f"episode {record.episode_id}: replaying its actions does not follow the path "
+            "its run recorded (was the run made with another simulator or agent radius?)"
+        )
+    return replayed, np.asarray(heading)
+
+
+def export_episodes(
+    run_dir: str | Path,
+    out_dir: str | Path,
+    episodes: Sequence[str] | None = None,
+    methods: Sequence[str] | None = None,
+    fps: float = DEFAULT_FPS,
+    substeps: int = 6,
+    crf: int = 0,
+    chroma: str = "yuv444p",
+    one_file: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Write episodes of an ``eval`` run folder (ids and methods, default all) as MP4 + COCO
+    JSON to out_dir, one pair per episode and method (vlv-test-00012.mp4), or one_file
+    (episodes.mp4). Returns the manifest written to out_dir/export.json."""
+    from sim_runner.embedded import EmbeddedEnv
+    from sim_runner.report import read_jsonl
+
+    run = Path(run_dir)
+    summary_path, records_path = run / "summary.json", run / "episodes.jsonl"
+    if not records_path.is_file() or not summary_path.is_file():
+        raise ValueError(f"{run}: not an eval run folder (no episodes.jsonl and summary.json)")
+    config = json.loads(summary_path.read_text()).get("config", {})
+    if config.get("simulator", "embedded") != "embedded":
+        raise ValueError(
+            f"{run}: only episodes run in the embedded simulator can be exported "
+            f"(this run's: {config.get('simulator')})"
+        )
+    rate = _check_codec(fps, substeps, crf, chroma)
+    try:
+        records = read_jsonl(records_path)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{records_path}: not a readable episodes file ({exc})") from None
+    chosen = [
+        r
+        for r in records
+        if (episodes is None or r.episode_id in episodes)
+        and (methods is None or r.method in methods)
+    ]
+    for label, wanted, have in (
+        ("episode", episodes, {r.episode_id for r in records}),
+        ("method", methods, {r.method for r in records}),
+    ):
+        missing = sorted(set(wanted or ()) - have)
+        if missing:
+            raise ValueError(f"{run} has no {label} {missing[0]!r} ({len(have)} in the run)")
+    if not chosen:
+        raise ValueError(f"{run}: no episode of the methods asked for")
+    camera = SimCamera(**config["camera"]) if "camera" in config else SimCamera()
     env = EmbeddedEnv(camera=camera, cache_houses=1)
-    out = Path(out_dir)
+    walks = []
+    try:
+        for r in chosen:
+            xy, heading = replay_episode(env, r)
+            about = {k: getattr(r, k) for k in ("episode_id", "method", "category", "success")}
+            about["spl"] = r.spl
+            name = f"{r.method}-{r.episode_id}".replace("/", "_").replace(":", "_")
+            walks.append(Walk(r.scene_id, xy, heading, name, about))
+    finally:
+        env.close()
+    codec = {"substeps": substeps, "crf": crf, "chroma": chroma}
+    source = {"run": str(run)}
+    return _export(walks, camera, Path(out_dir), fps, rate, codec, one_file, progress, source)
+
+
+def _export(
+    walks: list[Walk],
+    camera: SimCamera,
+    out: Path,
+    fps: float,
+    rate: float,
+    codec: dict[str, Any],
+    one_file: bool,
+    progress: bool,
+    source: dict[str, Any],
+) -> dict[str, Any]:
+    """Render and encode the walks into out; write and return the manifest export.json."""
+    from sim_runner.embedded import EmbeddedEnv
+
+    env = EmbeddedEnv(camera=camera, cache_houses=1)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     try:
-        codec = {"substeps": substeps, "crf": crf, "chroma": chroma}
-        entries = _write_videos(data, env, out, chosen, rate, codec, one_file, progress)
+        entries = _write_videos(walks, env, camera, out, rate, codec, one_file, progress)
     finally:
         env.close()
     manifest = {
         "format": EXPORT_FORMAT,
         "format_version": EXPORT_VERSION,
-        "tours": str(tours_dir),
+        **source,
         "fps": fps,
-        "substeps": substeps,
+        "substeps": codec["substeps"],
         "frame_rate": rate,
-        "crf": crf,
-        "chroma": chroma,
-        "camera": data.manifest["camera"],
+        "crf": codec["crf"],
+        "chroma": codec["chroma"],
+        "camera": asdict(camera),
         "videos": entries,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "wall_s": round(time.perf_counter() - t0, 1),
@@ -202,28 +338,26 @@ def export_tours(
 
 
 def _write_videos(
-    data: Tours,
+    walks: list[Walk],
     env: Any,
+    camera: SimCamera,
     out: Path,
-    chosen: list[int],
     rate: float,
     codec: dict[str, Any],
     one_file: bool,
     progress: bool,
 ) -> list[dict[str, Any]]:
-    """Render and encode the chosen tours (one file each, or one_file); their manifest entries.
-    codec: substeps (frames per step), crf and chroma (the pixel format)."""
+    """Render and encode the walks (one file each, or one_file); their manifest entries.
+    codec: substeps (frames per recorded pose), crf and chroma (the pixel format)."""
     substeps = codec["substeps"]
-    camera = SimCamera(**data.manifest["camera"])
     entries: list[dict[str, Any]] = []
     writer: VideoWriter | None = None
     results: list[dict[str, Any]] = []
-    for tour in tqdm(chosen, desc="export", unit="tour", disable=not progress):
-        steps = np.flatnonzero(data.tour == tour)
-        scene = data.manifest["scenes"][int(data.scene[steps[0]])]
-        env.load(scene)
+    stem = "tours" if walks and "tour" in walks[0].about else "episodes"
+    for walk in tqdm(walks, desc="export", unit="video", disable=not progress):
+        env.load(walk.scene)
         if writer is None or not one_file:
-            name = "tours" if one_file else f"tour-{tour:05d}"
+            name = stem if one_file else walk.name
             writer = VideoWriter(
                 out / f"{name}.mp4",
                 int(rate),
@@ -234,20 +368,20 @@ def _write_videos(
             )
             results = []
         first = writer.frames
-        for x, y, heading in _poses(data, steps, substeps):
+        for x, y, heading in _poses(walk, substeps):
             obs = env.view((x, y), heading)
             results.extend(coco_results(obs, writer.frames))
             writer.add(obs.rgb)
         entries.append(
             {
-                "tour": tour,
-                "scene": scene,
-                "steps": len(steps),
+                **walk.about,
+                "scene": walk.scene,
+                "steps": len(walk.xy),
                 "video": writer.path.name,
                 "detections": writer.path.with_suffix(".json").name,
                 "first_frame": first,
                 "frames": writer.frames - first,
-                "step_frames": [first + k * substeps for k in range(len(steps))],
+                "step_frames": [first + k * substeps for k in range(len(walk.xy))],
             }
         )
         if not one_file:

@@ -5,7 +5,9 @@ decodes on several threads; benchmarks/bench_videos.py measures it against OpenC
 backend. Every frame of the file is decoded once, in order:
 
 - **Cuts.** Each decoded frame's colour histogram (HSV, 12 x 4 x 4 bins, on a 64-pixel-wide
-  copy) is compared with the previous frame's (Bhattacharyya distance); above
+  copy: FFmpeg's nearest-pixel scaler to 128 pixels wide, then 2 x 2 averaging, which reads a
+  fraction of the pixels an area filter reads and is less noisy than nearest pixels alone) is
+  compared with the previous frame's (Bhattacharyya distance); above
   ``cut_threshold`` a new shot starts. Camera motion at video rates moves the histogram
   little, a cut to another room or house moves it a lot (the distributions are in
   benchmarks/README.md, against PySceneDetect's content detector).
@@ -42,7 +44,7 @@ from tqdm import tqdm
 WALKING_SPEED_M_S = 1.0
 STEP_M = 0.25
 DEFAULT_FPS = WALKING_SPEED_M_S / STEP_M
-_CUT_WIDTH = 64  # px: the copy the cut histogram is computed on
+_CUT_WIDTH = 64  # px: the copy the cut histogram is computed on (sampled at twice this)
 _HIST_BINS = (12, 4, 4)
 _BLUR_TAPS = 9
 
@@ -292,6 +294,7 @@ class _Sampler:
         )
         cut_h = max(2, round(_CUT_WIDTH * height / width))
         self.cut_size = (_CUT_WIDTH, cut_h)
+        self.cut_sample = (2 * _CUT_WIDTH, 2 * cut_h)
         self.decoded = 0
         self.prev_hist: np.ndarray | None = None
         self.next_tick = -math.inf
@@ -317,10 +320,15 @@ class _Sampler:
         if self.last_time is not None and t > self.last_time:
             self.half_frame_s = 0.5 * (t - self.last_time)
         self.last_time = t
-        small = frame.to_ndarray(
-            width=self.cut_size[0], height=self.cut_size[1], format="rgb24", interpolation="AREA"
+        # An area filter over the whole frame costs a fifth of a 720p frame's decoding; nearest
+        # pixels on a grid twice as fine, averaged 2 x 2, cost a quarter of that.
+        sample = frame.to_ndarray(
+            width=self.cut_sample[0],
+            height=self.cut_sample[1],
+            format="rgb24",
+            interpolation="POINT",
         )
-        hist = cut_histogram(small)
+        hist = cut_histogram(cv2.resize(sample, self.cut_size, interpolation=cv2.INTER_AREA))
         if (
             self.prev_hist is not None
             and cut_distance(self.prev_hist, hist) > self.config.cut_threshold

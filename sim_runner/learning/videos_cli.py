@@ -3,11 +3,13 @@
     python -m sim_runner videos ingest walkthroughs/ --detections detections/ --out data/videos
     python -m sim_runner videos ingest tour.mp4 --detector mypkg.detect:run --out data/videos
     python -m sim_runner videos export data/tours --out data/tour-videos
+    python -m sim_runner videos export runs/eval-quick --episodes test-00003 --out clips
     python -m sim_runner train --videos data/videos --active data/active --out data/train-videos
 
 ``ingest`` (sim_runner.learning.video_ingest) turns video files and a detector's output into a
 dataset ``train --videos`` reads; ``export`` (sim_runner.learning.video_export) writes rendered
-tours as MP4 files with an ideal detector's COCO JSON, to try the video path without downloads.
+tours, or an eval run's episodes, as MP4 files with an ideal detector's COCO JSON, to try the
+video path without downloads or to watch an episode.
 """
 
 from __future__ import annotations
@@ -145,9 +147,15 @@ def _detection_options(d: Any) -> None:
 def _export_parser(sub: Any) -> None:
     q = sub.add_parser(
         "export",
-        help="write rendered tours as MP4 videos with an ideal detector's COCO JSON",
+        help="write rendered tours or an eval run's episodes as MP4 videos with an ideal "
+        "detector's COCO JSON",
     )
-    q.add_argument("tours", type=Path, help="a tours dataset (rendered in the embedded houses)")
+    q.add_argument(
+        "source",
+        type=Path,
+        help="a tours dataset, or an eval run folder (its episodes replayed), of the embedded "
+        "simulator",
+    )
     q.add_argument("--out", type=Path, required=True, help="output folder")
     q.add_argument("--fps", type=float, default=DEFAULT_FPS, help="robot steps per second of video")
     q.add_argument("--substeps", type=int, default=6, help="video frames per step")
@@ -160,9 +168,13 @@ def _export_parser(sub: Any) -> None:
         default="yuv444p",
         help="pixel format: colour at full resolution, or at half (what phones and players use)",
     )
-    q.add_argument("--tours-ids", help="which tours, e.g. '0,3,7' (default all)")
+    q.add_argument("--tours-ids", help="tours dataset: which tours, e.g. '0,3,7' (default all)")
     q.add_argument(
-        "--one-file", action="store_true", help="all tours in one video, joined end to end"
+        "--episodes", help="eval run: which episodes, e.g. 'test-00003,test-00007' (default all)"
+    )
+    q.add_argument("--methods", help="eval run: which methods, e.g. 'vlv' (default all)")
+    q.add_argument(
+        "--one-file", action="store_true", help="all of them in one video, joined end to end"
     )
     q.set_defaults(func=main_export)
 
@@ -280,36 +292,54 @@ def ingest_summary(manifest: dict[str, Any], wall_s: float, rewards: dict[str, i
     )
 
 
-def main_export(args: argparse.Namespace) -> int:
-    """Export the tours as videos; print where they went."""
-    from sim_runner.learning.video_export import export_tours
+def _names(text: str | None) -> list[str] | None:
+    return None if not text else [t.strip() for t in text.split(",") if t.strip()]
 
+
+def main_export(args: argparse.Namespace) -> int:
+    """Export the tours or episodes as videos; print where they went."""
+    from sim_runner.learning.video_export import export_episodes, export_tours
+
+    codec = {"fps": args.fps, "substeps": args.substeps, "crf": args.crf, "chroma": args.chroma}
     try:
-        ids = None
-        if args.tours_ids:
-            try:
-                ids = [int(t) for t in args.tours_ids.split(",")]
-            except ValueError:
+        if (args.source / "episodes.jsonl").is_file():
+            if args.tours_ids:
+                raise ValueError("--tours-ids is for a tours dataset; an eval run takes --episodes")
+            what = "episodes"
+            manifest = export_episodes(
+                args.source,
+                args.out,
+                episodes=_names(args.episodes),
+                methods=_names(args.methods),
+                one_file=args.one_file,
+                **codec,
+            )
+        else:
+            if args.episodes or args.methods:
                 raise ValueError(
-                    f"--tours-ids: expected tour numbers such as '0,3,7', got {args.tours_ids!r}"
-                ) from None
-        manifest = export_tours(
-            args.tours,
-            args.out,
-            fps=args.fps,
-            substeps=args.substeps,
-            crf=args.crf,
-            chroma=args.chroma,
-            tours=ids,
-            one_file=args.one_file,
-        )
+                    f"--episodes and --methods are for an eval run folder; {args.source} has "
+                    "no episodes.jsonl"
+                )
+            ids = None
+            if args.tours_ids:
+                try:
+                    ids = [int(t) for t in args.tours_ids.split(",")]
+                except ValueError:
+                    raise ValueError(
+                        "--tours-ids: expected tour numbers such as '0,3,7', got "
+                        f"{args.tours_ids!r}"
+                    ) from None
+            what = "tours"
+            manifest = export_tours(
+                args.source, args.out, tours=ids, one_file=args.one_file, **codec
+            )
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     frames = sum(v["frames"] for v in manifest["videos"])
     files = len({v["video"] for v in manifest["videos"]})
     print(
-        f"wrote {files} videos ({len(manifest['videos'])} tours, {frames} frames at "
+        f"wrote {files} videos ({len(manifest['videos'])} {what}, {frames} frames at "
         f"{manifest['frame_rate']:g} frames/s) and their COCO detections to {args.out} in "
         f"{manifest['wall_s']:.0f} s; list: {args.out / 'export.json'}"
     )

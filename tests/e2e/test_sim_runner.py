@@ -18,10 +18,12 @@ from sim_runner.agent import AgentConfig, EpisodeRunner
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import generate_episodes
 from sim_runner.metrics import EpisodeRecord
+from sim_runner.nav_env import AgentState
 
 ROOT = Path(__file__).resolve().parents[2]
 #: A step budget (eval --max-steps) that keeps these runs short; the runs compare each other.
 BUDGET = 150
+VIDEOS_EXPORT = (sys.executable, "-m", "sim_runner", "videos", "export")
 
 
 def run_eval(
@@ -229,3 +231,58 @@ def test_the_agent_plans_only_when_it_must(base_url: str) -> None:
                 assert client.plans >= driving
             else:
                 assert client.plans <= driving / 2
+
+
+def test_an_episode_exported_as_video_shows_what_the_robot_saw(
+    two_methods: Path, tmp_path: Path
+) -> None:
+    """videos export of an eval run folder: the episode's actions replayed, one frame per
+    pose (substeps 1, lossless), each the robot's own view, with its ideal detections."""
+    av = pytest.importorskip("av", reason="the videos extra (PyAV) is not installed")
+    record = next(r for r in records(two_methods) if r.method == "vlv")
+    out = tmp_path / "clips"
+    pick = ["--episodes", record.episode_id, "--methods", "vlv", "--substeps", "1"]
+    done = subprocess.run(
+        [*VIDEOS_EXPORT, str(two_methods), *pick, "--out", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    manifest = json.loads((out / "export.json").read_text())
+    (entry,) = manifest["videos"]
+    assert entry["episode_id"] == record.episode_id and entry["method"] == "vlv"
+    assert entry["success"] == record.success and entry["frames"] == len(record.actions) + 1
+    with av.open(str(out / entry["video"])) as c:
+        frames = [f.to_ndarray(format="rgb24") for f in c.decode(video=0)]
+    assert len(frames) == len(record.actions) + 1
+    env = EmbeddedEnv()
+    env.load(record.scene_id)
+    seen = [env.reset(AgentState(*record.start)).rgb]
+    seen += [env.step(a).observation.rgb for a in record.actions]
+    worst = max(
+        int(np.abs(a.astype(int) - b.astype(int)).max()) for a, b in zip(frames, seen, strict=True)
+    )
+    assert worst <= 2, worst
+    detections = json.loads((out / entry["detections"]).read_text())
+    assert {d["image_id"] for d in detections} <= set(range(len(frames)))
+
+    # A run's record that its replay does not follow is refused, naming the episode.
+    tampered = tmp_path / "tampered"
+    tampered.mkdir()
+    (tampered / "summary.json").write_text((two_methods / "summary.json").read_text())
+    row = record.to_dict()
+    row["path_xy"] = [[x + 0.5, y] for x, y in row["path_xy"]]
+    (tampered / "episodes.jsonl").write_text(json.dumps(row) + "\n")
+    bad = subprocess.run(
+        [*VIDEOS_EXPORT, str(tampered), "--out", str(tmp_path / "none")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert bad.returncode == 2 and record.episode_id in bad.stderr, bad.stderr[-2000:]
+    assert not (tmp_path / "none").exists()
