@@ -134,35 +134,15 @@ def codec_agreement(tours: Any, net: Any, inverse: Any, every: int, out: Path) -
     return rows
 
 
-def _records(run: Path) -> dict[str, dict[str, Any]]:
-    rows = [json.loads(line) for line in (run / "episodes.jsonl").read_text().splitlines() if line]
-    return {r["episode_id"]: r for r in rows}
+def paired(run_a: Path, run_b: Path) -> dict[str, Any]:
+    """b - a per episode (same episodes): ``report --paired``'s comparison, without its rows."""
+    from sim_runner.paired import paired_comparison
+    from sim_runner.report import read_jsonl
 
-
-def paired(run_a: Path, run_b: Path, resamples: int = 2000, seed: int = 0) -> dict[str, Any]:
-    """b - a per episode (same episodes), mean and a 95% interval resampling houses."""
-    a, b = _records(run_a), _records(run_b)
-    ids = sorted(set(a) & set(b))
-    scenes = np.array([a[i]["scene_id"] for i in ids])
-    out: dict[str, Any] = {"episodes": len(ids), "houses": len(set(scenes.tolist()))}
-    rng = np.random.default_rng(seed)
-    houses = np.unique(scenes)
-    members = [np.flatnonzero(scenes == h) for h in houses]
-    for key in ("spl", "success"):
-        d = np.array([float(b[i][key]) - float(a[i][key]) for i in ids])
-        boot = []
-        for _ in range(resamples):
-            pick = rng.integers(len(houses), size=len(houses))
-            rows = np.concatenate([members[k] for k in pick])
-            boot.append(d[rows].mean())
-        lo, hi = np.percentile(boot, [2.5, 97.5])
-        out[key] = {
-            "a": float(np.mean([float(a[i][key]) for i in ids])),
-            "b": float(np.mean([float(b[i][key]) for i in ids])),
-            "b_minus_a": float(d.mean()),
-            "interval_95": [float(lo), float(hi)],
-        }
-    return out
+    result = paired_comparison(
+        read_jsonl(run_a / "episodes.jsonl"), read_jsonl(run_b / "episodes.jsonl")
+    )
+    return {k: v for k, v in result.items() if k != "rows"}
 
 
 def main() -> None:

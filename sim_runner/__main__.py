@@ -277,8 +277,38 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_paired(args: argparse.Namespace) -> int:
+    """B minus A per episode, with house-clustered intervals (sim_runner.paired)."""
+    from sim_runner.paired import format_paired, paired_comparison, pick_method, write_paired
+
+    if len(args.runs) != 2:
+        print("error: --paired compares two run folders: RUN_A RUN_B", file=sys.stderr)
+        return 2
+    try:
+        sides, labels = [], []
+        for k, run in enumerate(args.runs):
+            records = read_jsonl(run / "episodes.jsonl")
+            method = pick_method(records, args.methods[k] if args.methods else None, str(run))
+            sides.append([r for r in records if r.method == method])
+            labels.append(f"{run.name}:{method}")
+        result = paired_comparison(*sides, resamples=args.resamples)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(format_paired(result, *labels))
+    if args.out is not None:
+        paths = write_paired(args.out, result, *labels)
+        print(f"\nwrote {', '.join(p.name for p in paths)} to {args.out}")
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     """Merge the records of several run folders (e.g. one per method) into one report."""
+    if args.paired:
+        return cmd_paired(args)
+    if args.out is None:
+        print("error: report needs --out (a report folder)", file=sys.stderr)
+        return 2
     records, configs = [], []
     for run in args.runs:
         records += read_jsonl(run / "episodes.jsonl")
@@ -430,7 +460,22 @@ def build_parser() -> argparse.ArgumentParser:
         "embedded runs are redrawn; a Habitat run's need the simulator: eval draws them)",
     )
     r.add_argument("runs", type=Path, nargs="+", help="run folders (eval --out)")
-    r.add_argument("--out", type=Path, required=True, help="report folder")
+    r.add_argument("--out", type=Path, help="report folder (required without --paired)")
+    r.add_argument(
+        "--paired",
+        action="store_true",
+        help="compare two runs on the episodes both ran: per-episode SPL and success "
+        "differences (B minus A) with 95%% intervals that resample houses",
+    )
+    r.add_argument(
+        "--methods",
+        nargs=2,
+        metavar=("A", "B"),
+        help="with --paired: the method of each run to compare (default: each run's only one)",
+    )
+    r.add_argument(
+        "--resamples", type=positive_int, default=5000, help="with --paired: bootstrap resamples"
+    )
     r.set_defaults(func=cmd_report)
 
     add_learning_commands(sub)

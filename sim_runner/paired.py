@@ -1,0 +1,214 @@
+"""Paired comparisons of two evaluations on the same episodes, with house-clustered intervals.
+
+Two methods (or two models) run on the same episodes differ per episode; the mean of those
+differences is the comparison. Its uncertainty comes mostly from the houses: the episodes of one
+house share its layout, so 150 episodes from 20 houses are closer to 20 draws than 150. The
+interval is therefore a cluster bootstrap: resample houses with replacement, keep all of each
+picked house's episodes, and take the mean difference of each resample (percentile interval).
+
+``python -m sim_runner report --paired RUN_A RUN_B`` prints it; ``paired_comparison`` is the
+function behind it.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from service.vocabulary import CATEGORIES
+from sim_runner.metrics import EpisodeRecord
+
+#: What is compared, per episode: the field of the record.
+METRICS = ("spl", "success")
+#: Below this many houses a percentile interval says little; the result carries a warning.
+FEW_HOUSES = 8
+
+
+def pick_method(records: Sequence[EpisodeRecord], method: str | None, run: str) -> str:
+    """The method whose records to compare: the given one (ValueError if the run lacks it),
+    else the run's only method (ValueError if it holds several)."""
+    methods = list(dict.fromkeys(r.method for r in records))
+    if method is not None:
+        if method not in methods:
+            raise ValueError(f"{run} has no records of method {method!r} (it has {methods})")
+        return method
+    if len(methods) != 1:
+        raise ValueError(f"{run} holds several methods {methods}: say which with --methods A B")
+    return methods[0]
+
+
+def pair_records(
+    a: Sequence[EpisodeRecord], b: Sequence[EpisodeRecord]
+) -> list[tuple[EpisodeRecord, EpisodeRecord]]:
+    """The (a, b) records of each episode both hold, in a's order; ValueError when an episode
+    id names different episodes (scene, category or start) in the two, or none is shared."""
+    by_id = {r.episode_id: r for r in b}
+    pairs = []
+    for ra in a:
+        rb = by_id.get(ra.episode_id)
+        if rb is None:
+            continue
+        same = (
+            ra.scene_id == rb.scene_id
+            and ra.category == rb.category
+            and np.allclose(ra.start, rb.start, atol=1e-6)
+        )
+        if not same:
+            raise ValueError(
+                f"episode {ra.episode_id} is not the same episode in the two runs "
+                f"({ra.scene_id} {ra.category} vs {rb.scene_id} {rb.category}): were they made "
+                "with the same --split, --seed and --episodes?"
+            )
+        pairs.append((ra, rb))
+    if not pairs:
+        raise ValueError("the two runs share no episode id: nothing to pair")
+    return pairs
+
+
+def cluster_interval(
+    diff: np.ndarray,
+    clusters: np.ndarray,
+    resamples: int = 5000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Percentile interval of the mean of diff when whole clusters (houses) are resampled
+    with replacement, all of each picked cluster's values kept."""
+    _, index = np.unique(clusters, return_inverse=True)
+    n = np.bincount(index).astype(np.float64)
+    sums = np.bincount(index, weights=diff)
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(len(n), size=(resamples, len(n)))
+    counts = np.zeros((resamples, len(n)))
+    np.add.at(counts, (np.arange(resamples)[:, None], picks), 1.0)
+    means = (counts @ sums) / (counts @ n)
+    tail = 100.0 * (1.0 - level) / 2.0
+    lo, hi = np.percentile(means, [tail, 100.0 - tail])
+    return float(lo), float(hi)
+
+
+def paired_comparison(
+    a: Sequence[EpisodeRecord],
+    b: Sequence[EpisodeRecord],
+    resamples: int = 5000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """B minus A on the episodes both ran: per metric, overall and per category, the two
+    means, their mean difference and its house-clustered interval; and the per-episode rows."""
+    pairs = pair_records(a, b)
+    houses = np.array([ra.scene_id for ra, _ in pairs])
+    category = np.array([ra.category for ra, _ in pairs])
+    groups: dict[str, np.ndarray] = {"all": np.ones(len(pairs), bool)}
+    groups.update({c: category == c for c in CATEGORIES if (category == c).any()})
+    result: dict[str, Any] = {
+        "episodes": len(pairs),
+        "houses": len(set(houses.tolist())),
+        "level": level,
+        "resamples": resamples,
+        "seed": seed,
+        "methods": [pairs[0][0].method, pairs[0][1].method],
+        "groups": {},
+    }
+    if result["houses"] < FEW_HOUSES:
+        result["warning"] = (
+            f"only {result['houses']} houses: the interval resamples too few clusters to be trusted"
+        )
+    for name, mask in groups.items():
+        entry: dict[str, Any] = {"episodes": int(mask.sum()), "houses": len(set(houses[mask]))}
+        for metric in METRICS:
+            va = np.array([float(getattr(ra, metric)) for ra, _ in pairs])[mask]
+            vb = np.array([float(getattr(rb, metric)) for _, rb in pairs])[mask]
+            lo, hi = cluster_interval(vb - va, houses[mask], resamples, level, seed)
+            entry[metric] = {
+                "a": float(va.mean()),
+                "b": float(vb.mean()),
+                "b_minus_a": float((vb - va).mean()),
+                "interval": [lo, hi],
+            }
+        result["groups"][name] = entry
+    result["rows"] = [
+        {
+            "episode_id": ra.episode_id,
+            "scene_id": ra.scene_id,
+            "category": ra.category,
+            "difficulty": ra.difficulty,
+            **{f"{m}_a": float(getattr(ra, m)) for m in METRICS},
+            **{f"{m}_b": float(getattr(rb, m)) for m in METRICS},
+        }
+        for ra, rb in pairs
+    ]
+    return result
+
+
+def format_paired(result: dict[str, Any], label_a: str, label_b: str) -> str:
+    """The comparison as a Markdown table: one row per group and metric."""
+    pct = round(100 * result["level"])
+    lines = [
+        f"B = {label_b} minus A = {label_a}: {result['episodes']} paired episodes in "
+        f"{result['houses']} houses; {pct}% intervals resample houses "
+        f"({result['resamples']} resamples)",
+        "",
+        f"| group | episodes | metric | A | B | B - A | {pct}% interval |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, entry in result["groups"].items():
+        for metric in METRICS:
+            m = entry[metric]
+            lo, hi = m["interval"]
+            lines.append(
+                f"| {name} | {entry['episodes']} | {metric} | {m['a']:.3f} | {m['b']:.3f} "
+                f"| {m['b_minus_a']:+.3f} | [{lo:+.3f}, {hi:+.3f}] |"
+            )
+    if "warning" in result:
+        lines += ["", f"warning: {result['warning']}"]
+    return "\n".join(lines)
+
+
+def write_paired(out: Path, result: dict[str, Any], label_a: str, label_b: str) -> list[Path]:
+    """paired.json (the result without rows), paired.csv (one row per episode), paired.md and
+    paired.png (each group's difference and interval) into out; the paths written."""
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {k: v for k, v in result.items() if k != "rows"}
+    summary["a"], summary["b"] = label_a, label_b
+    paths = [out / "paired.json", out / "paired.csv", out / "paired.md", out / "paired.png"]
+    paths[0].write_text(json.dumps(summary, indent=2) + "\n")
+    with paths[1].open("w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=list(result["rows"][0]))
+        writer.writeheader()
+        writer.writerows(result["rows"])
+    paths[2].write_text(format_paired(result, label_a, label_b) + "\n")
+    _plot(paths[3], result, label_a, label_b)
+    return paths
+
+
+def _plot(path: Path, result: dict[str, Any], label_a: str, label_b: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(result["groups"])
+    fig, axes = plt.subplots(1, len(METRICS), figsize=(4.5 * len(METRICS), 0.5 * len(names) + 1.6))
+    for ax, metric in zip(np.atleast_1d(axes), METRICS, strict=True):
+        y = np.arange(len(names))[::-1]
+        mid = [result["groups"][n][metric]["b_minus_a"] for n in names]
+        lo = [result["groups"][n][metric]["interval"][0] for n in names]
+        hi = [result["groups"][n][metric]["interval"][1] for n in names]
+        ax.errorbar(mid, y, xerr=[np.subtract(mid, lo), np.subtract(hi, mid)], fmt="o", capsize=3)
+        ax.axvline(0.0, color="grey", lw=0.8)
+        ax.set_yticks(y, [f"{n} ({result['groups'][n]['episodes']})" for n in names])
+        ax.set_xlabel(f"{metric}: B - A")
+    fig.suptitle(
+        f"B = {label_b} minus A = {label_a}, {round(100 * result['level'])}% intervals "
+        f"resampling {result['houses']} houses",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
