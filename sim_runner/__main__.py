@@ -25,6 +25,7 @@ from client.grid import OccupancyGrid
 from service.launcher import spawn_server
 from sim_runner.agent import AgentConfig
 from sim_runner.calibrate import calibrate
+from sim_runner.controls import VALUE_CONTROLS, control_label, parse_label
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import generate_episodes, save_episodes
 from sim_runner.metrics import summarise
@@ -76,11 +77,16 @@ def cmd_episodes(args: argparse.Namespace) -> int:
 
 @contextlib.contextmanager
 def server_url(
-    args: argparse.Namespace, log_dir: Path, checkpoint: Path | None, server: str | None
+    args: argparse.Namespace,
+    log_dir: Path,
+    checkpoint: Path | None,
+    server: str | None,
+    untrained_input: int | None = None,
 ):
     """server (a URL), or a server spawned on a free loopback port for this run serving
-    checkpoint (None: the default model), its log in log_dir, with the --runtime runtime and
-    model threads that leave each worker a core."""
+    checkpoint (None: the default model; untrained_input: the untrained network at that input
+    side), its log in log_dir, with the --runtime runtime and model threads that leave each
+    worker a core."""
     if server:
         yield server
         return
@@ -96,6 +102,8 @@ def server_url(
         env["VLV_TORCH_THREADS"] = str(max(1, (cores or 1) - (getattr(args, "workers", 0) or 1)))
     if checkpoint:
         env["VLV_CHECKPOINT"] = str(checkpoint)
+    if untrained_input is not None:
+        env.update(VLV_UNTRAINED="1", VLV_UNTRAINED_INPUT_SIZE=str(untrained_input))
     with spawn_server(log_dir, env) as server:
         threads = env.get("VLV_TORCH_THREADS") or os.environ["VLV_TORCH_THREADS"]
         print(
@@ -145,7 +153,7 @@ def run_methods(
             )
         checkpoint = args.strong_checkpoint if strong else args.checkpoint
         server = args.strong_server if strong else args.server
-        with server_url(args, out, checkpoint, server) as url:
+        with server_url(args, out, checkpoint, server) as url, contextlib.ExitStack() as extra:
             with Client(url) as c:
                 info = c.model()
             model = model if strong and model is not None else info
@@ -155,14 +163,23 @@ def run_methods(
                 + (" on Ray" if on_ray else ""),
                 file=sys.stderr,
             )
+            untrained_url = None
             for method in group:
+                control = parse_label(method)
+                if control == "untrained" and untrained_url is None:
+                    untrained_url = extra.enter_context(
+                        server_url(args, out, None, None, untrained_input=info.input_size[0])
+                    )
+                distances = (stop_distances or {}).get(method if control is None else "vlv", {})
                 config = AgentConfig(
                     method=method,
-                    preset=SERVER_METHOD.get(method),
+                    preset=SERVER_METHOD.get(method, "vlv" if control else None),
                     stop=stop,
-                    stop_distances_m=(stop_distances or {}).get(method, {}),
+                    stop_distances_m=distances,
                     max_steps=getattr(args, "max_steps", None),
                     view_episode=episodes[0].episode_id if getattr(args, "view", False) else None,
+                    value_control=control,
+                    value_server=untrained_url if control == "untrained" else None,
                 )
                 job = Job(args.env_factory, url, config, args.seed)
                 records += run_episodes(job, episodes, workers, desc=method, on_ray=on_ray)
@@ -204,7 +221,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         args.episodes = args.episodes or QUICK["episodes"]
         args.workers = args.workers or QUICK["workers"]
         args.method = args.method or QUICK["methods"]
-    methods = args.method or ["vlv"]
+    controls = list(dict.fromkeys(args.value_control or []))
+    methods = (args.method or ([] if controls else ["vlv"])) + [control_label(c) for c in controls]
     out, env, episodes, meta = prepare_run(args, "eval", 50)
     stop_distances = json.loads(args.stop_distances.read_text()) if args.stop_distances else {}
 
@@ -218,6 +236,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     config = run_config(args, methods, args.stop, workers, model, env, meta, episodes, wall)
     config["stop_distances"] = stop_distances
+    config["value_controls"] = controls
 
     def top_down(scene_id: str):
         env.load(scene_id)
@@ -401,6 +420,16 @@ def build_parser() -> argparse.ArgumentParser:
     add_sim_options(e)
     _server_options(e)
     e.add_argument("--method", action="append", choices=METHODS, help="repeatable; default vlv")
+    e.add_argument(
+        "--value-control",
+        action="append",
+        choices=VALUE_CONTROLS,
+        help="repeatable: also run vlv with the agent scoring panoramas itself (/v1/value) "
+        "and sending these values; recorded as method vlv+CONTROL. right-head: the target's "
+        "head (same decisions as images); wrong-category: another class's head; mean-head: "
+        "the mean of the five heads; shuffled: the 12 values permuted; untrained: the "
+        "untrained network (a second spawned server)",
+    )
     _run_options(e, "test", "eval", "50; quick 9")
     e.add_argument(
         "--stop",

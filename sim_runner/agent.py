@@ -21,7 +21,7 @@ import sys
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import httpx
 import numpy as np
@@ -36,6 +36,7 @@ from client.mapping import (
 )
 from service.planning import segment_is_traversible, traversible_mask
 from service.vocabulary import DIRECTIONS, FORWARD_STEP_M, TURN_RAD
+from sim_runner.controls import control_values
 from sim_runner.detector import GroundTruthDetector
 from sim_runner.episodes import Episode, start_state
 from sim_runner.metrics import EpisodeRecord, path_length, spl
@@ -70,6 +71,12 @@ class AgentConfig:
     waypoint_radius_m: float = FORWARD_STEP_M
     # Print the live view's address of this episode's session (eval --view); None: no episode.
     view_episode: str | None = None
+    # A value control (sim_runner.controls): the agent scores each panorama with /v1/value
+    # and sends the control's 12 values instead of the images; None: it sends the images.
+    value_control: str | None = None
+    # Where /v1/value is asked under a control (the untrained control's server); None: the
+    # server the sessions run on.
+    value_server: str | None = None
 
 
 class _EpisodeOver(Exception):
@@ -98,6 +105,11 @@ class EpisodeRunner:
         self.env = env
         self.client = client
         self.config = config
+        self.value_client = client
+        if config.value_server:
+            self.value_client = Client(
+                config.value_server, timeout=120, image_format=config.image_format
+            )
         cam = env.camera
         self.intrinsics = cam.intrinsics
         self.mapper_config = MapperConfig(
@@ -148,6 +160,8 @@ class _Episode:
         self.episode = episode
         self.seed = episode_seed(episode, seed)
         self.rng = np.random.default_rng(self.seed)
+        # Its own stream: a control's draws leave the detector's noise as without it.
+        self.control_rng = np.random.default_rng((self.seed, 1))
         self.timings: dict[str, float] = defaultdict(float)
         self.actions: list[str] = []
         self.path: list[tuple[float, float]] = []
@@ -211,7 +225,9 @@ class _Episode:
     def search(self) -> None:
         """Scan, ask for a goal, pursue it; until the episode ends."""
         cfg = self.cfg
-        options = {"method": cfg.preset or cfg.method, "policy_stop": cfg.stop == "policy"}
+        # A value control's label (vlv+shuffled) is not a server method: its sessions are vlv's.
+        method = cfg.preset or ("vlv" if cfg.value_control else cfg.method)
+        options = {"method": method, "policy_stop": cfg.stop == "policy"}
         if self.episode.category in cfg.stop_distances_m:
             options["stop_distance_m"] = cfg.stop_distances_m[self.episode.category]
         self.session = self.client.create_session(
@@ -229,11 +245,12 @@ class _Episode:
             while True:
                 state = self.env.state
                 grid = self.grid()  # timed as mapping
+                panorama = self.panorama(images)
                 t0 = time.perf_counter()
                 answer = self.client.next_goal(
                     self.session,
                     (state.x, state.y, state.heading_rad),
-                    images=images,
+                    **panorama,
                     detections=detections,
                     grid=grid,
                     feedback=feedback,
@@ -253,6 +270,17 @@ class _Episode:
         finally:
             with contextlib.suppress(ApiError):
                 self.client.delete_session(self.session)
+
+    def panorama(self, images: list[np.ndarray] | None) -> dict[str, Any]:
+        """next_goal's panorama: the images, or under a value control its 12 values."""
+        control = self.cfg.value_control
+        if images is None or control is None:
+            return {"images": images}
+        t0 = time.perf_counter()
+        result = self.r.value_client.value(images)
+        self.timings["http_value"] += time.perf_counter() - t0
+        values = control_values(control, result, self.episode.category, self.control_rng)
+        return {"values": values.tolist()}
 
     def scan(self) -> tuple[list[np.ndarray], list[list[Detection]]]:
         """12 images at heading + i * 30 degrees (turning left), back to the start heading."""

@@ -286,3 +286,50 @@ def test_an_episode_exported_as_video_shows_what_the_robot_saw(
     )
     assert bad.returncode == 2 and record.episode_id in bad.stderr, bad.stderr[-2000:]
     assert not (tmp_path / "none").exists()
+
+
+def test_values_from_v1_value_give_the_same_decisions_as_the_images(base_url: str) -> None:
+    """The right-head control (the agent scores each panorama with /v1/value and sends the
+    12 values) decides exactly as sending the images: the controls differ only in values."""
+    env = EmbeddedEnv()
+    episodes = generate_episodes(env, "val", 2, seed=4)
+    with Client(base_url) as client:
+        images = EpisodeRunner(env, client, AgentConfig(max_steps=80))
+        values = EpisodeRunner(
+            env,
+            client,
+            AgentConfig(max_steps=80, method="vlv+right-head", value_control="right-head"),
+        )
+        for episode in episodes:
+            a, b = images.run(episode, seed=2), values.run(episode, seed=2)
+            assert a.failure_cause in (None, "step_budget") and len(a.reasoning) >= 1
+            assert b.method == "vlv+right-head" and b.timings_s["http_value"] > 0
+            assert a.actions == b.actions and a.path_xy == b.path_xy
+            assert a.goals_xy == b.goals_xy and a.success == b.success
+
+
+def test_eval_runs_value_controls_beside_the_method(base_url: str, tmp_path: Path) -> None:
+    """eval --value-control: each control's records under its own label, the untrained
+    control's values from a second spawned server, the controls in the run's config."""
+    out = tmp_path / "controls"
+    done = run_eval(
+        base_url,
+        out,
+        "--episodes",
+        "1",
+        "--split",
+        "val",
+        "--max-steps",
+        "40",
+        "--value-control",
+        "shuffled",
+        "--value-control",
+        "untrained",
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    methods = [r.method for r in records(out)]
+    assert methods == ["vlv+shuffled", "vlv+untrained"]
+    config = json.loads((out / "summary.json").read_text())["config"]
+    assert config["value_controls"] == ["shuffled", "untrained"]
+    # The main server is the test's; the one spawned served the untrained network.
+    assert len(list(out.glob("server-*.log"))) == 1 and "(spawned" in done.stderr
