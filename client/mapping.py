@@ -38,7 +38,8 @@ Cell states, strongest first (a static world is assumed):
 4. unknown: anything else.
 
 ``mark_visited`` and ``mark_collision`` override each other where they overlap: the later call
-wins.
+wins. A collision never marks the agent's own footprint, so the visit that follows every action
+keeps the marks a blocked move made.
 """
 
 from __future__ import annotations
@@ -65,6 +66,8 @@ UNKNOWN = -1
 
 #: A forward move (0.25 m) that advanced less than this is a collision.
 COLLISION_MIN_ADVANCE_M = 0.24
+# How deep the band a collision marks is, beyond the agent's radius, metres.
+_COLLISION_DEPTH_M = 0.10
 
 # cv2.fillPoly's fixed-point shift: vertices carry 1/16 cell of sub-cell precision.
 _POLY_SHIFT = 4
@@ -233,18 +236,22 @@ class OccupancyMapper:
         x: float,
         y: float,
         heading_rad: float,
-        ahead_m: tuple[float, float] = (0.10, 0.15),
+        ahead_m: tuple[float, float] | None = None,
         width_m: float = 0.2,
     ) -> None:
-        """Mark as obstacle the cells ahead_m[0]..ahead_m[1] metres ahead of a blocked agent.
+        """Mark as obstacle a band ahead of an agent blocked at (x, y), facing heading_rad.
 
-        (x, y): world position in metres; heading_rad: CCW from +x; width_m: the band's width
-        across the heading, centred on it. Call it when a forward move advanced less than
-        COLLISION_MIN_ADVANCE_M. Clears any visited mark in those cells.
+        (x, y): where the blocked move left it, world metres; heading_rad: CCW from +x. The
+        band runs ahead_m[0]..ahead_m[1] metres ahead (default: from agent_radius_m, where the
+        disk touched what blocked it, 10 cm deeper), width_m wide across the heading. The
+        agent's own footprint (the disk mark_visited frees) is never marked: marks there would
+        be cleared by the next visit and would put the start of every plan on an obstacle.
+        Call it when a forward move advanced less than COLLISION_MIN_ADVANCE_M. Clears any
+        visited mark in the band's cells.
         """
         x, y, heading_rad = _finite_pose(x, y, heading_rad)
-        res = self.config.resolution_m
-        near, far = ahead_m
+        res, radius = self.config.resolution_m, self.config.agent_radius_m
+        near, far = ahead_m if ahead_m is not None else (radius, radius + _COLLISION_DEPTH_M)
         # Sample the rectangle at half a cell so that every cell it overlaps gets a sample,
         # whatever the heading.
         a = np.linspace(near, far, max(2, math.ceil((far - near) / (res / 2)) + 1))
@@ -254,6 +261,17 @@ class OccupancyMapper:
         wx = x + aa.ravel() * ch - ww.ravel() * sh
         wy = y + aa.ravel() * sh + ww.ravel() * ch
         rows, cols = self._cells_on_map(wx, wy)
+        footprint = np.zeros(self._shape, bool)
+        footprint[self._disk_cells(x, y, radius)] = True
+        # ... nor a cell whose square comes within the radius of the centre of the agent's
+        # cell, so a planner inflating by up to agent_radius_m starts free.
+        r0, c0 = self._cells_on_map(np.array([x]), np.array([y]))
+        if r0.size:
+            gap_r = np.maximum(np.abs(rows - r0[0]) - 0.5, 0.0)
+            gap_c = np.maximum(np.abs(cols - c0[0]) - 0.5, 0.0)
+            footprint[rows, cols] |= np.hypot(gap_r, gap_c) * res < radius
+        outside = ~footprint[rows, cols]
+        rows, cols = rows[outside], cols[outside]
         self._collision[rows, cols] = True
         self._visited[rows, cols] = False
         self._grow_known(rows, cols)

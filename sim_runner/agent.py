@@ -195,9 +195,9 @@ class _Episode:
         self.obs = result.observation
         t0 = time.perf_counter()
         collided = action == "move_forward" and result.moved_m < COLLISION_MIN_ADVANCE_M
-        if collided:
-            self.mapper.mark_collision(before.x, before.y, before.heading_rad)
         self.mapper.mark_visited(*state.xy)
+        if collided:  # where the move stopped, facing as it was
+            self.mapper.mark_collision(state.x, state.y, before.heading_rad)
         self._integrate(self.obs)
         self.timings["mapping"] += time.perf_counter() - t0
         if self.cfg.stop == "oracle" and self.distance_to_goal() < self.env.success.distance_m:

@@ -302,24 +302,46 @@ def test_mark_visited_clears_obstacles() -> None:
 
 @pytest.mark.parametrize("heading", [0.0, math.pi / 2, 0.6])
 def test_mark_collision_marks_cells_ahead(heading: float) -> None:
-    m = OccupancyMapper(INTR)
+    m = OccupancyMapper(INTR, MapperConfig(agent_radius_m=0.18))
     pose = (0.4, -0.3, heading)
     m.mark_collision(*pose)
     g = m.grid()
     for lat in (-0.09, 0.0, 0.09):
-        for ahead in (0.10, 0.125, 0.15):
+        for ahead in (0.22, 0.245):
             assert cell_value(g, *to_world(pose, ahead, lat)) == 100, (ahead, lat)
     obs = obstacle_xy(g)
-    # Local coordinates of the marked cells: only the band 10-15 cm ahead, 20 cm wide.
+    # Local coordinates of the marked cells: only the band from the radius to 10 cm beyond
+    # it, 20 cm wide, and none within the agent's radius.
     dx, dy = obs[:, 0] - pose[0], obs[:, 1] - pose[1]
     ahead = dx * math.cos(heading) + dy * math.sin(heading)
     lat = -dx * math.sin(heading) + dy * math.cos(heading)
     slack = RES * math.sqrt(2) / 2
-    assert ahead.min() >= 0.10 - slack and ahead.max() <= 0.15 + slack
+    assert ahead.min() >= 0.18 - slack and ahead.max() <= 0.28 + slack
     assert np.abs(lat).max() <= 0.10 + slack
+    assert np.hypot(dx, dy).min() > 0.18
     assert cell_value(g, *to_world(pose, 0.35, 0.0)) == -1
-    m.mark_visited(*to_world(pose, 0.125, 0.0))  # later evidence wins
-    assert cell_value(m.grid(), *to_world(pose, 0.125, 0.0)) == 0
+    m.mark_visited(*to_world(pose, 0.22, 0.0))  # later evidence wins
+    assert cell_value(m.grid(), *to_world(pose, 0.22, 0.0)) == 0
+
+
+@pytest.mark.parametrize("heading", [0.0, 0.6, 2.3])
+def test_collision_marks_survive_the_visit_where_the_agent_stands(heading: float) -> None:
+    """A blocked agent marks the band beyond its disk; marking its footprint visited (as
+    after every action) keeps every mark, and its own cell stays plannable."""
+    from service.planning import traversible_mask
+
+    m = OccupancyMapper(INTR, MapperConfig(agent_radius_m=0.18))
+    x, y = 0.43, -0.27
+    m.mark_visited(x, y)
+    m.mark_collision(x, y, heading)
+    marked = int((m.grid().data == 100).sum())
+    assert marked >= 8
+    for _ in range(3):  # it stays there, turning
+        m.mark_visited(x, y)
+    g = m.grid()
+    assert int((g.data == 100).sum()) == marked
+    i, j = g.world_to_cell(x, y)
+    assert traversible_mask(g, 0.15)[i, j]
 
 
 def test_reset() -> None:
