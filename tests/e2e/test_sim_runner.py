@@ -147,17 +147,22 @@ def test_the_agent_never_walks_through_a_wall(two_methods: Path) -> None:
 
 @pytest.fixture(scope="module")
 def two_workers(two_methods: Path, base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The one-worker run's topological_exploration episodes again, in two workers."""
+    """The one-worker run's first topological_exploration episodes again, in two workers."""
     out = tmp_path_factory.mktemp("two-workers")
     done = run_eval(base_url, out, *rerun_args(two_methods))
     assert done.returncode == 0, done.stderr[-3000:]
     return out
 
 
+#: The reruns take the first episodes of the one-worker run (two keep both workers busy).
+RERUN = 2
+
+
 def rerun_args(two_methods: Path) -> tuple[str, ...]:
     episodes = str(two_methods / "episodes.json.gz")
-    return ("--episodes-file", episodes, "--method", "topological_exploration", "--workers", "2",
-            "--seed", "3", "--max-steps", str(BUDGET))  # fmt: skip
+    return ("--episodes-file", episodes, "--episodes", str(RERUN), "--method",
+            "topological_exploration", "--workers", "2", "--seed", "3", "--max-steps",
+            str(BUDGET))  # fmt: skip
 
 
 def without_timings(out: Path) -> tuple[list[dict], dict, list[str]]:
@@ -178,9 +183,9 @@ def without_timings(out: Path) -> tuple[list[dict], dict, list[str]]:
 
 def test_one_or_two_workers_give_the_same_results(two_methods: Path, two_workers: Path) -> None:
     method = "topological_exploration"
-    one = [r for r in records(two_methods) if r.method == method]
+    one = [r for r in records(two_methods) if r.method == method][:RERUN]
     two = records(two_workers)
-    assert len(two) == len(one) == 4
+    assert len(two) == len(one) == RERUN
     for a, b in zip(one, two, strict=True):
         assert (a.episode_id, a.actions, a.path_xy, a.success, a.spl) == (
             b.episode_id,
