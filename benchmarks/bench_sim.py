@@ -1,13 +1,16 @@
 """Benchmark the embedded simulator: frames/s, house statistics, category specificity.
 
-    python benchmarks/bench_sim.py [--houses 20] [--positions 200] [--frames 300]
+    python benchmarks/bench_sim.py [--split val] [--houses 20] [--positions 200] [--frames 300]
         [--json benchmarks/results/sim.json] [--pictures benchmarks/results]
+
+The houses are the --split's (default val: the generator is tuned there; the figures in
+benchmarks/README.md were measured on test houses, before the val split existed).
 
 1. Frames/s in one process: render only (random points and headings), and step (move +
    render: a forward move or a turn, alternating), at 128x128 and 256x256, in a furnished
-   test house; the median and best of 3 runs.
-2. House statistics over the test split: rooms, area, room-type counts, category presence.
-3. Category specificity: at random navigable points of test houses where every present
+   house; the median and best of 3 runs.
+2. House statistics over the split: rooms, area, room-type counts, category presence.
+3. Category specificity: at random navigable points of the houses where every present
    target category is farther than 3 m (geodesic), each category c gets a value per direction
    i of the 12 (30 degrees apart): v_c(i) = d_c(p) - d_c(q_i), q_i 1.5 m from p along i (or the
    last navigable point before an obstacle), d_c the geodesic distance to the nearest instance.
@@ -16,7 +19,7 @@
    target matters more; a single-corridor prototype gave 0.92), the same against the mean of
    the *other* categories, and the fraction of points where the best direction differs
    between categories.
-With --pictures: houses.png (4 test houses from above, rooms coloured, targets labelled) and
+With --pictures: houses.png (4 of the houses from above, rooms coloured, targets labelled) and
 frames.png (RGB, depth and semantic frames from random points). matplotlib is needed only
 for houses.png.
 """
@@ -249,7 +252,8 @@ def save_frames(seed: int, path: Path, size: int = 128, count: int = 6) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--houses", type=int, default=20, help="test-split houses to use")
+    parser.add_argument("--split", default="val", help="which houses (tune on val)")
+    parser.add_argument("--houses", type=int, default=20, help="houses of the split to use")
     parser.add_argument("--positions", type=int, default=200)
     parser.add_argument("--frames", type=int, default=300, help="frames per fps measurement")
     parser.add_argument("--json", type=Path, default=Path("benchmarks/results/sim.json"))
@@ -257,7 +261,7 @@ def main() -> None:
     parser.add_argument("--skip-fps", action="store_true")
     args = parser.parse_args()
 
-    seeds = split_seeds("test", args.houses)
+    seeds = split_seeds(args.split, args.houses)
     result: dict = {"machine": platform.processor() or platform.machine()}
     if not args.skip_fps:
         result["fps"] = [frames_per_second(s, args.frames, seeds[0]) for s in (128, 256)]
