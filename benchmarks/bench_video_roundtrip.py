@@ -59,9 +59,12 @@ def align(tours: Any, videos: Any) -> np.ndarray:
     return out
 
 
-def labeller(tours: Any, active: Any, work: Path | None) -> tuple[Any, Any, dict[str, Any]]:
+def labeller(
+    tours: Any, active: Any, work: Path | None, inverse_path: Path | None = None
+) -> tuple[Any, Any, dict[str, Any]]:
     """(trunk network, inverse model, its report): a ``train --tours`` run's, cached in work
-    (its seed-0 trunk at 96 px, BatchNorm statistics from the tours, as train makes it), or
+    (its seed-0 trunk at 96 px, BatchNorm statistics from the tours, as train makes it; the
+    inverse model at inverse_path, else the one trained on clean active frames), or
     without work, made here: BatchNorm statistics from the active frames and 30 epochs at 1e-3
     on their true actions."""
     from sim_runner.learning.features import trunk_fingerprint
@@ -70,7 +73,10 @@ def labeller(tours: Any, active: Any, work: Path | None) -> tuple[Any, Any, dict
 
     if work is not None:
         net = make_network(TrunkSpec(input_size=(96, 96), bn_images=4096), bn_frames(tours, 4096))
-        inverse, _, report = load_inverse(next(work.glob(f"inverse-{trunk_fingerprint(net)}-*.pt")))
+        if inverse_path is None:
+            found = work.glob(f"inverse-{trunk_fingerprint(net)}-*.pt")
+            inverse_path = next(f for f in sorted(found) if "-crf" not in f.name)
+        inverse, _, report = load_inverse(inverse_path)
         return net, inverse, report
     frames = active.rgb(range(min(4096, len(active))))[:, 0]
     net = make_network(TrunkSpec(input_size=(96, 96), bn_images=4096), list(frames))
@@ -124,7 +130,7 @@ def codec_agreement(tours: Any, net: Any, inverse: Any, every: int, out: Path) -
         videos = load_tours(out / name / "videos")
         step = align(tours, videos)
         found = pseudo_action_agreement(tours, videos, step, net, inverse, out / name)
-        rows[name] = {k: found[k] for k in ("compared", "agreement")}
+        rows[name] = {k: found[k] for k in ("compared", "agreement", "accuracy_videos_compared")}
         kept = np.flatnonzero(step >= 0)
         error = np.abs(videos.rgb(kept)[:, 0].astype(int) - tours.rgb(step[kept])[:, 0])
         rows[name]["mean_abs_error"] = float(error.mean())
@@ -158,6 +164,12 @@ def main() -> None:
         help="label with the trunk and inverse model cached in WORK (the --work of a `train "
         "--tours` run on these tours), and compare codec settings on every 10th tour",
     )
+    p.add_argument(
+        "--inverse",
+        type=Path,
+        help="with --codecs: this inverse model of WORK (e.g. one trained with "
+        "--active-codec) instead of the one trained on clean active frames",
+    )
     p.add_argument("--json", type=Path)
     args = p.parse_args()
     torch.set_num_threads(2)
@@ -176,9 +188,9 @@ def main() -> None:
             "rewarded": {"tours": direct.sum(0).tolist(), "videos": ingested.sum(0).tolist()},
         },
     }
-    net, inverse, report = labeller(tours, active, args.codecs)
+    net, inverse, report = labeller(tours, active, args.codecs, args.inverse)
     row["inverse"] = {
-        "from": str(args.codecs) if args.codecs else "made here",
+        "from": str(args.inverse or args.codecs or "made here"),
         "heldout_accuracy": report.get("heldout_accuracy"),
     }
     with tempfile.TemporaryDirectory() as tmp:

@@ -205,6 +205,8 @@ def _cache_info(net: QNetwork, tours: Any) -> dict:
         "steps": int(m["steps"]),
         "mean": list(IMAGENET_MEAN),
         "std": list(IMAGENET_STD),
+        # Frames passed through a codec (learning.codec.CodedTours) are other frames.
+        **({"codec": m["codec"]} if m.get("codec") else {}),
     }
 
 

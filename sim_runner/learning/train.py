@@ -208,6 +208,8 @@ def _check_sources(args: argparse.Namespace) -> None:
             raise SystemExit(f"error: {', '.join(truths)}: videos carry no ground truth")
         if args.supervision != "vlv":
             raise SystemExit("error: --supervision strong needs the tours' maps; videos have none")
+    if args.active_codec is not None and (args.true_actions or args.supervision != "vlv"):
+        raise SystemExit("error: --active-codec trains the inverse model, which this run has not")
     if args.video_share is not None:
         if args.tours is None or args.videos is None:
             raise SystemExit("error: --video-share mixes --tours and --videos: give both")
@@ -271,9 +273,15 @@ def _trunk_and_features(run: _Run) -> _Inputs:
         if args.active is None:
             raise SystemExit("--active is needed for the inverse model (or --true-actions)")
         inputs.active = _open_dataset(args.active, videos=False)
+        name = f"features-active-{fingerprint}"
+        if args.active_codec is not None:
+            from sim_runner.learning.codec import CodedTours
+
+            inputs.active = CodedTours(inputs.active, args.active_codec)
+            name += f"-{args.active_codec.tag}"
         with run.timed("features_active_s"):
             inputs.active_features = extract_features(
-                net, inputs.active, work / f"features-active-{fingerprint}.npy", views=(0,)
+                net, inputs.active, work / f"{name}.npy", views=(0,)
             )
     return inputs
 
@@ -338,7 +346,10 @@ def _pseudo_actions(run: _Run, inputs: _Inputs) -> tuple[np.ndarray | None, np.n
 
     args = run.args
     inv_name = f"inverse-{inputs.fingerprint}-s{args.seed}-e{args.inverse_epochs}"
-    inv_path = run.work / f"{inv_name}-lr{args.inverse_lr:g}.pt"
+    inv_name += f"-lr{args.inverse_lr:g}"
+    if args.active_codec is not None:
+        inv_name += f"-{args.active_codec.tag}"
+    inv_path = run.work / f"{inv_name}.pt"
     with run.timed("inverse_s"):
         if inv_path.is_file():
             inverse, _, inv_report = load_inverse(inv_path)
@@ -346,7 +357,10 @@ def _pseudo_actions(run: _Run, inputs: _Inputs) -> tuple[np.ndarray | None, np.n
             inv_cfg = InverseConfig(seed=args.seed, epochs=args.inverse_epochs, lr=args.inverse_lr)
             inverse, inv_report = train_inverse(inputs.active_features, inputs.active, inv_cfg)
             save_inverse(inv_path, inverse, inv_cfg, inv_report)
-    run.report["inverse"] = inv_report
+    run.report["inverse"] = {
+        **inv_report,
+        "active_codec": None if args.active_codec is None else asdict(args.active_codec),
+    }
     print(f"inverse model: held-out accuracy {inv_report.get('heldout_accuracy')}")
     tours = videos = None
     if inputs.tours is not None:
@@ -473,6 +487,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=Path,
         help="frames with their true actions, for the inverse model (tours --split train)",
     )
+    p.add_argument(
+        "--active-codec",
+        type=_codec,
+        metavar="CRF,CHROMA",
+        help="train the inverse model on the active frames passed through H.264 at these "
+        "settings, e.g. '18,yuv420p' (what a phone writes), so it labels compressed videos "
+        "as it labels clean frames (needs the videos extra)",
+    )
     p.add_argument("--out", type=Path, required=True, help="output folder (checkpoint, report)")
     p.add_argument("--work", type=Path, help="cache of features/inverse (default OUT/work)")
     p.add_argument(
@@ -511,6 +533,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--resume", action="store_true", help="continue OUT/trainer.pt")
     p.set_defaults(func=main_train)
+
+
+def _codec(text: str) -> Any:
+    from sim_runner.learning.codec import parse_codec
+
+    try:
+        return parse_codec(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _views(text: str) -> tuple[int, ...]:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -321,3 +322,66 @@ def test_train_refuses_sources_it_cannot_learn_from(
     args = build_parser().parse_args(["train", "--out", str(tmp_path / "o"), *extra])
     with pytest.raises(SystemExit, match=says):
         train(args)
+
+
+def test_frames_through_a_codec_come_back_whole_tours_at_a_time(active: Path) -> None:
+    from sim_runner.learning.codec import CodecSetting, CodedTours, code_frames, parse_codec
+
+    data = load_tours(active)
+    clean = data.rgb(np.flatnonzero(data.tour == data.tour[0]))[:, 0]
+    lossless = code_frames(clean, CodecSetting(0, "yuv444p"))
+    assert np.abs(lossless.astype(int) - clean).max() <= 2
+    lossy = code_frames(clean, CodecSetting(40, "yuv420p"))
+    assert np.abs(lossy.astype(int) - clean).mean() > 1.0
+    assert parse_codec("18,yuv420p") == CodecSetting(18, "yuv420p")
+    for bad in ("18", "x,yuv420p", "60,yuv420p", "18,rgb24"):
+        with pytest.raises(ValueError):
+            parse_codec(bad)
+
+    coded = CodedTours(data, CodecSetting(40, "yuv420p"))
+    assert coded.manifest["codec"] == "crf40-yuv420p" and len(coded) == len(data)
+    assert coded.action is data.action  # everything but the frames is the dataset's own
+    seen = 0
+    for (start, rgb), (start_clean, rgb_clean) in zip(
+        coded.iter_rgb(7), _regroup(data, coded.iter_rgb(7)), strict=True
+    ):
+        assert start == start_clean == seen
+        seen += len(rgb)
+        # Whole tours per chunk: the next step (if any) starts another tour.
+        if seen < len(data):
+            assert data.tour[seen] != data.tour[seen - 1]
+        assert np.array_equal(rgb[:, 1:], rgb_clean[:, 1:])  # side views untouched
+        assert np.abs(rgb[:, 0].astype(int) - rgb_clean[:, 0]).mean() > 1.0
+    assert seen == len(data)
+
+
+def _regroup(data: Any, chunks: Any) -> Any:
+    """The clean frames in the same chunks as another iterator's."""
+    for start, rgb in chunks:
+        yield start, data.rgb(np.arange(start, start + len(rgb)))
+
+
+def test_train_learns_the_inverse_model_from_coded_active_frames(
+    ingested: Path, active: Path, tmp_path: Path
+) -> None:
+    from sim_runner.learning.train import train
+
+    work = tmp_path / "work"
+    common = ["--videos", str(ingested), "--active", str(active), "--work", str(work)]
+    common += ["--input-size", "48", "--bn-images", "0", "--inverse-epochs", "1"]
+    common += ["--steps", "20", "--log-every", "10", "--target-sync", "10", "--threads", "1"]
+    coded = train(
+        build_parser().parse_args(
+            ["train", *common, "--active-codec", "30,yuv420p", "--out", str(tmp_path / "a")]
+        )
+    )
+    assert coded["inverse"]["active_codec"] == {"crf": 30, "chroma": "yuv420p"}
+    clean = train(build_parser().parse_args(["train", *common, "--out", str(tmp_path / "b")]))
+    assert clean["inverse"]["active_codec"] is None
+    # Two feature caches and two inverse models, never mixed.
+    assert len(list(work.glob("features-active-*-crf30-yuv420p.npy"))) == 1
+    assert len(list(work.glob("features-active-*.npy"))) == 2
+    assert len(list(work.glob("inverse-*.pt"))) == 2
+    refused = ["train", "--tours", str(active), "--true-actions", "--out", str(tmp_path / "c")]
+    with pytest.raises(SystemExit, match="active-codec"):
+        train(build_parser().parse_args([*refused, "--active-codec", "18,yuv420p"]))
