@@ -19,6 +19,7 @@ import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 from client import Client
 from client.grid import OccupancyGrid
@@ -210,6 +211,7 @@ def run_config(args, methods, stop, workers, model, env, meta, episodes, wall) -
         "strong_checkpoint": str(args.strong_checkpoint) if args.strong_checkpoint else None,
         "simulator": env.name,
         "camera": asdict(env.camera),
+        "look_noise": getattr(env, "look_noise", None),
         "success": {**env.success.to_dict(), "max_steps": max_steps},
         "skipped_categories": meta.get("skipped_categories", {}),
         "wall_s": wall,
@@ -404,18 +406,8 @@ def _run_options(q: argparse.ArgumentParser, split: str, name: str, defaults: st
     q.add_argument("--out", type=Path, help=f"run folder (default runs/{name}-<time>)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m sim_runner",
-        description=__doc__.splitlines()[0],
-        formatter_class=HelpFormatter,
-    )
-    sub = p.add_subparsers(
-        dest="command",
-        required=True,
-        parser_class=functools.partial(argparse.ArgumentParser, formatter_class=HelpFormatter),
-    )
-
+def _eval_parser(sub: Any) -> None:
+    """The ``eval`` command's options."""
     e = sub.add_parser("eval", help="run episodes through the server, print SPL and success")
     add_sim_options(e)
     _server_options(e)
@@ -460,6 +452,21 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--quick", action="store_true", help="3 methods x 9 test episodes, 2 workers")
     e.set_defaults(func=cmd_eval)
 
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m sim_runner",
+        description=__doc__.splitlines()[0],
+        formatter_class=HelpFormatter,
+    )
+    sub = p.add_subparsers(
+        dest="command",
+        required=True,
+        parser_class=functools.partial(argparse.ArgumentParser, formatter_class=HelpFormatter),
+    )
+
+    _eval_parser(sub)
+
     c = sub.add_parser(
         "calibrate",
         help="tune Policy Stop's stop distance per category (how close a detection must be)",
@@ -494,12 +501,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--paired",
         action="store_true",
         help="compare two runs on the episodes both ran: per-episode SPL and success "
-        "differences (B minus A) with 95%% intervals that resample houses",
+        "differences (the second run minus the first) with 95%% intervals that resample houses",
     )
     r.add_argument(
         "--methods",
         nargs=2,
-        metavar=("A", "B"),
+        metavar=("FIRST", "SECOND"),
         help="with --paired: the method of each run to compare (default: each run's only one)",
     )
     r.add_argument(

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import functools
 import importlib.util
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -59,12 +60,30 @@ def add_scene_options(parser: argparse.ArgumentParser) -> None:
         "--scenes", action="append", help="habitat: keep only these scenes (repeatable)"
     )
     parser.add_argument(
+        "--look-noise",
+        type=look_noise_arg,
+        default=0.0,
+        help="embedded: the probability that a room looks like a random room type (0: every "
+        "room has its type's look; 1: looks say nothing, only furniture and layout do)",
+    )
+    parser.add_argument(
         "--category-table",
         type=Path,
         help="habitat: the scene dataset's category table (habitat-sim's "
         "hm3dsem_category_mappings.tsv or matterport_category_mappings.tsv), to know its raw "
         "object labels (default: exact names only)",
     )
+
+
+def look_noise_arg(text: str) -> float:
+    """argparse type of --look-noise: a probability."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a probability in [0, 1], got {text!r}")
+    return value
 
 
 def camera_of(args: argparse.Namespace) -> SimCamera:
@@ -100,7 +119,8 @@ def env_factory(args: argparse.Namespace, split: ObjectNavSplit | None = None) -
     """A picklable factory of the --sim environment (workers build their own)."""
     camera = camera_of(args)
     if args.sim == "embedded":
-        return functools.partial(EmbeddedEnv, camera=camera)
+        noise = getattr(args, "look_noise", 0.0)
+        return functools.partial(EmbeddedEnv, camera=camera, look_noise=noise)
     if importlib.util.find_spec("habitat_sim") is None:
         raise SimulatorUnavailable(HABITAT_INSTALL)
     if split is None:

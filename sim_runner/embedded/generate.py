@@ -24,28 +24,36 @@ from sim_runner.embedded.house import (
     Room,
 )
 from sim_runner.embedded.layout import Layout, Rect, shared_wall
-from sim_runner.embedded.looks import house_tints, hsv, room_look
+from sim_runner.embedded.looks import LookNoise, house_tints, hsv, room_look
 
 
-def generate_house(seed: int, resolution_m: float = 0.05) -> House:
+def generate_house(seed: int, resolution_m: float = 0.05, look_noise: float = 0.0) -> House:
     """The house of a seed: deterministic, 5-12 rooms, 60-250 m2, navigable space connected.
 
     The same (seed, resolution_m) always gives the same house; another resolution gives a
     similar but not identical one (sizes are rounded to cells).
 
+    look_noise in [0, 1]: the probability that a room takes the look (wall colour, floor) of a
+    random room type instead of its own; at 1 a room's look says nothing about its type. The
+    layout and the furniture are the same at every look_noise (the draws come from a stream
+    of their own), so are the episodes.
+
     Tries successive attempts of the same seed until one passes every check (a layout with
     the right room counts and area, furniture that leaves each room connected, every target
     reachable by an agent of DESIGN_AGENT_RADIUS_M).
     """
+    if not (0.0 <= look_noise <= 1.0):
+        raise ValueError(f"look_noise must be in [0, 1], got {look_noise}")
     for attempt in range(200):
         rng = np.random.default_rng([seed, attempt])
-        house = _attempt(seed, rng, resolution_m)
+        looks = LookNoise(look_noise, np.random.default_rng([seed, attempt, 1]))
+        house = _attempt(seed, rng, resolution_m, looks)
         if house is not None:
             return house
     raise RuntimeError(f"no valid house for seed {seed} in 200 attempts")
 
 
-def _attempt(seed: int, rng: np.random.Generator, res: float) -> House | None:
+def _attempt(seed: int, rng: np.random.Generator, res: float, looks: LookNoise) -> House | None:
     """One try at a house; None when it fails a check."""
     layout = Layout(rng, res)
     hubs = layout.public_wing()
@@ -78,7 +86,7 @@ def _attempt(seed: int, rng: np.random.Generator, res: float) -> House | None:
     tints = house_tints(rng)
     for i, r in enumerate(rects):
         bbox = (r.y0, r.x0, r.y1, r.x1)
-        look = room_look(rng, kinds[i], tints)
+        look = looks.swap(room_look(rng, kinds[i], tints), kinds[i], tints)
         house.rooms.append(Room(i, kinds[i], layout.tags[i], bbox, house.rect_xy(bbox), look))
     frame_v = rng.uniform(0.9, 1.0) if rng.random() < 0.6 else rng.uniform(0.2, 0.3)
     house.frame_rgb = hsv(30, 0.1 if frame_v > 0.5 else 0.5, frame_v)

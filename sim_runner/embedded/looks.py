@@ -113,3 +113,24 @@ def room_look(
     # hallway: big slate tiles
     tile = hsv(u(200, 230), u(0.1, 0.2), u(0.38, 0.5))
     return RoomLook(wall, 1, tile, hsv(0, 0, u(0.7, 0.8)), u(0.5, 0.7), axis)
+
+
+class LookNoise:
+    """Rooms that take another type's look: each room, with probability ``p``, gets the look
+    of a room type drawn uniformly (its own type included), from a random stream of its own, so
+    the house's other draws (layout, furniture) do not depend on ``p``."""
+
+    def __init__(self, p: float, rng: np.random.Generator) -> None:
+        self.p, self.rng = float(p), rng
+
+    def swap(
+        self, look: RoomLook, kind: str, tints: dict[str, tuple[float, float, float]]
+    ) -> RoomLook:
+        """look, or with probability p a random type's look (this house's tint of it)."""
+        if self.p <= 0.0:
+            return look
+        swapped = self.rng.random() < self.p
+        other = str(self.rng.choice(list(_WALL_FAMILY)))
+        if not swapped or other == kind:
+            return look
+        return room_look(self.rng, other, tints)

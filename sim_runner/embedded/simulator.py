@@ -122,7 +122,8 @@ class EmbeddedEnv:
 
     camera: the sensor; agent_radius_m: the disk that collides and the inflation of the
     geodesic fields; resolution_m: house grid cell size; houses_per_split: overrides of
-    DEFAULT_HOUSES_PER_SPLIT; cache_houses: scenes kept loaded (least recently used dropped).
+    DEFAULT_HOUSES_PER_SPLIT; cache_houses: scenes kept loaded (least recently used dropped);
+    look_noise: the probability that a room looks like a random room type (generate_house).
     """
 
     name = "embedded"
@@ -136,6 +137,7 @@ class EmbeddedEnv:
         resolution_m: float = 0.05,
         houses_per_split: dict[str, int] | None = None,
         cache_houses: int = 8,
+        look_noise: float = 0.0,
     ):
         if not (math.isfinite(agent_radius_m) and agent_radius_m > 0):
             raise ValueError(f"agent_radius_m must be > 0, got {agent_radius_m}")
@@ -147,6 +149,9 @@ class EmbeddedEnv:
             if split not in SPLIT_BASES:
                 raise ValueError(f"unknown split {split!r}; expected one of {sorted(SPLIT_BASES)}")
             self.houses_per_split[split] = int(count)
+        if not (0.0 <= look_noise <= 1.0):
+            raise ValueError(f"look_noise must be in [0, 1], got {look_noise}")
+        self.look_noise = float(look_noise)
         self.cache_houses = max(1, int(cache_houses))
         self._cache: OrderedDict[str, _Scene] = OrderedDict()
         self._scene: _Scene | None = None
@@ -191,7 +196,7 @@ class EmbeddedEnv:
             return
         scene = self._cache.pop(scene_id, None)
         if scene is None:
-            house = generate_house(self.scene_seed(scene_id), self.resolution_m)
+            house = generate_house(self.scene_seed(scene_id), self.resolution_m, self.look_noise)
             scene = _Scene(scene_id, house, self.agent_radius_m)
         self._remember(scene)
 

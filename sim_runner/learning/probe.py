@@ -35,6 +35,7 @@ from service.vocabulary import CATEGORIES, DIRECTIONS
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.learning.value_map import spearman, view_values
 from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
+from sim_runner.simulators import look_noise_arg
 
 FAR_M = 3.0
 PROBE_M = 1.5
@@ -156,6 +157,12 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--houses", type=int, default=10, help="houses to probe")
     p.add_argument("--points-per-house", type=int, default=6, help="places probed per house")
     p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
+    p.add_argument(
+        "--look-noise",
+        type=look_noise_arg,
+        default=0.0,
+        help="the probability that a room looks like a random room type",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed of the places")
     p.add_argument("--json", type=Path, help="write the statistics here")
     p.set_defaults(func=main_probe)
@@ -164,7 +171,8 @@ def add_parser(subparsers: Any) -> None:
 def main_probe(args: argparse.Namespace) -> int:
     """The ``probe`` command."""
     runtime, label = load_runtime(args.checkpoint, untrained=args.untrained)
-    env = EmbeddedEnv(camera=SimCamera(width=args.resolution, height=args.resolution))
+    camera = SimCamera(width=args.resolution, height=args.resolution)
+    env = EmbeddedEnv(camera=camera, look_noise=args.look_noise)
     stats = direction_ranking(
         env, runtime, args.split, args.houses, args.points_per_house, args.seed, progress=True
     )

@@ -75,6 +75,7 @@ class TourConfig:
     seed: int = 0
     goal_radius_m: float = GOAL_RADIUS_M
     max_pair_tries: int = 100
+    look_noise: float = 0.0  # embedded: how often a room looks like a random room type
 
 
 # ---- one tour ---------------------------------------------------------------------------------
@@ -307,7 +308,11 @@ def embedded_world(config: TourConfig) -> Callable[[], TourWorld]:
     """The default world: the embedded houses of config's split (picklable, for workers)."""
     counts = {config.split: config.houses} if config.houses is not None else None
     return functools.partial(
-        EmbeddedEnv, camera=config.camera, houses_per_split=counts, cache_houses=1
+        EmbeddedEnv,
+        camera=config.camera,
+        houses_per_split=counts,
+        cache_houses=1,
+        look_noise=config.look_noise,
     )
 
 
@@ -387,13 +392,15 @@ def generate_tours(
     progress: bool = True,
     world: Callable[[], TourWorld] | None = None,
     world_info: dict[str, Any] | None = None,
+    look_noise: float = 0.0,
 ) -> dict[str, Any]:
     """Write a tours dataset for the first `houses` scenes of split (all by default) to out_dir
     and return its manifest. The same arguments give the same arrays for any `workers`
     (per-house seeds from (seed, house position)); one spawn-context process per worker.
 
     world: a picklable factory of the simulator to walk in (default: the embedded houses);
-    world_info: what to record of it in the manifest's config (its "simulator" and data).
+    world_info: what to record of it in the manifest's config (its "simulator" and data);
+    look_noise: the embedded houses' (generate_house).
     """
     if not 0.0 <= random_action_prob <= 1.0:
         raise ValueError(f"random_action_prob must be in [0, 1], got {random_action_prob}")
@@ -411,6 +418,7 @@ def generate_tours(
         random_action_prob=random_action_prob,
         camera=camera,
         seed=seed,
+        look_noise=look_noise,
     )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

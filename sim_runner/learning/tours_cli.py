@@ -95,6 +95,7 @@ def main_tours(args: argparse.Namespace) -> int:
         workers=args.workers,
         world=world,
         world_info=info,
+        look_noise=args.look_noise,
     )
     wall = time.perf_counter() - t0
     print(summary(load_tours(args.out), wall))

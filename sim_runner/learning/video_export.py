@@ -208,7 +208,8 @@ def export_tours(
         )
     camera = SimCamera(**data.manifest["camera"])
     codec = {"substeps": substeps, "crf": crf, "chroma": chroma}
-    source = {"tours": str(tours_dir)}
+    noise = float(data.manifest.get("config", {}).get("look_noise", 0.0))
+    source = {"tours": str(tours_dir), "look_noise": noise}
     return _export(walks, camera, Path(out_dir), fps, rate, codec, one_file, progress, source)
 
 
@@ -282,7 +283,8 @@ def export_episodes(
     if not chosen:
         raise ValueError(f"{run}: no episode of the methods asked for")
     camera = SimCamera(**config["camera"]) if "camera" in config else SimCamera()
-    env = EmbeddedEnv(camera=camera, cache_houses=1)
+    noise = float(config.get("look_noise") or 0.0)
+    env = EmbeddedEnv(camera=camera, cache_houses=1, look_noise=noise)
     walks = []
     try:
         for r in chosen:
@@ -294,7 +296,7 @@ def export_episodes(
     finally:
         env.close()
     codec = {"substeps": substeps, "crf": crf, "chroma": chroma}
-    source = {"run": str(run)}
+    source = {"run": str(run), "look_noise": noise}
     return _export(walks, camera, Path(out_dir), fps, rate, codec, one_file, progress, source)
 
 
@@ -309,10 +311,11 @@ def _export(
     progress: bool,
     source: dict[str, Any],
 ) -> dict[str, Any]:
-    """Render and encode the walks into out; write and return the manifest export.json."""
+    """Render and encode the walks into out (in the houses of source["look_noise"]); write and
+    return the manifest export.json."""
     from sim_runner.embedded import EmbeddedEnv
 
-    env = EmbeddedEnv(camera=camera, cache_houses=1)
+    env = EmbeddedEnv(camera=camera, cache_houses=1, look_noise=source["look_noise"])
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     try:

@@ -269,3 +269,23 @@ def test_observation_is_the_render_and_instances_match_objects() -> None:
     assert couch.category == "couch" and couch.center_xy == pytest.approx((3.5, 3.0))
     assert couch.instance_id in set(np.unique(obs.instance))
     assert env.step("turn_left").observation.rgb.shape == (32, 32, 3)
+
+
+def test_look_noise_keeps_the_episodes_and_changes_the_views() -> None:
+    from sim_runner.episodes import generate_episodes
+
+    plain, noisy = (
+        _env(houses_per_split={"val": 2}),
+        _env(houses_per_split={"val": 2}, look_noise=1.0),
+    )
+    a, b = generate_episodes(plain, "val", 6, seed=2), generate_episodes(noisy, "val", 6, seed=2)
+    assert a == b  # same layouts, same objects: the same episodes
+    differ = 0
+    for e in a:
+        plain.load(e.scene_id)
+        noisy.load(e.scene_id)
+        state = AgentState(*e.start)
+        differ += int(not np.array_equal(plain.reset(state).rgb, noisy.reset(state).rgb))
+    assert differ >= 1
+    with pytest.raises(ValueError, match="look_noise"):
+        _env(look_noise=-0.1)

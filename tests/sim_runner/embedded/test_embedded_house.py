@@ -212,3 +212,28 @@ def test_empty_room_and_add_object() -> None:
     assert h.height[i, j] == pytest.approx(0.45)
     clutter = h.add_object("cabinet", (0.5, 0.5, 1.0, 1.0))
     assert clutter.category is None and h.semantic[h.world_to_cell(0.7, 0.7)] == -1
+
+
+def test_look_noise_changes_only_the_looks(houses: list[House]) -> None:
+    """At look_noise 1 a house has the same layout and furniture, and its rooms' looks no
+    longer follow their types: a bedroom's floor is as often another type's pattern."""
+    own = {r.kind: r.look.floor_pattern_id for h in houses for r in h.rooms}
+    # Without noise each type has one floor pattern (bedroom planks, living carpet, ...).
+    for h in houses:
+        for r in h.rooms:
+            assert r.look.floor_pattern_id == own[r.kind], (h.seed, r.kind)
+    mismatched = total = 0
+    for seed, plain in zip(SEEDS[:8], houses[:8], strict=True):
+        noisy = generate_house(seed, look_noise=1.0)
+        for x, y in zip(_arrays(plain), _arrays(noisy), strict=True):
+            assert np.array_equal(x, y)
+        assert plain.objects == noisy.objects and plain.doors == noisy.doors
+        assert [r.kind for r in plain.rooms] == [r.kind for r in noisy.rooms]
+        mismatched += sum(r.look.floor_pattern_id != own[r.kind] for r in noisy.rooms)
+        total += len(noisy.rooms)
+    # A random type's look: 5 of 6 draws are another type (some share a pattern: tiles).
+    assert 0.35 < mismatched / total < 0.9, (mismatched, total)
+    half = generate_house(SEEDS[0], look_noise=0.5)
+    assert np.array_equal(half.height, houses[0].height)
+    with pytest.raises(ValueError, match="look_noise"):
+        generate_house(SEEDS[0], look_noise=1.5)

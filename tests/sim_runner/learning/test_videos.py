@@ -97,6 +97,26 @@ def test_exported_step_frames_are_the_recorded_views(tours: Path, exported: Path
     assert {d["category_id"] for d in coco} <= {62, 63, 65, 67, 70}
 
 
+def test_tours_in_noisy_looking_houses_export_in_the_same_houses(tmp_path: Path) -> None:
+    """look_noise is recorded in the tours' manifest and the export renders those houses."""
+    out = tmp_path / "tours"
+    generate_tours(
+        out, houses=1, tours_per_house=1, max_steps=6, camera=CAMERA, look_noise=1.0,
+        progress=False,
+    )  # fmt: skip
+    data = load_tours(out)
+    assert data.manifest["config"]["look_noise"] == 1.0
+    manifest = export_tours(out, tmp_path / "mp4", substeps=1, progress=False)
+    assert manifest["look_noise"] == 1.0
+    import av
+
+    with av.open(str(tmp_path / "mp4" / manifest["videos"][0]["video"])) as c:
+        frames = [f.to_ndarray(format="rgb24") for f in c.decode(video=0)]
+    recorded = data.rgb(np.arange(len(data)))[:, 0]
+    assert len(frames) == len(recorded)
+    assert max(np.abs(a.astype(int) - b).max() for a, b in zip(frames, recorded, strict=True)) <= 2
+
+
 def test_round_trip_gives_the_steps_the_rewards_and_the_pseudo_actions(
     tours: Path, ingested: Path, active: Path, tmp_path: Path
 ) -> None:
