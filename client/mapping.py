@@ -261,16 +261,14 @@ class OccupancyMapper:
         wx = x + aa.ravel() * ch - ww.ravel() * sh
         wy = y + aa.ravel() * sh + ww.ravel() * ch
         rows, cols = self._cells_on_map(wx, wy)
-        footprint = np.zeros(self._shape, bool)
-        footprint[self._disk_cells(x, y, radius)] = True
-        # ... nor a cell whose square comes within the radius of the centre of the agent's
-        # cell, so a planner inflating by up to agent_radius_m starts free.
-        r0, c0 = self._cells_on_map(np.array([x]), np.array([y]))
-        if r0.size:
-            gap_r = np.maximum(np.abs(rows - r0[0]) - 0.5, 0.0)
-            gap_c = np.maximum(np.abs(cols - c0[0]) - 0.5, 0.0)
-            footprint[rows, cols] |= np.hypot(gap_r, gap_c) * res < radius
-        outside = ~footprint[rows, cols]
+        # Not the footprint (cells whose centres are within the radius: _disk_cells), nor a
+        # cell whose square comes within the radius of the centre of the agent's own cell, so
+        # that a planner inflating by up to agent_radius_m starts on a free cell.
+        fr, fc = (y - self.origin_xy[1]) / res, (x - self.origin_xy[0]) / res
+        in_disk = ((rows + 0.5 - fr) ** 2 + (cols + 0.5 - fc) ** 2) * res**2 <= radius**2
+        gap_r = np.maximum(np.abs(rows - math.floor(fr)) - 0.5, 0.0)
+        gap_c = np.maximum(np.abs(cols - math.floor(fc)) - 0.5, 0.0)
+        outside = ~in_disk & (np.hypot(gap_r, gap_c) * res >= radius)
         rows, cols = rows[outside], cols[outside]
         self._collision[rows, cols] = True
         self._visited[rows, cols] = False
