@@ -90,12 +90,25 @@ def _labels(net: Any, inverse: Any, data: Any, path: Path, views: tuple[int, ...
     return predict_actions(inverse, extract_features(net, data, path, views=views), data, (0,))
 
 
+def tour_labels(net: Any, inverse: Any, tours: Any, work: Path | None, tmp: Path) -> np.ndarray:
+    """(N,) the inverse model's pseudo-actions of the tours' front views (their features from
+    the train run's cache in work when there is one)."""
+    from sim_runner.learning.features import trunk_fingerprint
+
+    path = tmp / "t.npy"
+    views: tuple[int, ...] | None = (0,)
+    if work is not None:
+        path, views = work / f"features-tours-{trunk_fingerprint(net)}.npy", None
+    features = extract_features(net, tours, path, views=views)
+    return predict_actions(inverse, features, tours, (0,))[:, 0]
+
+
 def pseudo_action_agreement(
-    tours: Any, videos: Any, step: np.ndarray, net: Any, inverse: Any, tmp: Path
+    tours: Any, videos: Any, step: np.ndarray, net: Any, inverse: Any, a: np.ndarray, tmp: Path
 ) -> dict[str, Any]:
-    """The inverse model labels the tours' front views and the ingested frames; the video
-    transitions whose two frames are two consecutive steps of one tour are compared."""
-    a = _labels(net, inverse, tours, tmp / "t.npy", (0,))[:, 0]
+    """The inverse model's labels of the tours' front views (a) against its labels of the
+    ingested frames, on the video transitions whose two frames are two consecutive steps of
+    one tour."""
     b = _labels(net, inverse, videos, tmp / "v.npy", None)[:, 0]
     n = np.flatnonzero(videos.action != -1)  # video transitions n -> n + 1
     ok = (step[n] >= 0) & (step[n + 1] == step[n] + 1) & (tours.action[step[n]] >= 0)
@@ -115,7 +128,9 @@ def pseudo_action_agreement(
 CODECS = ((0, "yuv444p"), (18, "yuv444p"), (0, "yuv420p"), (18, "yuv420p"))
 
 
-def codec_agreement(tours: Any, net: Any, inverse: Any, every: int, out: Path) -> dict:
+def codec_agreement(
+    tours: Any, net: Any, inverse: Any, labels: np.ndarray, every: int, out: Path
+) -> dict:
     """Pseudo-action agreement and pixel error per codec setting, on every `every`-th tour
     re-exported and ingested."""
     from sim_runner.learning.video_export import export_tours
@@ -129,7 +144,7 @@ def codec_agreement(tours: Any, net: Any, inverse: Any, every: int, out: Path) -
         ingest_videos([out / name / "mp4"], out / name / "videos")
         videos = load_tours(out / name / "videos")
         step = align(tours, videos)
-        found = pseudo_action_agreement(tours, videos, step, net, inverse, out / name)
+        found = pseudo_action_agreement(tours, videos, step, net, inverse, labels, out / name)
         rows[name] = {k: found[k] for k in ("compared", "agreement", "accuracy_videos_compared")}
         kept = np.flatnonzero(step >= 0)
         error = np.abs(videos.rgb(kept)[:, 0].astype(int) - tours.rgb(step[kept])[:, 0])
@@ -194,11 +209,13 @@ def main() -> None:
         "heldout_accuracy": report.get("heldout_accuracy"),
     }
     with tempfile.TemporaryDirectory() as tmp:
+        labels = tour_labels(net, inverse, tours, args.codecs, Path(tmp))
         row["pseudo_actions"] = pseudo_action_agreement(
-            tours, videos, step, net, inverse, Path(tmp)
+            tours, videos, step, net, inverse, labels, Path(tmp)
         )
+        print("pseudo_actions", json.dumps(row["pseudo_actions"]), flush=True)
         if args.codecs:
-            row["codecs"] = codec_agreement(tours, net, inverse, 10, Path(tmp))
+            row["codecs"] = codec_agreement(tours, net, inverse, labels, 10, Path(tmp))
     if args.runs:
         row["paired_eval"] = paired(*args.runs)
     print(json.dumps(row, indent=2))
