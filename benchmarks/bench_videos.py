@@ -16,7 +16,9 @@ One command, one file, every figure a ratio against a baseline measured in the s
    frames kept at 4/s centre-cropped and resized to 128 px, brightness and blur): frames/s
    against PyAV bare on the same file (target: at least 0.8), in 3 alternating passes of each
    (the median pass's figures, and every pass's ratio), and the time an hour of 30 frames/s
-   video takes to ingest at that rate.
+   video takes to ingest at that rate. Then the same ratio in CPU seconds of the process (all
+   its threads), 3 more passes, with the load average around them: on a shared machine the
+   wall-time ratio follows the others' load, the CPU ratio much less.
 4. Cuts: the tours joined in one file at the rendered size; the cuts our histogram test finds
    against the true tour boundaries, and PySceneDetect's content detector (when installed:
    ``pip install scenedetect --no-deps``, it would pull a second OpenCV) on the same file.
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import subprocess
 import tempfile
@@ -64,6 +67,13 @@ def _scale_video(src: Path, dst: Path, height: int) -> int:
             writer.add(cv2.resize(rgb, (width, height), interpolation=cv2.INTER_LINEAR))
         writer.close()
     return writer.frames
+
+
+def _timed_cpu(fn: Any) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of this process, all its threads) of fn()."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - wall, time.process_time() - cpu
 
 
 def _timed(fn: Any) -> tuple[float, Any]:
@@ -163,6 +173,18 @@ def main() -> None:
             pairs.append((t_pass, t_read))
         ratios = sorted(b / r for b, r in pairs)
         t_bare, t_read = sorted(pairs, key=lambda p: p[0] / p[1])[1]
+        # The same in CPU seconds per frame, which another program's load changes much less
+        # than the wall time (on an idle machine the two ratios are close).
+        load = os.getloadavg()[0]
+        cpu = [
+            (
+                _timed_cpu(lambda: pyav_bare(big))[1],
+                _timed_cpu(lambda: read_video(big, ReadConfig(fps=4), progress=False))[1],
+            )
+            for _ in range(3)
+        ]
+        row["read_video_vs_bare_cpu_passes"] = sorted(b / r for b, r in cpu)
+        row["load_average"] = [load, os.getloadavg()[0]]
         picks = np.linspace(5, frames - 5, 20).astype(int).tolist()
         row["decoders_fps"] = {
             "pyav_bare": frames / t_bare,
