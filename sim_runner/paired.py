@@ -172,7 +172,8 @@ def format_paired(result: dict[str, Any], label_a: str, label_b: str) -> str:
 
 def write_paired(out: Path, result: dict[str, Any], label_a: str, label_b: str) -> list[Path]:
     """paired.json (the result without rows), paired.csv (one row per episode), paired.md and
-    paired.png (each group's difference and interval) into out; the paths written."""
+    paired.png (each group's difference and interval; with matplotlib) into out; the paths
+    written."""
     out.mkdir(parents=True, exist_ok=True)
     summary = {k: v for k, v in result.items() if k != "rows"}
     summary["a"], summary["b"] = label_a, label_b
@@ -183,19 +184,25 @@ def write_paired(out: Path, result: dict[str, Any], label_a: str, label_b: str) 
         writer.writeheader()
         writer.writerows(result["rows"])
     paths[2].write_text(format_paired(result, label_a, label_b) + "\n")
-    _plot(paths[3], result, label_a, label_b)
+    if not _plot(paths[3], result, label_a, label_b):
+        paths.pop()
     return paths
 
 
-def _plot(path: Path, result: dict[str, Any], label_a: str, label_b: str) -> None:
-    import matplotlib
+def _plot(path: Path, result: dict[str, Any], label_a: str, label_b: str) -> bool:
+    """paired.png; False (nothing drawn) where matplotlib is not installed (the harness)."""
+    try:
+        import matplotlib
+    except ImportError:
+        return False
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     names = list(result["groups"])
     fig, axes = plt.subplots(1, len(METRICS), figsize=(4.5 * len(METRICS), 0.5 * len(names) + 1.6))
-    for ax, metric in zip(np.atleast_1d(axes), METRICS, strict=True):
+    for k, metric in enumerate(METRICS):
+        ax = np.atleast_1d(axes)[k]
         y = np.arange(len(names))[::-1]
         mid = [result["groups"][n][metric]["b_minus_a"] for n in names]
         lo = [result["groups"][n][metric]["interval"][0] for n in names]
@@ -212,3 +219,4 @@ def _plot(path: Path, result: dict[str, Any], label_a: str, label_b: str) -> Non
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return True
