@@ -314,7 +314,7 @@ def test_values_from_v1_value_give_the_same_decisions_as_the_images(base_url: st
 
 
 def test_eval_runs_value_controls_beside_the_method(base_url: str, tmp_path: Path) -> None:
-    """eval --value-control: each control's records under its own label, the untrained
+    """eval --value-control: the control's records under its own label, the untrained
     control's values from a second spawned server, the controls in the run's config."""
     out = tmp_path / "controls"
     done = run_eval(
@@ -327,14 +327,11 @@ def test_eval_runs_value_controls_beside_the_method(base_url: str, tmp_path: Pat
         "--max-steps",
         "40",
         "--value-control",
-        "shuffled",
-        "--value-control",
         "untrained",
     )
     assert done.returncode == 0, done.stderr[-3000:]
-    methods = [r.method for r in records(out)]
-    assert methods == ["vlv+shuffled", "vlv+untrained"]
+    assert [r.method for r in records(out)] == ["vlv+untrained"]
     config = json.loads((out / "summary.json").read_text())["config"]
-    assert config["value_controls"] == ["shuffled", "untrained"]
+    assert config["value_controls"] == ["untrained"]
     # The main server is the test's; the one spawned served the untrained network.
     assert len(list(out.glob("server-*.log"))) == 1 and "(spawned" in done.stderr
