@@ -282,8 +282,11 @@ def export_episodes(
             raise ValueError(f"{run} has no {label} {missing[0]!r} ({len(have)} in the run)")
     if not chosen:
         raise ValueError(f"{run}: no episode of the methods asked for")
-    camera = SimCamera(**config["camera"]) if "camera" in config else SimCamera()
-    noise = float(config.get("look_noise") or 0.0)
+    try:
+        camera = SimCamera(**config["camera"]) if "camera" in config else SimCamera()
+        noise = float(config.get("look_noise") or 0.0)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{summary_path}: a camera or look_noise it cannot be ({exc})") from None
     env = EmbeddedEnv(camera=camera, cache_houses=1, look_noise=noise)
     walks = []
     try:
