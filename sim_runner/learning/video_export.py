@@ -256,7 +256,10 @@ def export_episodes(
     summary_path, records_path = run / "summary.json", run / "episodes.jsonl"
     if not records_path.is_file() or not summary_path.is_file():
         raise ValueError(f"{run}: not an eval run folder (no episodes.jsonl and summary.json)")
-    config = json.loads(summary_path.read_text()).get("config", {})
+    try:
+        config = json.loads(summary_path.read_text()).get("config", {})
+    except (ValueError, AttributeError) as exc:
+        raise ValueError(f"{summary_path}: not a run summary ({exc})") from None
     if config.get("simulator", "embedded") != "embedded":
         raise ValueError(
             f"{run}: only episodes run in the embedded simulator can be exported "
