@@ -308,7 +308,11 @@ def cmd_paired(args: argparse.Namespace) -> int:
     try:
         sides, labels = [], []
         for k, run in enumerate(args.runs):
-            records = read_jsonl(run / "episodes.jsonl")
+            try:
+                records = read_jsonl(run / "episodes.jsonl")
+            except (KeyError, TypeError, ValueError) as exc:
+                where = run / "episodes.jsonl"
+                raise ValueError(f"{where}: not a readable episodes file ({exc})") from None
             method = pick_method(records, args.methods[k] if args.methods else None, str(run))
             sides.append([r for r in records if r.method == method])
             labels.append(f"{run.name}:{method}")
