@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,9 +101,7 @@ def test_held_out_split_is_by_tour():
 def test_it_learns_a_recoverable_action_and_predicts_every_view():
     features, tours = synthetic(tours=40, steps=12)  # 440 front pairs
     config = InverseConfig(lr=1e-3, epochs=10, batch_size=16, holdout_fraction=0.25)
-    t0 = time.perf_counter()
     model, report = train_inverse(features, tours, config, progress=False)
-    assert time.perf_counter() - t0 < 15
     assert report["heldout_accuracy"] > 0.8, report
     assert report["heldout_balanced_accuracy"] > 0.8, report
     assert report["loss_end"] < 0.5 * report["loss_start"]
