@@ -206,11 +206,17 @@ def export_tours(
                 about={"tour": tour},
             )
         )
+    from sim_runner.embedded import EmbeddedEnv
+
     camera = SimCamera(**data.manifest["camera"])
     codec = {"substeps": substeps, "crf": crf, "chroma": chroma}
     noise = float(data.manifest.get("config", {}).get("look_noise", 0.0))
     source = {"tours": str(tours_dir), "look_noise": noise}
-    return _export(walks, camera, Path(out_dir), fps, rate, codec, one_file, progress, source)
+    env = EmbeddedEnv(camera=camera, cache_houses=1, look_noise=noise)
+    try:
+        return _export(walks, env, Path(out_dir), fps, rate, codec, one_file, progress, source)
+    finally:
+        env.close()
 
 
 def replay_episode(env: Any, record: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -290,25 +296,26 @@ def export_episodes(
         noise = float(config.get("look_noise") or 0.0)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{summary_path}: a camera or look_noise it cannot be ({exc})") from None
+    codec = {"substeps": substeps, "crf": crf, "chroma": chroma}
+    source = {"run": str(run), "look_noise": noise}
+    # One env replays the episodes and films them: each house is generated once.
     env = EmbeddedEnv(camera=camera, cache_houses=1, look_noise=noise)
-    walks = []
     try:
+        walks = []
         for r in chosen:
             xy, heading = replay_episode(env, r)
             about = {k: getattr(r, k) for k in ("episode_id", "method", "category", "success")}
             about["spl"] = r.spl
             name = f"{r.method}-{r.episode_id}".replace("/", "_").replace(":", "_")
             walks.append(Walk(r.scene_id, xy, heading, name, about))
+        return _export(walks, env, Path(out_dir), fps, rate, codec, one_file, progress, source)
     finally:
         env.close()
-    codec = {"substeps": substeps, "crf": crf, "chroma": chroma}
-    source = {"run": str(run), "look_noise": noise}
-    return _export(walks, camera, Path(out_dir), fps, rate, codec, one_file, progress, source)
 
 
 def _export(
     walks: list[Walk],
-    camera: SimCamera,
+    env: Any,
     out: Path,
     fps: float,
     rate: float,
@@ -317,17 +324,11 @@ def _export(
     progress: bool,
     source: dict[str, Any],
 ) -> dict[str, Any]:
-    """Render and encode the walks into out (in the houses of source["look_noise"]); write and
-    return the manifest export.json."""
-    from sim_runner.embedded import EmbeddedEnv
-
-    env = EmbeddedEnv(camera=camera, cache_houses=1, look_noise=source["look_noise"])
+    """Render the walks in env (an EmbeddedEnv of the right camera and look_noise) and encode
+    them into out; write and return the manifest export.json."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    try:
-        entries = _write_videos(walks, env, camera, out, rate, codec, one_file, progress)
-    finally:
-        env.close()
+    entries = _write_videos(walks, env, out, rate, codec, one_file, progress)
     manifest = {
         "format": EXPORT_FORMAT,
         "format_version": EXPORT_VERSION,
@@ -337,7 +338,7 @@ def _export(
         "frame_rate": rate,
         "crf": codec["crf"],
         "chroma": codec["chroma"],
-        "camera": asdict(camera),
+        "camera": asdict(env.camera),
         "videos": entries,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "wall_s": round(time.perf_counter() - t0, 1),
@@ -349,7 +350,6 @@ def _export(
 def _write_videos(
     walks: list[Walk],
     env: Any,
-    camera: SimCamera,
     out: Path,
     rate: float,
     codec: dict[str, Any],
@@ -358,7 +358,7 @@ def _write_videos(
 ) -> list[dict[str, Any]]:
     """Render and encode the walks (one file each, or one_file); their manifest entries.
     codec: substeps (frames per recorded pose), crf and chroma (the pixel format)."""
-    substeps = codec["substeps"]
+    substeps, camera = codec["substeps"], env.camera
     entries: list[dict[str, Any]] = []
     writer: VideoWriter | None = None
     results: list[dict[str, Any]] = []
