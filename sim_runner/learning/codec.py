@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from sim_runner.learning.video_export import CHROMA, VideoWriter
+from sim_runner.learning.video_export import VideoWriter, check_quality
 from sim_runner.learning.video_read import DEFAULT_FPS, require_av
 
 
@@ -30,10 +30,7 @@ class CodecSetting:
     chroma: str = "yuv420p"
 
     def __post_init__(self) -> None:
-        if not 0 <= self.crf <= 51:
-            raise ValueError(f"crf must be in [0, 51], got {self.crf}")
-        if self.chroma not in CHROMA:
-            raise ValueError(f"chroma must be one of {', '.join(CHROMA)}, got {self.chroma!r}")
+        check_quality(self.crf, self.chroma)
 
     @property
     def tag(self) -> str:

@@ -157,11 +157,16 @@ def _check_codec(fps: float, substeps: int, crf: int, chroma: str) -> float:
         raise ValueError(
             f"fps * substeps must be a positive whole number of frames/s, got {fps} * {substeps}"
         )
+    check_quality(crf, chroma)
+    return rate
+
+
+def check_quality(crf: int, chroma: str) -> None:
+    """ValueError unless crf is an H.264 quality (0 lossless to 51) and chroma one of CHROMA."""
     if not 0 <= crf <= 51:
         raise ValueError(f"crf must be in [0, 51], got {crf}")
     if chroma not in CHROMA:
         raise ValueError(f"chroma must be one of {', '.join(CHROMA)}, got {chroma!r}")
-    return rate
 
 
 def export_tours(
