@@ -265,9 +265,9 @@ class OccupancyMapper:
         # cell whose square comes within the radius of the centre of the agent's own cell, so
         # that a planner inflating by up to agent_radius_m starts on a free cell.
         fr, fc = (y - self.origin_xy[1]) / res, (x - self.origin_xy[0]) / res
-        in_disk = ((rows + 0.5 - fr) ** 2 + (cols + 0.5 - fc) ** 2) * res**2 <= radius**2
         gap_r = np.maximum(np.abs(rows - math.floor(fr)) - 0.5, 0.0)
         gap_c = np.maximum(np.abs(cols - math.floor(fc)) - 0.5, 0.0)
+        in_disk = self._centres_within(rows, cols, x, y, radius)
         outside = ~in_disk & (np.hypot(gap_r, gap_c) * res >= radius)
         rows, cols = rows[outside], cols[outside]
         self._collision[rows, cols] = True
@@ -354,6 +354,15 @@ class OccupancyMapper:
             r0, r1, c0, c1 = min(r0, k[0]), max(r1, k[1]), min(c0, k[2]), max(c1, k[3])
         self._known = (r0, r1, c0, c1)
 
+    def _centres_within(
+        self, rows: np.ndarray, cols: np.ndarray, x: float, y: float, radius: float
+    ) -> np.ndarray:
+        """Whether each cell (rows, cols) has its centre within radius of world (x, y)."""
+        res = self.config.resolution_m
+        fr = (y - self.origin_xy[1]) / res
+        fc = (x - self.origin_xy[0]) / res
+        return ((rows + 0.5 - fr) ** 2 + (cols + 0.5 - fc) ** 2) * res**2 <= radius**2
+
     def _disk_cells(self, x: float, y: float, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """Cells whose centres lie within radius of (x, y), plus the cell holding (x, y)."""
         res = self.config.resolution_m
@@ -362,7 +371,7 @@ class OccupancyMapper:
         k = math.ceil(radius / res) + 1
         r0, c0 = math.floor(fr), math.floor(fc)
         rr, cc = np.mgrid[r0 - k : r0 + k + 1, c0 - k : c0 + k + 1]
-        inside = ((rr + 0.5 - fr) ** 2 + (cc + 0.5 - fc) ** 2) * res**2 <= radius**2
+        inside = self._centres_within(rr, cc, x, y, radius)
         inside |= (rr == r0) & (cc == c0)
         rr, cc = rr[inside], cc[inside]
         on = (rr >= 0) & (rr < self._shape[0]) & (cc >= 0) & (cc < self._shape[1])
