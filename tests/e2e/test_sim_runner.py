@@ -23,7 +23,6 @@ from sim_runner.nav_env import AgentState
 ROOT = Path(__file__).resolve().parents[2]
 #: A step budget (eval --max-steps) that keeps these runs short; the runs compare each other.
 BUDGET = 150
-VIDEOS_EXPORT = (sys.executable, "-m", "sim_runner", "videos", "export")
 
 
 def run_eval(
@@ -34,6 +33,12 @@ def run_eval(
     return subprocess.run(
         [*cmd, *extra], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600, check=False
     )
+
+
+def videos_export(*args: str) -> subprocess.CompletedProcess:
+    """`python -m sim_runner videos export ARGS` from the repository root."""
+    cmd = [sys.executable, "-m", "sim_runner", "videos", "export", *args]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
 
 
 def records(out: Path) -> list[EpisodeRecord]:
@@ -247,14 +252,7 @@ def test_an_episode_exported_as_video_shows_what_the_robot_saw(
     record = next(r for r in records(two_methods) if r.method == "vlv")
     out = tmp_path / "clips"
     pick = ["--episodes", record.episode_id, "--methods", "vlv", "--substeps", "1"]
-    done = subprocess.run(
-        [*VIDEOS_EXPORT, str(two_methods), *pick, "--out", str(out)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    done = videos_export(str(two_methods), *pick, "--out", str(out))
     assert done.returncode == 0, done.stderr[-3000:]
     manifest = json.loads((out / "export.json").read_text())
     (entry,) = manifest["videos"]
@@ -281,14 +279,7 @@ def test_an_episode_exported_as_video_shows_what_the_robot_saw(
     row = record.to_dict()
     row["path_xy"] = [[x + 0.5, y] for x, y in row["path_xy"]]
     (tampered / "episodes.jsonl").write_text(json.dumps(row) + "\n")
-    bad = subprocess.run(
-        [*VIDEOS_EXPORT, str(tampered), "--out", str(tmp_path / "none")],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    bad = videos_export(str(tampered), "--out", str(tmp_path / "none"))
     assert bad.returncode == 2 and record.episode_id in bad.stderr, bad.stderr[-2000:]
     assert not (tmp_path / "none").exists()
 
