@@ -180,6 +180,7 @@ def _model_info(data: dict[str, Any]) -> ModelInfo:
             for m, per in data.get("stop_distances", {}).items()
         },
         stop_distances_source=str(data.get("stop_distances_source", "defaults")),
+        runtime_selection=data.get("runtime_selection"),
     )
 
 

@@ -64,3 +64,6 @@ class ModelInfo:
     #: unless they set stop_distance_m, and the file they come from ("defaults" if none).
     stop_distances: dict[str, dict[str, float]] = field(default_factory=dict)
     stop_distances_source: str = "defaults"
+    #: With VLV_RUNTIME=auto: the runtime chosen, why, and every candidate's images/s and
+    #: agreement with fp32 (None where the server was told which runtime to use).
+    runtime_selection: dict[str, Any] | None = None

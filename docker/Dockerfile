@@ -1,7 +1,7 @@
 # syntax=docker/dockerfile:1
 # The VLV navigation server on CPU: a builder stage makes a virtual environment with a CPU-only
-# torch and the project (extras redis, onnx) installed non-editable, so the shipped default
-# model (package data: service/model/default/vlv-qnet.pt) is inside it; the runtime stage is a
+# torch and the project (extra redis) installed non-editable, so the shipped default model
+# (package data: service/model/default/vlv-qnet.pt) is inside it; the runtime stage is a
 # slim image with that environment, a non-root user and a HEALTHCHECK on /healthz.
 #
 #   docker build -f docker/Dockerfile -t vlv-nav .        # from the repository root
@@ -38,7 +38,7 @@ COPY service ./service
 COPY client ./client
 COPY sim_runner ./sim_runner
 # Non-editable: the packages and their package data are copied into the venv.
-RUN pip install ".[redis,onnx]"
+RUN pip install ".[redis]"
 
 # Fail the build, not the first request: CPU-only torch, the default model in the venv
 # (run from / so that /src/service cannot stand in for the installed package).

@@ -42,7 +42,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--host", help="interface to bind (VLV_HOST, default 127.0.0.1)")
     parser.add_argument("--port", type=int, help="TCP port (VLV_PORT, default 8000)")
     parser.add_argument("--checkpoint", help="Q-network checkpoint (VLV_CHECKPOINT)")
-    parser.add_argument("--runtime", choices=["torch", "onnx"], help="model runtime (VLV_RUNTIME)")
+    parser.add_argument(
+        "--runtime",
+        choices=["auto", "torch", "onnx", "bf16", "int8"],
+        help="model runtime (VLV_RUNTIME, default auto)",
+    )
     args = parser.parse_args(argv)
     overrides = {k: v for k, v in vars(args).items() if v is not None}
     settings = Settings(**overrides)

@@ -101,10 +101,12 @@ async def _load_model(state: AppState) -> None:
     await value_model.batcher.start()
     state.value_model = value_model
     state.metrics.model_ready.set(1)
+    selection = getattr(value_model.runtime, "selection", None)
     log.info(
-        "model ready in %.2f s: %s, input %s, runtime %s",
+        "model ready in %.2f s: %s, input %s, runtime %s%s",
         time.perf_counter() - t0,
         value_model.checkpoint,
         value_model.metadata.input_size,
         value_model.runtime.name,
+        f" (auto: {selection.reason})" if selection is not None else "",
     )

@@ -44,7 +44,11 @@ class Settings(BaseSettings):
     untrained_input_size: int = Field(
         128, ge=32, le=512, description="Input side of the untrained model (no checkpoint)."
     )
-    runtime: Literal["torch", "onnx"] = Field("torch", description="Model runtime.")
+    runtime: Literal["auto", "torch", "onnx", "bf16", "int8"] = Field(
+        "auto",
+        description="Model runtime: 'auto' measures those this CPU runs at start-up and serves "
+        "the fastest whose values agree with fp32 (a few seconds more to start); or name one.",
+    )
     torch_threads: int | None = Field(None, ge=1, description="Intra-op threads (torch's default).")
 
     batching: bool = Field(True, description="Share forward passes between concurrent requests.")

@@ -46,8 +46,11 @@ METHODS = ("vlv", "detection_seeker", "topological_exploration", "strong_supervi
 #: its own model.
 SERVER_METHOD = {"strong_supervision": "vlv"}
 QUICK = {"episodes": 9, "workers": 2, "methods": list(METHODS[:3])}
-RUNTIMES = ("auto", "torch", "onnx")
-RUNTIME_HELP = "model runtime of a spawned server (auto: VLV_RUNTIME, else onnx if installed)"
+RUNTIMES = ("auto", "torch", "onnx", "bf16", "int8")
+RUNTIME_HELP = (
+    "model runtime of a spawned server (auto: VLV_RUNTIME if set, else the server measures "
+    "the runtimes at start-up and serves the fastest that agrees with fp32)"
+)
 SERVER_HELP = (
     "URL of a running server (default: spawn one); a server with API keys on takes the key from "
     "the VLV_API_KEY environment variable"
@@ -92,9 +95,8 @@ def server_url(
         yield server
         return
     runtime = getattr(args, "runtime", "auto")
-    if runtime == "auto":  # VLV_RUNTIME if set, else ONNX Runtime (faster on CPU) if installed
-        onnx = importlib.util.find_spec("onnxruntime") is not None
-        runtime = os.environ.get("VLV_RUNTIME") or ("onnx" if onnx else "torch")
+    if runtime == "auto":  # VLV_RUNTIME if set, else the server's own choice
+        runtime = os.environ.get("VLV_RUNTIME") or "auto"
     env = {"VLV_LOG_LEVEL": "warning", "VLV_RUNTIME": runtime}
     if "VLV_TORCH_THREADS" not in os.environ:
         # Each worker keeps a core busy; the model's intra-op threads get the other cores (idle
@@ -208,6 +210,7 @@ def run_config(args, methods, stop, workers, model, env, meta, episodes, wall) -
         "checkpoint": model.checkpoint,
         "trained": model.trained,
         "runtime": model.runtime,
+        "runtime_selection": model.runtime_selection,
         "strong_checkpoint": str(args.strong_checkpoint) if args.strong_checkpoint else None,
         "simulator": env.name,
         "camera": asdict(env.camera),
@@ -530,6 +533,7 @@ LEARNING_COMMANDS = {
     "branching": "branching",
     "probe": "probe",
     "videos": "videos_cli",
+    "runtime-panoramas": "runtime_panoramas",
 }
 
 

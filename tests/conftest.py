@@ -1,4 +1,10 @@
-"""Test-wide configuration: tests under tests/e2e are marked ``e2e`` automatically."""
+"""Test-wide configuration: tests under tests/e2e are marked ``e2e`` automatically.
+
+Servers in tests (in-process apps and spawned ones, which inherit the environment) run the
+fp32 torch runtime unless a test asks otherwise: the default, ``auto``, measures every runtime
+at start-up (about 10 s on 2 cores), which tests of ``auto`` itself pay
+(tests/service/test_runtime_auto.py and an end-to-end server test).
+"""
 
 from __future__ import annotations
 
@@ -13,6 +19,7 @@ from pathlib import Path
 import pytest
 
 E2E_DIR = Path(__file__).parent / "e2e"
+os.environ.setdefault("VLV_RUNTIME", "torch")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

@@ -207,7 +207,7 @@ def test_torch_is_the_cpu_build(stages: list[list[Instruction]]) -> None:
     runs = " ".join(i.args for stage in stages for i in stage if i.keyword == "RUN")
     assert "download.pytorch.org/whl/cpu" in runs
     assert re.search(r"""pip install ["']?\.\[[^\]]*redis[^\]]*\]""", runs), "extra redis"
-    assert "onnx" in runs
+    assert "onnxruntime" in runs, "the build checks that ONNX Runtime imports"
     assert "pip install -e" not in runs, "an editable install leaves the model outside the venv"
 
 

@@ -193,6 +193,11 @@ class ModelInfo(BaseModel):
     checkpoint: str
     trained: bool
     runtime: str
+    runtime_selection: dict | None = Field(
+        None,
+        description="with VLV_RUNTIME=auto: the runtime chosen and why, each candidate's "
+        "images/s and agreement with fp32, and the CPU; null where a runtime was named",
+    )
     metadata: dict = Field(description="everything the checkpoint records")
     stop_distances: dict[str, dict[str, float]] = Field(
         description="Policy Stop's calibrated stop distances, method -> category -> metres, "

@@ -41,6 +41,9 @@ def load_runtime(
 ) -> tuple[ModelRuntime, str]:
     """The runtime on the checkpoint (or the untrained network) and a label naming it.
 
+    runtime is one of RUNTIMES, or "auto": the fastest that agrees with fp32 on this CPU
+    (``select_runtime``; the runtime then carries its Selection as ``selection``).
+
     ``untrained`` wins over any checkpoint; without one and without the shipped default, the
     untrained network is served too, with a warning. Raises ``CheckpointError`` (a ValueError)
     for an unusable checkpoint and ``RuntimeUnavailableError`` for a runtime not installed.
@@ -55,5 +58,14 @@ def load_runtime(
     else:
         model, metadata = load_checkpoint(path)
         label = str(path)
+    if runtime == "auto":
+        from service.model.autoselect import select_runtime
+
+        chosen, selection = select_runtime(model, metadata, threads)
+        log.info(
+            "runtime auto chose %s in %.1f s: %s", chosen.name, selection.seconds, selection.reason
+        )
+        chosen.selection = selection
+        return chosen, label
     # The runtime runs one warm-up forward pass, so the first request pays no lazy set-up.
     return make_runtime(runtime, model, metadata, threads=threads), label

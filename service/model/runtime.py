@@ -1,5 +1,7 @@
-"""The model runtime seam: a normalised batch in, Q-values out, on torch or onnxruntime.
+"""The model runtime seam: a normalised batch in, Q-values out.
 
+Four runtimes: fp32 torch (the reference), fp32 ONNX Runtime, bf16 torch and INT8 ONNX Runtime
+(:mod:`service.model.int8`); ``auto`` (:mod:`service.model.autoselect`) measures them and picks.
 The server's batcher calls ``predict`` from one worker thread; each runtime also serialises
 calls with a lock so a second caller waits instead of corrupting shared state. Nothing is traced
 or compiled per call: the ONNX graph is exported once, at construction.
@@ -11,7 +13,7 @@ import copy
 import io
 import threading
 import warnings
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -19,7 +21,12 @@ import torch
 from service.model.checkpoint import ModelMetadata, check_compatible
 from service.model.qnetwork import QNetwork
 
-RUNTIMES = ("torch", "onnx")
+if TYPE_CHECKING:
+    from service.model.autoselect import Selection
+
+RUNTIMES = ("torch", "onnx", "bf16", "int8")
+#: bf16 computes in one of two ways (both measured in benchmarks/bench_value.py).
+BF16_MODES = ("weights", "autocast")
 
 
 class RuntimeUnavailableError(ImportError):
@@ -45,6 +52,8 @@ class _Runtime:
     """
 
     name = "base"
+    #: How ``auto`` chose this runtime (set by select_runtime's caller); None where named.
+    selection: Selection | None = None
 
     def __init__(
         self, model: QNetwork, metadata: ModelMetadata, threads: int | None = None
@@ -102,22 +111,7 @@ class OnnxRuntime(_Runtime):
     name = "onnx"
 
     def _build(self, model: QNetwork, threads: int | None) -> None:
-        try:
-            import onnxruntime as ort
-        except ImportError as exc:
-            raise RuntimeUnavailableError(
-                "the 'onnx' runtime needs onnxruntime (pip install 'vlv-nav[onnx]')"
-            ) from exc
-        options = ort.SessionOptions()
-        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        if threads is not None:
-            options.intra_op_num_threads = threads
-        self._session = ort.InferenceSession(
-            _export_onnx(model, self.metadata.input_size),
-            options,
-            providers=["CPUExecutionProvider"],
-        )
+        self._session = onnx_session(export_onnx(model, self.metadata.input_size), threads)
         self._input = self._session.get_inputs()[0].name
 
     def _forward(self, batch: np.ndarray) -> np.ndarray:
@@ -125,18 +119,77 @@ class OnnxRuntime(_Runtime):
         return q
 
 
+class Bf16Runtime(TorchRuntime):
+    """The Q-network in bfloat16 on the CPU: fast where it has AMX or AVX-512-BF16, emulated
+    (several times slower than fp32) elsewhere; ``auto`` picks it only where it is native.
+
+    mode "weights": a bf16 copy of the weights, channels_last, the input cast to bf16;
+    mode "autocast": fp32 weights under torch.autocast (oneDNN casts per layer).
+    """
+
+    name = "bf16"
+
+    def __init__(
+        self,
+        model: QNetwork,
+        metadata: ModelMetadata,
+        threads: int | None = None,
+        mode: str = "weights",
+    ) -> None:
+        if mode not in BF16_MODES:
+            raise ValueError(f"unknown bf16 mode {mode!r}; choose one of {', '.join(BF16_MODES)}")
+        self.mode = mode
+        super().__init__(model, metadata, threads)
+
+    def _build(self, model: QNetwork, threads: int | None) -> None:
+        super()._build(model, threads)
+        if self.mode == "weights":
+            self._model = self._model.to(torch.bfloat16)
+
+    def _forward(self, batch: np.ndarray) -> np.ndarray:
+        x = torch.from_numpy(batch).contiguous(memory_format=torch.channels_last)
+        with torch.inference_mode():
+            if self.mode == "weights":
+                return self._model(x.to(torch.bfloat16)).float().numpy()
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                return self._model(x).float().numpy()
+
+
 def make_runtime(
     name: str, model: QNetwork, metadata: ModelMetadata, threads: int | None = None
 ) -> ModelRuntime:
-    """Build the runtime called name ("torch" or "onnx") for model."""
+    """Build the runtime called name (one of RUNTIMES) for model."""
     if name == "torch":
         return TorchRuntime(model, metadata, threads)
     if name == "onnx":
         return OnnxRuntime(model, metadata, threads)
+    if name == "bf16":
+        return Bf16Runtime(model, metadata, threads)
+    if name == "int8":
+        from service.model.int8 import Int8Runtime  # onnxruntime's quantizer: loaded on demand
+
+        return Int8Runtime(model, metadata, threads)
     raise ValueError(f"unknown model runtime {name!r}; choose one of {', '.join(RUNTIMES)}")
 
 
-def _export_onnx(model: QNetwork, input_size: tuple[int, int]) -> bytes:
+def onnx_session(model_bytes: bytes, threads: int | None) -> Any:
+    """An onnxruntime CPU session on a serialized model, all graph optimisations on."""
+    try:
+        import onnxruntime as ort
+    except ImportError as exc:
+        raise RuntimeUnavailableError(
+            "the 'onnx' and 'int8' runtimes need onnxruntime (pip install onnxruntime onnx)"
+        ) from exc
+    options = ort.SessionOptions()
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    if threads is not None:
+        options.intra_op_num_threads = threads
+    return ort.InferenceSession(model_bytes, options, providers=["CPUExecutionProvider"])
+
+
+def export_onnx(model: QNetwork, input_size: tuple[int, int]) -> bytes:
+    """The model as a serialized ONNX graph (opset 17, dynamic batch; input "image")."""
     model = copy.deepcopy(model).cpu().eval().to(memory_format=torch.contiguous_format)
     buffer = io.BytesIO()
     with warnings.catch_warnings():

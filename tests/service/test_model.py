@@ -425,7 +425,7 @@ def torch_runtime(served):
 @pytest.fixture(scope="module")
 def onnx_runtime(served):
     if not HAS_ONNXRUNTIME:
-        pytest.skip("onnxruntime is not installed (optional extra 'onnx')")
+        pytest.skip("onnxruntime is not installed (pip install onnxruntime onnx)")
     return OnnxRuntime(*served)
 
 
@@ -498,7 +498,7 @@ def test_make_runtime(served, monkeypatch):
     with pytest.raises(ValueError, match="unknown model runtime 'tensorrt'; choose one of torch"):
         make_runtime("tensorrt", model, metadata)
     monkeypatch.setitem(sys.modules, "onnxruntime", None)  # makes `import onnxruntime` fail
-    with pytest.raises(RuntimeUnavailableError, match=r"pip install 'vlv-nav\[onnx\]'"):
+    with pytest.raises(RuntimeUnavailableError, match=r"pip install onnxruntime onnx"):
         make_runtime("onnx", model, metadata)
     assert issubclass(RuntimeUnavailableError, ImportError)
 

@@ -15,6 +15,7 @@ router = APIRouter(tags=["model"])
 async def model_info(model: ValueModelDep, state: StateDep) -> ModelInfo:
     m = model.metadata
     calibration = state.stop_distances
+    selection = getattr(model.runtime, "selection", None)  # set where auto chose it
     return ModelInfo(
         classes=list(m.classes),
         actions=list(m.actions),
@@ -23,6 +24,7 @@ async def model_info(model: ValueModelDep, state: StateDep) -> ModelInfo:
         checkpoint=model.checkpoint,
         trained=m.trained,
         runtime=model.runtime.name,
+        runtime_selection=None if selection is None else selection.to_dict(),
         metadata=m.to_dict(),
         stop_distances={k: dict(v) for k, v in calibration.table.items()},
         stop_distances_source=calibration.source,

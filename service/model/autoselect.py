@@ -1,0 +1,261 @@
+"""``VLV_RUNTIME=auto``: measure the runtimes this CPU can run, serve the fastest that agrees.
+
+At start-up each candidate is built on the model and
+
+1. checked against fp32 torch on the runtime panoramas (:mod:`service.model.agreement`), a
+   few panoramas at a time; a runtime stops being checked as soon as it exceeds the value
+   tolerance;
+2. timed: images/s on one 12-image panorama, for ``timing_s`` after a warm-up pass.
+
+The fastest candidate that passes serves; where a more exact one is within ``TIE_MARGIN`` of
+it, that one does (exactness order: torch, onnx, bf16, int8). bf16 is a candidate only where
+the CPU computes it natively (:mod:`service.model.cpu`); ONNX Runtime's two only where it is
+installed. What was measured and why the winner won is kept in a :class:`Selection`, which
+the server logs and reports in ``/v1/model``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from service.model.agreement import (
+    BEST_AGREEMENT,
+    DEFAULT_PANORAMAS,
+    VALUE_TOLERANCE,
+    Agreement,
+    PanoramaFileError,
+    agreement,
+    load_panoramas,
+)
+from service.model.checkpoint import ModelMetadata
+from service.model.cpu import cpu_info
+from service.model.int8 import CALIBRATION_PANORAMAS
+from service.model.preprocess import preprocess
+from service.model.qnetwork import QNetwork, values
+from service.model.runtime import ModelRuntime, make_runtime
+
+log = logging.getLogger("service")
+
+EXACTNESS = ("torch", "onnx", "bf16", "int8")
+#: A more exact runtime this close to the fastest (ratio of images/s) serves instead.
+TIE_MARGIN = 1.05
+#: Panoramas scored per agreement step (a failing runtime stops after the step that fails).
+CHUNK = 4
+
+
+@dataclass
+class Candidate:
+    """One runtime as auto saw it: not tried (why), or its speed and agreement."""
+
+    name: str
+    images_per_s: float | None = None
+    agreement: Agreement | None = None
+    skipped: str | None = None
+
+    @property
+    def passed(self) -> bool:
+        return self.skipped is None and self.agreement is not None and self.agreement.passes()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "images_per_s": None if self.images_per_s is None else round(self.images_per_s, 1),
+            "agreement": None if self.agreement is None else self.agreement.to_dict(),
+            "passed": self.passed,
+            "skipped": self.skipped,
+        }
+
+
+@dataclass
+class Selection:
+    """Which runtime auto chose, why, and every candidate's figures."""
+
+    chosen: str
+    reason: str
+    candidates: list[Candidate] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "chosen": self.chosen,
+            "reason": self.reason,
+            "tolerance": {"max_abs_diff": VALUE_TOLERANCE, "best_agreement": BEST_AGREEMENT},
+            "cpu": cpu_info().summary(),
+            "seconds": round(self.seconds, 2),
+            "candidates": [c.to_dict() for c in self.candidates],
+        }
+
+
+def candidate_names() -> list[tuple[str, str | None]]:
+    """Every runtime with None, or with why auto does not try it on this machine."""
+    has_ort = importlib.util.find_spec("onnxruntime") is not None
+    has_onnx = importlib.util.find_spec("onnx") is not None
+    cpu = cpu_info()
+    return [
+        ("torch", None),
+        ("onnx", None if has_ort else "onnxruntime is not installed"),
+        ("bf16", None if cpu.native_bf16 else "emulated on this CPU (no amx_bf16, avx512_bf16)"),
+        ("int8", None if has_ort and has_onnx else "onnxruntime or onnx is not installed"),
+    ]
+
+
+def select_runtime(
+    model: QNetwork,
+    metadata: ModelMetadata,
+    threads: int | None = None,
+    panoramas: np.ndarray | None = None,
+    timing_s: float = 0.3,
+) -> tuple[ModelRuntime, Selection]:
+    """The runtime auto serves for model, and the Selection that says why (module doc).
+
+    panoramas: (N, 12, h, w, 3) uint8; None: the shipped runtime panoramas. Without any (the
+    file is absent), only the exact fp32 runtimes compete, on speed alone.
+    """
+    t0 = time.perf_counter()
+    if panoramas is None:
+        try:
+            panoramas = load_panoramas(DEFAULT_PANORAMAS)
+        except PanoramaFileError as exc:
+            log.warning("runtime auto: %s; only fp32 runtimes are considered", exc)
+    check = None
+    if panoramas is not None and len(panoramas) > CALIBRATION_PANORAMAS:
+        check = panoramas[CALIBRATION_PANORAMAS:]
+    elif panoramas is not None:
+        check = panoramas
+    calibration = None if panoramas is None else panoramas[:CALIBRATION_PANORAMAS]
+
+    checker = _Checker(check, metadata) if check is not None else None
+    timing_batch = _timing_batch(check, metadata)
+    built: dict[str, ModelRuntime] = {}
+    candidates: list[Candidate] = []
+    for name, why in candidate_names():
+        if why is None and checker is None and name in ("bf16", "int8"):
+            why = "no runtime panoramas to check it on"
+        if why is not None:
+            candidates.append(Candidate(name, skipped=why))
+            continue
+        try:
+            runtime = _build(name, model, metadata, threads, calibration)
+        except Exception as exc:  # an optional runtime that cannot run here must not stop auto
+            log.warning("runtime auto: %s failed to build: %s", name, exc)
+            candidates.append(Candidate(name, skipped=f"failed to build: {exc}"))
+            continue
+        built[name] = runtime
+        candidate = Candidate(name)
+        if checker is not None:
+            candidate.agreement = checker.check(runtime)
+        else:  # fp32 runtimes need no check to agree with fp32
+            candidate.agreement = Agreement(panoramas=0, max_abs_diff=0.0, best_agreement=1.0)
+        candidate.images_per_s = _images_per_s(runtime, timing_batch, timing_s)
+        candidates.append(candidate)
+
+    chosen, reason = _choose(candidates)
+    selection = Selection(chosen, reason, candidates, time.perf_counter() - t0)
+    return built[chosen], selection
+
+
+def _build(
+    name: str,
+    model: QNetwork,
+    metadata: ModelMetadata,
+    threads: int | None,
+    calibration: np.ndarray | None,
+) -> ModelRuntime:
+    if name == "int8" and calibration is not None:
+        from service.model.int8 import Int8Runtime
+
+        images = calibration.reshape(-1, *calibration.shape[2:])
+        return Int8Runtime(model, metadata, threads, images)
+    return make_runtime(name, model, metadata, threads)
+
+
+class _Checker:
+    """Agreement with fp32 torch on the check panoramas, CHUNK panoramas at a time, the
+    reference computed once per chunk and kept."""
+
+    def __init__(self, panoramas: np.ndarray, metadata: ModelMetadata) -> None:
+        self._panoramas = panoramas
+        self._metadata = metadata
+        self._reference: list[np.ndarray] = []
+        self._reference_runtime: ModelRuntime | None = None
+
+    def _batch(self, k: int) -> np.ndarray:
+        m = self._metadata
+        chunk = self._panoramas[k * CHUNK : (k + 1) * CHUNK]
+        return preprocess(list(chunk.reshape(-1, *chunk.shape[2:])), m.input_size, m.mean, m.std)
+
+    def _values(self, runtime: ModelRuntime, batch: np.ndarray) -> np.ndarray:
+        directions = self._panoramas.shape[1]
+        return values(runtime.predict(batch)).reshape(-1, directions, len(self._metadata.classes))
+
+    def check(self, runtime: ModelRuntime) -> Agreement:
+        if runtime.name == "torch" and self._reference_runtime is None:
+            self._reference_runtime = runtime
+        if self._reference_runtime is None:
+            raise RuntimeError("the torch reference must be checked first")
+        ref_seen, got_seen = [], []
+        chunks = -(-len(self._panoramas) // CHUNK)
+        for k in range(chunks):
+            batch = self._batch(k)
+            if k == len(self._reference):
+                self._reference.append(self._values(self._reference_runtime, batch))
+            ref_seen.append(self._reference[k])
+            same = runtime is self._reference_runtime
+            got_seen.append(self._reference[k] if same else self._values(runtime, batch))
+            result = agreement(np.concatenate(ref_seen), np.concatenate(got_seen))
+            if result.max_abs_diff > VALUE_TOLERANCE:
+                break  # failed whatever the rest would show
+        return result
+
+
+def _timing_batch(check: np.ndarray | None, metadata: ModelMetadata) -> np.ndarray:
+    """One panorama's 12 views (random ones without panoramas), preprocessed."""
+    m = metadata
+    if check is None:
+        rng = np.random.default_rng(0)
+        return rng.standard_normal((12, 3, *m.input_size)).astype(np.float32)
+    return preprocess(list(check[0]), m.input_size, m.mean, m.std)
+
+
+def _images_per_s(runtime: ModelRuntime, batch: np.ndarray, seconds: float) -> float:
+    runtime.predict(batch)  # warm-up (each runtime also ran one at construction)
+    calls, t0 = 0, time.perf_counter()
+    while calls < 3 or time.perf_counter() - t0 < seconds:
+        runtime.predict(batch)
+        calls += 1
+    return calls * len(batch) / (time.perf_counter() - t0)
+
+
+def _choose(candidates: list[Candidate]) -> tuple[str, str]:
+    passed = [c for c in candidates if c.passed and c.images_per_s]
+    if not passed:  # torch always builds, and agrees with itself
+        return "torch", "no runtime passed; torch is the reference"
+
+    def speed(c: Candidate) -> float:
+        return c.images_per_s or 0.0
+
+    fastest = max(passed, key=speed)
+    near = [c for c in passed if speed(c) * TIE_MARGIN >= speed(fastest)]
+    best = min(near, key=lambda c: EXACTNESS.index(c.name))
+    others = []
+    for c in candidates:
+        if c is best:
+            continue
+        if c.skipped:
+            others.append(f"{c.name} not tried ({c.skipped})")
+        elif not c.passed and c.agreement is not None:
+            a = c.agreement
+            others.append(
+                f"{c.name} {speed(c):.0f} img/s but disagrees (max diff "
+                f"{a.max_abs_diff:.3f}, same best direction {a.best_agreement:.0%})"
+            )
+        else:
+            others.append(f"{c.name} {speed(c):.0f} img/s")
+    why = "fastest that agrees with fp32" if best is fastest else "near the fastest, more exact"
+    return best.name, f"{best.name}: {why} ({speed(best):.0f} img/s); " + "; ".join(others)
