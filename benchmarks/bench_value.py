@@ -1,10 +1,13 @@
 """Value throughput: HTTP (batched, unbatched) against the raw forward pass, in one command.
 
 For each input size and runtime: images/s of the bare ``runtime.predict`` in this process at
-batch 12 and 48, then of a real server on loopback under 4 concurrent clients each sending
-12-image panoramas, with the dynamic batcher on and off.
+batch 12 and 48, then of a real server on loopback under --clients concurrent clients each
+sending 12-image panoramas, with the dynamic batcher on and off. Runtime ``auto`` is the server's
+default: the raw figures are those of the runtime it chooses. ``HTTP / fastest raw`` divides the
+server's images/s by the fastest raw runtime's at that size.
 
-    python benchmarks/bench_value.py [--sizes 128 224] [--runtimes torch onnx] [--seconds 8]
+    python benchmarks/bench_value.py [--sizes 96 128 224] [--runtimes torch onnx auto]
+        [--clients 16] [--model untrained|default] [--batching on off] [--seconds 8]
         [--max-batch 48] [--json benchmarks/results/value.json]
 """
 
@@ -24,10 +27,12 @@ from tqdm import tqdm
 
 from client import Client, encode_image
 from service.launcher import spawn_server
-from service.model import make_runtime, untrained_model
+from service.model import load_checkpoint, make_runtime, untrained_model
+from service.model.autoselect import select_runtime
+from service.model.checkpoint import DEFAULT_CHECKPOINT
+from service.model.cpu import cpu_info
 
 PANORAMA = 12
-CLIENTS = 4
 
 
 def scene_images(n: int, side: int, seed: int = 0) -> list[np.ndarray]:
@@ -46,10 +51,16 @@ def scene_images(n: int, side: int, seed: int = 0) -> list[np.ndarray]:
     return images
 
 
-def raw_forward(runtime_name: str, side: int, batch: int, seconds: float) -> float:
-    """Images/s of runtime.predict alone on a preprocessed batch."""
-    model, meta = untrained_model(input_size=(side, side))
-    runtime = make_runtime(runtime_name, model, meta)
+def raw_forward(runtime_name: str, side: int, batch: int, seconds: float, model_kind: str) -> float:
+    """Images/s of runtime.predict alone on a preprocessed batch (auto: what it chooses)."""
+    if model_kind == "default":
+        model, meta = load_checkpoint(DEFAULT_CHECKPOINT)
+    else:
+        model, meta = untrained_model(input_size=(side, side))
+    if runtime_name == "auto":
+        runtime, _ = select_runtime(model, meta)
+    else:
+        runtime = make_runtime(runtime_name, model, meta)
     x = np.random.default_rng(0).standard_normal((batch, 3, side, side)).astype(np.float32)
     runtime.predict(x)
     n, t0 = 0, time.perf_counter()
@@ -59,10 +70,12 @@ def raw_forward(runtime_name: str, side: int, batch: int, seconds: float) -> flo
     return n / (time.perf_counter() - t0)
 
 
-def http_throughput(url: str, payloads: list[list[str]], seconds: float) -> tuple[float, float]:
-    """(images/s, p50 request seconds) with CLIENTS threads posting panoramas for ``seconds``."""
+def http_throughput(
+    url: str, payloads: list[list[str]], seconds: float, clients: int
+) -> tuple[float, float, float]:
+    """(images/s, p50 and p95 request seconds) with `clients` threads posting panoramas."""
     latencies: list[float] = []
-    counts = [0] * CLIENTS
+    counts = [0] * clients
     stop_at = time.perf_counter() + seconds
     lock = threading.Lock()
 
@@ -77,30 +90,40 @@ def http_throughput(url: str, payloads: list[list[str]], seconds: float) -> tupl
                 with lock:
                     latencies.append(dt)
                 counts[k] += PANORAMA
-                i += CLIENTS
+                i += clients
 
     # Warm up the connection pool and the server's first requests.
     with Client(url, timeout=120) as c:
         c.value(payloads[0])
     t0 = time.perf_counter()
-    threads = [threading.Thread(target=worker, args=(k,)) for k in range(CLIENTS)]
+    threads = [threading.Thread(target=worker, args=(k,)) for k in range(clients)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    return sum(counts) / (time.perf_counter() - t0), float(np.median(latencies))
+    wall = time.perf_counter() - t0
+    return sum(counts) / wall, float(np.median(latencies)), float(np.percentile(latencies, 95))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[128, 224])
     parser.add_argument("--runtimes", nargs="+", default=["torch", "onnx"])
-    parser.add_argument("--seconds", type=float, default=8.0)
+    parser.add_argument("--clients", type=int, default=4, help="concurrent client threads")
     parser.add_argument(
-        "--max-batch", type=int, default=PANORAMA * CLIENTS, help="server's VLV_MAX_BATCH_SIZE"
+        "--model",
+        choices=["untrained", "default"],
+        default="untrained",
+        help="the untrained network at each size, or the shipped model (its own size only)",
     )
+    parser.add_argument("--batching", nargs="+", choices=["on", "off"], default=["on", "off"])
+    parser.add_argument("--seconds", type=float, default=8.0)
+    parser.add_argument("--max-batch", type=int, default=48, help="server's VLV_MAX_BATCH_SIZE")
+    parser.add_argument("--max-wait-ms", type=float, default=5.0, help="server's VLV_MAX_WAIT_MS")
     parser.add_argument("--json", type=Path, default=Path("benchmarks/results/value.json"))
     args = parser.parse_args()
+    if args.model == "default":
+        args.sizes = [load_checkpoint(DEFAULT_CHECKPOINT)[1].input_size[0]]
 
     rows = []
     configs = [(s, r) for s in args.sizes for r in args.runtimes]
@@ -114,46 +137,70 @@ def main() -> None:
             row = {
                 "input": side,
                 "runtime": runtime,
-                "raw_b12": raw_forward(runtime, side, PANORAMA, args.seconds),
-                "raw_b48": raw_forward(runtime, side, PANORAMA * CLIENTS, args.seconds),
+                "raw_b12": raw_forward(runtime, side, PANORAMA, args.seconds, args.model),
+                "raw_b48": raw_forward(runtime, side, PANORAMA * 4, args.seconds, args.model),
             }
-            for batching in (True, False):
+            for batching in args.batching:
                 env = {
-                    "VLV_UNTRAINED_INPUT_SIZE": str(side),
                     "VLV_RUNTIME": runtime,
-                    "VLV_BATCHING": str(batching).lower(),
+                    "VLV_BATCHING": str(batching == "on").lower(),
                     "VLV_MAX_BATCH_SIZE": str(args.max_batch),
+                    "VLV_MAX_WAIT_MS": str(args.max_wait_ms),
+                    "VLV_MAX_QUEUED_IMAGES": str(max(256, 2 * PANORAMA * args.clients)),
                     "VLV_LOG_LEVEL": "warning",
                 }
-                with spawn_server(Path(tmp), env) as server:
-                    ips, p50 = http_throughput(server.url, payloads, args.seconds)
-                key = "http_batched" if batching else "http_unbatched"
+                if args.model == "untrained":
+                    env.update(VLV_UNTRAINED="1", VLV_UNTRAINED_INPUT_SIZE=str(side))
+                with spawn_server(Path(tmp), env, ready_timeout_s=120) as server:
+                    with Client(server.url) as c:
+                        row["served_runtime"] = c.model().runtime
+                    ips, p50, p95 = http_throughput(
+                        server.url, payloads, args.seconds, args.clients
+                    )
+                key = "http_batched" if batching == "on" else "http_unbatched"
                 row[key] = ips
                 row[key + "_p50_ms"] = p50 * 1000
-            row["http_vs_raw_b12"] = row["http_batched"] / row["raw_b12"]
-            row["batched_vs_unbatched"] = row["http_batched"] / row["http_unbatched"]
+                row[key + "_p95_ms"] = p95 * 1000
             rows.append(row)
 
-    header = (
-        f"{'input':>5} {'runtime':>7} {'raw b12':>8} {'raw b48':>8} {'http bat':>8} "
-        f"{'http unb':>8} {'p50 ms':>7} {'http/raw12':>10} {'bat/unb':>7}"
+    for side in args.sizes:
+        at_size = [r for r in rows if r["input"] == side]
+        fastest = max(max(r["raw_b12"], r["raw_b48"]) for r in at_size)
+        for r in at_size:
+            r["fastest_raw"] = fastest
+            served = r.get("http_batched", r.get("http_unbatched"))
+            r["http_vs_fastest_raw"] = served / fastest
+            if "http_batched" in r and "http_unbatched" in r:
+                r["batched_vs_unbatched"] = r["http_batched"] / r["http_unbatched"]
+
+    cpu = cpu_info().summary()
+    print(f"CPU: {cpu['name']} ({', '.join(cpu['flags'])}); {args.clients} clients")
+    print(
+        "| input | runtime (served) | raw b12 | raw b48 | HTTP batched | p50 / p95 ms | "
+        "HTTP unbatched | HTTP / fastest raw |"
     )
-    print(header)
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
+        bat = r.get("http_batched")
+        unb = r.get("http_unbatched")
+        lat = f"{r['http_batched_p50_ms']:.0f} / {r['http_batched_p95_ms']:.0f}" if bat else "-"
         print(
-            f"{r['input']:>5} {r['runtime']:>7} {r['raw_b12']:8.1f} {r['raw_b48']:8.1f} "
-            f"{r['http_batched']:8.1f} {r['http_unbatched']:8.1f} {r['http_batched_p50_ms']:7.1f} "
-            f"{r['http_vs_raw_b12']:10.2f} {r['batched_vs_unbatched']:7.2f}"
+            f"| {r['input']} | {r['runtime']} ({r['served_runtime']}) | {r['raw_b12']:.1f} | "
+            f"{r['raw_b48']:.1f} | {bat or 0:.1f} | {lat} | {unb or 0:.1f} | "
+            f"**{r['http_vs_fastest_raw']:.2f}** |"
         )
     args.json.parent.mkdir(parents=True, exist_ok=True)
     meta = {
         "machine": platform.platform(),
+        "cpu": cpu,
         "cpus": torch.get_num_threads(),
         "torch": torch.__version__,
-        "clients": CLIENTS,
+        "clients": args.clients,
+        "model": args.model,
         "panorama": PANORAMA,
         "seconds": args.seconds,
         "max_batch": args.max_batch,
+        "max_wait_ms": args.max_wait_ms,
     }
     args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
     print(f"wrote {args.json}")

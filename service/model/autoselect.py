@@ -4,8 +4,10 @@ At start-up each candidate is built on the model and
 
 1. checked against fp32 torch on the runtime panoramas (:mod:`service.model.agreement`), a
    few panoramas at a time; a runtime stops being checked as soon as it exceeds the value
-   tolerance;
-2. timed: images/s on one 12-image panorama, for ``timing_s`` after a warm-up pass.
+   tolerance (fp32 ONNX Runtime, exact by construction, on the first few only: enough to
+   catch a broken export);
+2. timed: images/s on one 12-image panorama, from the median of at least 4 calls (and
+   ``timing_s`` seconds), one runtime at a time, twice (see ``_images_per_s``).
 
 The fastest candidate that passes serves; where a more exact one is within ``TIE_MARGIN`` of
 it, that one does (exactness order: torch, onnx, bf16, int8). bf16 is a candidate only where
@@ -45,6 +47,8 @@ log = logging.getLogger("service")
 EXACTNESS = ("torch", "onnx", "bf16", "int8")
 #: A more exact runtime this close to the fastest (ratio of images/s) serves instead.
 TIE_MARGIN = 1.05
+#: Calls timed per runtime, at least.
+TIMED_CALLS = 4
 #: Panoramas scored per agreement step (a failing runtime stops after the step that fails).
 CHUNK = 4
 
@@ -110,7 +114,7 @@ def select_runtime(
     metadata: ModelMetadata,
     threads: int | None = None,
     panoramas: np.ndarray | None = None,
-    timing_s: float = 0.3,
+    timing_s: float = 0.2,
 ) -> tuple[ModelRuntime, Selection]:
     """The runtime auto serves for model, and the Selection that says why (module doc).
 
@@ -148,12 +152,14 @@ def select_runtime(
             continue
         built[name] = runtime
         candidate = Candidate(name)
-        if checker is not None:
-            candidate.agreement = checker.check(runtime)
+        if checker is not None:  # fp32 is exact by construction: one step catches a bad export
+            candidate.agreement = checker.check(runtime, steps=1 if name == "onnx" else None)
         else:  # fp32 runtimes need no check to agree with fp32
             candidate.agreement = Agreement(panoramas=0, max_abs_diff=0.0, best_agreement=1.0)
-        candidate.images_per_s = _images_per_s(runtime, timing_batch, timing_s)
         candidates.append(candidate)
+    speeds = _images_per_s(built, timing_batch, timing_s)
+    for candidate in candidates:
+        candidate.images_per_s = speeds.get(candidate.name)
 
     chosen, reason = _choose(candidates)
     selection = Selection(chosen, reason, candidates, time.perf_counter() - t0)
@@ -176,8 +182,8 @@ def _build(
 
 
 class _Checker:
-    """Agreement with fp32 torch on the check panoramas, CHUNK panoramas at a time, the
-    reference computed once per chunk and kept."""
+    """Agreement with fp32 torch on the check panoramas, CHUNK panoramas at a time. The
+    reference values of a chunk are computed when a runtime first needs them, and kept."""
 
     def __init__(self, panoramas: np.ndarray, metadata: ModelMetadata) -> None:
         self._panoramas = panoramas
@@ -194,20 +200,22 @@ class _Checker:
         directions = self._panoramas.shape[1]
         return values(runtime.predict(batch)).reshape(-1, directions, len(self._metadata.classes))
 
-    def check(self, runtime: ModelRuntime) -> Agreement:
-        if runtime.name == "torch" and self._reference_runtime is None:
-            self._reference_runtime = runtime
+    def check(self, runtime: ModelRuntime, steps: int | None = None) -> Agreement:
+        """Agreement on the panoramas (the first ``steps`` chunks of them, if given). fp32
+        torch, the reference, is checked first and agrees with itself by definition."""
         if self._reference_runtime is None:
-            raise RuntimeError("the torch reference must be checked first")
+            if runtime.name != "torch":
+                raise RuntimeError("the torch reference must be checked first")
+            self._reference_runtime = runtime
+            return Agreement(len(self._panoramas), max_abs_diff=0.0, best_agreement=1.0)
         ref_seen, got_seen = [], []
         chunks = -(-len(self._panoramas) // CHUNK)
-        for k in range(chunks):
+        for k in range(chunks if steps is None else min(steps, chunks)):
             batch = self._batch(k)
             if k == len(self._reference):
                 self._reference.append(self._values(self._reference_runtime, batch))
             ref_seen.append(self._reference[k])
-            same = runtime is self._reference_runtime
-            got_seen.append(self._reference[k] if same else self._values(runtime, batch))
+            got_seen.append(self._values(runtime, batch))
             result = agreement(np.concatenate(ref_seen), np.concatenate(got_seen))
             if result.max_abs_diff > VALUE_TOLERANCE:
                 break  # failed whatever the rest would show
@@ -223,13 +231,27 @@ def _timing_batch(check: np.ndarray | None, metadata: ModelMetadata) -> np.ndarr
     return preprocess(list(check[0]), m.input_size, m.mean, m.std)
 
 
-def _images_per_s(runtime: ModelRuntime, batch: np.ndarray, seconds: float) -> float:
-    runtime.predict(batch)  # warm-up (each runtime also ran one at construction)
-    calls, t0 = 0, time.perf_counter()
-    while calls < 3 or time.perf_counter() - t0 < seconds:
-        runtime.predict(batch)
-        calls += 1
-    return calls * len(batch) / (time.perf_counter() - t0)
+def _images_per_s(
+    runtimes: dict[str, ModelRuntime], batch: np.ndarray, seconds: float
+) -> dict[str, float]:
+    """Images/s of each runtime: len(batch) over its median call, in blocks of at least
+    TIMED_CALLS calls and ``seconds``, one runtime at a time as the server will run it (taking
+    turns call by call, each one's idle threads slow the other). Two passes, the second in
+    reverse order; each runtime keeps its better block, so that a neighbour process that
+    slowed the machine for a moment does not decide."""
+    best: dict[str, float] = {}
+    for order in (list(runtimes), list(reversed(runtimes))):
+        for name in order:
+            runtime = runtimes[name]
+            runtime.predict(batch)  # warm-up: the other runtime's threads go quiet
+            times: list[float] = []
+            t0 = time.perf_counter()
+            while len(times) < TIMED_CALLS or time.perf_counter() - t0 < seconds:
+                t = time.perf_counter()
+                runtime.predict(batch)
+                times.append(time.perf_counter() - t)
+            best[name] = max(best.get(name, 0.0), len(batch) / float(np.median(times)))
+    return best
 
 
 def _choose(candidates: list[Candidate]) -> tuple[str, str]:

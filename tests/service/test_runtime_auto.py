@@ -163,13 +163,20 @@ def test_the_check_stops_at_the_first_chunk_that_exceeds_the_tolerance(small, pa
     model, metadata = small
     torch_rt = make_runtime("torch", model, metadata)
     checker = auto._Checker(panoramas[CALIBRATION_PANORAMAS:], metadata)
+    with pytest.raises(RuntimeError, match="torch reference must be checked first"):
+        checker.check(NoisyRuntime(torch_rt, noise=0.0))
     reference = checker.check(torch_rt)
     assert reference.max_abs_diff == 0.0 and reference.panoramas == len(panoramas) - 8
     noisy = NoisyRuntime(torch_rt, noise=1.0)
     failed = checker.check(noisy)
     assert not failed.passes() and failed.panoramas == auto.CHUNK and noisy.calls == 1
     quiet = NoisyRuntime(torch_rt, noise=1e-4)
-    assert checker.check(quiet).passes() and quiet.calls == -(-reference.panoramas // auto.CHUNK)
+    passed = checker.check(quiet)
+    assert passed.passes() and 0 < passed.max_abs_diff < 1e-3
+    assert quiet.calls == -(-reference.panoramas // auto.CHUNK)
+    assert passed.panoramas == reference.panoramas
+    one_step = NoisyRuntime(torch_rt, noise=1e-4)
+    assert checker.check(one_step, steps=1).panoramas == auto.CHUNK and one_step.calls == 1
 
 
 def test_select_runtime_serves_a_runtime_that_agrees(small, panoramas, monkeypatch):

@@ -1,0 +1,120 @@
+"""Every model runtime on this CPU: raw images/s per input size, and agreement with fp32.
+
+Raw: images/s of ``runtime.predict`` in this process on one preprocessed 12-image panorama
+(the untrained network at each size; weights do not change the cost), for torch, onnx, bf16
+(both ways: a bf16 copy of the weights, and autocast) and int8.
+
+Agreement: the shipped model on panoramas rendered fresh from val houses (a seed the shipped
+runtime panoramas did not use, so the INT8 calibration images are not among them): the largest
+value difference from fp32 torch, and the share of (panorama, class) pairs with the same best of
+12 directions; then what ``auto`` chooses here, and why.
+
+    python benchmarks/bench_runtimes.py [--sizes 96 128 224] [--panoramas 48] [--seconds 3]
+        [--json benchmarks/results/runtimes.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from service.model import load_checkpoint, make_runtime, preprocess, untrained_model, values
+from service.model.agreement import agreement, load_panoramas
+from service.model.autoselect import select_runtime
+from service.model.checkpoint import DEFAULT_CHECKPOINT
+from service.model.cpu import cpu_info
+from service.model.int8 import CALIBRATION_PANORAMAS, Int8Runtime
+from service.model.runtime import Bf16Runtime
+from sim_runner.embedded import EmbeddedEnv
+from sim_runner.learning.runtime_panoramas import render_panoramas
+
+RUNTIMES = ("torch", "onnx", "bf16-weights", "bf16-autocast", "int8")
+
+
+def build(name: str, model, metadata, threads: int, calibration: np.ndarray):
+    if name.startswith("bf16-"):
+        return Bf16Runtime(model, metadata, threads, mode=name.split("-", 1)[1])
+    if name == "int8":
+        return Int8Runtime(model, metadata, threads, calibration)
+    return make_runtime(name, model, metadata, threads)
+
+
+def rate(runtime, batch: np.ndarray, seconds: float) -> float:
+    runtime.predict(batch)
+    calls, t0 = 0, time.perf_counter()
+    while calls < 3 or time.perf_counter() - t0 < seconds:
+        runtime.predict(batch)
+        calls += 1
+    return calls * len(batch) / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[96, 128, 224])
+    parser.add_argument("--panoramas", type=int, default=48, help="val panoramas to check on")
+    parser.add_argument("--seed", type=int, default=1, help="seed of their places")
+    parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--threads", type=int, default=len(os.sched_getaffinity(0)))
+    parser.add_argument("--json", type=Path, default=Path("benchmarks/results/runtimes.json"))
+    args = parser.parse_args()
+
+    shipped = load_panoramas()
+    calibration = shipped[:CALIBRATION_PANORAMAS].reshape(-1, *shipped.shape[2:])
+    raw: dict[str, dict[str, float]] = {}
+    for side in tqdm(args.sizes, desc="raw speed"):
+        model, metadata = untrained_model((side, side))
+        batch = preprocess(list(shipped[-1]), (side, side), metadata.mean, metadata.std)
+        raw[str(side)] = {
+            name: rate(build(name, model, metadata, args.threads, calibration), batch, args.seconds)
+            for name in RUNTIMES
+        }
+
+    env = EmbeddedEnv()
+    fresh = render_panoramas(env, "val", args.panoramas, houses=20, seed=args.seed, progress=True)
+    model, metadata = load_checkpoint(DEFAULT_CHECKPOINT)
+    m = metadata
+    x = preprocess(list(fresh.reshape(-1, *fresh.shape[2:])), m.input_size, m.mean, m.std)
+    shape = (len(fresh), fresh.shape[1], len(m.classes))
+    reference = values(make_runtime("torch", model, m, args.threads).predict(x)).reshape(shape)
+    agree = {}
+    for name in tqdm(RUNTIMES, desc="agreement"):
+        got = values(build(name, model, m, args.threads, calibration).predict(x)).reshape(shape)
+        a = agreement(reference, got)
+        agree[name] = {**a.to_dict(), "passes": a.passes()}
+    _, selection = select_runtime(model, m, args.threads)
+
+    cpu = cpu_info().summary()
+    print(f"CPU: {cpu['name']}, flags {', '.join(cpu['flags'])}; {args.threads} threads")
+    print("| input | " + " | ".join(RUNTIMES) + " |")
+    print("|---|" + "---|" * len(RUNTIMES))
+    for side, row in raw.items():
+        print(f"| {side} | " + " | ".join(f"{row[n]:.0f}" for n in RUNTIMES) + " |")
+    print(f"\nAgreement with fp32 torch, shipped model, {len(fresh)} fresh val panoramas:")
+    print("| runtime | max abs diff | same best direction | passes |")
+    print("|---|---|---|---|")
+    for name, a in agree.items():
+        print(f"| {name} | {a['max_abs_diff']:.4f} | {a['best_agreement']:.1%} | {a['passes']} |")
+    print(f"\nauto: {selection.reason} ({selection.seconds:.1f} s)")
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    result = {
+        "cpu": cpu,
+        "threads": args.threads,
+        "torch": torch.__version__,
+        "raw_images_per_s": raw,
+        "agreement": agree,
+        "panoramas": {"split": "val", "count": len(fresh), "seed": args.seed},
+        "auto": selection.to_dict(),
+    }
+    args.json.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
