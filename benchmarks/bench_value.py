@@ -120,6 +120,9 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=8.0)
     parser.add_argument("--max-batch", type=int, default=48, help="server's VLV_MAX_BATCH_SIZE")
     parser.add_argument("--max-wait-ms", type=float, default=5.0, help="server's VLV_MAX_WAIT_MS")
+    parser.add_argument(
+        "--threads", type=int, help="server's VLV_TORCH_THREADS (default: the runtime's own)"
+    )
     parser.add_argument("--json", type=Path, default=Path("benchmarks/results/value.json"))
     args = parser.parse_args()
     if args.model == "default":
@@ -149,6 +152,8 @@ def main() -> None:
                     "VLV_MAX_QUEUED_IMAGES": str(max(256, 2 * PANORAMA * args.clients)),
                     "VLV_LOG_LEVEL": "warning",
                 }
+                if args.threads:
+                    env["VLV_TORCH_THREADS"] = str(args.threads)
                 if args.model == "untrained":
                     env.update(VLV_UNTRAINED="1", VLV_UNTRAINED_INPUT_SIZE=str(side))
                 with spawn_server(Path(tmp), env, ready_timeout_s=120) as server:
@@ -201,6 +206,7 @@ def main() -> None:
         "seconds": args.seconds,
         "max_batch": args.max_batch,
         "max_wait_ms": args.max_wait_ms,
+        "server_threads": args.threads,
     }
     args.json.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
     print(f"wrote {args.json}")

@@ -235,7 +235,7 @@ def plan(
     if not kept:
         raise errors.goals_occupied(grid, goals[inside], agent_radius_m, goal_tolerance_m)
 
-    field = distance_field(traversible, np.asarray(sources), frame.res)
+    field = _goal_field(traversible, sources, frame.res, start, step_m)
     distance = sample_field(field, start)
     if not math.isfinite(field[si, sj]):
         raise errors.unreachable(sxy, goals[kept], unknown)
@@ -263,6 +263,39 @@ def plan(
         goal_index=kept[nearest],
         reached=bool(reached),
     )
+
+
+#: The first march toward the goals stops this far out: FIRST_BAND[0] x the straight line
+#: from the start to the nearest goal, plus FIRST_BAND[1] metres (None: march the whole grid).
+FIRST_BAND: tuple[float, float] | None = (1.5, 1.0)
+
+
+def _goal_field(
+    traversible: np.ndarray,
+    sources: list[tuple[float, float]],
+    res: float,
+    start: tuple[float, float],
+    step_m: float,
+) -> np.ndarray:
+    """The distance field to the goals, marched only as far as this plan reads it.
+
+    A plan reads the field at cells no farther from the goals than the start plus one forward
+    step and two cells: the descent goes downhill, the start's sample and the action search's
+    end points lie within a step, and each reads its 8 neighbours. Within a band the field
+    is the full grid's (the march stops there, it computes the same cells in the same order),
+    so a band that holds all of that gives the same plan as the whole grid for less. The first
+    march uses FIRST_BAND; where the start lies beyond it (a long way round), or nothing is
+    reachable inside it, the whole grid is marched as before.
+    """
+    src = np.asarray(sources)
+    if FIRST_BAND is not None:
+        straight = min(math.dist(start, s) for s in sources) * res
+        band = FIRST_BAND[0] * straight + FIRST_BAND[1]
+        field = distance_field(traversible, src, res, max_distance_m=band)
+        here = field[math.floor(start[0]), math.floor(start[1])]
+        if here + step_m + 3.0 * res <= band:  # False for inf: not reached inside the band
+            return field
+    return distance_field(traversible, src, res)
 
 
 def _blocked_cell(value: int, unknown: str) -> bool:

@@ -429,3 +429,50 @@ def test_many_goals_and_bad_options() -> None:
         plan(grid, start, goals, goal_tolerance_m=float("nan"))
     with pytest.raises(ValueError):
         plan(grid, start, goals, heading_rad=float("inf"))
+
+
+def _outcome(grid: OccupancyGrid, start, goals, heading: float, unknown: str):
+    try:
+        p = plan(grid, start, goals, heading_rad=heading, agent_radius_m=0.18, unknown=unknown)
+    except PlanningError as exc:
+        return ("error", exc.code)
+    return (p.distance_m, p.path_xy.tolist(), p.next_action, p.goal_index, p.reached)
+
+
+def test_the_banded_first_march_plans_exactly_as_the_whole_grid(monkeypatch):
+    """Real house maps (the embedded simulator's), part of them unknown as a robot's map is,
+    random starts and goals near and far: the plan with the band is the whole grid's plan."""
+    from service.planning import fmm_planner
+    from sim_runner.embedded import EmbeddedEnv
+
+    env = EmbeddedEnv()
+    rng = np.random.default_rng(0)
+    compared = banded_kept = 0
+    for scene in env.scenes("val")[:3]:
+        env.load(scene)
+        house = env.top_down_map()
+        for trial in range(12):
+            data = house.data.copy()
+            if trial % 2:  # a robot's partial map: a random half-plane unknown
+                rows = np.arange(data.shape[0])[:, None]
+                cols = np.arange(data.shape[1])[None, :]
+                a = rng.uniform(0, 2 * math.pi)
+                cut = rng.uniform(0.3, 0.7) * (data.shape[0] * abs(math.sin(a)) + data.shape[1])
+                data[(rows * math.sin(a) + cols * math.cos(a)) > cut] = -1
+            grid = OccupancyGrid(data, house.resolution_m, house.origin_xy)
+            start = env.sample_navigable(rng)
+            goals = [env.sample_navigable(rng) for _ in range(int(rng.integers(1, 4)))]
+            if trial % 3 == 0:  # a goal a step or two away
+                goals = [(start[0] + rng.uniform(-0.6, 0.6), start[1] + rng.uniform(-0.6, 0.6))]
+            heading = float(rng.uniform(-math.pi, math.pi))
+            unknown = "free" if trial % 4 < 2 else "occupied"
+            banded = _outcome(grid, start, goals, heading, unknown)
+            monkeypatch.setattr(fmm_planner, "FIRST_BAND", None)
+            whole = _outcome(grid, start, goals, heading, unknown)
+            monkeypatch.setattr(fmm_planner, "FIRST_BAND", (1.5, 1.0))
+            assert banded == whole, (scene, trial)
+            compared += 1
+            straight = min(math.dist(start, g) for g in goals)
+            banded_kept += whole[0] != "error" and whole[0] + 0.4 <= 1.5 * straight + 1.0
+    assert compared == 36
+    assert banded_kept >= 10  # the band was used, not only the fallback
