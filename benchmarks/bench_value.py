@@ -33,6 +33,8 @@ from service.model.checkpoint import DEFAULT_CHECKPOINT
 from service.model.cpu import cpu_info
 
 PANORAMA = 12
+#: Cores the client threads kept busy during each HTTP run (CPU seconds of this process / wall).
+CLIENT_CORES: list[float] = []
 
 
 def scene_images(n: int, side: int, seed: int = 0) -> list[np.ndarray]:
@@ -95,13 +97,14 @@ def http_throughput(
     # Warm up the connection pool and the server's first requests.
     with Client(url, timeout=120) as c:
         c.value(payloads[0])
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     threads = [threading.Thread(target=worker, args=(k,)) for k in range(clients)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
     wall = time.perf_counter() - t0
+    CLIENT_CORES.append((time.process_time() - cpu0) / wall)
     return sum(counts) / wall, float(np.median(latencies)), float(np.percentile(latencies, 95))
 
 
@@ -166,6 +169,7 @@ def main() -> None:
                 row[key] = ips
                 row[key + "_p50_ms"] = p50 * 1000
                 row[key + "_p95_ms"] = p95 * 1000
+                row[key + "_client_cores"] = CLIENT_CORES[-1]
             rows.append(row)
 
     for side in args.sizes:
@@ -182,9 +186,9 @@ def main() -> None:
     print(f"CPU: {cpu['name']} ({', '.join(cpu['flags'])}); {args.clients} clients")
     print(
         "| input | runtime (served) | raw b12 | raw b48 | HTTP batched | p50 / p95 ms | "
-        "HTTP unbatched | HTTP / fastest raw |"
+        "HTTP unbatched | HTTP / fastest raw | client cores |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         bat = r.get("http_batched")
         unb = r.get("http_unbatched")
@@ -192,7 +196,8 @@ def main() -> None:
         print(
             f"| {r['input']} | {r['runtime']} ({r['served_runtime']}) | {r['raw_b12']:.1f} | "
             f"{r['raw_b48']:.1f} | {bat or 0:.1f} | {lat} | {unb or 0:.1f} | "
-            f"**{r['http_vs_fastest_raw']:.2f}** |"
+            f"**{r['http_vs_fastest_raw']:.2f}** | "
+            f"{r.get('http_batched_client_cores', r.get('http_unbatched_client_cores', 0)):.2f} |"
         )
     args.json.parent.mkdir(parents=True, exist_ok=True)
     meta = {
