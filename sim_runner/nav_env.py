@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -107,19 +108,57 @@ class AgentState:
         return (self.x, self.y)
 
 
-@dataclass(frozen=True)
 class Observation:
     """One egocentric frame.
 
     rgb (H, W, 3) uint8; depth (H, W) float32 metres (z-depth, 0 = no return); semantic (H, W)
     int16 index into CATEGORIES of the target object seen at each pixel, -1 elsewhere;
     instance (H, W) int32 object-instance id at each pixel, -1 where no target object.
+
+    A simulator may give ``rgb`` as a function of no arguments that makes the image: it is then
+    made on first read, once, and the frame is the same as if it had been made at once. (Most
+    steps of an episode read only the depth, and colour is most of the embedded simulator's
+    cost of a frame.) A frame is read-only; pickling it makes its image first.
     """
 
-    rgb: np.ndarray
-    depth: np.ndarray
-    semantic: np.ndarray
-    instance: np.ndarray
+    __slots__ = ("_rgb", "depth", "instance", "semantic")
+
+    def __init__(
+        self,
+        rgb: np.ndarray | Callable[[], np.ndarray],
+        depth: np.ndarray,
+        semantic: np.ndarray,
+        instance: np.ndarray,
+    ) -> None:
+        set_ = object.__setattr__  # the frame is read-only: __setattr__ refuses
+        set_(self, "_rgb", rgb)
+        set_(self, "depth", depth)
+        set_(self, "semantic", semantic)
+        set_(self, "instance", instance)
+
+    @property
+    def rgb(self) -> np.ndarray:
+        """(H, W, 3) uint8, made now if the simulator deferred it."""
+        rgb = self._rgb
+        if callable(rgb):
+            rgb = rgb()
+            object.__setattr__(self, "_rgb", rgb)
+        return rgb
+
+    @property
+    def rgb_made(self) -> bool:
+        """Whether the image exists yet (a deferred one is made on the first read of rgb)."""
+        return not callable(self._rgb)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        raise AttributeError(f"an Observation is read-only (tried to set {name!r})")
+
+    def __reduce__(self) -> tuple[type, tuple[np.ndarray, ...]]:
+        return (Observation, (self.rgb, self.depth, self.semantic, self.instance))
+
+    def __repr__(self) -> str:
+        shape = self.depth.shape
+        return f"Observation({shape[1]}x{shape[0]}, rgb {'made' if self.rgb_made else 'deferred'})"
 
 
 @dataclass(frozen=True)

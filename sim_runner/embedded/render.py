@@ -243,9 +243,11 @@ def render(
     known = semantic >= 0
     instance = (np.take(tab.instance, hit_cell) * known - ~known).astype(np.int32)
 
-    rgb_u8 = _colours(tab, rays, pix, x, y, hit_cell, surface, furniture, camera.height_m)
+    def rgb() -> np.ndarray:  # made when first read: most steps never look at colour
+        return _image(_colours(tab, rays, pix, x, y, hit_cell, surface, furniture, camera.height_m))
+
     return Observation(
-        rgb=_image(rgb_u8),
+        rgb=rgb,
         depth=_image(depth),
         semantic=_image(semantic),
         instance=_image(instance),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -161,3 +162,22 @@ def test_doorway_shows_the_room_beyond() -> None:
     for h in (heading, heading + math.pi):
         obs = render(house, x, y, h, CAM)
         assert obs.depth[CAM.height // 2, CAM.width // 2] > 0.5
+
+
+def test_a_deferred_colour_image_is_the_one_an_immediate_read_gives() -> None:
+    house = generate_house(split_seeds("val", 1)[0])
+    rng = np.random.default_rng(3)
+    poses = [
+        (5.0 + rng.uniform(-2, 2), 5.0 + rng.uniform(-2, 2), rng.uniform(-3, 3)) for _ in range(6)
+    ]
+    deferred = [render(house, *pose, CAM) for pose in poses]
+    assert not any(obs.rgb_made for obs in deferred)
+    # Other frames in between: a deferred image depends on its own pose only.
+    for obs, pose in zip(reversed(deferred), reversed(poses), strict=True):
+        now = render(house, *pose, CAM)
+        assert np.array_equal(now.rgb, obs.rgb)
+        assert obs.rgb_made and obs.rgb is obs.rgb  # made once
+    copy = pickle.loads(pickle.dumps(render(house, *poses[0], CAM)))
+    assert copy.rgb_made and np.array_equal(copy.rgb, deferred[0].rgb)
+    with pytest.raises(AttributeError, match="read-only"):
+        deferred[0].depth = np.zeros(1)
