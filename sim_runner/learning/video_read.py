@@ -5,8 +5,9 @@ decodes on several threads; benchmarks/bench_videos.py measures it against OpenC
 backend. Every frame of the file is decoded once, in order:
 
 - **Cuts.** Each decoded frame's colour histogram (HSV, 12 x 4 x 4 bins, on a 64-pixel-wide
-  copy: FFmpeg's nearest-pixel scaler to 128 pixels wide, then 2 x 2 averaging, which reads a
-  fraction of the pixels an area filter reads and is less noisy than nearest pixels alone) is
+  copy: the nearest source pixels of a grid 128 pixels wide, read from the decoded 4:2:0
+  planes, then 2 x 2 averaging, which reads a fraction of the pixels an area filter reads and
+  is less noisy than nearest pixels alone) is
   compared with the previous frame's (Bhattacharyya distance); above
   ``cut_threshold`` a new shot starts. Camera motion at video rates moves the histogram
   little, a cut to another room or house moves it a lot (the distributions are in
@@ -272,6 +273,34 @@ def read_video(
     return reader.result(path, info)
 
 
+_PLANAR_420 = ("yuv420p", "yuvj420p")
+
+
+def _plane(plane: Any) -> np.ndarray:
+    """A decoded frame's plane as an (height, width) uint8 view (no copy)."""
+    rows = np.frombuffer(plane, np.uint8).reshape(plane.height, plane.line_size)
+    return rows[:, : plane.width]
+
+
+def _nearest_grid(
+    width: int, height: int, grid_w: int, grid_h: int
+) -> tuple[np.ndarray, ...] | None:
+    """Row and column indices of a grid_w x grid_h nearest-pixel grid over a width x height
+    4:2:0 frame, for its luma and its chroma planes (the chroma at half the grid: grid_w and
+    grid_h are even), ready for fancy indexing; None when the frame is smaller than the grid."""
+    if width < grid_w or height < grid_h:
+        return None
+
+    def centres(n_out: int, n_in: int) -> np.ndarray:
+        return np.minimum(((np.arange(n_out) + 0.5) * n_in / n_out).astype(np.intp), n_in - 1)
+
+    half_w, half_h = (width + 1) // 2, (height + 1) // 2
+    rows, cols = centres(grid_h, height)[:, None], centres(grid_w, width)[None, :]
+    rows_c = centres(grid_h // 2, half_h)[:, None]
+    cols_c = centres(grid_w // 2, half_w)[None, :]
+    return rows, cols, rows_c, cols_c
+
+
 class _Sampler:
     """read_video's state over the decoded frames of one file."""
 
@@ -295,6 +324,8 @@ class _Sampler:
         cut_h = max(2, round(_CUT_WIDTH * height / width))
         self.cut_size = (_CUT_WIDTH, cut_h)
         self.cut_sample = (2 * _CUT_WIDTH, 2 * cut_h)
+        # Nearest source pixels of that grid, for luma and (at half the grid) for chroma.
+        self.grid = _nearest_grid(width, height, *self.cut_sample)
         self.decoded = 0
         self.prev_hist: np.ndarray | None = None
         self.next_tick = -math.inf
@@ -320,15 +351,7 @@ class _Sampler:
         if self.last_time is not None and t > self.last_time:
             self.half_frame_s = 0.5 * (t - self.last_time)
         self.last_time = t
-        # An area filter over the whole frame costs a fifth of a 720p frame's decoding; nearest
-        # pixels on a grid twice as fine, averaged 2 x 2, cost a quarter of that.
-        sample = frame.to_ndarray(
-            width=self.cut_sample[0],
-            height=self.cut_sample[1],
-            format="rgb24",
-            interpolation="POINT",
-        )
-        hist = cut_histogram(cv2.resize(sample, self.cut_size, interpolation=cv2.INTER_AREA))
+        hist = cut_histogram(cv2.resize(self._cut_sample(frame), self.cut_size, cv2.INTER_AREA))
         if (
             self.prev_hist is not None
             and cut_distance(self.prev_hist, hist) > self.config.cut_threshold
@@ -345,6 +368,23 @@ class _Sampler:
             self.next_tick += 1.0 / self.config.fps
         self.counts["sampled"] += 1
         self._keep(j, t, frame)
+
+    def _cut_sample(self, frame: Any) -> np.ndarray:
+        """The frame's nearest pixels on a grid twice the cut copy's size, as RGB.
+
+        An area filter over the whole frame costs a fifth of a 720p frame's decoding. From a
+        4:2:0 frame (what cameras and phones record) the grid's pixels are read straight from
+        the decoded planes and only they are converted (BT.601, OpenCV's I420); any other pixel
+        format goes through FFmpeg's scaler with nearest pixels."""
+        w, h = self.cut_sample
+        if frame.format.name in _PLANAR_420 and self.grid is not None:
+            rows, cols, rows_c, cols_c = self.grid
+            luma, u, v = (_plane(p) for p in frame.planes[:3])
+            i420 = np.concatenate(
+                [luma[rows, cols].ravel(), u[rows_c, cols_c].ravel(), v[rows_c, cols_c].ravel()]
+            )
+            return cv2.cvtColor(i420.reshape(h * 3 // 2, w), cv2.COLOR_YUV2RGB_I420)
+        return frame.to_ndarray(width=w, height=h, format="rgb24", interpolation="POINT")
 
     def _keep(self, j: int, t: float, frame: Any) -> None:
         c, s = self.config, self.config.size

@@ -151,12 +151,15 @@ def test_round_trip_gives_the_steps_the_rewards_and_the_pseudo_actions(
     assert len(transitions) == int(moved.sum())
 
 
+@pytest.mark.parametrize("chroma", ["yuv444p", "yuv420p"])  # 4:2:0: the cut copy from planes
 def test_three_tours_joined_give_three_segments_and_no_transition_spans_two(
-    tours: Path, tmp_path: Path
+    tours: Path, tmp_path: Path, chroma: str
 ) -> None:
     data = load_tours(tours)
     firsts = [int(data.tour[data.scene == s][0]) for s in range(3)]  # one tour per house
-    listing = export_tours(tours, tmp_path / "joined", tours=firsts, one_file=True, progress=False)
+    listing = export_tours(
+        tours, tmp_path / "joined", tours=firsts, one_file=True, chroma=chroma, progress=False
+    )
     read = read_video(tmp_path / "joined" / "tours.mp4", progress=False)
     assert read.segments == 3 and read.counts["cuts"] == 2
     starts = [v["first_frame"] for v in listing["videos"]]
@@ -165,6 +168,31 @@ def test_three_tours_joined_give_three_segments_and_no_transition_spans_two(
         assert frames[0] == starts[s]
         assert s == 2 or frames[-1] < starts[s + 1]
         assert len(frames) == listing["videos"][s]["steps"]
+
+
+@pytest.mark.parametrize("size", [(1280, 720), (640, 480), (129, 97), (128, 72)])
+def test_the_cut_copy_read_from_4_2_0_planes_is_ffmpegs_nearest_pixels(
+    tours: Path, size: tuple[int, int]
+) -> None:
+    import av
+    import cv2
+
+    from sim_runner.learning.video_read import Crop, _Sampler
+
+    width, height = size
+    sampler = _Sampler(ReadConfig(), Crop.centre(width, height), width, height, 30.0, None)
+    for rgb in load_tours(tours).rgb(range(0, 40, 8))[:, 0]:
+        big = cv2.resize(rgb, size, interpolation=cv2.INTER_LINEAR)
+        frame = av.VideoFrame.from_ndarray(big, format="rgb24").reformat(format="yuv420p")
+        ours = sampler._cut_sample(frame)
+        w, h = sampler.cut_sample
+        ffmpeg = frame.to_ndarray(width=w, height=h, format="rgb24", interpolation="POINT")
+        assert ours.shape == ffmpeg.shape == (h, w, 3)
+        # The same colours up to the choice of pixel centres and rounding (OpenCV's BT.601 comes
+        # out up to 2 levels brighter than FFmpeg's); U and V swapped, or rows read at the wrong
+        # stride, are tens of levels off.
+        assert np.abs(ours.astype(int) - ffmpeg).mean() < 4.0
+        assert np.abs(ours.mean(axis=(0, 1)) - ffmpeg.mean(axis=(0, 1))).max() < 3.0
 
 
 def _frames_video(path: Path, frames: np.ndarray, rate: int = 4) -> None:
