@@ -2,15 +2,17 @@
 
 Raw: images/s of ``runtime.predict`` in this process on one preprocessed 12-image panorama
 (the untrained network at each size; weights do not change the cost), for torch, onnx, bf16
-(both ways: a bf16 copy of the weights, and autocast) and int8.
+(both ways: a bf16 copy of the weights, and autocast) and int8: each runtime alone for
+--seconds, in turn, over --passes passes (the order reversed every other pass), the median
+pass kept and the spread printed.
 
 Agreement: the shipped model on panoramas rendered fresh from val houses (a seed the shipped
 runtime panoramas did not use, so the INT8 calibration images are not among them): the largest
 value difference from fp32 torch, and the share of (panorama, class) pairs with the same best of
 12 directions; then what ``auto`` chooses here, and why.
 
-    python benchmarks/bench_runtimes.py [--sizes 96 128 224] [--panoramas 48] [--seconds 3]
-        [--json benchmarks/results/runtimes.json]
+    python benchmarks/bench_runtimes.py [--sizes 96 128 224] [--panoramas 48] [--seconds 2]
+        [--passes 3] [--json benchmarks/results/runtimes.json]
 """
 
 from __future__ import annotations
@@ -60,7 +62,8 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[96, 128, 224])
     parser.add_argument("--panoramas", type=int, default=48, help="val panoramas to check on")
     parser.add_argument("--seed", type=int, default=1, help="seed of their places")
-    parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--seconds", type=float, default=2.0, help="per runtime and pass")
+    parser.add_argument("--passes", type=int, default=3, help="timing passes (median kept)")
     parser.add_argument("--threads", type=int, default=len(os.sched_getaffinity(0)))
     parser.add_argument("--json", type=Path, default=Path("benchmarks/results/runtimes.json"))
     args = parser.parse_args()
@@ -68,13 +71,19 @@ def main() -> None:
     shipped = load_panoramas()
     calibration = shipped[:CALIBRATION_PANORAMAS].reshape(-1, *shipped.shape[2:])
     raw: dict[str, dict[str, float]] = {}
+    passes: dict[str, dict[str, list[float]]] = {}
     for side in tqdm(args.sizes, desc="raw speed"):
         model, metadata = untrained_model((side, side))
         batch = preprocess(list(shipped[-1]), (side, side), metadata.mean, metadata.std)
-        raw[str(side)] = {
-            name: rate(build(name, model, metadata, args.threads, calibration), batch, args.seconds)
-            for name in RUNTIMES
-        }
+        runtimes = {n: build(n, model, metadata, args.threads, calibration) for n in RUNTIMES}
+        # Each runtime alone for `seconds`, in turn, the order reversed every other pass: the
+        # machine's speed drifts, and the median of the passes follows it less than one pass.
+        rates: dict[str, list[float]] = {n: [] for n in RUNTIMES}
+        for k in range(args.passes):
+            for name in RUNTIMES if k % 2 == 0 else RUNTIMES[::-1]:
+                rates[name].append(rate(runtimes[name], batch, args.seconds))
+        raw[str(side)] = {n: float(np.median(r)) for n, r in rates.items()}
+        passes[str(side)] = rates
 
     env = EmbeddedEnv()
     fresh = render_panoramas(env, "val", args.panoramas, houses=20, seed=args.seed, progress=True)
@@ -92,10 +101,15 @@ def main() -> None:
 
     cpu = cpu_info().summary()
     print(f"CPU: {cpu['name']}, flags {', '.join(cpu['flags'])}; {args.threads} threads")
+    print(f"raw images/s, median of {args.passes} passes (slowest-fastest):")
     print("| input | " + " | ".join(RUNTIMES) + " |")
     print("|---|" + "---|" * len(RUNTIMES))
     for side, row in raw.items():
-        print(f"| {side} | " + " | ".join(f"{row[n]:.0f}" for n in RUNTIMES) + " |")
+        spread = [
+            f"{row[n]:.0f} ({min(passes[side][n]):.0f}-{max(passes[side][n]):.0f})"
+            for n in RUNTIMES
+        ]
+        print(f"| {side} | " + " | ".join(spread) + " |")
     print(f"\nAgreement with fp32 torch, shipped model, {len(fresh)} fresh val panoramas:")
     print("| runtime | max abs diff | same best direction | passes |")
     print("|---|---|---|---|")
@@ -108,6 +122,7 @@ def main() -> None:
         "threads": args.threads,
         "torch": torch.__version__,
         "raw_images_per_s": raw,
+        "raw_passes": passes,
         "agreement": agree,
         "panoramas": {"split": "val", "count": len(fresh), "seed": args.seed},
         "auto": selection.to_dict(),

@@ -161,7 +161,10 @@ def main() -> None:
                     env.update(VLV_UNTRAINED="1", VLV_UNTRAINED_INPUT_SIZE=str(side))
                 with spawn_server(Path(tmp), env, ready_timeout_s=120) as server:
                     with Client(server.url) as c:
-                        row["served_runtime"] = c.model().runtime
+                        info = c.model()
+                        row["served_runtime"] = info.runtime
+                        if info.runtime_selection:  # auto: what it measured and why it chose
+                            row[f"selection_batching_{batching}"] = info.runtime_selection
                     ips, p50, p95 = http_throughput(
                         server.url, payloads, args.seconds, args.clients
                     )
