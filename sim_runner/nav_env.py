@@ -118,7 +118,9 @@ class Observation:
     A simulator may give ``rgb`` as a function of no arguments that makes the image: it is then
     made on first read, once, and the frame is the same as if it had been made at once. (Most
     steps of an episode read only the depth, and colour is most of the embedded simulator's
-    cost of a frame.) A frame is read-only; pickling it makes its image first.
+    cost of a frame.) Until then a deferred frame holds what its image is made from, about 7x
+    the made frame's memory: code that keeps many frames keeps :meth:`made` ones. A frame is
+    read-only; pickling it makes its image first.
     """
 
     __slots__ = ("_rgb", "depth", "instance", "semantic")
@@ -144,6 +146,11 @@ class Observation:
             rgb = rgb()
             object.__setattr__(self, "_rgb", rgb)
         return rgb
+
+    def made(self) -> Observation:
+        """This frame, its image made now if it was deferred (for a frame that is kept)."""
+        _ = self.rgb
+        return self
 
     @property
     def rgb_made(self) -> bool:

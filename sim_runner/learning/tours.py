@@ -222,7 +222,7 @@ def walk_tour(
         s = env.state
         xy.append(s.xy)
         heading.append(s.heading_rad)
-        frames.append(obs)
+        frames.append(obs.made())  # kept for the whole walk: its image now, not its recipe
         reached = _to_goal(env, mask, field, s.xy) <= config.goal_radius_m
         if reached or t == config.max_steps - 1:
             actions.append(-1)

@@ -6,8 +6,9 @@ backend. Every frame of the file is decoded once, in order:
 
 - **Cuts.** Each decoded frame's colour histogram (HSV, 12 x 4 x 4 bins, on a 64-pixel-wide
   copy: the nearest source pixels of a grid 128 pixels wide, read from the decoded 4:2:0
-  planes, then 2 x 2 averaging, which reads a fraction of the pixels an area filter reads and
-  is less noisy than nearest pixels alone) is
+  planes, or from FFmpeg's nearest-pixel scaler for other pixel formats, then 2 x 2 averaging,
+  which reads a fraction of the pixels an area filter reads and is less noisy than nearest
+  pixels alone) is
   compared with the previous frame's (Bhattacharyya distance); above
   ``cut_threshold`` a new shot starts. Camera motion at video rates moves the histogram
   little, a cut to another room or house moves it a lot (the distributions are in

@@ -174,6 +174,7 @@ def test_a_walk_ends_within_the_goal_radius(env: EmbeddedEnv) -> None:
     assert config.min_dist_m <= sample_field(field, _rc(env, start)) <= config.max_dist_m
     walk = walk_tour(env, mask, start, field, rng, config)
     assert walk.reached and len(walk.action) < config.max_steps
+    assert all(obs.rgb_made for obs in walk.frames)  # kept frames hold images, not recipes
     end = tuple(walk.xy[-1].astype(np.float64))
     assert math.dist(end, goal) <= config.goal_radius_m + 0.05
     assert env.geodesic_distance(start, "bed") == pytest.approx(
