@@ -11,9 +11,10 @@ test).
 Runs the evaluation as a user would (a spawned server, N worker processes), then reads the
 run folder: wall time, episodes per minute, and the mean seconds per episode spent in each
 stage (render, mapping, following the last plan between plans, HTTP to /v1/plan, HTTP to
-next_goal and the model inside it). Also the CPU seconds of the whole run (server and workers,
-from the children's rusage) per episode and the load average around it: on a shared machine
-the wall time follows the other users' load, the CPU time much less.
+next_goal and, inside it, the server's decoding, model and policy). Also the CPU seconds of
+the whole run (server and workers, from the children's rusage) per episode and the load
+average around it: on a shared machine the wall time follows the other users' load, the CPU
+time much less.
 """
 
 from __future__ import annotations
@@ -69,7 +70,8 @@ def main() -> None:
         f"CPU {cpu:.0f} s ({cpu / runs:.2f} s/episode); "
         f"1-min load average {load_before:.1f} before, {load_after:.1f} after"
     )
-    stages = ["render", "mapping", "follow", "http_plan", "http_next_goal", "model"]
+    stages = ["render", "mapping", "follow", "http_plan", "http_next_goal"]
+    stages += ["server_decode", "model", "server_policy"]  # the server's part of next_goal
     print(f"{'method':<24} {'steps':>6} {'SPL':>6} " + " ".join(f"{s:>14}" for s in stages))
     rows = {}
     for method, s in summary["stops"]["oracle"].items():

@@ -256,7 +256,10 @@ class _Episode:
                     feedback=feedback,
                 )
                 self.timings["http_next_goal"] += time.perf_counter() - t0
+                # Inside it, on the server: decoding the map and images, the model, the policy.
                 self.timings["model"] += answer.timings_ms.get("model", 0.0) / 1e3
+                for stage in ("decode", "policy"):
+                    self.timings[f"server_{stage}"] += answer.timings_ms.get(stage, 0.0) / 1e3
                 if answer.action == "stop":
                     ok = self.distance_to_goal() < self.env.success.distance_m
                     raise _EpisodeOver(None if ok else "stopped_too_far")

@@ -300,6 +300,10 @@ def test_values_from_v1_value_give_the_same_decisions_as_the_images(base_url: st
             a, b = images.run(episode, seed=2), values.run(episode, seed=2)
             assert a.failure_cause in (None, "step_budget") and len(a.reasoning) >= 1
             assert b.method == "vlv+right-head" and b.timings_s["http_value"] > 0
+            # The server's share of next_goal, by phase, inside the client's round trip.
+            t = a.timings_s
+            assert t["server_decode"] > 0 and t["server_policy"] > 0 and t["model"] > 0
+            assert t["server_decode"] + t["model"] + t["server_policy"] < t["http_next_goal"]
             assert a.actions == b.actions and a.path_xy == b.path_xy
             assert a.goals_xy == b.goals_xy and a.success == b.success
 
