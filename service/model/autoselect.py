@@ -127,12 +127,12 @@ def select_runtime(
             panoramas = load_panoramas(DEFAULT_PANORAMAS)
         except PanoramaFileError as exc:
             log.warning("runtime auto: %s; only fp32 runtimes are considered", exc)
-    check = None
-    if panoramas is not None and len(panoramas) > CALIBRATION_PANORAMAS:
-        check = panoramas[CALIBRATION_PANORAMAS:]
-    elif panoramas is not None:
-        check = panoramas
-    calibration = None if panoramas is None else panoramas[:CALIBRATION_PANORAMAS]
+    check = calibration = None
+    if panoramas is not None:
+        calibration = panoramas[:CALIBRATION_PANORAMAS]
+        # Checked on the panoramas INT8 was not calibrated on; on all of them if too few.
+        many = len(panoramas) > CALIBRATION_PANORAMAS
+        check = panoramas[CALIBRATION_PANORAMAS:] if many else panoramas
 
     checker = _Checker(check, metadata) if check is not None else None
     timing_batch = _timing_batch(check, metadata)
