@@ -451,6 +451,7 @@ class _Episode:
         e = self.episode
         success = cause is None
         travelled = path_length(np.asarray(self.path))
+        shortest = self.env.success.shortest_path_m(e.shortest_m)
         return EpisodeRecord(
             episode_id=e.episode_id,
             scene_id=e.scene_id,
@@ -458,10 +459,10 @@ class _Episode:
             method=self.cfg.method,
             stop=self.cfg.stop,
             start=e.start,
-            shortest_m=e.shortest_m,
+            shortest_m=shortest,
             difficulty=e.difficulty,
             success=success,
-            spl=spl(success, e.shortest_m, travelled),
+            spl=spl(success, shortest, travelled),
             travelled_m=travelled,
             steps=len(self.actions),
             final_distance_m=float(self.distance_to_goal()),
@@ -472,4 +473,5 @@ class _Episode:
             goals_xy=list(self.goals),
             timings_s=dict(self.timings),
             reasoning=self.reasoning,
+            goal_distance_m=e.shortest_m,
         )

@@ -39,6 +39,9 @@ FORMAT = "vlv-episodes/1"
 class Episode:
     """One search: start pose, target category, shortest geodesic distance to it (metres).
 
+    shortest_m is the distance to the goal itself (the navigable surround of the nearest
+    instance; in habitat-lab datasets, its view points), which the difficulty bins use; the
+    simulator's success criterion turns it into SPL's l (``SuccessCriterion.shortest_path_m``).
     start_floor_height_m: the height of the start's floor in the simulator's own frame (Habitat's
     y), for scenes of several storeys; None where a scene has one floor.
     """

@@ -2,8 +2,9 @@
 
 Pure numpy (no plotting, no HTTP). Distances are metres; SPL and success are fractions in
 [0, 1]. The protocol (the README's "The evaluation"): success within 1 m (geodesic) of an
-instance of the target category; SPL = S * l / max(l, p) (habitat-lab); difficulty by the
-start's geodesic distance l: easy <= 3 m, medium 3-5 m, hard 5-15 m.
+instance of the target category; SPL = S * l / max(l, p) (habitat-lab), l the start's geodesic
+distance to the success region; difficulty by the start's geodesic distance to the goal itself:
+easy <= 3 m, medium 3-5 m, hard 5-15 m.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ _SPL_ATOL = 1e-6
 
 
 def difficulty(distance_m: float) -> str:
-    """Difficulty bin of an episode from its start's geodesic distance l (metres).
+    """Difficulty bin of an episode from its start's geodesic distance to the goal (metres).
 
     easy: l <= 3, medium: 3 < l <= 5, hard: l > 5 (the episode sampler keeps l <= 15).
     """
@@ -62,10 +63,10 @@ def path_length(positions_xy: np.ndarray) -> float:
 def spl(success: bool, shortest_m: float, travelled_m: float) -> float:
     """Success weighted by path length, S * l / max(l, p), in [0, 1] (habitat-lab).
 
-    shortest_m: l, the start's geodesic distance to the goal; travelled_m: p, metres moved.
-    p < l is possible (l is measured to the instance's navigable surround, success only asks
-    for 1 m), so max(l, p) caps SPL at 1. A success with l == p == 0 (started at the goal and
-    stopped) is a perfect episode: 1.
+    shortest_m: l, the start's geodesic distance to the success region; travelled_m: p, metres
+    moved. max(l, p) caps SPL at 1 (a path can come out a little shorter than the grid's
+    geodesic). A success with l == p == 0 (started in the success region and stopped) is a
+    perfect episode: 1.
     """
     for name, value in (("shortest_m", shortest_m), ("travelled_m", travelled_m)):
         if not math.isfinite(value) or value < 0:
@@ -90,12 +91,17 @@ def _pairs(points: Iterable[Sequence[float]], name: str) -> list[tuple[float, fl
 class EpisodeRecord:
     """One episode's outcome for one method, JSON-serialisable (to_dict / from_dict).
 
-    start: (x, y, heading_rad) in the world frame; shortest_m: l, geodesic start-to-goal metres;
-    travelled_m: p, metres moved; final_distance_m: geodesic metres to the nearest goal instance
-    at the end; path_xy: positions after each step, start first, metres; goals_xy: short-term
-    goals pursued, metres; timings_s: seconds spent per stage (render, mapping, http, ...).
-    Fields are normalised to plain Python types on construction (numpy scalars and arrays are
-    accepted), and checked for consistency (difficulty from shortest_m, SPL from spl()).
+    start: (x, y, heading_rad) in the world frame; shortest_m: l of SPL, the start's geodesic
+    metres to the success region; goal_distance_m: the start's geodesic metres to the goal
+    itself, which the difficulty bins use; travelled_m: p, metres moved; final_distance_m:
+    geodesic metres to the nearest goal instance at the end; path_xy: positions after each step,
+    start first, metres; goals_xy: short-term goals pursued, metres; timings_s: seconds spent
+    per stage (render, mapping, http, ...). Fields are normalised to plain Python types on
+    construction (numpy scalars and arrays are accepted), and checked for consistency
+    (difficulty from goal_distance_m, SPL from spl()).
+
+    A record written before goal_distance_m existed measured l to the goal itself: it loads with
+    goal_distance_m None and its own l for both (``legacy_l``).
     """
 
     episode_id: str
@@ -120,6 +126,7 @@ class EpisodeRecord:
     # One entry per semantic-reasoning step: {"step", "travelled_m", "distance_m", "detections":
     # [[score, distance_m or None], ...] of the target category}; what `calibrate` replays.
     reasoning: list[dict[str, Any]] = field(default_factory=list)
+    goal_distance_m: float | None = None
 
     def __post_init__(self) -> None:
         # Normalise first so equality, hashing of the key and json.dumps see plain types.
@@ -138,6 +145,9 @@ class EpisodeRecord:
             "goals_xy": _pairs(self.goals_xy, "goals_xy"),
             "timings_s": {str(k): float(v) for k, v in self.timings_s.items()},
             "reasoning": [_reasoning_step(r) for r in self.reasoning],
+            "goal_distance_m": None
+            if self.goal_distance_m is None
+            else float(self.goal_distance_m),
         }
         for name, value in norm.items():
             object.__setattr__(self, name, value)
@@ -151,10 +161,18 @@ class EpisodeRecord:
             raise ValueError(f"{ctx}: category {self.category!r} not in {CATEGORIES}")
         if self.stop not in STOP_MODES:
             raise ValueError(f"{ctx}: stop {self.stop!r} not in {STOP_MODES}")
-        if self.difficulty != difficulty(self.shortest_m):
+        if self.goal_distance_m is not None and not (
+            self.goal_distance_m >= self.shortest_m - 1e-9
+        ):
             raise ValueError(
-                f"{ctx}: difficulty {self.difficulty!r} disagrees with shortest_m "
-                f"{self.shortest_m} ({difficulty(self.shortest_m)!r})"
+                f"{ctx}: goal_distance_m {self.goal_distance_m} is shorter than l = shortest_m "
+                f"{self.shortest_m} (the success region surrounds the goal)"
+            )
+        binned = self.binned_distance_m
+        if self.difficulty != difficulty(binned):
+            raise ValueError(
+                f"{ctx}: difficulty {self.difficulty!r} disagrees with the goal distance "
+                f"{binned} ({difficulty(binned)!r})"
             )
         if self.outcome != ("success" if self.success else "failure"):
             raise ValueError(f"{ctx}: outcome {self.outcome!r} disagrees with success")
@@ -170,6 +188,16 @@ class EpisodeRecord:
         # inf is allowed: the agent can end where no instance is reachable.
         if math.isnan(self.final_distance_m) or self.final_distance_m < 0:
             raise ValueError(f"{ctx}: final_distance_m must be >= 0, got {self.final_distance_m}")
+
+    @property
+    def legacy_l(self) -> bool:
+        """True for a record of the earlier protocol: l measured to the goal, not the region."""
+        return self.goal_distance_m is None
+
+    @property
+    def binned_distance_m(self) -> float:
+        """The start's geodesic distance to the goal: what the difficulty bins use."""
+        return self.shortest_m if self.goal_distance_m is None else self.goal_distance_m
 
     @property
     def key(self) -> tuple[str, str, str, str]:
@@ -254,7 +282,7 @@ def summarise(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
     """SPL and success (mean ± se) per stop mode and method: overall, by difficulty, by class.
 
     Returns a JSON-able dict:
-      {"n_episodes": int, "difficulties": [...], "categories": [...], "metrics": ["spl", "success"],
+      {"n_episodes": int, "legacy_l_records": int, "difficulties": [...], "categories": [...], "metrics": ["spl", "success"],
        "stops": {stop: {method: {"n": int,
                                  "spl" | "success": {"overall": MS,
                                                      "by_difficulty": {easy|medium|hard: MS},
@@ -296,6 +324,8 @@ def summarise(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
             }
     return {
         "n_episodes": len(records),
+        # Records of the earlier protocol (l to the goal, not the success region).
+        "legacy_l_records": sum(r.legacy_l for r in records),
         "difficulties": list(DIFFICULTIES),
         "categories": list(CATEGORIES),
         "metrics": list(METRICS),

@@ -181,11 +181,30 @@ class SuccessCriterion:
     max_steps: int = 500
     measured_to: str = "instance"
 
+    def shortest_path_m(self, goal_distance_m: float) -> float:
+        """l of SPL: the start's geodesic distance to the success region, from its distance to
+        the goal (what ``measured_to`` names).
+
+        Measured to an instance, the region is every point within ``distance_m`` of it, so l is
+        goal_distance_m - distance_m (at least 0): a shortest path to the goal enters the region
+        there, and no point of the region is nearer. Habitat-lab's view points already are the
+        places from which an object counts as found: there l is the dataset's distance to them,
+        as habitat-lab's own SPL takes it.
+        """
+        if not goal_distance_m >= 0:
+            raise ValueError(f"goal distance must be >= 0 m, got {goal_distance_m}")
+        if self.measured_to == "view_points":
+            return float(goal_distance_m)
+        return max(float(goal_distance_m) - self.distance_m, 0.0)
+
     def to_dict(self) -> dict[str, float | int | str]:
         return {
             "success_distance_m": self.distance_m,
             "max_steps": self.max_steps,
             "measured_to": self.measured_to,
+            "spl_shortest_path": "to_view_points"
+            if self.measured_to == "view_points"
+            else "to_success_region",
         }
 
 

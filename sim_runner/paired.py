@@ -64,6 +64,12 @@ def pair_records(
                 f"({ra.scene_id} {ra.category} vs {rb.scene_id} {rb.category}): were they made "
                 "with the same --split, --seed and --episodes?"
             )
+        if ra.legacy_l != rb.legacy_l:
+            old = "A" if ra.legacy_l else "B"
+            raise ValueError(
+                f"episode {ra.episode_id}: run {old} measured SPL's l to the goal, the other to "
+                "the success region, so their SPL cannot be paired; run both with this version"
+            )
         pairs.append((ra, rb))
     if not pairs:
         raise ValueError("the two runs share no episode id: nothing to pair")

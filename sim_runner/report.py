@@ -42,8 +42,13 @@ DIFFICULTY_TITLES = {"easy": "Easy", "medium": "Medium", "hard": "Hard", "overal
 DIFFICULTY_RANGES = {"easy": "≤ 3 m", "medium": "3–5 m", "hard": "5–15 m"}
 CLASS_TITLES = {c: c.replace("_", " ").title() for c in CATEGORIES}
 DIFFICULTY_NOTE = (
-    "Difficulty by l, the start's geodesic distance to the goal: "
-    "easy l ≤ 3 m, medium 3 < l ≤ 5 m, hard 5 < l ≤ 15 m. Cells: mean ± standard error."
+    "Difficulty by d, the start's geodesic distance to the goal: easy d ≤ 3 m, medium "
+    "3 < d ≤ 5 m, hard 5 < d ≤ 15 m. SPL's l is the geodesic distance to the success region "
+    "(the points from which success holds). Cells: mean ± standard error."
+)
+LEGACY_L_NOTE = (
+    "Some of these records come from runs that measured SPL's l to the goal itself, not to "
+    "the success region: their SPL is not comparable with the others'."
 )
 #: One letter per action for the CSV's compact action string.
 ACTION_CODES = {"move_forward": "F", "turn_left": "L", "turn_right": "R", "stop": "S"}
@@ -55,6 +60,7 @@ CSV_COLUMNS = (
     "stop",
     "category",
     "difficulty",
+    "goal_distance_m",
     "shortest_m",
     "success",
     "spl",
@@ -169,6 +175,7 @@ def write_csv(path: Path, records: Sequence[EpisodeRecord]) -> Path:
                     r.stop,
                     r.category,
                     r.difficulty,
+                    r.binned_distance_m,
                     r.shortest_m,
                     int(r.success),
                     r.spl,
@@ -277,6 +284,8 @@ def _run_title(summary: Mapping[str, Any], config: Mapping[str, Any] | None) -> 
 def format_markdown(summary: Mapping[str, Any], config: Mapping[str, Any] | None = None) -> str:
     """tables.md: the S2-S5 tables of a summary as markdown, one section per stop mode."""
     lines = [f"# {_run_title(summary, config)}", "", DIFFICULTY_NOTE, ""]
+    if summary.get("legacy_l_records"):
+        lines += [LEGACY_L_NOTE, ""]
     if not summary["stops"]:
         lines += ["No episodes.", ""]
     for section_title, tables in _tables(summary):
@@ -296,6 +305,8 @@ def format_tables(summary: Mapping[str, Any], config: Mapping[str, Any] | None =
     Also accepts a summary.json dict; config (split...) defaults to its "config" entry.
     """
     lines = [_run_title(summary, config), DIFFICULTY_NOTE, ""]
+    if summary.get("legacy_l_records"):
+        lines += [LEGACY_L_NOTE, ""]
     if not summary["stops"]:
         lines += ["No episodes.", ""]
     for section_title, tables in _tables(summary):

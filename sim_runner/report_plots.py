@@ -318,7 +318,7 @@ def _draw_episode(
     title = [
         f"{first.scene_id} / {first.episode_id}",
         f"find {CLASS_TITLES[first.category].lower()} · {first.difficulty}, "
-        f"l = {first.shortest_m:.1f} m",
+        f"{first.binned_distance_m:.1f} m from the goal",
         *(_outcome_text(r, with_method=not style.by_time) for r in group),
     ]
     colour = "black"

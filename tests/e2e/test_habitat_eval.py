@@ -54,7 +54,9 @@ def test_the_datasets_episodes_run_in_file_order(run: Path) -> None:
     got = records(run)
     assert [r.episode_id for r in got] == ["sceneA-0", "sceneA-1", "sceneA-3", "sceneB-0"]
     assert [r.category for r in got] == ["chair", "couch", "toilet", "bed"]
-    assert [r.shortest_m for r in got] == [2.5, 4.0, 7.5, 5.5]  # info.geodesic_distance
+    # info.geodesic_distance, to the view points: l of SPL and the bins' distance both.
+    assert [r.shortest_m for r in got] == [2.5, 4.0, 7.5, 5.5]
+    assert [r.goal_distance_m for r in got] == [2.5, 4.0, 7.5, 5.5]
     assert all(r.steps <= BUDGET for r in got)
 
 
@@ -65,6 +67,7 @@ def test_summary_states_habitats_success_and_the_skipped_classes(run: Path) -> N
         "success_distance_m": 0.1,
         "max_steps": BUDGET,
         "measured_to": "view_points",
+        "spl_shortest_path": "to_view_points",
     }
     assert config["skipped_categories"] == {"plant": 1, "tv_monitor": 1}
 

@@ -17,7 +17,7 @@ from client import Client
 from sim_runner.agent import AgentConfig, EpisodeRunner
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import generate_episodes
-from sim_runner.metrics import EpisodeRecord
+from sim_runner.metrics import EpisodeRecord, difficulty
 from sim_runner.nav_env import AgentState
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -131,6 +131,10 @@ def test_records_are_consistent(two_methods: Path) -> None:
         assert r.travelled_m == pytest.approx(moved.sum())
         if r.success:
             assert r.final_distance_m < 1.0
+        # SPL's l is to the success region (1 m short of the goal); the bins use the goal.
+        assert r.goal_distance_m is not None and r.goal_distance_m > 1.0
+        assert r.shortest_m == pytest.approx(r.goal_distance_m - 1.0)
+        assert r.difficulty == difficulty(r.goal_distance_m)
 
 
 def test_the_agent_never_walks_through_a_wall(two_methods: Path) -> None:

@@ -34,10 +34,16 @@ def record(
     travelled_m: float | None = None,
     episode_id: str = "ep0",
     stop: str = "oracle",
+    goal_distance_m: float | None | str = "same",
     **extra: object,
 ) -> EpisodeRecord:
-    """A consistent record; travelled defaults to the shortest path (SPL 1 on success)."""
+    """A consistent record; travelled defaults to the shortest path (SPL 1 on success).
+
+    goal_distance_m defaults to shortest_m (habitat-lab's case, l to view points); None makes a
+    record of the earlier protocol.
+    """
     p = shortest_m if travelled_m is None else travelled_m
+    goal = shortest_m if goal_distance_m == "same" else goal_distance_m
     fields = dict(
         episode_id=episode_id,
         scene_id="house0",
@@ -46,7 +52,8 @@ def record(
         stop=stop,
         start=(0.0, 0.0, 0.0),
         shortest_m=shortest_m,
-        difficulty=difficulty(shortest_m),
+        goal_distance_m=goal,
+        difficulty=difficulty(shortest_m if goal is None else goal),
         success=success,
         spl=spl(success, shortest_m, p),
         travelled_m=p,
@@ -312,3 +319,43 @@ def test_summarise_rejects_duplicate_records() -> None:
 def test_summarise_of_nothing() -> None:
     s = summarise([])
     assert s["n_episodes"] == 0 and s["stops"] == {}
+
+
+# ------------------------------------------------------------ l to the success region
+
+
+def test_l_is_the_distance_to_the_success_region() -> None:
+    from sim_runner.habitat_env import OBJECTNAV_SUCCESS
+    from sim_runner.nav_env import SuccessCriterion
+
+    embedded = SuccessCriterion()  # 1 m of an instance's navigable surround
+    assert embedded.shortest_path_m(4.25) == pytest.approx(3.25)
+    assert embedded.shortest_path_m(0.4) == 0.0  # a start already inside the region
+    # habitat-lab's view points are the region: its datasets' distance is l unchanged.
+    assert OBJECTNAV_SUCCESS.shortest_path_m(4.25) == pytest.approx(4.25)
+    assert embedded.to_dict()["spl_shortest_path"] == "to_success_region"
+    assert OBJECTNAV_SUCCESS.to_dict()["spl_shortest_path"] == "to_view_points"
+    with pytest.raises(ValueError, match=">= 0"):
+        embedded.shortest_path_m(float("nan"))
+
+
+def test_difficulty_follows_the_goal_distance_and_spl_the_region() -> None:
+    # 3.5 m from the goal is medium even though l = 2.5 m would be easy.
+    r = record(shortest_m=2.5, goal_distance_m=3.5, travelled_m=5.0)
+    assert r.difficulty == "medium" and r.spl == pytest.approx(0.5) and not r.legacy_l
+    assert EpisodeRecord.from_dict(json.loads(json.dumps(r.to_dict()))) == r
+    with pytest.raises(ValueError, match="disagrees with the goal distance"):
+        record(shortest_m=2.5, goal_distance_m=3.5, difficulty="easy")
+    with pytest.raises(ValueError, match="shorter than l"):
+        record(shortest_m=2.5, goal_distance_m=2.0)
+
+
+def test_a_record_of_the_earlier_protocol_loads_and_is_flagged() -> None:
+    new = record(shortest_m=2.5, goal_distance_m=3.5)
+    old = new.to_dict()
+    del old["goal_distance_m"]
+    old["shortest_m"], old["difficulty"] = 3.5, "medium"
+    old["spl"] = spl(True, 3.5, new.travelled_m)
+    legacy = EpisodeRecord.from_dict(old)
+    assert legacy.legacy_l and legacy.binned_distance_m == 3.5
+    assert summarise([legacy, record(episode_id="ep1")])["legacy_l_records"] == 1

@@ -116,3 +116,10 @@ def test_report_paired_prints_and_writes_the_comparison(
     assert code == 2 and "two run folders" in err
     code, out, err = _report(capsys, "--paired", str(run_a), str(tmp_path / "missing"))
     assert code == 2 and "missing" in err
+
+
+def test_pairing_refuses_runs_that_measure_l_differently() -> None:
+    a = [record(episode_id="e0", shortest_m=2.0, goal_distance_m=3.0)]
+    b = [record(episode_id="e0", shortest_m=3.0, goal_distance_m=None, method="dts")]
+    with pytest.raises(ValueError, match="cannot be paired"):
+        pair_records(a, b)
