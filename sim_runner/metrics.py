@@ -282,7 +282,8 @@ def summarise(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
     """SPL and success (mean ± se) per stop mode and method: overall, by difficulty, by class.
 
     Returns a JSON-able dict:
-      {"n_episodes": int, "legacy_l_records": int, "difficulties": [...], "categories": [...], "metrics": ["spl", "success"],
+      {"n_episodes": int, "legacy_l_records": int, "difficulties": [...], "categories": [...],
+       "metrics": ["spl", "success"],
        "stops": {stop: {method: {"n": int,
                                  "spl" | "success": {"overall": MS,
                                                      "by_difficulty": {easy|medium|hard: MS},

@@ -34,7 +34,7 @@ def record(
     travelled_m: float | None = None,
     episode_id: str = "ep0",
     stop: str = "oracle",
-    goal_distance_m: float | None | str = "same",
+    goal_distance_m: float | str | None = "same",
     **extra: object,
 ) -> EpisodeRecord:
     """A consistent record; travelled defaults to the shortest path (SPL 1 on success).
