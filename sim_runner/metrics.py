@@ -34,7 +34,7 @@ _SPL_ATOL = 1e-6
 def difficulty(distance_m: float) -> str:
     """Difficulty bin of an episode from its start's geodesic distance to the goal (metres).
 
-    easy: l <= 3, medium: 3 < l <= 5, hard: l > 5 (the episode sampler keeps l <= 15).
+    easy: d <= 3, medium: 3 < d <= 5, hard: d > 5 (the episode sampler keeps d <= 15).
     """
     if not math.isfinite(distance_m) or distance_m < 0:
         raise ValueError(f"distance must be finite and >= 0 m, got {distance_m}")
