@@ -281,11 +281,18 @@ def _run_title(summary: Mapping[str, Any], config: Mapping[str, Any] | None) -> 
     return f"ObjectGoal results{where} ({summary['n_episodes']} episode records)"
 
 
-def format_markdown(summary: Mapping[str, Any], config: Mapping[str, Any] | None = None) -> str:
-    """tables.md: the S2-S5 tables of a summary as markdown, one section per stop mode."""
-    lines = [f"# {_run_title(summary, config)}", "", DIFFICULTY_NOTE, ""]
+def _notes(summary: Mapping[str, Any]) -> list[str]:
+    """The lines under a run's title: how difficulty and SPL are measured, and a warning when
+    records of the earlier SPL measure are mixed in."""
+    lines = [DIFFICULTY_NOTE, ""]
     if summary.get("legacy_l_records"):
         lines += [LEGACY_L_NOTE, ""]
+    return lines
+
+
+def format_markdown(summary: Mapping[str, Any], config: Mapping[str, Any] | None = None) -> str:
+    """tables.md: the S2-S5 tables of a summary as markdown, one section per stop mode."""
+    lines = [f"# {_run_title(summary, config)}", "", *_notes(summary)]
     if not summary["stops"]:
         lines += ["No episodes.", ""]
     for section_title, tables in _tables(summary):
@@ -304,9 +311,7 @@ def format_tables(summary: Mapping[str, Any], config: Mapping[str, Any] | None =
 
     Also accepts a summary.json dict; config (split...) defaults to its "config" entry.
     """
-    lines = [_run_title(summary, config), DIFFICULTY_NOTE, ""]
-    if summary.get("legacy_l_records"):
-        lines += [LEGACY_L_NOTE, ""]
+    lines = [_run_title(summary, config), *_notes(summary)]
     if not summary["stops"]:
         lines += ["No episodes.", ""]
     for section_title, tables in _tables(summary):

@@ -359,3 +359,13 @@ def test_a_record_of_the_earlier_protocol_loads_and_is_flagged() -> None:
     legacy = EpisodeRecord.from_dict(old)
     assert legacy.legacy_l and legacy.binned_distance_m == 3.5
     assert summarise([legacy, record(episode_id="ep1")])["legacy_l_records"] == 1
+
+
+def test_tables_warn_only_when_records_of_the_earlier_measure_are_mixed_in() -> None:
+    from sim_runner.report import LEGACY_L_NOTE, format_markdown, format_tables
+
+    new = record(shortest_m=2.5, goal_distance_m=3.5)
+    legacy = record(episode_id="ep1", goal_distance_m=None)
+    for fmt in (format_markdown, format_tables):
+        assert LEGACY_L_NOTE not in fmt(summarise([new]))
+        assert LEGACY_L_NOTE in fmt(summarise([new, legacy]))
