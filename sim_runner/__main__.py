@@ -31,7 +31,7 @@ from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import generate_episodes, save_episodes
 from sim_runner.metrics import summarise
 from sim_runner.nav_env import SPLIT_HELP, split_arg
-from sim_runner.report import format_tables, read_jsonl, write_run
+from sim_runner.report import format_tables, read_records, write_run
 from sim_runner.runner import LOCAL_RAY, Job, ray_session, run_episodes
 from sim_runner.simulators import (
     SimulatorUnavailable,
@@ -311,11 +311,7 @@ def cmd_paired(args: argparse.Namespace) -> int:
     try:
         sides, labels = [], []
         for k, run in enumerate(args.runs):
-            try:
-                records = read_jsonl(run / "episodes.jsonl")
-            except (KeyError, TypeError, ValueError) as exc:
-                where = run / "episodes.jsonl"
-                raise ValueError(f"{where}: not a readable episodes file ({exc})") from None
+            records = read_records(run)
             method = pick_method(records, args.methods[k] if args.methods else None, str(run))
             sides.append([r for r in records if r.method == method])
             labels.append(f"{run.name}:{method}")
@@ -338,10 +334,15 @@ def cmd_report(args: argparse.Namespace) -> int:
         print("error: report needs --out (a report folder)", file=sys.stderr)
         return 2
     records, configs = [], []
-    for run in args.runs:
-        records += read_jsonl(run / "episodes.jsonl")
-        summary = json.loads((run / "summary.json").read_text())
-        configs.append({"run": str(run), **summary.get("config", {})})
+    try:
+        for run in args.runs:
+            records += read_records(run)
+            summary_path = run / "summary.json"
+            summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+            configs.append({"run": str(run), **summary.get("config", {})})
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     stops = {c.get("stop") for c in configs}
     splits = {c.get("split") for c in configs}
     config = {
@@ -351,7 +352,9 @@ def cmd_report(args: argparse.Namespace) -> int:
         "methods": list(dict.fromkeys(r.method for r in records)),
     }
     top_down = None
-    if records and all(r.scene_id.startswith("embedded/") for r in records):
+    # Records read from a CSV have no path to draw.
+    drawable = all(r.scene_id.startswith("embedded/") and r.path_xy for r in records)
+    if records and drawable:
         env = EmbeddedEnv()
 
         def top_down(scene_id: str) -> OccupancyGrid:

@@ -11,7 +11,9 @@ module stays light.
 from __future__ import annotations
 
 import csv
+import gzip
 import importlib.util
+import io
 import json
 import sys
 from collections import Counter
@@ -155,9 +157,98 @@ def read_jsonl(path: Path) -> list[EpisodeRecord]:
         return [EpisodeRecord.from_dict(json.loads(line)) for line in f if line.strip()]
 
 
+def read_csv(path: Path) -> list[EpisodeRecord]:
+    """The records of an episodes.csv (or .csv.gz), as write_csv wrote them.
+
+    The CSV keeps every field but the path, the goals' positions and the reasoning steps, so
+    its records serve the tables and the paired comparisons, not the trajectory maps. An empty
+    goal_distance_m (or none: a CSV of the earlier protocol) loads as a legacy record.
+    """
+    path = Path(path)
+    raw = path.read_bytes()
+    text = gzip.decompress(raw).decode("utf-8") if raw[:2] == b"\x1f\x8b" else raw.decode()
+    records = []
+    for n, row in enumerate(csv.DictReader(io.StringIO(text, newline="")), start=2):
+        try:
+            goal = row.get("goal_distance_m") or None
+            cause = row["failure_cause"] or None
+            records.append(
+                EpisodeRecord(
+                    episode_id=row["episode_id"],
+                    scene_id=row["scene_id"],
+                    category=row["category"],
+                    method=row["method"],
+                    stop=row["stop"],
+                    start=(
+                        float(row["start_x"]),
+                        float(row["start_y"]),
+                        float(row["start_heading_rad"]),
+                    ),
+                    shortest_m=float(row["shortest_m"]),
+                    difficulty=row["difficulty"],
+                    success=row["success"] == "1",
+                    spl=float(row["spl"]),
+                    travelled_m=float(row["travelled_m"]),
+                    steps=int(row["steps"]),
+                    final_distance_m=float(row["final_distance_m"]),
+                    outcome=row["outcome"],
+                    failure_cause=cause,
+                    actions=expand_actions(row["actions"]),
+                    path_xy=[],
+                    timings_s={
+                        k[len("time_") : -len("_s")]: float(v)
+                        for k, v in row.items()
+                        if k.startswith("time_") and k.endswith("_s") and v
+                    },
+                    goal_distance_m=None if goal is None else float(goal),
+                )
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{path}, line {n}: not an episode record ({exc})") from None
+    return records
+
+
+def read_records(run: Path) -> list[EpisodeRecord]:
+    """A run folder's records: episodes.jsonl, else episodes.csv or episodes.csv.gz.
+
+    Shipped results keep only the compressed CSV; this reads them as a run folder.
+    """
+    run = Path(run)
+    if (run / EPISODES_JSONL).is_file():
+        try:
+            return read_jsonl(run / EPISODES_JSONL)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(
+                f"{run / EPISODES_JSONL}: not a readable episodes file ({exc})"
+            ) from None
+    for name in (EPISODES_CSV, EPISODES_CSV + ".gz"):
+        if (run / name).is_file():
+            return read_csv(run / name)
+    raise FileNotFoundError(
+        f"{run}: no {EPISODES_JSONL}, {EPISODES_CSV} or {EPISODES_CSV}.gz (is it a run folder?)"
+    )
+
+
 def compact_actions(actions: Sequence[str]) -> str:
     """Actions as one letter each (F forward, L left, R right, S stop); others as [name]."""
     return "".join(ACTION_CODES.get(a, f"[{a}]") for a in actions)
+
+
+def expand_actions(text: str) -> list[str]:
+    """Inverse of compact_actions."""
+    names = {code: name for name, code in ACTION_CODES.items()}
+    actions, k = [], 0
+    while k < len(text):
+        if text[k] == "[":
+            end = text.index("]", k)
+            actions.append(text[k + 1 : end])
+            k = end + 1
+        else:
+            if text[k] not in names:
+                raise ValueError(f"unknown action code {text[k]!r}")
+            actions.append(names[text[k]])
+            k += 1
+    return actions
 
 
 def write_csv(path: Path, records: Sequence[EpisodeRecord]) -> Path:
@@ -175,7 +266,7 @@ def write_csv(path: Path, records: Sequence[EpisodeRecord]) -> Path:
                     r.stop,
                     r.category,
                     r.difficulty,
-                    r.binned_distance_m,
+                    "" if r.goal_distance_m is None else r.goal_distance_m,
                     r.shortest_m,
                     int(r.success),
                     r.spl,

@@ -123,3 +123,28 @@ def test_pairing_refuses_runs_that_measure_l_differently() -> None:
     b = [record(episode_id="e0", shortest_m=3.0, goal_distance_m=None, method="dts")]
     with pytest.raises(ValueError, match="cannot be paired"):
         pair_records(a, b)
+
+
+def test_report_paired_reads_shipped_results_that_keep_only_the_csv(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Shipped results keep episodes.csv.gz alone; a fresh run pairs against them."""
+    import gzip
+
+    from sim_runner.report import EPISODES_CSV, write_csv
+
+    houses = [f"h{k // 2}" for k in range(20)]
+    a, b = _runs([False] * 20, [k % 4 != 0 for k in range(20)], houses)
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    csv_path = write_csv(shipped / EPISODES_CSV, a)
+    (shipped / (EPISODES_CSV + ".gz")).write_bytes(gzip.compress(csv_path.read_bytes()))
+    csv_path.unlink()
+    run_b = _run_folder(tmp_path / "b", b)
+    code, out, err = _report(capsys, "--paired", str(shipped), str(run_b))
+    assert code == 0, err
+    assert "| all | 20 | success | 0.000 | 0.750 | +0.750 |" in out
+    # A report merges it with a fresh run.
+    code, out, err = _report(capsys, str(shipped), str(run_b), "--out", str(tmp_path / "rep"))
+    assert code == 0, err
+    assert "40 records from 2 runs" in out

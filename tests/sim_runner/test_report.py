@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
+import gzip
 import json
 import math
 import subprocess
@@ -35,7 +37,11 @@ from sim_runner.report import (
     TRAJECTORIES_PNG,
     compact_actions,
     format_tables,
+    read_csv,
     read_jsonl,
+    read_records,
+    write_csv,
+    write_jsonl,
     write_run,
 )
 from sim_runner.report_plots import sample_episodes
@@ -255,3 +261,47 @@ def test_importing_report_does_not_import_matplotlib() -> None:
     code = "import sys, sim_runner.report; sys.exit('matplotlib' in sys.modules)"
     done = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).parents[2])
     assert done.returncode == 0
+
+
+def _without_paths(r: EpisodeRecord) -> EpisodeRecord:
+    return dataclasses.replace(r, path_xy=[], goals_xy=[], reasoning=[])
+
+
+def test_csv_reads_back_as_the_records_less_their_paths(
+    tmp_path: Path, records: list[EpisodeRecord]
+) -> None:
+    """The CSV alone (as results are shipped, gzipped) gives back every field it keeps."""
+    new_protocol = dataclasses.replace(
+        records[0],
+        shortest_m=1.0,
+        goal_distance_m=2.0,
+        spl=spl(records[0].success, 1.0, records[0].travelled_m),
+    )
+    odd = dataclasses.replace(records[1], actions=["turn_left", "look_up", "stop"])
+    mine = [new_protocol, odd, *records[2:]]
+    path = write_csv(tmp_path / EPISODES_CSV, mine)
+    expected = [_without_paths(r) for r in mine]
+    assert read_csv(path) == expected
+    assert read_csv(path)[0].goal_distance_m == 2.0 and not read_csv(path)[0].legacy_l
+    assert read_csv(path)[2].legacy_l  # no goal distance written: still the earlier protocol
+    gz = tmp_path / "shipped" / (EPISODES_CSV + ".gz")
+    gz.parent.mkdir()
+    gz.write_bytes(gzip.compress(path.read_bytes()))
+    assert read_records(gz.parent) == expected
+    # episodes.jsonl, when the folder has it, wins over the CSV.
+    write_jsonl(gz.parent / EPISODES_JSONL, mine)
+    assert read_records(gz.parent) == mine
+
+
+def test_a_broken_csv_or_folder_is_named(tmp_path: Path, records: list[EpisodeRecord]) -> None:
+    path = write_csv(tmp_path / EPISODES_CSV, records[:3])
+    lines = path.read_text("utf-8").splitlines()
+    lines[2] = lines[2].replace(",oracle,", ",sometimes,")
+    path.write_text("\n".join(lines) + "\n", "utf-8")
+    with pytest.raises(ValueError, match=r"episodes\.csv, line 3: not an episode record"):
+        read_csv(path)
+    path.write_text(lines[0] + "\n" + lines[1].replace(",LF", ",LQ") + "\n", "utf-8")
+    with pytest.raises(ValueError, match=r"line 2.*action code 'Q'"):
+        read_csv(path)
+    with pytest.raises(FileNotFoundError, match="is it a run folder"):
+        read_records(tmp_path / "nothing-here")
