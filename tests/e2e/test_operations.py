@@ -35,8 +35,10 @@ POSE = {"x": 0.0, "y": 0.0, "heading_rad": 0.0}
 
 
 def log_records(server: ServerProcess) -> list[dict[str, Any]]:
-    """Every line of the server's log, each of which must be one JSON object."""
-    lines = [line for line in server.log_path.read_text().splitlines() if line.strip()]
+    """Every complete line of the server's log, each of which must be one JSON object (a line
+    still being written, with no newline yet, is left for the next read)."""
+    text = server.log_path.read_text()
+    lines = [line for line in text[: text.rfind("\n") + 1].splitlines() if line.strip()]
     return [json.loads(line) for line in lines]
 
 
@@ -83,7 +85,10 @@ def test_json_log_lines_carry_the_request_id_of_the_response(json_server: Server
             if r["logger"] == "service.access" and "request_id" in r
         }
 
-    wait_for(lambda: len(access_lines()) >= 3, 10.0, "three access lines")
+    # Wait for these three requests' own lines: the server logs other requests too (the
+    # fixture's readiness probes), and a line is written after its response is sent.
+    wanted = {request_id for request_id, *_ in expected}
+    wait_for(lambda: wanted <= access_lines().keys(), 10.0, "the three requests' access lines")
     lines = access_lines()
     for request_id, method, route, status in expected:
         line = lines[request_id]
