@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from sim_runner.paired import paired_comparison, pick_method
+from sim_runner.metrics import MeanSE
+from sim_runner.paired import METRICS, paired_comparison, pick_method
 from sim_runner.report import read_records
 
 LEVELS = ("0", "1")
@@ -34,12 +34,6 @@ def load(spec: str) -> tuple[list[Any], str]:
     records = read_records(Path(run))
     chosen = pick_method(records, method or None, run)
     return [r for r in records if r.method == chosen], f"{Path(run).name}:{chosen}"
-
-
-def mean_se(values: list[float]) -> dict[str, float]:
-    v = np.asarray(values, np.float64)
-    se = float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else math.nan
-    return {"mean": float(v.mean()), "se": se, "n": len(v)}
 
 
 def diff(result: dict[str, Any], metric: str) -> dict[str, Any]:
@@ -63,11 +57,11 @@ def build(
             "houses": paired["houses"],
             **{
                 f"noise{lv}": {
-                    m: mean_se([float(getattr(r, m)) for r in rec]) for m in ("spl", "success")
+                    m: MeanSE.of([float(getattr(r, m)) for r in rec]).to_dict() for m in METRICS
                 }
                 for lv, (rec, _) in zip(LEVELS, levels, strict=True)
             },
-            "noise1_minus_noise0": {m: diff(paired, m) for m in ("spl", "success")},
+            "noise1_minus_noise0": {m: diff(paired, m) for m in METRICS},
         }
     for a, b in compares:
         if a not in data or b not in data:
@@ -75,13 +69,13 @@ def build(
         entry: dict[str, Any] = {"a": a, "b": b}
         for k, lv in enumerate(LEVELS):
             paired = paired_comparison(data[a][k][0], data[b][k][0], resamples=resamples)
-            entry[f"noise{lv}"] = {m: diff(paired, m) for m in ("spl", "success")}
+            entry[f"noise{lv}"] = {m: diff(paired, m) for m in METRICS}
         table["compares"].append(entry)
     return table
 
 
 def _ms(x: dict[str, float]) -> str:
-    return f"{x['mean']:.3f} ± {x['se']:.3f}"
+    return MeanSE.from_dict(x).format()
 
 
 def _d(x: dict[str, Any]) -> str:

@@ -54,6 +54,7 @@ LEGACY_L_NOTE = (
 )
 #: One letter per action for the CSV's compact action string.
 ACTION_CODES = {"move_forward": "F", "turn_left": "L", "turn_right": "R", "stop": "S"}
+ACTION_NAMES = {code: name for name, code in ACTION_CODES.items()}
 
 CSV_COLUMNS = (
     "episode_id",
@@ -236,7 +237,6 @@ def compact_actions(actions: Sequence[str]) -> str:
 
 def expand_actions(text: str) -> list[str]:
     """Inverse of compact_actions."""
-    names = {code: name for name, code in ACTION_CODES.items()}
     actions, k = [], 0
     while k < len(text):
         if text[k] == "[":
@@ -244,9 +244,9 @@ def expand_actions(text: str) -> list[str]:
             actions.append(text[k + 1 : end])
             k = end + 1
         else:
-            if text[k] not in names:
+            if text[k] not in ACTION_NAMES:
                 raise ValueError(f"unknown action code {text[k]!r}")
-            actions.append(names[text[k]])
+            actions.append(ACTION_NAMES[text[k]])
             k += 1
     return actions
 
