@@ -31,7 +31,7 @@ from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import generate_episodes, save_episodes
 from sim_runner.metrics import summarise
 from sim_runner.nav_env import SPLIT_HELP, split_arg
-from sim_runner.report import format_tables, read_records, write_run
+from sim_runner.report import format_tables, merge_runs, read_records, write_run
 from sim_runner.runner import LOCAL_RAY, Job, ray_session, run_episodes
 from sim_runner.simulators import (
     SimulatorUnavailable,
@@ -333,13 +333,8 @@ def cmd_report(args: argparse.Namespace) -> int:
     if args.out is None:
         print("error: report needs --out (a report folder)", file=sys.stderr)
         return 2
-    records, configs = [], []
     try:
-        for run in args.runs:
-            records += read_records(run)
-            summary_path = run / "summary.json"
-            summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
-            configs.append({"run": str(run), **summary.get("config", {})})
+        records, configs = merge_runs(args.runs, args.only)
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -521,6 +516,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--resamples", type=positive_int, default=5000, help="with --paired: bootstrap resamples"
+    )
+    r.add_argument(
+        "--only",
+        action="append",
+        metavar="METHOD",
+        help="without --paired: keep only this method's records (repeatable; default all)",
     )
     r.set_defaults(func=cmd_report)
 

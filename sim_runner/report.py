@@ -230,6 +230,39 @@ def read_records(run: Path) -> list[EpisodeRecord]:
     )
 
 
+def merge_runs(
+    runs: Sequence[Path], methods: Sequence[str] | None = None
+) -> tuple[list[EpisodeRecord], list[dict[str, Any]]]:
+    """The records of several run folders, as one run (e.g. one folder per method, or one
+    test set evaluated in parts), with each folder's config. methods: keep only their
+    records. ValueError when two folders hold the same episode of the same method (it would
+    count twice), or when a kept method is in none of them."""
+    records: list[EpisodeRecord] = []
+    configs: list[dict[str, Any]] = []
+    seen: dict[tuple[str, str], Path] = {}
+    for run in runs:
+        run = Path(run)
+        for record in read_records(run):
+            if methods and record.method not in methods:
+                continue
+            key = (record.method, record.episode_id)
+            if key in seen:
+                raise ValueError(
+                    f"episode {record.episode_id} of method {record.method} is in both "
+                    f"{seen[key]} and {run}: a merged report would count it twice"
+                )
+            seen[key] = run
+            records.append(record)
+        summary_path = run / "summary.json"
+        summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+        configs.append({"run": str(run), **summary.get("config", {})})
+    missing = [m for m in methods or () if all(r.method != m for r in records)]
+    if missing:
+        where = ", ".join(map(str, runs))
+        raise ValueError(f"no records of method {', '.join(missing)} in {where}")
+    return records, configs
+
+
 def compact_actions(actions: Sequence[str]) -> str:
     """Actions as one letter each (F forward, L left, R right, S stop); others as [name]."""
     return "".join(ACTION_CODES.get(a, f"[{a}]") for a in actions)

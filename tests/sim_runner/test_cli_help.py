@@ -61,7 +61,7 @@ def test_every_option_explains_itself_and_shows_its_default(name: str) -> None:
 
 def test_report_offers_only_what_it_uses() -> None:
     options = {o for a in COMMANDS["report"]._actions for o in a.option_strings}
-    assert options == {"-h", "--help", "--out", "--paired", "--methods", "--resamples"}
+    assert options == {"-h", "--help", "--out", "--paired", "--methods", "--resamples", "--only"}
 
 
 def test_help_runs_from_the_command_line() -> None:

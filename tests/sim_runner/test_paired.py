@@ -148,3 +148,34 @@ def test_report_paired_reads_shipped_results_that_keep_only_the_csv(
     code, out, err = _report(capsys, str(shipped), str(run_b), "--out", str(tmp_path / "rep"))
     assert code == 0, err
     assert "40 records from 2 runs" in out
+
+
+def test_report_merges_a_test_set_run_in_parts_and_keeps_only_the_methods_asked(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A long test set run in two parts merges into one run that pairs like a whole one;
+    a part that repeats an episode of a method is refused (it would count twice)."""
+    houses = [f"h{k // 2}" for k in range(20)]
+    a, b = _runs([False] * 20, [k % 4 != 0 for k in range(20)], houses)
+    controls = [
+        record(episode_id=f"e{k}", scene_id=houses[k], method="vlv+shuffled") for k in range(8)
+    ]
+    first = _run_folder(tmp_path / "first", a[:8] + b[:8] + controls)
+    rest = _run_folder(tmp_path / "rest", a[8:] + b[8:])
+    merged = tmp_path / "merged"
+    code, out, err = _report(
+        capsys, str(first), str(rest), "--only", "vlv", "--only", "dts", "--out", str(merged)
+    )
+    assert code == 0, err
+    assert "40 records from 2 runs" in out and "vlv+shuffled" not in out
+    code, out, err = _report(
+        capsys, "--paired", str(merged), str(merged), "--methods", "vlv", "dts"
+    )
+    assert code == 0, err
+    assert "| all | 20 | success | 0.000 | 0.750 | +0.750 |" in out
+
+    code, out, err = _report(capsys, str(first), str(first), "--out", str(tmp_path / "twice"))
+    assert code == 2 and "count it twice" in err and "e0" in err
+    assert not (tmp_path / "twice").exists()
+    code, out, err = _report(capsys, str(rest), "--only", "nope", "--out", str(tmp_path / "x"))
+    assert code == 2 and "no records of method nope" in err
