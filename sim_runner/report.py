@@ -235,20 +235,21 @@ def merge_runs(
 ) -> tuple[list[EpisodeRecord], list[dict[str, Any]]]:
     """The records of several run folders, as one run (e.g. one folder per method, or one
     test set evaluated in parts), with each folder's config. methods: keep only their
-    records. ValueError when two folders hold the same episode of the same method (it would
-    count twice), or when a kept method is in none of them."""
+    records. ValueError when two folders hold the same episode of the same method under the
+    same stop (it would count twice), or when a kept method is in none of them."""
     records: list[EpisodeRecord] = []
     configs: list[dict[str, Any]] = []
-    seen: dict[tuple[str, str], Path] = {}
+    seen: dict[tuple[str, str, str], Path] = {}
     for run in runs:
         run = Path(run)
         for record in read_records(run):
             if methods and record.method not in methods:
                 continue
-            key = (record.method, record.episode_id)
+            key = (record.method, record.stop, record.episode_id)
             if key in seen:
                 raise ValueError(
-                    f"episode {record.episode_id} of method {record.method} is in both "
+                    f"episode {record.episode_id} of method {record.method} ({record.stop} "
+                    f"stop) is in both "
                     f"{seen[key]} and {run}: a merged report would count it twice"
                 )
             seen[key] = run

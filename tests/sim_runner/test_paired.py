@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -177,5 +178,10 @@ def test_report_merges_a_test_set_run_in_parts_and_keeps_only_the_methods_asked(
     code, out, err = _report(capsys, str(first), str(first), "--out", str(tmp_path / "twice"))
     assert code == 2 and "count it twice" in err and "e0" in err
     assert not (tmp_path / "twice").exists()
+    # The same episodes under another stop are other records: they merge.
+    policy = _run_folder(tmp_path / "policy", [dataclasses.replace(r, stop="policy") for r in a])
+    code, out, err = _report(capsys, str(rest), str(policy), "--out", str(tmp_path / "stops"))
+    assert code == 0, err
+    assert "44 records from 2 runs" in out
     code, out, err = _report(capsys, str(rest), "--only", "nope", "--out", str(tmp_path / "x"))
     assert code == 2 and "no records of method nope" in err
