@@ -15,12 +15,11 @@ table.md, table.json and ablations.png (the paired SPL differences with their in
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from look_noise_table import _d, _ms, diff, load
+from look_noise_table import _d, _ms, diff, load, save_figure, write_table
 
 from sim_runner.metrics import DIFFICULTIES, MeanSE
 from sim_runner.paired import METRICS, paired_comparison
@@ -99,10 +98,7 @@ def plot(table: dict[str, Any], path: Path) -> None:
     ax.axvline(0.0, color="0.5", lw=0.8)
     ax.set_yticks(y, names, fontsize=9)
     ax.set_xlabel(f"SPL minus {table['base']} (paired, 95% interval over houses)")
-    ax.spines[["top", "right"]].set_visible(False)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, ax, path)
 
 
 def main() -> int:
@@ -112,12 +108,9 @@ def main() -> int:
     p.add_argument("--resamples", type=int, default=5000, help="bootstrap resamples")
     args = p.parse_args()
     table = build([tuple(r) for r in args.row], args.resamples)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "table.json").write_text(json.dumps(table, indent=2) + "\n")
-    (args.out / "table.md").write_text(markdown(table))
+    write_table(args.out, table, markdown(table))
     if len(table["rows"]) > 1:
         plot(table, args.out / "ablations.png")
-    print(markdown(table))
     print(f"wrote table.md, table.json and the plot to {args.out}")
     return 0
 

@@ -143,10 +143,25 @@ def plot(table: dict[str, Any], path: Path) -> None:
     ax.set_ylabel("SPL (mean ± s.e.)")
     ax.set_title("SPL with rooms that look like their type (0) or random (1)", fontsize=10)
     ax.legend(frameon=False, fontsize=8)
+    save_figure(fig, ax, path)
+
+
+def save_figure(fig: Any, ax: Any, path: Path) -> None:
+    """The tables' plot style: no top and right spines, tight, 120 dpi; the figure closed."""
+    import matplotlib.pyplot as plt
+
     ax.spines[["top", "right"]].set_visible(False)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def write_table(out: Path, table: dict[str, Any], text: str) -> None:
+    """table.json and table.md into out (made if missing); the markdown printed."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table.json").write_text(json.dumps(table, indent=2) + "\n")
+    (out / "table.md").write_text(text)
+    print(text)
 
 
 def main() -> int:
@@ -163,11 +178,8 @@ def main() -> int:
     p.add_argument("--resamples", type=int, default=5000, help="bootstrap resamples")
     args = p.parse_args()
     table = build([tuple(r) for r in args.row], [tuple(c) for c in args.compare], args.resamples)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "table.json").write_text(json.dumps(table, indent=2) + "\n")
-    (args.out / "table.md").write_text(markdown(table))
+    write_table(args.out, table, markdown(table))
     plot(table, args.out / "look_noise.png")
-    print(markdown(table))
     print(f"wrote table.md, table.json, look_noise.png to {args.out}")
     return 0
 
