@@ -318,6 +318,26 @@ def _evaluate(
     }
 
 
+# Below this training accuracy (eval mode) an inverse model has not fitted its own pairs. Runs
+# of the README recipe that trained fit 0.975-0.995; one that stalled at Adam 1e-3 fit 0.776.
+FIT_FLOOR = 0.9
+
+
+def fit_warning(report: dict[str, Any], floor: float = FIT_FLOOR) -> str | None:
+    """A warning for a training report whose model fits less than `floor` of its own training
+    pairs (training stalled, or stopped early), else None."""
+    fit = report.get("train_accuracy")
+    if fit is None or fit >= floor:
+        return None
+    held = report.get("heldout_accuracy")
+    held_text = "" if held is None else f" (held-out {held:.3f})"
+    return (
+        f"the inverse model fits only {fit:.3f} of its own training pairs{held_text}, below "
+        f"{floor:g}: its training stalled or stopped early, and its pseudo-actions will be "
+        "poor. Try another --seed, a lower --inverse-lr or more --inverse-epochs."
+    )
+
+
 def predict_actions(
     model: InverseModel,
     features: np.ndarray,

@@ -338,6 +338,7 @@ def _pseudo_actions(run: _Run, inputs: _Inputs) -> tuple[np.ndarray | None, np.n
     videos (None for a source not given)."""
     from sim_runner.learning.inverse import (
         InverseConfig,
+        fit_warning,
         load_inverse,
         predict_actions,
         save_inverse,
@@ -362,6 +363,10 @@ def _pseudo_actions(run: _Run, inputs: _Inputs) -> tuple[np.ndarray | None, np.n
         "active_codec": None if args.active_codec is None else asdict(args.active_codec),
     }
     print(f"inverse model: held-out accuracy {inv_report.get('heldout_accuracy')}")
+    warning = fit_warning(inv_report)
+    if warning is not None:
+        run.report["inverse"]["warning"] = warning
+        print(f"warning: {warning}", file=sys.stderr)
     tours = videos = None
     if inputs.tours is not None:
         tours = predict_actions(inverse, inputs.features, inputs.tours)

@@ -9,8 +9,10 @@ import pytest
 import torch
 
 from sim_runner.learning.inverse import (
+    FIT_FLOOR,
     InverseConfig,
     InverseModel,
+    fit_warning,
     load_inverse,
     predict_actions,
     save_inverse,
@@ -132,3 +134,16 @@ def test_save_load_round_trip(tmp_path):
     torch.save({"format": "something-else"}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="vlv-inverse"):
         load_inverse(tmp_path / "other.pt")
+
+
+def test_a_model_that_did_not_fit_its_pairs_is_warned_about():
+    features, tours = synthetic(tours=40, steps=12)
+    fitted = InverseConfig(lr=1e-3, epochs=10, batch_size=16, holdout_fraction=0.25)
+    _, report = train_inverse(features, tours, fitted, progress=False)
+    assert report["train_accuracy"] >= FIT_FLOOR and fit_warning(report) is None
+    stopped = InverseConfig(lr=1e-3, steps=1, batch_size=16, holdout_fraction=0.25)
+    _, early = train_inverse(features, tours, stopped, progress=False)
+    warning = fit_warning(early)
+    assert early["train_accuracy"] < FIT_FLOOR and warning is not None
+    assert f"{early['train_accuracy']:.3f}" in warning and "--inverse-lr" in warning
+    assert fit_warning({"train_accuracy": None}) is None
