@@ -108,6 +108,7 @@ def test_it_learns_a_recoverable_action_and_predicts_every_view():
     assert report["heldout_balanced_accuracy"] > 0.8, report
     assert report["loss_end"] < 0.5 * report["loss_start"]
     assert report["steps"] == 10 * int(np.ceil(report["pairs"]["train"] / 16))
+    assert report["train_accuracy"] >= FIT_FLOOR and fit_warning(report) is None
 
     pseudo = predict_actions(model, features, tours, views=(0, 1, 2))
     assert pseudo.shape == (len(tours.action), 4) and pseudo.dtype == np.int8
@@ -137,10 +138,8 @@ def test_save_load_round_trip(tmp_path):
 
 
 def test_a_model_that_did_not_fit_its_pairs_is_warned_about():
+    # The fitted model of the test above is not warned about; one step cannot fit.
     features, tours = synthetic(tours=40, steps=12)
-    fitted = InverseConfig(lr=1e-3, epochs=10, batch_size=16, holdout_fraction=0.25)
-    _, report = train_inverse(features, tours, fitted, progress=False)
-    assert report["train_accuracy"] >= FIT_FLOOR and fit_warning(report) is None
     stopped = InverseConfig(lr=1e-3, steps=1, batch_size=16, holdout_fraction=0.25)
     _, early = train_inverse(features, tours, stopped, progress=False)
     warning = fit_warning(early)
