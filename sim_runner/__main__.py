@@ -302,20 +302,35 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_paired(args: argparse.Namespace) -> int:
-    """B minus A per episode, with house-clustered intervals (sim_runner.paired)."""
-    from sim_runner.paired import format_paired, paired_comparison, pick_method, write_paired
+    """B minus A per episode, with house-clustered intervals (sim_runner.paired). A side given
+    as RUN1,RUN2,... is the per-episode mean of those runs (one recipe, several seeds)."""
+    from sim_runner.paired import (
+        format_paired,
+        paired_comparison_of_means,
+        pick_method,
+        write_paired,
+    )
 
     if len(args.runs) != 2:
         print("error: --paired compares two run folders: RUN_A RUN_B", file=sys.stderr)
         return 2
     try:
         sides, labels = [], []
-        for k, run in enumerate(args.runs):
-            records = read_records(run)
-            method = pick_method(records, args.methods[k] if args.methods else None, str(run))
-            sides.append([r for r in records if r.method == method])
-            labels.append(f"{run.name}:{method}")
-        result = paired_comparison(*sides, resamples=args.resamples)
+        for k, side in enumerate(args.runs):
+            folders = [Path(part) for part in str(side).split(",") if part]
+            if not folders:
+                raise ValueError(f"{str(side)!r} names no run folder")
+            runs, methods = [], []
+            for run in folders:
+                records = read_records(run)
+                method = pick_method(records, args.methods[k] if args.methods else None, str(run))
+                runs.append([r for r in records if r.method == method])
+                methods.append(method)
+            if len(set(methods)) > 1:
+                raise ValueError(f"the runs of {side} hold different methods {methods}")
+            sides.append(runs)
+            labels.append("+".join(f.name for f in folders) + f":{methods[0]}")
+        result = paired_comparison_of_means(*sides, resamples=args.resamples)
     except (OSError, ValueError, KeyError, TypeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -506,7 +521,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--paired",
         action="store_true",
         help="compare two runs on the episodes both ran: per-episode SPL and success "
-        "differences (the second run minus the first) with 95%% intervals that resample houses",
+        "differences (the second run minus the first) with 95%% intervals that resample houses; "
+        "a side given as RUN1,RUN2 is the per-episode mean of those runs (seeds of one recipe)",
     )
     r.add_argument(
         "--methods",

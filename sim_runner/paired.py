@@ -7,7 +7,8 @@ interval is therefore a cluster bootstrap: resample houses with replacement, kee
 picked house's episodes, and take the mean difference of each resample (percentile interval).
 
 ``python -m sim_runner report --paired RUN_A RUN_B`` prints it; ``paired_comparison`` is the
-function behind it.
+function behind it. A side may be several runs of one recipe (``RUN_A1,RUN_A2``: seeds), averaged
+per episode (``paired_comparison_of_means``).
 """
 
 from __future__ import annotations
@@ -98,6 +99,28 @@ def cluster_interval(
     return float(lo), float(hi)
 
 
+def mean_over_runs(
+    runs: Sequence[Sequence[EpisodeRecord]],
+) -> tuple[list[EpisodeRecord], dict[str, np.ndarray]]:
+    """The episodes every run holds (the first run's records, in its order) and, per metric,
+    each episode's mean over the runs: several trainings of one recipe (seeds) become one side
+    of a comparison. ValueError as pair_records where the runs name different episodes."""
+    if not runs:
+        raise ValueError("no run to average")
+    kept = list(runs[0])
+    for other in runs[1:]:
+        kept = [ra for ra, _ in pair_records(kept, other)]
+    ids = [r.episode_id for r in kept]
+    values = {}
+    for metric in METRICS:
+        per_run = []
+        for run in runs:
+            by_id = {r.episode_id: float(getattr(r, metric)) for r in run}
+            per_run.append([by_id[i] for i in ids])
+        values[metric] = np.mean(np.array(per_run, np.float64), axis=0)
+    return kept, values
+
+
 def paired_comparison(
     a: Sequence[EpisodeRecord],
     b: Sequence[EpisodeRecord],
@@ -107,7 +130,28 @@ def paired_comparison(
 ) -> dict[str, Any]:
     """B minus A on the episodes both ran: per metric, overall and per category, the two
     means, their mean difference and its house-clustered interval; and the per-episode rows."""
-    pairs = pair_records(a, b)
+    return paired_comparison_of_means([a], [b], resamples, level, seed)
+
+
+def paired_comparison_of_means(
+    a_runs: Sequence[Sequence[EpisodeRecord]],
+    b_runs: Sequence[Sequence[EpisodeRecord]],
+    resamples: int = 5000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """paired_comparison where each side is several runs (one recipe trained with several
+    seeds, say): each episode's value on a side is its mean over that side's runs, so seed
+    noise is averaged per episode before the houses are resampled."""
+    kept_a, values_a = mean_over_runs(a_runs)
+    kept_b, values_b = mean_over_runs(b_runs)
+    pairs = pair_records(kept_a, kept_b)
+    index_a = {r.episode_id: k for k, r in enumerate(kept_a)}
+    index_b = {r.episode_id: k for k, r in enumerate(kept_b)}
+    take_a = np.array([index_a[ra.episode_id] for ra, _ in pairs])
+    take_b = np.array([index_b[ra.episode_id] for ra, _ in pairs])
+    va_all = {m: values_a[m][take_a] for m in METRICS}
+    vb_all = {m: values_b[m][take_b] for m in METRICS}
     houses = np.array([ra.scene_id for ra, _ in pairs])
     category = np.array([ra.category for ra, _ in pairs])
     groups: dict[str, np.ndarray] = {"all": np.ones(len(pairs), bool)}
@@ -119,6 +163,7 @@ def paired_comparison(
         "resamples": resamples,
         "seed": seed,
         "methods": [pairs[0][0].method, pairs[0][1].method],
+        "runs": [len(a_runs), len(b_runs)],
         "groups": {},
     }
     if result["houses"] < FEW_HOUSES:
@@ -128,8 +173,7 @@ def paired_comparison(
     for name, mask in groups.items():
         entry: dict[str, Any] = {"episodes": int(mask.sum()), "houses": len(set(houses[mask]))}
         for metric in METRICS:
-            va = np.array([float(getattr(ra, metric)) for ra, _ in pairs])[mask]
-            vb = np.array([float(getattr(rb, metric)) for _, rb in pairs])[mask]
+            va, vb = va_all[metric][mask], vb_all[metric][mask]
             lo, hi = cluster_interval(vb - va, houses[mask], resamples, level, seed)
             entry[metric] = {
                 "a": float(va.mean()),
@@ -144,10 +188,10 @@ def paired_comparison(
             "scene_id": ra.scene_id,
             "category": ra.category,
             "difficulty": ra.difficulty,
-            **{f"{m}_a": float(getattr(ra, m)) for m in METRICS},
-            **{f"{m}_b": float(getattr(rb, m)) for m in METRICS},
+            **{f"{m}_a": float(va_all[m][k]) for m in METRICS},
+            **{f"{m}_b": float(vb_all[m][k]) for m in METRICS},
         }
-        for ra, rb in pairs
+        for k, (ra, _) in enumerate(pairs)
     ]
     return result
 
@@ -159,6 +203,14 @@ def format_paired(result: dict[str, Any], label_a: str, label_b: str) -> str:
         f"B = {label_b} minus A = {label_a}: {result['episodes']} paired episodes in "
         f"{result['houses']} houses; {pct}% intervals resample houses "
         f"({result['resamples']} resamples)",
+    ]
+    runs = result.get("runs", [1, 1])
+    if runs != [1, 1]:
+        lines.append(
+            f"each episode's value on a side is its mean over that side's runs "
+            f"(A: {runs[0]}, B: {runs[1]})"
+        )
+    lines += [
         "",
         f"| group | episodes | metric | A | B | B - A | {pct}% interval |",
         "|---|---|---|---|---|---|---|",

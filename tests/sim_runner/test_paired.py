@@ -10,7 +10,12 @@ import numpy as np
 import pytest
 
 from sim_runner.__main__ import main
-from sim_runner.paired import cluster_interval, pair_records, paired_comparison
+from sim_runner.paired import (
+    cluster_interval,
+    pair_records,
+    paired_comparison,
+    paired_comparison_of_means,
+)
 from sim_runner.report import write_jsonl
 from tests.sim_runner.test_metrics import record
 
@@ -185,3 +190,39 @@ def test_report_merges_a_test_set_run_in_parts_and_keeps_only_the_methods_asked(
     assert "44 records from 2 runs" in out
     code, out, err = _report(capsys, str(rest), "--only", "nope", "--out", str(tmp_path / "x"))
     assert code == 2 and "no records of method nope" in err
+
+
+def test_a_side_of_several_runs_is_their_per_episode_mean(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Two seeds of one recipe against two of another: each episode's value on a side is the
+    mean over its runs, on the episodes every run holds; `report --paired A1,A2 B1,B2`."""
+    houses = [f"h{k // 2}" for k in range(20)]
+    a1, b1 = _runs([False] * 20, [True] * 20, houses)
+    a2, b2 = _runs([k % 2 == 0 for k in range(20)], [k % 4 != 0 for k in range(20)], houses)
+    result = paired_comparison_of_means([a1, a2], [b1, b2[:16]], resamples=200)
+    assert result["runs"] == [2, 2] and result["episodes"] == 16  # b2 holds e0..e15 only
+    overall = result["groups"]["all"]["success"]
+    assert overall["a"] == pytest.approx(np.mean([k % 2 == 0 for k in range(16)]) / 2)
+    assert overall["b"] == pytest.approx((1.0 + 0.75) / 2)
+    row = next(r for r in result["rows"] if r["episode_id"] == "e0")
+    assert row["success_a"] == pytest.approx(0.5) and row["success_b"] == pytest.approx(0.5)
+    # One run on each side is the plain comparison.
+    plain = paired_comparison(a1, b1, resamples=200)
+    assert plain["runs"] == [1, 1]
+    assert plain["groups"] == paired_comparison_of_means([a1], [b1], resamples=200)["groups"]
+
+    folders = [_run_folder(tmp_path / n, r) for n, r in zip("pqrs", (a1, a2, b1, b2), strict=True)]
+    p, q, r, s = (str(f) for f in folders)
+    code, out, err = _report(
+        capsys, "--paired", f"{p},{q}", f"{r},{s}", "--out", str(tmp_path / "m")
+    )
+    assert code == 0, err
+    assert "mean over that side's runs (A: 2, B: 2)" in out
+    assert "| all | 20 | success | 0.250 | 0.875 | +0.625 |" in out
+    summary = json.loads((tmp_path / "m" / "paired.json").read_text())
+    assert summary["a"] == "p+q:vlv" and summary["runs"] == [2, 2]
+    code, out, err = _report(capsys, "--paired", f"{p},{r}", s)
+    assert code == 2 and "different methods" in err
+    code, out, err = _report(capsys, "--paired", ",", s)
+    assert code == 2 and "names no run folder" in err
