@@ -207,10 +207,12 @@ def test_a_side_of_several_runs_is_their_per_episode_mean(
     assert overall["b"] == pytest.approx((1.0 + 0.75) / 2)
     row = next(r for r in result["rows"] if r["episode_id"] == "e0")
     assert row["success_a"] == pytest.approx(0.5) and row["success_b"] == pytest.approx(0.5)
-    # One run on each side is the plain comparison.
-    plain = paired_comparison(a1, b1, resamples=200)
+    # A run averaged with itself is that run: the plain comparison.
+    plain = paired_comparison(a2, b2, resamples=200)
     assert plain["runs"] == [1, 1]
-    assert plain["groups"] == paired_comparison_of_means([a1], [b1], resamples=200)["groups"]
+    assert (
+        plain["groups"] == paired_comparison_of_means([a2, a2], [b2, b2], resamples=200)["groups"]
+    )
 
     folders = [_run_folder(tmp_path / n, r) for n, r in zip("pqrs", (a1, a2, b1, b2), strict=True)]
     p, q, r, s = (str(f) for f in folders)
