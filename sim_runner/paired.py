@@ -110,14 +110,12 @@ def mean_over_runs(
     kept = list(runs[0])
     for other in runs[1:]:
         kept = [ra for ra, _ in pair_records(kept, other)]
-    ids = [r.episode_id for r in kept]
-    values = {}
-    for metric in METRICS:
-        per_run = []
-        for run in runs:
-            by_id = {r.episode_id: float(getattr(r, metric)) for r in run}
-            per_run.append([by_id[i] for i in ids])
-        values[metric] = np.mean(np.array(per_run, np.float64), axis=0)
+    by_id = [{r.episode_id: r for r in run} for run in runs]
+    aligned = [[records[k.episode_id] for k in kept] for records in by_id]
+    values = {
+        m: np.array([[float(getattr(r, m)) for r in run] for run in aligned]).mean(axis=0)
+        for m in METRICS
+    }
     return kept, values
 
 
