@@ -51,9 +51,9 @@ import numpy as np
 from tqdm import tqdm
 
 from client import encode_grid, encode_image
-from service.launcher import ServerProcess, free_port, spawn_server
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.embedded import EmbeddedEnv
+from sim_runner.launcher import ServerProcess, free_port, spawn_server
 from sim_runner.nav_env import AgentState, SimCamera
 
 EXPECTED = {"create": 201, "next_goal": 200, "delete": 204}

@@ -34,7 +34,7 @@ import httpx
 import numpy as np
 
 from client import encode_image, retry_wait
-from service.launcher import spawn_server
+from sim_runner.launcher import spawn_server
 
 IMAGES = [encode_image(np.full((96, 96, 3), 10 * i, np.uint8)) for i in range(12)]
 

@@ -25,8 +25,8 @@ import skfmm
 
 from client import Client, encode_grid
 from client.grid import OccupancyGrid
-from service.launcher import spawn_server
 from service.planning import distance_field, plan, traversible_mask
+from sim_runner.launcher import spawn_server
 
 RES = 0.05
 WALL = 2  # cells: 0.1 m walls

@@ -26,8 +26,8 @@ from bench_plan import house_map
 from tqdm import tqdm
 
 from client import Client, encode_grid, encode_image
-from service.launcher import spawn_server
 from service.planning import traversible_mask
+from sim_runner.launcher import spawn_server
 
 NODES = 20
 

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.embedded import ROOM_TYPES, EmbeddedEnv, generate_house, split_seeds
 from sim_runner.embedded.render import render
 from sim_runner.learning.probe import FAR_M, direction_values

@@ -26,11 +26,11 @@ import torch
 from tqdm import tqdm
 
 from client import Client, encode_image
-from service.launcher import spawn_server
 from service.model import load_checkpoint, make_runtime, untrained_model
 from service.model.autoselect import select_runtime
 from service.model.checkpoint import DEFAULT_CHECKPOINT
 from service.model.cpu import cpu_info
+from sim_runner.launcher import spawn_server
 
 PANORAMA = 12
 #: Cores the client threads kept busy during each HTTP run (CPU seconds of this process / wall).

@@ -23,12 +23,12 @@ from typing import Any
 
 from client import Client
 from client.grid import OccupancyGrid
-from service.launcher import spawn_server
 from sim_runner.agent import AgentConfig
 from sim_runner.calibrate import calibrate
 from sim_runner.controls import VALUE_CONTROLS, control_label, parse_label
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import generate_episodes, save_episodes
+from sim_runner.launcher import spawn_server
 from sim_runner.metrics import summarise
 from sim_runner.nav_env import SPLIT_HELP, split_arg
 from sim_runner.report import format_tables, merge_runs, read_records, write_run

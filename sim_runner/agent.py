@@ -34,8 +34,8 @@ from client.mapping import (
     MapperConfig,
     OccupancyMapper,
 )
+from client.vocabulary import DIRECTIONS, FORWARD_STEP_M, TURN_RAD
 from service.planning import segment_is_traversible, traversible_mask
-from service.vocabulary import DIRECTIONS, FORWARD_STEP_M, TURN_RAD
 from sim_runner.controls import control_values
 from sim_runner.detector import GroundTruthDetector
 from sim_runner.episodes import Episode, start_state

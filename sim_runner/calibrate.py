@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from service.policy.stopping import STOP_SCORE_THRESHOLD
+from client.vocabulary import STOP_SCORE_THRESHOLD
 from sim_runner.metrics import EpisodeRecord, spl
 
 #: The embedded simulator's success distance (its ``success.distance_m``).

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from client import ValueResult
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 
 VALUE_CONTROLS: tuple[str, ...] = (
     "right-head",

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from client.detections import Detection, detection_from_mask
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.nav_env import Observation
 
 

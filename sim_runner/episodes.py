@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.metrics import difficulty
 from sim_runner.nav_env import AgentState, NavEnv
 

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from client.grid import OccupancyGrid
-from service.vocabulary import ACTIONS, CATEGORIES, FORWARD_STEP_M, TURN_RAD
+from client.vocabulary import ACTIONS, CATEGORIES, FORWARD_STEP_M, TURN_RAD
 from sim_runner.habitat_categories import DEFAULT_CATEGORY_MAP, normalise, target_category
 from sim_runner.habitat_geometry import (
     footprint_candidates,

@@ -33,7 +33,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from client.grid import OccupancyGrid
-from service.vocabulary import FORWARD_STEP_M
+from client.vocabulary import FORWARD_STEP_M
 
 #: Goal points are searched this far (m) from an object's footprint (habitat's view points: 1 m).
 GOAL_SEARCH_RADIUS_M = 1.0

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 
 DIFFICULTIES: tuple[str, ...] = ("easy", "medium", "hard")
 #: Upper bounds (inclusive, metres) of the easy and medium bins; hard is everything above.

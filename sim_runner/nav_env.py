@@ -19,7 +19,7 @@ import numpy as np
 
 from client.grid import OccupancyGrid
 from client.mapping import CameraIntrinsics
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 
 #: The scene splits every simulator serves, disjoint: training houses, validation houses (for
 #: tuning anything), test houses (the reported tables only), and the houses the video tours
@@ -249,7 +249,7 @@ class NavEnv(Protocol):
         ...
 
     def step(self, action: str) -> StepResult:
-        """Execute one of service.vocabulary.ACTIONS; every forward move is collision-checked."""
+        """Execute one of client.vocabulary.ACTIONS; every forward move is collision-checked."""
         ...
 
     @property

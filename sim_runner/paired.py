@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.metrics import EpisodeRecord
 
 #: What is compared, per episode: the field of the record.

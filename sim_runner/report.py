@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from client.grid import OccupancyGrid
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.metrics import DIFFICULTIES, METRICS, EpisodeRecord, MeanSE, summarise
 from sim_runner.nav_env import ObjectInstance
 

@@ -48,7 +48,7 @@ def test_client_loads_no_server_or_harness_code() -> None:
 
 
 @pytest.mark.parametrize(
-    "module", ["service.planning", "service.policy", "service.vocabulary", "client.mapping"]
+    "module", ["service.planning", "service.policy", "client.vocabulary", "client.mapping"]
 )
 def test_pure_modules_load_no_web_torch_or_http(module: str) -> None:
     loaded = loaded_after(f"import {module}")

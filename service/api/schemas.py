@@ -17,8 +17,8 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from client.grid import OccupancyGrid
+from client.vocabulary import ACTIONS, CATEGORIES, DIRECTIONS
 from client.wire import decode_grid
-from service.vocabulary import ACTIONS, CATEGORIES, DIRECTIONS
 
 Action = Literal[ACTIONS]  # type: ignore[valid-type]
 # Physical bounds: every quantity within a range a robot can mean, so that the cell-space sizes

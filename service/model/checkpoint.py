@@ -21,8 +21,8 @@ from typing import Any
 
 import torch
 
+from client.vocabulary import MOVE_ACTIONS
 from service.model.qnetwork import CLASSES, IMAGENET_MEAN, IMAGENET_STD, QNetwork
-from service.vocabulary import MOVE_ACTIONS
 
 FORMAT = "vlv-qnet"
 FORMAT_VERSION = 1

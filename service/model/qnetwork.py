@@ -13,8 +13,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from client.vocabulary import CATEGORIES, MOVE_ACTIONS
 from service.model.resnet import TRUNK_CHANNELS, ResNet18Trunk
-from service.vocabulary import CATEGORIES, MOVE_ACTIONS
 
 CLASSES: tuple[str, ...] = CATEGORIES
 # ImageNet statistics of RGB in [0, 1]: what the torchvision trunk was trained with.

@@ -18,12 +18,12 @@ import cv2
 import numpy as np
 
 from client.grid import OccupancyGrid
+from client.vocabulary import DIRECTION_STEP_RAD, DIRECTIONS
 from client.wire import b64encode
 from service.pictures.canvas import cell_grays
 from service.planning import PlanningError
 from service.planning import plan as fmm_plan
 from service.policy import SessionState
-from service.vocabulary import DIRECTION_STEP_RAD, DIRECTIONS
 
 #: The map image's longer side at most, in pixels; a bigger map is subsampled (every k-th cell).
 MAP_MAX_SIDE_PX = 1024

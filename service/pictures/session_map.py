@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from client.grid import OccupancyGrid
+from client.vocabulary import DIRECTION_STEP_RAD, DIRECTIONS
 from service.pictures.canvas import (
     FONT,
     LABEL_SCALE,
@@ -34,7 +35,6 @@ from service.pictures.canvas import (
     world_to_px,
 )
 from service.policy import SessionState
-from service.vocabulary import DIRECTION_STEP_RAD, DIRECTIONS
 
 # Drawing colours, BGR.
 EDGE_BGR = (95, 95, 95)

@@ -18,10 +18,10 @@ from typing import Literal
 import numpy as np
 
 from client.grid import FREE_THRESHOLD, OCCUPIED_THRESHOLD, OccupancyGrid
+from client.vocabulary import FORWARD_STEP_M, TURN_RAD
 from service.planning import errors
 from service.planning.field import distance_field, sample_field
 from service.planning.traversible import segment_is_traversible, traversible_mask
-from service.vocabulary import FORWARD_STEP_M, TURN_RAD
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,7 @@ class Plan:
 
     distance_m: geodesic start -> nearest goal, metres.
     path_xy: (N, 2) world waypoints in metres; first = start, last within tolerance of the goal.
-    next_action: one of service.vocabulary.ACTIONS; None when no heading was given and the goal
+    next_action: one of client.vocabulary.ACTIONS; None when no heading was given and the goal
         is not reached.
     goal_index: index of the nearest goal in the goals given.
     reached: the start is already within the goal tolerance of that goal.

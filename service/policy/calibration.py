@@ -16,8 +16,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from client.vocabulary import CATEGORIES
 from service.policy.stopping import DEFAULT_STOP_DISTANCES_M
-from service.vocabulary import CATEGORIES
 
 #: The file a calibration has beside its checkpoint.
 CALIBRATION_FILE = "stop_distances.json"

@@ -26,6 +26,7 @@ import numpy as np
 
 from client.errors import CodedError
 from client.grid import OccupancyGrid
+from client.vocabulary import CATEGORIES, DIRECTIONS
 from service.planning import distance_field, traversible_mask
 from service.policy.calibration import StopDistances
 from service.policy.stopping import (
@@ -42,7 +43,6 @@ from service.policy.topological_graph import (
     near_visited,
     sample_goals,
 )
-from service.vocabulary import CATEGORIES, DIRECTIONS
 
 Feedback = Literal["reached", "infeasible", "timeout"]
 STATE_FORMAT = "vlv-session/1"

@@ -1,4 +1,4 @@
-"""Policy Stop (seed S1.3): stop when a confident detection of the target is close enough."""
+"""Policy Stop: stop when a confident detection of the target is close enough."""
 
 from __future__ import annotations
 
@@ -8,9 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from client.detections import Detection
-
-#: tau_c of S1.3: detections count for stopping above this score.
-STOP_SCORE_THRESHOLD = 0.75
+from client.vocabulary import STOP_SCORE_THRESHOLD
 
 #: d_c per category (metres of median depth in the mask), used until `sim_runner calibrate`
 #: tunes them: larger objects are seen from farther while the agent is still within 1 m.

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.vocabulary import DIRECTION_STEP_RAD, DIRECTIONS
+from client.vocabulary import DIRECTION_STEP_RAD, DIRECTIONS
 
 
 @dataclass(frozen=True)

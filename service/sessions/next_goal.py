@@ -23,12 +23,12 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from client.grid import OccupancyGrid
+from client.vocabulary import CATEGORIES
 from client.wire import decode_images
 from service.config import Settings
 from service.policy import Decision, Detection, SessionState
 from service.policy.high_level import Feedback
 from service.sessions.store import SessionStore
-from service.vocabulary import CATEGORIES
 
 if TYPE_CHECKING:
     from service.value_model import ValueModel

@@ -11,8 +11,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from client.vocabulary import CATEGORIES
 from service.planning import inflation_kernel
-from service.vocabulary import CATEGORIES
 from sim_runner.embedded.house import (
     DESIGN_AGENT_RADIUS_M,
     KIND_HEIGHT_M,

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from client.grid import OccupancyGrid
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.embedded.looks import KIND_LOOK, RGB, RoomLook, house_tints, hsv, room_look
 
 ROOM_TYPES = ("bedroom", "bathroom", "kitchen", "dining", "living", "hallway")

@@ -16,8 +16,8 @@ import cv2
 import numpy as np
 
 from client.grid import OccupancyGrid
+from client.vocabulary import ACTIONS, CATEGORIES, FORWARD_STEP_M, TURN_RAD
 from service.planning import distance_field, inflation_kernel, sample_field, traversible_mask
-from service.vocabulary import ACTIONS, CATEGORIES, FORWARD_STEP_M, TURN_RAD
 from sim_runner import nav_env
 from sim_runner.embedded.generate import generate_house
 from sim_runner.embedded.house import SPLIT_BASES, TARGET_MARGIN_M, House

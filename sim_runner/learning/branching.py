@@ -36,8 +36,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from client.vocabulary import MOVE_ACTIONS
 from service.model.qnetwork import CLASSES
-from service.vocabulary import MOVE_ACTIONS
 from sim_runner.learning.labels import Transitions
 from sim_runner.learning.qlearning import QConfig, QTrainer
 

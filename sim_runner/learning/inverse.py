@@ -19,8 +19,8 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
+from client.vocabulary import MOVE_ACTIONS
 from service.model.resnet import TRUNK_CHANNELS
-from service.vocabulary import MOVE_ACTIONS
 from sim_runner.learning.formats import check_format, config_from_dict, config_to_dict
 
 INVERSE_FORMAT = "vlv-inverse"

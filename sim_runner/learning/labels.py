@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from service.vocabulary import CATEGORIES, MOVE_ACTIONS
+from client.vocabulary import CATEGORIES, MOVE_ACTIONS
 from sim_runner.learning.formats import config_from_dict, config_to_dict
 
 # Thresholds on the detector's score, 1 - exp(-f / 0.02) + N(0, 0.05) for an instance covering

@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 
+from client.vocabulary import CATEGORIES, DIRECTIONS
 from service.model.loading import load_runtime
 from service.model.runtime import ModelRuntime
-from service.vocabulary import CATEGORIES, DIRECTIONS
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.learning.value_map import spearman, view_values
 from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg

@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from client.vocabulary import DIRECTIONS
 from service.model.agreement import PANORAMA_FORMAT
-from service.vocabulary import DIRECTIONS
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
 

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.learning.formats import check_format
 from sim_runner.nav_env import SimCamera
 

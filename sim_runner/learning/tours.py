@@ -36,8 +36,8 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from client.vocabulary import CATEGORIES, FORWARD_STEP_M, MOVE_ACTIONS, TURN_RAD
 from service.planning import distance_field, next_action, sample_field
-from service.vocabulary import CATEGORIES, FORWARD_STEP_M, MOVE_ACTIONS, TURN_RAD
 from sim_runner.detector import GroundTruthDetector
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.learning.tour_data import (

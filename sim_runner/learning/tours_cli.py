@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from service.vocabulary import MOVE_ACTIONS
+from client.vocabulary import MOVE_ACTIONS
 from sim_runner.learning.tour_data import Tours, load_tours
 from sim_runner.learning.tour_worlds import habitat_world
 from sim_runner.learning.tours import generate_tours

@@ -26,9 +26,9 @@ import numpy as np
 from tqdm import tqdm
 
 from client.grid import OccupancyGrid
+from client.vocabulary import CATEGORIES, DIRECTIONS, FORWARD_STEP_M
 from service.model import ModelRuntime, preprocess, values
 from service.model.loading import load_runtime
-from service.vocabulary import CATEGORIES, DIRECTIONS, FORWARD_STEP_M
 from sim_runner.embedded import EmbeddedEnv, HouseObject
 from sim_runner.learning.qlearning import discount_value
 from sim_runner.learning.tour_worlds import TourWorld, habitat_world

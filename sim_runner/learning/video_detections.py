@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.learning.labels import DEFAULT_THRESHOLDS
 
 #: COCO 2017's 80 detection categories, by their ids in the annotation files (1-90, with gaps).

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.learning.tour_data import load_tours
 from sim_runner.learning.video_detections import (
     COCO_CATEGORIES,

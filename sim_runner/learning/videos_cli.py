@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.learning.video_detections import (
     DEFAULT_CLASS_MAP,
     DEFAULT_MIN_AREA,

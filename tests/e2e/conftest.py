@@ -6,7 +6,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from service.launcher import ServerProcess, spawn_server
+from sim_runner.launcher import ServerProcess, spawn_server
 
 #: Limits the e2e tests probe; small so the oversize cases stay cheap.
 TEST_ENV = {

@@ -32,7 +32,7 @@ from schemathesis.checks import (
 
 from service.app import create_app
 from service.config import Settings
-from service.launcher import spawn_server
+from sim_runner.launcher import spawn_server
 
 #: Examples per operation (and per session-id variant): bounded, so the file runs in CI.
 MAX_EXAMPLES = 40

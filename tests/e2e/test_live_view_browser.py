@@ -26,9 +26,9 @@ import numpy as np
 import pytest
 
 from client import ApiError, Client
-from service.launcher import ServerProcess, spawn_server
 from service.pictures.canvas import FREE_GRAY, OCCUPIED_GRAY
 from sim_runner.embedded import EmbeddedEnv
+from sim_runner.launcher import ServerProcess, spawn_server
 from sim_runner.nav_env import AgentState
 
 KEY = "live-view-test-key-0123456789"

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from client import OccupancyGrid, encode_grid, encode_image
-from service.launcher import ServerProcess, spawn_server
+from sim_runner.launcher import ServerProcess, spawn_server
 
 KEY = "ops-test-key-0123456789"
 BASE_ENV = {

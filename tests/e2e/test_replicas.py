@@ -21,7 +21,7 @@ import pytest
 import redis
 
 from client import OccupancyGrid, encode_grid
-from service.launcher import ServerProcess, spawn_server
+from sim_runner.launcher import ServerProcess, spawn_server
 
 #: A lock left by a SIGKILLed replica frees itself after this lease (seconds).
 LEASE_S = 2

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from client import ApiError, AsyncClient, Client, Detection, OccupancyGrid, encode_grid
-from service.launcher import spawn_server
 from service.policy import Detection as PolicyDetection
 from service.policy import SessionConfig, SessionState
+from sim_runner.launcher import spawn_server
 
 RES = 0.05
 

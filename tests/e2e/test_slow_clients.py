@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import pytest
 
-from service.launcher import ServerProcess, spawn_server
+from sim_runner.launcher import ServerProcess, spawn_server
 
 pytestmark = pytest.mark.e2e
 

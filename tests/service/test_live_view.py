@@ -19,13 +19,13 @@ import pytest
 from fastapi.testclient import TestClient
 
 from client import OccupancyGrid, encode_grid
+from client.vocabulary import DIRECTIONS
 from service.api.routes import view as view_routes
 from service.app import create_app
 from service.config import Settings
 from service.pictures.live import live_view, map_image
 from service.policy import SessionConfig, SessionState
 from service.policy.high_level import Decision
-from service.vocabulary import DIRECTIONS
 
 KEYS = ("viewer-a", "viewer-b")
 POSE = {"x": 0.0, "y": 0.0, "heading_rad": 0.0}

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from client.vocabulary import MOVE_ACTIONS
 from service.model import (
     CLASSES,
     IMAGENET_MEAN,
@@ -32,7 +33,6 @@ from service.model import (
     untrained_model,
     values,
 )
-from service.vocabulary import MOVE_ACTIONS
 
 SMALL = (64, 64)
 HAS_ONNXRUNTIME = importlib.util.find_spec("onnxruntime") is not None

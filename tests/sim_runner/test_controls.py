@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from client import ValueResult
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.controls import (
     VALUE_CONTROLS,
     WRONG_CATEGORY,

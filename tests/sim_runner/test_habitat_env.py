@@ -15,7 +15,7 @@ import os
 import numpy as np
 import pytest
 
-from service.vocabulary import CATEGORIES, FORWARD_STEP_M, TURN_RAD
+from client.vocabulary import CATEGORIES, FORWARD_STEP_M, TURN_RAD
 from sim_runner.habitat_categories import DEFAULT_CATEGORY_MAP, target_category
 from sim_runner.habitat_env import HabitatEnv
 from sim_runner.habitat_geometry import (

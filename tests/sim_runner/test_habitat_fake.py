@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.vocabulary import FORWARD_STEP_M, TURN_RAD
+from client.vocabulary import FORWARD_STEP_M, TURN_RAD
 from sim_runner.habitat_categories import read_category_table
 from sim_runner.habitat_geometry import heading_to_quaternion
 from sim_runner.nav_env import AgentState, NavEnv, SimCamera

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from client.grid import OccupancyGrid
+from client.vocabulary import DIRECTIONS
 from service.pictures.canvas import world_to_px
 from service.pictures.session_map import (
     AGENT_BGR,
@@ -28,7 +29,6 @@ from service.pictures.session_map import (
     picture_view,
     render_session_png,
 )
-from service.vocabulary import DIRECTIONS
 
 STEP = 2 * math.pi / DIRECTIONS
 

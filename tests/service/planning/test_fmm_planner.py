@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from client.grid import OccupancyGrid
+from client.vocabulary import ACTIONS
 from service.planning import (
     PlanningError,
     descend,
@@ -19,7 +20,6 @@ from service.planning import (
     segment_is_traversible,
     traversible_mask,
 )
-from service.vocabulary import ACTIONS
 
 RES = 0.05
 

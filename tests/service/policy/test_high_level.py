@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from client.grid import OccupancyGrid
+from client.vocabulary import DIRECTIONS
 from service.planning import traversible_mask
 from service.policy.high_level import PolicyInputError, SessionConfig, SessionState
 from service.policy.stopping import Detection
-from service.vocabulary import DIRECTIONS
 
 RES = 0.05
 

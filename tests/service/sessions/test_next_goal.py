@@ -7,6 +7,7 @@ import asyncio
 import numpy as np
 import pytest
 
+from client.vocabulary import CATEGORIES, DIRECTIONS
 from client.wire import WireError, encode_image
 from service.batching import DynamicBatcher
 from service.config import Settings
@@ -15,7 +16,6 @@ from service.policy import PolicyInputError, SessionConfig, SessionState
 from service.sessions import InMemorySessionStore
 from service.sessions.next_goal import GoalCall, NodeLimitReached, next_goal
 from service.value_model import ValueModel
-from service.vocabulary import CATEGORIES, DIRECTIONS
 
 LIMITS = Settings(max_nodes_per_session=2, untrained=True)
 VALUES = [0.1 * i for i in range(DIRECTIONS)]

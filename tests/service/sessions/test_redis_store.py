@@ -18,13 +18,13 @@ from pathlib import Path
 import pytest
 import redis
 
-from service.launcher import free_port
 from service.sessions import (
     SessionLimitReached,
     SessionNotFound,
     SessionStoreUnavailable,
 )
 from service.sessions.redis_store import RedisSessionStore
+from sim_runner.launcher import free_port
 from tests.service.sessions.stores import Stores
 
 ROOT = Path(__file__).resolve().parents[3]

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from service.vocabulary import CATEGORIES, FORWARD_STEP_M, TURN_RAD
+from client.vocabulary import CATEGORIES, FORWARD_STEP_M, TURN_RAD
 from sim_runner.embedded import EmbeddedEnv, House
 from sim_runner.embedded.render import render
 from sim_runner.nav_env import AgentState, NavEnv, SimCamera

@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
+from client.vocabulary import CATEGORIES
 from service.planning import inflation_kernel
-from service.vocabulary import CATEGORIES
 from sim_runner.embedded.generate import generate_house
 from sim_runner.embedded.house import (
     DESIGN_AGENT_RADIUS_M,

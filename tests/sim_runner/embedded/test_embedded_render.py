@@ -8,7 +8,7 @@ import pickle
 import numpy as np
 import pytest
 
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.embedded.generate import generate_house
 from sim_runner.embedded.house import WALL_HEIGHT_M, House, split_seeds
 from sim_runner.embedded.render import render

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from client.vocabulary import CATEGORIES, FORWARD_STEP_M, MOVE_ACTIONS, TURN_RAD
 from service.planning import distance_field, sample_field
-from service.vocabulary import CATEGORIES, FORWARD_STEP_M, MOVE_ACTIONS, TURN_RAD
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.embedded.render import render
 from sim_runner.learning.tour_data import VIEWS, load_tours

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES
 from sim_runner.learning.video_detections import (
     COCO_CATEGORIES,
     DEFAULT_MIN_AREA,

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import torch
 
+from client.vocabulary import CATEGORIES
 from service.model import load_checkpoint
-from service.vocabulary import CATEGORIES
 from sim_runner.__main__ import build_parser, main
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.learning.features import TrunkSpec, extract_features, make_network

@@ -7,6 +7,11 @@
 - ``FORWARD_STEP_M`` and ``TURN_DEG``: what one ``move_forward`` and one turn do.
 - ``DIRECTIONS``: a panorama's images, one every ``TURN_DEG`` degrees, which is also the number
   of directions each node of the topological graph scores.
+- ``STOP_SCORE_THRESHOLD``: detections of the target count for Policy Stop above this score
+  (the server's stop rule and the harness's calibration of stop distances both use it).
+
+The robot, the server and the evaluation harness all import these from here (the client
+package, which each of them has), so none of them reaches into another's code for them.
 """
 
 from __future__ import annotations
@@ -24,3 +29,6 @@ TURN_RAD = math.radians(TURN_DEG)
 
 DIRECTIONS = round(360.0 / TURN_DEG)
 DIRECTION_STEP_RAD = 2.0 * math.pi / DIRECTIONS
+
+#: Detections count for Policy Stop above this score.
+STOP_SCORE_THRESHOLD = 0.75
