@@ -3,7 +3,8 @@
 habitat-sim is distributed through conda only, so it is imported lazily in ``HabitatEnv``'s
 constructor; this module imports (and its frame conversions run) without it.
 
-Frames, headings and goal points: ``sim_runner.habitat_geometry``.
+Frames, headings and goal points: ``sim_runner.habitat_geometry``; the simulator's
+configuration (sensors, actions, agent): ``sim_runner.habitat_config``.
 """
 
 from __future__ import annotations
@@ -16,13 +17,20 @@ import cv2
 import numpy as np
 
 from client.grid import OccupancyGrid
-from client.vocabulary import ACTIONS, CATEGORIES, FORWARD_STEP_M, TURN_RAD
-from sim_runner.habitat_categories import DEFAULT_CATEGORY_MAP, normalise, target_category
+from client.vocabulary import ACTIONS, CATEGORIES
+from sim_runner.habitat_categories import DEFAULT_CATEGORY_MAP, normalise
+from sim_runner.habitat_config import (
+    disjoint_splits,
+    import_habitat_sim,
+    observation,
+    rotation_coeffs,
+    simulator_configuration,
+    target_objects,
+)
 from sim_runner.habitat_geometry import (
     footprint_candidates,
     habitat_to_world,
     heading_to_quaternion,
-    lookup_ids,
     nearest_ring,
     quaternion_to_heading,
     topdown_view_to_grid,
@@ -56,22 +64,6 @@ _NAVIGABLE_Y_TOL_M = 0.5
 _FLOOR_PROBE_STEP_M = 1.0
 _MAX_SAMPLE_TRIES = 20
 _MAX_REMEMBERED_HEIGHTS = 200_000  # per scene: floor heights of points sample_navigable returned
-
-_UUID_RGB = "rgb"
-_UUID_DEPTH = "depth"
-_UUID_SEMANTIC = "semantic"
-
-
-def _aabb_center_size(aabb: Any) -> tuple[np.ndarray, np.ndarray]:
-    """(centre (3,), size (3,)) of a semantic object's box, Habitat metres.
-
-    habitat-sim >= 0.3.3 returns a magnum Range3D (center() and size() methods); older releases
-    a BBox with center and sizes properties.
-    """
-    center = aabb.center() if callable(aabb.center) else aabb.center
-    size = aabb.size() if callable(getattr(aabb, "size", None)) else aabb.sizes
-    center = np.asarray(center, dtype=np.float64).reshape(3)
-    return center, np.asarray(size, dtype=np.float64).reshape(3)
 
 
 def _height_key(x: float, y: float) -> tuple[float, float]:
@@ -118,29 +110,14 @@ class HabitatEnv:
         view_points: Mapping[tuple[str, str], np.ndarray] | None = None,
         success: SuccessCriterion = OBJECTNAV_SUCCESS,
     ) -> None:
-        self._scenes_by_split = {s: list(ids) for s, ids in scenes_by_split.items()}
-        seen: dict[str, str] = {}
-        for split, ids in self._scenes_by_split.items():
-            for scene in ids:
-                if scene in seen and seen[scene] != split:
-                    raise ValueError(f"scene {scene!r} is in splits {seen[scene]!r} and {split!r}")
-                seen[scene] = split
+        self._scenes_by_split = disjoint_splits(scenes_by_split)
         mapping = DEFAULT_CATEGORY_MAP if category_map is None else category_map
         bad = sorted(set(mapping.values()) - set(CATEGORIES))
         if bad:
             raise ValueError(f"category_map values must be in {CATEGORIES}, got {bad}")
         if not (agent_radius_m > 0 and agent_height_m > 0):
             raise ValueError("agent_radius_m and agent_height_m must be > 0")
-        try:
-            import habitat_sim
-        except ImportError as e:
-            raise RuntimeError(
-                "habitat-sim is not installed: the Habitat backend needs it; install it with conda "
-                "(conda install habitat-sim -c conda-forge -c aihabitat), or use the embedded "
-                "simulator"
-            ) from e
-
-        self._hs = habitat_sim
+        self._hs = import_habitat_sim()
         self.camera = camera
         self.agent_radius_m = float(agent_radius_m)
         self.agent_height_m = float(agent_height_m)
@@ -176,7 +153,15 @@ class HabitatEnv:
         """Make scene_id current: (re)configure the simulator, fit the navmesh, index objects."""
         if scene_id == self._scene_id and self._sim is not None:
             return
-        config = self._make_config(scene_id)
+        config = simulator_configuration(
+            self._hs,
+            scene_id,
+            self._scene_dataset_config,
+            self.camera,
+            (self.agent_radius_m, self.agent_height_m),
+            allow_sliding=self._allow_sliding,
+            gpu_device_id=self._gpu_device_id,
+        )
         if self._sim is None:
             self._sim = self._hs.Simulator(config)
         else:
@@ -239,7 +224,7 @@ class HabitatEnv:
             return AgentState(0.0, 0.0, 0.0)
         s = self._sim.get_agent(0).get_state()
         x, y = habitat_to_world(s.position)
-        heading = quaternion_to_heading(self._coeffs(s.rotation))
+        heading = quaternion_to_heading(rotation_coeffs(s.rotation))
         return AgentState(x, y, heading, float(np.asarray(s.position)[1]))
 
     def objects(self) -> list[ObjectInstance]:
@@ -318,48 +303,6 @@ class HabitatEnv:
 
     # -- configuration -------------------------------------------------------------------------
 
-    def _make_config(self, scene_id: str) -> Any:
-        hs = self._hs
-        sim_cfg = hs.SimulatorConfiguration()
-        sim_cfg.scene_id = scene_id
-        if self._scene_dataset_config is not None:
-            sim_cfg.scene_dataset_config_file = self._scene_dataset_config
-        sim_cfg.enable_physics = False  # navmesh stepping is all the discrete agent needs
-        sim_cfg.allow_sliding = self._allow_sliding
-        sim_cfg.gpu_device_id = self._gpu_device_id
-        sensors = [
-            self._camera_spec(_UUID_RGB, hs.SensorType.COLOR),
-            self._camera_spec(_UUID_DEPTH, hs.SensorType.DEPTH),
-            self._camera_spec(_UUID_SEMANTIC, hs.SensorType.SEMANTIC),
-        ]
-        turn_deg = math.degrees(TURN_RAD)
-        actions = {
-            "move_forward": hs.agent.ActionSpec(
-                "move_forward", hs.agent.ActuationSpec(amount=FORWARD_STEP_M)
-            ),
-            "turn_left": hs.agent.ActionSpec("turn_left", hs.agent.ActuationSpec(amount=turn_deg)),
-            "turn_right": hs.agent.ActionSpec(
-                "turn_right", hs.agent.ActuationSpec(amount=turn_deg)
-            ),
-        }
-        agent_cfg = hs.agent.AgentConfiguration(
-            height=self.agent_height_m,
-            radius=self.agent_radius_m,
-            sensor_specifications=sensors,
-            action_space=actions,
-        )
-        return hs.Configuration(sim_cfg, [agent_cfg])
-
-    def _camera_spec(self, uuid: str, sensor_type: Any) -> Any:
-        spec = self._hs.CameraSensorSpec()
-        spec.uuid = uuid
-        spec.sensor_type = sensor_type
-        spec.sensor_subtype = self._hs.SensorSubType.PINHOLE
-        spec.resolution = [self.camera.height, self.camera.width]  # [rows, cols]
-        spec.position = [0.0, self.camera.height_m, 0.0]  # above the agent's base, zero pitch
-        spec.hfov = float(self.camera.hfov_deg)  # degrees; the setter wraps it in magnum.Deg
-        return spec
-
     def _fit_navmesh(self) -> None:
         """Rebuild the navmesh for our agent's cylinder unless the loaded one already fits it."""
         hs, sim = self._hs, self._sim
@@ -377,19 +320,7 @@ class HabitatEnv:
 
     def _index_objects(self) -> None:
         """Target objects of the semantic scene and the id -> category / instance tables."""
-        scene = self._sim.semantic_scene
-        self._objects, self._boxes = [], {}
-        for obj in getattr(scene, "objects", None) or []:
-            if obj is None or obj.category is None:
-                continue
-            category = target_category(obj.category.name(), self._category_map)
-            sid = int(obj.semantic_id)
-            if category is None or sid < 0:
-                continue
-            center, size = _aabb_center_size(obj.aabb)
-            self._boxes[sid] = (center, size)
-            x, y = habitat_to_world(center)
-            self._objects.append(ObjectInstance(sid, category, (x, y)))
+        self._objects, self._boxes = target_objects(self._sim.semantic_scene, self._category_map)
         n = max(self._boxes, default=0) + 1
         self._category_of_id = np.full(n, -1, dtype=np.int16)
         self._instance_of_id = np.full(n, -1, dtype=np.int32)
@@ -538,32 +469,10 @@ class HabitatEnv:
     # -- plumbing ------------------------------------------------------------------------------
 
     def _observation(self, obs: Mapping[str, Any]) -> Observation:
-        """Habitat's sensor dict -> Observation (RGB uint8, depth m, category / instance ids)."""
-        rgb = np.ascontiguousarray(np.asarray(obs[_UUID_RGB])[..., :3], dtype=np.uint8)
-        depth = np.asarray(obs[_UUID_DEPTH], dtype=np.float32)
-        depth = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
-        if depth.ndim == 3:
-            depth = depth[..., 0]
-        ids = np.asarray(obs[_UUID_SEMANTIC])
-        if ids.ndim == 3:
-            ids = ids[..., 0]
-        return Observation(
-            rgb=rgb,
-            depth=depth,
-            semantic=lookup_ids(self._category_of_id, ids),
-            instance=lookup_ids(self._instance_of_id, ids),
-        )
+        return observation(obs, self._category_of_id, self._instance_of_id)
 
     def _agent_position(self) -> np.ndarray:
         return np.asarray(self._sim.get_agent(0).get_state().position, dtype=np.float64)
-
-    def _coeffs(self, rotation: Any) -> np.ndarray:
-        """[x, y, z, w] of a rotation habitat returns (numpy-quaternion) or an array."""
-        if isinstance(rotation, (np.ndarray, list, tuple)):
-            return np.asarray(rotation, dtype=np.float64)
-        from habitat_sim.utils.common import quat_to_coeffs
-
-        return np.asarray(quat_to_coeffs(rotation), dtype=np.float64)
 
     def _require_sim(self) -> Any:
         if self._sim is None:
