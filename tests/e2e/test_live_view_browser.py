@@ -7,15 +7,14 @@ scores. The key reaches the page in its address's fragment and must never appear
 server's log. The screenshot is saved into the test's output folder (its path is printed) and
 must show the map's greys, the graph's nodes and the open directions' blue.
 
-The test skips when chromium or chromedriver is missing, unless VLV_TEST_BROWSER=required (as
-``.ci/run`` sets it), where a missing browser fails it.
+The browser comes from tests/e2e/conftest.py's ``browser`` fixture: it skips when chromium or
+chromedriver is missing, unless VLV_TEST_BROWSER=required (as ``.ci/run`` sets it), where a
+missing browser fails it.
 """
 
 from __future__ import annotations
 
 import math
-import os
-import shutil
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -32,43 +31,8 @@ from sim_runner.launcher import ServerProcess, spawn_server
 from sim_runner.nav_env import AgentState
 
 KEY = "live-view-test-key-0123456789"
-CHROME_FLAGS = (
-    "--headless=new",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--window-size=1400,1000",
-)
 OPEN_BLUE_RGB = (30, 130, 215)  # the page's open-direction colour (#1e82d7)
 WAIT_S = 20.0
-
-
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
-    chromium, driver_path = shutil.which("chromium"), shutil.which("chromedriver")
-    if chromium is None or driver_path is None:
-        why = "no chromium/chromedriver here (Debian: apt install chromium chromium-driver)"
-        if os.environ.get("VLV_TEST_BROWSER") == "required":
-            pytest.fail(why)
-        pytest.skip(why)
-    webdriver = pytest.importorskip("selenium.webdriver")
-    from selenium.webdriver.chrome.service import Service
-
-    options = webdriver.ChromeOptions()
-    options.binary_location = chromium
-    for flag in (*CHROME_FLAGS, f"--user-data-dir={tmp_path_factory.mktemp('chromium')}"):
-        options.add_argument(flag)
-    # The driver's path is given, so selenium never looks for (or downloads) one.
-    driver = webdriver.Chrome(service=Service(executable_path=driver_path), options=options)
-    driver.set_page_load_timeout(30)
-    try:
-        yield driver
-    finally:
-        driver.quit()
 
 
 @pytest.fixture(scope="module")
