@@ -36,7 +36,10 @@ import numpy as np
 from client import encode_image, retry_wait
 from sim_runner.launcher import spawn_server
 
-IMAGES = [encode_image(np.full((96, 96, 3), 10 * i, np.uint8)) for i in range(12)]
+
+def panorama() -> list[str]:
+    """The 12 encoded 96x96 images every request carries (made per phase, not at import)."""
+    return [encode_image(np.full((96, 96, 3), 10 * i, np.uint8)) for i in range(12)]
 
 
 def metric(url: str, name: str) -> float:
@@ -55,6 +58,7 @@ def rss_mb(pid: int) -> float:
 
 
 def phase(url: str, clients: int, seconds: float, deadline_s: float | None, pid: int) -> dict:
+    images = panorama()
     delivered: list[float] = []
     after_window = [0]  # answers that came after the phase ended: not in its goodput
     refused = [0]
@@ -68,7 +72,7 @@ def phase(url: str, clients: int, seconds: float, deadline_s: float | None, pid:
             while time.monotonic() < stop_at:
                 t0 = time.perf_counter()
                 try:
-                    r = c.post("/v1/value", json={"images": IMAGES}, headers=headers)
+                    r = c.post("/v1/value", json={"images": images}, headers=headers)
                 except httpx.TimeoutException:
                     with lock:
                         timed_out[0] += 1
