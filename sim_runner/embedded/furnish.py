@@ -3,7 +3,9 @@
 Furnisher puts each room's furniture (by room type: beds and nightstands, toilets and baths,
 counters and tables with chairs, couches...) against walls or free-standing, off the door
 approaches, keeping each room's navigable floor one piece and every target object reachable by
-an agent of DESIGN_AGENT_RADIUS_M. Each house jitters the colour families of the kinds.
+an agent of DESIGN_AGENT_RADIUS_M. Each house jitters the colour families of the kinds. In
+the contents world (given its ContentsLooks) a piece takes the same footprint but is built from
+the parts of its kind (sim_runner.embedded.furniture_shapes) in colours of the shared pool.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import numpy as np
 
 from client.vocabulary import CATEGORIES
 from service.planning import inflation_kernel
+from sim_runner.embedded.furniture_shapes import detail_parts
 from sim_runner.embedded.house import (
     DESIGN_AGENT_RADIUS_M,
     KIND_HEIGHT_M,
@@ -26,14 +29,21 @@ from sim_runner.embedded.house import (
     paint,
 )
 from sim_runner.embedded.layout import OPPOSITE, CellUnits, Rect
-from sim_runner.embedded.looks import KIND_LOOK, hsv
+from sim_runner.embedded.looks import KIND_LOOK, ContentsLooks, hsv
 
 
 class Furnisher(CellUnits):
     """Places furniture room by room, keeping door approaches clear and each room connected."""
 
-    def __init__(self, house: House, rects: list[Rect], rng: np.random.Generator) -> None:
+    def __init__(
+        self,
+        house: House,
+        rects: list[Rect],
+        rng: np.random.Generator,
+        contents: ContentsLooks | None = None,
+    ) -> None:
         self.house = house
+        self.contents = contents
         self.rects = rects
         self.rng = rng
         self.res = house.resolution_m
@@ -76,10 +86,12 @@ class Furnisher(CellUnits):
         kind: str,
         parts: list[tuple[Rect, float, int]],
         category: str | None = None,
+        side: str = "",
     ) -> bool:
         """Put an object made of (rect, height_m, surface) parts into room ri, if it fits
         inside the room, on bare floor, off the door approaches, and leaves the room's
-        navigable floor one piece (and a target reachable)."""
+        navigable floor one piece (and a target reachable). side: the wall its back is
+        against ("" when free-standing)."""
         h = self.house
         room = self.rects[ri]
         for rect, _, _ in parts:
@@ -91,19 +103,25 @@ class Furnisher(CellUnits):
             if (h.height[sl] > 0).any() or self.clear[sl].any():
                 return False
         oid = len(h.objects)
+        x0 = min(p[0].x0 for p in parts)
+        y0 = min(p[0].y0 for p in parts)
+        x1 = max(p[0].x1 for p in parts)
+        y1 = max(p[0].y1 for p in parts)
+        if self.contents is not None:  # the same cells, built from the kind's parts
+            parts = detail_parts(kind, Rect(x0, y0, x1, y1), side, self.res)
         for rect, height, surface in parts:
             paint(h, (rect.y0, rect.x0, rect.y1, rect.x1), height, surface, oid, category)
         if not self._room_ok(ri, oid if category is not None else None):
             for rect, _, _ in parts:
                 paint(h, (rect.y0, rect.x0, rect.y1, rect.x1), 0.0, SURFACE_FLOOR, -1, None)
             return False
-        x0 = min(p[0].x0 for p in parts)
-        y0 = min(p[0].y0 for p in parts)
-        x1 = max(p[0].x1 for p in parts)
-        y1 = max(p[0].y1 for p in parts)
         bbox = (y0, x0, y1, x1)
         main, accent = self.kind_hsv[kind]
         dv = self.rng.uniform(-0.03, 0.03)
+        colours = (hsv(main[0], main[1], main[2] + dv), hsv(accent[0], accent[1], accent[2] + dv))
+        trim = None
+        if self.contents is not None:
+            *colours, trim = self.contents.object_colours(kind)
         h.objects.append(
             HouseObject(
                 id=oid,
@@ -113,8 +131,10 @@ class Furnisher(CellUnits):
                 bbox_rc=bbox,
                 bbox_xy=h.rect_xy(bbox),
                 height_m=max(p[1] for p in parts),
-                rgb=hsv(main[0], main[1], main[2] + dv),
-                accent_rgb=hsv(accent[0], accent[1], accent[2] + dv),
+                rgb=colours[0],
+                accent_rgb=colours[1],
+                trim_rgb=trim,
+                facing=side,
             )
         )
         return True
@@ -208,7 +228,7 @@ class Furnisher(CellUnits):
             else:
                 strip, rest = self.strip(rect, side, self.c(back[0]))
                 parts = [(strip, back[1], SURFACE_ACCENT), (rest, height, SURFACE_MAIN)]
-            if self.place(ri, kind, parts, category):
+            if self.place(ri, kind, parts, category, side):
                 return rect, side
         return None
 
@@ -216,7 +236,7 @@ class Furnisher(CellUnits):
         """A chair with its backrest on back_side, placed at rect (already sized)."""
         strip, rest = self.strip(rect, back_side, self.c(0.1))
         parts = [(strip, KIND_HEIGHT_M["chair"], SURFACE_ACCENT), (rest, 0.45, SURFACE_MAIN)]
-        return self.place(ri, "chair", parts, "chair")
+        return self.place(ri, "chair", parts, "chair", back_side)
 
     # -- rooms -------------------------------------------------------------------------------
 
@@ -276,7 +296,8 @@ class Furnisher(CellUnits):
             y0 = bed.y0 - gap - s if offset < 0 else bed.y1 + gap
             x0 = bed.x0 if side == "W" else bed.x1 - depth
             rect = Rect(x0, y0, x0 + depth, y0 + s)
-        self.place(ri, "nightstand", [(rect, KIND_HEIGHT_M["nightstand"], SURFACE_MAIN)])
+        parts = [(rect, KIND_HEIGHT_M["nightstand"], SURFACE_MAIN)]
+        self.place(ri, "nightstand", parts, None, side)
 
     def desk(self, ri: int) -> None:
         placed = self.wall_item(ri, "desk", (1.0, 1.4), (0.55, 0.65))

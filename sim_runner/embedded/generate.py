@@ -24,10 +24,20 @@ from sim_runner.embedded.house import (
     Room,
 )
 from sim_runner.embedded.layout import Layout, Rect, shared_wall
-from sim_runner.embedded.looks import LookNoise, house_tints, hsv, room_look
+from sim_runner.embedded.looks import (
+    DEFAULT_WORLD,
+    ContentsLooks,
+    LookNoise,
+    check_world,
+    house_tints,
+    hsv,
+    room_look,
+)
 
 
-def generate_house(seed: int, resolution_m: float = 0.05, look_noise: float = 0.0) -> House:
+def generate_house(
+    seed: int, resolution_m: float = 0.05, look_noise: float = 0.0, world: str = DEFAULT_WORLD
+) -> House:
     """The house of a seed: deterministic, 5-12 rooms, 60-250 m2, navigable space connected.
 
     The same (seed, resolution_m) always gives the same house; another resolution gives a
@@ -38,23 +48,42 @@ def generate_house(seed: int, resolution_m: float = 0.05, look_noise: float = 0.
     layout and the furniture are the same at every look_noise (the draws come from a stream
     of their own), so are the episodes.
 
+    world, one of WORLDS: "classic" paints each room type its own walls and floor and each
+    furniture kind its own colours; "contents" draws walls and floors from one pool per house
+    whatever the room's type, builds each piece from its kind's parts and textures, and draws
+    every kind's colours from one shared pool (sim_runner.embedded.looks). The cells every
+    piece occupies, so the navigable space and the episodes, are the same in both worlds.
+    look_noise applies to the classic world only.
+
     Tries successive attempts of the same seed until one passes every check (a layout with
     the right room counts and area, furniture that leaves each room connected, every target
     reachable by an agent of DESIGN_AGENT_RADIUS_M).
     """
     if not (0.0 <= look_noise <= 1.0):
         raise ValueError(f"look_noise must be in [0, 1], got {look_noise}")
+    if check_world(world) != "classic" and look_noise > 0:
+        raise ValueError("look_noise applies to the classic world only")
     for attempt in range(200):
         rng = np.random.default_rng([seed, attempt])
         looks = LookNoise(look_noise, np.random.default_rng([seed, attempt, 1]))
-        house = _attempt(seed, rng, resolution_m, looks)
+        contents = None
+        if world == "contents":  # its looks from a stream of their own: the same cells
+            contents = ContentsLooks(np.random.default_rng([seed, attempt, 2]))
+        house = _attempt(seed, rng, resolution_m, looks, contents)
         if house is not None:
             return house
     raise RuntimeError(f"no valid house for seed {seed} in 200 attempts")
 
 
-def _attempt(seed: int, rng: np.random.Generator, res: float, looks: LookNoise) -> House | None:
-    """One try at a house; None when it fails a check."""
+def _attempt(
+    seed: int,
+    rng: np.random.Generator,
+    res: float,
+    looks: LookNoise,
+    contents: ContentsLooks | None = None,
+) -> House | None:
+    """One try at a house; None when it fails a check. contents: the contents world's looks
+    (the classic looks are drawn all the same, so that the layout's draws do not change)."""
     layout = Layout(rng, res)
     hubs = layout.public_wing()
     if not hubs:
@@ -87,6 +116,8 @@ def _attempt(seed: int, rng: np.random.Generator, res: float, looks: LookNoise) 
     for i, r in enumerate(rects):
         bbox = (r.y0, r.x0, r.y1, r.x1)
         look = looks.swap(room_look(rng, kinds[i], tints), kinds[i], tints)
+        if contents is not None:
+            look = contents.room_look()
         house.rooms.append(Room(i, kinds[i], layout.tags[i], bbox, house.rect_xy(bbox), look))
     frame_v = rng.uniform(0.9, 1.0) if rng.random() < 0.6 else rng.uniform(0.2, 0.3)
     house.frame_rgb = hsv(30, 0.1 if frame_v > 0.5 else 0.5, frame_v)
@@ -95,7 +126,9 @@ def _attempt(seed: int, rng: np.random.Generator, res: float, looks: LookNoise) 
     for a, b, kind in layout.links:
         _carve(house, layout, rects, a, b, kind == "open")
 
-    if not Furnisher(house, rects, rng).furnish():
+    if contents is not None:
+        house.world = "contents"
+    if not Furnisher(house, rects, rng, contents).furnish():
         return None
     if not _connected(house):
         return None

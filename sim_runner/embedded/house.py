@@ -21,7 +21,15 @@ import numpy as np
 
 from client.grid import OccupancyGrid
 from client.vocabulary import CATEGORIES
-from sim_runner.embedded.looks import KIND_LOOK, RGB, RoomLook, house_tints, hsv, room_look
+from sim_runner.embedded.looks import (
+    DEFAULT_WORLD,
+    KIND_LOOK,
+    RGB,
+    RoomLook,
+    house_tints,
+    hsv,
+    room_look,
+)
 
 ROOM_TYPES = ("bedroom", "bathroom", "kitchen", "dining", "living", "hallway")
 WALL_HEIGHT_M = 2.5
@@ -36,6 +44,7 @@ SURFACE_WALL = 1
 SURFACE_FRAME = 2  # wall cells beside a doorway, painted in the house's frame colour
 SURFACE_MAIN = 3  # a furniture body
 SURFACE_ACCENT = 4  # a furniture part in its second colour: headboard, backrest, tank
+SURFACE_TRIM = 5  # a part in its third colour (the contents world): pillows, lamp, screen
 
 #: The first house seed of each split (one of sim_runner.nav_env.SPLITS).
 #: Seeds from 5_000_000 on belong to no split: "seeds:START:COUNT" houses nobody has tuned on.
@@ -103,7 +112,9 @@ class HouseObject:
     """A piece of furniture. category is one of CATEGORIES for target objects, None for clutter.
 
     bbox_rc / bbox_xy: its footprint like Room's; room: the room index; height_m: its top;
-    rgb / accent_rgb: its colours (0-1).
+    rgb / accent_rgb / trim_rgb: the colours (0-1) of its SURFACE_MAIN, SURFACE_ACCENT and
+    SURFACE_TRIM parts (trim: the contents world only; None: the accent); facing: the side of
+    the room whose wall its back is against ("N", "S", "E", "W"), "" when free-standing.
     """
 
     id: int
@@ -115,6 +126,8 @@ class HouseObject:
     height_m: float
     rgb: RGB
     accent_rgb: RGB
+    trim_rgb: RGB | None = None
+    facing: str = ""
 
     @property
     def center_xy(self) -> tuple[float, float]:
@@ -129,7 +142,8 @@ class House:
     height float32 metres (top of what occupies the cell, 0 = floor); semantic int16 index into
     CATEGORIES of a target object's cells, -1 elsewhere; instance int32 object id (targets and
     clutter) or -1; room int16 room index of floor cells (doorways split at the wall's midline),
-    -1 on walls, furniture keeps its room; surface uint8 SURFACE_* id.
+    -1 on walls, furniture keeps its room; surface uint8 SURFACE_* id. world: which of the
+    looks' WORLDS it belongs to (the renderer textures the contents world's furniture).
     """
 
     seed: int | None
@@ -145,6 +159,7 @@ class House:
     objects: list[HouseObject] = field(default_factory=list)
     frame_rgb: RGB = (0.95, 0.95, 0.93)
     ceiling_rgb: RGB = (0.93, 0.93, 0.90)
+    world: str = DEFAULT_WORLD
     #: Bumped on every change so that the renderer's cached tables stay in step.
     version: int = 0
     #: The renderer's lookup tables for this house (built on first use).

@@ -1,17 +1,25 @@
 """Looks of the embedded houses: wall colour families, floor patterns, furniture colours.
 
-Each room type has a wall colour family (tinted once per house by house_tints, jittered per room
-by room_look) and a floor pattern (FLOOR_PATTERNS: planks, tiles, checker, carpet), held in a
-RoomLook. Each furniture kind (KINDS) has a main and an accent colour family (KIND_LOOK). Colours
-are RGB in 0-1, made from HSV with the hue in degrees (hsv). Nothing here knows about grids.
+Two worlds (WORLDS) differ in their looks. In the classic world each room type has a wall
+colour family (tinted once per house by house_tints, jittered per room by room_look) and a
+floor pattern (FLOOR_PATTERNS: planks, tiles, checker, carpet), held in a RoomLook, and each
+furniture kind (KINDS) has a main and an accent colour family (KIND_LOOK). In the contents
+world (ContentsLooks) walls and floors come from one pool per house whatever the room's type,
+and each kind's colours from one pool of materials shared by every kind: a room is told by its
+furniture, and a piece of furniture by its shape and texture. Colours are RGB in 0-1, made from
+HSV with the hue in degrees (hsv). Nothing here knows about grids.
 """
 
 from __future__ import annotations
 
 import colorsys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+
+#: The worlds of the embedded houses; "classic" is the default (see the module's docstring).
+WORLDS = ("classic", "contents")
+DEFAULT_WORLD = "classic"
 
 #: Floor patterns, by the id in RoomLook.floor_pattern_id.
 FLOOR_PATTERNS = ("planks", "tiles", "checker", "carpet")
@@ -134,3 +142,81 @@ class LookNoise:
         if not swapped or other == kind:
             return look
         return room_look(self.rng, other, tints)
+
+
+def check_world(world: str) -> str:
+    """world if it is one of WORLDS, else ValueError."""
+    if world not in WORLDS:
+        raise ValueError(f"unknown world {world!r}; expected one of {WORLDS}")
+    return world
+
+
+# Materials of the contents world's furniture, every kind drawing from all of them: (hue range
+# in degrees, saturation range, value range).
+_MATERIALS = (
+    ((22.0, 40.0), (0.30, 0.50), (0.60, 0.82)),  # light wood
+    ((12.0, 32.0), (0.45, 0.70), (0.22, 0.45)),  # dark wood
+    ((0.0, 360.0), (0.00, 0.05), (0.85, 0.97)),  # white
+    ((0.0, 360.0), (0.00, 0.08), (0.35, 0.70)),  # grey
+    ((0.0, 360.0), (0.00, 0.10), (0.08, 0.22)),  # black
+    ((0.0, 360.0), (0.30, 0.70), (0.30, 0.75)),  # dyed fabric, painted wood
+    ((0.0, 360.0), (0.12, 0.35), (0.70, 0.90)),  # pastel
+)
+#: Wall and floor looks a contents house draws its rooms' from.
+POOL_WALLS = 3
+POOL_FLOORS = 3
+
+
+def material(rng: np.random.Generator) -> tuple[float, float, float]:
+    """An HSV colour (hue in degrees) of a random material of the contents world."""
+    hue, sat, val = _MATERIALS[int(rng.integers(len(_MATERIALS)))]
+    return (rng.uniform(*hue), rng.uniform(*sat), rng.uniform(*val))
+
+
+def pooled_floor(rng: np.random.Generator, wall: RGB) -> RoomLook:
+    """A floor of any pattern and colour, under a given wall colour (the contents world)."""
+    u = rng.uniform
+    pattern = int(rng.integers(len(FLOOR_PATTERNS)))
+    axis = int(rng.integers(2))
+    if pattern == 0:  # wood planks
+        wood = hsv(u(15, 42), u(0.25, 0.65), u(0.3, 0.75))
+        seam = tuple(0.55 * c for c in wood)
+        return RoomLook(wall, 0, wood, seam, u(0.12, 0.22), axis)  # type: ignore[arg-type]
+    if pattern == 1:  # tiles, any colour, grey or pale grout
+        tile = hsv(u(0, 360), u(0.0, 0.5), u(0.4, 0.95))
+        return RoomLook(wall, 1, tile, hsv(0, 0, u(0.35, 0.85)), u(0.15, 0.7), axis)
+    if pattern == 2:  # checker
+        hue = u(0, 360)
+        dark, light = hsv(hue, u(0, 0.3), u(0.12, 0.35)), hsv(hue, u(0, 0.12), u(0.75, 0.95))
+        return RoomLook(wall, 2, light, dark, u(0.25, 0.5), axis)
+    carpet = hsv(u(0, 360), u(0.05, 0.35), u(0.35, 0.75))
+    return RoomLook(wall, 3, carpet, carpet, 0.05, axis)
+
+
+class ContentsLooks:
+    """The looks of one house of the contents world, drawn from a stream of their own.
+
+    Walls: POOL_WALLS paint colours of any hue; floors: POOL_FLOORS floors of any pattern; each
+    room takes one of each at random, whatever its type. Furniture: each kind's main, accent and
+    trim colours are drawn (per house) from the materials every kind shares (material).
+    """
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+        u = rng.uniform
+        self.walls = [hsv(u(0, 360), u(0.05, 0.55), u(0.55, 0.9)) for _ in range(POOL_WALLS)]
+        self.floors = [pooled_floor(rng, self.walls[0]) for _ in range(POOL_FLOORS)]
+        self.kinds = {kind: (material(rng), material(rng), material(rng)) for kind in KINDS}
+
+    def room_look(self) -> RoomLook:
+        """A room's look: a wall and a floor of the house's pools (the room type plays no part)."""
+        wall = self.walls[int(self.rng.integers(POOL_WALLS))]
+        floor = self.floors[int(self.rng.integers(POOL_FLOORS))]
+        v = self.rng.uniform(-0.03, 0.03)
+        wall = tuple(min(max(c * (1.0 + v), 0.0), 1.0) for c in wall)
+        return replace(floor, wall_rgb=wall)
+
+    def object_colours(self, kind: str) -> tuple[RGB, RGB, RGB]:
+        """(main, accent, trim) RGB of one object of a kind: the house's, its value jittered."""
+        dv = self.rng.uniform(-0.04, 0.04)
+        return tuple(hsv(h, s, v + dv) for h, s, v in self.kinds[kind])  # type: ignore[return-value]

@@ -28,29 +28,33 @@ from sim_runner.embedded.house import (
     SURFACE_ACCENT,
     SURFACE_FRAME,
     SURFACE_MAIN,
+    SURFACE_TRIM,
     SURFACE_WALL,
     WALL_HEIGHT_M,
     House,
 )
-from sim_runner.embedded.looks import FLOOR_PATTERNS, RoomLook
+from sim_runner.embedded.textures import FALLBACK_RGB, TEXELS, FurnitureTextures, floor_texture
 from sim_runner.nav_env import Observation, SimCamera
 
 DEFAULT_MAX_RANGE_M = 12.0
 # Ray lengths tried before max_range_m, metres: most views close within the first.
 _STAGES_M = (4.0, 8.0)
 _SLOPE_CLIP = 1.0e4
-_TEXELS = 64  # floor textures are _TEXELS x _TEXELS over one period of the pattern
+_TEXELS = TEXELS
 _NO_HIT_RGB = (0.05, 0.05, 0.05)
-_FALLBACK_RGB = (0.6, 0.6, 0.6)
+_FALLBACK_RGB = FALLBACK_RGB
+#: render_surfaces' id of a pixel that sees the ceiling or nothing.
+SURFACE_NONE = 255
 
 
 @dataclass
 class _Tables:
     """A house's grids, flattened, and one palette of every colour a pixel can take.
 
-    palette rows: wall colour per room (+1 fallback), main and accent colour per object (+1
-    fallback pair), the door frame, the ceiling, no return, then each room's floor texture
+    palette rows: wall colour per room (+1 fallback), main, accent and trim colour per object
+    (+1 fallback triple), the door frame, the ceiling, no return, then each room's floor texture
     (+1 fallback), _TEXELS^2 texels each. Floor textures repeat every (period_x, period_y) m.
+    textures: the furniture's looks in the contents world (None in the classic world).
     """
 
     version: int
@@ -71,6 +75,7 @@ class _Tables:
     base_floor: int
     period_x: np.ndarray  # (R + 1,) metres
     period_y: np.ndarray  # (R + 1,) metres
+    textures: FurnitureTextures | None = None
 
 
 def _tables(house: House) -> _Tables:
@@ -80,13 +85,13 @@ def _tables(house: House) -> _Tables:
         return cache
     n_rooms, n_objects = len(house.rooms), len(house.objects)
     walls = [r.look.wall_rgb for r in house.rooms] + [_FALLBACK_RGB]
-    objects = np.empty((n_objects + 1, 2, 3), np.float32)
+    objects = np.empty((n_objects + 1, 3, 3), np.float32)
     objects[-1] = _FALLBACK_RGB
     for o in house.objects:
-        objects[o.id] = (o.rgb, o.accent_rgb)
+        objects[o.id] = (o.rgb, o.accent_rgb, o.accent_rgb if o.trim_rgb is None else o.trim_rgb)
     textures, periods = [], []
     for look in [r.look for r in house.rooms] + [None]:
-        texture, period = _floor_texture(look)
+        texture, period = floor_texture(look)
         textures.append(texture.reshape(-1, 3))
         periods.append(period)
     fixed = [house.frame_rgb, house.ceiling_rgb, _NO_HIT_RGB]
@@ -99,7 +104,7 @@ def _tables(house: House) -> _Tables:
         ]
     )
     base_object = n_rooms + 1
-    base_frame = base_object + 2 * (n_objects + 1)
+    base_frame = base_object + 3 * (n_objects + 1)
     h, w = house.shape
     tables = _Tables(
         version=house.version,
@@ -120,58 +125,10 @@ def _tables(house: House) -> _Tables:
         base_floor=base_frame + 3,
         period_x=np.array([p[0] for p in periods], np.float32),
         period_y=np.array([p[1] for p in periods], np.float32),
+        textures=FurnitureTextures(house.objects) if house.world == "contents" else None,
     )
     house.render_cache = tables
     return tables
-
-
-def _hash01(i: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """A deterministic pseudo-random value in [0, 1) per integer pair (texture noise)."""
-    h = (i.astype(np.int64) * 73856093) ^ (j.astype(np.int64) * 19349663)
-    h = (h ^ (h >> 13)) * 1274126177
-    h ^= h >> 16
-    return (h & 0xFFFF).astype(np.float32) / 65536.0
-
-
-def _floor_texture(look: RoomLook | None) -> tuple[np.ndarray, tuple[float, float]]:
-    """(_TEXELS, _TEXELS, 3) texture, indexed [y texel, x texel], and its period (x, y) in
-    metres: one repeat of the room's floor pattern (FLOOR_PATTERNS)."""
-    n = _TEXELS
-    if look is None:
-        return np.full((n, n, 3), _FALLBACK_RGB, np.float32), (1.0, 1.0)
-    pattern = FLOOR_PATTERNS[look.floor_pattern_id]
-    s = look.floor_scale_m
-    a, b = np.array(look.floor_rgb, np.float32), np.array(look.floor_rgb2, np.float32)
-    frac = (np.arange(n) + 0.5) / n  # texel centres over one period
-    gain = np.ones((n, n), np.float32)
-    if pattern == "tiles":
-        period = (s, s)
-        grout = frac < 0.015 / s  # 1.5 cm joints
-        mix = grout[:, None] | grout[None, :]
-    elif pattern == "checker":
-        period = (2 * s, 2 * s)
-        half = (frac >= 0.5).astype(int)
-        mix = (half[:, None] + half[None, :]) % 2 == 1
-    elif pattern == "planks":
-        # Four planks s wide across, each 6 s long, their end seams staggered.
-        across, along = 4 * s, 12 * s
-        plank = np.floor(frac * 4)  # which plank, for texel rows across the planks
-        stagger = np.array([0.0, 0.5, 0.25, 0.75])[plank.astype(int)]
-        pos = frac[None, :] * 2 + stagger[:, None]  # along, in plank lengths
-        seam = ((frac * 4 - plank) < 0.08)[:, None] | ((pos - np.floor(pos)) < 0.02)
-        gain = 0.85 + 0.3 * _hash01(np.broadcast_to(plank[:, None], pos.shape), np.floor(pos))
-        mix = seam
-        if look.floor_axis == 0:  # planks along x: texture rows (y) run across them
-            period = (along, across)
-        else:
-            mix, gain, period = mix.T, gain.T, (across, along)
-    else:  # carpet: fine noise in 4 cm cells
-        period = (1.28, 1.28)
-        iy, ix = np.meshgrid(np.floor(frac * 32), np.floor(frac * 32), indexing="ij")
-        gain = 0.88 + 0.2 * _hash01(iy, ix)
-        mix = np.zeros((n, n), bool)
-    rgb = a + (b - a) * mix[..., None].astype(np.float32)
-    return (rgb * gain[..., None]).astype(np.float32), period
 
 
 @dataclass
@@ -252,6 +209,30 @@ def render(
         semantic=_image(semantic),
         instance=_image(instance),
     )
+
+
+def render_surfaces(
+    house: House,
+    x: float,
+    y: float,
+    heading_rad: float,
+    camera: SimCamera | None = None,
+    max_range_m: float = DEFAULT_MAX_RANGE_M,
+) -> tuple[np.ndarray, np.ndarray]:
+    """What each pixel of render's view sees, for analyses of the looks: (surface, object),
+    (H, W) each, rows top-down. surface: uint8 SURFACE_* id of the cell it meets (the floor,
+    a wall, a door frame, a furniture part), SURFACE_NONE where it sees the ceiling or nothing;
+    object: int32 id of the piece of furniture it sees (targets and the rest), -1 elsewhere."""
+    camera = camera or SimCamera()
+    tab = _tables(house)
+    rays = _cast(tab, house, x, y, heading_rad, camera, max_range_m)
+    pix = _pixels(rays, camera, max_range_m, house.resolution_m)
+    hit_cell = np.take(rays.cell, pix.seg)
+    surface = np.where(pix.hit, np.take(tab.surface, hit_cell), SURFACE_NONE).astype(np.uint8)
+    furniture = surface >= SURFACE_MAIN
+    furniture &= surface != SURFACE_NONE
+    instance = np.where(furniture, np.take(tab.instance, hit_cell), -1).astype(np.int32)
+    return _image(surface), _image(instance)
 
 
 def _image(a: np.ndarray) -> np.ndarray:
@@ -348,27 +329,51 @@ def _colours(
     floor = pix.on_top & (pix.h_hit <= 0.0)
     wall = face & (surface == SURFACE_WALL)
     frame = face & (surface == SURFACE_FRAME)
-    wx = (x + dist * rays.dx[:, None]) / np.take(tab.period_x, room)
-    wy = (y + dist * rays.dy[:, None]) / np.take(tab.period_y, room)
-    tu = np.minimum(((wx - np.floor(wx)) * _TEXELS).astype(np.intp), _TEXELS - 1)
-    tv = np.minimum(((wy - np.floor(wy)) * _TEXELS).astype(np.intp), _TEXELS - 1)
-    texel = tab.base_floor + (room * _TEXELS + tv) * _TEXELS + tu
+    texel = _texel(tab, room, x + dist * rays.dx[:, None], y + dist * rays.dy[:, None])
     object_id = np.take(tab.instance, hit_cell) % (tab.n_objects + 1)
-    part = surface == SURFACE_ACCENT
+    part = (surface == SURFACE_ACCENT) + 2 * (surface == SURFACE_TRIM)
     prev_room = np.take(tab.room, np.take(rays.cell, prev_seg)) % (tab.n_rooms + 1)
-    index = floor * texel + furniture * (tab.base_object + 2 * object_id + part)
+    index = floor * texel + furniture * (tab.base_object + 3 * object_id + part)
     index += wall * prev_room + frame * tab.base_frame + pix.ceiling * tab.base_ceiling
     index += ~(floor | furniture | wall | frame | pix.ceiling) * tab.base_none
+    x_face = np.take(rays.col, seg) != np.take(rays.col, prev_seg)
+    gain = None
+    if tab.textures is not None:
+        fi = np.flatnonzero(furniture)
+        ray, slope = fi // seg.shape[1], pix.pix_slope.ravel()[fi]
+        dx, dy, d = np.take(rays.dx, ray), np.take(rays.dy, ray), dist.ravel()[fi]
+        obj, top = object_id.ravel()[fi], pix.on_top.ravel()[fi]
+        z = cam_h + slope * pix.tin.ravel()[fi]
+        hx, hy, h = x + d * dx, y + d * dy, pix.h_hit.ravel()[fi]
+        slot, gain, beneath = tab.textures.shade(
+            obj, part.ravel()[fi], top, hx, hy, x_face.ravel()[fi], z, h
+        )
+        index.ravel()[fi] = tab.base_object + 3 * obj + slot
+        # Between legs: the floor in the shade beneath the piece, where the ray meets it.
+        to_floor = cam_h / -np.minimum(slope[beneath], -1e-6)
+        bx, by = x + to_floor * dx[beneath], y + to_floor * dy[beneath]
+        index.ravel()[fi[beneath]] = _texel(tab, room.ravel()[fi[beneath]], bx, by)
     rgb = np.take(tab.palette, index, axis=0)
+    if gain is not None:
+        rgb.reshape(-1, 3)[fi] *= gain[:, None]
 
     # Shading so that geometry reads: faces across x lit more than faces across y, a dark
     # skirting at the foot of walls, everything dimmer with distance.
-    x_face = np.take(rays.col, seg) != np.take(rays.col, prev_seg)
     shade = 1.0 - face * np.where(x_face, 0.1, 0.28).astype(np.float32)
     shade *= 1.0 - 0.4 * (wall & (cam_h + pix.pix_slope * pix.tin < 0.08))
     shade /= 1.0 + 0.06 * dist
     rgb *= shade[..., None]
     return (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
+def _texel(tab: _Tables, room: np.ndarray, wx: np.ndarray, wy: np.ndarray) -> np.ndarray:
+    """Palette index of the floor texel of room (index, -1 -> fallback already folded) at
+    world (wx, wy) metres."""
+    wx = wx / np.take(tab.period_x, room)
+    wy = wy / np.take(tab.period_y, room)
+    tu = np.minimum(((wx - np.floor(wx)) * _TEXELS).astype(np.intp), _TEXELS - 1)
+    tv = np.minimum(((wy - np.floor(wy)) * _TEXELS).astype(np.intp), _TEXELS - 1)
+    return tab.base_floor + (room * _TEXELS + tv) * _TEXELS + tu
 
 
 def _walk_staged(
