@@ -215,6 +215,7 @@ def run_config(args, methods, stop, workers, model, env, meta, episodes, wall) -
         "simulator": env.name,
         "camera": asdict(env.camera),
         "look_noise": getattr(env, "look_noise", None),
+        "world": getattr(env, "world", None),
         "success": {**env.success.to_dict(), "max_steps": max_steps},
         "skipped_categories": meta.get("skipped_categories", {}),
         "wall_s": wall,

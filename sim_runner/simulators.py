@@ -1,7 +1,8 @@
 """Which simulator a command drives, and its episodes: ``--sim embedded|habitat``.
 
 - ``embedded`` (the default): the procedural houses, their episodes generated per split (or
-  read from a file ``sim_runner episodes`` wrote).
+  read from a file ``sim_runner episodes`` wrote); ``--world`` picks their looks (classic, the
+  default, or contents) and ``--look-noise`` blurs the classic world's room looks.
 - ``habitat``: habitat-sim over a habitat-lab ObjectNav dataset. ``--episodes-file`` names the
   split file (``objectnav/hm3d/v1/val/val.json.gz``), ``--scenes-dir`` the folder its scene ids
   are relative to (habitat-lab's ``data/scene_datasets``), ``--scene-dataset`` the
@@ -20,7 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from sim_runner.embedded import EmbeddedEnv
+from sim_runner.embedded import DEFAULT_WORLD, WORLDS, EmbeddedEnv
 from sim_runner.episodes import Episode, generate_episodes, load_episodes
 from sim_runner.habitat_categories import read_category_table
 from sim_runner.nav_env import NavEnv, SimCamera
@@ -65,6 +66,15 @@ def add_scene_options(parser: argparse.ArgumentParser) -> None:
         default=0.0,
         help="embedded: the probability that a room looks like a random room type (0: every "
         "room has its type's look; 1: looks say nothing, only furniture and layout do)",
+    )
+    parser.add_argument(
+        "--world",
+        choices=WORLDS,
+        default=DEFAULT_WORLD,
+        help="embedded: the houses' looks (classic: each room type has its own walls and floor, "
+        "each furniture kind its own colours; contents: walls, floors and furniture colours "
+        "from pools shared by every type, so rooms are told by their furniture and furniture by "
+        "its shape and texture; the same houses, furniture footprints and episodes)",
     )
     parser.add_argument(
         "--category-table",
@@ -120,7 +130,10 @@ def env_factory(args: argparse.Namespace, split: ObjectNavSplit | None = None) -
     camera = camera_of(args)
     if args.sim == "embedded":
         noise = getattr(args, "look_noise", 0.0)
-        return functools.partial(EmbeddedEnv, camera=camera, look_noise=noise)
+        world = getattr(args, "world", DEFAULT_WORLD)
+        if world != "classic" and noise > 0:
+            raise SimulatorUnavailable("--look-noise applies to --world classic only")
+        return functools.partial(EmbeddedEnv, camera=camera, look_noise=noise, world=world)
     if importlib.util.find_spec("habitat_sim") is None:
         raise SimulatorUnavailable(HABITAT_INSTALL)
     if split is None:

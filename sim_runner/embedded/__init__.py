@@ -7,12 +7,14 @@ the module).
 
 from sim_runner.embedded.generate import generate_house
 from sim_runner.embedded.house import ROOM_TYPES, Door, House, HouseObject, Room, split_seeds
-from sim_runner.embedded.looks import RoomLook
+from sim_runner.embedded.looks import DEFAULT_WORLD, WORLDS, RoomLook
 from sim_runner.embedded.simulator import DEFAULT_HOUSES_PER_SPLIT, EmbeddedEnv
 
 __all__ = [
     "DEFAULT_HOUSES_PER_SPLIT",
+    "DEFAULT_WORLD",
     "ROOM_TYPES",
+    "WORLDS",
     "Door",
     "EmbeddedEnv",
     "House",

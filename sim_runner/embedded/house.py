@@ -21,6 +21,8 @@ import numpy as np
 
 from client.grid import OccupancyGrid
 from client.vocabulary import CATEGORIES
+from sim_runner.embedded.furniture_shapes import detail_parts
+from sim_runner.embedded.layout import Rect
 from sim_runner.embedded.looks import (
     DEFAULT_WORLD,
     KIND_LOOK,
@@ -260,11 +262,14 @@ class House:
         bbox_xy: tuple[float, float, float, float],
         height_m: float | None = None,
         category: str | None = None,
+        facing: str = "",
     ) -> HouseObject:
         """Add a box of furniture over (x0, y0, x1, y1) metres, snapped to cells; returns it.
 
         category defaults to kind when kind is a target category (CATEGORIES), else None;
-        height_m defaults to KIND_HEIGHT_M[kind].
+        height_m defaults to KIND_HEIGHT_M[kind]. In the contents world the piece is built
+        from its kind's parts (furniture_shapes.detail_parts, its back to the facing side, ""
+        when free-standing; height_m is then not used), its trim in its accent colour.
         """
         if category is None and kind in CATEGORIES:
             category = kind
@@ -277,6 +282,10 @@ class House:
         bbox = (r0, c0, r1, c1)
         rooms = self.room[r0:r1, c0:c1]
         room = int(np.bincount(rooms[rooms >= 0]).argmax()) if (rooms >= 0).any() else -1
+        parts = [((r0, c0, r1, c1), height, SURFACE_MAIN)]
+        if self.world == "contents":
+            pieces = detail_parts(kind, Rect(c0, r0, c1, r1), facing, res)
+            parts = [((p.y0, p.x0, p.y1, p.x1), h, surface) for p, h, surface in pieces]
         main, accent = KIND_LOOK[kind]
         obj = HouseObject(
             id=len(self.objects),
@@ -285,11 +294,13 @@ class House:
             room=room,
             bbox_rc=bbox,
             bbox_xy=self.rect_xy(bbox),
-            height_m=height,
+            height_m=max(p[1] for p in parts),
             rgb=hsv(*main),
             accent_rgb=hsv(*accent),
+            facing=facing,
         )
-        paint(self, bbox, height, SURFACE_MAIN, obj.id, category)
+        for cells, h, surface in parts:
+            paint(self, cells, h, surface, obj.id, category)
         self.objects.append(obj)
         self.version += 1
         return obj

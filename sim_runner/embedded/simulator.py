@@ -21,6 +21,7 @@ from service.planning import distance_field, inflation_kernel, sample_field, tra
 from sim_runner import nav_env
 from sim_runner.embedded.generate import generate_house
 from sim_runner.embedded.house import SPLIT_BASES, TARGET_MARGIN_M, House
+from sim_runner.embedded.looks import DEFAULT_WORLD, check_world
 from sim_runner.embedded.render import render
 from sim_runner.nav_env import AgentState, ObjectInstance, Observation, SimCamera, StepResult
 
@@ -123,7 +124,9 @@ class EmbeddedEnv:
     camera: the sensor; agent_radius_m: the disk that collides and the inflation of the
     geodesic fields; resolution_m: house grid cell size; houses_per_split: overrides of
     DEFAULT_HOUSES_PER_SPLIT; cache_houses: scenes kept loaded (least recently used dropped);
-    look_noise: the probability that a room looks like a random room type (generate_house).
+    look_noise: the probability that a room looks like a random room type (generate_house);
+    world: which looks the houses have, one of WORLDS ("classic": each room type its own paint,
+    "contents": rooms told by their furniture; generate_house).
     """
 
     name = "embedded"
@@ -138,6 +141,7 @@ class EmbeddedEnv:
         houses_per_split: dict[str, int] | None = None,
         cache_houses: int = 8,
         look_noise: float = 0.0,
+        world: str = DEFAULT_WORLD,
     ):
         if not (math.isfinite(agent_radius_m) and agent_radius_m > 0):
             raise ValueError(f"agent_radius_m must be > 0, got {agent_radius_m}")
@@ -152,6 +156,9 @@ class EmbeddedEnv:
         if not (0.0 <= look_noise <= 1.0):
             raise ValueError(f"look_noise must be in [0, 1], got {look_noise}")
         self.look_noise = float(look_noise)
+        self.world = check_world(world)
+        if world != "classic" and look_noise > 0:
+            raise ValueError("look_noise applies to the classic world only")
         self.cache_houses = max(1, int(cache_houses))
         self._cache: OrderedDict[str, _Scene] = OrderedDict()
         self._scene: _Scene | None = None
@@ -196,7 +203,8 @@ class EmbeddedEnv:
             return
         scene = self._cache.pop(scene_id, None)
         if scene is None:
-            house = generate_house(self.scene_seed(scene_id), self.resolution_m, self.look_noise)
+            seed = self.scene_seed(scene_id)
+            house = generate_house(seed, self.resolution_m, self.look_noise, self.world)
             scene = _Scene(scene_id, house, self.agent_radius_m)
         self._remember(scene)
 

@@ -32,7 +32,7 @@ import numpy as np
 from client.vocabulary import CATEGORIES, DIRECTIONS
 from service.model.loading import load_runtime
 from service.model.runtime import ModelRuntime
-from sim_runner.embedded import EmbeddedEnv
+from sim_runner.embedded import DEFAULT_WORLD, WORLDS, EmbeddedEnv
 from sim_runner.learning.value_map import spearman, view_values
 from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
 from sim_runner.simulators import look_noise_arg
@@ -163,6 +163,9 @@ def add_parser(subparsers: Any) -> None:
         default=0.0,
         help="the probability that a room looks like a random room type",
     )
+    p.add_argument(
+        "--world", choices=WORLDS, default=DEFAULT_WORLD, help="the houses' looks (see eval)"
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed of the places")
     p.add_argument("--json", type=Path, help="write the statistics here")
     p.set_defaults(func=main_probe)
@@ -172,7 +175,7 @@ def main_probe(args: argparse.Namespace) -> int:
     """The ``probe`` command."""
     runtime, label = load_runtime(args.checkpoint, untrained=args.untrained)
     camera = SimCamera(width=args.resolution, height=args.resolution)
-    env = EmbeddedEnv(camera=camera, look_noise=args.look_noise)
+    env = EmbeddedEnv(camera=camera, look_noise=args.look_noise, world=args.world)
     stats = direction_ranking(
         env, runtime, args.split, args.houses, args.points_per_house, args.seed, progress=True
     )

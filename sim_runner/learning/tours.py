@@ -76,6 +76,7 @@ class TourConfig:
     goal_radius_m: float = GOAL_RADIUS_M
     max_pair_tries: int = 100
     look_noise: float = 0.0  # embedded: how often a room looks like a random room type
+    world: str = "classic"  # embedded: the houses' looks (sim_runner.embedded.WORLDS)
 
 
 # ---- one tour ---------------------------------------------------------------------------------
@@ -313,6 +314,7 @@ def embedded_world(config: TourConfig) -> Callable[[], TourWorld]:
         houses_per_split=counts,
         cache_houses=1,
         look_noise=config.look_noise,
+        world=config.world,
     )
 
 
@@ -393,6 +395,7 @@ def generate_tours(
     world: Callable[[], TourWorld] | None = None,
     world_info: dict[str, Any] | None = None,
     look_noise: float = 0.0,
+    house_world: str = "classic",
 ) -> dict[str, Any]:
     """Write a tours dataset for the first `houses` scenes of split (all by default) to out_dir
     and return its manifest. The same arguments give the same arrays for any `workers`
@@ -400,7 +403,7 @@ def generate_tours(
 
     world: a picklable factory of the simulator to walk in (default: the embedded houses);
     world_info: what to record of it in the manifest's config (its "simulator" and data);
-    look_noise: the embedded houses' (generate_house).
+    look_noise, house_world: the embedded houses' look noise and world (generate_house).
     """
     if not 0.0 <= random_action_prob <= 1.0:
         raise ValueError(f"random_action_prob must be in [0, 1], got {random_action_prob}")
@@ -419,6 +422,7 @@ def generate_tours(
         camera=camera,
         seed=seed,
         look_noise=look_noise,
+        world=house_world,
     )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -96,6 +96,7 @@ def main_tours(args: argparse.Namespace) -> int:
         world=world,
         world_info=info,
         look_noise=args.look_noise,
+        house_world=args.world,
     )
     wall = time.perf_counter() - t0
     print(summary(load_tours(args.out), wall))

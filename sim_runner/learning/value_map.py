@@ -406,7 +406,7 @@ def _world(args: argparse.Namespace) -> TourWorld:
     """The --sim simulator the map is drawn in."""
     camera = SimCamera(width=args.resolution, height=args.resolution, hfov_deg=args.hfov)
     if args.sim == "embedded":
-        return EmbeddedEnv(camera=camera, look_noise=args.look_noise)
+        return EmbeddedEnv(camera=camera, look_noise=args.look_noise, world=args.world)
     split = read_habitat_split(args)
     return habitat_world(env_factory(args, split))
 

@@ -216,8 +216,9 @@ def export_tours(
     camera = SimCamera(**data.manifest["camera"])
     codec = {"substeps": substeps, "crf": crf, "chroma": chroma}
     noise = float(data.manifest.get("config", {}).get("look_noise", 0.0))
-    source = {"tours": str(tours_dir), "look_noise": noise}
-    env = EmbeddedEnv(camera=camera, cache_houses=1, look_noise=noise)
+    world = str(data.manifest.get("config", {}).get("world") or "classic")
+    source = {"tours": str(tours_dir), "look_noise": noise, "world": world}
+    env = EmbeddedEnv(camera=camera, cache_houses=1, look_noise=noise, world=world)
     try:
         return _export(walks, env, Path(out_dir), fps, rate, codec, one_file, progress, source)
     finally:
@@ -299,12 +300,13 @@ def export_episodes(
     try:
         camera = SimCamera(**config["camera"]) if "camera" in config else SimCamera()
         noise = float(config.get("look_noise") or 0.0)
+        world = str(config.get("world") or "classic")
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{summary_path}: a camera or look_noise it cannot be ({exc})") from None
     codec = {"substeps": substeps, "crf": crf, "chroma": chroma}
-    source = {"run": str(run), "look_noise": noise}
+    source = {"run": str(run), "look_noise": noise, "world": world}
     # One env replays the episodes and films them: each house is generated once.
-    env = EmbeddedEnv(camera=camera, cache_houses=1, look_noise=noise)
+    env = EmbeddedEnv(camera=camera, cache_houses=1, look_noise=noise, world=world)
     try:
         walks = []
         for r in chosen:
