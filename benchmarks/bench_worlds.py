@@ -1,12 +1,12 @@
 """Benchmark the two worlds of the embedded houses: render time, and contact sheets to look at.
 
-    python benchmarks/bench_worlds.py [--houses 4] [--poses 60] [--repeats 5]
+    python benchmarks/bench_worlds.py [--houses 6] [--poses 30] [--repeats 11]
         [--json benchmarks/results/worlds.json] [--pictures benchmarks/results]
 
 Render time: the same val houses (seeds) and the same random poses in the classic and the
 contents world (the same cells, so the same poses are free in both), the colour image made
-(as an agent's step makes it), at 96x96 and 128x128; the worlds take turns and each keeps its
-best of --repeats passes, so a busy machine slows both alike. Reported: ms per frame of each
+(as an agent's step makes it), at 96x96 and 128x128; the worlds take turns house by house and
+each keeps its best of --repeats passes, so a busy machine slows both alike. Reported: ms per frame of each
 world and the ratio contents / classic.
 
 With --pictures: worlds-classic.png and worlds-contents.png, six views per room type (rows) at
@@ -47,8 +47,9 @@ def render_times(houses: int, poses: int, repeats: int, size: int) -> dict[str, 
             work[world].append((house, points, headings))
     best = {w: [math.inf] * houses for w in WORLDS}
     for _ in range(repeats):
-        for world in WORLDS:
-            for k, (house, points, headings) in enumerate(work[world]):
+        for k in range(houses):
+            for world in WORLDS:
+                house, points, headings = work[world][k]
                 t0 = time.perf_counter()
                 for (x, y), h in zip(points, headings, strict=True):
                     _ = render(house, x, y, h, cam).rgb
@@ -147,9 +148,9 @@ def contact_sheet(poses: list, world: str, columns: int, size: int, path: Path) 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--houses", type=int, default=4, help="val houses timed")
-    parser.add_argument("--poses", type=int, default=60, help="poses per house")
-    parser.add_argument("--repeats", type=int, default=5, help="passes; each world keeps its best")
+    parser.add_argument("--houses", type=int, default=6, help="val houses timed")
+    parser.add_argument("--poses", type=int, default=30, help="poses per house")
+    parser.add_argument("--repeats", type=int, default=11, help="passes; each world keeps its best")
     parser.add_argument("--json", type=Path, default=Path("benchmarks/results/worlds.json"))
     parser.add_argument("--pictures", type=Path, default=None, help="folder for the PNGs")
     args = parser.parse_args()

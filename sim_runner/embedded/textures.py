@@ -149,6 +149,7 @@ def _style_matrix() -> tuple[np.ndarray, dict[str, int]]:
 
 _MATRIX, _FIRST = _style_matrix()
 _COLUMNS = np.ascontiguousarray(_MATRIX.T)  # (PARAMS, styles): a parameter's values, by style
+_SET = np.not_equal(_MATRIX, _MATRIX[-1])  # (styles, PARAMS): where a style leaves the plain one
 
 
 class FurnitureTextures:
@@ -208,16 +209,22 @@ class FurnitureTextures:
             key = 2 * obj[f] + x_face[f]
             s = np.where(x_face[f], hy[f], hx[f]) - np.take(self.face[0], key)
             length = np.take(self.face[1], key)
-            p = np.take(_COLUMNS, style[f], axis=1)
-            out[f], gain[f], beneath[f] = _face(p, out[f], s, length, z[f], h[f], obj[f])
+            p, on = np.take(_COLUMNS, style[f], axis=1), _used(style[f])
+            out[f], gain[f], beneath[f] = _face(p, on, out[f], s, length, z[f], h[f], obj[f])
         t = np.flatnonzero(top)
         if len(t):
             g = np.take(self.top, obj[t], axis=1)
             a = g[0] * hx[t] + g[1] * hy[t] + g[2]
             b = g[3] * hx[t] + g[4] * hy[t] + g[5]
-            p = np.take(_COLUMNS, style[t], axis=1)
-            out[t], gain[t] = _top(p, out[t], a, b, g[6], g[7], obj[t])
+            p, on = np.take(_COLUMNS, style[t], axis=1), _used(style[t])
+            out[t], gain[t] = _top(p, on, out[t], a, b, g[6], g[7], obj[t])
         return out.astype(np.intp), gain, beneath
+
+
+def _used(style: np.ndarray) -> dict[str, bool]:
+    """Which parameters any of the styles (row indices) sets away from its default."""
+    present = np.bincount(style, minlength=len(_MATRIX)) > 0
+    return dict(zip(PARAMS, _SET[present].any(axis=0).tolist()))
 
 
 def _divisions(pos: np.ndarray, length: np.ndarray, size: np.ndarray):
@@ -229,46 +236,53 @@ def _divisions(pos: np.ndarray, length: np.ndarray, size: np.ndarray):
     return n, q, np.abs(q - k) * length / n, (size > 0) & (k > 0) & (k < n)
 
 
-def _face(p, slot, s, length, z, h, obj) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(slot, gain, beneath) of face pixels from their styles p, (PARAMS, N)."""
+def _face(p, on, slot, s, length, z, h, obj) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(slot, gain, beneath) of face pixels from their styles p, (PARAMS, N); on: the
+    parameters some of these pixels' styles use (the others are skipped)."""
     col = {name: p[k] for name, k in _P.items()}
     gain = np.ones(len(s), np.float32)
-    # Doors or panels, handles beside the seams between them.
-    _, _, off, inner = _divisions(s, length, col["door_w"])
-    gain *= np.where(inner & (off < _SEAM_M), 0.55, 1.0)
-    knob = (col["handle"] == 1) & inner & (off > 0.025) & (off < 0.05)
-    slot = np.where(knob & (np.abs(z - 0.55 * h) < 0.1), 2.0, slot)
-    # Drawers between the plinth and the top band, a handle on each.
-    body = np.maximum(h - col["plinth"] - col["band"], 1e-3)
-    m, q, off, inner = _divisions(z - col["plinth"], body, col["drawer_h"])
-    gain *= np.where(inner & (off < _SEAM_M), 0.55, 1.0)
-    pull = (col["drawer_h"] > 0) & (col["handle"] == 1) & (np.abs(s - 0.5 * length) < 0.07)
-    slot = np.where(pull & (np.abs(q - np.floor(q) - 0.5) * body / m < 0.018), 2.0, slot)
-    # A split door (a fridge's), with a bar handle.
-    zs = col["split"] * h
-    gain *= np.where((col["split"] > 0) & (np.abs(z - zs) < _SEAM_M), 0.5, 1.0)
-    bar = (col["handle"] == 2) & (s > 0.04) & (s < 0.07) & (np.abs(np.abs(z - zs) - 0.2) < 0.15)
-    slot = np.where(bar, 2.0, slot)
-    # Slats or glazing bars.
-    period = np.where(col["vstripe"] > 0, col["vstripe"], np.inf)
-    gain *= np.where((col["vstripe"] > 0) & (s / period - np.floor(s / period) < 0.15), 0.65, 1.0)
-    slot, gain = _books(col, slot, gain, s, length, z, h, obj)
+    if on["door_w"]:  # doors or panels, handles beside the seams between them
+        _, _, off, inner = _divisions(s, length, col["door_w"])
+        gain *= np.where(inner & (off < _SEAM_M), 0.55, 1.0)
+        knob = (col["handle"] == 1) & inner & (off > 0.025) & (off < 0.05)
+        slot = np.where(knob & (np.abs(z - 0.55 * h) < 0.1), 2.0, slot)
+    if on["drawer_h"]:  # drawers between the plinth and the top band, a handle on each
+        body = np.maximum(h - col["plinth"] - col["band"], 1e-3)
+        m, q, off, inner = _divisions(z - col["plinth"], body, col["drawer_h"])
+        gain *= np.where(inner & (off < _SEAM_M), 0.55, 1.0)
+        pull = (col["drawer_h"] > 0) & (col["handle"] == 1) & (np.abs(s - 0.5 * length) < 0.07)
+        slot = np.where(pull & (np.abs(q - np.floor(q) - 0.5) * body / m < 0.018), 2.0, slot)
+    if on["split"]:  # a split door (a fridge's), with a bar handle
+        zs = col["split"] * h
+        gain *= np.where((col["split"] > 0) & (np.abs(z - zs) < _SEAM_M), 0.5, 1.0)
+        bar = (col["handle"] == 2) & (s > 0.04) & (s < 0.07)
+        slot = np.where(bar & (np.abs(np.abs(z - zs) - 0.2) < 0.15), 2.0, slot)
+    if on["vstripe"]:  # slats or glazing bars
+        period = np.where(col["vstripe"] > 0, col["vstripe"], np.inf)
+        bars = (col["vstripe"] > 0) & (s / period - np.floor(s / period) < 0.15)
+        gain *= np.where(bars, 0.65, 1.0)
+    if on["shelf_h"]:
+        slot, gain = _books(col, slot, gain, s, length, z, h, obj)
     # Legs at the ends with the shadow beneath the piece between them; a toilet's foot.
-    leg = col["leg_w"]
-    low = z < np.minimum(col["leg_top"], h - col["apron"])
-    under = (leg > 0) & low & (s > leg) & (s < length - leg)
-    under |= (z < col["pedestal"]) & (np.abs(s - 0.5 * length) > 0.2 * length)
+    under = np.zeros(len(s), bool)
+    if on["leg_w"]:
+        leg = col["leg_w"]
+        low = z < np.minimum(col["leg_top"], h - col["apron"])
+        under = (leg > 0) & low & (s > leg) & (s < length - leg)
+    if on["pedestal"]:
+        under |= (z < col["pedestal"]) & (np.abs(s - 0.5 * length) > 0.2 * length)
     gain = np.where(under, _SHADOW, gain)
-    gain *= np.where(z < col["plinth"], 0.55, 1.0)
-    band = (col["band"] > 0) & (z > h - col["band"]) & (col["band_slot"] >= 0)
-    return np.where(band, col["band_slot"], slot), gain, under
+    if on["plinth"]:
+        gain *= np.where(z < col["plinth"], 0.55, 1.0)
+    if on["band"]:
+        band = (col["band"] > 0) & (z > h - col["band"]) & (col["band_slot"] >= 0)
+        slot = np.where(band, col["band_slot"], slot)
+    return slot, gain, under
 
 
 def _books(col, slot, gain, s, length, z, h, obj) -> tuple[np.ndarray, np.ndarray]:
     """Shelves of books: boards in the piece's colour, books of its accent and trim colours."""
     shelves = col["shelf_h"] > 0
-    if not shelves.any():
-        return slot, gain
     size = np.where(shelves, col["shelf_h"], 1.0)
     shelf = np.floor(z / size)
     fz = z - shelf * size
@@ -284,24 +298,29 @@ def _books(col, slot, gain, s, length, z, h, obj) -> tuple[np.ndarray, np.ndarra
     return slot, gain
 
 
-def _top(p, slot, a, b, len_a, len_b, obj) -> tuple[np.ndarray, np.ndarray]:
-    """(slot, gain) of top pixels from their styles p, (PARAMS, N)."""
+def _top(p, on, slot, a, b, len_a, len_b, obj) -> tuple[np.ndarray, np.ndarray]:
+    """(slot, gain) of top pixels from their styles p, (PARAMS, N); on as for _face."""
     col = {name: p[k] for name, k in _P.items()}
-    slot = np.where(col["top_slot"] >= 0, col["top_slot"], slot)
     gain = np.ones(len(a), np.float32)
-    _, _, off, inner = _divisions(a, len_a, col["seam_a"])  # cushions
-    gain *= np.where(inner & (off < 0.015), 0.6, 1.0)
-    period = np.where(col["stripe_b"] > 0, col["stripe_b"], np.inf)  # quilting
-    gain *= np.where((col["stripe_b"] > 0) & (b / period - np.floor(b / period) < 0.1), 0.8, 1.0)
-    grain = col["grain"] > 0
-    if grain.any():  # boards 15 cm wide, streaks 2 cm
+    if on["top_slot"]:
+        slot = np.where(col["top_slot"] >= 0, col["top_slot"], slot)
+    if on["seam_a"]:  # cushions
+        _, _, off, inner = _divisions(a, len_a, col["seam_a"])
+        gain *= np.where(inner & (off < 0.015), 0.6, 1.0)
+    if on["stripe_b"]:  # quilting
+        period = np.where(col["stripe_b"] > 0, col["stripe_b"], np.inf)
+        lines = (col["stripe_b"] > 0) & (b / period - np.floor(b / period) < 0.1)
+        gain *= np.where(lines, 0.8, 1.0)
+    if on["grain"]:  # boards 15 cm wide, streaks 2 cm
         streak = hash01(np.floor(b / 0.02).astype(np.int64), obj.astype(np.int64))
         joint = b - np.floor(b / 0.15) * 0.15 < 0.006
-        gain *= np.where(grain, np.where(joint, 0.75, 0.9 + 0.16 * streak), 1.0)
-    inset, back = col["inset"], col["inset_back"]  # an oval basin
-    ra = np.maximum(len_a / 2 - inset, 1e-3)
-    rb = np.maximum((len_b - back) / 2 - inset, 1e-3)
-    da, db = (a - len_a / 2) / ra, (b - back - (len_b - back) / 2) / rb
-    basin = (inset > 0) & (da * da + db * db < 1.0)
-    slot = np.where(basin, col["inset_slot"], slot)
-    return slot, gain * np.where(basin, 0.85, 1.0)
+        gain *= np.where(col["grain"] > 0, np.where(joint, 0.75, 0.9 + 0.16 * streak), 1.0)
+    if on["inset"]:  # an oval basin
+        inset, back = col["inset"], col["inset_back"]
+        ra = np.maximum(len_a / 2 - inset, 1e-3)
+        rb = np.maximum((len_b - back) / 2 - inset, 1e-3)
+        da, db = (a - len_a / 2) / ra, (b - back - (len_b - back) / 2) / rb
+        basin = (inset > 0) & (da * da + db * db < 1.0)
+        slot = np.where(basin, col["inset_slot"], slot)
+        gain *= np.where(basin, 0.85, 1.0)
+    return slot, gain

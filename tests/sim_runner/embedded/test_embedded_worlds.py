@@ -20,7 +20,7 @@ from sim_runner.embedded.house import (
     House,
     split_seeds,
 )
-from sim_runner.embedded.looks import KINDS, POOL_FLOORS, POOL_WALLS
+from sim_runner.embedded.looks import KIND_LOOK, KINDS, POOL_FLOORS, POOL_WALLS, ContentsLooks
 from sim_runner.embedded.render import render, render_surfaces
 from sim_runner.embedded.textures import STYLES
 from sim_runner.episodes import generate_episodes
@@ -223,3 +223,14 @@ def test_tours_record_the_world_and_walk_in_it(tmp_path: Path) -> None:
     env.load(data.manifest["scenes"][int(data.scene[0])])
     view = env.view(tuple(data.xy[0]), float(data.heading[0]))
     assert np.array_equal(data.rgb(np.arange(1))[0, 0], view.rgb)
+
+
+def test_contents_kinds_draw_their_colours_from_one_pool() -> None:
+    """Over many houses every kind's main colour is as bright and as saturated on average as
+    any other's (in the classic world toilets are white and chairs black)."""
+    draws = [ContentsLooks(np.random.default_rng(s)).kinds for s in range(400)]
+    for channel in (1, 2):  # saturation, value
+        means = [np.mean([d[kind][0][channel] for d in draws]) for kind in KINDS]
+        assert max(means) - min(means) < 0.1
+    classic_values = [KIND_LOOK[kind][0][2] for kind in KINDS]
+    assert max(classic_values) - min(classic_values) > 0.5
