@@ -139,12 +139,14 @@ def measure(world: str, args: argparse.Namespace) -> dict:
         "val_views": len(y_v),
         "val_kinds": {k: int((y_v == i).sum()) for i, k in enumerate(KINDS)},
     }
-    result["colour_logistic"] = scores(y_v, classify(mean_t, y_t, mean_v, n), n)
-    result["colour_mlp"] = scores(y_v, classify(mean_t, y_t, mean_v, n, hidden=64), n)
-    result["cnn_rgb"] = scores(y_v, train_cnn(crops_t, y_t, crops_v, args.epochs), n)
-    result["cnn_luminance"] = scores(
-        y_v, train_cnn(_gray(crops_t), y_t, _gray(crops_v), args.epochs), n
-    )
+    predictions = {
+        "colour_logistic": classify(mean_t, y_t, mean_v, n),
+        "colour_mlp": classify(mean_t, y_t, mean_v, n, hidden=64),
+        "cnn_rgb": train_cnn(crops_t, y_t, crops_v, args.epochs),
+        "cnn_luminance": train_cnn(_gray(crops_t), y_t, _gray(crops_v), args.epochs),
+    }
+    for name, predicted in predictions.items():
+        result[name] = scores(y_v, predicted, n, KINDS)
     result["seconds"] = time.perf_counter() - t0
     return result
 

@@ -142,8 +142,9 @@ def classify(
         return model(xv).argmax(dim=1).numpy()
 
 
-def scores(y: np.ndarray, predicted: np.ndarray, n_classes: int) -> dict[str, float]:
-    """Accuracy, the majority class's share, balanced accuracy and 1 / classes present."""
+def scores(y: np.ndarray, predicted: np.ndarray, n_classes: int, names=None) -> dict:
+    """Accuracy, the majority class's share, balanced accuracy, 1 / classes present, and each
+    present class's recall (by its name in names when given)."""
     present = [c for c in range(n_classes) if (y == c).any()]
     recalls = [float((predicted[y == c] == c).mean()) for c in present]
     majority = float(np.bincount(y, minlength=n_classes).max() / len(y))
@@ -156,6 +157,9 @@ def scores(y: np.ndarray, predicted: np.ndarray, n_classes: int) -> dict[str, fl
         "balanced_accuracy": balanced,
         "chance_uniform": 1.0 / len(present),
         "balanced_over_chance": balanced * len(present),
+        "recall": {
+            (names[c] if names else str(c)): r for c, r in zip(present, recalls, strict=True)
+        },
     }
 
 
@@ -173,7 +177,7 @@ def measure(world: str, args: argparse.Namespace) -> dict:
     }
     for name, hidden in (("logistic", 0), ("mlp", 64)):
         predicted = classify(x_train, train[2], x_val, n, hidden=hidden)
-        result[name] = scores(val[2], predicted, n)
+        result[name] = scores(val[2], predicted, n, ROOM_TYPES)
     wall_share = [float(np.isin(s, (SURFACE_WALL, SURFACE_FLOOR)).mean()) for s in val[1]]
     result["wall_floor_pixel_share"] = float(np.mean(wall_share))
     result["seconds"] = time.perf_counter() - t0

@@ -5,9 +5,9 @@
 
 Render time: the same val houses (seeds) and the same random poses in the classic and the
 contents world (the same cells, so the same poses are free in both), the colour image made
-(as an agent's step makes it), at 96x96 and 128x128; the worlds take turns house by house and
-each keeps its best of --repeats passes, so a busy machine slows both alike. Reported: ms per frame of each
-world and the ratio contents / classic.
+(as an agent's step makes it), at 96x96 and 128x128; the worlds take turns house by house
+and each keeps its best of --repeats passes, so a busy machine slows both alike. Reported: ms
+per frame of each world and the ratio contents / classic.
 
 With --pictures: worlds-classic.png and worlds-contents.png, six views per room type (rows) at
 the same poses in both worlds, and kinds-classic.png and kinds-contents.png, two views of each
