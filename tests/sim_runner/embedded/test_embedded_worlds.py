@@ -234,3 +234,25 @@ def test_contents_kinds_draw_their_colours_from_one_pool() -> None:
         assert max(means) - min(means) < 0.1
     classic_values = [KIND_LOOK[kind][0][2] for kind in KINDS]
     assert max(classic_values) - min(classic_values) > 0.5
+
+
+def test_tours_of_the_contents_world_export_in_that_world(tmp_path: Path) -> None:
+    av = pytest.importorskip("av")
+    from sim_runner.learning.tour_data import load_tours
+    from sim_runner.learning.tours import generate_tours
+    from sim_runner.learning.video_export import export_tours
+
+    cam = SimCamera(width=32, height=32)
+    out = tmp_path / "tours"
+    generate_tours(
+        out, houses=1, tours_per_house=1, max_steps=5, camera=cam, house_world="contents",
+        progress=False,
+    )  # fmt: skip
+    manifest = export_tours(out, tmp_path / "mp4", substeps=1, progress=False)
+    assert manifest["world"] == "contents"
+    with av.open(str(tmp_path / "mp4" / manifest["videos"][0]["video"])) as c:
+        frames = [f.to_ndarray(format="rgb24") for f in c.decode(video=0)]
+    data = load_tours(out)
+    recorded = data.rgb(np.arange(len(data)))[:, 0]
+    assert len(frames) == len(recorded)
+    assert max(np.abs(a.astype(int) - b).max() for a, b in zip(frames, recorded, strict=True)) <= 2
