@@ -35,7 +35,7 @@ from service.model.cpu import cpu_info
 from service.model.int8 import CALIBRATION_PANORAMAS, Int8Runtime
 from service.model.runtime import Bf16Runtime
 from sim_runner.embedded import EmbeddedEnv
-from sim_runner.learning.runtime_panoramas import render_panoramas
+from sim_runner.learning.analysis.runtime_panoramas import render_panoramas
 
 RUNTIMES = ("torch", "onnx", "bf16-weights", "bf16-autocast", "int8")
 

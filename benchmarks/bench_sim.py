@@ -38,8 +38,8 @@ import numpy as np
 from client.vocabulary import CATEGORIES
 from sim_runner.embedded import ROOM_TYPES, EmbeddedEnv, generate_house, split_seeds
 from sim_runner.embedded.render import render
-from sim_runner.learning.probe import FAR_M, direction_values
-from sim_runner.learning.value_map import spearman
+from sim_runner.learning.analysis.probe import FAR_M, direction_values
+from sim_runner.learning.analysis.value_map import spearman
 from sim_runner.nav_env import AgentState, SimCamera
 
 # ---- frames/s --------------------------------------------------------------------------------

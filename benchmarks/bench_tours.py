@@ -24,8 +24,8 @@ import time
 from pathlib import Path
 
 from sim_runner.embedded import DEFAULT_HOUSES_PER_SPLIT
-from sim_runner.learning.tour_data import VIEWS
-from sim_runner.learning.tours import generate_tours
+from sim_runner.learning.tours.data import VIEWS
+from sim_runner.learning.tours.walker import generate_tours
 from sim_runner.nav_env import SimCamera
 
 

@@ -26,8 +26,8 @@ import numpy as np
 import torch
 
 from service.model.qnetwork import QNetwork
-from sim_runner.learning.inverse import InverseModel
-from sim_runner.learning.qlearning import HeadOnly, QConfig, QTrainer, head_parameters
+from sim_runner.learning.labels.inverse_model import InverseModel
+from sim_runner.learning.training.qlearning import HeadOnly, QConfig, QTrainer, head_parameters
 
 
 def rate(fn: Callable[[], None], seconds: float, warmup: int = 3) -> float:

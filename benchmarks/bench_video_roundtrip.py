@@ -33,10 +33,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from sim_runner.learning.features import TrunkSpec, extract_features, make_network
-from sim_runner.learning.inverse import InverseConfig, predict_actions, train_inverse
-from sim_runner.learning.labels import LabelConfig, frame_rewards
-from sim_runner.learning.tour_data import load_tours
+from sim_runner.learning.labels.inverse_model import InverseConfig, predict_actions, train_inverse
+from sim_runner.learning.labels.pseudo_labels import LabelConfig, frame_rewards
+from sim_runner.learning.tours.data import load_tours
+from sim_runner.learning.training.features import TrunkSpec, extract_features, make_network
 
 
 def align(tours: Any, videos: Any) -> np.ndarray:
@@ -67,9 +67,9 @@ def labeller(
     inverse model at inverse_path, else the one trained on clean active frames), or
     without work, made here: BatchNorm statistics from the active frames and 30 epochs at 1e-3
     on their true actions."""
-    from sim_runner.learning.features import trunk_fingerprint
-    from sim_runner.learning.inverse import load_inverse
-    from sim_runner.learning.train import bn_frames
+    from sim_runner.learning.labels.inverse_model import load_inverse
+    from sim_runner.learning.training.features import trunk_fingerprint
+    from sim_runner.learning.training.pipeline import bn_frames
 
     if work is not None:
         net = make_network(TrunkSpec(input_size=(96, 96), bn_images=4096), bn_frames(tours, 4096))
@@ -93,7 +93,7 @@ def _labels(net: Any, inverse: Any, data: Any, path: Path, views: tuple[int, ...
 def tour_labels(net: Any, inverse: Any, tours: Any, work: Path | None, tmp: Path) -> np.ndarray:
     """(N,) the inverse model's pseudo-actions of the tours' front views (their features from
     the train run's cache in work when there is one)."""
-    from sim_runner.learning.features import trunk_fingerprint
+    from sim_runner.learning.training.features import trunk_fingerprint
 
     path = tmp / "t.npy"
     views: tuple[int, ...] | None = (0,)
@@ -133,8 +133,8 @@ def codec_agreement(
 ) -> dict:
     """Pseudo-action agreement and pixel error per codec setting, on every `every`-th tour
     re-exported and ingested."""
-    from sim_runner.learning.video_export import export_tours
-    from sim_runner.learning.video_ingest import ingest_videos
+    from sim_runner.learning.videos.export import export_tours
+    from sim_runner.learning.videos.ingest import ingest_videos
 
     ids = np.unique(tours.tour)[::every].tolist()
     rows: dict[str, Any] = {"tours": len(ids)}

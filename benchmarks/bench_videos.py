@@ -39,9 +39,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from sim_runner.learning.tours import generate_tours
-from sim_runner.learning.video_export import VideoWriter, export_tours
-from sim_runner.learning.video_read import ReadConfig, read_video, require_av
+from sim_runner.learning.tours.walker import generate_tours
+from sim_runner.learning.videos.export import VideoWriter, export_tours
+from sim_runner.learning.videos.read import ReadConfig, read_video, require_av
 
 
 def _cpu() -> str:

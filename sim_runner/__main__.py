@@ -548,12 +548,12 @@ def build_parser() -> argparse.ArgumentParser:
 #: The value-learning pipeline's commands and their modules; each module adds its own.
 LEARNING_COMMANDS = {
     "tours": "tours_cli",
-    "train": "train",
-    "value-map": "value_map",
-    "branching": "branching",
-    "probe": "probe",
+    "train": "training.pipeline",
+    "value-map": "analysis.value_map",
+    "branching": "training.branching",
+    "probe": "analysis.probe",
     "videos": "videos_cli",
-    "runtime-panoramas": "runtime_panoramas",
+    "runtime-panoramas": "analysis.runtime_panoramas",
 }
 
 

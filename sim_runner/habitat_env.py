@@ -494,7 +494,7 @@ class HabitatEnv:
         self._goal_points[category] = ends
         return ends
 
-    # -- probes for the tour walker (sim_runner.learning.tour_worlds) ---------------------------
+    # -- probes for the tour walker (sim_runner.learning.tours.worlds) ---------------------------
 
     def floor_mask(
         self, floor_height_m: float, resolution_m: float = TOP_DOWN_RESOLUTION_M

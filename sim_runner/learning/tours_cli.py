@@ -1,8 +1,8 @@
 """``python -m sim_runner tours``: generate a tours dataset and print a summary of it.
 
 add_parser registers the subcommand (sim_runner.__main__ calls it, as for the other learning
-commands); main_tours runs generate_tours (sim_runner.learning.tours) with the options and
-prints summary of the dataset load_tours (sim_runner.learning.tour_data) reads back.
+commands); main_tours runs generate_tours (sim_runner.learning.tours.walker) with the options and
+prints summary of the dataset load_tours (sim_runner.learning.tours.data) reads back.
 
     python -m sim_runner tours --out data/tours
     python -m sim_runner tours --split train --random-action-prob 0.5 --out data/active
@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 
 from client.vocabulary import MOVE_ACTIONS
-from sim_runner.learning.tour_data import Tours, load_tours
-from sim_runner.learning.tour_worlds import habitat_world
-from sim_runner.learning.tours import generate_tours
+from sim_runner.learning.tours.data import Tours, load_tours
+from sim_runner.learning.tours.walker import generate_tours
+from sim_runner.learning.tours.worlds import habitat_world
 from sim_runner.nav_env import SimCamera
 from sim_runner.simulators import add_scene_options, env_factory, read_habitat_split
 

@@ -6,8 +6,8 @@
     python -m sim_runner videos export runs/eval-quick --episodes test-00003 --out clips
     python -m sim_runner train --videos data/videos --active data/active --out data/train-videos
 
-``ingest`` (sim_runner.learning.video_ingest) turns video files and a detector's output into a
-dataset ``train --videos`` reads; ``export`` (sim_runner.learning.video_export) writes rendered
+``ingest`` (sim_runner.learning.videos.ingest) turns video files and a detector's output into a
+dataset ``train --videos`` reads; ``export`` (sim_runner.learning.videos.export) writes rendered
 tours, or an eval run's episodes, as MP4 files with an ideal detector's COCO JSON, to try the
 video path without downloads or to watch an episode.
 """
@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from client.vocabulary import CATEGORIES
-from sim_runner.learning.video_detections import (
+from sim_runner.learning.videos.detections import (
     DEFAULT_CLASS_MAP,
     DEFAULT_MIN_AREA,
     DEFAULT_MIN_SCORE,
@@ -34,7 +34,7 @@ from sim_runner.learning.video_detections import (
     labels_from,
     parse_per_class,
 )
-from sim_runner.learning.video_read import DEFAULT_FPS, ReadConfig
+from sim_runner.learning.videos.read import DEFAULT_FPS, ReadConfig
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -206,7 +206,7 @@ def _labels(path: Path | None) -> dict[int, str] | None:
 
 def main_ingest(args: argparse.Namespace) -> int:
     """Ingest args.videos; print a summary; 1 when any file was skipped, 2 on bad options."""
-    from sim_runner.learning.video_ingest import DetectionSource, ingest_videos
+    from sim_runner.learning.videos.ingest import DetectionSource, ingest_videos
 
     try:
         if args.detections is not None and args.detector is not None:
@@ -237,7 +237,7 @@ def main_ingest(args: argparse.Namespace) -> int:
             class_map=_class_map(args.class_map),
         )
         if args.detector is not None:
-            from sim_runner.learning.video_detections import load_detector
+            from sim_runner.learning.videos.detections import load_detector
 
             load_detector(args.detector)  # fail before decoding anything
     except (ValueError, DetectionsError) as exc:
@@ -255,7 +255,7 @@ def main_ingest(args: argparse.Namespace) -> int:
     if manifest is None:
         print(f"error: none of the {len(skipped)} videos could be ingested", file=sys.stderr)
         return 1
-    from sim_runner.learning.tour_data import load_tours
+    from sim_runner.learning.tours.data import load_tours
 
     wall = time.perf_counter() - t0
     videos = load_tours(args.out)
@@ -298,7 +298,7 @@ def _names(text: str | None) -> list[str] | None:
 
 def main_export(args: argparse.Namespace) -> int:
     """Export the tours or episodes as videos; print where they went."""
-    from sim_runner.learning.video_export import export_episodes, export_tours
+    from sim_runner.learning.videos.export import export_episodes, export_tours
 
     codec = {"fps": args.fps, "substeps": args.substeps, "crf": args.crf, "chroma": args.chroma}
     try:
@@ -348,7 +348,7 @@ def main_export(args: argparse.Namespace) -> int:
 
 def reward_counts(det_area: np.ndarray, min_area: dict[str, float]) -> dict[str, int]:
     """Frames rewarding each class under the reward rule (for summaries and tests)."""
-    from sim_runner.learning.video_detections import frame_rewards
+    from sim_runner.learning.videos.detections import frame_rewards
 
     rewards = frame_rewards(det_area, min_area).reshape(-1, len(CATEGORIES))
     return {c: int(rewards[:, k].sum()) for k, c in enumerate(CATEGORIES)}

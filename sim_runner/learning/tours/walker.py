@@ -15,7 +15,7 @@ frames, with their true actions, for the inverse model.
 
 This module holds the walker (planner_action, walk_tour), what each step records (panorama,
 view_distances, detections) and the generation (generate_tours, one worker job per house). The
-dataset's files (shards, manifest) and load_tours live in sim_runner.learning.tour_data, the
+dataset's files (shards, manifest) and load_tours live in sim_runner.learning.tours.data, the
 ``tours`` command in sim_runner.learning.tours_cli.
 """
 
@@ -40,7 +40,7 @@ from client.vocabulary import CATEGORIES, FORWARD_STEP_M, MOVE_ACTIONS, TURN_RAD
 from service.planning import distance_field, next_action, sample_field
 from sim_runner.detector import GroundTruthDetector
 from sim_runner.embedded import EmbeddedEnv
-from sim_runner.learning.tour_data import (
+from sim_runner.learning.tours.data import (
     VIEWS,
     clear_dataset,
     concat_steps,
@@ -49,7 +49,7 @@ from sim_runner.learning.tour_data import (
     write_manifest,
     write_shard,
 )
-from sim_runner.learning.tour_worlds import TourWorld
+from sim_runner.learning.tours.worlds import TourWorld
 from sim_runner.nav_env import AgentState, Observation, SimCamera
 
 DEFAULT_CAMERA = SimCamera()

@@ -33,7 +33,7 @@ from client.vocabulary import CATEGORIES, DIRECTIONS
 from service.model.loading import load_runtime
 from service.model.runtime import ModelRuntime
 from sim_runner.embedded import EmbeddedEnv
-from sim_runner.learning.value_map import spearman, view_values
+from sim_runner.learning.analysis.value_map import spearman, view_values
 from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
 from sim_runner.simulators import look_noise_arg
 

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from sim_runner.learning.video_export import VideoWriter, check_quality
-from sim_runner.learning.video_read import DEFAULT_FPS, require_av
+from sim_runner.learning.videos.export import VideoWriter, check_quality
+from sim_runner.learning.videos.read import DEFAULT_FPS, require_av
 
 
 @dataclass(frozen=True)

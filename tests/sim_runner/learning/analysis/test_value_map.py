@@ -13,7 +13,7 @@ import pytest
 from service.model import TorchRuntime, preprocess, save_checkpoint, untrained_model
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.embedded.render import render
-from sim_runner.learning.value_map import (
+from sim_runner.learning.analysis.value_map import (
     DEFAULT_SCENE,
     ValueMap,
     add_parser,

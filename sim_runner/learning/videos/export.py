@@ -39,13 +39,13 @@ import numpy as np
 from tqdm import tqdm
 
 from client.vocabulary import CATEGORIES
-from sim_runner.learning.tour_data import load_tours
-from sim_runner.learning.video_detections import (
+from sim_runner.learning.tours.data import load_tours
+from sim_runner.learning.videos.detections import (
     COCO_CATEGORIES,
     DEFAULT_CLASS_MAP,
     encode_mask,
 )
-from sim_runner.learning.video_read import DEFAULT_FPS, require_av
+from sim_runner.learning.videos.read import DEFAULT_FPS, require_av
 from sim_runner.nav_env import AgentState, Observation, SimCamera
 
 EXPORT_FORMAT = "vlv-video-export"

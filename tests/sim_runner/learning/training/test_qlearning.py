@@ -1,4 +1,4 @@
-"""Targets, loss and trainer of the offline value learning (sim_runner/learning/qlearning.py)."""
+"""Targets, loss and trainer of the offline value learning (learning/training/qlearning.py)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import torch
 from torch import nn
 
 from service.model.qnetwork import QNetwork
-from sim_runner.learning.qlearning import (
+from sim_runner.learning.training.qlearning import (
     HeadOnly,
     QConfig,
     QTrainer,

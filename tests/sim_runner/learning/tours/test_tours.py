@@ -14,8 +14,8 @@ from client.vocabulary import CATEGORIES, FORWARD_STEP_M, MOVE_ACTIONS, TURN_RAD
 from service.planning import distance_field, sample_field
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.embedded.render import render
-from sim_runner.learning.tour_data import VIEWS, load_tours
-from sim_runner.learning.tours import (
+from sim_runner.learning.tours.data import VIEWS, load_tours
+from sim_runner.learning.tours.walker import (
     VIEW_REACH_M,
     TourConfig,
     generate_tours,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from client.vocabulary import CATEGORIES
-from sim_runner.learning.video_detections import (
+from sim_runner.learning.videos.detections import (
     COCO_CATEGORIES,
     DEFAULT_MIN_AREA,
     DetectionsError,
@@ -21,7 +21,7 @@ from sim_runner.learning.video_detections import (
     load_coco,
     parse_per_class,
 )
-from sim_runner.learning.video_read import Crop
+from sim_runner.learning.videos.read import Crop
 
 pytest.importorskip("pycocotools", reason="COCO masks need pycocotools: pip install -e '.[dev]'")
 

@@ -1,8 +1,8 @@
 """The simulators the tour walker can walk in: what it needs of one (:class:`TourWorld`).
 
-The walker (sim_runner.learning.tours) plans on a grid of where the agent's centre may be,
+The walker (sim_runner.learning.tours.walker) plans on a grid of where the agent's centre may be,
 sweeps the agent's body along a direction, and renders side views without moving the agent;
-the value maps (sim_runner.learning.value_map) render views over the same grid.
+the value maps (sim_runner.learning.analysis.value_map) render views over the same grid.
 ``EmbeddedEnv`` has all of it. A ``HabitatEnv`` gets it from habitat-sim's pathfinder through
 :class:`HabitatTourWorld`: the navmesh's top-down slice, ``try_step_no_sliding`` and the
 navmesh geodesics, so synthetic tours can be made from real scans (as the paper did in Gibson).

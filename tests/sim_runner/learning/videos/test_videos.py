@@ -18,14 +18,14 @@ from client.vocabulary import CATEGORIES
 from service.model import load_checkpoint
 from sim_runner.__main__ import build_parser, main
 from sim_runner.embedded import EmbeddedEnv
-from sim_runner.learning.features import TrunkSpec, extract_features, make_network
-from sim_runner.learning.inverse import InverseConfig, predict_actions, train_inverse
-from sim_runner.learning.labels import LabelConfig, build_transitions, frame_rewards
-from sim_runner.learning.tour_data import UNKNOWN_ACTION, load_tours
-from sim_runner.learning.tours import generate_tours
-from sim_runner.learning.video_export import VideoWriter, export_tours
-from sim_runner.learning.video_ingest import DetectionSource, ingest_videos
-from sim_runner.learning.video_read import ReadConfig, read_video
+from sim_runner.learning.labels.inverse_model import InverseConfig, predict_actions, train_inverse
+from sim_runner.learning.labels.pseudo_labels import LabelConfig, build_transitions, frame_rewards
+from sim_runner.learning.tours.data import UNKNOWN_ACTION, load_tours
+from sim_runner.learning.tours.walker import generate_tours
+from sim_runner.learning.training.features import TrunkSpec, extract_features, make_network
+from sim_runner.learning.videos.export import VideoWriter, export_tours
+from sim_runner.learning.videos.ingest import DetectionSource, ingest_videos
+from sim_runner.learning.videos.read import ReadConfig, read_video
 from sim_runner.nav_env import SimCamera
 
 pytest.importorskip("av", reason="the video tests need PyAV: pip install -e '.[dev]'")
@@ -177,7 +177,7 @@ def test_the_cut_copy_read_from_4_2_0_planes_is_ffmpegs_nearest_pixels(
     import av
     import cv2
 
-    from sim_runner.learning.video_read import Crop, _Sampler
+    from sim_runner.learning.videos.read import Crop, _Sampler
 
     width, height = size
     sampler = _Sampler(ReadConfig(), Crop.centre(width, height), width, height, 30.0, None)
@@ -322,7 +322,7 @@ def test_a_detector_function_runs_on_the_full_frames(
 def test_train_from_videos_alone_and_mixed_records_the_sources(
     tours: Path, ingested: Path, active: Path, tmp_path: Path
 ) -> None:
-    from sim_runner.learning.train import train
+    from sim_runner.learning.training.pipeline import train
 
     common = ["--active", str(active), "--work", str(tmp_path / "work"), "--input-size", "48"]
     # BatchNorm statistics kept as initialised: one trunk, so the second run reuses the cache.
@@ -364,7 +364,7 @@ def test_train_from_videos_alone_and_mixed_records_the_sources(
 def test_train_refuses_sources_it_cannot_learn_from(
     tours: Path, ingested: Path, tmp_path: Path, extra: list, says: str
 ) -> None:
-    from sim_runner.learning.train import train
+    from sim_runner.learning.training.pipeline import train
 
     extra = [{"V": str(ingested), "T": str(tours)}.get(a, a) for a in extra]
     args = build_parser().parse_args(["train", "--out", str(tmp_path / "o"), *extra])
@@ -373,7 +373,7 @@ def test_train_refuses_sources_it_cannot_learn_from(
 
 
 def test_frames_through_a_codec_come_back_whole_tours_at_a_time(active: Path) -> None:
-    from sim_runner.learning.codec import CodecSetting, CodedTours, code_frames, parse_codec
+    from sim_runner.learning.videos.codec import CodecSetting, CodedTours, code_frames, parse_codec
 
     data = load_tours(active)
     clean = data.rgb(np.flatnonzero(data.tour == data.tour[0]))[:, 0]
@@ -412,7 +412,7 @@ def _regroup(data: Any, chunks: Any) -> Any:
 def test_train_learns_the_inverse_model_from_coded_active_frames(
     ingested: Path, active: Path, tmp_path: Path
 ) -> None:
-    from sim_runner.learning.train import train
+    from sim_runner.learning.training.pipeline import train
 
     work = tmp_path / "work"
     common = ["--videos", str(ingested), "--active", str(active), "--work", str(work)]

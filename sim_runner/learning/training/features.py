@@ -205,7 +205,7 @@ def _cache_info(net: QNetwork, tours: Any) -> dict:
         "steps": int(m["steps"]),
         "mean": list(IMAGENET_MEAN),
         "std": list(IMAGENET_STD),
-        # Frames passed through a codec (learning.codec.CodedTours) are other frames.
+        # Frames passed through a codec (learning.videos.codec.CodedTours) are other frames.
         **({"codec": m["codec"]} if m.get("codec") else {}),
     }
 

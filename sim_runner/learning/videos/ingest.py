@@ -1,9 +1,9 @@
 """``videos ingest``: walkthrough videos and their detections as a dataset ``train`` reads.
 
-Each video becomes one shard of a tours dataset (sim_runner.learning.tour_data, "source":
-"videos"): its kept frames (sim_runner.learning.video_read), one tour per segment, and per
-frame the detector's best score and covered area per class (sim_runner.learning.
-video_detections). The manifest records, per video, its file, stream, segments (time ranges,
+Each video becomes one shard of a tours dataset (sim_runner.learning.tours.data, "source":
+"videos"): its kept frames (sim_runner.learning.videos.read), one tour per segment, and per
+frame the detector's best score and covered area per class (sim_runner.learning.videos.
+detections). The manifest records, per video, its file, stream, segments (time ranges,
 source frames) and how many frames were dropped and why; for the run, the decoding settings,
 the reward rule and the detections' origin; and the files that were skipped, with the reason.
 
@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from sim_runner.learning.tour_data import (
+from sim_runner.learning.tours.data import (
     FORMAT,
     FORMAT_VERSION,
     MANIFEST,
@@ -35,7 +35,7 @@ from sim_runner.learning.tour_data import (
     shard_name,
     write_shard,
 )
-from sim_runner.learning.video_detections import (
+from sim_runner.learning.videos.detections import (
     DetectionsError,
     FrameDetections,
     RewardRule,
@@ -44,7 +44,7 @@ from sim_runner.learning.video_detections import (
     load_coco,
     load_detector,
 )
-from sim_runner.learning.video_read import (
+from sim_runner.learning.videos.read import (
     ReadConfig,
     VideoError,
     VideoFrames,

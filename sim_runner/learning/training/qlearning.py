@@ -6,9 +6,10 @@ networks of the branching environment (S4.5), so the property that Q-learning re
 optimal value where policy evaluation underestimates it is checked on this code.
 
 A model maps an input batch to q (B, C, A) (C classes, A actions). The data are transitions
-(``sim_runner.learning.labels.Transitions`` or anything with the same fields): flat row indices
-``before``/``after`` into the input table, ``action`` (M,), ``reward`` and ``terminal`` (M, C),
-``mc_return`` (M, C) for Monte Carlo, and for regression a ``target`` (M, C).
+(``sim_runner.learning.labels.pseudo_labels.Transitions`` or anything with the same fields):
+flat row indices ``before``/``after`` into the input table, ``action`` (M,), ``reward`` and
+``terminal`` (M, C), ``mc_return`` (M, C) for Monte Carlo, and for regression a ``target``
+(M, C).
 
 Modes (``QConfig.mode``):
 

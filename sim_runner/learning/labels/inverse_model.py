@@ -2,8 +2,9 @@
 
 Videos have no actions; a small network trained on a few frames with true actions (E_train
 "active frames") labels every (before, after) pair of the tours with a pseudo-action. It sees
-the frozen trunk's feature maps of both frames (sim_runner.learning.features), never pixels:
-concat -> conv 1x1 (256) -> conv 3x3 (256) -> conv 3x3 (64) -> FC 128 -> dropout 0.5 -> FC 3.
+the frozen trunk's feature maps of both frames (sim_runner.learning.training.features), never
+pixels: concat -> conv 1x1 (256) -> conv 3x3 (256) -> conv 3x3 (64) -> FC 128 -> dropout 0.5
+-> FC 3.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ import torch
 
 from service.model import load_checkpoint
 from sim_runner.__main__ import build_parser
-from sim_runner.learning.tours import generate_tours
+from sim_runner.learning.tours.walker import generate_tours
 from sim_runner.nav_env import SimCamera
 
 CAMERA = SimCamera(width=32, height=32)
@@ -29,7 +29,7 @@ def datasets(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 
 
 def _train(tours: Path, active: Path, out: Path, *extra: str) -> dict:
-    from sim_runner.learning.train import train
+    from sim_runner.learning.training.pipeline import train
 
     # One cache of features and inverse model for every run of the module (as a user's reruns).
     work = tours.parent / "work"

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from client.vocabulary import CATEGORIES
-from sim_runner.learning.labels import DEFAULT_THRESHOLDS
+from sim_runner.learning.labels.pseudo_labels import DEFAULT_THRESHOLDS
 
 #: COCO 2017's 80 detection categories, by their ids in the annotation files (1-90, with gaps).
 _COCO_NAMES = (

@@ -9,7 +9,12 @@ import pytest
 
 from service.model import make_runtime, untrained_model
 from sim_runner.embedded import EmbeddedEnv, House
-from sim_runner.learning.probe import DIRECTIONS, direction_ranking, direction_values, far_points
+from sim_runner.learning.analysis.probe import (
+    DIRECTIONS,
+    direction_ranking,
+    direction_values,
+    far_points,
+)
 from sim_runner.nav_env import SimCamera
 
 

@@ -36,14 +36,14 @@ import torch
 
 from service.model.checkpoint import ModelMetadata, save_checkpoint
 from service.model.qnetwork import QNetwork
-from sim_runner.learning.features import (
+from sim_runner.learning.training.features import (
     TrunkSpec,
     extract_features,
     make_network,
     spec_dict,
     trunk_fingerprint,
 )
-from sim_runner.learning.qlearning import (
+from sim_runner.learning.training.qlearning import (
     HeadOnly,
     QConfig,
     QTrainer,
@@ -218,7 +218,7 @@ def _check_sources(args: argparse.Namespace) -> None:
 
 
 def _open_dataset(path: Path, videos: bool) -> Any:
-    from sim_runner.learning.tour_data import load_tours
+    from sim_runner.learning.tours.data import load_tours
 
     try:
         data = load_tours(path)
@@ -275,7 +275,7 @@ def _trunk_and_features(run: _Run) -> _Inputs:
         inputs.active = _open_dataset(args.active, videos=False)
         name = f"features-active-{fingerprint}"
         if args.active_codec is not None:
-            from sim_runner.learning.codec import CodedTours
+            from sim_runner.learning.videos.codec import CodedTours
 
             inputs.active = CodedTours(inputs.active, args.active_codec)
             name += f"-{args.active_codec.tag}"
@@ -290,7 +290,7 @@ def _training_data(run: _Run, inputs: _Inputs) -> tuple[Any, str, dict[str, Any]
     """Stages 2-3: (data, Q-learning mode, labels info). vlv: transitions labelled by the
     inverse model's pseudo-actions (or the true ones), the tours' and the videos' over one
     table, mixed at --video-share when given; strong: regression targets."""
-    from sim_runner.learning.labels import (
+    from sim_runner.learning.labels.pseudo_labels import (
         LabelConfig,
         build_transitions,
         concat_transitions,
@@ -336,7 +336,7 @@ def _pseudo_actions(run: _Run, inputs: _Inputs) -> tuple[np.ndarray | None, np.n
     """Stage 2: the inverse model (cached in the work folder, else trained on the active
     frames; its report into report["inverse"]) and its pseudo-actions for the tours and the
     videos (None for a source not given)."""
-    from sim_runner.learning.inverse import (
+    from sim_runner.learning.labels.inverse_model import (
         InverseConfig,
         fit_warning,
         load_inverse,
@@ -411,7 +411,7 @@ def _training_metadata(
     """Stage 5: the checkpoint's training record (how to reproduce it, what it saw)."""
     tours, spec, report = inputs.tours, inputs.spec, run.report
     return {
-        "pipeline": "sim_runner.learning.train",
+        "pipeline": "sim_runner.learning.training.pipeline",
         "supervision": run.args.supervision,
         "mode": trainer.config.mode,
         "q_config": trainer.config.to_dict(),
@@ -541,7 +541,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _codec(text: str) -> Any:
-    from sim_runner.learning.codec import parse_codec
+    from sim_runner.learning.videos.codec import parse_codec
 
     try:
         return parse_codec(text)

@@ -38,8 +38,8 @@ from torch import nn
 
 from client.vocabulary import MOVE_ACTIONS
 from service.model.qnetwork import CLASSES
-from sim_runner.learning.labels import Transitions
-from sim_runner.learning.qlearning import QConfig, QTrainer
+from sim_runner.learning.labels.pseudo_labels import Transitions
+from sim_runner.learning.training.qlearning import QConfig, QTrainer
 
 FORWARD, LEFT, RIGHT = 0, 1, 2
 METHODS: tuple[str, ...] = ("double_dqn", "td0", "mc")

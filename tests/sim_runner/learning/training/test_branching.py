@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from sim_runner.learning.branching import (
+from sim_runner.learning.training.branching import (
     FORWARD,
     LEFT,
     METHODS,

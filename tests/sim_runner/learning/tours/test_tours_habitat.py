@@ -19,14 +19,14 @@ import numpy as np
 import pytest
 
 from sim_runner.habitat_categories import read_category_table
-from sim_runner.learning.tour_data import load_tours
-from sim_runner.learning.tour_worlds import TourWorld, habitat_world, main_floor_height
-from sim_runner.learning.tours import generate_tours, planning_mask
-from sim_runner.learning.value_map import read_value_map
+from sim_runner.learning.analysis.value_map import read_value_map
+from sim_runner.learning.tours.data import load_tours
+from sim_runner.learning.tours.walker import generate_tours, planning_mask
+from sim_runner.learning.tours.worlds import TourWorld, habitat_world, main_floor_height
 from sim_runner.nav_env import AgentState, SimCamera
 from sim_runner.objectnav import read_objectnav
 
-TESTS = Path(__file__).resolve().parents[2]
+TESTS = Path(__file__).resolve().parents[3]
 FAKES = TESTS / "fakes"
 DATA = TESTS / "data"
 SCENES = DATA / "objectnav" / "scenes"

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from sim_runner.learning.inverse import (
+from sim_runner.learning.labels.inverse_model import (
     FIT_FLOOR,
     InverseConfig,
     InverseModel,

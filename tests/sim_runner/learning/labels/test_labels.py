@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from sim_runner.learning.labels import (
+from sim_runner.learning.labels.pseudo_labels import (
     DEFAULT_THRESHOLDS,
     LabelConfig,
     Transitions,
@@ -205,7 +205,7 @@ def test_calibrate_thresholds_maximises_f1_over_the_best_view():
 
 
 def test_mixing_two_transition_sets_repeats_the_smaller_side_to_the_share() -> None:
-    from sim_runner.learning.labels import mix_index
+    from sim_runner.learning.labels.pseudo_labels import mix_index
 
     idx = mix_index(100, 10, 0.5)  # 10 video transitions against 100: cycled to 100
     assert len(idx) == 200 and (idx >= 100).sum() == 100
@@ -217,7 +217,7 @@ def test_mixing_two_transition_sets_repeats_the_smaller_side_to_the_share() -> N
 
 
 def test_concatenated_transitions_index_one_table_and_keep_streams_apart() -> None:
-    from sim_runner.learning.labels import Transitions, concat_transitions
+    from sim_runner.learning.labels.pseudo_labels import Transitions, concat_transitions
 
     def part(m: int) -> Transitions:
         z = np.zeros((m, 5), np.float32)

@@ -30,8 +30,8 @@ from client.vocabulary import CATEGORIES, DIRECTIONS, FORWARD_STEP_M
 from service.model import ModelRuntime, preprocess, values
 from service.model.loading import load_runtime
 from sim_runner.embedded import EmbeddedEnv, HouseObject
-from sim_runner.learning.qlearning import discount_value
-from sim_runner.learning.tour_worlds import TourWorld, habitat_world
+from sim_runner.learning.tours.worlds import TourWorld, habitat_world
+from sim_runner.learning.training.qlearning import discount_value
 from sim_runner.nav_env import SPLIT_HELP, ObjectInstance, SimCamera, split_arg
 from sim_runner.report_plots import map_image, save_figure
 from sim_runner.simulators import add_scene_options, env_factory, read_habitat_split

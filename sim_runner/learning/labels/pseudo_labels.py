@@ -130,7 +130,7 @@ def frame_rewards(tours: Any, config: LabelConfig) -> np.ndarray:
                 f"{tours.root} was ingested from videos: it has no ground truth for "
                 "true detections or true rewards"
             )
-        from sim_runner.learning.video_detections import frame_rewards as video_rewards
+        from sim_runner.learning.videos.detections import frame_rewards as video_rewards
 
         return video_rewards(tours.det_area, tours.manifest["detections"]["min_area"])
     if config.true_rewards:
@@ -165,8 +165,9 @@ def build_transitions(
     """Every (n, v) -> (n + 1, v) pair of consecutive steps of one tour, for v in config.views.
 
     tours: reads action (N,), det_score / visible (N, V, 5), geodesic (N, 5); pseudo_actions:
-    (N, V) int8 from inverse.predict_actions (may be None with config.true_actions). Ordered by
-    tour, then view, then time; steps after a class's first terminal still make transitions.
+    (N, V) int8 from inverse_model.predict_actions (may be None with config.true_actions).
+    Ordered by tour, then view, then time; steps after a class's first terminal still make
+    transitions.
     """
     action = np.asarray(tours.action).astype(np.int64)
     count, nviews = np.asarray(tours.det_score).shape[:2]
