@@ -2,10 +2,10 @@
 
 write_run() writes, into one folder: episodes.jsonl, episodes.csv, summary.json, tables.md,
 spl_by_difficulty.png, success_by_difficulty.png and (given top-down maps) trajectories.png.
-This module holds the file names, the titles, the data writers and the tables (markdown and
-terminal). The plots live in sim_runner.report_plots, which write_run imports only when it
-draws them (matplotlib is imported there, inside the drawing functions), so importing this
-module stays light.
+This module holds the file names, the data writers and the tables (markdown and terminal);
+the titles both the tables and the plots print are in sim_runner.report_titles. The plots live
+in sim_runner.report_plots, which imports matplotlib only inside its drawing functions, so
+importing this module stays light.
 """
 
 from __future__ import annotations
@@ -17,14 +17,14 @@ import io
 import json
 import sys
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from client.grid import OccupancyGrid
 from client.vocabulary import CATEGORIES
 from sim_runner.metrics import DIFFICULTIES, METRICS, EpisodeRecord, MeanSE, summarise
-from sim_runner.nav_env import ObjectInstance
+from sim_runner.report_plots import SceneObjects, TopDown, plot_by_difficulty, plot_trajectories
+from sim_runner.report_titles import CLASS_TITLES, DIFFICULTY_TITLES, METRIC_TITLES, STOP_TITLES
 
 EPISODES_JSONL = "episodes.jsonl"
 EPISODES_CSV = "episodes.csv"
@@ -34,15 +34,6 @@ SPL_PNG = "spl_by_difficulty.png"
 SUCCESS_PNG = "success_by_difficulty.png"
 TRAJECTORIES_PNG = "trajectories.png"
 
-STOP_TITLES = {
-    "oracle": "Oracle Stop",
-    "policy": "Policy Stop",
-    "none": "No stop (calibration runs)",
-}
-METRIC_TITLES = {"spl": "SPL", "success": "Success rate"}
-DIFFICULTY_TITLES = {"easy": "Easy", "medium": "Medium", "hard": "Hard", "overall": "Overall"}
-DIFFICULTY_RANGES = {"easy": "≤ 3 m", "medium": "3–5 m", "hard": "5–15 m"}
-CLASS_TITLES = {c: c.replace("_", " ").title() for c in CATEGORIES}
 DIFFICULTY_NOTE = (
     "Difficulty by d, the start's geodesic distance to the goal: easy d ≤ 3 m, medium "
     "3 < d ≤ 5 m, hard 5 < d ≤ 15 m. SPL's l is the geodesic distance to the success region "
@@ -78,9 +69,6 @@ CSV_COLUMNS = (
     "n_goals",
     "actions",
 )
-
-TopDown = Callable[[str], OccupancyGrid]
-SceneObjects = Callable[[str], Sequence[ObjectInstance]]
 
 
 # --------------------------------------------------------------------------- files
@@ -130,9 +118,6 @@ def write_run(
             file=sys.stderr,
         )
     elif records:
-        # Imported here: report_plots imports this module's titles (and draws with matplotlib).
-        from sim_runner.report_plots import plot_by_difficulty, plot_trajectories
-
         for metric, name in (("spl", SPL_PNG), ("success", SUCCESS_PNG)):
             out[name] = plot_by_difficulty(summary, metric, run_dir / name, config)
         if top_down is not None and sample_trajectories > 0:

@@ -19,15 +19,19 @@ import numpy as np
 
 from client.grid import OccupancyGrid
 from sim_runner.metrics import DIFFICULTIES, EpisodeRecord, MeanSE
-from sim_runner.report import (
+from sim_runner.nav_env import ObjectInstance
+from sim_runner.report_titles import (
     CLASS_TITLES,
     DIFFICULTY_RANGES,
     DIFFICULTY_TITLES,
     METRIC_TITLES,
     STOP_TITLES,
-    SceneObjects,
-    TopDown,
 )
+
+#: scene id -> the scene's ground-truth occupancy (for the trajectory maps).
+TopDown = Callable[[str], OccupancyGrid]
+#: scene id -> the scene's target objects (to mark the goal instances there).
+SceneObjects = Callable[[str], Sequence[ObjectInstance]]
 
 
 def _method_colours(labels: Sequence[str]) -> dict[str, Any]:

@@ -25,12 +25,10 @@ from typing import Any
 import numpy as np
 
 from client.vocabulary import CATEGORIES
+from sim_runner.learning.labels.rewards import DEFAULT_MIN_AREA, DEFAULT_MIN_SCORE, RewardRule
 from sim_runner.learning.videos.detections import (
     DEFAULT_CLASS_MAP,
-    DEFAULT_MIN_AREA,
-    DEFAULT_MIN_SCORE,
     DetectionsError,
-    RewardRule,
     labels_from,
     parse_per_class,
 )
@@ -348,7 +346,7 @@ def main_export(args: argparse.Namespace) -> int:
 
 def reward_counts(det_area: np.ndarray, min_area: dict[str, float]) -> dict[str, int]:
     """Frames rewarding each class under the reward rule (for summaries and tests)."""
-    from sim_runner.learning.videos.detections import frame_rewards
+    from sim_runner.learning.labels.rewards import area_rewards
 
-    rewards = frame_rewards(det_area, min_area).reshape(-1, len(CATEGORIES))
+    rewards = area_rewards(det_area, min_area).reshape(-1, len(CATEGORIES))
     return {c: int(rewards[:, k].sum()) for k, c in enumerate(CATEGORIES)}

@@ -16,24 +16,8 @@ import numpy as np
 
 from client.vocabulary import CATEGORIES, MOVE_ACTIONS
 from sim_runner.learning.formats import config_from_dict, config_to_dict
+from sim_runner.learning.labels.rewards import DEFAULT_THRESHOLDS, DETECTOR_SCALE, area_rewards
 
-# Thresholds on the detector's score, 1 - exp(-f / 0.02) + N(0, 0.05) for an instance covering
-# a fraction f of the image: t stands for f ~ -0.02 ln(1 - t), so 0.90 ~ 4.6%, 0.92 ~ 5.1%,
-# 0.95 ~ 6.0%, 0.97 ~ 7.0%. The reward should mean "a robot standing here is within ~1 m of
-# one" (the success criterion). Measured on 4000 random poses in 8 E_train houses (96 px, HFOV
-# 90, camera 0.88 m, 4 views): an object within 1 m covers a median 12-26% of its best view
-# (10th percentile 5-16%), so anything above ~7% is "close"; but the score saturates near 1
-# beyond ~8%, so what separates close from far is a threshold just below saturation. These are
-# the F1-best thresholds of that sample (max over views, geodesic < 1 m), rounded: F1 0.80 bed,
-# 0.85 chair, 0.62 couch, 0.78 table, 0.89 toilet. Large objects (bed, couch) fill 6% of the
-# view from 2-3 m away, hence their higher thresholds; couches stay the least precise.
-DEFAULT_THRESHOLDS: dict[str, float] = {
-    "bed": 0.95,
-    "chair": 0.92,
-    "couch": 0.97,
-    "dining_table": 0.92,
-    "toilet": 0.90,
-}
 #: The success criterion's radius (the embedded simulator's): true rewards and the reports use it.
 SUCCESS_RADIUS_M = 1.0
 
@@ -55,7 +39,7 @@ class LabelConfig:
     true_detections: bool = False
     true_rewards: bool = False
     true_reward_radius_m: float = SUCCESS_RADIUS_M
-    detector_scale: float = 0.02
+    detector_scale: float = DETECTOR_SCALE
     gamma: float = 0.99
 
     def __post_init__(self) -> None:
@@ -130,9 +114,7 @@ def frame_rewards(tours: Any, config: LabelConfig) -> np.ndarray:
                 f"{tours.root} was ingested from videos: it has no ground truth for "
                 "true detections or true rewards"
             )
-        from sim_runner.learning.videos.detections import frame_rewards as video_rewards
-
-        return video_rewards(tours.det_area, tours.manifest["detections"]["min_area"])
+        return area_rewards(tours.det_area, tours.manifest["detections"]["min_area"])
     if config.true_rewards:
         close = np.asarray(tours.geodesic) < config.true_reward_radius_m  # (N, 5)
         views = np.asarray(tours.det_score).shape[1]

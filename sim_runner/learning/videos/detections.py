@@ -17,15 +17,9 @@ the file's own ``categories``); the class map maps names to the five target clas
 outside the class map (a person, a tv) are ignored; a category id outside the label set is an
 error, as is an image id that is not a frame of the video.
 
-**The reward rule** (:class:`RewardRule`): a frame rewards class c when the class's detections
-scoring at least ``min_score[c]`` together cover more than ``min_area[c]`` of the robot's view
-(more than that fraction of the centre square the model sees), counting masks where given,
-else boxes. The defaults are a
-confident detection (0.5) that covers what the rendered tours' thresholds stand for: the
-embedded detector scores 1 - exp(-f / 0.02) for a fraction f of the view, so the score
-thresholds 0.90-0.97 (set where a reward means "within about 1 m") are the areas
--0.02 ln(1 - t): 4.6% (toilet) to 7.0% (couch). An ideal detector (the ground-truth masks, as
-``videos export`` writes) therefore rewards exactly the frames the tours' noise-free rewards do.
+**The reward rule** (RewardRule, in sim_runner.learning.labels.rewards): a frame rewards class
+c when the class's detections scoring at least ``min_score[c]`` together cover more than
+``min_area[c]`` of the robot's view; frame_arrays measures that area.
 """
 
 from __future__ import annotations
@@ -36,14 +30,14 @@ import math
 import re
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from client.vocabulary import CATEGORIES
-from sim_runner.learning.labels.pseudo_labels import DEFAULT_THRESHOLDS
+from sim_runner.learning.labels.rewards import RewardRule
 
 #: COCO 2017's 80 detection categories, by their ids in the annotation files (1-90, with gaps).
 _COCO_NAMES = (
@@ -67,38 +61,10 @@ DEFAULT_CLASS_MAP: dict[str, str] = {
     "dining table": "dining_table",
     "toilet": "toilet",
 }
-DEFAULT_MIN_SCORE = 0.5
-#: The embedded detector's scale: its score is 1 - exp(-visible fraction / scale).
-_SCORE_SCALE = 0.02
-DEFAULT_MIN_AREA: dict[str, float] = {
-    c: -_SCORE_SCALE * math.log(1.0 - t) for c, t in DEFAULT_THRESHOLDS.items()
-}
 
 
 class DetectionsError(ValueError):
     """Detections that cannot be used; the message names their file (or the detector)."""
-
-
-@dataclass(frozen=True)
-class RewardRule:
-    """Per class: the least score a detection needs, and the least fraction of the view the
-    class's confident detections must cover together, for the frame to reward the class."""
-
-    min_score: dict[str, float] = field(
-        default_factory=lambda: dict.fromkeys(CATEGORIES, DEFAULT_MIN_SCORE)
-    )
-    min_area: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_MIN_AREA))
-
-    def __post_init__(self) -> None:
-        for name, values in (("min_score", self.min_score), ("min_area", self.min_area)):
-            if set(values) != set(CATEGORIES):
-                raise ValueError(f"{name} must name exactly {list(CATEGORIES)}, got {values}")
-            bad = {c: v for c, v in values.items() if not 0.0 <= float(v) <= 1.0}
-            if bad:
-                raise ValueError(f"{name} must lie in [0, 1], got {bad}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"min_score": dict(self.min_score), "min_area": dict(self.min_area)}
 
 
 def parse_per_class(text: str, default: Mapping[str, float], what: str) -> dict[str, float]:
@@ -395,9 +361,3 @@ def frame_arrays(
                     canvas[r0:r1, c0:c1] = True
             area[t, c] = canvas.mean()
     return score, area
-
-
-def frame_rewards(det_area: np.ndarray, min_area: Mapping[str, float]) -> np.ndarray:
-    """Rewards (..., 5) float32 in {0, 1}: det_area above the class's min_area."""
-    need = np.array([float(min_area[c]) for c in CATEGORIES])
-    return (np.asarray(det_area, np.float64) > need).astype(np.float32)

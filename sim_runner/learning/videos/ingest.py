@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from sim_runner.learning.labels.rewards import RewardRule
 from sim_runner.learning.tours.data import (
     FORMAT,
     FORMAT_VERSION,
@@ -38,7 +39,6 @@ from sim_runner.learning.tours.data import (
 from sim_runner.learning.videos.detections import (
     DetectionsError,
     FrameDetections,
-    RewardRule,
     frame_arrays,
     from_detector,
     load_coco,

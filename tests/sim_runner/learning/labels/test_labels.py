@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from sim_runner.learning.labels.pseudo_labels import (
-    DEFAULT_THRESHOLDS,
     LabelConfig,
     Transitions,
     build_transitions,
     calibrate_thresholds,
     label_report,
 )
+from sim_runner.learning.labels.rewards import DEFAULT_THRESHOLDS
 
 BED, CHAIR, COUCH, TABLE, TOILET = range(5)
 G = 0.99

@@ -10,14 +10,12 @@ import numpy as np
 import pytest
 
 from client.vocabulary import CATEGORIES
+from sim_runner.learning.labels.rewards import DEFAULT_MIN_AREA, RewardRule, area_rewards
 from sim_runner.learning.videos.detections import (
     COCO_CATEGORIES,
-    DEFAULT_MIN_AREA,
     DetectionsError,
-    RewardRule,
     encode_mask,
     frame_arrays,
-    frame_rewards,
     load_coco,
     parse_per_class,
 )
@@ -144,7 +142,7 @@ def test_the_reward_rule_is_the_tours_thresholds_as_areas() -> None:
     area = np.zeros((3, 5))
     area[0, BED] = DEFAULT_MIN_AREA["bed"] * 1.01
     area[1, BED] = DEFAULT_MIN_AREA["bed"] * 0.99
-    rewards = frame_rewards(area, DEFAULT_MIN_AREA)
+    rewards = area_rewards(area, DEFAULT_MIN_AREA)
     assert rewards[:, BED].tolist() == [1.0, 0.0, 0.0]
     # The tours' noise-free score 1 - exp(-f / 0.02) crosses bed's 0.95 where the area does.
     assert 1 - np.exp(-DEFAULT_MIN_AREA["bed"] / 0.02) == pytest.approx(0.95)
