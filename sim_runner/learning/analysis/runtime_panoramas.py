@@ -2,8 +2,8 @@
 
 A server started with ``VLV_RUNTIME=auto`` builds each runtime this CPU can run, scores a fixed
 set of panoramas with each and with fp32 torch, and serves the fastest whose values agree. The
-INT8 runtime is calibrated on the first of these panoramas (its activation ranges) and checked
-on the rest. The set ships beside the default model; this command makes it again, or a new one
+INT8 runtime takes its activation ranges from the first of these panoramas and is checked on
+the rest. The set ships beside the default model; this command makes it again, or a new one
 from other houses:
 
     python -m sim_runner runtime-panoramas --split val --panoramas 32 \\

@@ -330,7 +330,7 @@ def _best_f1_threshold(score: np.ndarray, positive: np.ndarray) -> float | None:
     return float(0.5 * (s[i] + s[i + 1]))
 
 
-def calibrate_thresholds(tours: Any, radius_m: float = SUCCESS_RADIUS_M) -> dict[str, float]:
+def fit_reward_thresholds(tours: Any, radius_m: float = SUCCESS_RADIUS_M) -> dict[str, float]:
     """Per-class thresholds on det_score (max over views) that best separate the steps with
     geodesic < radius_m from the rest, on a labelled split (e.g. E_train active frames).
 

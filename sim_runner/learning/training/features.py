@@ -59,12 +59,12 @@ def make_network(spec: TrunkSpec, bn_frames: Iterable[np.ndarray] = ()) -> QNetw
         state = torch.load(spec.weights, weights_only=True, map_location="cpu")
         net.load_torchvision_trunk(state)
     if spec.bn_images > 0:
-        recalibrate_bn(net.trunk, bn_frames, spec.input_size, limit=spec.bn_images)
+        reestimate_bn_statistics(net.trunk, bn_frames, spec.input_size, limit=spec.bn_images)
     return net.eval()
 
 
 @torch.inference_mode()
-def recalibrate_bn(
+def reestimate_bn_statistics(
     trunk: nn.Module,
     frames: Iterable[np.ndarray],
     input_size: tuple[int, int],

@@ -86,9 +86,10 @@ def parse_per_class(text: str, default: Mapping[str, float], what: str) -> dict[
 
 
 @dataclass(frozen=True)
-class Detection:
-    """One detection of a target class: score, box [x, y, w, h] in source pixels, and the
-    COCO segmentation (RLE or polygons) when the detector gave one."""
+class VideoDetection:
+    """One detection of a target class in a video frame, as a detector's output gives it: score,
+    box [x, y, w, h] in source pixels, and the COCO segmentation (RLE or polygons) when the
+    detector gave one. (Not a robot's client.detections.Detection, which carries a distance.)"""
 
     category: str
     score: float
@@ -97,7 +98,7 @@ class Detection:
 
 
 #: Frame index -> that frame's detections of the target classes.
-FrameDetections = dict[int, list[Detection]]
+FrameDetections = dict[int, list[VideoDetection]]
 
 
 def _read_json(path: Path) -> Any:
@@ -199,7 +200,7 @@ def _image_frames(
     return frame_of
 
 
-def _detection(det: Mapping[str, Any], target: str, where: str) -> Detection:
+def _detection(det: Mapping[str, Any], target: str, where: str) -> VideoDetection:
     score = det.get("score", 1.0)
     bbox = det.get("bbox")
     ok_score = isinstance(score, (int, float)) and 0.0 <= float(score) <= 1.0
@@ -211,7 +212,7 @@ def _detection(det: Mapping[str, Any], target: str, where: str) -> Detection:
         box = ()
     if len(box) != 4 or not all(math.isfinite(v) for v in box) or box[2] < 0 or box[3] < 0:
         raise DetectionsError(f"{where} has bbox {bbox!r}, not [x, y, width, height]")
-    return Detection(target, float(score), box, det.get("segmentation"))  # type: ignore[arg-type]
+    return VideoDetection(target, float(score), box, det.get("segmentation"))  # type: ignore[arg-type]
 
 
 def load_detector(spec: str) -> Callable[[list[np.ndarray]], list[list[dict[str, Any]]]]:
@@ -284,7 +285,7 @@ def encode_mask(mask: np.ndarray) -> dict[str, Any]:
     return {"size": [int(v) for v in rle["size"]], "counts": rle["counts"].decode("ascii")}
 
 
-def _mask_of(det: Detection, height: int, width: int) -> np.ndarray | None:
+def _mask_of(det: VideoDetection, height: int, width: int) -> np.ndarray | None:
     """The detection's (H, W) bool mask in source pixels, or None when it has none."""
     seg = det.segmentation
     if not seg:

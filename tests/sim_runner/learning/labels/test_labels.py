@@ -11,7 +11,7 @@ from sim_runner.learning.labels.pseudo_labels import (
     LabelConfig,
     Transitions,
     build_transitions,
-    calibrate_thresholds,
+    fit_reward_thresholds,
     label_report,
 )
 from sim_runner.learning.labels.rewards import DEFAULT_THRESHOLDS
@@ -196,11 +196,11 @@ def test_calibrate_thresholds_maximises_f1_over_the_best_view():
     det[:, 0, CHAIR] = [0.9, 0.8, 0.7, 0.6, 0.5, 0.4]
     geodesic[[0, 1, 3], CHAIR] = 0.5  # F1 0.8 at > 0.75, 0.857 at > 0.55
     tours = FakeTours(np.r_[np.zeros(n - 1), -1].astype(np.int8), det, det, geodesic)
-    thresholds = calibrate_thresholds(tours)
+    thresholds = fit_reward_thresholds(tours)
     assert thresholds["bed"] == pytest.approx(0.965)
     assert thresholds["chair"] == pytest.approx(0.55)
     assert thresholds["toilet"] == DEFAULT_THRESHOLDS["toilet"]  # no close steps
-    assert calibrate_thresholds(tours, radius_m=0.1) == DEFAULT_THRESHOLDS
+    assert fit_reward_thresholds(tours, radius_m=0.1) == DEFAULT_THRESHOLDS
     LabelConfig(thresholds=thresholds)  # usable as a config
 
 
