@@ -1,0 +1,566 @@
+"""``python -m sim_runner train``: the value function from videos, end to end.
+
+Stages, each cached in the work folder so a rerun picks up where it stopped:
+
+1. the frozen trunk (seeded initialisation or ``--trunk-weights``; BatchNorm statistics
+   re-estimated on the tours) and its features for every view of every step of the tours
+   (V_syn, E_video) and of the active frames (E_train);
+2. the inverse model, trained on the active frames' true actions; its held-out accuracy;
+3. pseudo-labels for the tours: actions from the inverse model, rewards from the detector on
+   the after-frame, terminal = reward (Table S6's switches replace any of them by the truth);
+4. offline Q-learning of the head (double DQN), or with ``--supervision strong`` the
+   strong-supervision baseline (regression on gamma^(d / 0.25) from the labeled maps);
+5. the checkpoint (the whole Q-network, float16 weights), a learning curve, a report.
+
+    python -m sim_runner tours --out data/tours
+    python -m sim_runner tours --split train --random-action-prob 0.5 --out data/active
+    python -m sim_runner train --tours data/tours --active data/active --out data/train-vlv
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from service.model.checkpoint import ModelMetadata, save_checkpoint
+from service.model.qnetwork import QNetwork
+from sim_runner.learning.training.features import (
+    TrunkSpec,
+    extract_features,
+    make_network,
+    spec_dict,
+    trunk_fingerprint,
+)
+from sim_runner.learning.training.qlearning import (
+    HeadOnly,
+    QConfig,
+    QTrainer,
+    discount_value,
+    head_parameters,
+    plot_learning_curve,
+)
+
+SUPERVISION = ("vlv", "strong")
+#: The ablations' switches (args names): each replaces a label by the tours' ground truth.
+TRUTHS = ("true_actions", "true_detections", "true_rewards")
+
+
+def bn_frames(tours: Any, limit: int, stride: int = 7) -> Iterator[np.ndarray]:
+    """Frames for the BatchNorm statistics: every view of every stride-th step, up to limit."""
+    seen = 0
+    for start, rgb in tours.iter_rgb(256):
+        for k in range(len(rgb)):
+            if (start + k) % stride:
+                continue
+            for view in rgb[k]:
+                yield view
+                seen += 1
+                if seen >= limit:
+                    return
+
+
+def command_line() -> str:
+    """This process's command, as a user would type it (``python -m sim_runner ...``)."""
+    if sys.argv and sys.argv[0].endswith(("__main__.py", "sim_runner")):
+        return " ".join(["python -m sim_runner", *sys.argv[1:]])
+    return " ".join(sys.argv)
+
+
+def git_commit() -> str | None:
+    """The working tree's commit (with -dirty), or None outside a git checkout."""
+    try:
+        root = Path(__file__).resolve().parents[2]
+        out = subprocess.run(
+            ["git", "describe", "--always", "--dirty", "--abbrev=12"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
+        return out.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def save_half(path: Path, net: QNetwork, metadata: ModelMetadata) -> Path:
+    """save_checkpoint with float16 weights (half the size; loading casts back to float32)."""
+    half = QNetwork(net.input_size)
+    half.load_state_dict(net.state_dict())
+    half.half()
+    return save_checkpoint(path, half, metadata)
+
+
+def strong_targets(tours: Any, gamma: float) -> dict[str, np.ndarray]:
+    """Regression data of the strong-supervision baseline: every (step, view) frame with the
+    value gamma^(d / 0.25) of its direction (tours.geodesic_view, labeled maps)."""
+    gv = np.asarray(tours.geodesic_view, np.float64)  # (N, V, 5)
+    n, v, c = gv.shape
+    return {
+        "before": np.arange(n * v, dtype=np.int64),
+        "target": discount_value(gv.reshape(n * v, c), gamma),
+    }
+
+
+@dataclass
+class _Run:
+    """One train() call as its stages see it: the options, the cache folder, the report being
+    built and the wall time of each stage so far."""
+
+    args: argparse.Namespace
+    work: Path
+    report: dict[str, Any]
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @contextlib.contextmanager
+    def timed(self, key: str) -> Iterator[None]:
+        """Record the wall time of the block in timings[key] (not when it raises)."""
+        t = time.perf_counter()
+        yield
+        self.timings[key] = time.perf_counter() - t
+
+
+@dataclass
+class _Inputs:
+    """What the trunk stage hands on: the tours, the frozen trunk (inside the Q-network) and
+    the features of every view of the tours and of the active frames' front views."""
+
+    tours: Any
+    spec: TrunkSpec
+    net: QNetwork
+    fingerprint: str
+    features: np.ndarray | None
+    active: Any = None
+    active_features: np.ndarray | None = None
+    videos: Any = None
+    video_features: np.ndarray | None = None
+
+    def table(self) -> torch.Tensor:
+        """Every frame's features as one (rows, C, fh, fw) table: the tours' (step-major, all
+        views), then the videos'; transitions index its rows."""
+        parts = [f for f in (self.features, self.video_features) if f is not None]
+        flat = [np.asarray(f).reshape(-1, *f.shape[2:]) for f in parts]
+        # A copy either way: the features are read-only memory maps of the cache files.
+        return torch.from_numpy(np.array(flat[0]) if len(flat) == 1 else np.concatenate(flat))
+
+    def tour_rows(self) -> int:
+        """The table's rows from the tours (the videos' start there)."""
+        return 0 if self.features is None else int(np.prod(self.features.shape[:2]))
+
+
+def train(args: argparse.Namespace) -> dict:
+    """Run the stages; returns the report (also written to out/report.json)."""
+    t_all = time.perf_counter()
+    _check_sources(args)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    work: Path = args.work or out / "work"
+    work.mkdir(parents=True, exist_ok=True)
+    # Feature extraction (big convolutions) uses every core; the small head and inverse model
+    # train fastest on args.threads (1 by default: more threads only add synchronisation,
+    # and oversubscribed cores make them many times slower).
+    extract_threads = torch.get_num_threads()
+    torch.manual_seed(args.seed)
+    run = _Run(args, work, {"command": command_line(), "args": _jsonable(vars(args))})
+    report, timings = run.report, run.timings
+
+    inputs = _trunk_and_features(run)
+    torch.set_num_threads(args.threads or extract_threads)
+    table = inputs.table()
+    data, mode, labels_info = _training_data(run, inputs)
+    report["labels"] = labels_info
+    trainer, history = _fit_head(run, inputs.net, table, data, mode)
+
+    timings["total_s"] = time.perf_counter() - t_all
+    training = _training_metadata(run, inputs, trainer, data, labels_info)
+    metadata = ModelMetadata(input_size=inputs.net.input_size, trained=True, training=training)
+    checkpoint = save_half(out / "vlv-qnet.pt", inputs.net, metadata)
+    report.update({"timings_s": timings, "checkpoint": str(checkpoint), "training": training})
+    report["final"] = history[-1] if history else {}
+    (out / "report.json").write_text(json.dumps(_jsonable(report), indent=2) + "\n")
+    size_mb = checkpoint.stat().st_size / 1e6
+    print(
+        f"wrote {checkpoint} ({size_mb:.1f} MB) after {trainer.state.step} steps in "
+        f"{timings['total_s']:.0f} s; report {out / 'report.json'}"
+    )
+    return report
+
+
+def _check_sources(args: argparse.Namespace) -> None:
+    """SystemExit for a combination of sources and options that cannot train."""
+    if args.tours is None and args.videos is None:
+        raise SystemExit("error: give --tours, --videos or both: the data to learn from")
+    if args.videos is not None:
+        truths = [f"--{k.replace('_', '-')}" for k in TRUTHS if getattr(args, k)]
+        if truths:
+            raise SystemExit(f"error: {', '.join(truths)}: videos carry no ground truth")
+        if args.supervision != "vlv":
+            raise SystemExit("error: --supervision strong needs the tours' maps; videos have none")
+    if args.active_codec is not None and (args.true_actions or args.supervision != "vlv"):
+        raise SystemExit("error: --active-codec trains the inverse model, which this run has not")
+    if args.video_share is not None:
+        if args.tours is None or args.videos is None:
+            raise SystemExit("error: --video-share mixes --tours and --videos: give both")
+        if not 0.0 < args.video_share < 1.0:
+            raise SystemExit(f"error: --video-share must be in (0, 1), got {args.video_share}")
+
+
+def _open_dataset(path: Path, videos: bool) -> Any:
+    from sim_runner.learning.tours.data import load_tours
+
+    try:
+        data = load_tours(path)
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}") from exc
+    if data.is_video != videos:
+        given, other = ("--videos", "--tours") if videos else ("--tours", "--videos")
+        kind = "rendered tours" if videos else "ingested from videos"
+        raise SystemExit(f"error: {given} {path} is {kind}: pass it as {other}")
+    return data
+
+
+def _bn_source(tours: Any, videos: Any, limit: int) -> Iterator[np.ndarray]:
+    """BatchNorm frames from the tours and the videos, half each when both are given."""
+    if tours is None or videos is None:
+        yield from bn_frames(tours if videos is None else videos, limit)
+        return
+    yield from bn_frames(tours, limit // 2)
+    yield from bn_frames(videos, limit - limit // 2)
+
+
+def _trunk_and_features(run: _Run) -> _Inputs:
+    """Stage 1: the trunk (BatchNorm statistics from the tours and videos) and the cached
+    features of the tours, the videos, and the active frames when the inverse model will
+    need them."""
+    args, work = run.args, run.work
+    tours = _open_dataset(args.tours, videos=False) if args.tours else None
+    videos = _open_dataset(args.videos, videos=True) if args.videos else None
+    spec = TrunkSpec(
+        seed=args.seed,
+        input_size=(args.input_size, args.input_size),
+        weights=str(args.trunk_weights) if args.trunk_weights else None,
+        bn_images=args.bn_images,
+    )
+    with run.timed("trunk_s"):
+        net = make_network(spec, _bn_source(tours, videos, spec.bn_images))
+    fingerprint = trunk_fingerprint(net)
+    print(f"trunk {fingerprint}: {spec}", file=sys.stderr)
+
+    inputs = _Inputs(tours, spec, net, fingerprint, None, videos=videos)
+    if tours is not None:
+        with run.timed("features_tours_s"):
+            inputs.features = extract_features(
+                net, tours, work / f"features-tours-{fingerprint}.npy"
+            )
+    if videos is not None:
+        with run.timed("features_videos_s"):
+            inputs.video_features = extract_features(
+                net, videos, work / f"features-videos-{fingerprint}.npy"
+            )
+    if args.supervision == "vlv" and not args.true_actions:
+        if args.active is None:
+            raise SystemExit("--active is needed for the inverse model (or --true-actions)")
+        inputs.active = _open_dataset(args.active, videos=False)
+        name = f"features-active-{fingerprint}"
+        if args.active_codec is not None:
+            from sim_runner.learning.videos.codec import CodedTours
+
+            inputs.active = CodedTours(inputs.active, args.active_codec)
+            name += f"-{args.active_codec.tag}"
+        with run.timed("features_active_s"):
+            inputs.active_features = extract_features(
+                net, inputs.active, work / f"{name}.npy", views=(0,)
+            )
+    return inputs
+
+
+def _training_data(run: _Run, inputs: _Inputs) -> tuple[Any, str, dict[str, Any]]:
+    """Stages 2-3: (data, Q-learning mode, labels info). vlv: transitions labelled by the
+    inverse model's pseudo-actions (or the true ones), the tours' and the videos' over one
+    table, mixed at --video-share when given; strong: regression targets."""
+    from sim_runner.learning.labels.pseudo_labels import (
+        LabelConfig,
+        build_transitions,
+        concat_transitions,
+        label_report,
+        mix_index,
+    )
+
+    args = run.args
+    if args.supervision != "vlv":
+        labels_info = {"targets": "gamma^(geodesic_view / 0.25)", "gamma": args.gamma}
+        return strong_targets(inputs.tours, args.gamma), "regress", labels_info
+    label_cfg = LabelConfig(
+        views=tuple(args.views),
+        true_actions=args.true_actions,
+        true_detections=args.true_detections,
+        true_rewards=args.true_rewards,
+        gamma=args.gamma,
+    )
+    pseudo, pseudo_videos = (
+        _pseudo_actions(run, inputs) if inputs.active is not None else (None,) * 2
+    )
+    labels_info: dict[str, Any] = {"config": _jsonable(asdict(label_cfg))}
+    parts = []
+    if inputs.tours is not None:
+        from_tours = build_transitions(inputs.tours, pseudo, label_cfg)
+        labels_info["report"] = label_report(from_tours, inputs.tours)
+        parts.append((from_tours, 0))
+    if inputs.videos is not None:
+        video_cfg = LabelConfig(gamma=args.gamma, views=(0,))
+        from_videos = build_transitions(inputs.videos, pseudo_videos, video_cfg)
+        labels_info["videos_report"] = label_report(from_videos, inputs.videos)
+        labels_info["videos_reward_rule"] = inputs.videos.manifest["detections"]
+        parts.append((from_videos, inputs.tour_rows()))
+    transitions = concat_transitions(parts)
+    if args.video_share is not None:
+        first, second = len(parts[0][0]), len(parts[1][0])
+        transitions = transitions.subset(mix_index(first, second, args.video_share))
+        labels_info["video_share"] = args.video_share
+    return transitions, "double_dqn", labels_info
+
+
+def _pseudo_actions(run: _Run, inputs: _Inputs) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Stage 2: the inverse model (cached in the work folder, else trained on the active
+    frames; its report into report["inverse"]) and its pseudo-actions for the tours and the
+    videos (None for a source not given)."""
+    from sim_runner.learning.labels.inverse_model import (
+        InverseConfig,
+        fit_warning,
+        load_inverse,
+        predict_actions,
+        save_inverse,
+        train_inverse,
+    )
+
+    args = run.args
+    inv_name = f"inverse-{inputs.fingerprint}-s{args.seed}-e{args.inverse_epochs}"
+    inv_name += f"-lr{args.inverse_lr:g}"
+    if args.active_codec is not None:
+        inv_name += f"-{args.active_codec.tag}"
+    inv_path = run.work / f"{inv_name}.pt"
+    with run.timed("inverse_s"):
+        if inv_path.is_file():
+            inverse, _, inv_report = load_inverse(inv_path)
+        else:
+            inv_cfg = InverseConfig(seed=args.seed, epochs=args.inverse_epochs, lr=args.inverse_lr)
+            inverse, inv_report = train_inverse(inputs.active_features, inputs.active, inv_cfg)
+            save_inverse(inv_path, inverse, inv_cfg, inv_report)
+    run.report["inverse"] = {
+        **inv_report,
+        "active_codec": None if args.active_codec is None else asdict(args.active_codec),
+    }
+    print(f"inverse model: held-out accuracy {inv_report.get('heldout_accuracy')}")
+    warning = fit_warning(inv_report)
+    if warning is not None:
+        run.report["inverse"]["warning"] = warning
+        print(f"warning: {warning}", file=sys.stderr)
+    tours = videos = None
+    if inputs.tours is not None:
+        tours = predict_actions(inverse, inputs.features, inputs.tours)
+    if inputs.videos is not None:
+        videos = predict_actions(inverse, inputs.video_features, inputs.videos, views=(0,))
+    return tours, videos
+
+
+def _fit_head(
+    run: _Run, net: QNetwork, table: torch.Tensor, data: Any, mode: str
+) -> tuple[QTrainer, list[dict[str, float]]]:
+    """Stage 4: Q-learning (or regression) of the head on the feature table, resumable from
+    out/trainer.pt; the learning curve as PNG and CSV. Returns (trainer, history)."""
+    args = run.args
+    out: Path = args.out
+    config = QConfig(
+        mode=mode,
+        gamma=args.gamma,
+        lr=args.lr,
+        batch_size=args.batch_size,
+        steps=args.steps,
+        target_sync=args.target_sync,
+        seed=args.seed,
+        log_every=max(1, min(args.log_every, args.steps)),
+        checkpoint_every=args.checkpoint_every,
+    )
+    trainer = QTrainer(HeadOnly(net), table, data, config, params=head_parameters(net))
+    state_path = out / "trainer.pt"
+    if args.resume and state_path.is_file():
+        trainer.load(state_path)
+        print(f"resumed at step {trainer.state.step}", file=sys.stderr)
+    with run.timed("q_learning_s"):
+        history = trainer.fit(progress=True, checkpoint=state_path)
+    plot_learning_curve(history, out / "learning_curve.png", f"{args.supervision}: {mode}")
+    _write_csv(out / "learning_curve.csv", history)
+    return trainer, history
+
+
+def _training_metadata(
+    run: _Run, inputs: _Inputs, trainer: QTrainer, data: Any, labels_info: dict[str, Any]
+) -> dict[str, Any]:
+    """Stage 5: the checkpoint's training record (how to reproduce it, what it saw)."""
+    tours, spec, report = inputs.tours, inputs.spec, run.report
+    return {
+        "pipeline": "sim_runner.learning.training.pipeline",
+        "supervision": run.args.supervision,
+        "mode": trainer.config.mode,
+        "q_config": trainer.config.to_dict(),
+        "trunk": {**spec_dict(spec), "fingerprint": inputs.fingerprint, "frozen": True},
+        "tours": None
+        if tours is None
+        else {k: tours.manifest.get(k) for k in ("split", "seed", "tours", "steps", "views")},
+        "videos": None if inputs.videos is None else video_sources(inputs.videos),
+        "transitions": int(len(data["before"]) if isinstance(data, dict) else len(data.before)),
+        "labels": labels_info.get("config"),
+        "inverse_heldout_accuracy": report.get("inverse", {}).get("heldout_accuracy"),
+        "steps": trainer.state.step,
+        "wall_s": round(run.timings["total_s"], 1),
+        "commit": git_commit(),
+        "command": report["command"],
+        "host": f"{platform.machine()} {platform.processor() or platform.system()}",
+        "torch": torch.__version__,
+    }
+
+
+def video_sources(videos: Any) -> dict[str, Any]:
+    """What a checkpoint records of the videos it learned from: each file, its length and
+    segments, and the reward rule and decoding the dataset was made with."""
+    m = videos.manifest
+    files = []
+    for shard in m["shards"]:
+        files.append(
+            {
+                "file": shard["scene"],
+                "duration_s": shard["source"].get("duration_s"),
+                "segments": len(shard["segments"]),
+                "frames": shard["steps"],
+                "detections": shard.get("detections"),
+            }
+        )
+    return {
+        "dataset": str(videos.root),
+        "files": files,
+        "steps": m["steps"],
+        "segments": m["tours"],
+        "decoding": {k: m["config"].get(k) for k in ("fps", "size", "decoder", "crop")},
+        "reward_rule": m["detections"],
+    }
+
+
+def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
+    if not rows:
+        return
+    keys = list(rows[0])
+    lines = [",".join(keys)] + [",".join(f"{r[k]:.6g}" for k in keys) for r in rows]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _jsonable(value: Any) -> Any:
+    return json.loads(json.dumps(value, default=str))
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "train",
+        help="learn the value function from tours (inverse model, pseudo-labels, Q-learning)",
+    )
+    p.add_argument("--tours", type=Path, help="rendered tours to learn from (`tours` writes them)")
+    p.add_argument(
+        "--videos",
+        type=Path,
+        help="walkthrough videos to learn from (a dataset `videos ingest` wrote); alone or "
+        "beside --tours",
+    )
+    p.add_argument(
+        "--video-share",
+        type=float,
+        help="with --tours and --videos: the videos' share of every batch, in (0, 1) "
+        "(default: their share of the transitions)",
+    )
+    p.add_argument(
+        "--active",
+        type=Path,
+        help="frames with their true actions, for the inverse model (tours --split train)",
+    )
+    p.add_argument(
+        "--active-codec",
+        type=_codec,
+        metavar="CRF,CHROMA",
+        help="train the inverse model on the active frames passed through H.264 at these "
+        "settings, e.g. '18,yuv420p' (what a phone writes), so it labels compressed videos "
+        "as it labels clean frames (needs the videos extra)",
+    )
+    p.add_argument("--out", type=Path, required=True, help="output folder (checkpoint, report)")
+    p.add_argument("--work", type=Path, help="cache of features/inverse (default OUT/work)")
+    p.add_argument(
+        "--supervision",
+        choices=SUPERVISION,
+        default="vlv",
+        help="vlv: Q-learning from the videos; strong: regress the true distances (a baseline)",
+    )
+    p.add_argument("--true-actions", action="store_true", help="ablation: the tours' actions")
+    p.add_argument("--true-detections", action="store_true", help="ablation: noise-free scores")
+    p.add_argument("--true-rewards", action="store_true", help="ablation: geodesic < 1 m")
+    p.add_argument(
+        "--views",
+        type=_views,
+        default=(0, 1, 2, 3),
+        help="which of the tours' views make transitions, e.g. '0' for the front camera only "
+        "(as a video has; default all four)",
+    )
+    p.add_argument("--input-size", type=int, default=96, help="network input side (px)")
+    p.add_argument("--trunk-weights", type=Path, help="torchvision ResNet-18 state dict")
+    p.add_argument("--bn-images", type=int, default=4096, help="frames for BN statistics")
+    p.add_argument("--inverse-epochs", type=int, default=10, help="inverse model epochs")
+    p.add_argument("--inverse-lr", type=float, default=1e-4, help="Adam lr of the inverse model")
+    p.add_argument("--gamma", type=float, default=0.99, help="discount per step")
+    p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate of the Q-network")
+    p.add_argument("--batch-size", type=int, default=16, help="transitions per step")
+    p.add_argument("--steps", type=int, default=300_000, help="Q-learning steps")
+    p.add_argument(
+        "--target-sync", type=int, default=8000, help="steps between target-network copies"
+    )
+    p.add_argument("--log-every", type=int, default=500, help="steps between progress lines")
+    p.add_argument("--checkpoint-every", type=int, default=20_000, help="steps between checkpoints")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument(
+        "--threads", type=int, default=1, help="torch threads when training (extraction: all)"
+    )
+    p.add_argument("--resume", action="store_true", help="continue OUT/trainer.pt")
+    p.set_defaults(func=main_train)
+
+
+def _codec(text: str) -> Any:
+    from sim_runner.learning.videos.codec import parse_codec
+
+    try:
+        return parse_codec(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _views(text: str) -> tuple[int, ...]:
+    try:
+        views = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        views = ()
+    if not views or min(views) < 0 or max(views) > 3 or len(set(views)) != len(views):
+        raise argparse.ArgumentTypeError(
+            f"views are distinct numbers 0-3, e.g. '0,2'; got {text!r}"
+        )
+    return views
+
+
+def main_train(args: argparse.Namespace) -> int:
+    train(args)
+    return 0
