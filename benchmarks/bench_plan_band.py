@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from service.model.cpu import cpu_info
+from service.inference.runtimes.cpu import cpu_info
 from service.planning import PlanningError, fmm_planner, plan
 from sim_runner.embedded import EmbeddedEnv
 

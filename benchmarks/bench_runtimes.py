@@ -27,13 +27,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from service.model import load_checkpoint, make_runtime, preprocess, untrained_model, values
-from service.model.agreement import agreement, load_panoramas
-from service.model.autoselect import select_runtime
+from service.inference.runtimes.agreement import agreement, load_panoramas
+from service.inference.runtimes.auto import select_runtime
+from service.inference.runtimes.build import make_runtime
+from service.inference.runtimes.cpu import cpu_info
+from service.inference.runtimes.int8 import CALIBRATION_PANORAMAS, Int8Runtime
+from service.inference.runtimes.torch_cpu import Bf16Runtime
+from service.model import load_checkpoint, preprocess, untrained_model, values
 from service.model.checkpoint import DEFAULT_CHECKPOINT
-from service.model.cpu import cpu_info
-from service.model.int8 import CALIBRATION_PANORAMAS, Int8Runtime
-from service.model.runtime import Bf16Runtime
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.learning.runtime_panoramas import render_panoramas
 

@@ -26,10 +26,11 @@ import torch
 from tqdm import tqdm
 
 from client import Client, encode_image
-from service.model import load_checkpoint, make_runtime, untrained_model
-from service.model.autoselect import select_runtime
+from service.inference.runtimes.choice import choose_runtime
+from service.inference.runtimes.cpu import cpu_info
+from service.inference.runtimes.names import RUNTIME_CHOICES
+from service.model import load_checkpoint, untrained_model
 from service.model.checkpoint import DEFAULT_CHECKPOINT
-from service.model.cpu import cpu_info
 from sim_runner.launcher import spawn_server
 
 PANORAMA = 12
@@ -59,10 +60,7 @@ def raw_forward(runtime_name: str, side: int, batch: int, seconds: float, model_
         model, meta = load_checkpoint(DEFAULT_CHECKPOINT)
     else:
         model, meta = untrained_model(input_size=(side, side))
-    if runtime_name == "auto":
-        runtime, _ = select_runtime(model, meta)
-    else:
-        runtime = make_runtime(runtime_name, model, meta)
+    runtime = choose_runtime(runtime_name, model, meta).runtime
     x = np.random.default_rng(0).standard_normal((batch, 3, side, side)).astype(np.float32)
     runtime.predict(x)
     n, t0 = 0, time.perf_counter()
@@ -111,7 +109,7 @@ def http_throughput(
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[128, 224])
-    parser.add_argument("--runtimes", nargs="+", default=["torch", "onnx"])
+    parser.add_argument("--runtimes", nargs="+", choices=RUNTIME_CHOICES, default=["torch", "onnx"])
     parser.add_argument("--clients", type=int, default=4, help="concurrent client threads")
     parser.add_argument(
         "--model",

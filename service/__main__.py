@@ -25,6 +25,7 @@ from fastapi import FastAPI
 from service.app import create_app
 from service.config import Settings
 from service.connections import protocol_settings
+from service.inference.runtimes.names import RUNTIME_CHOICES
 from service.logs import configure_logging
 from service.middleware import CANCELLED, IN_FLIGHT
 
@@ -44,7 +45,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--checkpoint", help="Q-network checkpoint (VLV_CHECKPOINT)")
     parser.add_argument(
         "--runtime",
-        choices=["auto", "torch", "onnx", "bf16", "int8"],
+        choices=RUNTIME_CHOICES,
         help="model runtime (VLV_RUNTIME, default auto)",
     )
     args = parser.parse_args(argv)

@@ -19,13 +19,13 @@ from service.api.routes import sessions as sessions_routes
 from service.api.routes.view import install_view
 from service.config import Settings
 from service.errors import install_error_handlers
+from service.inference.value_model import build_value_model
 from service.middleware import install_middleware
 from service.model.loading import served_checkpoint
 from service.policy.calibration import served_stop_distances
 from service.security import BEARER, KeyRing
 from service.sessions.factory import open_store
 from service.telemetry import Metrics
-from service.value_model import build_value_model
 
 log = logging.getLogger("service")
 
@@ -83,7 +83,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     # The bearer scheme enters the OpenAPI document only while keys are on; ApiKeyAuth enforces.
     v1_dependencies = [Depends(BEARER)] if keys.enabled else []
-    for router in (model.router, value.router, plan.router, sessions_routes.router, view.router):
+    routers = (
+        model.router,
+        value.router,
+        plan.router,
+        sessions_routes.router,
+        sessions_routes.listing,
+        view.router,
+    )
+    for router in routers:
         app.include_router(router, dependencies=v1_dependencies)
     install_view(app)
     install_middleware(app, settings, keys, state.metrics)
@@ -101,7 +109,7 @@ async def _load_model(state: AppState) -> None:
     await value_model.batcher.start()
     state.value_model = value_model
     state.metrics.model_ready.set(1)
-    selection = getattr(value_model.runtime, "selection", None)
+    selection = value_model.selection
     log.info(
         "model ready in %.2f s: %s, input %s, runtime %s%s",
         time.perf_counter() - t0,

@@ -8,6 +8,8 @@ from typing import Literal
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from service.inference.runtimes.names import AUTO, RuntimeName
+
 
 class Settings(BaseSettings):
     """Every knob of the server; each field is the environment variable ``VLV_<NAME>``."""
@@ -44,8 +46,8 @@ class Settings(BaseSettings):
     untrained_input_size: int = Field(
         128, ge=32, le=512, description="Input side of the untrained model (no checkpoint)."
     )
-    runtime: Literal["auto", "torch", "onnx", "bf16", "int8"] = Field(
-        "auto",
+    runtime: RuntimeName = Field(
+        AUTO,
         description="Model runtime: 'auto' measures those this CPU runs at start-up and serves "
         "the fastest whose values agree with fp32 (a few seconds more to start); or name one.",
     )

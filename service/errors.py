@@ -16,17 +16,19 @@ from pydantic import BaseModel
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from client.wire import WireError
-from service.batching import DeadlineMissed, Overloaded
+from service.inference.batching import DeadlineMissed, Overloaded
 from service.planning import PlanningError
 from service.policy.high_level import PolicyInputError
+from service.session_step import NodeLimitReached
 from service.sessions import SessionLimitReached, SessionNotFound, SessionStoreUnavailable
-from service.sessions.next_goal import NodeLimitReached
 
 log = logging.getLogger("service")
 
 
-class ApiError(Exception):
-    """An error with an HTTP status and an UPPER_SNAKE code, raised anywhere below a route."""
+class RouteError(Exception):
+    """The error a route raises: an HTTP status, an UPPER_SNAKE code, a message and details,
+    answered in the envelope (and any headers given). The client's ``client.ApiError`` is what
+    a caller gets from such an answer."""
 
     def __init__(
         self,
@@ -127,7 +129,7 @@ POLICY_CODE_STATUS = {"SESSION_STOPPED": 409}
 WIRE_CODE_STATUS = {"GRID_TOO_LARGE": 413, "IMAGE_TOO_LARGE": 413, "IMAGES_TOO_LARGE": 413}
 
 
-async def _api_error(_: Request, exc: ApiError) -> JSONResponse:
+async def _route_error(_: Request, exc: RouteError) -> JSONResponse:
     response = error_response(exc.status, exc.code, exc.message, exc.details)
     if exc.headers:
         response.headers.update(exc.headers)
@@ -238,7 +240,7 @@ async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
 
 #: Every exception a route may raise, and the handler that turns it into the envelope.
 HANDLERS: tuple[tuple[type[Exception], Callable[[Request, Any], Awaitable[JSONResponse]]], ...] = (
-    (ApiError, _api_error),
+    (RouteError, _route_error),
     (WireError, _wire_error),
     (PlanningError, _planning_error),
     (PolicyInputError, _policy_input),

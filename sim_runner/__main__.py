@@ -23,6 +23,7 @@ from typing import Any
 
 from client import Client
 from client.grid import OccupancyGrid
+from service.inference.runtimes.names import AUTO, RUNTIME_CHOICES
 from sim_runner.agent import AgentConfig
 from sim_runner.calibrate import calibrate
 from sim_runner.controls import VALUE_CONTROLS, control_label, parse_label
@@ -46,7 +47,6 @@ METHODS = ("vlv", "detection_seeker", "topological_exploration", "strong_supervi
 #: its own model.
 SERVER_METHOD = {"strong_supervision": "vlv"}
 QUICK = {"episodes": 9, "workers": 2, "methods": list(METHODS[:3])}
-RUNTIMES = ("auto", "torch", "onnx", "bf16", "int8")
 RUNTIME_HELP = (
     "model runtime of a spawned server (auto: VLV_RUNTIME if set, else the server measures "
     "the runtimes at start-up and serves the fastest that agrees with fp32)"
@@ -94,10 +94,10 @@ def server_url(
     if server:
         yield server
         return
-    runtime = getattr(args, "runtime", "auto")
-    if runtime == "auto":  # VLV_RUNTIME if set, else the server's own choice
-        runtime = os.environ.get("VLV_RUNTIME") or "auto"
-    env = {"VLV_LOG_LEVEL": "warning", "VLV_RUNTIME": runtime}
+    env = {"VLV_LOG_LEVEL": "warning"}
+    runtime = getattr(args, "runtime", AUTO)
+    if runtime != AUTO:  # auto: the server's own setting (VLV_RUNTIME if set, else auto)
+        env["VLV_RUNTIME"] = runtime
     if "VLV_TORCH_THREADS" not in os.environ:
         # Each worker keeps a core busy; the model's intra-op threads get the other cores (idle
         # threads spin: 2 workers on 2 cores took 19% less CPU with 1 thread than with 2).
@@ -109,9 +109,12 @@ def server_url(
         env.update(VLV_UNTRAINED="1", VLV_UNTRAINED_INPUT_SIZE=str(untrained_input))
     with spawn_server(log_dir, env) as server:
         threads = env.get("VLV_TORCH_THREADS") or os.environ["VLV_TORCH_THREADS"]
+        with Client(server.url) as c:  # the runtime it serves, as the server chose it
+            served = c.model()
+        how = " (auto)" if served.runtime_selection else ""
         print(
-            f"server: {server.url} (spawned, runtime {runtime}, {threads} model threads, "
-            f"log {server.log_path})",
+            f"server: {server.url} (spawned, runtime {served.runtime}{how}, {threads} model "
+            f"threads, log {server.log_path})",
             file=sys.stderr,
         )
         yield server.url
@@ -398,7 +401,7 @@ def _server_options(q: argparse.ArgumentParser) -> None:
     q.add_argument("--strong-server", help="URL of a server running the strong-supervision model")
     q.add_argument("--server", help=SERVER_HELP)
     q.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS", help=RAY_HELP)
-    q.add_argument("--runtime", choices=RUNTIMES, default="auto", help=RUNTIME_HELP)
+    q.add_argument("--runtime", choices=RUNTIME_CHOICES, default=AUTO, help=RUNTIME_HELP)
 
 
 def positive_int(text: str) -> int:

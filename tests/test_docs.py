@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 HTTP_API = DOCS / "http-api.md"
 #: Calls whose first string argument (after an optional status) is an error code.
-CODE_CALLS = {"ApiError", "error_response", "WireError", "PolicyInputError", "PlanningError"}
+CODE_CALLS = {"RouteError", "error_response", "WireError", "PolicyInputError", "PlanningError"}
 CODE = re.compile(r"^[A-Z][A-Z0-9_]{3,}$")
 
 

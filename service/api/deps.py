@@ -7,18 +7,20 @@ from typing import Annotated
 
 from fastapi import Depends, Request
 
+from service.api.session_access import ChangeCache
 from service.config import Settings
-from service.errors import ApiError
+from service.errors import RouteError
+from service.inference.value_model import ValueModel
 from service.policy.calibration import StopDistances
 from service.security import get_principal
 from service.sessions import SessionStore
 from service.telemetry import Metrics
-from service.value_model import ValueModel
 
 
 @dataclass
 class AppState:
-    """What the routes share: settings, metrics, and the model once it has loaded."""
+    """What the routes share: settings, metrics, the session store, the model once it has
+    loaded, and what was made of sessions (by change, see ``ChangeCache``)."""
 
     settings: Settings
     metrics: Metrics
@@ -26,6 +28,10 @@ class AppState:
     stop_distances: StopDistances = field(default_factory=StopDistances)
     value_model: ValueModel | None = None
     load_error: str | None = None
+    #: The live views drawn: whole views, maps and paths included.
+    live_views: ChangeCache = field(default_factory=lambda: ChangeCache(64))
+    #: The list's session summaries: a few small fields each.
+    summaries: ChangeCache = field(default_factory=lambda: ChangeCache(4096))
 
 
 def get_state(request: Request) -> AppState:
@@ -52,7 +58,7 @@ def require_value_model(state: AppState) -> ValueModel:
     """The loaded model, or 503 MODEL_NOT_READY."""
     if state.value_model is None:
         reason = state.load_error or "the model is still loading"
-        raise ApiError(503, "MODEL_NOT_READY", f"the value model is not available: {reason}")
+        raise RouteError(503, "MODEL_NOT_READY", f"the value model is not available: {reason}")
     return state.value_model
 
 

@@ -20,7 +20,7 @@ from typing import TypeVar
 
 from fastapi import Request
 
-from service.errors import ApiError
+from service.errors import RouteError
 from service.middleware import ARRIVED_KEY
 
 T = TypeVar("T")
@@ -49,7 +49,7 @@ def request_deadline(request: Request) -> Deadline | None:
     except ValueError:
         seconds = math.nan
     if not (0 < seconds <= MAX_TIMEOUT_S):
-        raise ApiError(
+        raise RouteError(
             422,
             "INVALID_TIMEOUT",
             f"X-Request-Timeout must be seconds in (0, {MAX_TIMEOUT_S:g}], got {raw!r}",
@@ -81,8 +81,8 @@ async def while_wanted(request: Request, work: Awaitable[T], deadline: Deadline 
     if task in done:
         return task.result()
     if gone in done or deadline is None:
-        raise ApiError(499, "CLIENT_GONE", "the client closed the connection")  # never seen
-    raise ApiError(
+        raise RouteError(499, "CLIENT_GONE", "the client closed the connection")  # never seen
+    raise RouteError(
         503,
         "DEADLINE_EXCEEDED",
         f"the request's deadline of {deadline.budget_s:g} s passed before the model answered",

@@ -1,4 +1,7 @@
-"""The value model: the Q-network, its checkpoints, preprocessing and runtimes."""
+"""The network: ResNet-18 and the Q-network, its checkpoints, preprocessing and loading.
+
+The runtimes that run it are :mod:`service.inference.runtimes`.
+"""
 
 from service.model.checkpoint import (
     ARCHITECTURE,
@@ -22,14 +25,6 @@ from service.model.qnetwork import (
     values,
 )
 from service.model.resnet import ResNet18, ResNet18Trunk
-from service.model.runtime import (
-    RUNTIMES,
-    ModelRuntime,
-    OnnxRuntime,
-    RuntimeUnavailableError,
-    TorchRuntime,
-    make_runtime,
-)
 
 __all__ = [
     "ARCHITECTURE",
@@ -39,20 +34,14 @@ __all__ = [
     "FORMAT_VERSION",
     "IMAGENET_MEAN",
     "IMAGENET_STD",
-    "RUNTIMES",
     "CheckpointError",
     "ModelMetadata",
-    "ModelRuntime",
-    "OnnxRuntime",
     "QNetwork",
     "ResNet18",
     "ResNet18Trunk",
-    "RuntimeUnavailableError",
-    "TorchRuntime",
     "TrunkStateDictError",
     "check_compatible",
     "load_checkpoint",
-    "make_runtime",
     "preprocess",
     "save_checkpoint",
     "untrained_model",

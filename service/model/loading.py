@@ -1,8 +1,8 @@
-"""Open a model runtime from a checkpoint: what the server serves and the harness's tools score.
+"""Open the network a checkpoint holds: what the server serves and the harness's tools score.
 
-``load_runtime`` resolves the checkpoint (the one given, else the shipped default model when it
-is installed) or builds the explicitly untrained network, then starts the runtime on it. It
-needs nothing of the web server: the harness's probes and value maps call it directly.
+``load_network`` resolves the checkpoint (the one given, else the shipped default model when
+it is installed) or builds the explicitly untrained network. Starting a runtime on it is
+:func:`service.inference.loading.load_runtime`'s work.
 """
 
 from __future__ import annotations
@@ -10,13 +10,20 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from service.model.checkpoint import DEFAULT_CHECKPOINT, load_checkpoint, untrained_model
-from service.model.runtime import ModelRuntime, make_runtime
+from service.model.checkpoint import (
+    DEFAULT_CHECKPOINT,
+    ModelMetadata,
+    load_checkpoint,
+    untrained_model,
+)
+from service.model.qnetwork import QNetwork
 
 log = logging.getLogger("service")
 
 #: The input side of the untrained network when none is asked for.
 UNTRAINED_INPUT_SIZE = 128
+#: The label of the untrained network, where a checkpoint's path would be.
+UNTRAINED = "untrained"
 
 
 def resolve_checkpoint(checkpoint: Path | None) -> Path | None:
@@ -31,41 +38,24 @@ def served_checkpoint(checkpoint: Path | None, untrained: bool = False) -> Path 
     return None if untrained else resolve_checkpoint(checkpoint)
 
 
-def load_runtime(
+def load_network(
     checkpoint: Path | None = None,
     *,
     untrained: bool = False,
     untrained_input_size: int = UNTRAINED_INPUT_SIZE,
-    runtime: str = "torch",
-    threads: int | None = None,
-) -> tuple[ModelRuntime, str]:
-    """The runtime on the checkpoint (or the untrained network) and a label naming it.
-
-    runtime is one of RUNTIMES, or "auto": the fastest that agrees with fp32 on this CPU
-    (``select_runtime``; the runtime then carries its Selection as ``selection``).
+) -> tuple[QNetwork, ModelMetadata, str]:
+    """The network, its metadata, and a label naming it (the checkpoint's path, or UNTRAINED).
 
     ``untrained`` wins over any checkpoint; without one and without the shipped default, the
-    untrained network is served too, with a warning. Raises ``CheckpointError`` (a ValueError)
-    for an unusable checkpoint and ``RuntimeUnavailableError`` for a runtime not installed.
+    untrained network is loaded too, with a warning. Raises ``CheckpointError`` (a ValueError)
+    for an unusable checkpoint.
     """
     path = served_checkpoint(checkpoint, untrained)
     if path is None:
         side = untrained_input_size
         model, metadata = untrained_model(input_size=(side, side))
-        label = "untrained"
         why = "an untrained model was asked for" if untrained else "no default model is installed"
         log.warning("%s: serving an explicitly untrained model", why)
-    else:
-        model, metadata = load_checkpoint(path)
-        label = str(path)
-    if runtime == "auto":
-        from service.model.autoselect import select_runtime
-
-        chosen, selection = select_runtime(model, metadata, threads)
-        log.info(
-            "runtime auto chose %s in %.1f s: %s", chosen.name, selection.seconds, selection.reason
-        )
-        chosen.selection = selection
-        return chosen, label
-    # The runtime runs one warm-up forward pass, so the first request pays no lazy set-up.
-    return make_runtime(runtime, model, metadata, threads=threads), label
+        return model, metadata, UNTRAINED
+    model, metadata = load_checkpoint(path)
+    return model, metadata, str(path)

@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 
 from client.vocabulary import CATEGORIES, DIRECTIONS
-from service.model.loading import load_runtime
-from service.model.runtime import ModelRuntime
+from service.inference.loading import load_runtime
+from service.inference.runtimes.base import ModelRuntime
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.learning.value_map import spearman, view_values
 from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
@@ -170,7 +170,8 @@ def add_parser(subparsers: Any) -> None:
 
 def main_probe(args: argparse.Namespace) -> int:
     """The ``probe`` command."""
-    runtime, label = load_runtime(args.checkpoint, untrained=args.untrained)
+    loaded = load_runtime(args.checkpoint, untrained=args.untrained)
+    runtime, label = loaded.runtime, loaded.label
     camera = SimCamera(width=args.resolution, height=args.resolution)
     env = EmbeddedEnv(camera=camera, look_noise=args.look_noise)
     stats = direction_ranking(

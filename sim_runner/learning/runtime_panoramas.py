@@ -26,7 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from client.vocabulary import DIRECTIONS
-from service.model.agreement import PANORAMA_FORMAT
+from service.inference.runtimes.agreement import PANORAMA_FORMAT
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
 

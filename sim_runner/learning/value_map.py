@@ -27,8 +27,9 @@ from tqdm import tqdm
 
 from client.grid import OccupancyGrid
 from client.vocabulary import CATEGORIES, DIRECTIONS, FORWARD_STEP_M
-from service.model import ModelRuntime, preprocess, values
-from service.model.loading import load_runtime
+from service.inference.loading import load_runtime
+from service.inference.runtimes.base import ModelRuntime
+from service.model import preprocess, values
 from sim_runner.embedded import EmbeddedEnv, HouseObject
 from sim_runner.learning.qlearning import discount_value
 from sim_runner.learning.tour_worlds import TourWorld, habitat_world
@@ -435,11 +436,12 @@ def main_value_map(args: argparse.Namespace) -> int:
         categories = args.category or list(CATEGORIES)
         # The server's own resolution of its default model, so the map shows what a served
         # robot would get.
-        runtime, label = load_runtime(
+        loaded = load_runtime(
             args.checkpoint,
             untrained=args.untrained,
             untrained_input_size=args.untrained_input_size,
         )
+        runtime, label = loaded.runtime, loaded.label
     except ValueError as exc:  # CheckpointError is a ValueError
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -7,26 +7,27 @@ from pathlib import Path
 import pytest
 
 from service.config import Settings
+from service.inference.loading import load_runtime
+from service.inference.value_model import runtime_from_settings
 from service.model import DEFAULT_CHECKPOINT, load_checkpoint, save_checkpoint, untrained_model
-from service.model.loading import load_runtime, resolve_checkpoint
-from service.value_model import runtime_from_settings
+from service.model.loading import resolve_checkpoint
 
 
 def test_a_configured_checkpoint_wins(tmp_path: Path) -> None:
     model, meta = untrained_model((32, 32))
     path = save_checkpoint(tmp_path / "mine.pt", model, meta)
     assert resolve_checkpoint(path) == path
-    runtime, label = load_runtime(path, threads=1)
-    assert label == str(path) and runtime.metadata.input_size == (32, 32)
+    loaded = load_runtime(path, threads=1)
+    assert loaded.label == str(path) and loaded.runtime.metadata.input_size == (32, 32)
 
 
 def test_untrained_flag_overrides_every_checkpoint(tmp_path: Path) -> None:
     model, meta = untrained_model((32, 32))
     path = save_checkpoint(tmp_path / "mine.pt", model, meta)
     settings = Settings(checkpoint=path, untrained=True, untrained_input_size=48, torch_threads=1)
-    runtime, label = runtime_from_settings(settings)
-    assert label == "untrained"
-    assert runtime.metadata.trained is False and runtime.metadata.input_size == (48, 48)
+    loaded = runtime_from_settings(settings)
+    assert loaded.label == "untrained"
+    assert loaded.metadata.trained is False and loaded.metadata.input_size == (48, 48)
 
 
 @pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="no default model installed")

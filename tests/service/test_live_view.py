@@ -23,7 +23,7 @@ from client.vocabulary import DIRECTIONS
 from service.api.routes import view as view_routes
 from service.app import create_app
 from service.config import Settings
-from service.pictures.live import live_view, map_image
+from service.live_view import live_view, map_image
 from service.policy import SessionConfig, SessionState
 from service.policy.high_level import Decision
 

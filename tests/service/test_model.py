@@ -1,11 +1,7 @@
-"""The value model: Q-network shapes, torchvision compatibility, checkpoints, preprocessing,
-runtimes."""
+"""The network: Q-network shapes, torchvision compatibility, checkpoints, preprocessing (the
+runtimes that run it: tests/service/inference/test_runtimes.py)."""
 
 from __future__ import annotations
-
-import importlib.util
-import sys
-import threading
 
 import cv2
 import numpy as np
@@ -19,15 +15,10 @@ from service.model import (
     IMAGENET_STD,
     CheckpointError,
     ModelMetadata,
-    ModelRuntime,
-    OnnxRuntime,
     QNetwork,
     ResNet18,
-    RuntimeUnavailableError,
-    TorchRuntime,
     TrunkStateDictError,
     load_checkpoint,
-    make_runtime,
     preprocess,
     save_checkpoint,
     untrained_model,
@@ -35,7 +26,6 @@ from service.model import (
 )
 
 SMALL = (64, 64)
-HAS_ONNXRUNTIME = importlib.util.find_spec("onnxruntime") is not None
 
 
 def _seeded(seed: int, factory):
@@ -406,104 +396,3 @@ def test_preprocess_accepts_views_and_rejects_bad_images():
         preprocess([image[..., 0]], SMALL)
     with pytest.raises(ValueError, match=r"\(H, W, 3\)"):
         preprocess([np.zeros((8, 8, 4), np.uint8)], SMALL)
-
-
-# --- runtimes -----------------------------------------------------------------------------------
-
-
-@pytest.fixture(scope="module")
-def served():
-    model, metadata = untrained_model(SMALL, seed=0)
-    return _with_running_stats(model), metadata
-
-
-@pytest.fixture(scope="module")
-def torch_runtime(served):
-    return TorchRuntime(*served)
-
-
-@pytest.fixture(scope="module")
-def onnx_runtime(served):
-    if not HAS_ONNXRUNTIME:
-        pytest.skip("onnxruntime is not installed (pip install onnxruntime onnx)")
-    return OnnxRuntime(*served)
-
-
-def test_torch_runtime_matches_the_plain_model_in_eval_mode(served, torch_runtime):
-    model, _ = served
-    x = _batch(5)
-    q = torch_runtime.predict(x)
-    assert q.shape == (5, 5, 3) and q.dtype == np.float32
-    # channels_last may pick other conv kernels: equal up to float32 summation order.
-    np.testing.assert_allclose(q, _q(model, x).numpy(), rtol=0, atol=1e-5)
-    assert isinstance(torch_runtime, ModelRuntime) and torch_runtime.name == "torch"
-
-
-def test_torch_runtime_leaves_the_callers_model_alone():
-    model = QNetwork(SMALL).train()
-    _, metadata = untrained_model(SMALL)
-    TorchRuntime(model, metadata)
-    assert model.training
-    assert model.trunk.conv1.weight.is_contiguous()  # not switched to channels_last
-
-
-@pytest.mark.parametrize("batch", [1, 12, 48])
-def test_torch_and_onnx_agree(torch_runtime, onnx_runtime, batch):
-    x = _batch(batch, seed=batch)
-    q_torch = torch_runtime.predict(x)
-    q_onnx = onnx_runtime.predict(x)
-    assert q_onnx.shape == (batch, 5, 3) and q_onnx.dtype == np.float32
-    assert np.abs(q_torch).max() > 1e-2  # the comparison is not between two near-zero arrays
-    assert np.abs(q_torch - q_onnx).max() < 1e-4
-    assert onnx_runtime.name == "onnx"
-
-
-@pytest.mark.parametrize("name", ["torch", "onnx"])
-def test_runtime_input_checks_and_empty_batch(name, torch_runtime, request):
-    runtime = torch_runtime if name == "torch" else request.getfixturevalue("onnx_runtime")
-    assert runtime.predict(np.zeros((0, 3, 64, 64), np.float32)).shape == (0, 5, 3)
-    with pytest.raises(ValueError, match=r"expected a batch of shape \(B, 3, 64, 64\)"):
-        runtime.predict(np.zeros((2, 3, 96, 96), np.float32))
-    with pytest.raises(ValueError, match="expected a batch"):
-        runtime.predict(np.zeros((3, 64, 64), np.float32))
-    x64 = _batch(2).astype(np.float64)  # other dtypes are converted, not rejected
-    np.testing.assert_allclose(
-        runtime.predict(x64), runtime.predict(x64.astype(np.float32)), atol=1e-6
-    )
-    read_only = _batch(2)
-    read_only.setflags(write=False)
-    assert runtime.predict(read_only).shape == (2, 5, 3)
-
-
-def test_runtime_predict_is_safe_from_several_threads(torch_runtime):
-    inputs = [_batch(3, seed=s) for s in range(6)]
-    expected = [torch_runtime.predict(x) for x in inputs]
-    results: dict[int, np.ndarray] = {}
-
-    def work(i: int) -> None:
-        results[i] = torch_runtime.predict(inputs[i])
-
-    threads = [threading.Thread(target=work, args=(i,)) for i in range(6)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    for i, q in enumerate(expected):
-        np.testing.assert_array_equal(results[i], q)
-
-
-def test_make_runtime(served, monkeypatch):
-    model, metadata = served
-    assert make_runtime("torch", model, metadata).name == "torch"
-    with pytest.raises(ValueError, match="unknown model runtime 'tensorrt'; choose one of torch"):
-        make_runtime("tensorrt", model, metadata)
-    monkeypatch.setitem(sys.modules, "onnxruntime", None)  # makes `import onnxruntime` fail
-    with pytest.raises(RuntimeUnavailableError, match=r"pip install onnxruntime onnx"):
-        make_runtime("onnx", model, metadata)
-    assert issubclass(RuntimeUnavailableError, ImportError)
-
-
-def test_runtime_rejects_metadata_for_another_network(served):
-    model, _ = served
-    with pytest.raises(CheckpointError, match="input_size"):
-        TorchRuntime(model, ModelMetadata(input_size=(96, 96)))

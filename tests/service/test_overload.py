@@ -17,7 +17,7 @@ from client import Client, encode_image, retry_wait
 from service.api.waiting import Deadline, while_wanted
 from service.app import create_app
 from service.config import Settings
-from service.errors import ApiError
+from service.errors import RouteError
 
 IMAGES = [encode_image(np.full((32, 32, 3), i * 20, np.uint8)) for i in range(12)]
 
@@ -92,7 +92,7 @@ def test_work_past_its_deadline_or_its_client_is_cancelled() -> None:
                 raise
 
         deadline = None if budget_s is None else Deadline(budget_s, time.monotonic() + budget_s)
-        with pytest.raises(ApiError) as err:
+        with pytest.raises(RouteError) as err:
             await while_wanted(request, work(), deadline)
         return err.value.code, cancelled.is_set()
 

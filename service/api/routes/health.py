@@ -9,7 +9,7 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
 from service.api.deps import MetricsDep, StateDep, StoreDep
 from service.api.schemas import Status
-from service.errors import ApiError, error_responses
+from service.errors import RouteError, error_responses
 from service.sessions import SessionStoreUnavailable
 
 router = APIRouter(tags=["health"])
@@ -27,11 +27,11 @@ async def readyz(state: StateDep) -> Status:
     """200 once the model is loaded and the session store answers, 503 before (or if not)."""
     if state.value_model is None:
         reason = state.load_error or "the model is still loading"
-        raise ApiError(503, "NOT_READY", reason)
+        raise RouteError(503, "NOT_READY", reason)
     try:
         await state.sessions.ping()
     except SessionStoreUnavailable as exc:
-        raise ApiError(503, "NOT_READY", f"the session store is unavailable: {exc}") from None
+        raise RouteError(503, "NOT_READY", f"the session store is unavailable: {exc}") from None
     return Status(status="ready")
 
 

@@ -15,7 +15,7 @@ router = APIRouter(tags=["model"])
 async def model_info(model: ValueModelDep, state: StateDep) -> ModelInfo:
     m = model.metadata
     calibration = state.stop_distances
-    selection = getattr(model.runtime, "selection", None)  # set where auto chose it
+    selection = model.selection  # None where the runtime was named
     return ModelInfo(
         classes=list(m.classes),
         actions=list(m.actions),

@@ -1,4 +1,8 @@
-"""Sessions: the high-level policy behind /next_goal (seed S1.1, S1.3)."""
+"""Sessions: create, list, step (``next_goal``, the high-level policy), read, draw and delete.
+
+Each route on one session answers 404 SESSION_NOT_FOUND for another key's session, exactly as
+for an unknown id (``check_owner``).
+"""
 
 from __future__ import annotations
 
@@ -27,17 +31,23 @@ from service.api.schemas import (
     Pose,
     SessionCreate,
     SessionCreated,
+    SessionList,
+    SessionSummary,
     SessionView,
 )
+from service.api.session_access import change_token, check_owner
 from service.api.waiting import request_deadline, while_wanted
-from service.errors import ApiError, error_responses
+from service.config import Settings
+from service.errors import RouteError, error_responses
 from service.pictures import render_session_png, session_picture
 from service.policy import SessionConfig, SessionState
-from service.sessions import SessionInfo, SessionNotFound, SessionStore
-from service.sessions.next_goal import GoalCall
-from service.sessions.next_goal import next_goal as run_next_goal
+from service.session_step import GoalCall, StepLimits, step_session
+from service.sessions import SessionNotFound
 
 router = APIRouter(tags=["sessions"])
+#: The list, which the contract (docs/http-api.md) and the document give with the live view
+#: whose index page polls it.
+listing = APIRouter(tags=["view"])
 
 
 @router.post(
@@ -72,12 +82,52 @@ async def create_session(
             **options,
         )
     except ValueError as exc:
-        raise ApiError(422, "INVALID_SESSION_CONFIG", str(exc)) from None
+        raise RouteError(422, "INVALID_SESSION_CONFIG", str(exc)) from None
     max_owned = settings.max_sessions_per_key if principal is not None else None
     session_id = await store.create(
         SessionState(config).to_bytes(), owner=principal, max_owned=max_owned
     )
     return SessionCreated(session_id=session_id, config=asdict(config))
+
+
+@listing.get(
+    "/v1/sessions",
+    response_model=SessionList,
+    responses=error_responses(422, 503),
+)
+async def list_sessions(
+    store: StoreDep,
+    principal: PrincipalDep,
+    app_state: StateDep,
+    limit: Annotated[int, Query(ge=1, le=500, description="At most this many.")] = 100,
+) -> SessionList:
+    """The caller's live sessions, most recently used first: category, method, status, size.
+
+    With API keys on, only the sessions of the caller's key; without keys, every session.
+    Listing does not count as use.
+    """
+    infos = await store.list(principal, limit)
+    cache = app_state.summaries
+    summaries = []
+    for info in infos:
+        changed = change_token(info)
+        meta = cache.get(info.session_id, changed)
+        if meta is None:  # a session's summary is read once per change, not at every poll
+            try:
+                raw = await store.peek(info.session_id)
+            except SessionNotFound:  # deleted or expired since the listing
+                continue
+            meta = SessionState.summary(raw)
+            cache.put(info.session_id, changed, meta)
+        summaries.append(
+            SessionSummary(
+                session_id=info.session_id,
+                created=info.created,
+                last_used=info.last_used,
+                **meta,
+            )
+        )
+    return SessionList(sessions=summaries, count=await store.count(principal))
 
 
 @router.post(
@@ -115,7 +165,8 @@ async def next_goal(
     )
     value_model = require_value_model(app_state) if images is not None else None
     deadline = request_deadline(request) if images is not None else None
-    work = run_next_goal(store, session_id, call, settings, value_model, deadline and deadline.at)
+    limits = step_limits(settings)
+    work = step_session(store, session_id, call, limits, value_model, deadline and deadline.at)
     outcome = await while_wanted(request, work, deadline) if images is not None else await work
     for phase, ms in outcome.timings_ms.items():
         metrics.next_goal_phase.labels(phase).observe(ms / 1e3)
@@ -207,14 +258,11 @@ async def delete_session(session_id: str, store: StoreDep, principal: PrincipalD
     return Response(status_code=204)
 
 
-async def check_owner(store: SessionStore, session_id: str, principal: str | None) -> SessionInfo:
-    """The session's info, or 404 SESSION_NOT_FOUND (exactly as for an unknown id) unless the
-    caller owns the session.
-
-    Without keys every session's owner and every caller's principal are None. An owner never
-    changes, so checking once before the lock is enough.
-    """
-    info = await store.info(session_id)
-    if info.owner != principal:
-        raise SessionNotFound(session_id)
-    return info
+def step_limits(settings: Settings) -> StepLimits:
+    """What one ``next_goal`` call may cost, from the settings."""
+    return StepLimits(
+        max_grid_cells=settings.max_grid_cells,
+        max_image_side=settings.max_image_side,
+        max_request_pixels=settings.max_request_pixels,
+        max_nodes=settings.max_nodes_per_session,
+    )

@@ -14,7 +14,7 @@ from client.wire import decode_images
 from service.api.deps import SettingsDep, ValueModelDep
 from service.api.schemas import ValueRequest, ValueResponse
 from service.api.waiting import request_deadline, while_wanted
-from service.errors import ApiError, error_responses
+from service.errors import RouteError, error_responses
 
 router = APIRouter(tags=["value"])
 
@@ -37,7 +37,7 @@ async def value(
     deadline that passes is 503 DEADLINE_EXCEEDED, and a client that leaves has its work dropped.
     """
     if len(body.images) > settings.max_images:
-        raise ApiError(
+        raise RouteError(
             422,
             "TOO_MANY_IMAGES",
             f"{len(body.images)} images exceed the limit of {settings.max_images} per request",

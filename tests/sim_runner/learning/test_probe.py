@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from service.model import make_runtime, untrained_model
+from service.inference.runtimes.build import make_runtime
+from service.model import untrained_model
 from sim_runner.embedded import EmbeddedEnv, House
 from sim_runner.learning.probe import DIRECTIONS, direction_ranking, direction_values, far_points
 from sim_runner.nav_env import SimCamera

@@ -10,7 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from service.model import TorchRuntime, preprocess, save_checkpoint, untrained_model
+from service.inference.runtimes.torch_cpu import TorchRuntime
+from service.model import preprocess, save_checkpoint, untrained_model
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.embedded.render import render
 from sim_runner.learning.value_map import (

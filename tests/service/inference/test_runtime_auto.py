@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 
 import numpy as np
 import onnx
@@ -12,19 +13,21 @@ from fastapi.testclient import TestClient
 
 from service.app import create_app
 from service.config import Settings
-from service.model import autoselect as auto
-from service.model import make_runtime, untrained_model, values
-from service.model.agreement import (
+from service.inference.runtimes import auto
+from service.inference.runtimes.agreement import (
     DEFAULT_PANORAMAS,
     Agreement,
     PanoramaFileError,
     agreement,
     load_panoramas,
 )
-from service.model.cpu import CpuInfo, parse_cpuinfo
-from service.model.int8 import CALIBRATION_PANORAMAS, Int8Runtime, quantize
+from service.inference.runtimes.build import make_runtime
+from service.inference.runtimes.cpu import CpuInfo, parse_cpuinfo
+from service.inference.runtimes.int8 import CALIBRATION_PANORAMAS, Int8Runtime, quantize
+from service.inference.runtimes.onnx_cpu import export_onnx
+from service.inference.runtimes.torch_cpu import Bf16Runtime
+from service.model import untrained_model, values
 from service.model.preprocess import preprocess
-from service.model.runtime import Bf16Runtime, export_onnx
 
 SMALL = (64, 64)
 
@@ -140,7 +143,7 @@ def test_choose_takes_the_fastest_that_passes_and_prefers_exact_on_near_ties():
     assert name == "onnx"
     assert "int8 300 img/s but disagrees (max diff 0.300, same best direction 60%)" in reason
     assert "bf16 not tried (emulated on this CPU)" in reason
-    candidates[0].images_per_s = 126.0  # within 5% of onnx: the reference serves
+    candidates[0] = replace(candidates[0], images_per_s=126.0)  # within 5% of onnx: torch serves
     name, reason = auto._choose(candidates)
     assert name == "torch" and "near the fastest, more exact" in reason
 

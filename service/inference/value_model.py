@@ -8,11 +8,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from service.batching import Admission, DynamicBatcher
 from service.config import Settings
+from service.inference.batching import Admission, DynamicBatcher
+from service.inference.loading import LoadedModel, load_runtime
+from service.inference.runtimes.auto import Selection
+from service.inference.runtimes.base import ModelRuntime
 from service.memory import release_memory
-from service.model import ModelMetadata, ModelRuntime, preprocess
-from service.model.loading import load_runtime
+from service.model.checkpoint import ModelMetadata
+from service.model.preprocess import preprocess
 from service.telemetry import Metrics
 
 log = logging.getLogger("service")
@@ -25,14 +28,27 @@ class ValueModel:
     dynamic batcher, so concurrent requests are merged.
     """
 
-    def __init__(self, runtime: ModelRuntime, batcher: DynamicBatcher, checkpoint: str) -> None:
-        self.runtime = runtime
+    def __init__(self, loaded: LoadedModel, batcher: DynamicBatcher) -> None:
+        self.loaded = loaded
         self.batcher = batcher
-        self.checkpoint = checkpoint
+
+    @property
+    def runtime(self) -> ModelRuntime:
+        return self.loaded.runtime
+
+    @property
+    def checkpoint(self) -> str:
+        """The served network's label: its checkpoint's path, or "untrained"."""
+        return self.loaded.label
+
+    @property
+    def selection(self) -> Selection | None:
+        """What ``auto`` measured and why it chose the runtime; None where it was named."""
+        return self.loaded.selection
 
     @property
     def metadata(self) -> ModelMetadata:
-        return self.runtime.metadata
+        return self.loaded.metadata
 
     def prepare(self, images: Sequence[np.ndarray]) -> np.ndarray:
         """RGB uint8 images -> the network's (N, 3, h, w) float32 input."""
@@ -52,8 +68,9 @@ class ValueModel:
         return await self.batcher.submit(batch, deadline, admission)
 
 
-def runtime_from_settings(settings: Settings) -> tuple[ModelRuntime, str]:
-    """The runtime the settings ask for (``VLV_CHECKPOINT``, ``VLV_UNTRAINED``, ``VLV_RUNTIME``)."""
+def runtime_from_settings(settings: Settings) -> LoadedModel:
+    """The model the settings ask for (``VLV_CHECKPOINT``, ``VLV_UNTRAINED``), on their
+    runtime (``VLV_RUNTIME``)."""
     return load_runtime(
         settings.checkpoint,
         untrained=settings.untrained,
@@ -65,7 +82,7 @@ def runtime_from_settings(settings: Settings) -> tuple[ModelRuntime, str]:
 
 def build_value_model(settings: Settings, metrics: Metrics) -> ValueModel:
     """Load the model and wire its batcher to the metrics (the batcher is started separately)."""
-    runtime, label = runtime_from_settings(settings)
+    loaded = runtime_from_settings(settings)
 
     def on_batch(images: int, requests: int, seconds: float) -> None:
         metrics.batch_size.observe(images)
@@ -74,7 +91,7 @@ def build_value_model(settings: Settings, metrics: Metrics) -> ValueModel:
         metrics.images.inc(images)
 
     batcher = DynamicBatcher(
-        runtime.predict,
+        loaded.runtime.predict,
         max_batch_size=settings.max_batch_size,
         max_wait_s=settings.max_wait_ms / 1000.0,
         enabled=settings.batching,
@@ -83,4 +100,4 @@ def build_value_model(settings: Settings, metrics: Metrics) -> ValueModel:
         on_idle=release_memory,
         max_queued=settings.max_queued_images,
     )
-    return ValueModel(runtime, batcher, label)
+    return ValueModel(loaded, batcher)

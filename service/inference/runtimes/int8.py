@@ -8,7 +8,7 @@ connected layers) stay fp32: they cost little and carry the most error. Where th
 VNNI, weights use 7 bits (``reduce_range``) so the 8-bit products cannot saturate.
 
 Whether INT8 is close enough to serve is the agreement check's call
-(:mod:`service.model.agreement`): ``auto`` serves it only if it passes.
+(:mod:`service.inference.runtimes.agreement`): ``auto`` serves it only if it passes.
 """
 
 from __future__ import annotations
@@ -22,17 +22,13 @@ from typing import Any
 
 import numpy as np
 
-from service.model.agreement import DEFAULT_PANORAMAS, load_panoramas
+from service.inference.runtimes.agreement import DEFAULT_PANORAMAS, load_panoramas
+from service.inference.runtimes.base import RuntimeBase, RuntimeUnavailableError
+from service.inference.runtimes.cpu import cpu_info
+from service.inference.runtimes.onnx_cpu import export_onnx, onnx_session
 from service.model.checkpoint import ModelMetadata
-from service.model.cpu import cpu_info
 from service.model.preprocess import preprocess
 from service.model.qnetwork import QNetwork
-from service.model.runtime import (
-    RuntimeUnavailableError,
-    _Runtime,
-    export_onnx,
-    onnx_session,
-)
 
 #: Panoramas (12 views each) whose activations set the quantization ranges; the agreement
 #: check uses the others.
@@ -40,7 +36,7 @@ CALIBRATION_PANORAMAS = 8
 CALIBRATION_BATCH = 24
 
 
-class Int8Runtime(_Runtime):
+class Int8Runtime(RuntimeBase):
     """The Q-network quantized to INT8 (see the module doc) on onnxruntime's CPU EP.
 
     calibration: (N, h, w, 3) uint8 RGB images (any size); None: the views of the first
@@ -81,7 +77,7 @@ class Int8Runtime(_Runtime):
 def quantize(fp32_model: bytes, calibration: np.ndarray, reduce_range: bool) -> bytes:
     """The serialized INT8 model of a serialized fp32 QNetwork graph, calibrated on the
     (N, 3, h, w) float32 normalised batch."""
-    try:
+    try:  # optional dependencies: imported where the INT8 runtime is built
         import onnx
         from onnxruntime.quantization import (
             CalibrationDataReader,
@@ -132,7 +128,7 @@ def quantize(fp32_model: bytes, calibration: np.ndarray, reduce_range: bool) -> 
 def _inline_shared_initializers(graph: Any) -> None:
     """The exporter shares equal constants (an untrained network's zero biases) through
     Identity nodes; the quantizer wants each conv's bias as an initializer of its own."""
-    from onnx import numpy_helper
+    from onnx import numpy_helper  # installed: quantize imported onnx before calling this
 
     initializers = {i.name: i for i in graph.initializer}
     for node in list(graph.node):

@@ -16,7 +16,11 @@ from pathlib import Path
 import numpy as np
 
 PANORAMA_FORMAT = "vlv-runtime-panoramas"
-DEFAULT_PANORAMAS = Path(__file__).resolve().parent / "default" / "runtime-panoramas.npz"
+#: Shipped beside the default model (service/model/default/), found by path: importing the
+#: model package would load torch, which reading the panoramas does not need.
+DEFAULT_PANORAMAS = (
+    Path(__file__).resolve().parents[2] / "model" / "default" / "runtime-panoramas.npz"
+)
 #: Largest |f_runtime - f_fp32| over every view and class of the check set.
 VALUE_TOLERANCE = 0.02
 #: Least share of (panorama, class) pairs whose best direction is fp32's.

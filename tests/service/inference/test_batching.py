@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from service.batching import DeadlineMissed, DynamicBatcher, Overloaded
+from service.inference.batching import DeadlineMissed, DynamicBatcher, Overloaded
 
 
 class Recorder:

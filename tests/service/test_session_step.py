@@ -1,4 +1,4 @@
-"""One next_goal call through the sessions layer: the real policy, the real in-memory store."""
+"""One step of a session (a next_goal call): the real policy, the real in-memory store."""
 
 from __future__ import annotations
 
@@ -9,15 +9,24 @@ import pytest
 
 from client.vocabulary import CATEGORIES, DIRECTIONS
 from client.wire import WireError, encode_image
-from service.batching import DynamicBatcher
 from service.config import Settings
-from service.model import TorchRuntime, untrained_model
+from service.inference.batching import DynamicBatcher
+from service.inference.loading import LoadedModel
+from service.inference.runtimes.choice import RuntimeChoice
+from service.inference.runtimes.torch_cpu import TorchRuntime
+from service.inference.value_model import ValueModel
+from service.model import untrained_model
 from service.policy import PolicyInputError, SessionConfig, SessionState
+from service.session_step import GoalCall, NodeLimitReached, StepLimits, step_session
 from service.sessions import InMemorySessionStore
-from service.sessions.next_goal import GoalCall, NodeLimitReached, next_goal
-from service.value_model import ValueModel
 
-LIMITS = Settings(max_nodes_per_session=2, untrained=True)
+SETTINGS = Settings()
+LIMITS = StepLimits(
+    max_grid_cells=SETTINGS.max_grid_cells,
+    max_image_side=SETTINGS.max_image_side,
+    max_request_pixels=SETTINGS.max_request_pixels,
+    max_nodes=2,
+)
 VALUES = [0.1 * i for i in range(DIRECTIONS)]
 
 
@@ -32,7 +41,8 @@ def new_session(store: InMemorySessionStore, category: str = "bed") -> str:
 def test_values_add_a_node_and_the_saved_state_is_the_answer() -> None:
     store = InMemorySessionStore()
     sid = new_session(store)
-    out = asyncio.run(next_goal(store, sid, GoalCall(pose=(0.0, 0.0, 0.0), values=VALUES), LIMITS))
+    call = GoalCall(pose=(0.0, 0.0, 0.0), values=VALUES)
+    out = asyncio.run(step_session(store, sid, call, LIMITS))
     assert out.decision.action == "goal" and len(out.state.graph) == 1
     assert set(out.timings_ms) == {"decode", "model", "policy"}
     saved = SessionState.from_bytes(asyncio.run(store.load(sid)))
@@ -45,20 +55,20 @@ def test_refused_calls_leave_the_session_as_it_was() -> None:
     store = InMemorySessionStore()
     sid = new_session(store)
     call = GoalCall(pose=(0.0, 0.0, 0.0), values=VALUES)
-    for _ in range(LIMITS.max_nodes_per_session):
-        asyncio.run(next_goal(store, sid, call, LIMITS))
+    for _ in range(LIMITS.max_nodes):
+        asyncio.run(step_session(store, sid, call, LIMITS))
     before = asyncio.run(store.load(sid))
     with pytest.raises(NodeLimitReached) as err:
-        asyncio.run(next_goal(store, sid, call, LIMITS))
+        asyncio.run(step_session(store, sid, call, LIMITS))
     assert (err.value.nodes, err.value.max_nodes) == (2, 2)
     with pytest.raises(PolicyInputError) as bad:
         asyncio.run(
-            next_goal(store, sid, GoalCall(pose=(0.0, 0.0, 0.0), feedback="reached"), LIMITS)
+            step_session(store, sid, GoalCall(pose=(0.0, 0.0, 0.0), feedback="reached"), LIMITS)
         )
     assert bad.value.code == "PANORAMA_REQUIRED"
     with pytest.raises(WireError):
         asyncio.run(
-            next_goal(store, sid, GoalCall(pose=(0.0, 0.0, 0.0), images=["%%"] * 12), LIMITS)
+            step_session(store, sid, GoalCall(pose=(0.0, 0.0, 0.0), images=["%%"] * 12), LIMITS)
         )
     assert asyncio.run(store.load(sid)) == before
 
@@ -73,10 +83,10 @@ def test_images_are_scored_with_the_sessions_own_class() -> None:
         batcher = DynamicBatcher(runtime.predict, max_batch_size=64, max_wait_s=0.0)
         await batcher.start()
         try:
-            model = ValueModel(runtime, batcher, "untrained")
+            model = ValueModel(LoadedModel("untrained", RuntimeChoice(runtime, "torch")), batcher)
             store = InMemorySessionStore()
             sid = await create(store, "toilet")
-            out = await next_goal(
+            out = await step_session(
                 store, sid, GoalCall((0.0, 0.0, 0.0), images=encoded), LIMITS, model
             )
             q = await model.predict(images)

@@ -2,18 +2,17 @@
 
 At start-up each candidate is built on the model and
 
-1. checked against fp32 torch on the runtime panoramas (:mod:`service.model.agreement`), a
-   few panoramas at a time; a runtime stops being checked as soon as it exceeds the value
-   tolerance (fp32 ONNX Runtime, exact by construction, on the first few only: enough to
-   catch a broken export);
+1. checked against fp32 torch on the runtime panoramas (:mod:`.agreement`), a few panoramas at
+   a time; a runtime stops being checked as soon as it exceeds the value tolerance (fp32 ONNX
+   Runtime, exact by construction, on the first few only: enough to catch a broken export);
 2. timed: images/s on one 12-image panorama, from the median of at least 4 calls (and
    ``timing_s`` seconds), one runtime at a time, twice (see ``_images_per_s``).
 
 The fastest candidate that passes serves; where a more exact one is within ``TIE_MARGIN`` of
-it, that one does (exactness order: torch, onnx, bf16, int8). bf16 is a candidate only where
-the CPU computes it natively (:mod:`service.model.cpu`); ONNX Runtime's two only where it is
-installed. What was measured and why the winner won is kept in a :class:`Selection`, which
-the server logs and reports in ``/v1/model``.
+it, that one does (exactness order: ``names.RUNTIMES``, torch, onnx, bf16, int8). bf16 is a
+candidate only where the CPU computes it natively (:mod:`.cpu`); ONNX Runtime's two only where
+it is installed. What was measured and why the winner won is kept in a :class:`Selection`,
+which the server logs and reports in ``/v1/model``.
 """
 
 from __future__ import annotations
@@ -21,12 +20,12 @@ from __future__ import annotations
 import importlib.util
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from service.model.agreement import (
+from service.inference.runtimes.agreement import (
     BEST_AGREEMENT,
     DEFAULT_PANORAMAS,
     VALUE_TOLERANCE,
@@ -35,16 +34,19 @@ from service.model.agreement import (
     agreement,
     load_panoramas,
 )
+from service.inference.runtimes.base import ModelRuntime
+from service.inference.runtimes.build import make_runtime
+from service.inference.runtimes.cpu import cpu_info
+from service.inference.runtimes.int8 import CALIBRATION_PANORAMAS, Int8Runtime
+from service.inference.runtimes.names import REFERENCE, RUNTIMES
 from service.model.checkpoint import ModelMetadata
-from service.model.cpu import cpu_info
-from service.model.int8 import CALIBRATION_PANORAMAS
 from service.model.preprocess import preprocess
 from service.model.qnetwork import QNetwork, values
-from service.model.runtime import ModelRuntime, make_runtime
 
 log = logging.getLogger("service")
 
-EXACTNESS = ("torch", "onnx", "bf16", "int8")
+#: Most exact first: of two runtimes near-equally fast, the earlier serves.
+EXACTNESS = RUNTIMES
 #: A more exact runtime this close to the fastest (ratio of images/s) serves instead.
 TIE_MARGIN = 1.05
 #: Calls timed per runtime, at least.
@@ -53,7 +55,7 @@ TIMED_CALLS = 4
 CHUNK = 4
 
 
-@dataclass
+@dataclass(frozen=True)
 class Candidate:
     """One runtime as auto saw it: not tried (why), or its speed and agreement."""
 
@@ -76,13 +78,13 @@ class Candidate:
         }
 
 
-@dataclass
+@dataclass(frozen=True)
 class Selection:
     """Which runtime auto chose, why, and every candidate's figures."""
 
     chosen: str
     reason: str
-    candidates: list[Candidate] = field(default_factory=list)
+    candidates: tuple[Candidate, ...] = ()
     seconds: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
@@ -101,12 +103,13 @@ def candidate_names() -> list[tuple[str, str | None]]:
     has_ort = importlib.util.find_spec("onnxruntime") is not None
     has_onnx = importlib.util.find_spec("onnx") is not None
     cpu = cpu_info()
-    return [
-        ("torch", None),
-        ("onnx", None if has_ort else "onnxruntime is not installed"),
-        ("bf16", None if cpu.native_bf16 else "emulated on this CPU (no amx_bf16, avx512_bf16)"),
-        ("int8", None if has_ort and has_onnx else "onnxruntime or onnx is not installed"),
-    ]
+    why_not = {
+        "torch": None,
+        "onnx": None if has_ort else "onnxruntime is not installed",
+        "bf16": None if cpu.native_bf16 else "emulated on this CPU (no amx_bf16, avx512_bf16)",
+        "int8": None if has_ort and has_onnx else "onnxruntime or onnx is not installed",
+    }
+    return [(name, why_not[name]) for name in RUNTIMES]
 
 
 def select_runtime(
@@ -137,32 +140,33 @@ def select_runtime(
     checker = _Checker(check, metadata) if check is not None else None
     timing_batch = _timing_batch(check, metadata)
     built: dict[str, ModelRuntime] = {}
-    candidates: list[Candidate] = []
-    for name, why in candidate_names():
+    agreements: dict[str, Agreement] = {}
+    skipped: dict[str, str] = {}
+    names = candidate_names()
+    for name, why in names:
         if why is None and checker is None and name in ("bf16", "int8"):
             why = "no runtime panoramas to check it on"
         if why is not None:
-            candidates.append(Candidate(name, skipped=why))
+            skipped[name] = why
             continue
         try:
             runtime = _build(name, model, metadata, threads, calibration)
         except Exception as exc:  # an optional runtime that cannot run here must not stop auto
             log.warning("runtime auto: %s failed to build: %s", name, exc)
-            candidates.append(Candidate(name, skipped=f"failed to build: {exc}"))
+            skipped[name] = f"failed to build: {exc}"
             continue
         built[name] = runtime
-        candidate = Candidate(name)
         if checker is not None:  # fp32 is exact by construction: one step catches a bad export
-            candidate.agreement = checker.check(runtime, steps=1 if name == "onnx" else None)
+            agreements[name] = checker.check(runtime, steps=1 if name == "onnx" else None)
         else:  # fp32 runtimes need no check to agree with fp32
-            candidate.agreement = Agreement(panoramas=0, max_abs_diff=0.0, best_agreement=1.0)
-        candidates.append(candidate)
+            agreements[name] = Agreement(panoramas=0, max_abs_diff=0.0, best_agreement=1.0)
     speeds = _images_per_s(built, timing_batch, timing_s)
-    for candidate in candidates:
-        candidate.images_per_s = speeds.get(candidate.name)
-
+    candidates = [
+        Candidate(name, speeds.get(name), agreements.get(name), skipped.get(name))
+        for name, _ in names
+    ]
     chosen, reason = _choose(candidates)
-    selection = Selection(chosen, reason, candidates, time.perf_counter() - t0)
+    selection = Selection(chosen, reason, tuple(candidates), time.perf_counter() - t0)
     return built[chosen], selection
 
 
@@ -174,8 +178,6 @@ def _build(
     calibration: np.ndarray | None,
 ) -> ModelRuntime:
     if name == "int8" and calibration is not None:
-        from service.model.int8 import Int8Runtime
-
         images = calibration.reshape(-1, *calibration.shape[2:])
         return Int8Runtime(model, metadata, threads, images)
     return make_runtime(name, model, metadata, threads)
@@ -204,8 +206,8 @@ class _Checker:
         """Agreement on the panoramas (the first ``steps`` chunks of them, if given). fp32
         torch, the reference, is checked first and agrees with itself by definition."""
         if self._reference_runtime is None:
-            if runtime.name != "torch":
-                raise RuntimeError("the torch reference must be checked first")
+            if runtime.name != REFERENCE:
+                raise RuntimeError(f"the {REFERENCE} reference must be checked first")
             self._reference_runtime = runtime
             return Agreement(len(self._panoramas), max_abs_diff=0.0, best_agreement=1.0)
         ref_seen, got_seen = [], []
@@ -256,8 +258,8 @@ def _images_per_s(
 
 def _choose(candidates: list[Candidate]) -> tuple[str, str]:
     passed = [c for c in candidates if c.passed and c.images_per_s]
-    if not passed:  # torch always builds, and agrees with itself
-        return "torch", "no runtime passed; torch is the reference"
+    if not passed:  # the reference always builds, and agrees with itself
+        return REFERENCE, f"no runtime passed; {REFERENCE} is the reference"
 
     def speed(c: Candidate) -> float:
         return c.images_per_s or 0.0

@@ -1,12 +1,14 @@
-"""One ``next_goal`` call, end to end: decode, score, then lock, load, step and save the session.
+"""One step of a session (a ``next_goal`` call), end to end: decode, score, then lock, load,
+step the high-level policy and save the session.
 
-The web layer validates the request and hands it over as a :class:`GoalCall`; :func:`next_goal`
-does the work in order and says where the time went:
+The web layer validates the request and hands it over as a :class:`GoalCall`, with the
+:class:`StepLimits` it may cost; :func:`step_session` does the work in order and says where
+the time went:
 
 1. decode the map and the panorama's images (on a worker thread: PNG and JPEG decoding is CPU
    work);
-2. score the images with the value model (every class: the session picks its own), or take the
-   robot's own panorama values;
+2. score the images with the value model (every class: the session picks its own category's
+   column of the model's class list), or take the robot's own panorama values;
 3. under the session's lock: load its state, check the node cap, step the high-level policy and
    save the new state. A call the policy refuses (``PolicyInputError``) or one over the node cap
    (:class:`NodeLimitReached`) raises before the save, so the stored session is unchanged.
@@ -23,15 +25,13 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from client.grid import OccupancyGrid
-from client.vocabulary import CATEGORIES
 from client.wire import decode_images
-from service.config import Settings
 from service.policy import Decision, Detection, SessionState
 from service.policy.high_level import Feedback
 from service.sessions.store import SessionStore
 
 if TYPE_CHECKING:
-    from service.value_model import ValueModel
+    from service.inference.value_model import ValueModel
 
 
 class NodeLimitReached(Exception):
@@ -47,6 +47,17 @@ class EncodedGrid(Protocol):
     """A map as it travels (the API's ``Grid``): decoded on demand, within a cell budget."""
 
     def decode(self, max_cells: int) -> OccupancyGrid: ...
+
+
+@dataclass(frozen=True)
+class StepLimits:
+    """What one call may cost: the map's cells, an image's longer side, all its images' pixels
+    (the wire's decoding limits), and the nodes a session may hold."""
+
+    max_grid_cells: int
+    max_image_side: int
+    max_request_pixels: int
+    max_nodes: int
 
 
 @dataclass(frozen=True)
@@ -74,20 +85,18 @@ class GoalOutcome:
     timings_ms: dict[str, float]
 
 
-async def next_goal(
+async def step_session(
     store: SessionStore,
     session_id: str,
     call: GoalCall,
-    settings: Settings,
+    limits: StepLimits,
     value_model: ValueModel | None = None,
     deadline: float | None = None,
 ) -> GoalOutcome:
     """Run one call on the session; ``value_model`` is needed only when ``call.images`` is set.
 
     deadline: the ``time.monotonic()`` until which the caller waits for the model (the batcher
-    refuses at once what its queue would keep longer). The settings bound what the call may
-    cost: ``max_grid_cells``, ``max_image_side``, ``max_request_pixels`` and
-    ``max_nodes_per_session``.
+    refuses at once what its queue would keep longer); limits bound what the call may cost.
 
     Raises the store's errors (``SessionNotFound``, ``SessionStoreUnavailable``), the wire's
     ``WireError`` for an undecodable map or image, ``PolicyInputError`` and
@@ -97,13 +106,15 @@ async def next_goal(
     if call.images is not None and value_model is not None:
         admission = value_model.batcher.admit(len(call.images), deadline)  # before decoding
     t0 = time.perf_counter()
-    grid, images = await asyncio.to_thread(_decode, call, settings)
+    grid, images = await asyncio.to_thread(_decode, call, limits)
     t1 = time.perf_counter()
     all_values = None  # (12, classes) from the model, or (12, 1) given by the robot
+    classes = None  # the columns of all_values: the model's classes, or None for the robot's
     if images is not None:
         if value_model is None:
             raise ValueError("a panorama of images needs the value model")
         all_values = (await value_model.predict(images, deadline, admission)).max(axis=2)
+        classes = value_model.metadata.classes
     elif call.values is not None:
         all_values = np.asarray(call.values, np.float64)[:, None]
     t2 = time.perf_counter()
@@ -115,8 +126,8 @@ async def next_goal(
             call,
             grid,
             all_values,
-            images is not None,
-            settings.max_nodes_per_session,
+            classes,
+            limits.max_nodes,
         )
         await store.save(session_id, new_bytes)
     t3 = time.perf_counter()
@@ -125,13 +136,13 @@ async def next_goal(
 
 
 def _decode(
-    call: GoalCall, settings: Settings
+    call: GoalCall, limits: StepLimits
 ) -> tuple[OccupancyGrid | None, list[np.ndarray] | None]:
-    grid = call.map.decode(settings.max_grid_cells) if call.map is not None else None
+    grid = call.map.decode(limits.max_grid_cells) if call.map is not None else None
     images = None
     if call.images is not None:
         images = decode_images(
-            call.images, max_side=settings.max_image_side, max_pixels=settings.max_request_pixels
+            call.images, max_side=limits.max_image_side, max_pixels=limits.max_request_pixels
         )
     return grid, images
 
@@ -141,16 +152,17 @@ def _advance(
     call: GoalCall,
     grid: OccupancyGrid | None,
     all_values: np.ndarray | None,
-    from_model: bool,
+    classes: Sequence[str] | None,
     max_nodes: int,
 ) -> tuple[Decision, SessionState, bytes]:
-    """Load, step and re-serialise the session (on a worker thread)."""
+    """Load, step and re-serialise the session (on a worker thread). classes: all_values'
+    columns (the model's class list), or None where the robot gave its category's values."""
     state = SessionState.from_bytes(state_bytes)
     if all_values is not None and len(state.graph) >= max_nodes:
         raise NodeLimitReached(len(state.graph), max_nodes)
     values = None
     if all_values is not None:
-        column = CATEGORIES.index(state.config.category) if from_model else 0
+        column = 0 if classes is None else classes.index(state.config.category)
         values = all_values[:, column]
     decision = state.step(
         call.pose,
