@@ -31,10 +31,12 @@ MAX_FUNCTION_LINES = 80
 
 
 #: Server modules (and their submodules) the harness may import: the planner, which runs in the
-#: agent's loop and in the embedded simulator.
-HARNESS_MAY_IMPORT = ("service.planning",)
-#: What the learning pipeline (sim_runner.learning, the commands that train) may import besides.
-LEARNING_MAY_ALSO_IMPORT = ("service.model",)
+#: agent's loop and in the embedded simulator, and the runtimes' names (a spawned server's
+#: ``--runtime``).
+HARNESS_MAY_IMPORT = ("service.planning", "service.inference.runtimes.names")
+#: What the learning pipeline (sim_runner.learning, the commands that train) may import besides:
+#: the network, and the runtimes that score with it.
+LEARNING_MAY_ALSO_IMPORT = ("service.model", "service.inference")
 
 
 def loaded_after(imports: str) -> set[str]:
@@ -247,7 +249,12 @@ def test_the_server_modules_the_harness_imports_load_no_pydantic_web_or_torch(
 def test_the_harness_and_client_parse_as_python_3_9() -> None:
     """Their files must be Python 3.9 (habitat-sim's builds): parsed with 3.9's grammar."""
     files = [p for p in _python_files() if p.relative_to(ROOT).parts[0] in ("client", "sim_runner")]
-    files += [p for m in HARNESS_MAY_IMPORT for p in (ROOT / m.replace(".", "/")).rglob("*.py")]
-    assert len(files) > 50
+    for module in HARNESS_MAY_IMPORT:
+        parts = module.split(".")
+        path = ROOT.joinpath(*parts)
+        files += sorted(path.rglob("*.py")) if path.is_dir() else [path.with_suffix(".py")]
+        # The packages above it run on import too.
+        files += [ROOT.joinpath(*parts[:i], "__init__.py") for i in range(1, len(parts))]
+    assert len(files) > 50 and all(p.is_file() for p in files)
     for path in files:
         ast.parse(path.read_text(encoding="utf-8"), filename=str(path), feature_version=(3, 9))
