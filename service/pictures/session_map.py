@@ -19,34 +19,29 @@ from client.vocabulary import DIRECTION_STEP_RAD, DIRECTIONS
 from service.pictures.canvas import (
     FONT,
     LABEL_SCALE,
-    LEGEND_SCALE,
     ONE,
-    PAD,
     SHIFT,
-    TEXT_BGR,
-    TITLE_SCALE,
     PictureView,
     draw_map_border,
     draw_scale_bar,
-    fit_text,
     fixed_point,
     map_gray,
-    put_text,
     world_to_px,
 )
+from service.pictures.session_legend import (
+    AGENT_BGR,
+    BEST_BGR,
+    CLOSED_BGR,
+    EDGE_BGR,
+    GOAL_BGR,
+    NODE_BGR,
+    OPEN_BGR,
+    POPPED_BGR,
+    TRAIL_BGR,
+    draw_header,
+    header_height,
+)
 from service.policy import SessionState
-
-# Drawing colours, BGR.
-EDGE_BGR = (95, 95, 95)
-NODE_BGR = (0, 0, 0)
-OPEN_BGR = (215, 130, 30)  # blue: direction still in the heap
-BEST_BGR = (140, 40, 0)  # deep blue: the best open direction of all nodes
-CLOSED_BGR = (160, 160, 160)  # grey: direction already popped
-POPPED_BGR = (0, 100, 255)  # orange: the last pop
-AGENT_BGR = (170, 20, 200)  # purple: the hollow agent circle and its heading
-GOAL_BGR = (30, 160, 30)  # green: the last short-term goals
-TRAIL_BGR = (215, 175, 225)  # faint purple: where the agent has been
-HEADER_BGR = (245, 245, 245)
 
 RAY_M_PER_SCORE = 0.5
 RAY_MAX_M = 1.5
@@ -227,41 +222,6 @@ def _bounds(c: _Checked, grid: OccupancyGrid | None) -> tuple[float, float, floa
     return (x0, y0, x1, y1)
 
 
-# Legend: (key, label); each key is drawn by _legend_glyph.
-_LEGEND = (
-    ("node", "node"),
-    ("open", "open dir"),
-    ("best", "best open"),
-    ("popped", "last pop"),
-    ("closed", "popped"),
-    ("agent", "agent"),
-    ("goal", "goals"),
-    ("trail", "trail"),
-)
-_GLYPH_W = 24
-_ITEM_GAP = 12
-_LINE_H = 18
-_TITLE_H = 22
-
-
-def _legend_rows(width: int) -> list[list[tuple[str, str, int]]]:
-    """Legend items wrapped to the picture's width: rows of (key, label, x)."""
-    rows: list[list[tuple[str, str, int]]] = [[]]
-    x = PAD
-    for key, label in _LEGEND:
-        w = _GLYPH_W + 4 + cv2.getTextSize(label, FONT, LEGEND_SCALE, 1)[0][0]
-        if rows[-1] and x + w > width - PAD:
-            rows.append([])
-            x = PAD
-        rows[-1].append((key, label, x))
-        x += w + _ITEM_GAP
-    return rows
-
-
-def _header_height(width: int) -> int:
-    return _TITLE_H + _LINE_H * len(_legend_rows(width)) + 4
-
-
 def picture_view(
     picture: SessionPicture, *, max_side_px: int = 800, pixels_per_m: float | None = None
 ) -> PictureView:
@@ -291,7 +251,7 @@ def _view(
         raise ValueError(
             f"picture would be {width}x{height} px (limit {MAX_SIDE_PX}); lower pixels_per_m"
         )
-    return PictureView(x0, y1, ppm, width, height, _header_height(width))
+    return PictureView(x0, y1, ppm, width, height, header_height(width))
 
 
 # --- drawing ----------------------------------------------------------------------------------
@@ -440,49 +400,6 @@ def _draw_trail(img: np.ndarray, visited: np.ndarray, view: PictureView, ui: flo
     cv2.polylines(img, [pts], False, TRAIL_BGR, max(2, round(2 * ui)), cv2.LINE_AA, SHIFT)
 
 
-def _legend_glyph(img: np.ndarray, key: str, x: int, cy: int) -> None:
-    aa = cv2.LINE_AA
-    mid = (x + _GLYPH_W // 2, cy)
-    if key == "node":
-        cv2.circle(img, mid, 5, NODE_BGR, -1, aa)
-    elif key in ("open", "best", "popped", "closed"):
-        color = {"open": OPEN_BGR, "best": BEST_BGR, "popped": POPPED_BGR, "closed": CLOSED_BGR}
-        thick = {"open": 2, "best": 3, "popped": 3, "closed": 1}[key]
-        r = {"open": 4, "best": 5, "popped": 5, "closed": 2}[key]
-        cv2.line(img, (x + 2, cy), (x + _GLYPH_W - 6, cy), color[key], thick, aa)
-        cv2.circle(img, (x + _GLYPH_W - 6, cy), r, color[key], -1, aa)
-    elif key == "agent":
-        cv2.circle(img, (x + 8, cy), 6, AGENT_BGR, 2, aa)
-        cv2.arrowedLine(img, (x + 14, cy), (x + _GLYPH_W, cy), AGENT_BGR, 2, aa, tipLength=0.5)
-    elif key == "goal":
-        for k in range(3):
-            cv2.circle(img, (x + 5 + 7 * k, cy), 3, GOAL_BGR, -1, aa)
-    elif key == "trail":
-        cv2.line(img, (x + 2, cy + 3), (x + _GLYPH_W - 2, cy - 3), TRAIL_BGR, 2, aa)
-
-
-def _draw_header(img: np.ndarray, title: str, view: PictureView) -> None:
-    img[: view.header_px] = HEADER_BGR
-    cv2.line(img, (0, view.header_px - 1), (view.width_px, view.header_px - 1), (200, 200, 200))
-    put_text(
-        img, fit_text(title, TITLE_SCALE, view.width_px - 2 * PAD), (PAD, 16), TITLE_SCALE, TEXT_BGR
-    )
-    for r, row in enumerate(_legend_rows(view.width_px)):
-        cy = _TITLE_H + r * _LINE_H + _LINE_H // 2 - 2
-        for key, label, x in row:
-            _legend_glyph(img, key, x, cy)
-            cv2.putText(
-                img,
-                label,
-                (x + _GLYPH_W + 4, cy + 4),
-                FONT,
-                LEGEND_SCALE,
-                TEXT_BGR,
-                1,
-                cv2.LINE_AA,
-            )
-
-
 def render_session_image(
     picture: SessionPicture, *, max_side_px: int = 800, pixels_per_m: float | None = None
 ) -> np.ndarray:
@@ -508,7 +425,7 @@ def render_session_image(
     if c.pose is not None:
         _draw_agent(img, c.pose, view, ui)
     draw_scale_bar(img, view)
-    _draw_header(img, picture.title, view)
+    draw_header(img, picture.title, view)
     return img
 
 
