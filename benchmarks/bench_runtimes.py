@@ -31,7 +31,7 @@ from service.inference.runtimes.agreement import agreement, load_panoramas
 from service.inference.runtimes.auto import select_runtime
 from service.inference.runtimes.build import make_runtime
 from service.inference.runtimes.cpu import cpu_info
-from service.inference.runtimes.int8 import CALIBRATION_PANORAMAS, Int8Runtime
+from service.inference.runtimes.int8 import RANGE_PANORAMAS, Int8Runtime
 from service.inference.runtimes.torch_cpu import Bf16Runtime
 from service.model import load_checkpoint, preprocess, untrained_model, values
 from service.model.checkpoint import DEFAULT_CHECKPOINT
@@ -70,7 +70,7 @@ def main() -> None:
     args = parser.parse_args()
 
     shipped = load_panoramas()
-    calibration = shipped[:CALIBRATION_PANORAMAS].reshape(-1, *shipped.shape[2:])
+    calibration = shipped[:RANGE_PANORAMAS].reshape(-1, *shipped.shape[2:])
     raw: dict[str, dict[str, float]] = {}
     passes: dict[str, dict[str, list[float]]] = {}
     for side in tqdm(args.sizes, desc="raw speed"):

@@ -37,7 +37,7 @@ from service.inference.runtimes.agreement import (
 from service.inference.runtimes.base import ModelRuntime
 from service.inference.runtimes.build import make_runtime
 from service.inference.runtimes.cpu import cpu_info
-from service.inference.runtimes.int8 import CALIBRATION_PANORAMAS, Int8Runtime
+from service.inference.runtimes.int8 import RANGE_PANORAMAS, Int8Runtime
 from service.inference.runtimes.names import REFERENCE, RUNTIMES
 from service.model.checkpoint import ModelMetadata
 from service.model.preprocess import preprocess
@@ -130,12 +130,12 @@ def select_runtime(
             panoramas = load_panoramas(DEFAULT_PANORAMAS)
         except PanoramaFileError as exc:
             log.warning("runtime auto: %s; only fp32 runtimes are considered", exc)
-    check = calibration = None
+    check = range_images = None
     if panoramas is not None:
-        calibration = panoramas[:CALIBRATION_PANORAMAS]
-        # Checked on the panoramas INT8 was not calibrated on; on all of them if too few.
-        many = len(panoramas) > CALIBRATION_PANORAMAS
-        check = panoramas[CALIBRATION_PANORAMAS:] if many else panoramas
+        range_images = panoramas[:RANGE_PANORAMAS]
+        # Checked on panoramas INT8 did not measure its ranges on; on all of them if too few.
+        many = len(panoramas) > RANGE_PANORAMAS
+        check = panoramas[RANGE_PANORAMAS:] if many else panoramas
 
     checker = _Checker(check, metadata) if check is not None else None
     timing_batch = _timing_batch(check, metadata)
@@ -150,7 +150,7 @@ def select_runtime(
             skipped[name] = why
             continue
         try:
-            runtime = _build(name, model, metadata, threads, calibration)
+            runtime = _build(name, model, metadata, threads, range_images)
         except Exception as exc:  # an optional runtime that cannot run here must not stop auto
             log.warning("runtime auto: %s failed to build: %s", name, exc)
             skipped[name] = f"failed to build: {exc}"
@@ -175,10 +175,10 @@ def _build(
     model: QNetwork,
     metadata: ModelMetadata,
     threads: int | None,
-    calibration: np.ndarray | None,
+    range_images: np.ndarray | None,
 ) -> ModelRuntime:
-    if name == "int8" and calibration is not None:
-        images = calibration.reshape(-1, *calibration.shape[2:])
+    if name == "int8" and range_images is not None:
+        images = range_images.reshape(-1, *range_images.shape[2:])
         return Int8Runtime(model, metadata, threads, images)
     return make_runtime(name, model, metadata, threads)
 

@@ -1,8 +1,9 @@
-"""The INT8 runtime: ONNX Runtime's static quantization, calibrated on validation panoramas.
+"""The INT8 runtime: ONNX Runtime's static quantization, with activation ranges measured on
+validation panoramas (what ONNX Runtime calls calibration).
 
 The exported fp32 graph is quantized once, at construction: weights per output channel to
 int8, activations per tensor to uint8 with ranges (min/max) observed on the first
-``CALIBRATION_PANORAMAS`` panoramas of the runtime panoramas file, in ONNX Runtime's operator
+``RANGE_PANORAMAS`` panoramas of the runtime panoramas file, in ONNX Runtime's operator
 format (QLinearConv). The first convolution and the head (the 3x3 conv and the three fully
 connected layers) stay fp32: they cost little and carry the most error. Where the CPU lacks
 VNNI, weights use 7 bits (``reduce_range``) so the 8-bit products cannot saturate.
@@ -32,15 +33,15 @@ from service.model.qnetwork import QNetwork
 
 #: Panoramas (12 views each) whose activations set the quantization ranges; the agreement
 #: check uses the others.
-CALIBRATION_PANORAMAS = 8
-CALIBRATION_BATCH = 24
+RANGE_PANORAMAS = 8
+RANGE_BATCH = 24
 
 
 class Int8Runtime(RuntimeBase):
     """The Q-network quantized to INT8 (see the module doc) on onnxruntime's CPU EP.
 
-    calibration: (N, h, w, 3) uint8 RGB images (any size); None: the views of the first
-    CALIBRATION_PANORAMAS panoramas of the shipped runtime panoramas.
+    range_images: (N, h, w, 3) uint8 RGB images (any size); None: the views of the first
+    RANGE_PANORAMAS panoramas of the shipped runtime panoramas.
     """
 
     name = "int8"
@@ -50,16 +51,16 @@ class Int8Runtime(RuntimeBase):
         model: QNetwork,
         metadata: ModelMetadata,
         threads: int | None = None,
-        calibration: np.ndarray | None = None,
+        range_images: np.ndarray | None = None,
     ) -> None:
-        self._calibration = calibration
+        self._range_images = range_images
         self.reduce_range = not cpu_info().vnni
         super().__init__(model, metadata, threads)
 
     def _build(self, model: QNetwork, threads: int | None) -> None:
-        images = self._calibration
+        images = self._range_images
         if images is None:
-            panoramas = load_panoramas(DEFAULT_PANORAMAS)[:CALIBRATION_PANORAMAS]
+            panoramas = load_panoramas(DEFAULT_PANORAMAS)[:RANGE_PANORAMAS]
             images = panoramas.reshape(-1, *panoramas.shape[2:])
         m = self.metadata
         batch = preprocess(list(images), m.input_size, m.mean, m.std)
@@ -67,16 +68,16 @@ class Int8Runtime(RuntimeBase):
             quantize(export_onnx(model, m.input_size), batch, self.reduce_range), threads
         )
         self._input = self._session.get_inputs()[0].name
-        self._calibration = None  # the images are not needed again
+        self._range_images = None  # the images are not needed again
 
     def _forward(self, batch: np.ndarray) -> np.ndarray:
         (q,) = self._session.run(None, {self._input: batch})
         return q
 
 
-def quantize(fp32_model: bytes, calibration: np.ndarray, reduce_range: bool) -> bytes:
-    """The serialized INT8 model of a serialized fp32 QNetwork graph, calibrated on the
-    (N, 3, h, w) float32 normalised batch."""
+def quantize(fp32_model: bytes, range_images: np.ndarray, reduce_range: bool) -> bytes:
+    """The serialized INT8 model of a serialized fp32 QNetwork graph, its activation ranges
+    measured on the (N, 3, h, w) float32 normalised batch."""
     try:  # optional dependencies: imported where the INT8 runtime is built
         import onnx
         from onnxruntime.quantization import (
@@ -89,8 +90,10 @@ def quantize(fp32_model: bytes, calibration: np.ndarray, reduce_range: bool) -> 
         raise RuntimeUnavailableError(
             "the 'int8' runtime needs onnxruntime and onnx (pip install onnxruntime onnx)"
         ) from exc
-    if len(calibration) == 0:
-        raise ValueError("INT8 calibration needs at least one image")
+    if len(range_images) == 0:
+        raise ValueError(
+            "INT8 quantization needs at least one image to measure activation ranges on"
+        )
     graph = onnx.load_from_string(fp32_model)
     _inline_shared_initializers(graph.graph)
     fp32_model = graph.SerializeToString()
@@ -101,8 +104,8 @@ def quantize(fp32_model: bytes, calibration: np.ndarray, reduce_range: bool) -> 
     class Batches(CalibrationDataReader):
         def __init__(self) -> None:
             self._it = (
-                {"image": calibration[i : i + CALIBRATION_BATCH]}
-                for i in range(0, len(calibration), CALIBRATION_BATCH)
+                {"image": range_images[i : i + RANGE_BATCH]}
+                for i in range(0, len(range_images), RANGE_BATCH)
             )
 
         def get_next(self) -> dict[str, np.ndarray] | None:

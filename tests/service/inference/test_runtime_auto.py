@@ -23,7 +23,7 @@ from service.inference.runtimes.agreement import (
 )
 from service.inference.runtimes.build import make_runtime
 from service.inference.runtimes.cpu import CpuInfo, parse_cpuinfo
-from service.inference.runtimes.int8 import CALIBRATION_PANORAMAS, Int8Runtime, quantize
+from service.inference.runtimes.int8 import RANGE_PANORAMAS, Int8Runtime, quantize
 from service.inference.runtimes.onnx_cpu import export_onnx
 from service.inference.runtimes.torch_cpu import Bf16Runtime
 from service.model import untrained_model, values
@@ -83,7 +83,7 @@ def test_agreement_counts_value_gaps_and_best_directions():
 
 def test_the_shipped_panoramas_load_and_a_wrong_file_is_refused(tmp_path, panoramas):
     assert panoramas.dtype == np.uint8 and panoramas.shape[1:] == (12, 128, 128, 3)
-    assert len(panoramas) > CALIBRATION_PANORAMAS  # some to calibrate on, the rest to check
+    assert len(panoramas) > RANGE_PANORAMAS  # some to calibrate on, the rest to check
     np.savez(tmp_path / "other.npz", panoramas=panoramas[:1], manifest=json.dumps({"format": "x"}))
     with pytest.raises(PanoramaFileError, match="format 'x'"):
         load_panoramas(tmp_path / "other.npz")
@@ -121,7 +121,7 @@ def test_int8_quantizes_the_trunk_but_its_first_conv(small, panoramas):
 
 def test_int8_runtime_scores_near_fp32(small, panoramas):
     model, metadata = small
-    runtime = Int8Runtime(model, metadata, calibration=_images(panoramas, 2))
+    runtime = Int8Runtime(model, metadata, range_images=_images(panoramas, 2))
     x = preprocess(list(_images(panoramas[4:], 1)), SMALL, metadata.mean, metadata.std)
     ref = make_runtime("torch", model, metadata).predict(x)
     q = runtime.predict(x)
@@ -165,7 +165,7 @@ class NoisyRuntime:
 def test_the_check_stops_at_the_first_chunk_that_exceeds_the_tolerance(small, panoramas):
     model, metadata = small
     torch_rt = make_runtime("torch", model, metadata)
-    checker = auto._Checker(panoramas[CALIBRATION_PANORAMAS:], metadata)
+    checker = auto._Checker(panoramas[RANGE_PANORAMAS:], metadata)
     with pytest.raises(RuntimeError, match="torch reference must be checked first"):
         checker.check(NoisyRuntime(torch_rt, noise=0.0))
     reference = checker.check(torch_rt)
