@@ -26,7 +26,6 @@ from client.grid import OccupancyGrid
 from service.inference.runtimes.names import AUTO, RUNTIME_CHOICES
 from sim_runner.agent import AgentConfig
 from sim_runner.calibrate import calibrate
-from sim_runner.controls import VALUE_CONTROLS, control_label, parse_label
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import generate_episodes, save_episodes
 from sim_runner.launcher import spawn_server
@@ -40,6 +39,7 @@ from sim_runner.simulators import (
     env_factory,
     episodes_for,
 )
+from sim_runner.value_controls import VALUE_CONTROLS, control_label, parse_label
 
 METHODS = ("vlv", "detection_seeker", "topological_exploration", "strong_supervision")
 #: The session method (lambda preset) a harness method asks the server for, where it is not the

@@ -19,28 +19,29 @@ import hashlib
 import math
 import sys
 import time
-from collections import defaultdict
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
-import httpx
 import numpy as np
 
-from client import ApiError, Client, PlanResult
+from client import ApiError, PlanResult
 from client.detections import Detection
 from client.grid import OccupancyGrid
 from client.mapping import (
     COLLISION_MIN_ADVANCE_M,
-    MapperConfig,
     OccupancyMapper,
 )
 from client.vocabulary import DIRECTIONS, FORWARD_STEP_M, TURN_RAD
 from service.planning import segment_is_traversible, traversible_mask
-from sim_runner.controls import control_values
 from sim_runner.detector import GroundTruthDetector
+from sim_runner.episode_log import EpisodeLog
 from sim_runner.episodes import Episode, start_state
-from sim_runner.metrics import EpisodeRecord, path_length, spl
-from sim_runner.nav_env import NavEnv, Observation
+from sim_runner.metrics import EpisodeRecord
+from sim_runner.nav_env import Observation
+from sim_runner.value_controls import control_values
+
+if TYPE_CHECKING:
+    from sim_runner.runner import EpisodeRunner
 
 _INFEASIBLE = ("NO_VALID_PATH", "GOAL_OCCUPIED", "GOAL_OUTSIDE_MAP", "START_OCCUPIED")
 _OPPOSITE = {"turn_left": "turn_right", "turn_right": "turn_left"}
@@ -71,7 +72,7 @@ class AgentConfig:
     waypoint_radius_m: float = FORWARD_STEP_M
     # Print the live view's address of this episode's session (eval --view); None: no episode.
     view_episode: str | None = None
-    # A value control (sim_runner.controls): the agent scores each panorama with /v1/value
+    # A value control (sim_runner.value_controls): the agent scores each panorama with /v1/value
     # and sends the control's 12 values instead of the images; None: it sends the images.
     value_control: str | None = None
     # Where /v1/value is asked under a control (the untrained control's server); None: the
@@ -79,7 +80,9 @@ class AgentConfig:
     value_server: str | None = None
 
 
-class _EpisodeOver(Exception):
+class EpisodeOver(Exception):
+    """The episode ended: cause None is a success, else why it failed."""
+
     def __init__(self, cause: str | None) -> None:
         self.cause = cause  # None: success
 
@@ -98,42 +101,6 @@ class _Route:
     actions: int = 0
 
 
-class EpisodeRunner:
-    """Runs episodes in one environment against one server."""
-
-    def __init__(self, env: NavEnv, client: Client, config: AgentConfig = AgentConfig()) -> None:
-        self.env = env
-        self.client = client
-        self.config = config
-        self.value_client = client
-        if config.value_server:
-            self.value_client = Client(
-                config.value_server, timeout=120, image_format=config.image_format
-            )
-        cam = env.camera
-        self.intrinsics = cam.intrinsics
-        self.mapper_config = MapperConfig(
-            camera_height_m=cam.height_m,
-            size_m=config.map_size_m,
-            agent_radius_m=env.agent_radius_m,
-        )
-
-    def run(self, episode: Episode, seed: int = 0) -> EpisodeRecord:
-        """One episode, deterministic for (episode, seed)."""
-        ep = _Episode(self, episode, seed)
-        cause: str | None
-        try:
-            ep.search()
-            cause = "exhausted"
-        except _EpisodeOver as over:
-            cause = over.cause
-        except ApiError as exc:
-            cause = f"server_error:{exc.code}"
-        except httpx.TransportError as exc:  # the server went away: this episode fails, not the run
-            cause = f"transport_error:{type(exc).__name__}"
-        return ep.record(cause)
-
-
 def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     """Distance from point p to the segment a-b (all (2,) world metres)."""
     ab = b - a
@@ -148,8 +115,9 @@ def episode_seed(episode: Episode, seed: int) -> int:
     return int.from_bytes(digest[:8], "little") >> 1
 
 
-class _Episode:
-    """The state of one running episode."""
+class EpisodeController:
+    """The agent's decisions and actions in one running episode: scan, ask the server for a
+    goal, pursue it, follow plans; its account is kept in ``self.log`` (an EpisodeLog)."""
 
     def __init__(self, runner: EpisodeRunner, episode: Episode, seed: int) -> None:
         self.r = runner
@@ -162,17 +130,13 @@ class _Episode:
         self.rng = np.random.default_rng(self.seed)
         # Its own stream: a control's draws leave the detector's noise as without it.
         self.control_rng = np.random.default_rng((self.seed, 1))
-        self.timings: dict[str, float] = defaultdict(float)
-        self.actions: list[str] = []
-        self.path: list[tuple[float, float]] = []
-        self.goals: list[tuple[float, float]] = []
-        self.reasoning: list[dict] = []
+        self.log = EpisodeLog(episode, self.cfg.method, self.cfg.stop)
         t0 = time.perf_counter()
         self.env.load(episode.scene_id)
         self.obs = self.env.reset(start_state(episode))
-        self.timings["render"] += time.perf_counter() - t0
+        self.log.add_time("render", t0)
         state = self.env.state
-        self.path.append(state.xy)
+        self.log.path.append(state.xy)
         self.mapper = OccupancyMapper(runner.intrinsics, runner.mapper_config, center_xy=state.xy)
         self._integrate(self.obs)
         self.mapper.mark_visited(*state.xy)
@@ -183,15 +147,15 @@ class _Episode:
         """Execute one action, update the map and check for the end of the episode.
 
         Returns whether it was a forward move that collided."""
-        if len(self.actions) >= self.max_steps:
-            raise _EpisodeOver("step_budget")
+        if len(self.log.actions) >= self.max_steps:
+            raise EpisodeOver("step_budget")
         before = self.env.state
         t0 = time.perf_counter()
         result = self.env.step(action)
-        self.timings["render"] += time.perf_counter() - t0
-        self.actions.append(action)
+        self.log.add_time("render", t0)
+        self.log.actions.append(action)
         state = result.state
-        self.path.append(state.xy)
+        self.log.path.append(state.xy)
         self.obs = result.observation
         t0 = time.perf_counter()
         collided = action == "move_forward" and result.moved_m < COLLISION_MIN_ADVANCE_M
@@ -199,9 +163,9 @@ class _Episode:
         if collided:  # where the move stopped, facing as it was
             self.mapper.mark_collision(state.x, state.y, before.heading_rad)
         self._integrate(self.obs)
-        self.timings["mapping"] += time.perf_counter() - t0
+        self.log.add_time("mapping", t0)
         if self.cfg.stop == "oracle" and self.distance_to_goal() < self.env.success.distance_m:
-            raise _EpisodeOver(None)
+            raise EpisodeOver(None)
         return collided
 
     def _integrate(self, obs: Observation) -> None:
@@ -217,7 +181,7 @@ class _Episode:
         g = self.mapper.crop_to_known(
             self.cfg.map_margin_m, include_xy=[self.env.state.xy, *extra_xy]
         )
-        self.timings["mapping"] += time.perf_counter() - t0
+        self.log.add_time("mapping", t0)
         return g
 
     # --- high level -------------------------------------------------------------------------
@@ -255,14 +219,14 @@ class _Episode:
                     grid=grid,
                     feedback=feedback,
                 )
-                self.timings["http_next_goal"] += time.perf_counter() - t0
+                self.log.add_time("http_next_goal", t0)
                 # Inside it, on the server: decoding the map and images, the model, the policy.
-                self.timings["model"] += answer.timings_ms.get("model", 0.0) / 1e3
+                self.log.timings["model"] += answer.timings_ms.get("model", 0.0) / 1e3
                 for stage in ("decode", "policy"):
-                    self.timings[f"server_{stage}"] += answer.timings_ms.get(stage, 0.0) / 1e3
+                    self.log.timings[f"server_{stage}"] += answer.timings_ms.get(stage, 0.0) / 1e3
                 if answer.action == "stop":
                     ok = self.distance_to_goal() < self.env.success.distance_m
-                    raise _EpisodeOver(None if ok else "stopped_too_far")
+                    raise EpisodeOver(None if ok else "stopped_too_far")
                 if answer.action == "exhausted":
                     return
                 feedback = self.pursue(answer.goals_xy)
@@ -281,7 +245,7 @@ class _Episode:
             return {"images": images}
         t0 = time.perf_counter()
         result = self.r.value_client.value(images)
-        self.timings["http_value"] += time.perf_counter() - t0
+        self.log.add_time("http_value", t0)
         values = control_values(control, result, self.episode.category, self.control_rng)
         return {"values": values.tolist()}
 
@@ -300,14 +264,7 @@ class _Episode:
             for d in image
             if d.category == self.episode.category
         ]
-        self.reasoning.append(
-            {
-                "step": len(self.actions),
-                "travelled_m": path_length(np.asarray(self.path)),
-                "distance_m": self.distance_to_goal(),
-                "detections": target,
-            }
-        )
+        self.log.note_reasoning(self.distance_to_goal(), target)
         return images, detections
 
     def detect(self, obs: Observation) -> list[Detection]:
@@ -331,7 +288,7 @@ class _Episode:
                 unknown="free",
             )
         finally:
-            self.timings["http_plan"] += time.perf_counter() - t0
+            self.log.add_time("http_plan", t0)
 
     def plan_or_none(self, goal: tuple[float, float]) -> tuple[PlanResult, float] | None:
         """A plan and its inflation radius, retried without inflation when the agent brushes an
@@ -358,7 +315,7 @@ class _Episode:
                 break
         else:
             return "infeasible"
-        self.goals.append(goal)
+        self.log.goals.append(goal)
         plan, radius = planned
         d0 = plan.distance_m
         budget = math.ceil(2 * d0 / FORWARD_STEP_M + 6)
@@ -416,11 +373,11 @@ class _Episode:
                 segments.append((here, here + step))
             else:
                 action = "turn_left" if turn > 0 else "turn_right"
-                if _OPPOSITE[action] == self.actions[-1]:
+                if _OPPOSITE[action] == self.log.actions[-1]:
                     return None  # undoing the last turn: near a tie, where the planner decides
             return action if self.traversible(segments, route.radius_m) else None
         finally:
-            self.timings["follow"] += time.perf_counter() - t0
+            self.log.add_time("follow", t0)
 
     def traversible(self, segments: list[tuple[np.ndarray, np.ndarray]], radius_m: float) -> bool:
         """Whether every segment (world metres) stays on cells the planner counts traversible
@@ -448,30 +405,6 @@ class _Episode:
     # --- the record -------------------------------------------------------------------------
 
     def record(self, cause: str | None) -> EpisodeRecord:
-        e = self.episode
-        success = cause is None
-        travelled = path_length(np.asarray(self.path))
-        shortest = self.env.success.shortest_path_m(e.shortest_m)
-        return EpisodeRecord(
-            episode_id=e.episode_id,
-            scene_id=e.scene_id,
-            category=e.category,
-            method=self.cfg.method,
-            stop=self.cfg.stop,
-            start=e.start,
-            shortest_m=shortest,
-            difficulty=e.difficulty,
-            success=success,
-            spl=spl(success, shortest, travelled),
-            travelled_m=travelled,
-            steps=len(self.actions),
-            final_distance_m=float(self.distance_to_goal()),
-            outcome="success" if success else "failure",
-            failure_cause=cause,
-            actions=list(self.actions),
-            path_xy=[(float(x), float(y)) for x, y in self.path],
-            goals_xy=list(self.goals),
-            timings_s=dict(self.timings),
-            reasoning=self.reasoning,
-            goal_distance_m=e.shortest_m,
-        )
+        """The episode's record, ended by cause (None: success)."""
+        shortest = self.env.success.shortest_path_m(self.episode.shortest_m)
+        return self.log.record(cause, shortest, float(self.distance_to_goal()))

@@ -1,4 +1,5 @@
-"""Run many episodes against one server: in this process, in worker processes, or on Ray."""
+"""Run episodes against one server: one (EpisodeRunner, in one environment), or many in this
+process, in worker processes, or on Ray (run_episodes)."""
 
 from __future__ import annotations
 
@@ -13,15 +14,54 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
+import httpx
 from tqdm import tqdm
 
-from client import Client
-from sim_runner.agent import AgentConfig, EpisodeRunner
+from client import ApiError, Client
+from client.mapping import MapperConfig
+from sim_runner.agent import AgentConfig, EpisodeController, EpisodeOver
 from sim_runner.episodes import Episode
 from sim_runner.metrics import EpisodeRecord
 from sim_runner.nav_env import NavEnv
 
 EnvFactory = Callable[[], NavEnv]
+_DEFAULT_CONFIG = AgentConfig()
+
+
+class EpisodeRunner:
+    """Runs episodes in one environment against one server."""
+
+    def __init__(self, env: NavEnv, client: Client, config: AgentConfig = _DEFAULT_CONFIG) -> None:
+        self.env = env
+        self.client = client
+        self.config = config
+        self.value_client = client
+        if config.value_server:
+            self.value_client = Client(
+                config.value_server, timeout=120, image_format=config.image_format
+            )
+        cam = env.camera
+        self.intrinsics = cam.intrinsics
+        self.mapper_config = MapperConfig(
+            camera_height_m=cam.height_m,
+            size_m=config.map_size_m,
+            agent_radius_m=env.agent_radius_m,
+        )
+
+    def run(self, episode: Episode, seed: int = 0) -> EpisodeRecord:
+        """One episode, deterministic for (episode, seed)."""
+        ep = EpisodeController(self, episode, seed)
+        cause: str | None
+        try:
+            ep.search()
+            cause = "exhausted"
+        except EpisodeOver as over:
+            cause = over.cause
+        except ApiError as exc:
+            cause = f"server_error:{exc.code}"
+        except httpx.TransportError as exc:  # the server went away: this episode fails, not the run
+            cause = f"transport_error:{type(exc).__name__}"
+        return ep.record(cause)
 
 
 @dataclass(frozen=True)

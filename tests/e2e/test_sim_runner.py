@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 
 from client import Client
-from sim_runner.agent import AgentConfig, EpisodeRunner
+from sim_runner.agent import AgentConfig
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import generate_episodes
 from sim_runner.metrics import EpisodeRecord, difficulty
 from sim_runner.nav_env import AgentState
+from sim_runner.runner import EpisodeRunner
 
 ROOT = Path(__file__).resolve().parents[2]
 #: A step budget (eval --max-steps) that keeps these runs short; the runs compare each other.

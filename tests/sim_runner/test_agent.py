@@ -15,10 +15,11 @@ import pytest
 
 from client import Client
 from service.planning import plan
-from sim_runner.agent import AgentConfig, EpisodeRunner, _Episode, _Route
+from sim_runner.agent import AgentConfig, EpisodeController, _Route
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import generate_episodes
 from sim_runner.nav_env import AgentState
+from sim_runner.runner import EpisodeRunner
 
 RADIUS = 0.15
 
@@ -34,31 +35,31 @@ def runner_and_episode():
 
 
 @pytest.fixture
-def ep(runner_and_episode) -> _Episode:
+def ep(runner_and_episode) -> EpisodeController:
     runner, episode = runner_and_episode
-    e = _Episode(runner, episode, seed=0)
+    e = EpisodeController(runner, episode, seed=0)
     e.mapper.reset()
-    e.actions.append("move_forward")  # follow() runs after an action
+    e.log.actions.append("move_forward")  # follow() runs after an action
     return e
 
 
-def face(e: _Episode, heading: float, xy: tuple[float, float] | None = None) -> None:
+def face(e: EpisodeController, heading: float, xy: tuple[float, float] | None = None) -> None:
     x, y = xy if xy is not None else e.env.state.xy
     e.env.reset(AgentState(x, y, heading))
 
 
-def goal_at(e: _Episode, bearing: float, distance: float = 2.0) -> tuple[float, float]:
+def goal_at(e: EpisodeController, bearing: float, distance: float = 2.0) -> tuple[float, float]:
     x, y = e.env.state.xy
     return (x + distance * math.cos(bearing), y + distance * math.sin(bearing))
 
 
-def reference(e: _Episode, goal: tuple[float, float]):
+def reference(e: EpisodeController, goal: tuple[float, float]):
     s = e.env.state
     return plan(e.grid(goal), s.xy, [goal], heading_rad=s.heading_rad, agent_radius_m=RADIUS)
 
 
 @pytest.mark.parametrize("bearing", [0.3, -2.0])
-def test_follow_chooses_the_planners_action(ep: _Episode, bearing: float) -> None:
+def test_follow_chooses_the_planners_action(ep: EpisodeController, bearing: float) -> None:
     goal = goal_at(ep, bearing)
     chosen = []
     # Headings 7 degrees off the 30-degree lattice around the goal's bearing: no near-ties,
@@ -72,7 +73,7 @@ def test_follow_chooses_the_planners_action(ep: _Episode, bearing: float) -> Non
     assert set(chosen) == {"move_forward", "turn_left", "turn_right"}
 
 
-def test_follow_turns_toward_the_next_waypoint_past_a_reached_corner(ep: _Episode) -> None:
+def test_follow_turns_toward_the_next_waypoint_past_a_reached_corner(ep: EpisodeController) -> None:
     x, y = ep.env.state.xy
     face(ep, 0.0)
     path = np.array([(x, y), (x + 0.2, y), (x + 0.2, y + 2.0)])  # the corner is 0.2 m ahead
@@ -83,7 +84,7 @@ def test_follow_turns_toward_the_next_waypoint_past_a_reached_corner(ep: _Episod
     assert ep.follow(route, collided=False) == "move_forward"
 
 
-def test_follow_hands_back_to_the_planner(ep: _Episode) -> None:
+def test_follow_hands_back_to_the_planner(ep: EpisodeController) -> None:
     bearing = 0.4
     goal = goal_at(ep, bearing)
     face(ep, bearing)
@@ -108,11 +109,11 @@ def test_follow_hands_back_to_the_planner(ep: _Episode) -> None:
     # A turn that would undo the last action.
     face(ep, bearing - math.radians(60), (x, y))
     assert follow() == "turn_left"
-    ep.actions.append("turn_right")
+    ep.log.actions.append("turn_right")
     assert follow() is None
 
 
-def test_follow_replans_when_the_map_blocks_the_route(ep: _Episode) -> None:
+def test_follow_replans_when_the_map_blocks_the_route(ep: EpisodeController) -> None:
     bearing = -1.0
     goal = goal_at(ep, bearing)
     face(ep, bearing + math.radians(60))

@@ -7,7 +7,7 @@ import pytest
 
 from client import ValueResult
 from client.vocabulary import CATEGORIES
-from sim_runner.controls import (
+from sim_runner.value_controls import (
     VALUE_CONTROLS,
     WRONG_CATEGORY,
     control_label,
