@@ -20,15 +20,16 @@ import math
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 
-from client import ApiError, PlanResult
+from client import ApiError, Client, PlanResult
 from client.detections import Detection
 from client.grid import OccupancyGrid
 from client.mapping import (
     COLLISION_MIN_ADVANCE_M,
+    MapperConfig,
     OccupancyMapper,
 )
 from client.vocabulary import DIRECTIONS, FORWARD_STEP_M, TURN_RAD
@@ -37,11 +38,8 @@ from sim_runner.detector import GroundTruthDetector
 from sim_runner.episode_log import EpisodeLog
 from sim_runner.episodes import Episode, start_state
 from sim_runner.metrics import EpisodeRecord
-from sim_runner.nav_env import Observation
+from sim_runner.nav_env import NavEnv, Observation
 from sim_runner.value_controls import control_values
-
-if TYPE_CHECKING:
-    from sim_runner.runner import EpisodeRunner
 
 _INFEASIBLE = ("NO_VALID_PATH", "GOAL_OCCUPIED", "GOAL_OUTSIDE_MAP", "START_OCCUPIED")
 _OPPOSITE = {"turn_left": "turn_right", "turn_right": "turn_left"}
@@ -119,12 +117,23 @@ class EpisodeController:
     """The agent's decisions and actions in one running episode: scan, ask the server for a
     goal, pursue it, follow plans; its account is kept in ``self.log`` (an EpisodeLog)."""
 
-    def __init__(self, runner: EpisodeRunner, episode: Episode, seed: int) -> None:
-        self.r = runner
-        self.env = runner.env
-        self.client = runner.client
-        self.cfg = runner.config
-        self.max_steps = self.cfg.max_steps or runner.env.success.max_steps
+    def __init__(
+        self,
+        env: NavEnv,
+        client: Client,
+        config: AgentConfig,
+        episode: Episode,
+        seed: int,
+        value_client: Client | None = None,
+    ) -> None:
+        """The episode started in env: loaded, reset to its start and mapped from there.
+        client: the server the session runs on; value_client: where /v1/value is asked under
+        a value control (None: client); seed: the run's (each episode derives its own)."""
+        self.env = env
+        self.client = client
+        self.value_client = value_client or client
+        self.cfg = config
+        self.max_steps = config.max_steps or env.success.max_steps
         self.episode = episode
         self.seed = episode_seed(episode, seed)
         self.rng = np.random.default_rng(self.seed)
@@ -137,7 +146,12 @@ class EpisodeController:
         self.log.add_time("render", t0)
         state = self.env.state
         self.log.path.append(state.xy)
-        self.mapper = OccupancyMapper(runner.intrinsics, runner.mapper_config, center_xy=state.xy)
+        mapper_config = MapperConfig(
+            camera_height_m=env.camera.height_m,
+            size_m=config.map_size_m,
+            agent_radius_m=env.agent_radius_m,
+        )
+        self.mapper = OccupancyMapper(env.camera.intrinsics, mapper_config, center_xy=state.xy)
         self._integrate(self.obs)
         self.mapper.mark_visited(*state.xy)
 
@@ -244,7 +258,7 @@ class EpisodeController:
         if images is None or control is None:
             return {"images": images}
         t0 = time.perf_counter()
-        result = self.r.value_client.value(images)
+        result = self.value_client.value(images)
         self.log.add_time("http_value", t0)
         values = control_values(control, result, self.episode.category, self.control_rng)
         return {"values": values.tolist()}

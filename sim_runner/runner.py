@@ -18,7 +18,6 @@ import httpx
 from tqdm import tqdm
 
 from client import ApiError, Client
-from client.mapping import MapperConfig
 from sim_runner.agent import AgentConfig, EpisodeController, EpisodeOver
 from sim_runner.episodes import Episode
 from sim_runner.metrics import EpisodeRecord
@@ -40,17 +39,12 @@ class EpisodeRunner:
             self.value_client = Client(
                 config.value_server, timeout=120, image_format=config.image_format
             )
-        cam = env.camera
-        self.intrinsics = cam.intrinsics
-        self.mapper_config = MapperConfig(
-            camera_height_m=cam.height_m,
-            size_m=config.map_size_m,
-            agent_radius_m=env.agent_radius_m,
-        )
 
     def run(self, episode: Episode, seed: int = 0) -> EpisodeRecord:
         """One episode, deterministic for (episode, seed)."""
-        ep = EpisodeController(self, episode, seed)
+        ep = EpisodeController(
+            self.env, self.client, self.config, episode, seed, value_client=self.value_client
+        )
         cause: str | None
         try:
             ep.search()

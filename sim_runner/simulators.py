@@ -17,6 +17,7 @@ import functools
 import importlib.util
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -86,13 +87,63 @@ def look_noise_arg(text: str) -> float:
     return value
 
 
-def camera_of(args: argparse.Namespace) -> SimCamera:
-    return SimCamera(width=args.resolution, height=args.resolution, hfov_deg=args.hfov)
+@dataclass(frozen=True)
+class SimOptions:
+    """The simulator a command drives and where its episodes come from.
+
+    sim: "embedded" or "habitat"; resolution, hfov: the camera (square images); look_noise:
+    embedded, the chance that a room looks like a random room type; scene_dataset,
+    scenes_dir, scenes, category_table: habitat (see the module's docstring); episodes_file:
+    an episode file (embedded: one ``sim_runner episodes`` wrote; habitat: a habitat-lab
+    ObjectNav split, required); episodes: how many (None: a command's default, or all of the
+    file); split: which houses (embedded), or the name a habitat dataset's scenes go under.
+    """
+
+    sim: str = "embedded"
+    resolution: int = 128
+    hfov: float = 90.0
+    look_noise: float = 0.0
+    scene_dataset: Path | None = None
+    scenes_dir: Path | None = None
+    scenes: tuple[str, ...] | None = None
+    category_table: Path | None = None
+    episodes_file: Path | None = None
+    episodes: int | None = None
+    split: str | None = None
+
+    @property
+    def camera(self) -> SimCamera:
+        return SimCamera(width=self.resolution, height=self.resolution, hfov_deg=self.hfov)
 
 
-def read_habitat_split(args: argparse.Namespace) -> ObjectNavSplit:
+def sim_options(
+    args: argparse.Namespace,
+    *,
+    episodes_file: Path | None = None,
+    episodes: int | None = None,
+    split: str | None = None,
+) -> SimOptions:
+    """The SimOptions of a command's parsed options: those add_scene_options added, the camera
+    (--resolution, --hfov: add_sim_options, or the command's own), and the episodes the
+    command names (its own options: not every command has them)."""
+    return SimOptions(
+        sim=args.sim,
+        resolution=args.resolution,
+        hfov=args.hfov,
+        look_noise=args.look_noise,
+        scene_dataset=args.scene_dataset,
+        scenes_dir=args.scenes_dir,
+        scenes=tuple(args.scenes) if args.scenes is not None else None,
+        category_table=args.category_table,
+        episodes_file=episodes_file,
+        episodes=episodes,
+        split=split,
+    )
+
+
+def read_habitat_split(options: SimOptions) -> ObjectNavSplit:
     """The --episodes-file ObjectNav split, filtered by --scenes and cut to --episodes."""
-    path = getattr(args, "episodes_file", None)
+    path = options.episodes_file
     if path is None:
         raise SimulatorUnavailable(
             "--sim habitat needs --episodes-file: a habitat-lab ObjectNav split file "
@@ -106,38 +157,37 @@ def read_habitat_split(args: argparse.Namespace) -> ObjectNavSplit:
         )
     split = read_objectnav(
         path,
-        scenes_dir=args.scenes_dir,
-        scenes=args.scenes,
-        limit=getattr(args, "episodes", None),
+        scenes_dir=options.scenes_dir,
+        scenes=options.scenes,
+        limit=options.episodes,
     )
     if not split.episodes:
         raise SimulatorUnavailable(f"{path} has no episode of bed, chair, couch or toilet here")
     return split
 
 
-def env_factory(args: argparse.Namespace, split: ObjectNavSplit | None = None) -> EnvFactory:
+def env_factory(options: SimOptions, split: ObjectNavSplit | None = None) -> EnvFactory:
     """A picklable factory of the --sim environment (workers build their own)."""
-    camera = camera_of(args)
-    if args.sim == "embedded":
-        noise = getattr(args, "look_noise", 0.0)
-        return functools.partial(EmbeddedEnv, camera=camera, look_noise=noise)
+    camera = options.camera
+    if options.sim == "embedded":
+        return functools.partial(EmbeddedEnv, camera=camera, look_noise=options.look_noise)
     if importlib.util.find_spec("habitat_sim") is None:
         raise SimulatorUnavailable(HABITAT_INSTALL)
     if split is None:
-        split = read_habitat_split(args)
+        split = read_habitat_split(options)
     missing = [s for s in split.scenes if not Path(s).exists()]
-    if missing and not (args.scene_dataset or split.scene_dataset_config):
+    if missing and not (options.scene_dataset or split.scene_dataset_config):
         raise SimulatorUnavailable(
             f"scene {missing[0]} is not there ({len(missing)} of {len(split.scenes)} missing): "
             "pass --scenes-dir (the folder of the dataset's scenes) or --scene-dataset"
         )
     from sim_runner.habitat_env import HabitatEnv
 
-    config = str(args.scene_dataset) if args.scene_dataset else split.scene_dataset_config
-    table = getattr(args, "category_table", None)
+    config = str(options.scene_dataset) if options.scene_dataset else split.scene_dataset_config
+    table = options.category_table
     if table is not None and not Path(table).is_file():
         raise SimulatorUnavailable(f"--category-table {table}: no such file")
-    split_name = getattr(args, "split", None) or "test"
+    split_name = options.split or "test"
     return functools.partial(
         HabitatEnv,
         {split_name: split.scenes},
@@ -149,27 +199,27 @@ def env_factory(args: argparse.Namespace, split: ObjectNavSplit | None = None) -
 
 
 def episodes_for(
-    args: argparse.Namespace, default_count: int
+    options: SimOptions, seed: int, default_count: int
 ) -> tuple[EnvFactory, list[Episode], dict[str, Any]]:
     """The factory, the episodes and their metadata for a command's options.
 
-    Embedded: --episodes-file (ours), else --episodes generated for --split with --seed.
-    Habitat: the --episodes-file ObjectNav split (first --episodes in file order).
+    Embedded: the episodes file (ours), else episodes generated for the split with seed.
+    Habitat: the episodes file's ObjectNav split (its first `episodes` in file order).
     """
-    if args.sim == "habitat":
-        split = read_habitat_split(args)
+    if options.sim == "habitat":
+        split = read_habitat_split(options)
         meta = {
-            "split": getattr(args, "split", None),
+            "split": options.split,
             "simulator": "habitat",
-            "dataset": str(args.episodes_file),
-            "scenes_dir": str(args.scenes_dir) if args.scenes_dir else None,
+            "dataset": str(options.episodes_file),
+            "scenes_dir": str(options.scenes_dir) if options.scenes_dir else None,
             "skipped_categories": split.skipped,
         }
-        return env_factory(args, split), split.episodes, meta
-    factory = env_factory(args)
-    if getattr(args, "episodes_file", None):
-        episodes, meta = load_episodes(args.episodes_file)
-        return factory, (episodes[: args.episodes] if args.episodes else episodes), meta
-    count = args.episodes or default_count
-    meta = {"split": args.split, "seed": args.seed, "simulator": "embedded"}
-    return factory, generate_episodes(factory(), args.split, count, args.seed), meta
+        return env_factory(options, split), split.episodes, meta
+    factory = env_factory(options)
+    if options.episodes_file:
+        episodes, meta = load_episodes(options.episodes_file)
+        return factory, (episodes[: options.episodes] if options.episodes else episodes), meta
+    count = options.episodes or default_count
+    meta = {"split": options.split, "seed": seed, "simulator": "embedded"}
+    return factory, generate_episodes(factory(), options.split, count, seed), meta

@@ -192,7 +192,9 @@ def test_the_harness_needs_neither_torch_nor_fastapi(harness: tuple[Path, Path])
         check=True,
     ).stdout.strip()
     assert version == HARNESS_PYTHON
-    loaded = modules_of(vpython, code, "import sim_runner.__main__, sim_runner.runner, client")
+    statement = "import sim_runner.__main__, sim_runner.runner, client"
+    statement += "; from sim_runner.commands import build_parser; build_parser()"
+    loaded = modules_of(vpython, code, statement)
     assert not {"torch", "fastapi", "starlette", "uvicorn", "pydantic"} & loaded
     client_file = subprocess.run(
         [str(vpython), "-c", "import client; print(client.__file__)"],

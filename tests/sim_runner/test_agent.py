@@ -37,7 +37,7 @@ def runner_and_episode():
 @pytest.fixture
 def ep(runner_and_episode) -> EpisodeController:
     runner, episode = runner_and_episode
-    e = EpisodeController(runner, episode, seed=0)
+    e = EpisodeController(runner.env, runner.client, runner.config, episode, seed=0)
     e.mapper.reset()
     e.log.actions.append("move_forward")  # follow() runs after an action
     return e

@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from sim_runner.__main__ import HelpFormatter, build_parser
+from sim_runner.commands import HelpFormatter, build_parser
 
 #: Words a reader of --help cannot know: split names, the paper's symbols and figure numbers.
 INTERNAL = re.compile(
@@ -72,3 +72,53 @@ def test_help_runs_from_the_command_line() -> None:
         )
         assert done.returncode == 0, done.stderr
         assert not INTERNAL.search(done.stdout), done.stdout
+
+
+def _run_python(code: str, *argv: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-c", code, *argv],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+
+
+def test_building_the_parser_loads_no_torch_or_web_code() -> None:
+    done = _run_python(
+        "import sys\nfrom sim_runner.commands import build_parser\nbuild_parser()\n"
+        "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})))"
+    )
+    assert done.returncode == 0, done.stderr
+    assert not {"torch", "fastapi", "starlette", "uvicorn"} & set(done.stdout.split())
+
+
+def test_without_torch_the_learning_commands_say_what_they_need() -> None:
+    # torch made unimportable: its commands are stand-ins that say so; eval's parser is whole.
+    blocked = (
+        "import sys\nsys.modules['torch'] = None\nfrom sim_runner.commands import main\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
+    for argv, status, text in (
+        (["train"], 2, "needs the full project"),
+        (["value-map"], 2, "needs the full project"),
+        (["eval", "--help"], 0, "--value-control"),
+    ):
+        done = _run_python(blocked, *argv)
+        assert done.returncode == status, (argv, done.stderr)
+        assert text in done.stdout + done.stderr, argv
+
+
+def test_the_parsers_offer_what_the_algorithms_take() -> None:
+    """The command modules state some choices and defaults themselves (they import no torch):
+    each must be what the learning code takes."""
+    pytest.importorskip("torch")
+    from dataclasses import fields
+
+    from sim_runner.commands import value_map as value_map_command
+    from sim_runner.learning import branching, train, value_map
+
+    assert value_map_command.REDUCTIONS == value_map.REDUCTIONS
+    assert COMMANDS["branching"].get_default("gamma") == branching.GAMMA
+    options = {a.dest for a in COMMANDS["train"]._actions} - {"help"}
+    assert options == {f.name for f in fields(train.TrainOptions)}

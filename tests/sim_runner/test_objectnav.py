@@ -9,7 +9,6 @@ episode on an upper floor (start height 3.1 m) and a tv_monitor one.
 
 from __future__ import annotations
 
-import argparse
 import gzip
 import importlib.util
 import json
@@ -22,7 +21,12 @@ import pytest
 from sim_runner.habitat_categories import read_category_table, target_category
 from sim_runner.habitat_geometry import quaternion_to_heading
 from sim_runner.objectnav import is_objectnav_file, read_objectnav
-from sim_runner.simulators import SimulatorUnavailable, env_factory, read_habitat_split
+from sim_runner.simulators import (
+    SimOptions,
+    SimulatorUnavailable,
+    env_factory,
+    read_habitat_split,
+)
 
 HAS_HABITAT = importlib.util.find_spec("habitat_sim") is not None
 SPLIT = Path(__file__).resolve().parents[1] / "data" / "objectnav" / "val" / "val.json.gz"
@@ -107,33 +111,23 @@ def test_other_files_are_refused(tmp_path: Path) -> None:
         read_objectnav(broken)
 
 
-def habitat_args(**kw) -> argparse.Namespace:
-    base = dict(
-        sim="habitat",
-        episodes_file=SPLIT,
-        scenes_dir=None,
-        scenes=None,
-        episodes=None,
-        scene_dataset=None,
-        resolution=64,
-        hfov=79.0,
-        split="test",
-    )
-    return argparse.Namespace(**{**base, **kw})
+def habitat_options(**kw) -> SimOptions:
+    base = dict(sim="habitat", episodes_file=SPLIT, resolution=64, hfov=79.0, split="test")
+    return SimOptions(**{**base, **kw})
 
 
 def test_habitat_options_say_what_is_missing(tmp_path: Path) -> None:
     with pytest.raises(SimulatorUnavailable, match="needs --episodes-file"):
-        read_habitat_split(habitat_args(episodes_file=None))
+        read_habitat_split(habitat_options(episodes_file=None))
     with pytest.raises(SimulatorUnavailable, match="no such file"):
-        read_habitat_split(habitat_args(episodes_file=tmp_path / "none.json.gz"))
-    assert len(read_habitat_split(habitat_args(episodes=3)).episodes) == 3
+        read_habitat_split(habitat_options(episodes_file=tmp_path / "none.json.gz"))
+    assert len(read_habitat_split(habitat_options(episodes=3)).episodes) == 3
 
 
 @pytest.mark.skipif(HAS_HABITAT, reason="checks the message given where habitat-sim is absent")
 def test_without_habitat_sim_the_factory_says_how_to_get_it() -> None:
     with pytest.raises(SimulatorUnavailable, match="conda install habitat-sim"):
-        env_factory(habitat_args())
+        env_factory(habitat_options())
 
 
 TABLES = SPLIT.parents[2] / "category_tables"

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim_runner.__main__ import main
+from sim_runner.commands import main
 from sim_runner.paired import (
     cluster_interval,
     pair_records,

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from sim_runner.__main__ import build_parser
+from sim_runner.commands import build_parser
 from sim_runner.runner import RAY_MISSING, ray_session
 
 

@@ -20,22 +20,16 @@ training reports it and benchmarks compare models with it; SPL in episodes stays
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from client.vocabulary import CATEGORIES, DIRECTIONS
-from service.inference.loading import load_runtime
 from service.inference.runtimes.base import ModelRuntime
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.learning.analysis.value_map import spearman, view_values
-from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
-from sim_runner.simulators import look_noise_arg
 
 FAR_M = 3.0
 PROBE_M = 1.5
@@ -146,51 +140,3 @@ def direction_ranking(
             for c in CATEGORIES
         },
     }
-
-
-def add_parser(subparsers: Any) -> None:
-    """Add the ``probe`` command: the direction ranking of a checkpoint, printed and saved."""
-    p = subparsers.add_parser("probe", help="rank 12 directions with a model vs the ground truth")
-    p.add_argument("--checkpoint", type=Path, help="default: what the server loads")
-    p.add_argument("--untrained", action="store_true", help="the untrained network instead")
-    p.add_argument("--split", type=split_arg, default="val", help=f"which houses: {SPLIT_HELP}")
-    p.add_argument("--houses", type=int, default=10, help="houses to probe")
-    p.add_argument("--points-per-house", type=int, default=6, help="places probed per house")
-    p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
-    p.add_argument(
-        "--look-noise",
-        type=look_noise_arg,
-        default=0.0,
-        help="the probability that a room looks like a random room type",
-    )
-    p.add_argument("--seed", type=int, default=0, help="random seed of the places")
-    p.add_argument("--json", type=Path, help="write the statistics here")
-    p.set_defaults(func=main_probe)
-
-
-def main_probe(args: argparse.Namespace) -> int:
-    """The ``probe`` command."""
-    loaded = load_runtime(args.checkpoint, untrained=args.untrained)
-    runtime, label = loaded.runtime, loaded.label
-    camera = SimCamera(width=args.resolution, height=args.resolution)
-    env = EmbeddedEnv(camera=camera, look_noise=args.look_noise)
-    stats = direction_ranking(
-        env, runtime, args.split, args.houses, args.points_per_house, args.seed, progress=True
-    )
-    stats["checkpoint"] = label
-    stats["trained"] = runtime.metadata.trained
-    print(
-        f"{label}: {stats['points']} points of {args.houses} {args.split} houses: spearman "
-        f"{stats['spearman']:+.3f}, category-specific {stats['specific']:+.3f}, best direction "
-        f"gets closer {stats['top1_good']:.2f}"
-    )
-    for c, v in stats["by_category"].items():
-        if v["n"]:
-            print(
-                f"  {c:<13} spearman {v['spearman']:+.3f}  specific {v['specific'] or 0:+.3f}  "
-                f"top1 {v['top1_good']:.2f}  n {v['n']}"
-            )
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(stats, indent=2) + "\n")
-    return 0

@@ -6,19 +6,18 @@ view is scored by the Q-network, f(I, c) = max over actions, and the directions 
 ground-truth value gamma^(d / 0.25) of the geodesic distance d to the nearest instance, and
 the Spearman correlation between the two over the points.
 
+The ``value-map`` command (sim_runner.commands.value_map) draws them for a house:
+
     python -m sim_runner value-map --scene embedded/test/0000 --category bed --spacing 0.5
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
-import sys
-import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,21 +26,18 @@ from tqdm import tqdm
 
 from client.grid import OccupancyGrid
 from client.vocabulary import CATEGORIES, DIRECTIONS, FORWARD_STEP_M
-from service.inference.loading import load_runtime
 from service.inference.runtimes.base import ModelRuntime
 from service.model import preprocess, values
-from sim_runner.embedded import EmbeddedEnv, HouseObject
-from sim_runner.learning.tours.worlds import TourWorld, habitat_world
+from sim_runner.embedded import HouseObject
+from sim_runner.learning.tours.worlds import TourWorld
 from sim_runner.learning.training.qlearning import discount_value
-from sim_runner.nav_env import SPLIT_HELP, ObjectInstance, SimCamera, split_arg
+from sim_runner.nav_env import ObjectInstance
 from sim_runner.report_plots import map_image, save_figure
-from sim_runner.simulators import add_scene_options, env_factory, read_habitat_split
 
 GAMMA = 0.99
 REDUCTIONS = ("max", "mean")
 FORMAT = "vlv-value-map"
 FORMAT_VERSION = 1
-DEFAULT_SCENE = "embedded/test/0000"
 
 
 @dataclass(frozen=True, eq=False)
@@ -358,135 +354,3 @@ def write_value_map(vm: ValueMap, out: str | Path, config: dict[str, Any]) -> di
 def read_value_map(path: str | Path) -> ValueMap:
     """A ValueMap from a JSON file written by write_value_map."""
     return ValueMap.from_dict(json.loads(Path(path).read_text()))
-
-
-# -- the CLI --------------------------------------------------------------------------------
-
-
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add the ``value-map`` command to a subparsers action; returns its parser."""
-    p = subparsers.add_parser(
-        "value-map",
-        help="colour a house's map by the value the model predicts there, beside the truth",
-    )
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--scene", help=f"scene id (default {DEFAULT_SCENE}, the first test house)")
-    where.add_argument("--split", type=split_arg, help="with --house-index: " + SPLIT_HELP)
-    p.add_argument("--house-index", type=int, help="the split's house index (default 0)")
-    p.add_argument(
-        "--checkpoint",
-        type=Path,
-        help="Q-network checkpoint (default: the shipped default model)",
-    )
-    p.add_argument("--untrained", action="store_true", help="the untrained network instead")
-    p.add_argument(
-        "--untrained-input-size", type=int, default=128, help="its input side (px, default 128)"
-    )
-    p.add_argument("--category", action="append", choices=CATEGORIES, help="repeatable; all")
-    p.add_argument("--spacing", type=float, default=0.5, help="grid spacing (m, default 0.5)")
-    p.add_argument(
-        "--directions", type=int, default=DIRECTIONS, help="headings per point (default 12)"
-    )
-    p.add_argument("--reduce", choices=REDUCTIONS, default="max", help="over directions")
-    p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
-    p.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
-    p.add_argument("--batch-size", type=int, default=48, help="views per forward pass")
-    add_scene_options(p)
-    p.add_argument(
-        "--episodes-file",
-        type=Path,
-        help="habitat: a habitat-lab ObjectNav split file; --scene picks one of its scenes "
-        "(default its first; the map covers the scene's main floor)",
-    )
-    p.add_argument("--out", type=Path, help="output folder (default runs/value-map-<time>)")
-    p.set_defaults(func=main_value_map)
-    return p
-
-
-def _world(args: argparse.Namespace) -> TourWorld:
-    """The --sim simulator the map is drawn in."""
-    camera = SimCamera(width=args.resolution, height=args.resolution, hfov_deg=args.hfov)
-    if args.sim == "embedded":
-        return EmbeddedEnv(camera=camera, look_noise=args.look_noise)
-    split = read_habitat_split(args)
-    return habitat_world(env_factory(args, split))
-
-
-def _scene_id(args: argparse.Namespace, env: TourWorld) -> str:
-    """--scene; else the --house-index'th scene of --split (habitat: of the dataset)."""
-    if args.scene is not None:
-        return args.scene
-    if args.split is None and args.sim == "embedded":
-        if args.house_index is not None:
-            raise ValueError("--house-index needs --split")
-        return DEFAULT_SCENE
-    split = args.split or "test"  # habitat: the dataset's scenes, under that name
-    scenes = env.scenes(split)
-    index = args.house_index or 0
-    if not 0 <= index < len(scenes):
-        raise ValueError(f"--house-index {index} out of range: {split} has {len(scenes)}")
-    return scenes[index]
-
-
-def main_value_map(args: argparse.Namespace) -> int:
-    """The ``value-map`` command: per category a PNG, a JSON and a CSV; prints Spearman."""
-    env = _world(args)
-    try:
-        scene_id = _scene_id(args, env)
-        categories = args.category or list(CATEGORIES)
-        # The server's own resolution of its default model, so the map shows what a served
-        # robot would get.
-        loaded = load_runtime(
-            args.checkpoint,
-            untrained=args.untrained,
-            untrained_input_size=args.untrained_input_size,
-        )
-        runtime, label = loaded.runtime, loaded.label
-    except ValueError as exc:  # CheckpointError is a ValueError
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    m = runtime.metadata
-    name = "no checkpoint" if label == "untrained" else label
-    model_label = f"model: {name}, input {m.input_size[0]}x{m.input_size[1]}"
-    if not m.trained:
-        model_label += ", untrained: values are meaningless"
-        print(f"warning: {model_label}", file=sys.stderr)
-    out = args.out or Path("runs") / time.strftime("value-map-%Y%m%d-%H%M%S")
-
-    t0 = time.perf_counter()
-    try:
-        maps = value_maps(
-            env,
-            runtime,
-            categories,
-            scene_id=scene_id,
-            spacing_m=args.spacing,
-            directions=args.directions,
-            reduce=args.reduce,
-            batch_size=args.batch_size,
-        )
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    wall = time.perf_counter() - t0
-    config = {
-        "scene_id": scene_id,
-        "spacing_requested_m": args.spacing,
-        "directions": args.directions,
-        "reduce": args.reduce,
-        "camera": asdict(env.camera),
-        "checkpoint": label,
-        "trained": m.trained,
-        "input_size": list(m.input_size),
-        "wall_s": round(wall, 2),
-    }
-    top_down = env.top_down_map()
-    objects = env.house.target_objects() if isinstance(env, EmbeddedEnv) else env.objects()
-    print(f"{'category':<13} {'spearman':>9} {'points':>7}")
-    for category, vm in maps.items():
-        write_value_map(vm, out, config)
-        render_value_map(vm, top_down, objects, out / f"{category}.png", model_label)
-        rho = "n/a" if math.isnan(vm.spearman) else f"{vm.spearman:+.3f}"
-        print(f"{category:<13} {rho:>9} {len(vm.values):>7}")
-    print(f"\n{len(categories)} value maps of {scene_id} in {wall:.0f} s; folder: {out}")
-    return 0

@@ -16,7 +16,7 @@ frames, with their true actions, for the inverse model.
 This module holds the walker (planner_action, walk_tour), what each step records (panorama,
 view_distances, detections) and the generation (generate_tours, one worker job per house). The
 dataset's files (shards, manifest) and load_tours live in sim_runner.learning.tours.data, the
-``tours`` command in sim_runner.learning.tours_cli.
+``tours`` command in sim_runner.commands.tours.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""``python -m sim_runner train``: the value function from videos, end to end.
+"""The value function from videos, end to end (``python -m sim_runner train``:
+sim_runner.commands.train).
 
 Stages, each cached in the work folder so a rerun picks up where it stopped:
 
@@ -11,15 +12,10 @@ Stages, each cached in the work folder so a rerun picks up where it stopped:
 4. offline Q-learning of the head (double DQN), or with ``--supervision strong`` the
    strong-supervision baseline (regression on gamma^(d / 0.25) from the labeled maps);
 5. the checkpoint (the whole Q-network, float16 weights), a learning curve, a report.
-
-    python -m sim_runner tours --out data/tours
-    python -m sim_runner tours --split train --random-action-prob 0.5 --out data/active
-    python -m sim_runner train --tours data/tours --active data/active --out data/train-vlv
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import platform
@@ -52,9 +48,42 @@ from sim_runner.learning.training.qlearning import (
     plot_learning_curve,
 )
 
-SUPERVISION = ("vlv", "strong")
-#: The ablations' switches (args names): each replaces a label by the tours' ground truth.
+#: The ablations' switches (TrainOptions fields): each replaces a label by the tours' ground truth.
 TRUTHS = ("true_actions", "true_detections", "true_rewards")
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """One training run: the ``train`` command's options (its --help says what each is);
+    active_codec is a CodecSetting (sim_runner.learning.videos.codec) or None."""
+
+    tours: Path | None
+    videos: Path | None
+    video_share: float | None
+    active: Path | None
+    active_codec: Any
+    out: Path
+    work: Path | None
+    supervision: str
+    true_actions: bool
+    true_detections: bool
+    true_rewards: bool
+    views: tuple[int, ...]
+    input_size: int
+    trunk_weights: Path | None
+    bn_images: int
+    inverse_epochs: int
+    inverse_lr: float
+    gamma: float
+    lr: float
+    batch_size: int
+    steps: int
+    target_sync: int
+    log_every: int
+    checkpoint_every: int
+    seed: int
+    threads: int
+    resume: bool
 
 
 def bn_frames(tours: Any, limit: int, stride: int = 7) -> Iterator[np.ndarray]:
@@ -119,7 +148,7 @@ class _Run:
     """One train() call as its stages see it: the options, the cache folder, the report being
     built and the wall time of each stage so far."""
 
-    args: argparse.Namespace
+    options: TrainOptions
     work: Path
     report: dict[str, Any]
     timings: dict[str, float] = field(default_factory=dict)
@@ -160,24 +189,24 @@ class _Inputs:
         return 0 if self.features is None else int(np.prod(self.features.shape[:2]))
 
 
-def train(args: argparse.Namespace) -> dict:
+def train(options: TrainOptions) -> dict:
     """Run the stages; returns the report (also written to out/report.json)."""
     t_all = time.perf_counter()
-    _check_sources(args)
-    out: Path = args.out
+    _check_sources(options)
+    out: Path = options.out
     out.mkdir(parents=True, exist_ok=True)
-    work: Path = args.work or out / "work"
+    work: Path = options.work or out / "work"
     work.mkdir(parents=True, exist_ok=True)
     # Feature extraction (big convolutions) uses every core; the small head and inverse model
-    # train fastest on args.threads (1 by default: more threads only add synchronisation,
+    # train fastest on options.threads (1 by default: more threads only add synchronisation,
     # and oversubscribed cores make them many times slower).
     extract_threads = torch.get_num_threads()
-    torch.manual_seed(args.seed)
-    run = _Run(args, work, {"command": command_line(), "args": _jsonable(vars(args))})
+    torch.manual_seed(options.seed)
+    run = _Run(options, work, {"command": command_line(), "args": _jsonable(vars(options))})
     report, timings = run.report, run.timings
 
     inputs = _trunk_and_features(run)
-    torch.set_num_threads(args.threads or extract_threads)
+    torch.set_num_threads(options.threads or extract_threads)
     table = inputs.table()
     data, mode, labels_info = _training_data(run, inputs)
     report["labels"] = labels_info
@@ -198,23 +227,23 @@ def train(args: argparse.Namespace) -> dict:
     return report
 
 
-def _check_sources(args: argparse.Namespace) -> None:
+def _check_sources(options: TrainOptions) -> None:
     """SystemExit for a combination of sources and options that cannot train."""
-    if args.tours is None and args.videos is None:
+    if options.tours is None and options.videos is None:
         raise SystemExit("error: give --tours, --videos or both: the data to learn from")
-    if args.videos is not None:
-        truths = [f"--{k.replace('_', '-')}" for k in TRUTHS if getattr(args, k)]
+    if options.videos is not None:
+        truths = [f"--{k.replace('_', '-')}" for k in TRUTHS if getattr(options, k)]
         if truths:
             raise SystemExit(f"error: {', '.join(truths)}: videos carry no ground truth")
-        if args.supervision != "vlv":
+        if options.supervision != "vlv":
             raise SystemExit("error: --supervision strong needs the tours' maps; videos have none")
-    if args.active_codec is not None and (args.true_actions or args.supervision != "vlv"):
+    if options.active_codec is not None and (options.true_actions or options.supervision != "vlv"):
         raise SystemExit("error: --active-codec trains the inverse model, which this run has not")
-    if args.video_share is not None:
-        if args.tours is None or args.videos is None:
+    if options.video_share is not None:
+        if options.tours is None or options.videos is None:
             raise SystemExit("error: --video-share mixes --tours and --videos: give both")
-        if not 0.0 < args.video_share < 1.0:
-            raise SystemExit(f"error: --video-share must be in (0, 1), got {args.video_share}")
+        if not 0.0 < options.video_share < 1.0:
+            raise SystemExit(f"error: --video-share must be in (0, 1), got {options.video_share}")
 
 
 def _open_dataset(path: Path, videos: bool) -> Any:
@@ -244,14 +273,14 @@ def _trunk_and_features(run: _Run) -> _Inputs:
     """Stage 1: the trunk (BatchNorm statistics from the tours and videos) and the cached
     features of the tours, the videos, and the active frames when the inverse model will
     need them."""
-    args, work = run.args, run.work
-    tours = _open_dataset(args.tours, videos=False) if args.tours else None
-    videos = _open_dataset(args.videos, videos=True) if args.videos else None
+    options, work = run.options, run.work
+    tours = _open_dataset(options.tours, videos=False) if options.tours else None
+    videos = _open_dataset(options.videos, videos=True) if options.videos else None
     spec = TrunkSpec(
-        seed=args.seed,
-        input_size=(args.input_size, args.input_size),
-        weights=str(args.trunk_weights) if args.trunk_weights else None,
-        bn_images=args.bn_images,
+        seed=options.seed,
+        input_size=(options.input_size, options.input_size),
+        weights=str(options.trunk_weights) if options.trunk_weights else None,
+        bn_images=options.bn_images,
     )
     with run.timed("trunk_s"):
         net = make_network(spec, _bn_source(tours, videos, spec.bn_images))
@@ -269,16 +298,16 @@ def _trunk_and_features(run: _Run) -> _Inputs:
             inputs.video_features = extract_features(
                 net, videos, work / f"features-videos-{fingerprint}.npy"
             )
-    if args.supervision == "vlv" and not args.true_actions:
-        if args.active is None:
+    if options.supervision == "vlv" and not options.true_actions:
+        if options.active is None:
             raise SystemExit("--active is needed for the inverse model (or --true-actions)")
-        inputs.active = _open_dataset(args.active, videos=False)
+        inputs.active = _open_dataset(options.active, videos=False)
         name = f"features-active-{fingerprint}"
-        if args.active_codec is not None:
+        if options.active_codec is not None:
             from sim_runner.learning.videos.codec import CodedTours
 
-            inputs.active = CodedTours(inputs.active, args.active_codec)
-            name += f"-{args.active_codec.tag}"
+            inputs.active = CodedTours(inputs.active, options.active_codec)
+            name += f"-{options.active_codec.tag}"
         with run.timed("features_active_s"):
             inputs.active_features = extract_features(
                 net, inputs.active, work / f"{name}.npy", views=(0,)
@@ -298,16 +327,16 @@ def _training_data(run: _Run, inputs: _Inputs) -> tuple[Any, str, dict[str, Any]
         mix_index,
     )
 
-    args = run.args
-    if args.supervision != "vlv":
-        labels_info = {"targets": "gamma^(geodesic_view / 0.25)", "gamma": args.gamma}
-        return strong_targets(inputs.tours, args.gamma), "regress", labels_info
+    options = run.options
+    if options.supervision != "vlv":
+        labels_info = {"targets": "gamma^(geodesic_view / 0.25)", "gamma": options.gamma}
+        return strong_targets(inputs.tours, options.gamma), "regress", labels_info
     label_cfg = LabelConfig(
-        views=tuple(args.views),
-        true_actions=args.true_actions,
-        true_detections=args.true_detections,
-        true_rewards=args.true_rewards,
-        gamma=args.gamma,
+        views=tuple(options.views),
+        true_actions=options.true_actions,
+        true_detections=options.true_detections,
+        true_rewards=options.true_rewards,
+        gamma=options.gamma,
     )
     pseudo, pseudo_videos = (
         _pseudo_actions(run, inputs) if inputs.active is not None else (None,) * 2
@@ -319,16 +348,16 @@ def _training_data(run: _Run, inputs: _Inputs) -> tuple[Any, str, dict[str, Any]
         labels_info["report"] = label_report(from_tours, inputs.tours)
         parts.append((from_tours, 0))
     if inputs.videos is not None:
-        video_cfg = LabelConfig(gamma=args.gamma, views=(0,))
+        video_cfg = LabelConfig(gamma=options.gamma, views=(0,))
         from_videos = build_transitions(inputs.videos, pseudo_videos, video_cfg)
         labels_info["videos_report"] = label_report(from_videos, inputs.videos)
         labels_info["videos_reward_rule"] = inputs.videos.manifest["detections"]
         parts.append((from_videos, inputs.tour_rows()))
     transitions = concat_transitions(parts)
-    if args.video_share is not None:
+    if options.video_share is not None:
         first, second = len(parts[0][0]), len(parts[1][0])
-        transitions = transitions.subset(mix_index(first, second, args.video_share))
-        labels_info["video_share"] = args.video_share
+        transitions = transitions.subset(mix_index(first, second, options.video_share))
+        labels_info["video_share"] = options.video_share
     return transitions, "double_dqn", labels_info
 
 
@@ -345,22 +374,24 @@ def _pseudo_actions(run: _Run, inputs: _Inputs) -> tuple[np.ndarray | None, np.n
         train_inverse,
     )
 
-    args = run.args
-    inv_name = f"inverse-{inputs.fingerprint}-s{args.seed}-e{args.inverse_epochs}"
-    inv_name += f"-lr{args.inverse_lr:g}"
-    if args.active_codec is not None:
-        inv_name += f"-{args.active_codec.tag}"
+    options = run.options
+    inv_name = f"inverse-{inputs.fingerprint}-s{options.seed}-e{options.inverse_epochs}"
+    inv_name += f"-lr{options.inverse_lr:g}"
+    if options.active_codec is not None:
+        inv_name += f"-{options.active_codec.tag}"
     inv_path = run.work / f"{inv_name}.pt"
     with run.timed("inverse_s"):
         if inv_path.is_file():
             inverse, _, inv_report = load_inverse(inv_path)
         else:
-            inv_cfg = InverseConfig(seed=args.seed, epochs=args.inverse_epochs, lr=args.inverse_lr)
+            inv_cfg = InverseConfig(
+                seed=options.seed, epochs=options.inverse_epochs, lr=options.inverse_lr
+            )
             inverse, inv_report = train_inverse(inputs.active_features, inputs.active, inv_cfg)
             save_inverse(inv_path, inverse, inv_cfg, inv_report)
     run.report["inverse"] = {
         **inv_report,
-        "active_codec": None if args.active_codec is None else asdict(args.active_codec),
+        "active_codec": None if options.active_codec is None else asdict(options.active_codec),
     }
     print(f"inverse model: held-out accuracy {inv_report.get('heldout_accuracy')}")
     warning = fit_warning(inv_report)
@@ -380,27 +411,27 @@ def _fit_head(
 ) -> tuple[QTrainer, list[dict[str, float]]]:
     """Stage 4: Q-learning (or regression) of the head on the feature table, resumable from
     out/trainer.pt; the learning curve as PNG and CSV. Returns (trainer, history)."""
-    args = run.args
-    out: Path = args.out
+    options = run.options
+    out: Path = options.out
     config = QConfig(
         mode=mode,
-        gamma=args.gamma,
-        lr=args.lr,
-        batch_size=args.batch_size,
-        steps=args.steps,
-        target_sync=args.target_sync,
-        seed=args.seed,
-        log_every=max(1, min(args.log_every, args.steps)),
-        checkpoint_every=args.checkpoint_every,
+        gamma=options.gamma,
+        lr=options.lr,
+        batch_size=options.batch_size,
+        steps=options.steps,
+        target_sync=options.target_sync,
+        seed=options.seed,
+        log_every=max(1, min(options.log_every, options.steps)),
+        checkpoint_every=options.checkpoint_every,
     )
     trainer = QTrainer(HeadOnly(net), table, data, config, params=head_parameters(net))
     state_path = out / "trainer.pt"
-    if args.resume and state_path.is_file():
+    if options.resume and state_path.is_file():
         trainer.load(state_path)
         print(f"resumed at step {trainer.state.step}", file=sys.stderr)
     with run.timed("q_learning_s"):
         history = trainer.fit(progress=True, checkpoint=state_path)
-    plot_learning_curve(history, out / "learning_curve.png", f"{args.supervision}: {mode}")
+    plot_learning_curve(history, out / "learning_curve.png", f"{options.supervision}: {mode}")
     _write_csv(out / "learning_curve.csv", history)
     return trainer, history
 
@@ -412,7 +443,7 @@ def _training_metadata(
     tours, spec, report = inputs.tours, inputs.spec, run.report
     return {
         "pipeline": "sim_runner.learning.training.pipeline",
-        "supervision": run.args.supervision,
+        "supervision": run.options.supervision,
         "mode": trainer.config.mode,
         "q_config": trainer.config.to_dict(),
         "trunk": {**spec_dict(spec), "fingerprint": inputs.fingerprint, "frozen": True},
@@ -436,17 +467,16 @@ def video_sources(videos: Any) -> dict[str, Any]:
     """What a checkpoint records of the videos it learned from: each file, its length and
     segments, and the reward rule and decoding the dataset was made with."""
     m = videos.manifest
-    files = []
-    for shard in m["shards"]:
-        files.append(
-            {
-                "file": shard["scene"],
-                "duration_s": shard["source"].get("duration_s"),
-                "segments": len(shard["segments"]),
-                "frames": shard["steps"],
-                "detections": shard.get("detections"),
-            }
-        )
+    files = [
+        {
+            "file": shard["scene"],
+            "duration_s": shard["source"].get("duration_s"),
+            "segments": len(shard["segments"]),
+            "frames": shard["steps"],
+            "detections": shard.get("detections"),
+        }
+        for shard in m["shards"]
+    ]
     return {
         "dataset": str(videos.root),
         "files": files,
@@ -467,100 +497,3 @@ def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
 
 def _jsonable(value: Any) -> Any:
     return json.loads(json.dumps(value, default=str))
-
-
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "train",
-        help="learn the value function from tours (inverse model, pseudo-labels, Q-learning)",
-    )
-    p.add_argument("--tours", type=Path, help="rendered tours to learn from (`tours` writes them)")
-    p.add_argument(
-        "--videos",
-        type=Path,
-        help="walkthrough videos to learn from (a dataset `videos ingest` wrote); alone or "
-        "beside --tours",
-    )
-    p.add_argument(
-        "--video-share",
-        type=float,
-        help="with --tours and --videos: the videos' share of every batch, in (0, 1) "
-        "(default: their share of the transitions)",
-    )
-    p.add_argument(
-        "--active",
-        type=Path,
-        help="frames with their true actions, for the inverse model (tours --split train)",
-    )
-    p.add_argument(
-        "--active-codec",
-        type=_codec,
-        metavar="CRF,CHROMA",
-        help="train the inverse model on the active frames passed through H.264 at these "
-        "settings, e.g. '18,yuv420p' (what a phone writes), so it labels compressed videos "
-        "as it labels clean frames (needs the videos extra)",
-    )
-    p.add_argument("--out", type=Path, required=True, help="output folder (checkpoint, report)")
-    p.add_argument("--work", type=Path, help="cache of features/inverse (default OUT/work)")
-    p.add_argument(
-        "--supervision",
-        choices=SUPERVISION,
-        default="vlv",
-        help="vlv: Q-learning from the videos; strong: regress the true distances (a baseline)",
-    )
-    p.add_argument("--true-actions", action="store_true", help="ablation: the tours' actions")
-    p.add_argument("--true-detections", action="store_true", help="ablation: noise-free scores")
-    p.add_argument("--true-rewards", action="store_true", help="ablation: geodesic < 1 m")
-    p.add_argument(
-        "--views",
-        type=_views,
-        default=(0, 1, 2, 3),
-        help="which of the tours' views make transitions, e.g. '0' for the front camera only "
-        "(as a video has; default all four)",
-    )
-    p.add_argument("--input-size", type=int, default=96, help="network input side (px)")
-    p.add_argument("--trunk-weights", type=Path, help="torchvision ResNet-18 state dict")
-    p.add_argument("--bn-images", type=int, default=4096, help="frames for BN statistics")
-    p.add_argument("--inverse-epochs", type=int, default=10, help="inverse model epochs")
-    p.add_argument("--inverse-lr", type=float, default=1e-4, help="Adam lr of the inverse model")
-    p.add_argument("--gamma", type=float, default=0.99, help="discount per step")
-    p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate of the Q-network")
-    p.add_argument("--batch-size", type=int, default=16, help="transitions per step")
-    p.add_argument("--steps", type=int, default=300_000, help="Q-learning steps")
-    p.add_argument(
-        "--target-sync", type=int, default=8000, help="steps between target-network copies"
-    )
-    p.add_argument("--log-every", type=int, default=500, help="steps between progress lines")
-    p.add_argument("--checkpoint-every", type=int, default=20_000, help="steps between checkpoints")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
-    p.add_argument(
-        "--threads", type=int, default=1, help="torch threads when training (extraction: all)"
-    )
-    p.add_argument("--resume", action="store_true", help="continue OUT/trainer.pt")
-    p.set_defaults(func=main_train)
-
-
-def _codec(text: str) -> Any:
-    from sim_runner.learning.videos.codec import parse_codec
-
-    try:
-        return parse_codec(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _views(text: str) -> tuple[int, ...]:
-    try:
-        views = tuple(int(v) for v in text.split(","))
-    except ValueError:
-        views = ()
-    if not views or min(views) < 0 or max(views) > 3 or len(set(views)) != len(views):
-        raise argparse.ArgumentTypeError(
-            f"views are distinct numbers 0-3, e.g. '0,2'; got {text!r}"
-        )
-    return views
-
-
-def main_train(args: argparse.Namespace) -> int:
-    train(args)
-    return 0

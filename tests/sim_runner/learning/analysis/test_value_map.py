@@ -12,12 +12,12 @@ import pytest
 
 from service.inference.runtimes.torch_cpu import TorchRuntime
 from service.model import preprocess, save_checkpoint, untrained_model
+from sim_runner.commands import build_parser
+from sim_runner.commands.value_map import DEFAULT_SCENE
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.embedded.render import render
 from sim_runner.learning.analysis.value_map import (
-    DEFAULT_SCENE,
     ValueMap,
-    add_parser,
     read_value_map,
     render_value_map,
     spearman,
@@ -202,9 +202,7 @@ def test_bad_arguments(env, runtime, kwargs, message):
 
 
 def cli(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser()
-    add_parser(parser.add_subparsers(dest="command"))
-    return parser.parse_args(["value-map", *argv])
+    return build_parser().parse_args(["value-map", *argv])
 
 
 def test_cli_writes_files_and_table(tmp_path, capsys):

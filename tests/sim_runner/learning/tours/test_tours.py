@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 from pathlib import Path
@@ -12,6 +11,7 @@ import pytest
 
 from client.vocabulary import CATEGORIES, FORWARD_STEP_M, MOVE_ACTIONS, TURN_RAD
 from service.planning import distance_field, sample_field
+from sim_runner.commands import build_parser
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.embedded.render import render
 from sim_runner.learning.tours.data import VIEWS, load_tours
@@ -23,7 +23,6 @@ from sim_runner.learning.tours.walker import (
     sample_endpoints,
     walk_tour,
 )
-from sim_runner.learning.tours_cli import add_parser
 from sim_runner.nav_env import SimCamera
 
 CAMERA = SimCamera(width=48, height=48)
@@ -277,9 +276,7 @@ def test_load_tours_rejects_what_is_not_a_v1_tours_dataset(noisy: Path, tmp_path
 def test_the_tours_command_writes_a_dataset_and_summarises_it(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    parser = argparse.ArgumentParser()
-    add_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(
+    args = build_parser().parse_args(
         [
             *("tours", "--out", str(tmp_path), "--houses", "1", "--tours-per-house", "1"),
             *("--resolution", "16", "--max-steps", "6", "--split", "train"),

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from sim_runner.commands import build_parser
 from sim_runner.learning.training.branching import (
     FORWARD,
     LEFT,
@@ -16,7 +17,6 @@ from sim_runner.learning.training.branching import (
     RIGHT,
     BranchingEnv,
     TabularQ,
-    add_parser,
     behaviour_values,
     demonstrations,
     optimal_values,
@@ -171,9 +171,7 @@ def test_greedy_action_at_the_branch_point(trained: dict[str, TabularQ]) -> None
 
 
 def _parse(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser()
-    add_parser(parser.add_subparsers(dest="command"))
-    return parser.parse_args(["branching", *argv])
+    return build_parser().parse_args(["branching", *argv])
 
 
 def test_cli_writes_values_and_figure(tmp_path, capsys) -> None:

@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from service.model import load_checkpoint
-from sim_runner.__main__ import build_parser
+from sim_runner.commands import build_parser
+from sim_runner.commands.train import train_options
 from sim_runner.learning.tours.walker import generate_tours
 from sim_runner.nav_env import SimCamera
 
@@ -38,7 +39,7 @@ def _train(tours: Path, active: Path, out: Path, *extra: str) -> dict:
     argv += ["--inverse-epochs", "2", "--steps", "400", "--batch-size", "16", "--lr", "1e-3"]
     argv += ["--target-sync", "100", "--log-every", "50", "--checkpoint-every", "200"]
     args = build_parser().parse_args([*argv, "--threads", "1", *extra])
-    return train(args)
+    return train(train_options(args))
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,8 @@ import torch
 
 from client.vocabulary import CATEGORIES
 from service.model import load_checkpoint
-from sim_runner.__main__ import build_parser, main
+from sim_runner.commands import build_parser, main
+from sim_runner.commands.train import train_options
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.learning.labels.inverse_model import InverseConfig, predict_actions, train_inverse
 from sim_runner.learning.labels.pseudo_labels import LabelConfig, build_transitions, frame_rewards
@@ -30,6 +31,12 @@ from sim_runner.nav_env import SimCamera
 
 pytest.importorskip("av", reason="the video tests need PyAV: pip install -e '.[dev]'")
 pytest.importorskip("pycocotools", reason="the video tests need pycocotools")
+
+
+def train_args(argv: list[str]) -> Any:
+    """The TrainOptions of a `python -m sim_runner train` command line."""
+    return train_options(build_parser().parse_args(argv))
+
 
 CAMERA = SimCamera(width=48, height=48)
 
@@ -329,9 +336,7 @@ def test_train_from_videos_alone_and_mixed_records_the_sources(
     common += ["--bn-images", "0", "--inverse-epochs", "1", "--steps", "60", "--log-every", "20"]
     common += ["--target-sync", "20", "--threads", "1"]
     out = tmp_path / "videos"
-    train(
-        build_parser().parse_args(["train", "--videos", str(ingested), "--out", str(out), *common])
-    )
+    train(train_args(["train", "--videos", str(ingested), "--out", str(out), *common]))
     _, meta = load_checkpoint(out / "vlv-qnet.pt")
     sources = meta.training["videos"]
     assert [Path(f["file"]).name for f in sources["files"]][:2] == [
@@ -341,7 +346,7 @@ def test_train_from_videos_alone_and_mixed_records_the_sources(
     assert sources["reward_rule"]["source"] == "coco" and meta.training["tours"] is None
     mixed = tmp_path / "mixed"
     argv = ["train", "--tours", str(tours), "--videos", str(ingested), "--video-share", "0.5"]
-    report = train(build_parser().parse_args([*argv, "--out", str(mixed), *common]))
+    report = train(train_args([*argv, "--out", str(mixed), *common]))
     assert report["labels"]["video_share"] == 0.5
     n_tours = report["labels"]["report"]["transitions"]
     assert (
@@ -367,7 +372,7 @@ def test_train_refuses_sources_it_cannot_learn_from(
     from sim_runner.learning.training.pipeline import train
 
     extra = [{"V": str(ingested), "T": str(tours)}.get(a, a) for a in extra]
-    args = build_parser().parse_args(["train", "--out", str(tmp_path / "o"), *extra])
+    args = train_args(["train", "--out", str(tmp_path / "o"), *extra])
     with pytest.raises(SystemExit, match=says):
         train(args)
 
@@ -419,12 +424,10 @@ def test_train_learns_the_inverse_model_from_coded_active_frames(
     common += ["--input-size", "48", "--bn-images", "0", "--inverse-epochs", "1"]
     common += ["--steps", "20", "--log-every", "10", "--target-sync", "10", "--threads", "1"]
     coded = train(
-        build_parser().parse_args(
-            ["train", *common, "--active-codec", "30,yuv420p", "--out", str(tmp_path / "a")]
-        )
+        train_args(["train", *common, "--active-codec", "30,yuv420p", "--out", str(tmp_path / "a")])
     )
     assert coded["inverse"]["active_codec"] == {"crf": 30, "chroma": "yuv420p"}
-    clean = train(build_parser().parse_args(["train", *common, "--out", str(tmp_path / "b")]))
+    clean = train(train_args(["train", *common, "--out", str(tmp_path / "b")]))
     assert clean["inverse"]["active_codec"] is None
     # Two feature caches and two inverse models, never mixed.
     assert len(list(work.glob("features-active-*-crf30-yuv420p.npy"))) == 1
@@ -432,4 +435,4 @@ def test_train_learns_the_inverse_model_from_coded_active_frames(
     assert len(list(work.glob("inverse-*.pt"))) == 2
     refused = ["train", "--tours", str(active), "--true-actions", "--out", str(tmp_path / "c")]
     with pytest.raises(SystemExit, match="active-codec"):
-        train(build_parser().parse_args([*refused, "--active-codec", "18,yuv420p"]))
+        train(train_args([*refused, "--active-codec", "18,yuv420p"]))

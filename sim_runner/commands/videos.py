@@ -34,14 +34,15 @@ from sim_runner.learning.videos.detections import (
 )
 from sim_runner.learning.videos.read import DEFAULT_FPS, ReadConfig
 
+NAME = "videos"
+HELP = (
+    "learn from walkthrough videos: ingest video files and a detector's output, or export "
+    "rendered tours as videos"
+)
 
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add the `videos` command and its `ingest` and `export` subcommands."""
-    p = subparsers.add_parser(
-        "videos",
-        help="learn from walkthrough videos: ingest video files and a detector's output, or "
-        "export rendered tours as videos",
-    )
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``videos`` command's subcommands, ``ingest`` and ``export``, and their options."""
     sub = p.add_subparsers(
         dest="videos_command",
         metavar="{ingest,export}",
@@ -51,7 +52,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     _ingest_parser(sub)
     _export_parser(sub)
-    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the subcommand: ``ingest`` or ``export``."""
+    return {"ingest": ingest, "export": export}[args.videos_command](args)
 
 
 def _ingest_parser(sub: Any) -> None:
@@ -95,7 +100,6 @@ def _ingest_parser(sub: Any) -> None:
         "%(default)g)",
     )
     _detection_options(q.add_argument_group("detections (one of --detections or --detector)"))
-    q.set_defaults(func=main_ingest)
 
 
 def _detection_options(d: Any) -> None:
@@ -174,7 +178,6 @@ def _export_parser(sub: Any) -> None:
     q.add_argument(
         "--one-file", action="store_true", help="all of them in one video, joined end to end"
     )
-    q.set_defaults(func=main_export)
 
 
 def _class_map(text: str | None) -> dict[str, str] | None:
@@ -202,7 +205,7 @@ def _labels(path: Path | None) -> dict[int, str] | None:
     return labels_from(found.get("categories") if isinstance(found, dict) else found, path)
 
 
-def main_ingest(args: argparse.Namespace) -> int:
+def ingest(args: argparse.Namespace) -> int:
     """Ingest args.videos; print a summary; 1 when any file was skipped, 2 on bad options."""
     from sim_runner.learning.videos.ingest import DetectionSource, ingest_videos
 
@@ -294,7 +297,7 @@ def _names(text: str | None) -> list[str] | None:
     return None if not text else [t.strip() for t in text.split(",") if t.strip()]
 
 
-def main_export(args: argparse.Namespace) -> int:
+def export(args: argparse.Namespace) -> int:
     """Export the tours or episodes as videos; print where they went."""
     from sim_runner.learning.videos.export import export_episodes, export_tours
 

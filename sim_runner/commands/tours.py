@@ -1,8 +1,7 @@
 """``python -m sim_runner tours``: generate a tours dataset and print a summary of it.
 
-add_parser registers the subcommand (sim_runner.__main__ calls it, as for the other learning
-commands); main_tours runs generate_tours (sim_runner.learning.tours.walker) with the options and
-prints summary of the dataset load_tours (sim_runner.learning.tours.data) reads back.
+run() runs generate_tours (sim_runner.learning.tours.walker) with the options and prints the summary
+of the dataset load_tours (sim_runner.learning.tours.data) reads back.
 
     python -m sim_runner tours --out data/tours
     python -m sim_runner tours --split train --random-action-prob 0.5 --out data/active
@@ -16,25 +15,25 @@ import argparse
 import functools
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from client.vocabulary import MOVE_ACTIONS
-from sim_runner.learning.tours.data import Tours, load_tours
-from sim_runner.learning.tours.walker import generate_tours
-from sim_runner.learning.tours.worlds import habitat_world
-from sim_runner.nav_env import SimCamera
-from sim_runner.simulators import add_scene_options, env_factory, read_habitat_split
+from sim_runner.simulators import add_scene_options, env_factory, read_habitat_split, sim_options
+
+if TYPE_CHECKING:
+    from sim_runner.learning.tours.data import Tours
+
+NAME = "tours"
+HELP = (
+    "render synthetic walkthrough videos (shortest paths with random actions) to learn from, or "
+    "frames with their true actions for the inverse model"
+)
 
 
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add the `tours` subcommand (runs main_tours)."""
-    p = subparsers.add_parser(
-        "tours",
-        help="render synthetic walkthrough videos (shortest paths with random actions) to learn "
-        "from, or frames with their true actions for the inverse model",
-    )
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``tours`` command's options."""
     p.add_argument("--out", type=Path, required=True, help="dataset folder")
     p.add_argument(
         "--split",
@@ -65,16 +64,18 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="habitat: a habitat-lab ObjectNav split file; the tours walk its scenes (the "
         "main floor of each), --houses the first N of them",
     )
-    p.set_defaults(func=main_tours)
-    return p
 
 
-def main_tours(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     """Generate the tours of args and print a summary paragraph."""
+    from sim_runner.learning.tours.data import load_tours
+    from sim_runner.learning.tours.walker import generate_tours
+    from sim_runner.learning.tours.worlds import habitat_world
+
+    sim = sim_options(args, episodes_file=args.episodes_file, split=args.split)
     world, info = None, None
-    if args.sim == "habitat":
-        split = read_habitat_split(args)
-        world = functools.partial(habitat_world, env_factory(args, split))
+    if sim.sim == "habitat":
+        world = functools.partial(habitat_world, env_factory(sim, read_habitat_split(sim)))
         info = {
             "simulator": "habitat",
             "dataset": str(args.episodes_file),
@@ -90,7 +91,7 @@ def main_tours(args: argparse.Namespace) -> int:
         max_dist_m=args.max_dist,
         max_steps=args.max_steps,
         random_action_prob=args.random_action_prob,
-        camera=SimCamera(width=args.resolution, height=args.resolution, hfov_deg=args.hfov),
+        camera=sim.camera,
         seed=args.seed,
         workers=args.workers,
         world=world,

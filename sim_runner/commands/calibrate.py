@@ -1,0 +1,41 @@
+"""``python -m sim_runner calibrate``: Policy Stop's stop distance per category (how close a
+detection must be), from episodes run without stopping on the training houses.
+
+    python -m sim_runner calibrate --episodes 100 --write stop_distances.json
+    python -m sim_runner eval --stop policy --stop-distances stop_distances.json
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from sim_runner.commands.common import add_run_options, add_server_options, eval_options
+from sim_runner.evaluation import METHODS, calibrate_stop
+from sim_runner.simulators import add_sim_options
+
+NAME = "calibrate"
+HELP = "tune Policy Stop's stop distance per category (how close a detection must be)"
+
+
+def add_arguments(c: argparse.ArgumentParser) -> None:
+    """The ``calibrate`` command's options."""
+    add_sim_options(c)
+    add_server_options(c)
+    add_run_options(c, "train", "calibrate", "100, as the paper")
+    c.add_argument("--method", choices=METHODS, default="vlv", help="the method to tune for")
+    c.add_argument(
+        "--write",
+        type=Path,
+        default=Path("stop_distances.json"),
+        help="JSON of stop distances per method and category, merged into the file",
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the episodes without stopping, write the stop distances, print the table."""
+    # No stopping at all: the whole search is recorded and Policy Stop is replayed on it.
+    options = eval_options(
+        args, methods=[args.method], stop="none", episodes=args.episodes, workers=args.workers
+    )
+    return calibrate_stop(options, args.write)

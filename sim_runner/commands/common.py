@@ -1,0 +1,103 @@
+"""Options several commands share: the server a run talks to, which episodes in how many
+workers, whole numbers; and EvalOptions from them (eval and calibrate)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from service.inference.runtimes.names import AUTO, RUNTIME_CHOICES
+from sim_runner.evaluation import EvalOptions
+from sim_runner.nav_env import SPLIT_HELP, split_arg
+from sim_runner.runner import LOCAL_RAY
+from sim_runner.simulators import sim_options
+
+RUNTIME_HELP = (
+    "model runtime of a spawned server (auto: VLV_RUNTIME if set, else the server measures "
+    "the runtimes at start-up and serves the fastest that agrees with fp32)"
+)
+SERVER_HELP = (
+    "URL of a running server (default: spawn one); a server with API keys on takes the key from "
+    "the VLV_API_KEY environment variable"
+)
+RAY_HELP = (
+    "run the episodes as Ray tasks (the optional extra: pip install 'vlv-nav[ray]'). Alone (or "
+    "'local'): a private local Ray with --workers CPUs (default: all cores); ADDRESS: an "
+    "existing cluster, as ray.init takes it ('auto', 'ray://host:10001', 'host:6379'), at most "
+    "--workers episodes at a time (default: all its CPUs). The workers must have this package "
+    "installed and reach the server: a spawned server listens on 127.0.0.1, so for a cluster "
+    "of other machines run one they can reach and pass --server URL"
+)
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: a whole number of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def add_server_options(q: argparse.ArgumentParser) -> None:
+    """Which server the episodes go to, and the model a spawned one serves."""
+    q.add_argument("--checkpoint", type=Path, help="Q-network checkpoint for a spawned server")
+    q.add_argument(
+        "--strong-checkpoint", type=Path, help="the strong-supervision baseline's checkpoint"
+    )
+    q.add_argument("--strong-server", help="URL of a server running the strong-supervision model")
+    q.add_argument("--server", help=SERVER_HELP)
+    q.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS", help=RAY_HELP)
+    q.add_argument("--runtime", choices=RUNTIME_CHOICES, default=AUTO, help=RUNTIME_HELP)
+
+
+def add_run_options(q: argparse.ArgumentParser, split: str, name: str, defaults: str) -> None:
+    """Which episodes, in how many workers, into which run folder."""
+    q.add_argument(
+        "--split",
+        type=split_arg,
+        default=split,
+        help=f"which houses' episodes (embedded): {SPLIT_HELP}",
+    )
+    q.add_argument("--episodes", type=positive_int, help=f"episodes to run (default {defaults})")
+    q.add_argument("--episodes-file", type=Path, help="run the episodes of this file")
+    q.add_argument("--workers", type=positive_int, help="worker processes (default 1)")
+    q.add_argument("--out", type=Path, help=f"run folder (default runs/{name}-<time>)")
+
+
+def eval_options(
+    args: argparse.Namespace,
+    *,
+    methods: list[str],
+    stop: str,
+    episodes: int | None,
+    workers: int | None,
+    max_steps: int | None = None,
+    view: bool = False,
+    stop_distances: Path | None = None,
+    value_controls: tuple[str, ...] = (),
+) -> EvalOptions:
+    """The EvalOptions of eval's or calibrate's parsed options (add_sim_options,
+    add_server_options, add_run_options); the rest, which the two commands choose
+    differently, as arguments."""
+    sim = sim_options(args, episodes_file=args.episodes_file, episodes=episodes, split=args.split)
+    return EvalOptions(
+        sim=sim,
+        methods=tuple(methods),
+        stop=stop,
+        seed=args.seed,
+        workers=workers,
+        ray=args.ray,
+        out=args.out,
+        max_steps=max_steps,
+        view=view,
+        stop_distances=stop_distances,
+        value_controls=value_controls,
+        server=args.server,
+        checkpoint=args.checkpoint,
+        strong_server=args.strong_server,
+        strong_checkpoint=args.strong_checkpoint,
+        runtime=args.runtime,
+    )

@@ -1,0 +1,128 @@
+"""``python -m sim_runner train``: the value function from tours or videos, end to end
+(sim_runner.learning.training.pipeline: the trunk's features, the inverse model, pseudo-labels,
+Q-learning, the checkpoint).
+
+    python -m sim_runner tours --out data/tours
+    python -m sim_runner tours --split train --random-action-prob 0.5 --out data/active
+    python -m sim_runner train --tours data/tours --active data/active --out data/train-vlv
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import fields
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from sim_runner.learning.training.pipeline import TrainOptions
+
+NAME = "train"
+HELP = "learn the value function from tours (inverse model, pseudo-labels, Q-learning)"
+REQUIRES = ("torch",)
+#: --supervision: vlv, Q-learning from the videos; strong, the strong-supervision baseline.
+SUPERVISION = ("vlv", "strong")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``train`` command's options (TrainOptions' fields)."""
+    p.add_argument("--tours", type=Path, help="rendered tours to learn from (`tours` writes them)")
+    p.add_argument(
+        "--videos",
+        type=Path,
+        help="walkthrough videos to learn from (a dataset `videos ingest` wrote); alone or "
+        "beside --tours",
+    )
+    p.add_argument(
+        "--video-share",
+        type=float,
+        help="with --tours and --videos: the videos' share of every batch, in (0, 1) "
+        "(default: their share of the transitions)",
+    )
+    p.add_argument(
+        "--active",
+        type=Path,
+        help="frames with their true actions, for the inverse model (tours --split train)",
+    )
+    p.add_argument(
+        "--active-codec",
+        type=_codec,
+        metavar="CRF,CHROMA",
+        help="train the inverse model on the active frames passed through H.264 at these "
+        "settings, e.g. '18,yuv420p' (what a phone writes), so it labels compressed videos "
+        "as it labels clean frames (needs the videos extra)",
+    )
+    p.add_argument("--out", type=Path, required=True, help="output folder (checkpoint, report)")
+    p.add_argument("--work", type=Path, help="cache of features/inverse (default OUT/work)")
+    p.add_argument(
+        "--supervision",
+        choices=SUPERVISION,
+        default="vlv",
+        help="vlv: Q-learning from the videos; strong: regress the true distances (a baseline)",
+    )
+    p.add_argument("--true-actions", action="store_true", help="ablation: the tours' actions")
+    p.add_argument("--true-detections", action="store_true", help="ablation: noise-free scores")
+    p.add_argument("--true-rewards", action="store_true", help="ablation: geodesic < 1 m")
+    p.add_argument(
+        "--views",
+        type=_views,
+        default=(0, 1, 2, 3),
+        help="which of the tours' views make transitions, e.g. '0' for the front camera only "
+        "(as a video has; default all four)",
+    )
+    p.add_argument("--input-size", type=int, default=96, help="network input side (px)")
+    p.add_argument("--trunk-weights", type=Path, help="torchvision ResNet-18 state dict")
+    p.add_argument("--bn-images", type=int, default=4096, help="frames for BN statistics")
+    p.add_argument("--inverse-epochs", type=int, default=10, help="inverse model epochs")
+    p.add_argument("--inverse-lr", type=float, default=1e-4, help="Adam lr of the inverse model")
+    p.add_argument("--gamma", type=float, default=0.99, help="discount per step")
+    p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate of the Q-network")
+    p.add_argument("--batch-size", type=int, default=16, help="transitions per step")
+    p.add_argument("--steps", type=int, default=300_000, help="Q-learning steps")
+    p.add_argument(
+        "--target-sync", type=int, default=8000, help="steps between target-network copies"
+    )
+    p.add_argument("--log-every", type=int, default=500, help="steps between progress lines")
+    p.add_argument("--checkpoint-every", type=int, default=20_000, help="steps between checkpoints")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument(
+        "--threads", type=int, default=1, help="torch threads when training (extraction: all)"
+    )
+    p.add_argument("--resume", action="store_true", help="continue OUT/trainer.pt")
+
+
+def _codec(text: str) -> Any:
+    from sim_runner.learning.videos.codec import parse_codec
+
+    try:
+        return parse_codec(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _views(text: str) -> tuple[int, ...]:
+    try:
+        views = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        views = ()
+    if not views or min(views) < 0 or max(views) > 3 or len(set(views)) != len(views):
+        raise argparse.ArgumentTypeError(
+            f"views are distinct numbers 0-3, e.g. '0,2'; got {text!r}"
+        )
+    return views
+
+
+def run(args: argparse.Namespace) -> int:
+    """Train; the checkpoint and the report go to --out."""
+    from sim_runner.learning.training.pipeline import train
+
+    train(train_options(args))
+    return 0
+
+
+def train_options(args: argparse.Namespace) -> TrainOptions:
+    """The TrainOptions of the parsed options (each field is the option of its name)."""
+    from sim_runner.learning.training.pipeline import TrainOptions
+
+    given = vars(args)
+    return TrainOptions(**{f.name: given[f.name] for f in fields(TrainOptions)})

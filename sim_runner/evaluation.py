@@ -1,0 +1,304 @@
+"""ObjectGoal evaluation of the server, as a robot would use it: the episodes of a run, every
+method on every episode against a running or spawned server, the run folder, and Policy Stop's
+calibration. ``python -m sim_runner eval`` and ``calibrate`` (sim_runner.commands) build the
+EvalOptions; nothing here reads a command line.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from client import Client
+from service.inference.runtimes.names import AUTO
+from sim_runner.agent import AgentConfig
+from sim_runner.calibrate import calibrate
+from sim_runner.episodes import Episode, save_episodes
+from sim_runner.launcher import spawn_server
+from sim_runner.metrics import EpisodeRecord, summarise
+from sim_runner.nav_env import NavEnv
+from sim_runner.report import format_tables, write_run
+from sim_runner.runner import LOCAL_RAY, Job, ray_session, run_episodes
+from sim_runner.simulators import EnvFactory, SimOptions, episodes_for
+from sim_runner.value_controls import parse_label
+
+METHODS = ("vlv", "detection_seeker", "topological_exploration", "strong_supervision")
+#: The session method (lambda preset) a harness method asks the server for, where it is not the
+#: method's own name: the strong-supervision baseline scores as vlv does (lambdas 1, 1, 1), with
+#: its own model.
+SERVER_METHOD = {"strong_supervision": "vlv"}
+
+
+@dataclass(frozen=True)
+class EvalOptions:
+    """One evaluation (or calibration) run.
+
+    sim: the simulator and the episodes (count, file, split); seed: which episodes are drawn,
+    and the agent's per-episode seeds; methods: the records' method labels in order (a value
+    control's as ``vlv+CONTROL``); stop: oracle, policy or none (calibration: the whole search
+    is recorded); workers: episodes at a time (None: 1, or on Ray its CPUs); ray: None, "local"
+    or a Ray address; out: the run folder (None: runs/<kind>-<time>); max_steps: the actions
+    per episode (None: the simulator's); view: print the first episode's live-view address;
+    stop_distances: a JSON file of Policy Stop's distances per method and category;
+    value_controls: the controls run, as the run's configuration records them.
+
+    The server: server, a running one's URL (None: spawn one serving checkpoint, None the
+    default model, with the model runtime `runtime`); strong_server / strong_checkpoint the
+    same for the strong-supervision baseline's model.
+    """
+
+    sim: SimOptions
+    methods: tuple[str, ...] = ("vlv",)
+    stop: str = "oracle"
+    seed: int = 0
+    workers: int | None = None
+    ray: str | None = None
+    out: Path | None = None
+    max_steps: int | None = None
+    view: bool = False
+    stop_distances: Path | None = None
+    value_controls: tuple[str, ...] = ()
+    server: str | None = None
+    checkpoint: Path | None = None
+    strong_server: str | None = None
+    strong_checkpoint: Path | None = None
+    runtime: str = AUTO
+
+
+@dataclass
+class PreparedRun:
+    """A run's folder, its environment (factory and one built here) and its episodes."""
+
+    out: Path
+    factory: EnvFactory
+    env: NavEnv
+    episodes: list[Episode]
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+@contextlib.contextmanager
+def server_url(
+    options: EvalOptions,
+    log_dir: Path,
+    checkpoint: Path | None,
+    server: str | None,
+    workers: int,
+    untrained_input: int | None = None,
+) -> Iterator[str]:
+    """server (a URL), or a server spawned on a free loopback port for this run serving
+    checkpoint (None: the default model; untrained_input: the untrained network at that input
+    side), its log in log_dir, with the options' runtime and model threads that leave each of
+    the `workers` a core."""
+    if server:
+        yield server
+        return
+    env = {"VLV_LOG_LEVEL": "warning"}
+    if options.runtime != AUTO:  # auto: the server's own setting (VLV_RUNTIME if set, else auto)
+        env["VLV_RUNTIME"] = options.runtime
+    if "VLV_TORCH_THREADS" not in os.environ:
+        # Each worker keeps a core busy; the model's intra-op threads get the other cores (idle
+        # threads spin: 2 workers on 2 cores took 19% less CPU with 1 thread than with 2).
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        env["VLV_TORCH_THREADS"] = str(max(1, (cores or 1) - (workers or 1)))
+    if checkpoint:
+        env["VLV_CHECKPOINT"] = str(checkpoint)
+    if untrained_input is not None:
+        env.update(VLV_UNTRAINED="1", VLV_UNTRAINED_INPUT_SIZE=str(untrained_input))
+    with spawn_server(log_dir, env) as spawned:
+        threads = env.get("VLV_TORCH_THREADS") or os.environ["VLV_TORCH_THREADS"]
+        with Client(spawned.url) as c:  # the runtime it serves, as the server chose it
+            served = c.model()
+        how = " (auto)" if served.runtime_selection else ""
+        print(
+            f"server: {spawned.url} (spawned, runtime {served.runtime}{how}, {threads} model "
+            f"threads, log {spawned.log_path})",
+            file=sys.stderr,
+        )
+        yield spawned.url
+
+
+def prepare_run(options: EvalOptions, kind: str, default_count: int) -> PreparedRun:
+    """The run folder, the env factory, an env, and the episodes (saved in the folder, so an
+    embedded run can be repeated; a habitat run is repeated from its dataset file)."""
+    factory, episodes, meta = episodes_for(options.sim, options.seed, default_count)
+    out = options.out or Path("runs") / time.strftime(f"{kind}-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    save_episodes(out / "episodes.json.gz", episodes, meta)
+    return PreparedRun(out, factory, factory(), episodes, meta)
+
+
+def run_methods(
+    options: EvalOptions,
+    run: PreparedRun,
+    workers: int,
+    stop_distances: dict | None = None,
+    on_ray: bool = False,
+) -> tuple[list[EpisodeRecord], Any]:
+    """Every method on every episode: (records, the main server's ModelInfo).
+
+    on_ray: the episodes run as tasks on the connected Ray cluster, `workers` at a time.
+
+    The methods that score with the main model share one server; strong_supervision scores
+    with its own model, so it gets a second server (--strong-checkpoint or --strong-server).
+    """
+    methods = list(options.methods)
+    records: list[EpisodeRecord] = []
+    model = None
+    for group in _server_groups(methods):
+        strong = group == ["strong_supervision"]
+        if strong and not (options.strong_checkpoint or options.strong_server):
+            raise SystemExit(
+                "strong_supervision needs --strong-checkpoint PATH (make one with `python -m "
+                "sim_runner train --supervision strong`) or --strong-server URL"
+            )
+        checkpoint = options.strong_checkpoint if strong else options.checkpoint
+        server = options.strong_server if strong else options.server
+        main = server_url(options, run.out, checkpoint, server, workers)
+        with main as url, contextlib.ExitStack() as extra:
+            with Client(url) as c:
+                info = c.model()
+            model = model if strong and model is not None else info
+            print(
+                f"model: {info.checkpoint} (trained={info.trained}, input {info.input_size}); "
+                f"{len(run.episodes)} episodes x {len(group)} methods, {workers} workers"
+                + (" on Ray" if on_ray else ""),
+                file=sys.stderr,
+            )
+            untrained_url = None
+            for method in group:
+                control = parse_label(method)
+                if control == "untrained" and untrained_url is None:
+                    untrained = server_url(
+                        options, run.out, None, None, workers, untrained_input=info.input_size[0]
+                    )
+                    untrained_url = extra.enter_context(untrained)
+                distances = (stop_distances or {}).get(method if control is None else "vlv", {})
+                config = AgentConfig(
+                    method=method,
+                    preset=SERVER_METHOD.get(method, "vlv" if control else None),
+                    stop=options.stop,
+                    stop_distances_m=distances,
+                    max_steps=options.max_steps,
+                    view_episode=run.episodes[0].episode_id if options.view else None,
+                    value_control=control,
+                    value_server=untrained_url if control == "untrained" else None,
+                )
+                job = Job(run.factory, url, config, options.seed)
+                records += run_episodes(job, run.episodes, workers, desc=method, on_ray=on_ray)
+    order = {e.episode_id: i for i, e in enumerate(run.episodes)}
+    records.sort(key=lambda r: (methods.index(r.method), order[r.episode_id]))
+    return records, model
+
+
+def _server_groups(methods: list[str]) -> list[list[str]]:
+    """The methods grouped by the model they score with, main model first."""
+    main = [m for m in methods if m != "strong_supervision"]
+    return [g for g in (main, [m for m in methods if m not in main]) if g]
+
+
+def run_config(
+    options: EvalOptions, run: PreparedRun, workers: int, model: Any, wall: float
+) -> dict[str, Any]:
+    """The run's configuration, as its folder records it (summary.json)."""
+    env = run.env
+    max_steps = options.max_steps or env.success.max_steps
+    strong = options.strong_checkpoint
+    return {
+        "methods": list(options.methods),
+        "stop": options.stop,
+        "split": run.meta.get("split"),
+        "episodes": len(run.episodes),
+        "seed": options.seed,
+        "workers": workers,
+        "ray": options.ray,
+        "checkpoint": model.checkpoint,
+        "trained": model.trained,
+        "runtime": model.runtime,
+        "runtime_selection": model.runtime_selection,
+        "strong_checkpoint": str(strong) if strong else None,
+        "simulator": env.name,
+        "camera": asdict(env.camera),
+        "look_noise": getattr(env, "look_noise", None),
+        "success": {**env.success.to_dict(), "max_steps": max_steps},
+        "skipped_categories": run.meta.get("skipped_categories", {}),
+        "wall_s": wall,
+    }
+
+
+@contextlib.contextmanager
+def ray_or_not(options: EvalOptions) -> Iterator[int | None]:
+    """Without ray: None. With it: connected to Ray for the run, yields its CPU count."""
+    if not options.ray:
+        yield None
+        return
+    local = options.ray == LOCAL_RAY
+    if not local and not options.server:
+        print(
+            "ray: the spawned server listens on 127.0.0.1; workers on other machines cannot "
+            "reach it (pass --server URL)",
+            file=sys.stderr,
+        )
+    with ray_session(options.ray, options.workers if local else None) as cpus:
+        where = f"local, {cpus} CPUs" if local else f"{options.ray}, {cpus} CPUs"
+        print(f"ray: {where}", file=sys.stderr)
+        yield max(cpus, 1)
+
+
+def evaluate(options: EvalOptions) -> int:
+    """Run the episodes, write the run folder, print the tables; the exit status."""
+    run = prepare_run(options, "eval", 50)
+    stop_distances = (
+        json.loads(options.stop_distances.read_text()) if options.stop_distances else {}
+    )
+
+    t0 = time.perf_counter()
+    with ray_or_not(options) as ray_cpus:
+        # A spawned server's model threads leave each worker a core.
+        workers = options.workers or ray_cpus or 1
+        records, model = run_methods(options, run, workers, stop_distances, on_ray=bool(ray_cpus))
+    wall = time.perf_counter() - t0
+    config = run_config(options, run, workers, model, wall)
+    config["stop_distances"] = stop_distances
+    config["value_controls"] = list(options.value_controls)
+    env = run.env
+
+    def top_down(scene_id: str):
+        env.load(scene_id)
+        return env.top_down_map()
+
+    write_run(run.out, records, config, top_down=top_down)
+    print(format_tables(summarise(records), config))
+    print(f"\n{len(records)} episodes in {wall:.0f} s; run folder: {run.out}")
+    return 0
+
+
+def calibrate_stop(options: EvalOptions, write: Path) -> int:
+    """Policy Stop's stop distance per category for options.methods[0], from episodes run
+    without stopping (the whole search recorded, Policy Stop replayed on it); merged into the
+    JSON file `write`, the table beside the run's records. The exit status."""
+    (method,) = options.methods
+    run = prepare_run(options, "calibrate", 100)
+    t0 = time.perf_counter()
+    with ray_or_not(options) as ray_cpus:
+        workers = options.workers or ray_cpus or 1
+        records, model = run_methods(options, run, workers, on_ray=bool(ray_cpus))
+    wall = time.perf_counter() - t0
+    write_run(run.out, records, run_config(options, run, workers, model, wall))
+    table = calibrate(records, success_distance_m=run.env.success.distance_m)
+    values = json.loads(write.read_text()) if write.exists() else {}
+    values[method] = {c: v["d_c"] for c, v in table.items()}
+    write.parent.mkdir(parents=True, exist_ok=True)
+    write.write_text(json.dumps(values, indent=2) + "\n")
+    (run.out / "calibration.json").write_text(json.dumps(table, indent=2) + "\n")
+    print(f"{'category':<13} {'d_c m':>6} {'SPL':>6} {'success':>8} {'n':>4}")
+    for c, v in table.items():
+        print(f"{c:<13} {v['d_c']:>6.2f} {v['spl']:>6.3f} {v['success']:>8.3f} {v['n']:>4}")
+    print(f"wrote {write} (use it with: eval --stop policy --stop-distances {write})")
+    return 0
