@@ -8,14 +8,15 @@
   ``*.scene_dataset_config.json`` (default: the episodes' own), ``--scenes`` keeps some scenes.
   Episodes are judged as habitat-lab's ObjectNav judges them (distance to the goals' view
   points, 0.1 m, 500 steps).
+
+A command's options become a SimOptions in sim_runner.commands.common (add_sim_options,
+add_scene_options, sim_options); nothing here reads a command line.
 """
 
 from __future__ import annotations
 
-import argparse
 import functools
 import importlib.util
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,53 +39,6 @@ EnvFactory = Callable[[], NavEnv]
 
 class SimulatorUnavailable(RuntimeError):
     """The chosen simulator, or the data it needs, is not there; the message says what."""
-
-
-def add_sim_options(parser: argparse.ArgumentParser) -> None:
-    """--sim, --scene-dataset, --scenes-dir, --scenes, --category-table, the camera, --seed."""
-    add_scene_options(parser)
-    parser.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
-    parser.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
-    parser.add_argument("--seed", type=int, default=0, help="which episodes are drawn")
-
-
-def add_scene_options(parser: argparse.ArgumentParser) -> None:
-    """--sim, --scene-dataset, --scenes-dir, --scenes and --category-table."""
-    parser.add_argument("--sim", choices=SIMULATORS, default="embedded", help="the simulator")
-    parser.add_argument(
-        "--scene-dataset", type=Path, help="habitat: the *.scene_dataset_config.json"
-    )
-    parser.add_argument(
-        "--scenes-dir", type=Path, help="habitat: the folder the dataset's scene ids are under"
-    )
-    parser.add_argument(
-        "--scenes", action="append", help="habitat: keep only these scenes (repeatable)"
-    )
-    parser.add_argument(
-        "--look-noise",
-        type=look_noise_arg,
-        default=0.0,
-        help="embedded: the probability that a room looks like a random room type (0: every "
-        "room has its type's look; 1: looks say nothing, only furniture and layout do)",
-    )
-    parser.add_argument(
-        "--category-table",
-        type=Path,
-        help="habitat: the scene dataset's category table (habitat-sim's "
-        "hm3dsem_category_mappings.tsv or matterport_category_mappings.tsv), to know its raw "
-        "object labels (default: exact names only)",
-    )
-
-
-def look_noise_arg(text: str) -> float:
-    """argparse type of --look-noise: a probability."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"a probability in [0, 1], got {text!r}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -114,31 +68,6 @@ class SimOptions:
     @property
     def camera(self) -> SimCamera:
         return SimCamera(width=self.resolution, height=self.resolution, hfov_deg=self.hfov)
-
-
-def sim_options(
-    args: argparse.Namespace,
-    *,
-    episodes_file: Path | None = None,
-    episodes: int | None = None,
-    split: str | None = None,
-) -> SimOptions:
-    """The SimOptions of a command's parsed options: those add_scene_options added, the camera
-    (--resolution, --hfov: add_sim_options, or the command's own), and the episodes the
-    command names (its own options: not every command has them)."""
-    return SimOptions(
-        sim=args.sim,
-        resolution=args.resolution,
-        hfov=args.hfov,
-        look_noise=args.look_noise,
-        scene_dataset=args.scene_dataset,
-        scenes_dir=args.scenes_dir,
-        scenes=tuple(args.scenes) if args.scenes is not None else None,
-        category_table=args.category_table,
-        episodes_file=episodes_file,
-        episodes=episodes,
-        split=split,
-    )
 
 
 def read_habitat_split(options: SimOptions) -> ObjectNavSplit:

@@ -10,9 +10,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from sim_runner.commands.common import add_run_options, add_server_options, eval_options
+from sim_runner.commands.common import (
+    add_run_options,
+    add_server_options,
+    add_sim_options,
+    eval_options,
+)
 from sim_runner.evaluation import METHODS, calibrate_stop
-from sim_runner.simulators import add_sim_options
 
 NAME = "calibrate"
 HELP = "tune Policy Stop's stop distance per category (how close a detection must be)"

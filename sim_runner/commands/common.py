@@ -1,16 +1,18 @@
-"""Options several commands share: the server a run talks to, which episodes in how many
-workers, whole numbers; and EvalOptions from them (eval and calibrate)."""
+"""Options several commands share: the simulator and its camera (SimOptions from them), the
+server a run talks to, which episodes in how many workers, whole numbers; and EvalOptions
+from them (eval and calibrate)."""
 
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from service.inference.runtimes.names import AUTO, RUNTIME_CHOICES
 from sim_runner.evaluation import EvalOptions
 from sim_runner.nav_env import SPLIT_HELP, split_arg
 from sim_runner.runner import LOCAL_RAY
-from sim_runner.simulators import sim_options
+from sim_runner.simulators import SIMULATORS, SimOptions
 
 RUNTIME_HELP = (
     "model runtime of a spawned server (auto: VLV_RUNTIME if set, else the server measures "
@@ -28,6 +30,78 @@ RAY_HELP = (
     "installed and reach the server: a spawned server listens on 127.0.0.1, so for a cluster "
     "of other machines run one they can reach and pass --server URL"
 )
+
+
+def add_sim_options(parser: argparse.ArgumentParser) -> None:
+    """--sim, --scene-dataset, --scenes-dir, --scenes, --category-table, the camera, --seed."""
+    add_scene_options(parser)
+    parser.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
+    parser.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
+    parser.add_argument("--seed", type=int, default=0, help="which episodes are drawn")
+
+
+def add_scene_options(parser: argparse.ArgumentParser) -> None:
+    """--sim, --scene-dataset, --scenes-dir, --scenes and --category-table."""
+    parser.add_argument("--sim", choices=SIMULATORS, default="embedded", help="the simulator")
+    parser.add_argument(
+        "--scene-dataset", type=Path, help="habitat: the *.scene_dataset_config.json"
+    )
+    parser.add_argument(
+        "--scenes-dir", type=Path, help="habitat: the folder the dataset's scene ids are under"
+    )
+    parser.add_argument(
+        "--scenes", action="append", help="habitat: keep only these scenes (repeatable)"
+    )
+    parser.add_argument(
+        "--look-noise",
+        type=look_noise_arg,
+        default=0.0,
+        help="embedded: the probability that a room looks like a random room type (0: every "
+        "room has its type's look; 1: looks say nothing, only furniture and layout do)",
+    )
+    parser.add_argument(
+        "--category-table",
+        type=Path,
+        help="habitat: the scene dataset's category table (habitat-sim's "
+        "hm3dsem_category_mappings.tsv or matterport_category_mappings.tsv), to know its raw "
+        "object labels (default: exact names only)",
+    )
+
+
+def look_noise_arg(text: str) -> float:
+    """argparse type of --look-noise: a probability."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a probability in [0, 1], got {text!r}")
+    return value
+
+
+def sim_options(
+    args: argparse.Namespace,
+    *,
+    episodes_file: Path | None = None,
+    episodes: int | None = None,
+    split: str | None = None,
+) -> SimOptions:
+    """The SimOptions of a command's parsed options: those add_scene_options added, the camera
+    (--resolution, --hfov: add_sim_options, or the command's own), and the episodes the
+    command names (its own options: not every command has them)."""
+    return SimOptions(
+        sim=args.sim,
+        resolution=args.resolution,
+        hfov=args.hfov,
+        look_noise=args.look_noise,
+        scene_dataset=args.scene_dataset,
+        scenes_dir=args.scenes_dir,
+        scenes=tuple(args.scenes) if args.scenes is not None else None,
+        category_table=args.category_table,
+        episodes_file=episodes_file,
+        episodes=episodes,
+        split=split,
+    )
 
 
 def positive_int(text: str) -> int:

@@ -8,10 +8,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from sim_runner.commands.common import positive_int
+from sim_runner.commands.common import add_sim_options, positive_int, sim_options
 from sim_runner.episodes import generate_episodes, save_episodes
 from sim_runner.nav_env import SPLIT_HELP, split_arg
-from sim_runner.simulators import SimulatorUnavailable, add_sim_options, env_factory, sim_options
+from sim_runner.simulators import SimulatorUnavailable, env_factory
 
 NAME = "episodes"
 HELP = "generate an episode file"

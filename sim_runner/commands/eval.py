@@ -13,11 +13,11 @@ from pathlib import Path
 from sim_runner.commands.common import (
     add_run_options,
     add_server_options,
+    add_sim_options,
     eval_options,
     positive_int,
 )
 from sim_runner.evaluation import METHODS, EvalOptions, evaluate
-from sim_runner.simulators import add_sim_options
 from sim_runner.value_controls import VALUE_CONTROLS, control_label
 
 NAME = "eval"

@@ -10,8 +10,8 @@ import argparse
 import json
 from pathlib import Path
 
+from sim_runner.commands.common import look_noise_arg
 from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
-from sim_runner.simulators import look_noise_arg
 
 NAME = "probe"
 HELP = "rank 12 directions with a model vs the ground truth"

@@ -20,7 +20,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from client.vocabulary import MOVE_ACTIONS
-from sim_runner.simulators import add_scene_options, env_factory, read_habitat_split, sim_options
+from sim_runner.commands.common import add_scene_options, sim_options
+from sim_runner.simulators import env_factory, read_habitat_split
 
 if TYPE_CHECKING:
     from sim_runner.learning.tours.data import Tours

@@ -16,9 +16,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from client.vocabulary import CATEGORIES, DIRECTIONS
+from sim_runner.commands.common import add_scene_options, sim_options
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.nav_env import SPLIT_HELP, split_arg
-from sim_runner.simulators import add_scene_options, env_factory, read_habitat_split, sim_options
+from sim_runner.simulators import env_factory, read_habitat_split
 
 if TYPE_CHECKING:
     from sim_runner.learning.tours.worlds import TourWorld
