@@ -116,9 +116,10 @@ def test_the_parsers_offer_what_the_algorithms_take() -> None:
     from dataclasses import fields
 
     from sim_runner.commands import value_map as value_map_command
-    from sim_runner.learning import branching, train, value_map
+    from sim_runner.learning.analysis import value_map
+    from sim_runner.learning.training import branching, pipeline
 
     assert value_map_command.REDUCTIONS == value_map.REDUCTIONS
     assert COMMANDS["branching"].get_default("gamma") == branching.GAMMA
     options = {a.dest for a in COMMANDS["train"]._actions} - {"help"}
-    assert options == {f.name for f in fields(train.TrainOptions)}
+    assert options == {f.name for f in fields(pipeline.TrainOptions)}
