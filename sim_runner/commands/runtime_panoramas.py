@@ -15,7 +15,6 @@ from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
 
 NAME = "runtime-panoramas"
 HELP = "render the panoramas a server checks its model runtimes on (VLV_RUNTIME=auto)"
-REQUIRES = ("torch",)
 #: Where the shipped set lives (the server's default), relative to the repository root.
 DEFAULT_OUT = Path("service/model/default/runtime-panoramas.npz")
 
