@@ -169,6 +169,8 @@ class _Episode:
         self.reasoning: list[dict] = []
         t0 = time.perf_counter()
         self.env.load(episode.scene_id)
+        if hasattr(self.env, "set_episode_target"):  # a world control of the embedded houses
+            self.env.set_episode_target(episode.category)
         self.obs = self.env.reset(start_state(episode))
         self.timings["render"] += time.perf_counter() - t0
         state = self.env.state

@@ -118,9 +118,13 @@ def read_habitat_split(args: argparse.Namespace) -> ObjectNavSplit:
 def env_factory(args: argparse.Namespace, split: ObjectNavSplit | None = None) -> EnvFactory:
     """A picklable factory of the --sim environment (workers build their own)."""
     camera = camera_of(args)
+    world = getattr(args, "world_control", None)
     if args.sim == "embedded":
         noise = getattr(args, "look_noise", 0.0)
-        return functools.partial(EmbeddedEnv, camera=camera, look_noise=noise)
+        extra = {"world_control": world} if world else {}
+        return functools.partial(EmbeddedEnv, camera=camera, look_noise=noise, **extra)
+    if world:
+        raise SimulatorUnavailable(f"--world-control {world} draws embedded houses: --sim embedded")
     if importlib.util.find_spec("habitat_sim") is None:
         raise SimulatorUnavailable(HABITAT_INSTALL)
     if split is None:

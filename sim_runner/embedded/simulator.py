@@ -22,6 +22,11 @@ from sim_runner import nav_env
 from sim_runner.embedded.generate import generate_house
 from sim_runner.embedded.house import SPLIT_BASES, TARGET_MARGIN_M, House
 from sim_runner.embedded.render import render
+from sim_runner.embedded.world_controls import (
+    apply_world_control,
+    check_world_control,
+    recolour_target,
+)
 from sim_runner.nav_env import AgentState, ObjectInstance, Observation, SimCamera, StepResult
 
 DEFAULT_HOUSES_PER_SPLIT = {"train": 40, "val": 20, "test": 20, "video": 120}
@@ -37,7 +42,7 @@ class _Scene:
 
     def __init__(self, scene_id: str, house: House, agent_radius_m: float):
         self.scene_id = scene_id
-        self.house = house
+        self.house = self.base_house = house  # base_house: before a per-episode control
         self.res = house.resolution_m
         self.agent_radius_m = agent_radius_m
         self.occupied = house.height > 0
@@ -123,7 +128,8 @@ class EmbeddedEnv:
     camera: the sensor; agent_radius_m: the disk that collides and the inflation of the
     geodesic fields; resolution_m: house grid cell size; houses_per_split: overrides of
     DEFAULT_HOUSES_PER_SPLIT; cache_houses: scenes kept loaded (least recently used dropped);
-    look_noise: the probability that a room looks like a random room type (generate_house).
+    look_noise: the probability that a room looks like a random room type (generate_house);
+    world_control: one of sim_runner.embedded.world_controls.WORLD_CONTROLS, or None.
     """
 
     name = "embedded"
@@ -138,6 +144,7 @@ class EmbeddedEnv:
         houses_per_split: dict[str, int] | None = None,
         cache_houses: int = 8,
         look_noise: float = 0.0,
+        world_control: str | None = None,
     ):
         if not (math.isfinite(agent_radius_m) and agent_radius_m > 0):
             raise ValueError(f"agent_radius_m must be > 0, got {agent_radius_m}")
@@ -152,6 +159,7 @@ class EmbeddedEnv:
         if not (0.0 <= look_noise <= 1.0):
             raise ValueError(f"look_noise must be in [0, 1], got {look_noise}")
         self.look_noise = float(look_noise)
+        self.world_control = check_world_control(world_control)
         self.cache_houses = max(1, int(cache_houses))
         self._cache: OrderedDict[str, _Scene] = OrderedDict()
         self._scene: _Scene | None = None
@@ -197,13 +205,23 @@ class EmbeddedEnv:
         scene = self._cache.pop(scene_id, None)
         if scene is None:
             house = generate_house(self.scene_seed(scene_id), self.resolution_m, self.look_noise)
+            house = apply_world_control(house, self.world_control)
             scene = _Scene(scene_id, house, self.agent_radius_m)
         self._remember(scene)
 
     def load_house(self, house: House, scene_id: str = "embedded/custom") -> None:
         """Make a given house current (tests, hand-made rooms); replaces a cached scene_id."""
         self._cache.pop(scene_id, None)
+        house = apply_world_control(house, self.world_control)
         self._remember(_Scene(scene_id, house, self.agent_radius_m))
+
+    def set_episode_target(self, category: str) -> None:
+        """Under ``recolour-target``: draw the current house's objects of category in another
+        kind's looks until the next call (the agent calls it at each episode's start); under
+        any other world control, nothing."""
+        if self.world_control == "recolour-target":
+            scene = self._current()
+            scene.house = recolour_target(scene.base_house, category)
 
     def _remember(self, scene: _Scene) -> None:
         self._cache[scene.scene_id] = scene

@@ -1,0 +1,138 @@
+"""World controls: the same house, drawn differently, to ask what a value reads.
+
+Each control turns a generated House into a new House with the same geometry (heights, rooms,
+doors, objects, ids: so the same episodes, the same detections and the same geodesic distances)
+and other colours; generation itself is untouched.
+
+- ``paint-swap``: room looks permuted across room types, consistently within a house: every room
+  of type A takes a look of type B's family (wall colour family, floor pattern), with B = s(A)
+  for a derangement s of the room types drawn once per house from its seed (every bedroom, say,
+  looks like a kitchen). A value that reads paint is misled; one that reads furniture is not.
+- ``recolour-target``: the episode's target drawn in another target kind's looks. Per episode,
+  not per house: for an episode whose target is X, X's objects take the main and accent colours
+  of RECOLOUR_AS[X] (the next class in class order, as the value control ``wrong-category``
+  picks heads), and nothing else changes; the next episode in the same house recolours its own
+  target. A value that finds X by its look loses it.
+
+Helpers of the semantic checks live here too: ``remove_objects`` (the same house without some
+objects: their cells become floor of their room).
+
+The records of a run under a world control carry it in the method label, ``vlv@paint-swap``
+(world_label), beside a value control's ``vlv+shuffled`` (``vlv+shuffled@paint-swap``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from client.vocabulary import CATEGORIES
+from sim_runner.embedded.house import ROOM_TYPES, SURFACE_FLOOR, House, HouseObject
+from sim_runner.embedded.looks import KIND_LOOK, house_tints, hsv, room_look
+
+WORLD_CONTROLS: tuple[str, ...] = ("paint-swap", "recolour-target")
+#: eval --world-control's help.
+WORLD_HELP = (
+    "embedded: draw the houses differently, with the same geometry and episodes; recorded as "
+    "method METHOD@CONTROL. paint-swap: each room type takes another type's looks (walls, "
+    "floors), one swap per house; recolour-target: each episode's target drawn in another "
+    "target class's colours"
+)
+#: The kind whose looks each target class is drawn in under ``recolour-target``.
+RECOLOUR_AS: dict[str, str] = {
+    c: CATEGORIES[(i + 1) % len(CATEGORIES)] for i, c in enumerate(CATEGORIES)
+}
+# The random stream of a house's paint swap: (seed, _PAINT_STREAM), apart from generation's.
+_PAINT_STREAM = 0x5EED_0C01
+
+
+def check_world_control(control: str | None) -> str | None:
+    """control if it is one of WORLD_CONTROLS (or None); ValueError otherwise."""
+    if control is not None and control not in WORLD_CONTROLS:
+        raise ValueError(f"unknown world control {control!r}; expected one of {WORLD_CONTROLS}")
+    return control
+
+
+def world_label(method: str, control: str | None) -> str:
+    """The records' method label of a method run under a world control (None: the method)."""
+    return method if control is None else f"{method}@{check_world_control(control)}"
+
+
+def base_method(label: str) -> str:
+    """The method of a label, its world control dropped: ``vlv+shuffled@paint-swap`` ->
+    ``vlv+shuffled``; ValueError for an unknown control."""
+    method, sep, control = label.partition("@")
+    if sep:
+        check_world_control(control)
+    return method
+
+
+def room_type_derangement(seed: int | None) -> dict[str, str]:
+    """The paint swap of a house seed: room type -> the type whose look it takes, no type
+    keeping its own (a uniformly drawn derangement of ROOM_TYPES)."""
+    rng = np.random.default_rng([0 if seed is None else int(seed), _PAINT_STREAM])
+    types = list(ROOM_TYPES)
+    while True:
+        order = rng.permutation(len(types))
+        if all(int(k) != i for i, k in enumerate(order)):
+            return {t: types[int(k)] for t, k in zip(types, order)}
+
+
+def _copy(house: House, **changes: object) -> House:
+    """A new House: house's fields with changes, its own lists, no renderer cache."""
+    fields = {
+        "doors": list(house.doors),
+        "objects": list(house.objects),
+        "rooms": list(house.rooms),
+        **changes,
+        "render_cache": None,
+        "version": house.version + 1,
+    }
+    return dataclasses.replace(house, **fields)
+
+
+def paint_swap(house: House) -> House:
+    """The house with every room of type A in a look of type s(A) (room_type_derangement of
+    its seed): looks drawn as generation draws them (that family, one tint per house, jittered
+    per room), from the control's own random stream. Geometry arrays are shared, not copied."""
+    swap = room_type_derangement(house.seed)
+    rng = np.random.default_rng([0 if house.seed is None else int(house.seed), _PAINT_STREAM, 1])
+    tints = house_tints(rng)
+    rooms = [dataclasses.replace(r, look=room_look(rng, swap[r.kind], tints)) for r in house.rooms]
+    return _copy(house, rooms=rooms)
+
+
+def recolour_target(house: House, category: str) -> House:
+    """The house with the objects of category drawn in RECOLOUR_AS[category]'s colours: those
+    of the house's first object of that class, else the class's base family (KIND_LOOK)."""
+    if category not in CATEGORIES:
+        raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES}")
+    other = RECOLOUR_AS[category]
+    donor = next((o for o in house.objects if o.category == other), None)
+    if donor is not None:
+        rgb, accent = donor.rgb, donor.accent_rgb
+    else:
+        rgb, accent = hsv(*KIND_LOOK[other][0]), hsv(*KIND_LOOK[other][1])
+    objects: list[HouseObject] = [
+        dataclasses.replace(o, rgb=rgb, accent_rgb=accent) if o.category == category else o
+        for o in house.objects
+    ]
+    return _copy(house, objects=objects)
+
+
+def remove_objects(house: House, object_ids: set[int] | frozenset[int]) -> House:
+    """The house without these objects: their cells become floor (height 0, no instance or
+    category) of the room they stand in, so a view shows the floor and whatever was behind
+    them. The object list keeps them (ids index the renderer's palette)."""
+    gone = np.isin(house.instance, np.fromiter(object_ids, np.int64, len(object_ids)))
+    height, surface = house.height.copy(), house.surface.copy()
+    instance, semantic = house.instance.copy(), house.semantic.copy()
+    height[gone], surface[gone], instance[gone], semantic[gone] = 0.0, SURFACE_FLOOR, -1, -1
+    return _copy(house, height=height, surface=surface, instance=instance, semantic=semantic)
+
+
+def apply_world_control(house: House, control: str | None) -> House:
+    """The house a simulator under control loads: paint-swapped for ``paint-swap``; as it is
+    otherwise (``recolour-target`` recolours per episode: recolour_target)."""
+    return paint_swap(house) if check_world_control(control) == "paint-swap" else house
