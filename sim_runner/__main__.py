@@ -25,8 +25,10 @@ from client import Client
 from client.grid import OccupancyGrid
 from sim_runner.agent import AgentConfig
 from sim_runner.calibrate import calibrate
+from sim_runner.commands import semantic_checks
 from sim_runner.controls import VALUE_CONTROLS, control_label, parse_label
 from sim_runner.embedded import EmbeddedEnv
+from sim_runner.embedded.world_controls import WORLD_CONTROLS, WORLD_HELP, base_method, world_label
 from sim_runner.episodes import generate_episodes, save_episodes
 from sim_runner.launcher import spawn_server
 from sim_runner.metrics import summarise
@@ -147,6 +149,7 @@ def run_methods(
     """
     records = []
     model = None
+    world = getattr(args, "world_control", None)
     for group in _server_groups(methods):
         strong = group == ["strong_supervision"]
         if strong and not (args.strong_checkpoint or args.strong_server):
@@ -175,8 +178,8 @@ def run_methods(
                     )
                 distances = (stop_distances or {}).get(method if control is None else "vlv", {})
                 config = AgentConfig(
-                    method=method,
-                    preset=SERVER_METHOD.get(method, "vlv" if control else None),
+                    method=world_label(method, world),
+                    preset=SERVER_METHOD.get(method, "vlv" if control else world and method),
                     stop=stop,
                     stop_distances_m=distances,
                     max_steps=getattr(args, "max_steps", None),
@@ -187,7 +190,7 @@ def run_methods(
                 job = Job(args.env_factory, url, config, args.seed)
                 records += run_episodes(job, episodes, workers, desc=method, on_ray=on_ray)
     order = {e.episode_id: i for i, e in enumerate(episodes)}
-    records.sort(key=lambda r: (methods.index(r.method), order[r.episode_id]))
+    records.sort(key=lambda r: (methods.index(base_method(r.method)), order[r.episode_id]))
     return records, model
 
 
@@ -200,7 +203,8 @@ def _server_groups(methods: list[str]) -> list[list[str]]:
 def run_config(args, methods, stop, workers, model, env, meta, episodes, wall) -> dict:
     max_steps = getattr(args, "max_steps", None) or env.success.max_steps
     return {
-        "methods": methods,
+        "methods": [world_label(m, getattr(args, "world_control", None)) for m in methods],
+        "world_control": getattr(args, "world_control", None),
         "stop": stop,
         "split": meta.get("split"),
         "episodes": len(episodes),
@@ -442,6 +446,7 @@ def _eval_parser(sub: Any) -> None:
         "the mean of the five heads; shuffled: the 12 values permuted; untrained: the "
         "untrained network (a second spawned server)",
     )
+    e.add_argument("--world-control", choices=WORLD_CONTROLS, help=WORLD_HELP)
     _run_options(e, "test", "eval", "50; quick 9")
     e.add_argument(
         "--stop",
@@ -542,6 +547,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_report)
 
     add_learning_commands(sub)
+    semantic_checks.register(sub)
     return p
 
 

@@ -1,0 +1,112 @@
+"""``semantic-checks``: does a model's value see the target object, or the room's paint?
+
+    python -m sim_runner semantic-checks --out benchmarks/results/semantic-checks/before/noise-0
+    python -m sim_runner semantic-checks --look-noise 1 --checkpoint data/train/vlv-qnet.pt --out X
+
+On views of validation houses where a target object is visible but too small to be detected,
+the change of the target head's value when the object is taken out of the view (against the
+other heads' change), and when the rooms' looks are swapped across room types; with 95%
+intervals that resample houses (sim_runner.learning.analysis.semantic_checks).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from pathlib import Path
+
+NAME = "semantic-checks"
+HELP = "does the value see the target object or the room's paint? (two counterfactuals)"
+
+
+def _probability(text: str) -> float:
+    from sim_runner.simulators import look_noise_arg
+
+    return look_noise_arg(text)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The command's options."""
+    parser.add_argument("--checkpoint", type=Path, help="default: the shipped model")
+    parser.add_argument(
+        "--split", choices=("val", "train"), default="val", help="houses (never test)"
+    )
+    parser.add_argument("--houses", type=int, help="the split's first houses (default: all)")
+    parser.add_argument("--points-per-house", type=int, default=16, help="panoramas per house")
+    parser.add_argument(
+        "--views-per-house", type=int, default=15, help="at most this many views per house"
+    )
+    parser.add_argument(
+        "--look-noise",
+        type=_probability,
+        default=0.0,
+        help="the probability that a room looks like a random room type",
+    )
+    parser.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
+    parser.add_argument(
+        "--min-share",
+        type=float,
+        default=0.003,
+        help="the target's smallest share of the image to count as visible",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the places")
+    parser.add_argument("--resamples", type=int, default=5000, help="bootstrap resamples")
+    parser.add_argument(
+        "--out", type=Path, help="folder of semantic-checks.json, views.csv and the plots"
+    )
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the command to a parser's subcommands (until the command registry does)."""
+    parser = subparsers.add_parser(NAME, help=HELP)
+    add_arguments(parser)
+    parser.set_defaults(func=run)
+
+
+def command_line(args: argparse.Namespace) -> str:
+    """The command that reproduces a run of these options."""
+    parts = ["python", "-m", "sim_runner", NAME]
+    for option in (
+        "checkpoint", "split", "houses", "points_per_house", "views_per_house", "look_noise",
+        "resolution", "min_share", "seed", "resamples", "out",
+    ):  # fmt: skip
+        value = getattr(args, option)
+        if value is not None:
+            parts += [f"--{option.replace('_', '-')}", str(value)]
+    return shlex.join(parts)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the checks, print the verdict and the per-class figures, write the files."""
+    from client.vocabulary import CATEGORIES
+    from sim_runner.learning.analysis.semantic_checks import CheckSettings, semantic_checks
+
+    settings = CheckSettings(
+        split=args.split,
+        houses=args.houses,
+        points_per_house=args.points_per_house,
+        views_per_house=args.views_per_house,
+        look_noise=args.look_noise,
+        resolution=args.resolution,
+        seed=args.seed,
+        min_share=args.min_share,
+        resamples=args.resamples,
+    )
+    summary = semantic_checks(
+        args.checkpoint, args.out, settings, progress=True, command=command_line(args)
+    )
+    print(f"{summary['checkpoint']}, look noise {args.look_noise}: {summary['verdict']}")
+    print(f"{'class':<13} {'views':>5} {'houses':>6} {'object':>8} {'others':>8} {'paint':>7}")
+    for name in ("overall", *CATEGORIES):
+        b = summary["overall"] if name == "overall" else summary["by_category"][name]
+        if "object_target" not in b:
+            print(f"{name:<13} {b['views']:>5} {b['houses']:>6}")
+            continue
+        figures = [b[k]["mean"] for k in ("object_target", "object_others", "paint_target")]
+        print(
+            f"{name:<13} {b['views']:>5} {b['houses']:>6} {figures[0]:>+8.3f} "
+            f"{figures[1]:>+8.3f} {figures[2]:>7.3f}"
+        )
+    if args.out is not None:
+        print(f"wrote {args.out}")
+    return 0

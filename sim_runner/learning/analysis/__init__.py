@@ -1,0 +1,1 @@
+"""Probes and maps: what a trained value says."""

@@ -1,0 +1,172 @@
+"""The semantic checks (sim_runner.learning.analysis.semantic_checks).
+
+Synthetic values with known answers: one whose heads read only their own class's pixels (each
+target class painted a pure colour nothing else has) sees the object and no paint; one that
+reads the mean colour of the image sees paint and no object. The counterfactual view has no
+pixel of the removed object; the command writes its files from the shipped model.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from client.vocabulary import CATEGORIES
+from service.policy.topological_graph import ScoreWeights
+from sim_runner.__main__ import main
+from sim_runner.detector import GroundTruthDetector
+from sim_runner.embedded import EmbeddedEnv, House, generate_house
+from sim_runner.embedded.house import split_seeds
+from sim_runner.embedded.render import render
+from sim_runner.learning.analysis.semantic_checks import (
+    DETECTION_THRESHOLD,
+    CheckSettings,
+    find_views,
+    measure,
+    run_checks,
+    summarise,
+    undetected_share,
+    variant_houses,
+    verdict,
+)
+from sim_runner.nav_env import SimCamera
+
+CAM = SimCamera(width=96, height=96)
+#: One pure colour per class: each has a zero channel no wall, floor or other furniture has.
+PURE = {
+    "bed": (1.0, 0.0, 1.0),
+    "chair": (0.0, 1.0, 1.0),
+    "couch": (1.0, 1.0, 0.0),
+    "dining_table": (1.0, 0.0, 0.0),
+    "toilet": (0.0, 1.0, 0.0),
+}
+
+
+def pure_house(seed: int) -> House:
+    """A generated house with every target object in its class's PURE colour."""
+    house = generate_house(seed)
+    objects = [
+        dataclasses.replace(o, rgb=PURE[o.category], accent_rgb=PURE[o.category])
+        if o.category
+        else o
+        for o in house.objects
+    ]
+    return dataclasses.replace(house, objects=objects, render_cache=None, version=1)
+
+
+def pixels_of(images) -> np.ndarray:
+    """(B, classes): share of each image's pixels in each class's PURE colour pattern."""
+    out = []
+    for image in images:
+        z = image == 0
+        lit = ~z
+        masks = [
+            z[..., 1] & lit[..., 0] & lit[..., 2],
+            z[..., 0] & lit[..., 1] & lit[..., 2],
+            z[..., 2] & lit[..., 0] & lit[..., 1],
+            z[..., 1] & z[..., 2] & lit[..., 0],
+            z[..., 0] & z[..., 2] & lit[..., 1],
+        ]
+        out.append([m.mean() for m in masks])
+    return np.array(out)
+
+
+def object_reader(images) -> np.ndarray:
+    """Each head: 10 x its own class's share of the image."""
+    return 10.0 * pixels_of(images)
+
+
+def paint_reader(images) -> np.ndarray:
+    """Every head: the image's mean brightness (0-1)."""
+    mean = np.array([image.mean() / 255.0 for image in images])
+    return np.repeat(mean[:, None], len(CATEGORIES), axis=1)
+
+
+@pytest.fixture(scope="module")
+def views_and_houses():
+    env = EmbeddedEnv(camera=CAM)
+    rng = np.random.default_rng(0)
+    out = []
+    for i, seed in enumerate(split_seeds("val", 3)):
+        house = pure_house(seed)
+        views = find_views(env, f"embedded/val/{i:04d}", house, rng, points=6, max_views=12)
+        out.append((house, views))
+    assert sum(len(v) for _, v in out) >= 6
+    return out
+
+
+def checks(views_and_houses, value_fn):
+    views = [v for _, vs in views_and_houses for v in vs]
+    values = np.concatenate([measure(h, vs, value_fn, CAM) for h, vs in views_and_houses])
+    return views, values, summarise(views, values, resamples=500)
+
+
+def test_undetected_views_are_seen_but_not_detected(views_and_houses) -> None:
+    assert ScoreWeights().detection_threshold == DETECTION_THRESHOLD  # the server's
+    share = undetected_share()
+    d = GroundTruthDetector()
+    assert 1.0 - math.exp(-share / d.scale) == pytest.approx(0.5 - 2 * d.noise)
+    for house, views in views_and_houses:
+        for v in views:
+            obs = render(house, v.x, v.y, v.heading_rad, CAM)
+            counts = [(obs.instance == i).mean() for i in v.object_ids]
+            assert max(counts) == pytest.approx(v.share) and 0.003 <= v.share < share
+            # Every instance of the class in view is listed.
+            shown = set(np.unique(obs.instance[obs.semantic == CATEGORIES.index(v.category)]))
+            assert shown == set(v.object_ids)
+
+
+def test_the_counterfactual_view_has_no_pixel_of_the_object(views_and_houses) -> None:
+    for house, views in views_and_houses:
+        for v, (with_, without, _) in zip(views, variant_houses(house, views), strict=True):
+            a = render(with_, v.x, v.y, v.heading_rad, CAM)
+            b = render(without, v.x, v.y, v.heading_rad, CAM)
+            assert np.isin(a.instance, v.object_ids).any()
+            assert not np.isin(b.instance, v.object_ids).any()
+            # Nor of any object of its class (one it hid would show otherwise).
+            assert (b.semantic != CATEGORIES.index(v.category)).all()
+
+
+def test_a_value_reading_the_target_sees_the_object_not_the_paint(views_and_houses) -> None:
+    views, values, summary = checks(views_and_houses, object_reader)
+    overall = summary["overall"]
+    assert overall["object_target"]["lo"] > 0 and overall["object_specific"]["lo"] > 0
+    assert overall["paint_target"]["mean"] == 0.0  # paint changes no object's pixels
+    assert "reads the object" in verdict(overall)
+    # Without its object the target head reads nothing: the class's pixels are all gone.
+    heads = [CATEGORIES.index(v.category) for v in views]
+    assert (values[np.arange(len(views)), 1, heads] == 0).all()
+    assert (values[np.arange(len(views)), 0, heads] >= 10 * 0.003).all()
+
+
+def test_a_value_reading_paint_sees_the_paint_not_the_object(views_and_houses) -> None:
+    _, _, summary = checks(views_and_houses, paint_reader)
+    overall = summary["overall"]
+    assert overall["paint_target"]["lo"] > 0.005
+    assert overall["object_specific"]["mean"] == pytest.approx(0.0, abs=1e-12)
+    assert verdict(overall).endswith("the value reads paint")
+
+
+def test_the_checks_refuse_test_houses() -> None:
+    with pytest.raises(ValueError, match="never 'test'"):
+        run_checks(object_reader, CheckSettings(split="test"))
+
+
+def test_the_command_writes_its_files_from_the_shipped_model(tmp_path: Path) -> None:
+    out = tmp_path / "checks"
+    args = ["semantic-checks", "--houses", "2", "--points-per-house", "3", "--resolution", "64"]
+    assert main([*args, "--resamples", "200", "--out", str(out)]) == 0
+    summary = json.loads((out / "semantic-checks.json").read_text())
+    assert summary["trained"] and summary["settings"]["houses"] == 2
+    assert summary["command"].startswith("python -m sim_runner semantic-checks --split val")
+    with (out / "views.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == summary["overall"]["views"] > 0
+    assert {r["category"] for r in rows} <= set(CATEGORIES)
+    assert (out / "effects.png").stat().st_size > 0 and (out / "contact-sheet.png").exists()
