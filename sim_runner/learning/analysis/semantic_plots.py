@@ -8,6 +8,7 @@ imported inside the functions (rendered with FigureCanvasAgg, no pyplot).
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -53,9 +54,8 @@ def effects_plot(summary: dict[str, Any], path: Path) -> Path:
     ax.set_ylabel("change of the value")
     ax.legend(fontsize=8, loc="upper left")
     settings = summary.get("settings", {})
-    ax.set_title(
-        f"look noise {settings.get('look_noise')}: {summary.get('verdict', '')}", fontsize=7.5
-    )
+    title = f"look noise {settings.get('look_noise')}: {summary.get('verdict', '')}"
+    ax.set_title(textwrap.fill(title, 120), fontsize=8)
     fig.tight_layout()
     return save_figure(fig, path)
 
