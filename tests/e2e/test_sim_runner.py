@@ -334,3 +334,21 @@ def test_eval_runs_value_controls_beside_the_method(base_url: str, tmp_path: Pat
     assert config["value_controls"] == ["untrained"]
     # The main server is the test's; the one spawned served the untrained network.
     assert len(list(out.glob("server-*.log"))) == 1 and "(spawned" in done.stderr
+
+
+def test_eval_runs_under_a_world_control(base_url: str, tmp_path: Path) -> None:
+    """eval --world-control: the records under METHOD@CONTROL, the control in the run's config,
+    and a method that never looks at colour acting as in the plain houses."""
+    runs = {}
+    for name, extra in (("plain", ()), ("paint", ("--world-control", "paint-swap"))):
+        out = tmp_path / name
+        args = ("--episodes", "1", "--split", "val", "--max-steps", "40")
+        done = run_eval(base_url, out, *args, "--method", "detection_seeker", *extra)
+        assert done.returncode == 0, done.stderr[-3000:]
+        runs[name] = (records(out), json.loads((out / "summary.json").read_text())["config"])
+    (plain,), config = runs["plain"]
+    (paint,), paint_config = runs["paint"]
+    assert paint.method == "detection_seeker@paint-swap" and plain.method == "detection_seeker"
+    assert paint_config["world_control"] == "paint-swap" and config["world_control"] is None
+    assert paint_config["methods"] == ["detection_seeker@paint-swap"]
+    assert paint.actions == plain.actions and paint.episode_id == plain.episode_id
