@@ -8,6 +8,8 @@ and other colours; generation itself is untouched.
   of type A takes a look of type B's family (wall colour family, floor pattern), with B = s(A)
   for a derangement s of the room types drawn once per house from its seed (every bedroom, say,
   looks like a kitchen). A value that reads paint is misled; one that reads furniture is not.
+  The swap goes by room type, whatever look the room had: under look noise a room's noisy look
+  is replaced too.
 - ``recolour-target``: the episode's target drawn in another target kind's looks. Per episode,
   not per house: for an episode whose target is X, X's objects take the main and accent colours
   of RECOLOUR_AS[X] (the next class in class order, as the value control ``wrong-category``
