@@ -142,6 +142,8 @@ class EpisodeController:
         self.log = EpisodeLog(episode, self.cfg.method, self.cfg.stop)
         t0 = time.perf_counter()
         self.env.load(episode.scene_id)
+        if hasattr(self.env, "set_episode_target"):  # a world control of the embedded houses
+            self.env.set_episode_target(episode.category)
         self.obs = self.env.reset(start_state(episode))
         self.log.add_time("render", t0)
         state = self.env.state

@@ -20,6 +20,7 @@ from client import Client
 from service.inference.runtimes.names import AUTO
 from sim_runner.agent import AgentConfig
 from sim_runner.calibrate import calibrate
+from sim_runner.embedded.world_controls import base_method, world_label
 from sim_runner.episodes import Episode, save_episodes
 from sim_runner.launcher import spawn_server
 from sim_runner.metrics import EpisodeRecord, summarise
@@ -42,7 +43,8 @@ class EvalOptions:
 
     sim: the simulator and the episodes (count, file, split); seed: which episodes are drawn,
     and the agent's per-episode seeds; methods: the records' method labels in order (a value
-    control's as ``vlv+CONTROL``); stop: oracle, policy or none (calibration: the whole search
+    control's as ``vlv+CONTROL``; under a world control, sim.world_control, each record's
+    label gains ``@CONTROL``); stop: oracle, policy or none (calibration: the whole search
     is recorded); workers: episodes at a time (None: 1, or on Ray its CPUs); ray: None, "local"
     or a Ray address; out: the run folder (None: runs/<kind>-<time>); max_steps: the actions
     per episode (None: the simulator's); view: print the first episode's live-view address;
@@ -149,6 +151,7 @@ def run_methods(
     with its own model, so it gets a second server (--strong-checkpoint or --strong-server).
     """
     methods = list(options.methods)
+    world = options.sim.world_control
     records: list[EpisodeRecord] = []
     model = None
     for group in _server_groups(methods):
@@ -181,8 +184,8 @@ def run_methods(
                     untrained_url = extra.enter_context(untrained)
                 distances = (stop_distances or {}).get(method if control is None else "vlv", {})
                 config = AgentConfig(
-                    method=method,
-                    preset=SERVER_METHOD.get(method, "vlv" if control else None),
+                    method=world_label(method, world),
+                    preset=SERVER_METHOD.get(method, "vlv" if control else world and method),
                     stop=options.stop,
                     stop_distances_m=distances,
                     max_steps=options.max_steps,
@@ -193,7 +196,7 @@ def run_methods(
                 job = Job(run.factory, url, config, options.seed)
                 records += run_episodes(job, run.episodes, workers, desc=method, on_ray=on_ray)
     order = {e.episode_id: i for i, e in enumerate(run.episodes)}
-    records.sort(key=lambda r: (methods.index(r.method), order[r.episode_id]))
+    records.sort(key=lambda r: (methods.index(base_method(r.method)), order[r.episode_id]))
     return records, model
 
 
@@ -211,7 +214,8 @@ def run_config(
     max_steps = options.max_steps or env.success.max_steps
     strong = options.strong_checkpoint
     return {
-        "methods": list(options.methods),
+        "methods": [world_label(m, options.sim.world_control) for m in options.methods],
+        "world_control": options.sim.world_control,
         "stop": options.stop,
         "split": run.meta.get("split"),
         "episodes": len(run.episodes),

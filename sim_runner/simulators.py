@@ -50,7 +50,8 @@ class SimOptions:
     scenes_dir, scenes, category_table: habitat (see the module's docstring); episodes_file:
     an episode file (embedded: one ``sim_runner episodes`` wrote; habitat: a habitat-lab
     ObjectNav split, required); episodes: how many (None: a command's default, or all of the
-    file); split: which houses (embedded), or the name a habitat dataset's scenes go under.
+    file); split: which houses (embedded), or the name a habitat dataset's scenes go under;
+    world_control: embedded, one of sim_runner.embedded.world_controls.WORLD_CONTROLS or None.
     """
 
     sim: str = "embedded"
@@ -64,6 +65,7 @@ class SimOptions:
     episodes_file: Path | None = None
     episodes: int | None = None
     split: str | None = None
+    world_control: str | None = None
 
     @property
     def camera(self) -> SimCamera:
@@ -98,8 +100,12 @@ def read_habitat_split(options: SimOptions) -> ObjectNavSplit:
 def env_factory(options: SimOptions, split: ObjectNavSplit | None = None) -> EnvFactory:
     """A picklable factory of the --sim environment (workers build their own)."""
     camera = options.camera
+    world = options.world_control
     if options.sim == "embedded":
-        return functools.partial(EmbeddedEnv, camera=camera, look_noise=options.look_noise)
+        extra = {"world_control": world} if world else {}
+        return functools.partial(EmbeddedEnv, camera=camera, look_noise=options.look_noise, **extra)
+    if world:
+        raise SimulatorUnavailable(f"--world-control {world} draws embedded houses: --sim embedded")
     if importlib.util.find_spec("habitat_sim") is None:
         raise SimulatorUnavailable(HABITAT_INSTALL)
     if split is None:

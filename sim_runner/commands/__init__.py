@@ -36,6 +36,7 @@ COMMANDS: dict[str, str] = {
     "probe": "sim_runner.commands.probe",
     "videos": "sim_runner.commands.videos",
     "runtime-panoramas": "sim_runner.commands.runtime_panoramas",
+    "semantic-checks": "sim_runner.commands.semantic_checks",
 }
 
 

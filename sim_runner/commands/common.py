@@ -85,6 +85,7 @@ def sim_options(
     episodes_file: Path | None = None,
     episodes: int | None = None,
     split: str | None = None,
+    world_control: str | None = None,
 ) -> SimOptions:
     """The SimOptions of a command's parsed options: those add_scene_options added, the camera
     (--resolution, --hfov: add_sim_options, or the command's own), and the episodes the
@@ -101,6 +102,7 @@ def sim_options(
         episodes_file=episodes_file,
         episodes=episodes,
         split=split,
+        world_control=world_control,
     )
 
 
@@ -152,11 +154,18 @@ def eval_options(
     view: bool = False,
     stop_distances: Path | None = None,
     value_controls: tuple[str, ...] = (),
+    world_control: str | None = None,
 ) -> EvalOptions:
     """The EvalOptions of eval's or calibrate's parsed options (add_sim_options,
     add_server_options, add_run_options); the rest, which the two commands choose
     differently, as arguments."""
-    sim = sim_options(args, episodes_file=args.episodes_file, episodes=episodes, split=args.split)
+    sim = sim_options(
+        args,
+        episodes_file=args.episodes_file,
+        episodes=episodes,
+        split=args.split,
+        world_control=world_control,
+    )
     return EvalOptions(
         sim=sim,
         methods=tuple(methods),

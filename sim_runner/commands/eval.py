@@ -17,6 +17,7 @@ from sim_runner.commands.common import (
     eval_options,
     positive_int,
 )
+from sim_runner.embedded.world_controls import WORLD_CONTROLS, WORLD_HELP
 from sim_runner.evaluation import METHODS, EvalOptions, evaluate
 from sim_runner.value_controls import VALUE_CONTROLS, control_label
 
@@ -41,6 +42,7 @@ def add_arguments(e: argparse.ArgumentParser) -> None:
         "the mean of the five heads; shuffled: the 12 values permuted; untrained: the "
         "untrained network (a second spawned server)",
     )
+    e.add_argument("--world-control", choices=WORLD_CONTROLS, help=WORLD_HELP)
     add_run_options(e, "test", "eval", "50; quick 9")
     e.add_argument(
         "--stop",
@@ -91,6 +93,7 @@ def options(args: argparse.Namespace) -> EvalOptions:
         view=args.view,
         stop_distances=args.stop_distances,
         value_controls=tuple(controls),
+        world_control=args.world_control,
     )
 
 
