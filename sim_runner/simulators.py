@@ -9,19 +9,21 @@
   ``*.scene_dataset_config.json`` (default: the episodes' own), ``--scenes`` keeps some scenes.
   Episodes are judged as habitat-lab's ObjectNav judges them (distance to the goals' view
   points, 0.1 m, 500 steps).
+
+A command's options become a SimOptions in sim_runner.commands.common (add_sim_options,
+add_scene_options, sim_options); nothing here reads a command line.
 """
 
 from __future__ import annotations
 
-import argparse
 import functools
 import importlib.util
-import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sim_runner.embedded import DEFAULT_WORLD, WORLDS, EmbeddedEnv
+from sim_runner.embedded import DEFAULT_WORLD, EmbeddedEnv
 from sim_runner.episodes import Episode, generate_episodes, load_episodes
 from sim_runner.habitat_categories import read_category_table
 from sim_runner.nav_env import NavEnv, SimCamera
@@ -40,69 +42,42 @@ class SimulatorUnavailable(RuntimeError):
     """The chosen simulator, or the data it needs, is not there; the message says what."""
 
 
-def add_sim_options(parser: argparse.ArgumentParser) -> None:
-    """--sim, --scene-dataset, --scenes-dir, --scenes, --category-table, the camera, --seed."""
-    add_scene_options(parser)
-    parser.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
-    parser.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
-    parser.add_argument("--seed", type=int, default=0, help="which episodes are drawn")
+@dataclass(frozen=True)
+class SimOptions:
+    """The simulator a command drives and where its episodes come from.
+
+    sim: "embedded" or "habitat"; resolution, hfov: the camera (square images); look_noise:
+    embedded, the chance that a room looks like a random room type; scene_dataset,
+    scenes_dir, scenes, category_table: habitat (see the module's docstring); episodes_file:
+    an episode file (embedded: one ``sim_runner episodes`` wrote; habitat: a habitat-lab
+    ObjectNav split, required); episodes: how many (None: a command's default, or all of the
+    file); split: which houses (embedded), or the name a habitat dataset's scenes go under;
+    world_control: embedded, one of sim_runner.embedded.world_controls.WORLD_CONTROLS or None;
+    world: embedded, the houses' looks, one of sim_runner.embedded.WORLDS.
+    """
+
+    sim: str = "embedded"
+    resolution: int = 128
+    hfov: float = 90.0
+    look_noise: float = 0.0
+    scene_dataset: Path | None = None
+    scenes_dir: Path | None = None
+    scenes: tuple[str, ...] | None = None
+    category_table: Path | None = None
+    episodes_file: Path | None = None
+    episodes: int | None = None
+    split: str | None = None
+    world_control: str | None = None
+    world: str = DEFAULT_WORLD
+
+    @property
+    def camera(self) -> SimCamera:
+        return SimCamera(width=self.resolution, height=self.resolution, hfov_deg=self.hfov)
 
 
-def add_scene_options(parser: argparse.ArgumentParser) -> None:
-    """--sim, --scene-dataset, --scenes-dir, --scenes and --category-table."""
-    parser.add_argument("--sim", choices=SIMULATORS, default="embedded", help="the simulator")
-    parser.add_argument(
-        "--scene-dataset", type=Path, help="habitat: the *.scene_dataset_config.json"
-    )
-    parser.add_argument(
-        "--scenes-dir", type=Path, help="habitat: the folder the dataset's scene ids are under"
-    )
-    parser.add_argument(
-        "--scenes", action="append", help="habitat: keep only these scenes (repeatable)"
-    )
-    parser.add_argument(
-        "--look-noise",
-        type=look_noise_arg,
-        default=0.0,
-        help="embedded: the probability that a room looks like a random room type (0: every "
-        "room has its type's look; 1: looks say nothing, only furniture and layout do)",
-    )
-    parser.add_argument(
-        "--world",
-        choices=WORLDS,
-        default=DEFAULT_WORLD,
-        help="embedded: the houses' looks (classic: each room type has its own walls and floor, "
-        "each furniture kind its own colours; contents: walls, floors and furniture colours "
-        "from pools shared by every type, so rooms are told by their furniture and furniture by "
-        "its shape and texture; the same houses, furniture footprints and episodes)",
-    )
-    parser.add_argument(
-        "--category-table",
-        type=Path,
-        help="habitat: the scene dataset's category table (habitat-sim's "
-        "hm3dsem_category_mappings.tsv or matterport_category_mappings.tsv), to know its raw "
-        "object labels (default: exact names only)",
-    )
-
-
-def look_noise_arg(text: str) -> float:
-    """argparse type of --look-noise: a probability."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"a probability in [0, 1], got {text!r}")
-    return value
-
-
-def camera_of(args: argparse.Namespace) -> SimCamera:
-    return SimCamera(width=args.resolution, height=args.resolution, hfov_deg=args.hfov)
-
-
-def read_habitat_split(args: argparse.Namespace) -> ObjectNavSplit:
+def read_habitat_split(options: SimOptions) -> ObjectNavSplit:
     """The --episodes-file ObjectNav split, filtered by --scenes and cut to --episodes."""
-    path = getattr(args, "episodes_file", None)
+    path = options.episodes_file
     if path is None:
         raise SimulatorUnavailable(
             "--sim habitat needs --episodes-file: a habitat-lab ObjectNav split file "
@@ -116,41 +91,47 @@ def read_habitat_split(args: argparse.Namespace) -> ObjectNavSplit:
         )
     split = read_objectnav(
         path,
-        scenes_dir=args.scenes_dir,
-        scenes=args.scenes,
-        limit=getattr(args, "episodes", None),
+        scenes_dir=options.scenes_dir,
+        scenes=options.scenes,
+        limit=options.episodes,
     )
     if not split.episodes:
         raise SimulatorUnavailable(f"{path} has no episode of bed, chair, couch or toilet here")
     return split
 
 
-def env_factory(args: argparse.Namespace, split: ObjectNavSplit | None = None) -> EnvFactory:
+def env_factory(options: SimOptions, split: ObjectNavSplit | None = None) -> EnvFactory:
     """A picklable factory of the --sim environment (workers build their own)."""
-    camera = camera_of(args)
-    if args.sim == "embedded":
-        noise = getattr(args, "look_noise", 0.0)
-        world = getattr(args, "world", DEFAULT_WORLD)
-        if world != "classic" and noise > 0:
-            raise SimulatorUnavailable("--look-noise applies to --world classic only")
-        return functools.partial(EmbeddedEnv, camera=camera, look_noise=noise, world=world)
+    camera = options.camera
+    world = options.world_control
+    if options.sim == "embedded":
+        extra = {"world_control": world} if world else {}
+        if options.world != DEFAULT_WORLD:
+            if options.look_noise > 0:
+                raise SimulatorUnavailable("--look-noise applies to --world classic only")
+            if world == "paint-swap":
+                raise SimulatorUnavailable("--world-control paint-swap applies to --world classic")
+            extra["world"] = options.world
+        return functools.partial(EmbeddedEnv, camera=camera, look_noise=options.look_noise, **extra)
+    if world:
+        raise SimulatorUnavailable(f"--world-control {world} draws embedded houses: --sim embedded")
     if importlib.util.find_spec("habitat_sim") is None:
         raise SimulatorUnavailable(HABITAT_INSTALL)
     if split is None:
-        split = read_habitat_split(args)
+        split = read_habitat_split(options)
     missing = [s for s in split.scenes if not Path(s).exists()]
-    if missing and not (args.scene_dataset or split.scene_dataset_config):
+    if missing and not (options.scene_dataset or split.scene_dataset_config):
         raise SimulatorUnavailable(
             f"scene {missing[0]} is not there ({len(missing)} of {len(split.scenes)} missing): "
             "pass --scenes-dir (the folder of the dataset's scenes) or --scene-dataset"
         )
     from sim_runner.habitat_env import HabitatEnv
 
-    config = str(args.scene_dataset) if args.scene_dataset else split.scene_dataset_config
-    table = getattr(args, "category_table", None)
+    config = str(options.scene_dataset) if options.scene_dataset else split.scene_dataset_config
+    table = options.category_table
     if table is not None and not Path(table).is_file():
         raise SimulatorUnavailable(f"--category-table {table}: no such file")
-    split_name = getattr(args, "split", None) or "test"
+    split_name = options.split or "test"
     return functools.partial(
         HabitatEnv,
         {split_name: split.scenes},
@@ -162,27 +143,27 @@ def env_factory(args: argparse.Namespace, split: ObjectNavSplit | None = None) -
 
 
 def episodes_for(
-    args: argparse.Namespace, default_count: int
+    options: SimOptions, seed: int, default_count: int
 ) -> tuple[EnvFactory, list[Episode], dict[str, Any]]:
     """The factory, the episodes and their metadata for a command's options.
 
-    Embedded: --episodes-file (ours), else --episodes generated for --split with --seed.
-    Habitat: the --episodes-file ObjectNav split (first --episodes in file order).
+    Embedded: the episodes file (ours), else episodes generated for the split with seed.
+    Habitat: the episodes file's ObjectNav split (its first `episodes` in file order).
     """
-    if args.sim == "habitat":
-        split = read_habitat_split(args)
+    if options.sim == "habitat":
+        split = read_habitat_split(options)
         meta = {
-            "split": getattr(args, "split", None),
+            "split": options.split,
             "simulator": "habitat",
-            "dataset": str(args.episodes_file),
-            "scenes_dir": str(args.scenes_dir) if args.scenes_dir else None,
+            "dataset": str(options.episodes_file),
+            "scenes_dir": str(options.scenes_dir) if options.scenes_dir else None,
             "skipped_categories": split.skipped,
         }
-        return env_factory(args, split), split.episodes, meta
-    factory = env_factory(args)
-    if getattr(args, "episodes_file", None):
-        episodes, meta = load_episodes(args.episodes_file)
-        return factory, (episodes[: args.episodes] if args.episodes else episodes), meta
-    count = args.episodes or default_count
-    meta = {"split": args.split, "seed": args.seed, "simulator": "embedded"}
-    return factory, generate_episodes(factory(), args.split, count, args.seed), meta
+        return env_factory(options, split), split.episodes, meta
+    factory = env_factory(options)
+    if options.episodes_file:
+        episodes, meta = load_episodes(options.episodes_file)
+        return factory, (episodes[: options.episodes] if options.episodes else episodes), meta
+    count = options.episodes or default_count
+    meta = {"split": options.split, "seed": seed, "simulator": "embedded"}
+    return factory, generate_episodes(factory(), options.split, count, seed), meta

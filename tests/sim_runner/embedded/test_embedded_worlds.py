@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sim_runner.commands.common import add_sim_options, sim_options
 from sim_runner.embedded import EmbeddedEnv, generate_house
 from sim_runner.embedded import furniture_shapes as shapes
 from sim_runner.embedded.house import (
@@ -23,9 +24,10 @@ from sim_runner.embedded.house import (
 from sim_runner.embedded.looks import KIND_LOOK, KINDS, POOL_FLOORS, POOL_WALLS, ContentsLooks
 from sim_runner.embedded.render import render, render_surfaces
 from sim_runner.embedded.textures import STYLES
+from sim_runner.embedded.world_controls import recolour_target
 from sim_runner.episodes import generate_episodes
 from sim_runner.nav_env import SimCamera
-from sim_runner.simulators import SimulatorUnavailable, add_sim_options, env_factory
+from sim_runner.simulators import SimulatorUnavailable, env_factory
 
 SEEDS = split_seeds("train", 12)
 
@@ -192,24 +194,44 @@ def test_a_contents_table_shows_its_legs_and_the_floor_beneath() -> None:
     assert set(np.unique(surface[mine]).tolist()) == {SURFACE_MAIN}
 
 
-def test_the_world_option_reaches_the_env(tmp_path: Path) -> None:
+def test_the_world_option_reaches_the_env() -> None:
     parser = argparse.ArgumentParser()
     add_sim_options(parser)
     args = parser.parse_args(["--world", "contents", "--resolution", "32"])
-    env = env_factory(args)()
+    env = env_factory(sim_options(args))()
     assert isinstance(env, EmbeddedEnv) and env.world == "contents"
     env.load(env.scenes("val")[0])
     assert env.house.world == "contents"
     assert parser.parse_args([]).world == "classic"
+    assert env_factory(sim_options(parser.parse_args([])))().world == "classic"
+    noisy = parser.parse_args(["--world", "contents", "--look-noise", "0.5"])
     with pytest.raises(SimulatorUnavailable, match="classic"):
-        env_factory(parser.parse_args(["--world", "contents", "--look-noise", "0.5"]))
+        env_factory(sim_options(noisy))
+    with pytest.raises(SimulatorUnavailable, match="classic"):
+        env_factory(sim_options(args, world_control="paint-swap"))
     with pytest.raises(ValueError, match="unknown world"):
         EmbeddedEnv(world="painted")
 
 
+def test_recolour_target_works_in_the_contents_world() -> None:
+    house = generate_house(SEEDS[0], world="contents")
+    recoloured = recolour_target(house, "bed")
+    donor = next(o for o in house.objects if o.category == "chair")
+    for before, after in zip(house.objects, recoloured.objects, strict=True):
+        if before.category == "bed":
+            assert (after.rgb, after.accent_rgb, after.trim_rgb) == (
+                donor.rgb,
+                donor.accent_rgb,
+                donor.trim_rgb,
+            )
+        else:
+            assert after == before
+    assert recoloured.world == "contents"
+
+
 def test_tours_record_the_world_and_walk_in_it(tmp_path: Path) -> None:
-    from sim_runner.learning.tour_data import load_tours
-    from sim_runner.learning.tours import generate_tours
+    from sim_runner.learning.tours.data import load_tours
+    from sim_runner.learning.tours.walker import generate_tours
 
     cam = SimCamera(width=32, height=32)
     out = tmp_path / "tours"
@@ -238,9 +260,9 @@ def test_contents_kinds_draw_their_colours_from_one_pool() -> None:
 
 def test_tours_of_the_contents_world_export_in_that_world(tmp_path: Path) -> None:
     av = pytest.importorskip("av")
-    from sim_runner.learning.tour_data import load_tours
-    from sim_runner.learning.tours import generate_tours
-    from sim_runner.learning.video_export import export_tours
+    from sim_runner.learning.tours.data import load_tours
+    from sim_runner.learning.tours.walker import generate_tours
+    from sim_runner.learning.videos.export import export_tours
 
     cam = SimCamera(width=32, height=32)
     out = tmp_path / "tours"
