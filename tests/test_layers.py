@@ -10,8 +10,7 @@
   network's modules (``LEARNING_MAY_ALSO_IMPORT``);
 - no import circle between product modules, counting imports at any depth (an import inside a
   function does not hide a circle);
-- no product file is over 500 lines, and no function over 80 unless its docstring says why it
-  is one piece.
+- no product file is over 500 lines, and no function over 80.
 """
 
 from __future__ import annotations
@@ -104,18 +103,17 @@ def test_product_files_are_at_most_500_lines() -> None:
     assert not long, f"over {MAX_FILE_LINES} lines: {long}"
 
 
-def test_long_functions_say_why_they_are_one_piece() -> None:
-    unexplained = []
+def test_no_function_is_over_80_lines() -> None:
+    long = []
     for path in _python_files():
         tree = ast.parse(path.read_text(encoding="utf-8"))
         for node in ast.walk(tree):
             if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                 continue
             length = node.end_lineno - node.lineno + 1
-            doc = ast.get_docstring(node) or ""
-            if length > MAX_FUNCTION_LINES and "one piece" not in doc:
-                unexplained.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} ({length})")
-    assert not unexplained, "functions over 80 lines without a reason: " + ", ".join(unexplained)
+            if length > MAX_FUNCTION_LINES:
+                long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} ({length})")
+    assert not long, "functions over 80 lines: " + ", ".join(long)
 
 
 def _module_files() -> dict[str, Path]:
