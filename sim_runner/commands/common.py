@@ -11,6 +11,7 @@ from pathlib import Path
 from service.inference.runtimes.names import AUTO, RUNTIME_CHOICES
 from sim_runner.evaluation import EvalOptions
 from sim_runner.nav_env import SPLIT_HELP, split_arg
+from sim_runner.options import options_from
 from sim_runner.runner import LOCAL_RAY
 from sim_runner.simulators import SIMULATORS, SimOptions
 
@@ -68,6 +69,25 @@ def add_scene_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_camera_options(parser: argparse.ArgumentParser, *, hfov: bool = True) -> None:
+    """--resolution and, unless hfov is False, --hfov: the camera of a command that has not
+    add_sim_options (sim_options reads them; without --hfov a camera keeps its 90 degrees)."""
+    parser.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
+    if hfov:
+        parser.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
+
+
+def add_look_noise_option(parser: argparse.ArgumentParser) -> None:
+    """--look-noise of a command that walks the embedded houses only (add_scene_options has its
+    own, which says what it means beside habitat)."""
+    parser.add_argument(
+        "--look-noise",
+        type=look_noise_arg,
+        default=0.0,
+        help="the probability that a room looks like a random room type",
+    )
+
+
 def look_noise_arg(text: str) -> float:
     """argparse type of --look-noise: a probability."""
     try:
@@ -90,15 +110,10 @@ def sim_options(
     """The SimOptions of a command's parsed options: those add_scene_options added, the camera
     (--resolution, --hfov: add_sim_options, or the command's own), and the episodes the
     command names (its own options: not every command has them)."""
-    return SimOptions(
-        sim=args.sim,
-        resolution=args.resolution,
-        hfov=args.hfov,
-        look_noise=args.look_noise,
-        scene_dataset=args.scene_dataset,
-        scenes_dir=args.scenes_dir,
+    return options_from(
+        SimOptions,
+        args,
         scenes=tuple(args.scenes) if args.scenes is not None else None,
-        category_table=args.category_table,
         episodes_file=episodes_file,
         episodes=episodes,
         split=split,
@@ -157,8 +172,8 @@ def eval_options(
     world_control: str | None = None,
 ) -> EvalOptions:
     """The EvalOptions of eval's or calibrate's parsed options (add_sim_options,
-    add_server_options, add_run_options); the rest, which the two commands choose
-    differently, as arguments."""
+    add_server_options, add_run_options): the seed, the server's options and --out under
+    their names; the rest, which the two commands choose differently, as arguments."""
     sim = sim_options(
         args,
         episodes_file=args.episodes_file,
@@ -166,21 +181,15 @@ def eval_options(
         split=args.split,
         world_control=world_control,
     )
-    return EvalOptions(
+    return options_from(
+        EvalOptions,
+        args,
         sim=sim,
         methods=tuple(methods),
         stop=stop,
-        seed=args.seed,
         workers=workers,
-        ray=args.ray,
-        out=args.out,
         max_steps=max_steps,
         view=view,
         stop_distances=stop_distances,
         value_controls=value_controls,
-        server=args.server,
-        checkpoint=args.checkpoint,
-        strong_server=args.strong_server,
-        strong_checkpoint=args.strong_checkpoint,
-        runtime=args.runtime,
     )

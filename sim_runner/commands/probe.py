@@ -10,7 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
-from sim_runner.commands.common import look_noise_arg
+from sim_runner.commands.common import add_camera_options, add_look_noise_option
 from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
 
 NAME = "probe"
@@ -25,13 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--split", type=split_arg, default="val", help=f"which houses: {SPLIT_HELP}")
     p.add_argument("--houses", type=int, default=10, help="houses to probe")
     p.add_argument("--points-per-house", type=int, default=6, help="places probed per house")
-    p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
-    p.add_argument(
-        "--look-noise",
-        type=look_noise_arg,
-        default=0.0,
-        help="the probability that a room looks like a random room type",
-    )
+    add_camera_options(p, hfov=False)
+    add_look_noise_option(p)
     p.add_argument("--seed", type=int, default=0, help="random seed of the places")
     p.add_argument("--json", type=Path, help="write the statistics here")
 

@@ -11,6 +11,7 @@ import argparse
 import json
 from pathlib import Path
 
+from sim_runner.commands.common import add_camera_options
 from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
 
 NAME = "runtime-panoramas"
@@ -24,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--split", type=split_arg, default="val", help=f"which houses: {SPLIT_HELP}")
     p.add_argument("--panoramas", type=int, default=32, help="how many panoramas")
     p.add_argument("--houses", type=int, default=20, help="houses they are spread over")
-    p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
+    add_camera_options(p, hfov=False)
     p.add_argument("--seed", type=int, default=0, help="random seed of the places")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="the .npz file to write")
 

@@ -15,7 +15,8 @@ import argparse
 import shlex
 from pathlib import Path
 
-from sim_runner.commands.common import look_noise_arg
+from sim_runner.commands.common import add_camera_options, add_look_noise_option
+from sim_runner.options import options_from
 
 NAME = "semantic-checks"
 HELP = "does the value see the target object or the room's paint? (two counterfactuals)"
@@ -33,13 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--views-per-house", type=int, default=15, help="at most this many views per house"
     )
-    parser.add_argument(
-        "--look-noise",
-        type=look_noise_arg,
-        default=0.0,
-        help="the probability that a room looks like a random room type",
-    )
-    parser.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
+    add_look_noise_option(parser)
+    add_camera_options(parser, hfov=False)
     parser.add_argument(
         "--min-share",
         type=float,
@@ -71,17 +67,7 @@ def run(args: argparse.Namespace) -> int:
     from client.vocabulary import CATEGORIES
     from sim_runner.learning.analysis.semantic_checks import CheckSettings, semantic_checks
 
-    settings = CheckSettings(
-        split=args.split,
-        houses=args.houses,
-        points_per_house=args.points_per_house,
-        views_per_house=args.views_per_house,
-        look_noise=args.look_noise,
-        resolution=args.resolution,
-        seed=args.seed,
-        min_share=args.min_share,
-        resamples=args.resamples,
-    )
+    settings = options_from(CheckSettings, args)  # max_share: unset, no option
     summary = semantic_checks(
         args.checkpoint, args.out, settings, progress=True, command=command_line(args)
     )

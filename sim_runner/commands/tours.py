@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from client.vocabulary import MOVE_ACTIONS
-from sim_runner.commands.common import add_scene_options, sim_options
+from sim_runner.commands.common import add_camera_options, add_scene_options, sim_options
 from sim_runner.simulators import env_factory, read_habitat_split
 
 if TYPE_CHECKING:
@@ -54,8 +54,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=0.2,
         help="chance of a random action instead of the planner's at each step",
     )
-    p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
-    p.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
+    add_camera_options(p)
     p.add_argument("--seed", type=int, default=0, help="random seed of the tours")
     p.add_argument("--workers", type=int, default=1, help="worker processes")
     add_scene_options(p)

@@ -10,9 +10,10 @@ Q-learning, the checkpoint).
 from __future__ import annotations
 
 import argparse
-from dataclasses import fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from sim_runner.options import options_from
 
 if TYPE_CHECKING:
     from sim_runner.learning.training.pipeline import TrainOptions
@@ -124,5 +125,4 @@ def train_options(args: argparse.Namespace) -> TrainOptions:
     """The TrainOptions of the parsed options (each field is the option of its name)."""
     from sim_runner.learning.training.pipeline import TrainOptions
 
-    given = vars(args)
-    return TrainOptions(**{f.name: given[f.name] for f in fields(TrainOptions)})
+    return options_from(TrainOptions, args)

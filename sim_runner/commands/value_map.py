@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from client.vocabulary import CATEGORIES, DIRECTIONS
-from sim_runner.commands.common import add_scene_options, sim_options
+from sim_runner.commands.common import add_camera_options, add_scene_options, sim_options
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.nav_env import SPLIT_HELP, split_arg
 from sim_runner.simulators import env_factory, read_habitat_split
@@ -54,8 +54,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--directions", type=int, default=DIRECTIONS, help="headings per point (default 12)"
     )
     p.add_argument("--reduce", choices=REDUCTIONS, default="max", help="over directions")
-    p.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
-    p.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
+    add_camera_options(p)
     p.add_argument("--batch-size", type=int, default=48, help="views per forward pass")
     add_scene_options(p)
     p.add_argument(

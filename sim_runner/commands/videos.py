@@ -33,6 +33,7 @@ from sim_runner.learning.videos.detections import (
     parse_per_class,
 )
 from sim_runner.learning.videos.read import DEFAULT_FPS, ReadConfig
+from sim_runner.options import options_from
 
 NAME = "videos"
 HELP = (
@@ -214,13 +215,7 @@ def ingest(args: argparse.Namespace) -> int:
             raise ValueError("give --detections or --detector, not both")
         if args.detections is not None and not args.detections.exists():
             raise ValueError(f"--detections {args.detections}: no such file or folder")
-        config = ReadConfig(
-            fps=args.fps,
-            size=args.size,
-            min_brightness=args.min_brightness,
-            max_blur=args.max_blur,
-            cut_threshold=args.cut_threshold,
-        )
+        config = options_from(ReadConfig, args)  # min_segment_frames: its default
         rule = RewardRule(
             min_score=parse_per_class(
                 args.min_score, dict.fromkeys(CATEGORIES, DEFAULT_MIN_SCORE), "--min-score"

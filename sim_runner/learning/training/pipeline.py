@@ -47,6 +47,7 @@ from sim_runner.learning.training.qlearning import (
     head_parameters,
     plot_learning_curve,
 )
+from sim_runner.options import options_from
 
 #: The ablations' switches (TrainOptions fields): each replaces a label by the tours' ground truth.
 TRUTHS = ("true_actions", "true_detections", "true_rewards")
@@ -413,16 +414,9 @@ def _fit_head(
     out/trainer.pt; the learning curve as PNG and CSV. Returns (trainer, history)."""
     options = run.options
     out: Path = options.out
-    config = QConfig(
-        mode=mode,
-        gamma=options.gamma,
-        lr=options.lr,
-        batch_size=options.batch_size,
-        steps=options.steps,
-        target_sync=options.target_sync,
-        seed=options.seed,
-        log_every=max(1, min(options.log_every, options.steps)),
-        checkpoint_every=options.checkpoint_every,
+    # The run's gamma, lr, batch size, steps, target sync, seed and checkpoint interval.
+    config = options_from(
+        QConfig, options, mode=mode, log_every=max(1, min(options.log_every, options.steps))
     )
     trainer = QTrainer(HeadOnly(net), table, data, config, params=head_parameters(net))
     state_path = out / "trainer.pt"
