@@ -70,6 +70,31 @@ def measure(houses: int, tours_per_house: int, resolution: int, workers: int) ->
     }
 
 
+#: The table's columns: the header, and the cell's format over a row of measure() plus
+#: speed_up (panoramas/s against the first row's).
+COLUMNS = (
+    ("workers", "{workers}"),
+    ("load", "{load_before:.1f}"),
+    ("steps", "{steps}"),
+    ("wall s", "{wall_s:.1f}"),
+    ("CPU ms/step", "{cpu_ms_per_step:.1f}"),
+    ("panoramas/s", "{panoramas_per_s:.1f}"),
+    ("images/s", "{images_per_s:.0f}"),
+    ("MB / 1k steps", "{mb_per_1k_steps:.1f}"),
+    ("speed-up", "{speed_up:.2f}"),
+    ("120 x 4 tours, est. s", "{full_default_s:.0f}"),
+)
+
+
+def table(rows: list[dict]) -> str:
+    """The rows as a markdown table of COLUMNS."""
+    lines = ["| " + " | ".join(h for h, _ in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    for r in rows:
+        cells = {**r, "speed_up": r["panoramas_per_s"] / rows[0]["panoramas_per_s"]}
+        lines.append("| " + " | ".join(f.format(**cells) for _, f in COLUMNS) + " |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--houses", type=int, default=6)
@@ -82,19 +107,9 @@ def main() -> None:
     rows = [measure(args.houses, args.tours_per_house, args.resolution, w) for w in args.workers]
     print(
         f"{args.houses} E_video houses x {args.tours_per_house} tours, "
-        f"{args.resolution}x{args.resolution}, {VIEWS} views\n"
-        "| workers | load | steps | wall s | CPU ms/step | panoramas/s | images/s "
-        "| MB / 1k steps | speed-up | 120 x 4 tours, est. s |\n"
-        "|---|---|---|---|---|---|---|---|---|---|"
+        f"{args.resolution}x{args.resolution}, {VIEWS} views"
     )
-    for r in rows:
-        print(
-            f"| {r['workers']} | {r['load_before']:.1f} | {r['steps']} | {r['wall_s']:.1f} "
-            f"| {r['cpu_ms_per_step']:.1f} | {r['panoramas_per_s']:.1f} "
-            f"| {r['images_per_s']:.0f} | {r['mb_per_1k_steps']:.1f} "
-            f"| {r['panoramas_per_s'] / rows[0]['panoramas_per_s']:.2f} "
-            f"| {r['full_default_s']:.0f} |"
-        )
+    print(table(rows))
     args.json.parent.mkdir(parents=True, exist_ok=True)
     result = {
         "machine": platform.processor() or platform.machine(),

@@ -25,7 +25,7 @@ from sim_runner.episodes import Episode, save_episodes
 from sim_runner.launcher import spawn_server
 from sim_runner.metrics import EpisodeRecord, summarise
 from sim_runner.nav_env import NavEnv
-from sim_runner.report import format_tables, write_run
+from sim_runner.report import format_tables, scene_top_down, write_run
 from sim_runner.runner import LOCAL_RAY, Job, ray_session, run_episodes
 from sim_runner.simulators import EnvFactory, SimOptions, episodes_for
 from sim_runner.value_controls import parse_label
@@ -271,13 +271,7 @@ def evaluate(options: EvalOptions) -> int:
     config = run_config(options, run, workers, model, wall)
     config["stop_distances"] = stop_distances
     config["value_controls"] = list(options.value_controls)
-    env = run.env
-
-    def top_down(scene_id: str):
-        env.load(scene_id)
-        return env.top_down_map()
-
-    write_run(run.out, records, config, top_down=top_down)
+    write_run(run.out, records, config, top_down=scene_top_down(run.env))
     print(format_tables(summarise(records), config))
     print(f"\n{len(records)} episodes in {wall:.0f} s; run folder: {run.out}")
     return 0

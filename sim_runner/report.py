@@ -21,8 +21,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from client.grid import OccupancyGrid
 from client.vocabulary import CATEGORIES
 from sim_runner.metrics import DIFFICULTIES, METRICS, EpisodeRecord, MeanSE, summarise
+from sim_runner.nav_env import NavEnv
 from sim_runner.report_plots import SceneObjects, TopDown, plot_by_difficulty, plot_trajectories
 from sim_runner.report_titles import CLASS_TITLES, DIFFICULTY_TITLES, METRIC_TITLES, STOP_TITLES
 
@@ -127,6 +129,17 @@ def write_run(
             if path is not None:
                 out[TRAJECTORIES_PNG] = path
     return out
+
+
+def scene_top_down(env: NavEnv) -> TopDown:
+    """write_run's top_down from a simulator: a scene's ground-truth occupancy, the scene
+    loaded into env first."""
+
+    def top_down(scene_id: str) -> OccupancyGrid:
+        env.load(scene_id)
+        return env.top_down_map()
+
+    return top_down
 
 
 def write_jsonl(path: Path, records: Sequence[EpisodeRecord]) -> Path:

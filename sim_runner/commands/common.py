@@ -88,6 +88,18 @@ def add_look_noise_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_walk_options(parser: argparse.ArgumentParser, episodes_file: str) -> None:
+    """add_scene_options and --episodes-file, for a command that walks a simulator's scenes
+    rather than running its episodes (tours, value-map): habitat takes the scenes of an
+    ObjectNav split file; episodes_file says which of them the command walks."""
+    add_scene_options(parser)
+    parser.add_argument(
+        "--episodes-file",
+        type=Path,
+        help=f"habitat: a habitat-lab ObjectNav split file; {episodes_file}",
+    )
+
+
 def look_noise_arg(text: str) -> float:
     """argparse type of --look-noise: a probability."""
     try:

@@ -11,11 +11,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from client.grid import OccupancyGrid
 from sim_runner.commands.common import positive_int
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.metrics import summarise
-from sim_runner.report import format_tables, merge_runs, read_records, write_run
+from sim_runner.report import format_tables, merge_runs, read_records, scene_top_down, write_run
 
 NAME = "report"
 HELP = (
@@ -72,16 +71,9 @@ def run(args: argparse.Namespace) -> int:
         "split": splits.pop() if len(splits) == 1 else "mixed",
         "methods": list(dict.fromkeys(r.method for r in records)),
     }
-    top_down = None
     # Records read from a CSV have no path to draw.
     drawable = all(r.scene_id.startswith("embedded/") and r.path_xy for r in records)
-    if records and drawable:
-        env = EmbeddedEnv()
-
-        def top_down(scene_id: str) -> OccupancyGrid:
-            env.load(scene_id)
-            return env.top_down_map()
-
+    top_down = scene_top_down(EmbeddedEnv()) if records and drawable else None
     write_run(args.out, records, config, top_down=top_down)
     print(format_tables(summarise(records), config))
     print(f"\n{len(records)} records from {len(args.runs)} runs; report folder: {args.out}")

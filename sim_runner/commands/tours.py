@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from client.vocabulary import MOVE_ACTIONS
-from sim_runner.commands.common import add_camera_options, add_scene_options, sim_options
+from sim_runner.commands.common import add_camera_options, add_walk_options, sim_options
 from sim_runner.simulators import env_factory, read_habitat_split
 
 if TYPE_CHECKING:
@@ -57,12 +57,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_camera_options(p)
     p.add_argument("--seed", type=int, default=0, help="random seed of the tours")
     p.add_argument("--workers", type=int, default=1, help="worker processes")
-    add_scene_options(p)
-    p.add_argument(
-        "--episodes-file",
-        type=Path,
-        help="habitat: a habitat-lab ObjectNav split file; the tours walk its scenes (the "
-        "main floor of each), --houses the first N of them",
+    add_walk_options(
+        p, "the tours walk its scenes (the main floor of each), --houses the first N of them"
     )
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from client.vocabulary import CATEGORIES, DIRECTIONS
-from sim_runner.commands.common import add_camera_options, add_scene_options, sim_options
+from sim_runner.commands.common import add_camera_options, add_walk_options, sim_options
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.nav_env import SPLIT_HELP, split_arg
 from sim_runner.simulators import env_factory, read_habitat_split
@@ -56,12 +56,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reduce", choices=REDUCTIONS, default="max", help="over directions")
     add_camera_options(p)
     p.add_argument("--batch-size", type=int, default=48, help="views per forward pass")
-    add_scene_options(p)
-    p.add_argument(
-        "--episodes-file",
-        type=Path,
-        help="habitat: a habitat-lab ObjectNav split file; --scene picks one of its scenes "
-        "(default its first; the map covers the scene's main floor)",
+    add_walk_options(
+        p,
+        "--scene picks one of its scenes (default its first; the map covers the scene's main "
+        "floor)",
     )
     p.add_argument("--out", type=Path, help="output folder (default runs/value-map-<time>)")
 

@@ -24,7 +24,7 @@ uses the project's own ``QTrainer`` on one-hot states, so this is a check of tha
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -202,16 +202,18 @@ class TabularQ(nn.Module):
         return self.table(x).unflatten(1, (self.n_classes, self.n_actions))  # (B, 5, 3)
 
 
+#: The tiny tabular problem's optimiser and target network: a large lr and batch, frequent
+#: target syncs, ADAM_EPS; tabular_config fills in one run's method, steps, seed and discount.
+TABULAR_Q = QConfig(lr=0.02, batch_size=256, target_sync=10, eps=ADAM_EPS)
+
+
 def tabular_config(method: str, steps: int, seed: int = 0, gamma: float = GAMMA) -> QConfig:
-    """A QConfig for the tiny tabular problem: large lr and batch, frequent target syncs."""
-    return QConfig(
+    """TABULAR_Q for one run: a history row every 5% of the steps, a checkpoint at the end."""
+    return replace(
+        TABULAR_Q,
         mode=method,
         gamma=gamma,
-        lr=0.02,
-        batch_size=256,
         steps=steps,
-        target_sync=10,
-        eps=ADAM_EPS,
         seed=seed,
         log_every=max(steps // 20, 1),
         checkpoint_every=steps,

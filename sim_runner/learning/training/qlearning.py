@@ -92,7 +92,16 @@ class QConfig:
 # -- targets and loss (pure functions, unit-tested) ----------------------------------------------
 
 
-def _clamp(y: torch.Tensor, clamp: tuple[float, float] | None) -> torch.Tensor:
+def bootstrap_targets(
+    reward: torch.Tensor,
+    next_value: torch.Tensor,
+    terminal: torch.Tensor,
+    gamma: float,
+    clamp: tuple[float, float] | None,
+) -> torch.Tensor:
+    """y (B, C) = r + gamma * next_value * (1 - term), clamped to clamp (None: not): the step
+    double DQN and TD(0) share; next_value (B, C) is each one's estimate of V(s')."""
+    y = reward + gamma * next_value * (1.0 - terminal)
     return y if clamp is None else y.clamp(clamp[0], clamp[1])
 
 
@@ -111,7 +120,7 @@ def double_dqn_targets(
     """
     best = q_next_online.argmax(dim=-1, keepdim=True)  # (B, C, 1)
     boot = q_next_target.gather(-1, best).squeeze(-1)  # (B, C)
-    return _clamp(reward + gamma * boot * (1.0 - terminal), clamp)
+    return bootstrap_targets(reward, boot, terminal, gamma, clamp)
 
 
 def td0_targets(
@@ -122,7 +131,7 @@ def td0_targets(
     clamp: tuple[float, float] | None = (0.0, 1.0),
 ) -> torch.Tensor:
     """y (B, C) = r + gamma * V_target(s') * (1 - term), V = mean over actions of q (B, C, A)."""
-    return _clamp(reward + gamma * q_next_target.mean(dim=-1) * (1.0 - terminal), clamp)
+    return bootstrap_targets(reward, q_next_target.mean(dim=-1), terminal, gamma, clamp)
 
 
 def q_loss(q: torch.Tensor, y: torch.Tensor, action: torch.Tensor | None) -> torch.Tensor:
