@@ -146,6 +146,13 @@ def _check(response: httpx.Response) -> Any:
     raise ApiError.from_response(response.status_code, body, response.text)
 
 
+def _png(response: httpx.Response) -> bytes:
+    """An image answer's bytes (an error answer raises ApiError, as _check does)."""
+    if not response.is_success:
+        _check(response)
+    return response.content
+
+
 def _value_result(data: dict[str, Any]) -> ValueResult:
     return ValueResult(
         classes=tuple(data["classes"]),
@@ -312,10 +319,7 @@ class Client:
 
     def session_map_png(self, session_id: str) -> bytes:
         """GET /v1/sessions/{id}/map.png: the picture of the graph on the map."""
-        response = self._http.get(f"/v1/sessions/{session_id}/map.png")
-        if not response.is_success:
-            _check(response)
-        return response.content
+        return _png(self._http.get(f"/v1/sessions/{session_id}/map.png"))
 
     def delete_session(self, session_id: str) -> None:
         """DELETE /v1/sessions/{id}."""
@@ -445,10 +449,7 @@ class AsyncClient:
         return await self._get(f"/v1/sessions/{session_id}")
 
     async def session_map_png(self, session_id: str) -> bytes:
-        response = await self._http.get(f"/v1/sessions/{session_id}/map.png")
-        if not response.is_success:
-            _check(response)
-        return response.content
+        return _png(await self._http.get(f"/v1/sessions/{session_id}/map.png"))
 
     async def delete_session(self, session_id: str) -> None:
         _check(await self._http.delete(f"/v1/sessions/{session_id}"))
