@@ -1,6 +1,7 @@
 """Options several commands share: the simulator and its camera (SimOptions from them), the
-server a run talks to, which episodes in how many workers, whole numbers; and EvalOptions
-from them (eval and calibrate)."""
+camera, look noise or scenes of a command without the episodes, the server a run talks to,
+which episodes in how many workers, whole numbers; and EvalOptions from them (eval and
+calibrate)."""
 
 from __future__ import annotations
 
@@ -70,8 +71,8 @@ def add_scene_options(parser: argparse.ArgumentParser) -> None:
 
 
 def add_camera_options(parser: argparse.ArgumentParser, *, hfov: bool = True) -> None:
-    """--resolution and, unless hfov is False, --hfov: the camera of a command that has not
-    add_sim_options (sim_options reads them; without --hfov a camera keeps its 90 degrees)."""
+    """--resolution and, unless hfov is False, --hfov: the square camera of a command without
+    add_sim_options (sim_options reads them; a command without --hfov keeps 90 degrees)."""
     parser.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
     if hfov:
         parser.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
