@@ -25,6 +25,7 @@ from client import Client
 from client.grid import OccupancyGrid
 from sim_runner.agent import AgentConfig
 from sim_runner.calibrate import calibrate
+from sim_runner.commands import train_trunk
 from sim_runner.controls import VALUE_CONTROLS, control_label, parse_label
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import generate_episodes, save_episodes
@@ -542,6 +543,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_report)
 
     add_learning_commands(sub)
+    t = sub.add_parser(train_trunk.NAME, help=train_trunk.HELP)
+    train_trunk.add_arguments(t)
+    t.set_defaults(func=train_trunk.run)
     return p
 
 

@@ -38,9 +38,9 @@ class TrunkSpec:
     """How the frozen trunk is made.
 
     seed: initialisation of the whole Q-network (trunk and head); input_size: (h, w) the
-    network sees; weights: a torchvision ResNet-18 state dict file, or None for the seeded
-    initialisation; bn_images: frames used to re-estimate the BatchNorm statistics (0 keeps
-    them as loaded).
+    network sees; weights: a trunk file (``train-trunk``) or torchvision ResNet-18 state dict
+    file, or None for the seeded initialisation; bn_images: frames used to re-estimate the
+    BatchNorm statistics (0 keeps them as loaded).
     """
 
     seed: int = 0
@@ -55,9 +55,10 @@ def make_network(spec: TrunkSpec, bn_frames: Iterable[np.ndarray] = ()) -> QNetw
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(spec.seed)
         net = QNetwork(tuple(spec.input_size))
-    if spec.weights:
-        state = torch.load(spec.weights, weights_only=True, map_location="cpu")
-        net.load_torchvision_trunk(state)
+    if spec.weights:  # a train-trunk file or torchvision's ResNet-18 state dict
+        from sim_runner.learning.perception.weights import load_trunk_weights
+
+        load_trunk_weights(net, spec.weights)
     if spec.bn_images > 0:
         recalibrate_bn(net.trunk, bn_frames, spec.input_size, limit=spec.bn_images)
     return net.eval()

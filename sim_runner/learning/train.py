@@ -43,6 +43,7 @@ from sim_runner.learning.features import (
     spec_dict,
     trunk_fingerprint,
 )
+from sim_runner.learning.perception.weights import trunk_file_error, weights_record
 from sim_runner.learning.qlearning import (
     HeadOnly,
     QConfig,
@@ -210,6 +211,8 @@ def _check_sources(args: argparse.Namespace) -> None:
             raise SystemExit("error: --supervision strong needs the tours' maps; videos have none")
     if args.active_codec is not None and (args.true_actions or args.supervision != "vlv"):
         raise SystemExit("error: --active-codec trains the inverse model, which this run has not")
+    if args.trunk_weights is not None and (why := trunk_file_error(args.trunk_weights)):
+        raise SystemExit(f"error: --trunk-weights: {why}")
     if args.video_share is not None:
         if args.tours is None or args.videos is None:
             raise SystemExit("error: --video-share mixes --tours and --videos: give both")
@@ -415,7 +418,8 @@ def _training_metadata(
         "supervision": run.args.supervision,
         "mode": trainer.config.mode,
         "q_config": trainer.config.to_dict(),
-        "trunk": {**spec_dict(spec), "fingerprint": inputs.fingerprint, "frozen": True},
+        "trunk": {**spec_dict(spec), "fingerprint": inputs.fingerprint, "frozen": True}
+        | weights_record(spec.weights),
         "tours": None
         if tours is None
         else {k: tours.manifest.get(k) for k in ("split", "seed", "tours", "steps", "views")},
@@ -519,7 +523,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "(as a video has; default all four)",
     )
     p.add_argument("--input-size", type=int, default=96, help="network input side (px)")
-    p.add_argument("--trunk-weights", type=Path, help="torchvision ResNet-18 state dict")
+    p.add_argument(
+        "--trunk-weights", type=Path, help="a train-trunk file or torchvision's ResNet-18 weights"
+    )
     p.add_argument("--bn-images", type=int, default=4096, help="frames for BN statistics")
     p.add_argument("--inverse-epochs", type=int, default=10, help="inverse model epochs")
     p.add_argument("--inverse-lr", type=float, default=1e-4, help="Adam lr of the inverse model")

@@ -1,0 +1,191 @@
+"""``train-trunk`` end to end: frames, supervised training, the trunk file, the probe, a report.
+
+Writes into the output folder: trunk.pt (the trunk file, see weights), report.json (data
+sizes, losses, throughput, time, machine, the probe), loss.png and loss.csv, and state.pt
+(what ``--resume`` continues from). Frame sets are cached in the cache folder (default: the
+output folder), named by what makes them, so runs that differ only in training options share
+them.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from sim_runner.embedded.looks import KINDS
+from sim_runner.learning.perception.frames import FrameSet, FrameSpec, cached_frames
+from sim_runner.learning.perception.linear_probe import probe_trunk
+from sim_runner.learning.perception.model import seeded_net
+from sim_runner.learning.perception.training import (
+    PerceptionTrainer,
+    TrainConfig,
+    evaluate,
+    plot_losses,
+)
+from sim_runner.learning.perception.weights import save_trunk
+
+TRUNK_FILE = "trunk.pt"
+
+
+@dataclass(frozen=True)
+class PretrainOptions:
+    """One run. train / val: the frame sets (train houses to learn from, val houses for the
+    val loss and the probe); probe_frames: train frames the probe fits on (0: no probe);
+    cache_dir: where frame sets are kept (None: out); threads: torch threads (None: as set)."""
+
+    out: Path
+    train: FrameSpec = field(default_factory=FrameSpec)
+    val: FrameSpec = field(default_factory=lambda: FrameSpec(split="val", frames=500))
+    config: TrainConfig = field(default_factory=TrainConfig)
+    probe_frames: int = 2000
+    cache_dir: Path | None = None
+    resume: bool = False
+    threads: int | None = None
+    progress: bool = True
+    command: str = ""
+
+
+def cpu_name() -> str:
+    """The machine's CPU model (/proc/cpuinfo's first model name where there is one)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def pretrain(opts: PretrainOptions) -> dict[str, Any]:
+    """Run it all; returns the report (also written to out/report.json)."""
+    if opts.train.split != "train":
+        raise ValueError(f"perception pretraining learns from train houses, not {opts.train.split}")
+    if opts.threads:
+        torch.set_num_threads(opts.threads)
+    out = Path(opts.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cache = Path(opts.cache_dir or out)
+    t0 = time.perf_counter()
+    timings: dict[str, float] = {}
+    train = cached_frames(opts.train, cache, progress=opts.progress)
+    val = cached_frames(opts.val, cache, progress=opts.progress)
+    timings["frames_s"] = time.perf_counter() - t0
+
+    trainer = _train(opts, train, val, timings)
+    info = {
+        "kinds": list(KINDS),
+        "input_size": [opts.train.input_size] * 2,
+        "frames": asdict(opts.train),
+        "config": opts.config.to_dict(),
+        "epochs_done": trainer.epoch,
+        "command": opts.command,
+    }
+    trunk_path = save_trunk(out / TRUNK_FILE, trainer.net.trunk, info)
+    plot_losses(trainer.history, out / "loss.png", "perception pretraining")
+    _write_csv(out / "loss.csv", trainer.history["train"])
+
+    report = _report(opts, train, val, trainer, trunk_path)
+    if opts.probe_frames > 0:
+        t = time.perf_counter()
+        report["probe"] = compare_trunks(trunk_path, train, val, opts)
+        timings["probe_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - t0
+    report["timings_s"] = {k: round(v, 1) for k, v in timings.items()}
+    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {trunk_path}; report {out / 'report.json'}")
+    return report
+
+
+def _train(
+    opts: PretrainOptions, train: FrameSet, val: FrameSet, timings: dict[str, float]
+) -> PerceptionTrainer:
+    cfg = opts.config
+    net = seeded_net(len(train.kinds), depth_head=cfg.depth_weight > 0, seed=cfg.seed)
+    trainer = PerceptionTrainer(net, train, val, cfg)
+    state = Path(opts.out) / "state.pt"
+    if opts.resume and state.is_file():
+        trainer.load(state)
+        print(f"resumed after epoch {trainer.epoch} (step {trainer.step})", file=sys.stderr)
+    t = time.perf_counter()
+    trainer.fit(progress=opts.progress, checkpoint=state)
+    timings["train_s"] = time.perf_counter() - t
+    return trainer
+
+
+def compare_trunks(
+    trunk_path: Path, train: FrameSet, val: FrameSet, opts: PretrainOptions
+) -> dict[str, Any]:
+    """The linear probe of the learned trunk against the random one, each made as the training
+    pipeline makes its frozen trunk (learning.features.make_network: seeded, the learned one
+    loaded from trunk_path, BatchNorm statistics re-estimated on train frames)."""
+    from sim_runner.learning.features import TrunkSpec, make_network
+
+    rng = np.random.default_rng(opts.config.seed)
+    pick = np.sort(rng.permutation(len(train))[: opts.probe_frames])
+    fit_on = train.subset(pick)
+    size = (opts.train.input_size, opts.train.input_size)
+    bn = min(4096, len(train))
+    result: dict[str, Any] = {"min_share": opts.config.min_share, "fit_frames": len(fit_on)}
+    for name, weights in (("random", None), ("learned", str(trunk_path))):
+        spec = TrunkSpec(seed=opts.config.seed, input_size=size, weights=weights, bn_images=bn)
+        net = make_network(spec, iter(train.rgb))
+        result[name] = probe_trunk(net.trunk, fit_on, val, opts.config.min_share)
+    r, lrn = result["random"], result["learned"]
+    print(
+        f"probe on val houses: mean AP learned {lrn['mean_ap']} vs random {r['mean_ap']} "
+        f"(chance {r['chance_map']}); mean AUC {lrn['mean_auc']} vs {r['mean_auc']}"
+    )
+    return result
+
+
+def _report(
+    opts: PretrainOptions,
+    train: FrameSet,
+    val: FrameSet,
+    trainer: PerceptionTrainer,
+    trunk_path: Path,
+) -> dict[str, Any]:
+    cfg = opts.config
+    history = trainer.history
+    return {
+        "command": opts.command,
+        "trunk": str(trunk_path),
+        "data": {"train": train.summary(cfg.min_share), "val": val.summary(cfg.min_share)},
+        "frames": {"train": asdict(opts.train), "val": asdict(opts.val)},
+        "config": cfg.to_dict(),
+        "epochs": trainer.epoch,
+        "steps": trainer.step,
+        "losses": {
+            "train_first": history["train"][0] if history["train"] else None,
+            "train_last": history["train"][-1] if history["train"] else None,
+            "val": history["val"],
+            "val_final": evaluate(trainer.net, val, cfg),
+        },
+        "throughput": {
+            "train_images_per_s": round(trainer.images_per_s, 2),
+            "train_s": round(trainer.train_s, 1),
+            "epoch_s_per_1000_frames": round(1000 / max(trainer.images_per_s, 1e-9), 1),
+        },
+        "machine": {
+            "cpu": cpu_name(),
+            "torch_threads": torch.get_num_threads(),
+            "torch": torch.__version__,
+            "python": platform.python_version(),
+        },
+    }
+
+
+def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
+    if not rows:
+        return
+    keys = list(rows[0])
+    lines = [",".join(keys)] + [",".join(f"{r[k]:.6g}" for k in keys) for r in rows]
+    path.write_text("\n".join(lines) + "\n")

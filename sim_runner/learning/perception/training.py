@@ -1,0 +1,218 @@
+"""The supervised loop of perception pretraining: BCE on the kinds of every cell, smooth L1 on
+the cells' log depth, Adam, augmented batches; resumable per epoch, with a loss plot."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from sim_runner.learning.perception.frames import FrameSet
+from sim_runner.learning.perception.model import (
+    Jitter,
+    PerceptionNet,
+    augment,
+    log_depth,
+    to_input,
+)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Options of the loop. min_share: a kind is in a cell when it covers at least this share
+    of it; depth_weight: the depth loss's weight (0: no depth head); log_every: steps per row
+    of the training history."""
+
+    epochs: int = 2
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    min_share: float = 0.1
+    depth_weight: float = 0.5
+    seed: int = 0
+    jitter: Jitter = field(default_factory=Jitter)
+    log_every: int = 10
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def batch_loss(
+    net: PerceptionNet,
+    x: torch.Tensor,
+    labels: torch.Tensor,
+    depth_m: torch.Tensor,
+    depth_weight: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(loss, kinds BCE, depth smooth L1) of a normalised batch; depth is 0 without a head."""
+    logits, pred_depth = net(x)
+    bce = F.binary_cross_entropy_with_logits(logits, labels)
+    if pred_depth is None or depth_weight <= 0:
+        zero = torch.zeros((), dtype=bce.dtype)
+        return bce, bce, zero
+    d = F.smooth_l1_loss(pred_depth, log_depth(depth_m))
+    return bce + depth_weight * d, bce, d
+
+
+@torch.inference_mode()
+def evaluate(
+    net: PerceptionNet, frames: FrameSet, config: TrainConfig, batch_size: int = 128
+) -> dict[str, float]:
+    """Mean losses over a set, unaugmented, the net in eval mode (left in it)."""
+    net.eval()
+    labels = torch.from_numpy(frames.labels(config.min_share))
+    depth = torch.from_numpy(frames.depth.astype(np.float32))
+    rgb = torch.from_numpy(np.ascontiguousarray(frames.rgb))
+    sums = np.zeros(3)
+    for i in range(0, len(frames), batch_size):
+        sl = slice(i, i + batch_size)
+        out = batch_loss(net, to_input(rgb[sl]), labels[sl], depth[sl], config.depth_weight)
+        sums += np.array([float(v) for v in out]) * len(rgb[sl])
+    loss, bce, d = sums / max(len(frames), 1)
+    return {"loss": float(loss), "bce": float(bce), "depth": float(d)}
+
+
+class PerceptionTrainer:
+    """Trains a PerceptionNet on a train set, scoring a val set after every epoch.
+
+    history: {"train": rows every log_every steps (step, epoch, loss, bce, depth), "val": one
+    row per epoch}; epoch, step: progress so far; train_s: seconds spent in training steps.
+    """
+
+    def __init__(
+        self,
+        net: PerceptionNet,
+        train: FrameSet,
+        val: FrameSet | None,
+        config: TrainConfig,
+    ) -> None:
+        self.net, self.train, self.val, self.config = net, train, val, config
+        self.opt = torch.optim.Adam(
+            net.parameters(), lr=config.lr, weight_decay=config.weight_decay
+        )
+        self.epoch = self.step = 0
+        self.train_s = 0.0
+        self.history: dict[str, list[dict[str, float]]] = {"train": [], "val": []}
+        self._labels = torch.from_numpy(train.labels(config.min_share))
+        self._depth = torch.from_numpy(train.depth.astype(np.float32))
+        self._rgb = torch.from_numpy(np.ascontiguousarray(train.rgb))
+
+    @property
+    def images_per_s(self) -> float:
+        """Training throughput so far (augmentation, forward, backward, step)."""
+        seen = self.step * self.config.batch_size
+        return seen / self.train_s if self.train_s > 0 else 0.0
+
+    def fit(self, progress: bool = True, checkpoint: Path | None = None) -> dict[str, list]:
+        """Run the remaining epochs; after each, score val and save checkpoint when given."""
+        cfg = self.config
+        per_epoch = max(1, len(self.train) // cfg.batch_size)  # the last partial batch dropped
+        total = cfg.epochs * per_epoch
+        bar = tqdm(total=total, initial=self.step, desc="train-trunk", disable=not progress)
+        try:
+            while self.epoch < cfg.epochs:
+                self._one_epoch(per_epoch, bar)
+                self.epoch += 1
+                if self.val is not None:
+                    scores = evaluate(self.net, self.val, cfg)
+                    row = {"step": self.step, "epoch": self.epoch, **scores}
+                    self.history["val"].append(row)
+                    bar.set_postfix(val=f"{row['loss']:.4f}", img_s=f"{self.images_per_s:.1f}")
+                if checkpoint is not None:
+                    self.save(checkpoint)
+        finally:
+            bar.close()
+        return self.history
+
+    def _one_epoch(self, batches: int, bar: tqdm) -> None:
+        cfg = self.config
+        g = torch.Generator().manual_seed(cfg.seed * 1_000_003 + self.epoch)
+        order = torch.randperm(len(self.train), generator=g)
+        self.net.train()
+        sums, count = np.zeros(3), 0
+        for b in range(batches):
+            t0 = time.perf_counter()
+            idx = order[b * cfg.batch_size : (b + 1) * cfg.batch_size]
+            x, labels, depth = augment(
+                self._rgb[idx], self._labels[idx], self._depth[idx], cfg.jitter, g
+            )
+            loss, bce, d = batch_loss(self.net, x, labels, depth, cfg.depth_weight)
+            self.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            self.opt.step()
+            self.train_s += time.perf_counter() - t0
+            self.step += 1
+            sums += (loss.item(), bce.item(), d.item())
+            count += 1
+            if count == cfg.log_every or b == batches - 1:
+                loss_, bce_, d_ = (float(v) for v in sums / count)
+                row = {"step": self.step, "epoch": self.epoch + (b + 1) / batches}
+                self.history["train"].append({**row, "loss": loss_, "bce": bce_, "depth": d_})
+                sums, count = np.zeros(3), 0
+                bar.set_postfix(loss=f"{loss_:.4f}", img_s=f"{self.images_per_s:.1f}")
+            bar.update(1)
+
+    def save(self, path: Path) -> None:
+        """Everything a resumed run needs: weights, optimiser, progress, history."""
+        state = {
+            "net": self.net.state_dict(),
+            "opt": self.opt.state_dict(),
+            "epoch": self.epoch,
+            "step": self.step,
+            "train_s": self.train_s,
+            "history": self.history,
+            "config": self.config.to_dict(),
+            "frames": self.train.spec.key(),
+        }
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save(state, tmp)
+        tmp.replace(path)
+
+    def load(self, path: Path) -> None:
+        """Resume from a save(); ValueError when it was made with other options (more epochs
+        than it ran may be asked for)."""
+        state = torch.load(path, weights_only=True, map_location="cpu")
+        saved, now = dict(state["config"]), self.config.to_dict()
+        saved.pop("epochs"), now.pop("epochs")
+        if saved != now:
+            raise ValueError(f"{path} was made with other training options: {state['config']}")
+        if state.get("frames") != self.train.spec.key():
+            raise ValueError(f"{path} was trained on other frames")
+        self.net.load_state_dict(state["net"])
+        self.opt.load_state_dict(state["opt"])
+        self.epoch, self.step = int(state["epoch"]), int(state["step"])
+        self.train_s = float(state["train_s"])
+        self.history = state["history"]
+
+
+def plot_losses(history: dict[str, list], path: Path, title: str) -> Path:
+    """The training loss (rows of history["train"]) and the val loss per epoch, as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    train, val = history["train"], history["val"]
+    if train:
+        ax.plot([r["epoch"] for r in train], [r["loss"] for r in train], label="train (augmented)")
+        ax.plot([r["epoch"] for r in train], [r["bce"] for r in train], label="train kinds BCE")
+    if val:
+        ax.plot([r["epoch"] for r in val], [r["loss"] for r in val], "o-", label="val")
+        ax.plot([r["epoch"] for r in val], [r["bce"] for r in val], "s--", label="val kinds BCE")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("loss")
+    ax.set_yscale("log")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -1,0 +1,202 @@
+"""Perception pretraining: the simulator's labels, the augmentations, the loop, the probe."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from client.vocabulary import CATEGORIES
+from service.model.resnet import ResNet18Trunk
+from sim_runner.embedded import EmbeddedEnv
+from sim_runner.embedded.house import House
+from sim_runner.embedded.looks import KINDS
+from sim_runner.embedded.render import render
+from sim_runner.learning.perception.frames import (
+    FrameSpec,
+    cached_frames,
+    frames_path,
+    load_frames,
+    render_frames,
+)
+from sim_runner.learning.perception.labels import kind_house, kind_shares, trunk_grid
+from sim_runner.learning.perception.linear_probe import (
+    average_precision,
+    fit_probe,
+    probe_trunk,
+    roc_auc,
+)
+from sim_runner.learning.perception.model import Jitter, augment, seeded_net, to_input
+from sim_runner.learning.perception.training import PerceptionTrainer, TrainConfig
+from sim_runner.nav_env import SimCamera
+
+CAM = SimCamera(width=96, height=96, hfov_deg=90.0)
+TINY = FrameSpec(split="train", frames=16, houses=4, resolution=64, input_size=64)
+
+
+@pytest.fixture(scope="module")
+def tiny() -> object:
+    return render_frames(TINY, progress=False)
+
+
+def _room() -> tuple[House, object]:
+    """A 6 x 12 m room seen from (1, 6) facing +x: a wardrobe (not a target) straight ahead,
+    a bed (a target) to the left."""
+    house = House.empty_room(6.0, 12.0)
+    house.add_object("wardrobe", (3.0, 5.7, 3.6, 6.3))
+    house.add_object("bed", (3.0, 7.5, 5.0, 9.0))
+    return house, render(kind_house(house), 1.0, 6.0, 0.0, CAM)
+
+
+@pytest.mark.parametrize("side", [32, 64, 96, 100, 128])
+def test_trunk_grid_is_the_trunks_output_size(side: int) -> None:
+    assert trunk_grid(side) == ResNet18Trunk().output_size((side, side))
+
+
+def test_kind_frames_are_the_houses_frames_with_every_kind_named() -> None:
+    env = EmbeddedEnv(camera=SimCamera(width=64, height=64))
+    rng = np.random.default_rng(3)
+    clutter_pixels = 0
+    for scene in env.scenes("train")[:3]:
+        env.load(scene)
+        labelled = kind_house(env.house)
+        for _ in range(8):
+            xy = env.sample_navigable(rng)
+            heading = float(rng.uniform(-math.pi, math.pi))
+            own, kinds = env.view(xy, heading), render(labelled, *xy, heading, env.camera)
+            assert np.array_equal(own.rgb, kinds.rgb) and np.array_equal(own.depth, kinds.depth)
+            target = own.semantic >= 0
+            # Wherever the simulator names a target category, the kind image names that kind.
+            named = np.array(KINDS)[kinds.semantic[target]]
+            assert (named == np.array(CATEGORIES)[own.semantic[target]]).all()
+            # Furniture the semantic image leaves out (clutter) has a kind too.
+            clutter_pixels += int(((kinds.semantic >= 0) & ~target).sum())
+            # No kind where nothing stands.
+            assert (kinds.semantic[own.depth == 0] == -1).all()
+    assert clutter_pixels > 0
+
+
+def test_cell_shares_put_each_object_in_the_cells_it_covers() -> None:
+    house, obs = _room()
+    shares = kind_shares(obs.semantic, (3, 3), len(KINDS))
+    wardrobe, bed = KINDS.index("wardrobe"), KINDS.index("bed")
+    assert shares[wardrobe, 1, 1] > 0.3  # straight ahead, at eye height
+    assert shares[wardrobe][:, [0, 2]].max() == 0.0  # not in the side columns
+    assert shares[bed][:, 0].max() > 0.1 and shares[bed][:, 2].max() == 0.0  # left only
+    others = [k for k in range(len(KINDS)) if k not in (wardrobe, bed)]
+    assert shares[others].max() == 0.0
+    assert (shares.sum(axis=0) <= 1.0 + 1e-6).all()
+    # The simulator's target-only semantic image shows the bed but not the wardrobe.
+    plain = render(house, 1.0, 6.0, 0.0, CAM).semantic
+    assert set(np.unique(plain)) == {-1, CATEGORIES.index("bed")}
+
+
+def test_a_flip_mirrors_the_labels_with_the_image() -> None:
+    _, obs = _room()
+    rgb = torch.from_numpy(obs.rgb[None].copy())
+    labels = torch.from_numpy((kind_shares(obs.semantic, (3, 3), len(KINDS)) >= 0.1)[None])
+    labels = labels.float()
+    depth = torch.arange(9.0).view(1, 3, 3)
+    flip = Jitter(hue_deg=0, saturation=0, brightness=0, contrast=0, flip=1.0)
+    x, lab, dep = augment(rgb, labels, depth, flip, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(x, to_input(rgb).flip(-1))
+    bed = KINDS.index("bed")
+    assert lab[0, bed, :, 2].max() == 1 and lab[0, bed, :, 0].max() == 0  # now on the right
+    assert torch.equal(dep[0, :, 0], depth[0, :, 2])
+    assert labels[0, bed, :, 0].max() == 1  # the input is untouched
+
+
+def test_colour_jitter_turns_hues_and_keeps_greys_and_luminance() -> None:
+    red, grey = [150, 90, 90], [120, 120, 120]  # a muted red: every hue of it is in gamut
+    rgb = torch.tensor([red, grey], dtype=torch.uint8).view(2, 1, 1, 3).repeat(32, 4, 4, 1)
+    labels, depth = torch.zeros(64, 1, 1, 1), torch.ones(64, 1, 1)
+    hue_only = Jitter(hue_deg=180, saturation=0, brightness=0, contrast=0, flip=0)
+    x, _, _ = augment(rgb, labels, depth, hue_only, torch.Generator().manual_seed(1))
+    mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
+    std = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
+    out = (x * std + mean)[:, :, 0, 0]  # (64, 3) RGB in [0, 1]
+    reds, greys = out[0::2], out[1::2]
+    torch.testing.assert_close(greys, torch.full_like(greys, 120 / 255), atol=1e-4, rtol=0)
+    assert set(reds.argmax(dim=1).tolist()) == {0, 1, 2}  # the red turns every way
+    assert reds.max() < 1.0 and reds.min() > 0.0  # nothing clipped, so luminance holds:
+    y = torch.tensor([0.299, 0.587, 0.114])
+    torch.testing.assert_close(reds @ y, torch.full((32,), float(torch.tensor(red) / 255 @ y)))
+
+
+def test_frame_sets_are_seeded_labelled_and_cached(tiny: object, tmp_path: Path) -> None:
+    assert tiny.rgb.shape == (16, 64, 64, 3) and tiny.shares.shape == (16, len(KINDS), 2, 2)
+    assert sorted(set(tiny.house.tolist())) == [0, 1, 2, 3]
+    assert (tiny.depth > 0).all() and tiny.shares.max() <= 1.0
+    path = frames_path(TINY, tmp_path)
+    again = cached_frames(TINY, tmp_path, progress=False)
+    assert path.is_file() and np.array_equal(again.rgb, tiny.rgb)  # the same views again
+    loaded = load_frames(path)
+    assert np.array_equal(loaded.shares, tiny.shares) and loaded.spec == TINY
+    other = FrameSpec(split="train", frames=16, houses=4, resolution=64, input_size=64, seed=1)
+    assert frames_path(other, tmp_path) != path
+
+
+def test_a_few_steps_on_a_tiny_set_lower_the_loss(tiny: object, tmp_path: Path) -> None:
+    config = TrainConfig(epochs=6, batch_size=8, lr=1e-3, jitter=Jitter.none(), log_every=1)
+    net = seeded_net(len(KINDS), depth_head=True, seed=0)
+    trainer = PerceptionTrainer(net, tiny, None, config)
+    history = trainer.fit(progress=False)["train"]
+    assert len(history) == 12
+    first, last = history[0], history[-3:]
+    assert np.mean([r["loss"] for r in last]) < 0.7 * first["loss"]
+    assert np.mean([r["bce"] for r in last]) < first["bce"]
+    assert trainer.images_per_s > 0
+
+
+def test_training_resumes_where_it_stopped(tiny: object, tmp_path: Path) -> None:
+    def config(epochs: int) -> TrainConfig:
+        return TrainConfig(epochs=epochs, batch_size=8, jitter=Jitter(), log_every=1)
+
+    whole = PerceptionTrainer(seeded_net(len(KINDS), True, 0), tiny, None, config(2))
+    whole.fit(progress=False)
+    first = PerceptionTrainer(seeded_net(len(KINDS), True, 0), tiny, None, config(1))
+    first.fit(progress=False, checkpoint=tmp_path / "state.pt")
+    rest = PerceptionTrainer(seeded_net(len(KINDS), True, 0), tiny, None, config(2))
+    rest.load(tmp_path / "state.pt")
+    rest.fit(progress=False)
+    assert rest.step == whole.step == 4
+    done = rest.net.state_dict()
+    for name, a in whole.net.state_dict().items():
+        assert torch.allclose(a.float(), done[name].float(), atol=1e-6), name
+    other = PerceptionTrainer(seeded_net(len(KINDS), True, 0), tiny, None, TrainConfig(lr=0.1))
+    with pytest.raises(ValueError, match="other training options"):
+        other.load(tmp_path / "state.pt")
+
+
+def test_average_precision_and_auc_by_their_definitions() -> None:
+    scores = np.array([0.9, 0.8, 0.7, 0.6])
+    labels = np.array([1, 0, 1, 0])
+    # Positives at ranks 1 and 3: precision 1/1 and 2/3.
+    assert average_precision(scores, labels) == pytest.approx((1 + 2 / 3) / 2)
+    # Pairs (positive above negative): (0.9 > 0.8), (0.9 > 0.6), (0.7 > 0.6); not 0.7 < 0.8.
+    assert roc_auc(scores, labels) == pytest.approx(3 / 4)
+    assert roc_auc(np.array([0.5, 0.5]), np.array([1, 0])) == pytest.approx(0.5)  # a tie
+    assert math.isnan(average_precision(scores, np.zeros(4)))
+
+
+def test_the_linear_probe_finds_a_linear_signal_and_not_noise() -> None:
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(600, 8)).astype(np.float32)
+    y = np.stack([(x[:, 0] > 0.5), rng.random(600) < 0.3], axis=1).astype(np.float32)
+    layer, mean, std = fit_probe(x[:400], y[:400])
+    with torch.inference_mode():
+        s = layer(torch.from_numpy((x[400:] - mean) / std)).numpy()
+    assert roc_auc(s[:, 0], y[400:, 0]) > 0.97
+    assert abs(roc_auc(s[:, 1], y[400:, 1]) - 0.5) < 0.15
+
+
+def test_probe_trunk_reports_every_kind(tiny: object) -> None:
+    trunk = seeded_net(len(KINDS), True, 0).trunk
+    result = probe_trunk(trunk, tiny.subset(np.arange(8)), tiny.subset(np.arange(8, 16)), 0.1, 1)
+    assert set(result["per_kind"]) == set(KINDS)
+    assert result["train_cells"] == result["val_cells"] == 8 * 4
+    for kind in result["kinds_scored"]:
+        assert 0.0 <= result["per_kind"][kind]["ap"] <= 1.0
