@@ -99,7 +99,7 @@ def probe_trunk(
     train: FrameSet,
     val: FrameSet,
     min_share: float,
-    min_positives: int = 5,
+    min_positives: int = 20,
     seed: int = 0,
 ) -> dict[str, Any]:
     """Fit the probe on train's cells, score it on val's. mean_ap / mean_auc: means over the

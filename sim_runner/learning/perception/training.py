@@ -3,6 +3,7 @@ the cells' log depth, Adam, augmented batches; resumable per epoch, with a loss 
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -25,13 +26,15 @@ from sim_runner.learning.perception.model import (
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Options of the loop. min_share: a kind is in a cell when it covers at least this share
-    of it; depth_weight: the depth loss's weight (0: no depth head); log_every: steps per row
-    of the training history."""
+    """Options of the loop. lr: Adam's rate at the start, falling along a cosine to
+    final_lr_share of it at the last step; min_share: a kind is in a cell when it covers at
+    least this share of it; depth_weight: the depth loss's weight (0: no depth head);
+    log_every: steps per row of the training history."""
 
     epochs: int = 2
     batch_size: int = 64
     lr: float = 1e-3
+    final_lr_share: float = 0.05
     weight_decay: float = 1e-4
     min_share: float = 0.1
     depth_weight: float = 0.5
@@ -109,14 +112,18 @@ class PerceptionTrainer:
         seen = self.step * self.config.batch_size
         return seen / self.train_s if self.train_s > 0 else 0.0
 
-    def fit(self, progress: bool = True, checkpoint: Path | None = None) -> dict[str, list]:
-        """Run the remaining epochs; after each, score val and save checkpoint when given."""
+    def fit(
+        self, progress: bool = True, checkpoint: Path | None = None, until: int | None = None
+    ) -> dict[str, list]:
+        """Run the remaining epochs (or up to epoch until); after each, score val and save
+        checkpoint when given."""
         cfg = self.config
+        last = cfg.epochs if until is None else min(until, cfg.epochs)
         per_epoch = max(1, len(self.train) // cfg.batch_size)  # the last partial batch dropped
         total = cfg.epochs * per_epoch
         bar = tqdm(total=total, initial=self.step, desc="train-trunk", disable=not progress)
         try:
-            while self.epoch < cfg.epochs:
+            while self.epoch < last:
                 self._one_epoch(per_epoch, bar)
                 self.epoch += 1
                 if self.val is not None:
@@ -129,6 +136,13 @@ class PerceptionTrainer:
         finally:
             bar.close()
         return self.history
+
+    def learning_rate(self, per_epoch: int) -> float:
+        """The rate of the next step: cosine from lr to lr * final_lr_share over all epochs."""
+        cfg = self.config
+        done = min(self.step / max(cfg.epochs * per_epoch - 1, 1), 1.0)
+        share = cfg.final_lr_share + (1 - cfg.final_lr_share) * 0.5 * (1 + math.cos(math.pi * done))
+        return cfg.lr * share
 
     def _one_epoch(self, batches: int, bar: tqdm) -> None:
         cfg = self.config
@@ -143,6 +157,8 @@ class PerceptionTrainer:
                 self._rgb[idx], self._labels[idx], self._depth[idx], cfg.jitter, g
             )
             loss, bce, d = batch_loss(self.net, x, labels, depth, cfg.depth_weight)
+            for group in self.opt.param_groups:
+                group["lr"] = self.learning_rate(batches)
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
             self.opt.step()

@@ -157,8 +157,9 @@ def test_training_resumes_where_it_stopped(tiny: object, tmp_path: Path) -> None
 
     whole = PerceptionTrainer(seeded_net(len(KINDS), True, 0), tiny, None, config(2))
     whole.fit(progress=False)
-    first = PerceptionTrainer(seeded_net(len(KINDS), True, 0), tiny, None, config(1))
-    first.fit(progress=False, checkpoint=tmp_path / "state.pt")
+    first = PerceptionTrainer(seeded_net(len(KINDS), True, 0), tiny, None, config(2))
+    first.fit(progress=False, checkpoint=tmp_path / "state.pt", until=1)  # stopped half way
+    assert first.step == 2
     rest = PerceptionTrainer(seeded_net(len(KINDS), True, 0), tiny, None, config(2))
     rest.load(tmp_path / "state.pt")
     rest.fit(progress=False)
