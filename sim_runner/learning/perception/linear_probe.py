@@ -6,6 +6,10 @@ features standardised by the train set's statistics) is fitted on cells of train
 and scored on cells of val-house frames: average precision and ROC AUC per kind, and their
 means over the kinds that both sets hold often enough. Comparing trunks this way asks what the
 features make linearly available, which is what the Q-network's head gets from them.
+
+Two controls: the same probe on each cell's colour statistics alone (colour_probe: what paint
+tells), and every probe scored again on the val frames with their hues turned at random
+(hue_shifted): a trunk that names kinds by colour falls there, one that sees shapes holds.
 """
 
 from __future__ import annotations
@@ -13,13 +17,14 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from sim_runner.learning.perception.frames import FrameSet
-from sim_runner.learning.perception.model import to_input
+from sim_runner.learning.perception.model import Jitter, colour_matrices, to_input
 
 
 @torch.inference_mode()
@@ -94,27 +99,40 @@ def fit_probe(
     return layer, mean, std
 
 
-def probe_trunk(
-    trunk: nn.Module,
-    train: FrameSet,
-    val: FrameSet,
-    min_share: float,
+def probe_features(
+    train: tuple[np.ndarray, np.ndarray],
+    tests: dict[str, tuple[np.ndarray, np.ndarray]],
+    kinds: tuple[str, ...],
     min_positives: int = 20,
     seed: int = 0,
-) -> dict[str, Any]:
-    """Fit the probe on train's cells, score it on val's. mean_ap / mean_auc: means over the
-    kinds with at least min_positives positive cells in each set; chance_map: their mean val
-    prevalence (what a probe that knows nothing scores)."""
-    x_train, y_train = cell_features(trunk, train.rgb), cell_targets(train, min_share)
-    x_val, y_val = cell_features(trunk, val.rgb), cell_targets(val, min_share)
+) -> dict[str, dict[str, Any]]:
+    """Fit the probe on train's (features, targets) and score it on each of tests' (one
+    summary each, see summarise)."""
+    x_train, y_train = train
     layer, mean, std = fit_probe(x_train, y_train, seed=seed)
-    with torch.inference_mode():
-        scores = layer(torch.from_numpy(((x_val - mean) / std).astype(np.float32))).numpy()
+    out = {}
+    for name, (x, y) in tests.items():
+        with torch.inference_mode():
+            scores = layer(torch.from_numpy(((x - mean) / std).astype(np.float32))).numpy()
+        out[name] = summarise(scores, y, y_train, kinds, min_positives)
+    return out
+
+
+def summarise(
+    scores: np.ndarray,
+    y_val: np.ndarray,
+    y_train: np.ndarray,
+    kinds: tuple[str, ...],
+    min_positives: int,
+) -> dict[str, Any]:
+    """AP and AUC per kind; mean_ap / mean_auc: means over the kinds with at least
+    min_positives positive cells in both sets; chance_map: their mean val prevalence (what a
+    probe that knows nothing scores)."""
     per_kind: dict[str, dict[str, float]] = {}
     used = []
-    for k, kind in enumerate(train.kinds):
+    for k, kind in enumerate(kinds):
         n_train, n_val = int(y_train[:, k].sum()), int(y_val[:, k].sum())
-        row = {"train_cells": n_train, "val_cells": n_val}
+        row: dict[str, float] = {"train_cells": n_train, "val_cells": n_val}
         if n_train >= min_positives and n_val >= min_positives:
             row["ap"] = round(average_precision(scores[:, k], y_val[:, k]), 4)
             row["auc"] = round(roc_auc(scores[:, k], y_val[:, k]), 4)
@@ -131,6 +149,94 @@ def probe_trunk(
         "val_cells": len(y_val),
         "per_kind": per_kind,
     }
+
+
+def probe_trunk(
+    trunk: nn.Module,
+    train: FrameSet,
+    val: FrameSet,
+    min_share: float,
+    min_positives: int = 20,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """The probe of a trunk's cell features: fitted on train's cells, scored on val's (the
+    summary's keys), and on val's with every frame's hue turned at random (under
+    "hue_shifted": the same scenes in other colours; a trunk that names kinds by their colour
+    falls there)."""
+    y_train = cell_targets(train, min_share)
+    y_val = cell_targets(val, min_share)
+    tests = {
+        "val": (cell_features(trunk, val.rgb), y_val),
+        "hue_shifted": (cell_features(trunk, hue_shifted(val.rgb, seed)), y_val),
+    }
+    x_train = cell_features(trunk, train.rgb)
+    found = probe_features((x_train, y_train), tests, train.kinds, min_positives, seed)
+    return {**found["val"], "hue_shifted": _brief(found["hue_shifted"])}
+
+
+def colour_probe(
+    train: FrameSet, val: FrameSet, min_share: float, min_positives: int = 20, seed: int = 0
+) -> dict[str, Any]:
+    """The same probe on each cell's colour statistics alone (colour_features): what paint
+    tells of the kinds, the floor a trunk should rise above."""
+    grid = train.spec.grid
+    y_train, y_val = cell_targets(train, min_share), cell_targets(val, min_share)
+    tests = {
+        "val": (colour_features(val.rgb, grid), y_val),
+        "hue_shifted": (colour_features(hue_shifted(val.rgb, seed), grid), y_val),
+    }
+    x_train = colour_features(train.rgb, grid)
+    found = probe_features((x_train, y_train), tests, train.kinds, min_positives, seed)
+    return {**found["val"], "hue_shifted": _brief(found["hue_shifted"])}
+
+
+def _brief(summary: dict[str, Any]) -> dict[str, Any]:
+    per_kind = {k: r["ap"] for k, r in summary["per_kind"].items() if "ap" in r}
+    return {"mean_ap": summary["mean_ap"], "mean_auc": summary["mean_auc"], "ap": per_kind}
+
+
+def hue_shifted(rgb: np.ndarray, seed: int = 0) -> np.ndarray:
+    """(N, S, S, 3) uint8 frames, each with its hue turned by a random angle (saturation and
+    brightness kept, colours clipped to the RGB cube), seeded."""
+    g = torch.Generator().manual_seed(seed + 7919)
+    turn = Jitter(hue_deg=180.0, saturation=0.0, brightness=0.0, contrast=0.0, flip=0.0)
+    out = np.empty_like(rgb)
+    for i in range(0, len(rgb), 256):
+        x = torch.from_numpy(np.ascontiguousarray(rgb[i : i + 256])).float() / 255.0
+        m = colour_matrices(len(x), turn, g)  # (n, 3, 3)
+        y = torch.einsum("bij,bhwj->bhwi", m, x).clamp(0.0, 1.0)
+        out[i : i + 256] = (y * 255.0 + 0.5).to(torch.uint8).numpy()
+    return out
+
+
+#: Hue bins (of OpenCV's 0-180 hue) and saturation bins of colour_features' histogram.
+_HUE_BINS, _SAT_BINS = 12, 3
+
+
+def colour_features(rgb: np.ndarray, grid: tuple[int, int]) -> np.ndarray:
+    """(N * gh * gw, 6 + 36 + 4) per-cell colour statistics of (N, S, S, 3) uint8 frames:
+    mean and std of RGB, a 12 hue x 3 saturation histogram and a 4-bin brightness histogram
+    (shares of the cell's pixels), in cell_features' order."""
+    n, h, w, _ = rgb.shape
+    gh, gw = grid
+    rows = np.round(np.linspace(0, h, gh + 1)).astype(int)
+    cols = np.round(np.linspace(0, w, gw + 1)).astype(int)
+    out = np.zeros((n, gh, gw, 6 + _HUE_BINS * _SAT_BINS + 4), np.float32)
+    for f in range(n):
+        hsv = cv2.cvtColor(np.ascontiguousarray(rgb[f]), cv2.COLOR_RGB2HSV)
+        hs = (hsv[..., 0].astype(int) * _HUE_BINS // 180) * _SAT_BINS
+        hs += hsv[..., 1].astype(int) * _SAT_BINS // 256
+        bright = hsv[..., 2].astype(int) * 4 // 256
+        for i in range(gh):
+            for j in range(gw):
+                sl = (slice(rows[i], rows[i + 1]), slice(cols[j], cols[j + 1]))
+                px = rgb[f][sl].reshape(-1, 3).astype(np.float32) / 255.0
+                hist = np.bincount(hs[sl].ravel(), minlength=_HUE_BINS * _SAT_BINS)
+                vals = np.bincount(bright[sl].ravel(), minlength=4)
+                out[f, i, j] = np.concatenate(
+                    [px.mean(0), px.std(0), hist / len(px), vals / len(px)]
+                )
+    return out.reshape(n * gh * gw, -1)
 
 
 def _mean(values: list[float]) -> float | None:

@@ -125,8 +125,10 @@ def compare_trunks(
 ) -> dict[str, Any]:
     """The linear probe of the learned trunk against the random one, each made as the training
     pipeline makes its frozen trunk (learning.features.make_network: seeded, the learned one
-    loaded from trunk_path, BatchNorm statistics re-estimated on train frames)."""
+    loaded from trunk_path, BatchNorm statistics re-estimated on train frames), and of the
+    cells' colour statistics alone."""
     from sim_runner.learning.features import TrunkSpec, make_network
+    from sim_runner.learning.perception.linear_probe import colour_probe
 
     rng = np.random.default_rng(opts.config.seed)
     pick = np.sort(rng.permutation(len(train))[: opts.probe_frames])
@@ -138,10 +140,14 @@ def compare_trunks(
         spec = TrunkSpec(seed=opts.config.seed, input_size=size, weights=weights, bn_images=bn)
         net = make_network(spec, iter(train.rgb))
         result[name] = probe_trunk(net.trunk, fit_on, val, opts.config.min_share)
-    r, lrn = result["random"], result["learned"]
+    result["colour"] = colour_probe(fit_on, val, opts.config.min_share)
+    r, lrn, c = result["random"], result["learned"], result["colour"]
     print(
-        f"probe on val houses: mean AP learned {lrn['mean_ap']} vs random {r['mean_ap']} "
-        f"(chance {r['chance_map']}); mean AUC {lrn['mean_auc']} vs {r['mean_auc']}"
+        f"probe on val houses: mean AP learned {lrn['mean_ap']} vs random {r['mean_ap']}, "
+        f"colour statistics {c['mean_ap']} (chance {r['chance_map']}); mean AUC "
+        f"{lrn['mean_auc']} vs {r['mean_auc']}, {c['mean_auc']}; hues turned: mean AP "
+        f"{lrn['hue_shifted']['mean_ap']} vs {r['hue_shifted']['mean_ap']}, "
+        f"{c['hue_shifted']['mean_ap']}"
     )
     return result
 

@@ -25,7 +25,10 @@ from sim_runner.learning.perception.frames import (
 from sim_runner.learning.perception.labels import kind_house, kind_shares, trunk_grid
 from sim_runner.learning.perception.linear_probe import (
     average_precision,
+    colour_features,
+    colour_probe,
     fit_probe,
+    hue_shifted,
     probe_trunk,
     roc_auc,
 )
@@ -196,8 +199,31 @@ def test_the_linear_probe_finds_a_linear_signal_and_not_noise() -> None:
 
 def test_probe_trunk_reports_every_kind(tiny: object) -> None:
     trunk = seeded_net(len(KINDS), True, 0).trunk
-    result = probe_trunk(trunk, tiny.subset(np.arange(8)), tiny.subset(np.arange(8, 16)), 0.1, 1)
-    assert set(result["per_kind"]) == set(KINDS)
-    assert result["train_cells"] == result["val_cells"] == 8 * 4
-    for kind in result["kinds_scored"]:
-        assert 0.0 <= result["per_kind"][kind]["ap"] <= 1.0
+    train, val = tiny.subset(np.arange(8)), tiny.subset(np.arange(8, 16))
+    for result in (probe_trunk(trunk, train, val, 0.1, 1), colour_probe(train, val, 0.1, 1)):
+        assert set(result["per_kind"]) == set(KINDS)
+        assert result["train_cells"] == result["val_cells"] == 8 * 4
+        for kind in result["kinds_scored"]:
+            assert 0.0 <= result["per_kind"][kind]["ap"] <= 1.0
+        assert set(result["hue_shifted"]["ap"]) == set(result["kinds_scored"])
+
+
+def test_hue_shifted_frames_keep_greys_and_turn_colours(tiny: object) -> None:
+    frames = np.stack([np.full((8, 8, 3), 128, np.uint8), np.zeros((8, 8, 3), np.uint8)] * 8)
+    frames[1::2] = (150, 90, 90)  # a muted red
+    turned = hue_shifted(frames, seed=0)
+    assert turned.dtype == np.uint8 and turned.shape == frames.shape
+    assert np.abs(turned[0::2].astype(int) - 128).max() <= 1  # grey stays grey
+    assert len({tuple(f[0, 0]) for f in turned[1::2]}) == 8  # each red turned its own way
+    assert np.array_equal(hue_shifted(frames, seed=0), turned)  # seeded
+
+
+def test_colour_features_of_a_plain_cell() -> None:
+    frame = np.zeros((1, 64, 64, 3), np.uint8)
+    frame[0, :32, :32] = (255, 0, 0)  # the top-left cell red, the rest black
+    f = colour_features(frame, (2, 2))
+    assert f.shape == (4, 6 + 36 + 4)
+    np.testing.assert_allclose(f[0, :6], [1, 0, 0, 0, 0, 0])
+    hist = f[0, 6:42]
+    assert hist.sum() == pytest.approx(1.0) and hist.max() == pytest.approx(1.0)
+    assert f[0, -1] == 1.0 and f[3, 42] == 1.0  # bright red; black is in the darkest bin
