@@ -9,12 +9,14 @@ features make linearly available, which is what the Q-network's head gets from t
 
 Two controls: the same probe on each cell's colour statistics alone (colour_probe: what paint
 tells), and every probe scored again on the val frames with their hues turned at random
-(hue_shifted): a trunk that names kinds by colour falls there, one that sees shapes holds.
+(hue_shifted); and a probe fitted and scored on hue-turned frames (hue_free): what the
+features tell of the kinds when hue tells nothing.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import cv2
@@ -159,19 +161,12 @@ def probe_trunk(
     min_positives: int = 20,
     seed: int = 0,
 ) -> dict[str, Any]:
-    """The probe of a trunk's cell features: fitted on train's cells, scored on val's (the
-    summary's keys), and on val's with every frame's hue turned at random (under
-    "hue_shifted": the same scenes in other colours; a trunk that names kinds by their colour
-    falls there)."""
-    y_train = cell_targets(train, min_share)
-    y_val = cell_targets(val, min_share)
-    tests = {
-        "val": (cell_features(trunk, val.rgb), y_val),
-        "hue_shifted": (cell_features(trunk, hue_shifted(val.rgb, seed)), y_val),
-    }
-    x_train = cell_features(trunk, train.rgb)
-    found = probe_features((x_train, y_train), tests, train.kinds, min_positives, seed)
-    return {**found["val"], "hue_shifted": _brief(found["hue_shifted"])}
+    """The probe of a trunk's cell features (see probe_with)."""
+
+    def featurise(rgb: np.ndarray) -> np.ndarray:
+        return cell_features(trunk, rgb)
+
+    return probe_with(featurise, train, val, min_share, min_positives, seed)
 
 
 def colour_probe(
@@ -179,15 +174,38 @@ def colour_probe(
 ) -> dict[str, Any]:
     """The same probe on each cell's colour statistics alone (colour_features): what paint
     tells of the kinds, the floor a trunk should rise above."""
-    grid = train.spec.grid
+
+    def featurise(rgb: np.ndarray) -> np.ndarray:
+        return colour_features(rgb, train.spec.grid)
+
+    return probe_with(featurise, train, val, min_share, min_positives, seed)
+
+
+def probe_with(
+    featurise: Callable[[np.ndarray], np.ndarray],
+    train: FrameSet,
+    val: FrameSet,
+    min_share: float,
+    min_positives: int = 20,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """The probe of featurise's (frames -> per-cell features): fitted on train's cells and
+    scored on val's (the summary's keys); that same fit scored on val's frames with their hues
+    turned at random ("hue_shifted": a trunk that names kinds by colour falls there); and a
+    probe fitted on hue-turned train frames, scored on the hue-turned val frames ("hue_free":
+    what the features tell when hue tells nothing)."""
     y_train, y_val = cell_targets(train, min_share), cell_targets(val, min_share)
-    tests = {
-        "val": (colour_features(val.rgb, grid), y_val),
-        "hue_shifted": (colour_features(hue_shifted(val.rgb, seed), grid), y_val),
+    x_val_turned = featurise(hue_shifted(val.rgb, seed))
+    tests = {"val": (featurise(val.rgb), y_val), "hue_shifted": (x_val_turned, y_val)}
+    kinds = train.kinds
+    natural = probe_features((featurise(train.rgb), y_train), tests, kinds, min_positives, seed)
+    turned = (featurise(hue_shifted(train.rgb, seed + 1)), y_train)
+    free = probe_features(turned, {"hue_free": (x_val_turned, y_val)}, kinds, min_positives, seed)
+    return {
+        **natural["val"],
+        "hue_shifted": _brief(natural["hue_shifted"]),
+        "hue_free": _brief(free["hue_free"]),
     }
-    x_train = colour_features(train.rgb, grid)
-    found = probe_features((x_train, y_train), tests, train.kinds, min_positives, seed)
-    return {**found["val"], "hue_shifted": _brief(found["hue_shifted"])}
 
 
 def _brief(summary: dict[str, Any]) -> dict[str, Any]:

@@ -145,10 +145,13 @@ def compare_trunks(
     print(
         f"probe on val houses: mean AP learned {lrn['mean_ap']} vs random {r['mean_ap']}, "
         f"colour statistics {c['mean_ap']} (chance {r['chance_map']}); mean AUC "
-        f"{lrn['mean_auc']} vs {r['mean_auc']}, {c['mean_auc']}; hues turned: mean AP "
-        f"{lrn['hue_shifted']['mean_ap']} vs {r['hue_shifted']['mean_ap']}, "
-        f"{c['hue_shifted']['mean_ap']}"
+        f"{lrn['mean_auc']} vs {r['mean_auc']}, {c['mean_auc']}"
     )
+    for test in ("hue_shifted", "hue_free"):
+        print(
+            f"  {test}: mean AP learned {lrn[test]['mean_ap']} vs random {r[test]['mean_ap']}, "
+            f"colour statistics {c[test]['mean_ap']}"
+        )
     return result
 
 

@@ -205,7 +205,8 @@ def test_probe_trunk_reports_every_kind(tiny: object) -> None:
         assert result["train_cells"] == result["val_cells"] == 8 * 4
         for kind in result["kinds_scored"]:
             assert 0.0 <= result["per_kind"][kind]["ap"] <= 1.0
-        assert set(result["hue_shifted"]["ap"]) == set(result["kinds_scored"])
+        for test in ("hue_shifted", "hue_free"):
+            assert set(result[test]["ap"]) == set(result["kinds_scored"])
 
 
 def test_hue_shifted_frames_keep_greys_and_turn_colours(tiny: object) -> None:

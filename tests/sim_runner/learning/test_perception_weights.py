@@ -117,11 +117,8 @@ def test_files_that_are_no_trunk_are_refused(tmp_path: Path) -> None:
 @pytest.fixture(scope="module")
 def tours(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("tours")
-    camera = SimCamera(width=32, height=32)
-    generate_tours(
-        root / "video", split="video", houses=1, tours_per_house=2, max_steps=16,
-        camera=camera, progress=False,
-    )  # fmt: skip
+    small = {"houses": 1, "tours_per_house": 2, "max_steps": 16, "progress": False}
+    generate_tours(root / "video", split="video", camera=SimCamera(width=32, height=32), **small)
     return root / "video"
 
 
