@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -228,3 +229,26 @@ def test_colour_features_of_a_plain_cell() -> None:
     hist = f[0, 6:42]
     assert hist.sum() == pytest.approx(1.0) and hist.max() == pytest.approx(1.0)
     assert f[0, -1] == 1.0 and f[3, 42] == 1.0  # bright red; black is in the darkest bin
+
+
+def test_the_command_writes_a_trunk_train_can_load_and_a_report(tmp_path: Path) -> None:
+    from sim_runner.__main__ import main
+    from sim_runner.learning.perception.weights import SOURCE_TRAINED, read_trunk_weights
+
+    out = tmp_path / "trunk"
+    argv = ["train-trunk", "--out", str(out), "--frames", "16", "--val-frames", "8"]
+    argv += ["--houses", "2", "--val-houses", "2", "--resolution", "64", "--input-size", "64"]
+    argv += ["--epochs", "1", "--batch-size", "8", "--probe-frames", "16", "--threads", "1"]
+    assert main(argv) == 0
+    _, identity = read_trunk_weights(out / "trunk.pt")
+    assert identity["source"] == SOURCE_TRAINED and identity["info"]["input_size"] == [64, 64]
+    report = json.loads((out / "report.json").read_text())
+    assert report["data"]["train"]["frames"] == 16 and report["data"]["val"]["houses"] == 2
+    assert report["steps"] == 2 and report["throughput"]["train_images_per_s"] > 0
+    assert set(report["probe"]) >= {"random", "learned", "colour"}
+    assert (out / "loss.png").stat().st_size > 1000 and (out / "state.pt").is_file()
+    # Frame sets are cached in the output folder and reused by a resumed run.
+    cached = sorted(p.name for p in out.glob("frames-*.npz"))
+    assert len(cached) == 2
+    assert main([*argv, "--resume", "--probe-frames", "0"]) == 0
+    assert sorted(p.name for p in out.glob("frames-*.npz")) == cached
