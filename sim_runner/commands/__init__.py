@@ -37,6 +37,7 @@ COMMANDS: dict[str, str] = {
     "videos": "sim_runner.commands.videos",
     "runtime-panoramas": "sim_runner.commands.runtime_panoramas",
     "semantic-checks": "sim_runner.commands.semantic_checks",
+    "train-trunk": "sim_runner.commands.train_trunk",
 }
 
 

@@ -72,7 +72,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "(as a video has; default all four)",
     )
     p.add_argument("--input-size", type=int, default=96, help="network input side (px)")
-    p.add_argument("--trunk-weights", type=Path, help="torchvision ResNet-18 state dict")
+    p.add_argument(
+        "--trunk-weights", type=Path, help="a train-trunk file or torchvision's ResNet-18 weights"
+    )
     p.add_argument("--bn-images", type=int, default=4096, help="frames for BN statistics")
     p.add_argument("--inverse-epochs", type=int, default=10, help="inverse model epochs")
     p.add_argument("--inverse-lr", type=float, default=1e-4, help="Adam lr of the inverse model")

@@ -32,6 +32,7 @@ import torch
 
 from service.model.checkpoint import ModelMetadata, save_checkpoint
 from service.model.qnetwork import QNetwork
+from sim_runner.learning.perception.weights import trunk_file_error, weights_record
 from sim_runner.learning.training.features import (
     TrunkSpec,
     extract_features,
@@ -240,6 +241,8 @@ def _check_sources(options: TrainOptions) -> None:
             raise SystemExit("error: --supervision strong needs the tours' maps; videos have none")
     if options.active_codec is not None and (options.true_actions or options.supervision != "vlv"):
         raise SystemExit("error: --active-codec trains the inverse model, which this run has not")
+    if options.trunk_weights is not None and (why := trunk_file_error(options.trunk_weights)):
+        raise SystemExit(f"error: --trunk-weights: {why}")
     if options.video_share is not None:
         if options.tours is None or options.videos is None:
             raise SystemExit("error: --video-share mixes --tours and --videos: give both")
@@ -440,7 +443,8 @@ def _training_metadata(
         "supervision": run.options.supervision,
         "mode": trainer.config.mode,
         "q_config": trainer.config.to_dict(),
-        "trunk": {**spec_dict(spec), "fingerprint": inputs.fingerprint, "frozen": True},
+        "trunk": {**spec_dict(spec), "fingerprint": inputs.fingerprint, "frozen": True}
+        | weights_record(spec.weights),
         "tours": None
         if tours is None
         else {k: tours.manifest.get(k) for k in ("split", "seed", "tours", "steps", "views")},
