@@ -21,19 +21,15 @@ chance, the CNN well above it.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
-from bench_room_from_paint import classify, cpu_name, scores
+from bench_room_from_paint import classify, probe_parser, report_worlds, scores, split_houses
 
-from sim_runner.embedded import WORLDS, EmbeddedEnv
 from sim_runner.embedded.looks import KINDS
 from sim_runner.embedded.render import render, render_surfaces
-from sim_runner.nav_env import SimCamera
 
 CROP = 32
 MIN_PIXELS = 40
@@ -42,13 +38,9 @@ MIN_PIXELS = 40
 def object_views(world: str, split: str, houses: int, views: int, size: int, seed: int = 0):
     """(crops (N, 4, CROP, CROP) float32: RGB and mask, mean colour (N, 3), kind index (N,))
     of views of every piece of furniture of the first `houses` houses of split."""
-    cam = SimCamera(width=size, height=size)
-    env = EmbeddedEnv(camera=cam, cache_houses=1, world=world)
     crops, means, kinds = [], [], []
-    for k, scene in enumerate(env.scenes(split)[:houses]):
-        env.load(scene)
+    for env, cam, rng in split_houses(world, split, houses, size, seed):
         house = env.house
-        rng = np.random.default_rng([seed, k])
         for obj in house.objects:
             cx, cy = obj.center_xy
             got = 0
@@ -69,7 +61,6 @@ def object_views(world: str, split: str, houses: int, views: int, size: int, see
                 means.append(rgb[mask].mean(axis=0) / 255.0)
                 kinds.append(KINDS.index(obj.kind))
                 got += 1
-    env.close()
     return np.stack(crops), np.array(means, np.float32), np.array(kinds)
 
 
@@ -152,36 +143,14 @@ def measure(world: str, args: argparse.Namespace) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--train-houses", type=int, default=40)
-    parser.add_argument("--val-houses", type=int, default=20)
-    parser.add_argument("--views", type=int, default=2, help="views per piece at most")
-    parser.add_argument("--size", type=int, default=96, help="view side (px)")
+    parser = probe_parser(__doc__, 2, "views per piece at most", "kind_from_looks.json")
     parser.add_argument("--epochs", type=int, default=25, help="CNN training epochs")
-    parser.add_argument("--worlds", nargs="+", choices=WORLDS, default=list(WORLDS))
-    parser.add_argument(
-        "--json", type=Path, default=Path("benchmarks/results/kind_from_looks.json")
-    )
     args = parser.parse_args()
 
     import torch
 
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
-    result = {"cpu": cpu_name(), "config": vars(args) | {"json": str(args.json)}, "worlds": {}}
-    print("| world | classifier | accuracy (chance: majority) | balanced acc. (chance: 1/n) |")
-    print("|---|---|---|---|")
-    for world in args.worlds:
-        r = result["worlds"][world] = measure(world, args)
-        for name in ("colour_logistic", "colour_mlp", "cnn_rgb", "cnn_luminance"):
-            s = r[name]
-            print(
-                f"| {world} | {name} | {s['accuracy']:.3f} ({s['chance_majority']:.3f}; "
-                f"{s['accuracy_over_chance']:.2f}x) | {s['balanced_accuracy']:.3f} "
-                f"({s['chance_uniform']:.3f}; {s['balanced_over_chance']:.2f}x) |"
-            )
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.json}")
+    report_worlds(args, measure, ("colour_logistic", "colour_mlp", "cnn_rgb", "cnn_luminance"))
 
 
 if __name__ == "__main__":

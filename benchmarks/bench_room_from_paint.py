@@ -23,8 +23,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import platform
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -32,32 +32,31 @@ import numpy as np
 from sim_runner.embedded import ROOM_TYPES, WORLDS, EmbeddedEnv
 from sim_runner.embedded.house import SURFACE_FLOOR, SURFACE_WALL
 from sim_runner.embedded.render import render, render_surfaces
+from sim_runner.machine import cpu_name
 from sim_runner.nav_env import SimCamera
 
 BINS = 4
 
 
-def cpu_name() -> str:
-    """The CPU's model name (Linux), else the platform's processor string."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+def split_houses(
+    world: str, split: str, houses: int, size: int, seed: int
+) -> Iterator[tuple[EmbeddedEnv, SimCamera, np.random.Generator]]:
+    """(env with the house loaded, the square camera, the house's random generator) of each
+    of the first `houses` houses of split in turn (the env closed after the last)."""
+    cam = SimCamera(width=size, height=size)
+    env = EmbeddedEnv(camera=cam, cache_houses=1, world=world)
+    for k, scene in enumerate(env.scenes(split)[:houses]):
+        env.load(scene)
+        yield env, cam, np.random.default_rng([seed, k])
+    env.close()
 
 
 def room_views(world: str, split: str, houses: int, views: int, size: int, seed: int = 0):
     """(rgb (N, S, S, 3) uint8, surface (N, S, S) uint8, room type index (N,)) of views at
     random navigable points and headings of the first `houses` houses of split."""
-    cam = SimCamera(width=size, height=size)
-    env = EmbeddedEnv(camera=cam, cache_houses=1, world=world)
     rgbs, surfaces, labels = [], [], []
-    for k, scene in enumerate(env.scenes(split)[:houses]):
-        env.load(scene)
+    for env, cam, rng in split_houses(world, split, houses, size, seed):
         house = env.house
-        rng = np.random.default_rng([seed, k])
         for _ in range(views):
             x, y = env.sample_navigable(rng)
             heading = float(rng.uniform(-math.pi, math.pi))
@@ -65,7 +64,6 @@ def room_views(world: str, split: str, houses: int, views: int, size: int, seed:
             surfaces.append(render_surfaces(house, x, y, heading, cam)[0])
             room = house.room[house.world_to_cell(x, y)]
             labels.append(ROOM_TYPES.index(house.rooms[int(room)].kind))
-    env.close()
     return np.stack(rgbs), np.stack(surfaces), np.array(labels)
 
 
@@ -184,24 +182,29 @@ def measure(world: str, args: argparse.Namespace) -> dict:
     return result
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def probe_parser(doc: str, views: int, views_help: str, json_name: str) -> argparse.ArgumentParser:
+    """The options of a benchmark that trains classifiers on TRAIN views and scores them on VAL
+    views of each world (this one, bench_kind_from_looks): houses, views, their size, worlds
+    and the JSON file."""
+    parser = argparse.ArgumentParser(description=doc.split("\n")[0])
     parser.add_argument("--train-houses", type=int, default=40)
     parser.add_argument("--val-houses", type=int, default=20)
-    parser.add_argument("--views", type=int, default=30, help="views per house")
+    parser.add_argument("--views", type=int, default=views, help=views_help)
     parser.add_argument("--size", type=int, default=96, help="view side (px)")
     parser.add_argument("--worlds", nargs="+", choices=WORLDS, default=list(WORLDS))
-    parser.add_argument(
-        "--json", type=Path, default=Path("benchmarks/results/room_from_paint.json")
-    )
-    args = parser.parse_args()
+    parser.add_argument("--json", type=Path, default=Path("benchmarks/results") / json_name)
+    return parser
 
+
+def report_worlds(args: argparse.Namespace, measure, classifiers: tuple[str, ...]) -> None:
+    """measure(world, args) of each of args.worlds: a Markdown row per world and classifier
+    (accuracy and balanced accuracy against chance), and all of it in args.json."""
     result = {"cpu": cpu_name(), "config": vars(args) | {"json": str(args.json)}, "worlds": {}}
     print("| world | classifier | accuracy (chance: majority) | balanced acc. (chance: 1/n) |")
     print("|---|---|---|---|")
     for world in args.worlds:
         r = result["worlds"][world] = measure(world, args)
-        for name in ("logistic", "mlp"):
+        for name in classifiers:
             s = r[name]
             print(
                 f"| {world} | {name} | {s['accuracy']:.3f} ({s['chance_majority']:.3f}; "
@@ -211,6 +214,11 @@ def main() -> None:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.json}")
+
+
+def main() -> None:
+    args = probe_parser(__doc__, 30, "views per house", "room_from_paint.json").parse_args()
+    report_worlds(args, measure, ("logistic", "mlp"))
 
 
 if __name__ == "__main__":

@@ -20,14 +20,15 @@ import argparse
 import json
 import math
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-from bench_room_from_paint import cpu_name
 
 from sim_runner.embedded import ROOM_TYPES, WORLDS, EmbeddedEnv, generate_house, split_seeds
 from sim_runner.embedded.looks import KINDS
 from sim_runner.embedded.render import render, render_surfaces
+from sim_runner.machine import cpu_name
 from sim_runner.nav_env import SimCamera
 
 
@@ -79,17 +80,24 @@ def _pieces(objects: np.ndarray) -> float:
     return float((counts >= 30).sum() + min(share, 1.0 - share))
 
 
+def _val_houses(size: int) -> Iterator[tuple[EmbeddedEnv, SimCamera, int]]:
+    """(env with the house loaded, its square camera, the house's seed) of each val house in
+    turn, for the pose searches below."""
+    cam = SimCamera(width=size, height=size)
+    env = EmbeddedEnv(camera=cam, cache_houses=1)
+    for scene in env.scenes("val"):
+        env.load(scene)
+        yield env, cam, env.scene_seed(scene)
+
+
 def room_poses(per_type: int, size: int) -> list[tuple[int, str, tuple[float, float, float]]]:
     """(seed, room type, pose) of views in val houses: per_type per room type, each the heading
     (of 8 tried) that shows the most pieces of furniture (_pieces) from a random point of a
     room of that type."""
-    cam = SimCamera(width=size, height=size)
-    env = EmbeddedEnv(camera=cam, cache_houses=1)
     found: dict[str, list] = {t: [] for t in ROOM_TYPES}
     rng = np.random.default_rng(7)
-    for scene in env.scenes("val"):
-        env.load(scene)
-        house, seed = env.house, env.scene_seed(scene)
+    for env, cam, seed in _val_houses(size):
+        house = env.house
         for _ in range(40):
             x, y = env.sample_navigable(rng)
             kind = house.rooms[int(house.room[house.world_to_cell(x, y)])].kind
@@ -106,13 +114,10 @@ def room_poses(per_type: int, size: int) -> list[tuple[int, str, tuple[float, fl
 def kind_poses(per_kind: int, size: int) -> list[tuple[int, str, tuple[float, float, float]]]:
     """(seed, kind, pose) of views of each furniture kind: 1-2 m away in its room, turned to it,
     the piece covering at least 8% of the view."""
-    cam = SimCamera(width=size, height=size)
-    env = EmbeddedEnv(camera=cam, cache_houses=1)
     found: dict[str, list] = {k: [] for k in KINDS}
     rng = np.random.default_rng(8)
-    for scene in env.scenes("val"):
-        env.load(scene)
-        house, seed = env.house, env.scene_seed(scene)
+    for env, cam, seed in _val_houses(size):
+        house = env.house
         for obj in house.objects:
             if len(found[obj.kind]) >= per_kind or any(s == seed for s, _ in found[obj.kind]):
                 continue

@@ -46,6 +46,7 @@ from sim_runner.detector import GroundTruthDetector
 from sim_runner.embedded import EmbeddedEnv, House, generate_house
 from sim_runner.embedded.render import render
 from sim_runner.embedded.world_controls import paint_swap, remove_objects
+from sim_runner.machine import cpu_model
 from sim_runner.nav_env import Observation, SimCamera
 from sim_runner.paired import FEW_HOUSES, cluster_interval
 
@@ -329,21 +330,10 @@ def semantic_checks(
     views, values, summary = run_checks(model_value_fn(runtime), settings, progress)
     summary = {"checkpoint": label, "trained": runtime.metadata.trained, **summary}
     summary["command"] = command
-    summary["machine"] = cpu_name()
+    summary["machine"] = cpu_model()
     if out is not None:
         write_outputs(out, views, values, summary, settings)
     return summary
-
-
-def cpu_name() -> str | None:
-    """The CPU's model name (Linux's /proc/cpuinfo), None where unknown."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return None
 
 
 def write_outputs(

@@ -31,6 +31,7 @@ from sim_runner.learning.perception.training import (
     plot_losses,
 )
 from sim_runner.learning.perception.weights import save_trunk
+from sim_runner.machine import cpu_name
 
 TRUNK_FILE = "trunk.pt"
 
@@ -51,17 +52,6 @@ class PretrainOptions:
     threads: int | None = None
     progress: bool = True
     command: str = ""
-
-
-def cpu_name() -> str:
-    """The machine's CPU model (/proc/cpuinfo's first model name where there is one)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def pretrain(opts: PretrainOptions) -> dict[str, Any]:
