@@ -5,12 +5,15 @@
 - Its option dataclasses (InverseConfig, LabelConfig, QConfig) round-trip through JSON: asdict
   with the tuple fields as lists, and back. The configs are frozen dataclasses whose tuple
   fields (betas, views...) JSON and torch's weights_only loader only keep as lists.
+- A run's history (learning curve, loss per step) is a CSV of its rows' numbers:
+  :func:`write_csv`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -44,3 +47,13 @@ def check_format(found: Any, where: str, what: str, fmt: str, version: int) -> N
             f"{where} has format_version {found.get('format_version')!r}; "
             f"this build reads {version}"
         )
+
+
+def write_csv(path: Path, rows: list[dict[str, float]]) -> None:
+    """rows (dicts of the same keys, in order) as CSV at path, numbers to 6 significant
+    digits; nothing is written when there are no rows."""
+    if not rows:
+        return
+    keys = list(rows[0])
+    lines = [",".join(keys)] + [",".join(f"{r[k]:.6g}" for k in keys) for r in rows]
+    path.write_text("\n".join(lines) + "\n")

@@ -15,6 +15,7 @@ features tell of the kinds when hue tells nothing.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from typing import Any
@@ -162,10 +163,7 @@ def probe_trunk(
     seed: int = 0,
 ) -> dict[str, Any]:
     """The probe of a trunk's cell features (see probe_with)."""
-
-    def featurise(rgb: np.ndarray) -> np.ndarray:
-        return cell_features(trunk, rgb)
-
+    featurise = functools.partial(cell_features, trunk)
     return probe_with(featurise, train, val, min_share, min_positives, seed)
 
 
@@ -174,10 +172,7 @@ def colour_probe(
 ) -> dict[str, Any]:
     """The same probe on each cell's colour statistics alone (colour_features): what paint
     tells of the kinds, the floor a trunk should rise above."""
-
-    def featurise(rgb: np.ndarray) -> np.ndarray:
-        return colour_features(rgb, train.spec.grid)
-
+    featurise = functools.partial(colour_features, grid=train.spec.grid)
     return probe_with(featurise, train, val, min_share, min_positives, seed)
 
 

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from sim_runner.embedded.looks import KINDS
+from sim_runner.learning.formats import write_csv
 from sim_runner.learning.perception.frames import FrameSet, FrameSpec, cached_frames
 from sim_runner.learning.perception.linear_probe import probe_trunk
 from sim_runner.learning.perception.model import seeded_net
@@ -80,7 +81,7 @@ def pretrain(opts: PretrainOptions) -> dict[str, Any]:
     }
     trunk_path = save_trunk(out / TRUNK_FILE, trainer.net.trunk, info)
     plot_losses(trainer.history, out / "loss.png", "perception pretraining")
-    _write_csv(out / "loss.csv", trainer.history["train"])
+    write_csv(out / "loss.csv", trainer.history["train"])
 
     report = _report(opts, train, val, trainer, trunk_path)
     if opts.probe_frames > 0:
@@ -180,11 +181,3 @@ def _report(
             "python": platform.python_version(),
         },
     }
-
-
-def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
-    if not rows:
-        return
-    keys = list(rows[0])
-    lines = [",".join(keys)] + [",".join(f"{r[k]:.6g}" for k in keys) for r in rows]
-    path.write_text("\n".join(lines) + "\n")

@@ -32,6 +32,7 @@ import torch
 
 from service.model.checkpoint import ModelMetadata, save_checkpoint
 from service.model.qnetwork import QNetwork
+from sim_runner.learning.formats import write_csv
 from sim_runner.learning.perception.weights import trunk_file_error, weights_record
 from sim_runner.learning.training.features import (
     TrunkSpec,
@@ -429,7 +430,7 @@ def _fit_head(
     with run.timed("q_learning_s"):
         history = trainer.fit(progress=True, checkpoint=state_path)
     plot_learning_curve(history, out / "learning_curve.png", f"{options.supervision}: {mode}")
-    _write_csv(out / "learning_curve.csv", history)
+    write_csv(out / "learning_curve.csv", history)
     return trainer, history
 
 
@@ -483,14 +484,6 @@ def video_sources(videos: Any) -> dict[str, Any]:
         "decoding": {k: m["config"].get(k) for k in ("fps", "size", "decoder", "crop")},
         "reward_rule": m["detections"],
     }
-
-
-def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
-    if not rows:
-        return
-    keys = list(rows[0])
-    lines = [",".join(keys)] + [",".join(f"{r[k]:.6g}" for k in keys) for r in rows]
-    path.write_text("\n".join(lines) + "\n")
 
 
 def _jsonable(value: Any) -> Any:
