@@ -16,6 +16,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import httpx
+
 from client import Client
 from service.inference.runtimes.names import AUTO
 from sim_runner.agent import AgentConfig
@@ -126,9 +128,21 @@ def server_url(
         yield spawned.url
 
 
+def require_reachable(url: str, timeout_s: float = 10.0) -> None:
+    """SystemExit with one line when nothing answers at url (before a run folder is made)."""
+    try:
+        httpx.get(f"{url.rstrip('/')}/readyz", timeout=timeout_s)
+    except httpx.TransportError as e:
+        raise SystemExit(f"error: the server at {url} cannot be reached: {e}") from None
+
+
 def prepare_run(options: EvalOptions, kind: str, default_count: int) -> PreparedRun:
     """The run folder, the env factory, an env, and the episodes (saved in the folder, so an
-    embedded run can be repeated; a habitat run is repeated from its dataset file)."""
+    embedded run can be repeated; a habitat run is repeated from its dataset file). A server
+    given by URL that nothing answers at ends the command first, in one line."""
+    for url in (options.server, options.strong_server):
+        if url:
+            require_reachable(url)
     factory, episodes, meta = episodes_for(options.sim, options.seed, default_count)
     out = options.out or Path("runs") / time.strftime(f"{kind}-%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
