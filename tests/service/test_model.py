@@ -24,8 +24,7 @@ from service.model import (
     untrained_model,
     values,
 )
-
-SMALL = (64, 64)
+from tests.service.qnet_helpers import SMALL, q_of, random_batch, with_running_stats
 
 
 def _seeded(seed: int, factory):
@@ -34,32 +33,13 @@ def _seeded(seed: int, factory):
         return factory()
 
 
-def _batch(b: int, size=SMALL, seed: int = 0) -> np.ndarray:
-    return np.random.default_rng(seed).standard_normal((b, 3, *size)).astype(np.float32)
-
-
-def _q(model: QNetwork, x: np.ndarray) -> torch.Tensor:
-    with torch.no_grad():
-        return model.eval()(torch.from_numpy(x))
-
-
-def _with_running_stats(model: QNetwork) -> QNetwork:
-    # Train-mode passes move BN running stats off their (0, 1) init, so eval outputs depend on
-    # buffers as well as parameters.
-    model.train()
-    with torch.no_grad():
-        for seed in range(2):
-            model(torch.from_numpy(_batch(4, model.input_size, seed)) * 2 + 0.5)
-    return model.eval()
-
-
 # --- the Q-network ------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("size", [(96, 96), (128, 128), (224, 224), (96, 160), (65, 97)])
 def test_q_shape_for_input_sizes(size):
     model = QNetwork(size).eval()
-    q = _q(model, _batch(2, size))
+    q = q_of(model, random_batch(2, size))
     assert q.shape == (2, len(CLASSES), len(MOVE_ACTIONS)) == (2, 5, 3)
     assert q.dtype == torch.float32
     assert torch.isfinite(q).all()
@@ -82,11 +62,11 @@ def test_feature_size_matches_a_dry_run_of_the_trunk(size):
 def test_wrong_input_size_is_a_clear_error():
     model = QNetwork(SMALL).eval()
     with pytest.raises(ValueError, match=r"expected images of size \(64, 64\)"):
-        _q(model, _batch(1, (96, 96)))
+        q_of(model, random_batch(1, (96, 96)))
 
 
 def test_values_are_the_max_over_actions():
-    q = _q(QNetwork(SMALL), _batch(3))
+    q = q_of(QNetwork(SMALL), random_batch(3))
     v = QNetwork.values(q)
     assert v.shape == (3, 5)
     assert torch.equal(v, q.max(dim=-1).values)
@@ -157,13 +137,13 @@ def test_full_resnet18_loads_strictly_and_classifies():
 
 def test_load_torchvision_trunk_changes_outputs_and_copies_weights():
     model = QNetwork(SMALL).eval()
-    x = _batch(2)
-    before = _q(model, x)
+    x = random_batch(2)
+    before = q_of(model, x)
     donor = _seeded(123, ResNet18).state_dict()
     model.load_torchvision_trunk(donor)
     for key, value in model.trunk.state_dict().items():
         assert torch.equal(value, donor[key]), key
-    assert not torch.allclose(_q(model, x), before)
+    assert not torch.allclose(q_of(model, x), before)
 
 
 @pytest.mark.parametrize("variant", ["module_prefix", "no_fc", "no_num_batches_tracked"])
@@ -229,7 +209,7 @@ def _metadata(**overrides) -> ModelMetadata:
 
 
 def test_checkpoint_round_trip_preserves_outputs_and_metadata(tmp_path):
-    model = _with_running_stats(_seeded(5, lambda: QNetwork(SMALL)))
+    model = with_running_stats(_seeded(5, lambda: QNetwork(SMALL)))
     metadata = _metadata()
     path = save_checkpoint(tmp_path / "sub" / "q.pt", model, metadata)
     loaded, loaded_meta = load_checkpoint(path)
@@ -237,8 +217,8 @@ def test_checkpoint_round_trip_preserves_outputs_and_metadata(tmp_path):
     assert loaded_meta == metadata
     assert loaded_meta.input_size == (64, 64) and isinstance(loaded_meta.input_size, tuple)
     assert not loaded.training
-    x = _batch(3)
-    assert torch.equal(_q(loaded, x), _q(model, x))
+    x = random_batch(3)
+    assert torch.equal(q_of(loaded, x), q_of(model, x))
     for key, value in model.state_dict().items():
         assert torch.equal(loaded.state_dict()[key], value), key
 
@@ -329,9 +309,9 @@ def test_untrained_model_is_deterministic_and_says_so():
     assert meta.input_size == SMALL and meta.classes == CLASSES and meta.actions == MOVE_ACTIONS
     assert meta.architecture == "qnet-resnet18"
     assert not a.training
-    x = _batch(2)
-    assert torch.equal(_q(a, x), _q(b, x))
-    assert not torch.allclose(_q(a, x), _q(c, x))
+    x = random_batch(2)
+    assert torch.equal(q_of(a, x), q_of(b, x))
+    assert not torch.allclose(q_of(a, x), q_of(c, x))
     assert untrained_model()[1].input_size == (128, 128)
 
 

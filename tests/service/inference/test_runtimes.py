@@ -13,7 +13,6 @@ from typing import get_args
 import numpy as np
 import pydantic
 import pytest
-import torch
 
 from service.config import Settings
 from service.inference.loading import LoadedModel, load_runtime
@@ -24,34 +23,15 @@ from service.inference.runtimes.names import AUTO, RUNTIME_CHOICES, RUNTIMES, Ru
 from service.inference.runtimes.onnx_cpu import OnnxRuntime
 from service.inference.runtimes.torch_cpu import TorchRuntime
 from service.model import CheckpointError, ModelMetadata, QNetwork, untrained_model
+from tests.service.qnet_helpers import SMALL, q_of, random_batch, with_running_stats
 
-SMALL = (64, 64)
 HAS_ONNXRUNTIME = importlib.util.find_spec("onnxruntime") is not None
-
-
-def _batch(b: int, size=SMALL, seed: int = 0) -> np.ndarray:
-    return np.random.default_rng(seed).standard_normal((b, 3, *size)).astype(np.float32)
-
-
-def _q(model: QNetwork, x: np.ndarray) -> torch.Tensor:
-    with torch.no_grad():
-        return model.eval()(torch.from_numpy(x))
-
-
-def _with_running_stats(model: QNetwork) -> QNetwork:
-    # Train-mode passes move BN running stats off their (0, 1) init, so eval outputs depend on
-    # buffers as well as parameters.
-    model.train()
-    with torch.no_grad():
-        for seed in range(2):
-            model(torch.from_numpy(_batch(4, model.input_size, seed)) * 2 + 0.5)
-    return model.eval()
 
 
 @pytest.fixture(scope="module")
 def served():
     model, metadata = untrained_model(SMALL, seed=0)
-    return _with_running_stats(model), metadata
+    return with_running_stats(model), metadata
 
 
 @pytest.fixture(scope="module")
@@ -68,11 +48,11 @@ def onnx_runtime(served):
 
 def test_torch_runtime_matches_the_plain_model_in_eval_mode(served, torch_runtime):
     model, _ = served
-    x = _batch(5)
+    x = random_batch(5)
     q = torch_runtime.predict(x)
     assert q.shape == (5, 5, 3) and q.dtype == np.float32
     # channels_last may pick other conv kernels: equal up to float32 summation order.
-    np.testing.assert_allclose(q, _q(model, x).numpy(), rtol=0, atol=1e-5)
+    np.testing.assert_allclose(q, q_of(model, x).numpy(), rtol=0, atol=1e-5)
     assert isinstance(torch_runtime, ModelRuntime) and torch_runtime.name == "torch"
 
 
@@ -86,7 +66,7 @@ def test_torch_runtime_leaves_the_callers_model_alone():
 
 @pytest.mark.parametrize("batch", [1, 12, 48])
 def test_torch_and_onnx_agree(torch_runtime, onnx_runtime, batch):
-    x = _batch(batch, seed=batch)
+    x = random_batch(batch, seed=batch)
     q_torch = torch_runtime.predict(x)
     q_onnx = onnx_runtime.predict(x)
     assert q_onnx.shape == (batch, 5, 3) and q_onnx.dtype == np.float32
@@ -103,17 +83,17 @@ def test_runtime_input_checks_and_empty_batch(name, torch_runtime, request):
         runtime.predict(np.zeros((2, 3, 96, 96), np.float32))
     with pytest.raises(ValueError, match="expected a batch"):
         runtime.predict(np.zeros((3, 64, 64), np.float32))
-    x64 = _batch(2).astype(np.float64)  # other dtypes are converted, not rejected
+    x64 = random_batch(2).astype(np.float64)  # other dtypes are converted, not rejected
     np.testing.assert_allclose(
         runtime.predict(x64), runtime.predict(x64.astype(np.float32)), atol=1e-6
     )
-    read_only = _batch(2)
+    read_only = random_batch(2)
     read_only.setflags(write=False)
     assert runtime.predict(read_only).shape == (2, 5, 3)
 
 
 def test_runtime_predict_is_safe_from_several_threads(torch_runtime):
-    inputs = [_batch(3, seed=s) for s in range(6)]
+    inputs = [random_batch(3, seed=s) for s in range(6)]
     expected = [torch_runtime.predict(x) for x in inputs]
     results: dict[int, np.ndarray] = {}
 
