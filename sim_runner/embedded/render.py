@@ -188,12 +188,9 @@ def render(
     horizontal) is seen: such pixels have depth 0 and a dark colour.
     """
     camera = camera or SimCamera()
-    tab = _tables(house)
-    rays = _cast(tab, house, x, y, heading_rad, camera, max_range_m)
-    pix = _pixels(rays, camera, max_range_m, house.resolution_m)
+    tab, rays, pix, hit_cell = _view(house, x, y, heading_rad, camera, max_range_m)
     depth = (pix.dist * rays.cos_col[:, None]).astype(np.float32)
 
-    hit_cell = np.take(rays.cell, pix.seg)
     surface = np.take(tab.surface, hit_cell)
     furniture = pix.hit & (surface >= SURFACE_MAIN)
     semantic = (np.take(tab.semantic, hit_cell) * furniture - ~furniture).astype(np.int16)
@@ -223,16 +220,22 @@ def render_surfaces(
     (H, W) each, rows top-down. surface: uint8 SURFACE_* id of the cell it meets (the floor,
     a wall, a door frame, a furniture part), SURFACE_NONE where it sees the ceiling or nothing;
     object: int32 id of the piece of furniture it sees (targets and the rest), -1 elsewhere."""
-    camera = camera or SimCamera()
-    tab = _tables(house)
-    rays = _cast(tab, house, x, y, heading_rad, camera, max_range_m)
-    pix = _pixels(rays, camera, max_range_m, house.resolution_m)
-    hit_cell = np.take(rays.cell, pix.seg)
+    tab, _, pix, hit_cell = _view(house, x, y, heading_rad, camera or SimCamera(), max_range_m)
     surface = np.where(pix.hit, np.take(tab.surface, hit_cell), SURFACE_NONE).astype(np.uint8)
     furniture = surface >= SURFACE_MAIN
     furniture &= surface != SURFACE_NONE
     instance = np.where(furniture, np.take(tab.instance, hit_cell), -1).astype(np.int32)
     return _image(surface), _image(instance)
+
+
+def _view(
+    house: House, x: float, y: float, heading_rad: float, camera: SimCamera, max_range_m: float
+) -> tuple[_Tables, _Rays, _Pixels, np.ndarray]:
+    """The house's tables, the cast rays, the pixels they reach and the cell each pixel hits."""
+    tab = _tables(house)
+    rays = _cast(tab, house, x, y, heading_rad, camera, max_range_m)
+    pix = _pixels(rays, camera, max_range_m, house.resolution_m)
+    return tab, rays, pix, np.take(rays.cell, pix.seg)
 
 
 def _image(a: np.ndarray) -> np.ndarray:
