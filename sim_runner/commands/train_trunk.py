@@ -45,7 +45,7 @@ _OPTIONS: tuple[tuple[str, Any, Any, str], ...] = (
     ("--resolution", int, 128, "camera side (px)"),
     ("--hfov", float, 90.0, "camera field of view (degrees)"),
     ("--input-size", _input_size, 96, _INPUT_SIZE_HELP),
-    ("--look-noise", float, 0.0, "chance a room looks like a random type"),
+    ("--look-noise", float, 0.0, "chance a room looks like a random type (classic world)"),
     ("--epochs", int, 2, "passes over the training views"),
     ("--batch-size", int, 64, "views per step"),
     ("--lr", float, 1e-3, "Adam learning rate"),
@@ -65,8 +65,13 @@ _OPTIONS: tuple[tuple[str, Any, Any, str], ...] = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The command's options: --out, then those of _OPTIONS in its order."""
+    """The command's options: --out, --world, then those of _OPTIONS in its order."""
+    from sim_runner.embedded.looks import DEFAULT_WORLD, WORLDS
+
     parser.add_argument("--out", type=Path, required=True, help="output folder (trunk.pt, report)")
+    parser.add_argument(
+        "--world", choices=WORLDS, default=DEFAULT_WORLD, help="the houses' looks (see eval)"
+    )
     for flag, kind, default, text in _OPTIONS:
         if kind is bool:
             parser.add_argument(flag, action="store_true", help=text)

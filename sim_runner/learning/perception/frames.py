@@ -39,7 +39,8 @@ class FrameSpec:
     split: the houses (only "train" for training, "val" for the probe); frames: how many;
     houses: the first this many houses of the split (None: all of it); resolution, hfov_deg:
     the camera; input_size: the network's input side (frames are stored at it); look_noise:
-    the probability that a room looks like a random room type.
+    the probability that a room looks like a random room type (classic world only); world: the
+    houses' looks (sim_runner.embedded.WORLDS).
     """
 
     split: str = "train"
@@ -50,10 +51,14 @@ class FrameSpec:
     hfov_deg: float = 90.0
     input_size: int = 96
     look_noise: float = 0.0
+    world: str = "classic"
 
     def key(self) -> str:
         """12 hex naming the set: the spec, the kinds and the format version."""
-        text = json.dumps([FRAMES_VERSION, asdict(self), list(KINDS)], sort_keys=True)
+        spec = asdict(self)
+        if spec["world"] == "classic":  # keys of classic-world sets from before worlds existed
+            del spec["world"]
+        text = json.dumps([FRAMES_VERSION, spec, list(KINDS)], sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:12]
 
     @property
@@ -117,7 +122,7 @@ def _per_house(frames: int, houses: int) -> list[int]:
 def render_frames(spec: FrameSpec, progress: bool = True) -> FrameSet:
     """Render and label spec.frames views of spec.split's houses (tqdm progress)."""
     camera = SimCamera(width=spec.resolution, height=spec.resolution, hfov_deg=spec.hfov_deg)
-    env = EmbeddedEnv(camera=camera, cache_houses=1, look_noise=spec.look_noise)
+    env = EmbeddedEnv(camera=camera, cache_houses=1, look_noise=spec.look_noise, world=spec.world)
     scenes = env.scenes(spec.split)
     if spec.houses is not None:
         scenes = scenes[: spec.houses]

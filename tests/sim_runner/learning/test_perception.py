@@ -252,3 +252,15 @@ def test_the_command_writes_a_trunk_train_can_load_and_a_report(tmp_path: Path) 
     assert len(cached) == 2
     assert main([*argv, "--resume", "--probe-frames", "0"]) == 0
     assert sorted(p.name for p in out.glob("frames-*.npz")) == cached
+
+
+def test_frames_of_the_contents_world_come_from_its_houses() -> None:
+    """--world reaches the houses: the same spec in the two worlds names another frame set and
+    renders other pixels of the same houses."""
+    from sim_runner.learning.perception.frames import FrameSpec, render_frames
+
+    classic = render_frames(FrameSpec(frames=6, houses=2, world="classic"), progress=False)
+    contents = render_frames(FrameSpec(frames=6, houses=2, world="contents"), progress=False)
+    assert FrameSpec(world="classic").key() != FrameSpec(world="contents").key()
+    assert not np.array_equal(classic.rgb, contents.rgb)
+    assert np.array_equal(classic.house, contents.house)
