@@ -5,7 +5,8 @@
 
 On views of validation houses where a target object is visible but too small to be detected,
 the change of the target head's value when the object is taken out of the view (against the
-other heads' change), and when the rooms' looks are swapped across room types; with 95%
+other heads' change), and when the walls and floors are painted again (classic world: room
+looks swapped across room types; contents world: new wall and floor pools); with 95%
 intervals that resample houses (sim_runner.learning.analysis.semantic_checks).
 """
 
@@ -13,9 +14,11 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import sys
 from pathlib import Path
 
 from sim_runner.commands.common import add_camera_options, add_look_noise_option
+from sim_runner.embedded.looks import DEFAULT_WORLD, WORLDS
 from sim_runner.options import options_from
 
 NAME = "semantic-checks"
@@ -35,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--views-per-house", type=int, default=15, help="at most this many views per house"
     )
     add_look_noise_option(parser)
+    parser.add_argument(
+        "--world", choices=WORLDS, default=DEFAULT_WORLD, help="the houses' looks (see eval)"
+    )
     add_camera_options(parser, hfov=False)
     parser.add_argument(
         "--min-share",
@@ -54,7 +60,7 @@ def command_line(args: argparse.Namespace) -> str:
     parts = ["python", "-m", "sim_runner", NAME]
     for option in (
         "checkpoint", "split", "houses", "points_per_house", "views_per_house", "look_noise",
-        "resolution", "min_share", "seed", "resamples", "out",
+        "world", "resolution", "min_share", "seed", "resamples", "out",
     ):  # fmt: skip
         value = getattr(args, option)
         if value is not None:
@@ -68,10 +74,14 @@ def run(args: argparse.Namespace) -> int:
     from sim_runner.learning.analysis.semantic_checks import CheckSettings, semantic_checks
 
     settings = options_from(CheckSettings, args)  # max_share: unset, no option
+    if args.world != "classic" and args.look_noise > 0:
+        print("error: look_noise applies to the classic world only", file=sys.stderr)
+        return 2
     summary = semantic_checks(
         args.checkpoint, args.out, settings, progress=True, command=command_line(args)
     )
-    print(f"{summary['checkpoint']}, look noise {args.look_noise}: {summary['verdict']}")
+    where = f"{args.world} world, look noise {args.look_noise}"
+    print(f"{summary['checkpoint']}, {where}: {summary['verdict']}")
     print(f"{'class':<13} {'views':>5} {'houses':>6} {'object':>8} {'others':>8} {'paint':>7}")
     for name in ("overall", *CATEGORIES):
         b = summary["overall"] if name == "overall" else summary["by_category"][name]

@@ -17,7 +17,9 @@ and other colours; generation itself is untouched.
   target. A value that finds X by its look loses it.
 
 Helpers of the semantic checks live here too: ``remove_objects`` (the same house without some
-objects: their cells become floor of their room).
+objects: their cells become floor of their room) and ``repaint`` (the paint counterfactual of
+either world: paint-swap in the classic world; in the contents world, whose paint says nothing
+of the room, every room's wall and floor drawn again from a new pool).
 
 The records of a run under a world control carry it in the method label, ``vlv@paint-swap``
 (world_label), beside a value control's ``vlv+shuffled`` (``vlv+shuffled@paint-swap``).
@@ -31,7 +33,7 @@ import numpy as np
 
 from client.vocabulary import CATEGORIES
 from sim_runner.embedded.house import ROOM_TYPES, SURFACE_FLOOR, House, HouseObject
-from sim_runner.embedded.looks import KIND_LOOK, house_tints, hsv, room_look
+from sim_runner.embedded.looks import KIND_LOOK, ContentsLooks, house_tints, hsv, room_look
 
 WORLD_CONTROLS: tuple[str, ...] = ("paint-swap", "recolour-target")
 #: eval --world-control's help.
@@ -103,6 +105,17 @@ def paint_swap(house: House) -> House:
     tints = house_tints(rng)
     rooms = [dataclasses.replace(r, look=room_look(rng, swap[r.kind], tints)) for r in house.rooms]
     return _copy(house, rooms=rooms)
+
+
+def repaint(house: House) -> House:
+    """The house with other walls and floors, furniture untouched: paint_swap in the classic
+    world; in the contents world new wall and floor pools (ContentsLooks, from the control's
+    own stream), each room taking one of each at random as generation does."""
+    if house.world != "contents":
+        return paint_swap(house)
+    seed = 0 if house.seed is None else int(house.seed)
+    looks = ContentsLooks(np.random.default_rng([seed, _PAINT_STREAM, 2]))
+    return _copy(house, rooms=[dataclasses.replace(r, look=looks.room_look()) for r in house.rooms])
 
 
 def recolour_target(house: House, category: str) -> House:

@@ -15,8 +15,9 @@ the same views measure both, where the answer is not given away by a detection:
   they hid takes their place). Per view: the target head's value with the object minus
   without, and the same for the mean of the other four heads; their difference is the
   class-specific part ("specific").
-- **Paint effect.** The same view in the house with room looks swapped across room types
-  (world_controls.paint_swap): the absolute change of the target head's value.
+- **Paint effect.** The same view in the house with its walls and floors painted again
+  (world_controls.repaint: in the classic world room looks swapped across room types, in the
+  contents world new wall and floor pools): the absolute change of the target head's value.
 
 The value of an image is the server's: max over the move actions of the class head's Q. Means
 come with 95% percentile intervals that resample houses (sim_runner.paired.cluster_interval),
@@ -45,7 +46,7 @@ from client.vocabulary import CATEGORIES, DIRECTION_STEP_RAD, DIRECTIONS
 from sim_runner.detector import GroundTruthDetector
 from sim_runner.embedded import EmbeddedEnv, House, generate_house
 from sim_runner.embedded.render import render
-from sim_runner.embedded.world_controls import paint_swap, remove_objects
+from sim_runner.embedded.world_controls import remove_objects, repaint
 from sim_runner.machine import cpu_model
 from sim_runner.nav_env import Observation, SimCamera
 from sim_runner.paired import FEW_HOUSES, cluster_interval
@@ -144,8 +145,8 @@ def find_views(
 
 def variant_houses(house: House, views: Sequence[View]) -> list[tuple[House, House, House]]:
     """Per view, the houses of VARIANTS: as it is, without any object of the view's class
-    (not only those in view: one they hid would show instead), painted."""
-    paint = paint_swap(house)
+    (not only those in view: one they hid would show instead), painted again (repaint)."""
+    paint = repaint(house)
     removed: dict[str, House] = {}
     out = []
     for v in views:
@@ -261,7 +262,8 @@ def model_value_fn(runtime: Any) -> ValueFn:
 @dataclass(frozen=True)
 class CheckSettings:
     """Where the views come from and how many: split, first `houses` houses of it (None: the
-    simulator's count), points per house, at most views_per_house views per house."""
+    simulator's count), points per house, at most views_per_house views per house; world:
+    the houses' looks (sim_runner.embedded.WORLDS)."""
 
     split: str = "val"
     houses: int | None = None
@@ -273,6 +275,7 @@ class CheckSettings:
     min_share: float = MIN_SHARE
     max_share: float | None = None
     resamples: int = 5000
+    world: str = "classic"
 
 
 def run_checks(
@@ -290,7 +293,8 @@ def run_checks(
     parts = []
     t0 = time.perf_counter()
     for scene in tqdm(scenes, desc="semantic checks", unit="house", disable=not progress):
-        house = generate_house(env.scene_seed(scene), RESOLUTION_M, settings.look_noise)
+        seed = env.scene_seed(scene)
+        house = generate_house(seed, RESOLUTION_M, settings.look_noise, settings.world)
         found = find_views(
             env,
             scene,
@@ -376,9 +380,8 @@ def sheet_rows(
     rows = []
     for i in pick_views(views, count):
         v = views[i]
-        house = generate_house(
-            EmbeddedEnv.scene_seed(v.scene_id), RESOLUTION_M, settings.look_noise
-        )
+        seed = EmbeddedEnv.scene_seed(v.scene_id)
+        house = generate_house(seed, RESOLUTION_M, settings.look_noise, settings.world)
         head = CATEGORIES.index(v.category)
         row = []
         for k, h in enumerate(variant_houses(house, [v])[0]):

@@ -20,6 +20,7 @@ from sim_runner.embedded.world_controls import (
     paint_swap,
     recolour_target,
     remove_objects,
+    repaint,
     room_type_derangement,
     world_label,
 )
@@ -140,3 +141,25 @@ def test_labels_carry_the_world_control() -> None:
     assert base_method("vlv") == "vlv"
     with pytest.raises(ValueError):
         base_method("vlv@sideways")
+
+
+def test_repaint_in_the_contents_world_changes_walls_and_floors_only() -> None:
+    """The contents world's paint counterfactual: new wall and floor pools, the same furniture
+    pixels and geometry; in the classic world repaint is the paint swap."""
+    contents = generate_house(SEED, world="contents")
+    painted = repaint(contents)
+    assert repaint(contents).rooms == painted.rooms  # drawn from the house's own stream
+    assert {r.look.wall_rgb for r in painted.rooms}.isdisjoint(
+        r.look.wall_rgb for r in contents.rooms
+    )
+    assert painted.objects == contents.objects  # every piece keeps its colours and parts
+    changed = 0
+    for pose in views_of(contents, 24):
+        a, b = render(contents, *pose, CAM), render(painted, *pose, CAM)
+        for name in ("depth", "semantic", "instance"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        # (A piece's own pixels may change where they show the floor between its legs.)
+        changed += int((a.rgb != b.rgb).any(axis=2)[a.instance < 0].sum())
+    assert changed > 24 * CAM.width * CAM.height // 4
+    classic = generate_house(SEED)
+    assert [r.look for r in repaint(classic).rooms] == [r.look for r in paint_swap(classic).rooms]

@@ -170,3 +170,27 @@ def test_the_command_writes_its_files_from_the_shipped_model(tmp_path: Path) -> 
     assert len(rows) == summary["overall"]["views"] > 0
     assert {r["category"] for r in rows} <= set(CATEGORIES)
     assert (out / "effects.png").stat().st_size > 0 and (out / "contact-sheet.png").exists()
+
+
+def test_the_checks_run_in_the_contents_world(tmp_path: Path) -> None:
+    """--world contents: the views come from the contents world's houses (their furniture is
+    drawn in the house's materials, not the classic kinds' colours), and the paint variant
+    repaints walls and floors."""
+    out = tmp_path / "checks"
+    args = ["semantic-checks", "--houses", "2", "--points-per-house", "3", "--resolution", "64"]
+    assert main([*args, "--world", "contents", "--resamples", "200", "--out", str(out)]) == 0
+    summary = json.loads((out / "semantic-checks.json").read_text())
+    assert summary["settings"]["world"] == "contents" and "--world contents" in summary["command"]
+    settings = CheckSettings(houses=2, points_per_house=3, resolution=64, world="contents")
+    views, _, by_paint = run_checks(paint_reader, settings)
+    assert len(views) == summary["overall"]["views"] > 0
+    assert by_paint["overall"]["paint_target"]["lo"] > 0.005  # the repaint moves the paint
+    house = generate_house(EmbeddedEnv.scene_seed(views[0].scene_id), world="contents")
+    assert house.world == "contents"
+    first = variant_houses(house, views[:1])[0]
+    assert [r.look for r in first[2].rooms] != [r.look for r in house.rooms]
+
+
+def test_look_noise_in_the_contents_world_is_one_line(capsys: pytest.CaptureFixture) -> None:
+    assert main(["semantic-checks", "--world", "contents", "--look-noise", "1"]) == 2
+    assert capsys.readouterr().err.strip() == "error: look_noise applies to the classic world only"
