@@ -92,6 +92,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--threads", type=int, default=1, help="torch threads when training (extraction: all)"
     )
     p.add_argument("--resume", action="store_true", help="continue OUT/trainer.pt")
+    p.add_argument(
+        "--semantic-checks",
+        type=int,
+        default=20,
+        metavar="HOUSES",
+        help="after training, the semantic checks on this many val houses (0: none); "
+        "the report's semantic_checks and OUT/semantic-checks/",
+    )
 
 
 def _codec(text: str) -> Any:

@@ -11,7 +11,8 @@ Stages, each cached in the work folder so a rerun picks up where it stopped:
    the after-frame, terminal = reward (Table S6's switches replace any of them by the truth);
 4. offline Q-learning of the head (double DQN), or with ``--supervision strong`` the
    strong-supervision baseline (regression on gamma^(d / 0.25) from the labeled maps);
-5. the checkpoint (the whole Q-network, float16 weights), a learning curve, a report.
+5. the checkpoint (the whole Q-network, float16 weights), a learning curve, a report;
+6. the checkpoint's semantic checks (``--semantic-checks HOUSES``; training.checks).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from service.model.checkpoint import ModelMetadata, save_checkpoint
 from service.model.qnetwork import QNetwork
 from sim_runner.learning.formats import write_csv
 from sim_runner.learning.perception.weights import trunk_file_error, weights_record
+from sim_runner.learning.training.checks import checks_after_training
 from sim_runner.learning.training.features import (
     TrunkSpec,
     extract_features,
@@ -87,6 +89,7 @@ class TrainOptions:
     seed: int
     threads: int
     resume: bool
+    semantic_checks: int = 0
 
 
 def bn_frames(tours: Any, limit: int, stride: int = 7) -> Iterator[np.ndarray]:
@@ -219,6 +222,12 @@ def train(options: TrainOptions) -> dict:
     training = _training_metadata(run, inputs, trainer, data, labels_info)
     metadata = ModelMetadata(input_size=inputs.net.input_size, trained=True, training=training)
     checkpoint = save_half(out / "vlv-qnet.pt", inputs.net, metadata)
+    if options.semantic_checks > 0:
+        command = f"python -m sim_runner semantic-checks --checkpoint {checkpoint}"
+        with run.timed("semantic_checks_s"):
+            report["semantic_checks"] = checks_after_training(
+                checkpoint, inputs.tours, options.semantic_checks, out / "semantic-checks", command
+            )
     report.update({"timings_s": timings, "checkpoint": str(checkpoint), "training": training})
     report["final"] = history[-1] if history else {}
     (out / "report.json").write_text(json.dumps(_jsonable(report), indent=2) + "\n")

@@ -128,7 +128,7 @@ def _train(tours: Path, out: Path, *extra: str) -> dict:
 
     argv = ["train", "--tours", str(tours), "--out", str(out), "--input-size", "32"]
     argv += ["--bn-images", "32", "--true-actions", "--true-rewards", "--steps", "20"]
-    argv += ["--log-every", "10", "--threads", "1", *extra]
+    argv += ["--log-every", "10", "--threads", "1", "--semantic-checks", "0", *extra]
     return train(train_options(build_parser().parse_args(argv)))
 
 

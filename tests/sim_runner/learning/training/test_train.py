@@ -38,7 +38,7 @@ def _train(tours: Path, active: Path, out: Path, *extra: str) -> dict:
     argv += ["--work", str(work), "--input-size", "32", "--bn-images", "64"]
     argv += ["--inverse-epochs", "2", "--steps", "400", "--batch-size", "16", "--lr", "1e-3"]
     argv += ["--target-sync", "100", "--log-every", "50", "--checkpoint-every", "200"]
-    args = build_parser().parse_args([*argv, "--threads", "1", *extra])
+    args = build_parser().parse_args([*argv, "--threads", "1", "--semantic-checks", "0", *extra])
     return train(train_options(args))
 
 
@@ -115,3 +115,32 @@ def test_true_actions_ablation_skips_the_inverse_model(
     assert "inverse" not in report
     assert report["labels"]["config"]["true_actions"] is True
     assert report["labels"]["config"]["true_rewards"] is True
+
+
+def test_training_reports_the_semantic_checks_of_its_model(
+    datasets: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """--semantic-checks HOUSES: the report holds the checks of the checkpoint just written,
+    the same summary as the files in OUT/semantic-checks/ (views of val houses of the tours'
+    world)."""
+    out = tmp_path / "checked"
+    report = _train(*datasets, out, "--steps", "40", "--semantic-checks", "1")
+    checks = report["semantic_checks"]
+    assert checks["settings"]["houses"] == 1 and checks["settings"]["world"] == "classic"
+    assert checks["settings"]["split"] == "val"
+    assert checks["checkpoint"] == str(out / "vlv-qnet.pt") and checks["trained"] is True
+    assert checks["verdict"].startswith(("object effect", "no qualifying view"))
+    written = json.loads((out / "semantic-checks" / "semantic-checks.json").read_text())
+    assert written["overall"] == checks["overall"] and written["verdict"] == checks["verdict"]
+    assert report["timings_s"]["semantic_checks_s"] > 0
+
+
+def test_the_checks_after_training_use_the_tours_world(tmp_path: Path) -> None:
+    from sim_runner.learning.tours.data import load_tours
+    from sim_runner.learning.training.checks import check_world
+
+    small = dict(houses=1, tours_per_house=1, max_steps=4, camera=CAMERA, progress=False)
+    generate_tours(tmp_path / "c", split="video", house_world="contents", **small)
+    generate_tours(tmp_path / "n", split="video", look_noise=0.5, **small)
+    assert check_world(load_tours(tmp_path / "c")) == ("contents", 0.0)
+    assert check_world(load_tours(tmp_path / "n")) == ("classic", 0.5)

@@ -334,7 +334,7 @@ def test_train_from_videos_alone_and_mixed_records_the_sources(
     common = ["--active", str(active), "--work", str(tmp_path / "work"), "--input-size", "48"]
     # BatchNorm statistics kept as initialised: one trunk, so the second run reuses the cache.
     common += ["--bn-images", "0", "--inverse-epochs", "1", "--steps", "60", "--log-every", "20"]
-    common += ["--target-sync", "20", "--threads", "1"]
+    common += ["--target-sync", "20", "--threads", "1", "--semantic-checks", "0"]
     out = tmp_path / "videos"
     train(train_args(["train", "--videos", str(ingested), "--out", str(out), *common]))
     _, meta = load_checkpoint(out / "vlv-qnet.pt")
@@ -423,6 +423,7 @@ def test_train_learns_the_inverse_model_from_coded_active_frames(
     common = ["--videos", str(ingested), "--active", str(active), "--work", str(work)]
     common += ["--input-size", "48", "--bn-images", "0", "--inverse-epochs", "1"]
     common += ["--steps", "20", "--log-every", "10", "--target-sync", "10", "--threads", "1"]
+    common += ["--semantic-checks", "0"]
     coded = train(
         train_args(["train", *common, "--active-codec", "30,yuv420p", "--out", str(tmp_path / "a")])
     )

@@ -1,0 +1,51 @@
+"""The semantic checks of a freshly trained model, for training's report.
+
+After ``train`` writes its checkpoint it runs the semantic checks on it
+(sim_runner.learning.analysis.semantic_checks): views of validation houses where the target is
+visible but undetected, the value's change when the target is removed against the other heads'
+change, and its change when the walls and floors are painted again. The views come from the
+world the tours were made in (the manifest's world and look noise; tours of other simulators
+and videos: the classic world, noise-free). The summary goes into report.json under
+"semantic_checks", its files (JSON, per-view CSV, plots) into OUT/semantic-checks/.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from sim_runner.learning.analysis.semantic_checks import CheckSettings, semantic_checks
+
+#: The checks' defaults after training: the views the shipped model's "before" figures used.
+POINTS_PER_HOUSE = 24
+VIEWS_PER_HOUSE = 20
+
+
+def check_world(tours: Any) -> tuple[str, float]:
+    """(world, look noise) of the embedded houses a tours dataset (or None) was made in."""
+    config = {} if tours is None else tours.manifest.get("config", {})
+    if config.get("simulator", "embedded") != "embedded" or tours.is_video:
+        return "classic", 0.0
+    return str(config.get("world", "classic")), float(config.get("look_noise", 0.0))
+
+
+def checks_after_training(
+    checkpoint: Path, tours: Any, houses: int, out: Path, command: str
+) -> dict[str, Any]:
+    """The semantic checks of checkpoint on the first `houses` val houses of the tours' world:
+    the summary (with its verdict and wall time); files in out."""
+    world, noise = check_world(tours)
+    settings = CheckSettings(
+        houses=houses,
+        points_per_house=POINTS_PER_HOUSE,
+        views_per_house=VIEWS_PER_HOUSE,
+        look_noise=noise,
+        world=world,
+    )
+    t0 = time.perf_counter()
+    summary = semantic_checks(checkpoint, out, settings, command=command)
+    print(
+        f"semantic checks ({world} world, {time.perf_counter() - t0:.0f} s): {summary['verdict']}"
+    )
+    return summary
