@@ -109,8 +109,6 @@ def env_factory(options: SimOptions, split: ObjectNavSplit | None = None) -> Env
         if options.world != DEFAULT_WORLD:
             if options.look_noise > 0:
                 raise SimulatorUnavailable("--look-noise applies to --world classic only")
-            if world == "paint-swap":
-                raise SimulatorUnavailable("--world-control paint-swap applies to --world classic")
             extra["world"] = options.world
         return functools.partial(EmbeddedEnv, camera=camera, look_noise=options.look_noise, **extra)
     if world:

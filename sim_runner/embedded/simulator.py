@@ -132,7 +132,7 @@ class EmbeddedEnv:
     look_noise: the probability that a room looks like a random room type (generate_house);
     world: which looks the houses have, one of WORLDS ("classic": each room type its own paint,
     "contents": rooms told by their furniture; generate_house); world_control: one of
-    sim_runner.embedded.world_controls.WORLD_CONTROLS, or None (paint-swap: classic world only).
+    sim_runner.embedded.world_controls.WORLD_CONTROLS, or None.
     """
 
     name = "embedded"
@@ -167,8 +167,6 @@ class EmbeddedEnv:
         if world != "classic" and look_noise > 0:
             raise ValueError("look_noise applies to the classic world only")
         self.world_control = check_world_control(world_control)
-        if world != "classic" and world_control == "paint-swap":
-            raise ValueError("paint-swap applies to the classic world only")
         self.cache_houses = max(1, int(cache_houses))
         self._cache: OrderedDict[str, _Scene] = OrderedDict()
         self._scene: _Scene | None = None

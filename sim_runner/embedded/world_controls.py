@@ -9,7 +9,9 @@ and other colours; generation itself is untouched.
   for a derangement s of the room types drawn once per house from its seed (every bedroom, say,
   looks like a kitchen). A value that reads paint is misled; one that reads furniture is not.
   The swap goes by room type, whatever look the room had: under look noise a room's noisy look
-  is replaced too.
+  is replaced too. In the contents world, where walls and floors say nothing of the room, the
+  control draws the house's wall and floor pools again (repaint): a value that reads paint
+  there is misled all the same.
 - ``recolour-target``: the episode's target drawn in another target kind's looks. Per episode,
   not per house: for an episode whose target is X, X's objects take the main and accent colours
   of RECOLOUR_AS[X] (the next class in class order, as the value control ``wrong-category``
@@ -17,9 +19,8 @@ and other colours; generation itself is untouched.
   target. A value that finds X by its look loses it.
 
 Helpers of the semantic checks live here too: ``remove_objects`` (the same house without some
-objects: their cells become floor of their room) and ``repaint`` (the paint counterfactual of
-either world: paint-swap in the classic world; in the contents world, whose paint says nothing
-of the room, every room's wall and floor drawn again from a new pool).
+objects: their cells become floor of their room) and ``repaint`` (paint-swap's house in either
+world, the checks' paint counterfactual).
 
 The records of a run under a world control carry it in the method label, ``vlv@paint-swap``
 (world_label), beside a value control's ``vlv+shuffled`` (``vlv+shuffled@paint-swap``).
@@ -40,8 +41,8 @@ WORLD_CONTROLS: tuple[str, ...] = ("paint-swap", "recolour-target")
 WORLD_HELP = (
     "embedded: draw the houses differently, with the same geometry and episodes; recorded as "
     "method METHOD@CONTROL. paint-swap: each room type takes another type's looks (walls, "
-    "floors), one swap per house; recolour-target: each episode's target drawn in another "
-    "target class's colours"
+    "floors), one swap per house (contents world: walls and floors drawn again); "
+    "recolour-target: each episode's target drawn in another target class's colours"
 )
 #: The kind whose looks each target class is drawn in under ``recolour-target``.
 RECOLOUR_AS: dict[str, str] = {
@@ -148,6 +149,7 @@ def remove_objects(house: House, object_ids: set[int] | frozenset[int]) -> House
 
 
 def apply_world_control(house: House, control: str | None) -> House:
-    """The house a simulator under control loads: paint-swapped for ``paint-swap``; as it is
-    otherwise (``recolour-target`` recolours per episode: recolour_target)."""
-    return paint_swap(house) if check_world_control(control) == "paint-swap" else house
+    """The house a simulator under control loads: repainted for ``paint-swap`` (repaint: the
+    paint swap, or new wall and floor pools in the contents world); as it is otherwise
+    (``recolour-target`` recolours per episode: recolour_target)."""
+    return repaint(house) if check_world_control(control) == "paint-swap" else house

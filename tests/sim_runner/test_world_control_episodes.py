@@ -49,13 +49,18 @@ def episodes():
 
 
 @pytest.mark.parametrize("method", ["detection_seeker", "topological_exploration"])
-@pytest.mark.parametrize("control", ["paint-swap", "recolour-target"])
+@pytest.mark.parametrize(
+    ("control", "looks"),
+    [("paint-swap", "classic"), ("recolour-target", "classic"), ("paint-swap", "contents")],
+)
 def test_geometry_methods_act_the_same_under_a_world_control(
-    client: Client, episodes, method: str, control: str
+    client: Client, episodes, method: str, control: str, looks: str
 ) -> None:
     config = AgentConfig(method=method, max_steps=MAX_STEPS)
-    plain = EpisodeRunner(EmbeddedEnv(camera=CAM), client, config)
-    world = EpisodeRunner(EmbeddedEnv(camera=CAM, world_control=control), client, config)
+    plain = EpisodeRunner(EmbeddedEnv(camera=CAM, world=looks), client, config)
+    world = EpisodeRunner(
+        EmbeddedEnv(camera=CAM, world=looks, world_control=control), client, config
+    )
     for episode in episodes:
         a, b = plain.run(episode), world.run(episode)
         assert a.failure_cause is None or not a.failure_cause.startswith("server")

@@ -24,7 +24,7 @@ from sim_runner.embedded.house import (
 from sim_runner.embedded.looks import KIND_LOOK, KINDS, POOL_FLOORS, POOL_WALLS, ContentsLooks
 from sim_runner.embedded.render import render, render_surfaces
 from sim_runner.embedded.textures import STYLES
-from sim_runner.embedded.world_controls import recolour_target
+from sim_runner.embedded.world_controls import recolour_target, repaint
 from sim_runner.episodes import generate_episodes
 from sim_runner.nav_env import SimCamera
 from sim_runner.simulators import SimulatorUnavailable, env_factory
@@ -207,8 +207,10 @@ def test_the_world_option_reaches_the_env() -> None:
     noisy = parser.parse_args(["--world", "contents", "--look-noise", "0.5"])
     with pytest.raises(SimulatorUnavailable, match="classic"):
         env_factory(sim_options(noisy))
-    with pytest.raises(SimulatorUnavailable, match="classic"):
-        env_factory(sim_options(args, world_control="paint-swap"))
+    # paint-swap in the contents world: its walls and floors drawn again (repaint).
+    swapped = env_factory(sim_options(args, world_control="paint-swap"))()
+    swapped.load(swapped.scenes("val")[0])
+    assert swapped.house.rooms == repaint(env.house).rooms
     with pytest.raises(ValueError, match="unknown world"):
         EmbeddedEnv(world="painted")
 
