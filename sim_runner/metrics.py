@@ -1,10 +1,10 @@
 """ObjectGoal metrics: SPL, success, difficulty bins, episode records and their summary.
 
 Pure numpy (no plotting, no HTTP). Distances are metres; SPL and success are fractions in
-[0, 1]. The protocol (the README's "The evaluation"): success within 1 m (geodesic) of an
-instance of the target category; SPL = S * l / max(l, p) (habitat-lab), l the start's geodesic
-distance to the success region; difficulty by the start's geodesic distance to the goal itself:
-easy <= 3 m, medium 3-5 m, hard 5-15 m.
+[0, 1]. The protocol (docs/evaluation.md, "An episode, and how it is scored"): success within
+1 m (geodesic) of an instance of the target category; SPL = S * l / max(l, p) (habitat-lab),
+l the start's geodesic distance to the success region; difficulty by the start's geodesic
+distance to the goal itself: easy <= 3 m, medium 3-5 m, hard 5-15 m.
 """
 
 from __future__ import annotations

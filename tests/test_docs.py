@@ -69,10 +69,45 @@ def test_every_error_code_is_in_the_http_contract() -> None:
     ids=lambda p: p.name,
 )
 def test_relative_links_resolve(path: Path) -> None:
-    for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", path.read_text()):
+    text = path.read_text()
+    targets = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text)
+    targets += re.findall(r'<img src="([^"]+)"', text)
+    for target in targets:
         if re.match(r"^[a-z]+:", target):
             continue  # a URL
         assert (path.parent / target).exists(), f"{path.name} links to missing {target}"
+
+
+def heading_anchors(path: Path) -> set[str]:
+    """GitHub's anchors of a Markdown file's headings (lower case, punctuation dropped, spaces
+    to hyphens), outside fenced blocks."""
+    text = re.sub(r"```.*?```", "", path.read_text(), flags=re.S)
+    headings = re.findall(r"^#{1,6} (.+?)\s*$", text, re.M)
+    return {re.sub(r"[^\w\- ]", "", h.lower()).replace(" ", "-") for h in headings}
+
+
+def test_the_anchor_rule_is_githubs() -> None:
+    assert heading_anchors(DOCS / "evaluation.md") >= {
+        "in-habitat---sim-habitat-on-an-objectnav-dataset",
+        "the-harness-in-habitat-sims-own-environment",
+    }
+
+
+@pytest.mark.parametrize(
+    "path",
+    [ROOT / "README.md", *DOCS.glob("*.md")],
+    ids=lambda p: p.name,
+)
+def test_links_to_headings_resolve(path: Path) -> None:
+    """A link's #fragment names a heading of the document it points into (itself if none)."""
+    broken = []
+    for target, fragment in re.findall(r"\]\(([^)#\s]*)#([^)\s]+)\)", path.read_text()):
+        if re.match(r"^[a-z]+:", target) or not (target == "" or target.endswith(".md")):
+            continue  # a URL, or a fragment of a file that is not Markdown
+        document = path if target == "" else path.parent / target
+        if fragment not in heading_anchors(document):
+            broken.append(f"{target}#{fragment}")
+    assert not broken, f"{path.name} links to headings that do not exist: {broken}"
 
 
 def test_nothing_points_outside_the_repository() -> None:
