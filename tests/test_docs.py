@@ -122,3 +122,10 @@ def test_nothing_points_outside_the_repository() -> None:
         if outside.search(line)
     ]
     assert not hits, f"pointers to documents outside the repository: {hits}"
+
+
+def test_the_index_lists_every_document() -> None:
+    index = DOCS / "README.md"
+    linked = set(re.findall(r"\]\(([\w.-]+\.md)(?:#[^)]*)?\)", index.read_text()))
+    missing = sorted(p.name for p in DOCS.glob("*.md") if p != index and p.name not in linked)
+    assert not missing, f"documents {index.relative_to(ROOT)} does not list: {missing}"
