@@ -56,13 +56,43 @@ def loaded_after(imports: str) -> set[str]:
 
 def test_client_loads_no_server_or_harness_code() -> None:
     loaded = loaded_after(
-        "import client, client.mapping, client.wire, client.grid, client.detections"
+        "import client, client.mapping, client.wire, client.grid, client.detections, client.ros2"
     )
     assert not loaded & {"torch", "fastapi", "starlette", "uvicorn", "service", "sim_runner"}
 
 
+#: ROS 2's Python packages: client.ros2 works on their messages without importing any.
+ROS_PACKAGES = {
+    "rclpy",
+    "rosidl_runtime_py",
+    "builtin_interfaces",
+    "std_msgs",
+    "geometry_msgs",
+    "nav_msgs",
+    "sensor_msgs",
+    "vision_msgs",
+    "nav2_msgs",
+    "tf2_ros",
+    "cv_bridge",
+}
+
+
+def test_the_ros_helpers_import_no_ros_module() -> None:
+    """Not at import time, and nowhere in the file either (the message classes are passed in)."""
+    path = ROOT / "client" / "ros2.py"
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module.split(".")[0])
+    assert "numpy" in names and not names & ROS_PACKAGES
+    assert not loaded_after("import client.ros2") & ROS_PACKAGES
+
+
 @pytest.mark.parametrize(
-    "module", ["service.planning", "service.policy", "client.vocabulary", "client.mapping"]
+    "module",
+    ["service.planning", "service.policy", "client.vocabulary", "client.mapping", "client.ros2"],
 )
 def test_pure_modules_load_no_web_torch_or_http(module: str) -> None:
     loaded = loaded_after(f"import {module}")
