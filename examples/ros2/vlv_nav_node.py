@@ -162,9 +162,10 @@ class VlvNavNode(Node):
         raise SearchOver(f"no {key} message on {self.p[key + '_topic']} for {timeout_s:.0f} s")
 
     def pose(self) -> tuple[float, float, float]:
-        """The robot's (x, y, heading) in world_frame: odometry, through TF when its frame is
+        """The robot's (x, y, heading) in world_frame now: from an odometry message received
+        after this call (not one from before the last move), through TF when its frame is
         another (world_frame <- odom, as AMCL or SLAM publish it)."""
-        odom = self.message("odom")
+        odom = self.message("odom", after=time.monotonic())
         pose = pose_from_odometry(odom)
         frame = odom.header.frame_id
         if frame == self.p["world_frame"]:
