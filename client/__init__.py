@@ -3,7 +3,8 @@
 Imports numpy, httpx and opencv only (never torch or fastapi), so it runs on a robot. The HTTP
 parts (``Client``, ``AsyncClient``, their answers and ``ApiError``) load httpx on first use, so
 the pure parts (``client.grid``, ``client.mapping``, ``client.wire``, ``client.detections``)
-can be imported by code that never talks HTTP.
+can be imported by code that never talks HTTP. ``client.ros2`` converts ROS 2 messages to these
+types and back without importing ROS (docs/ros2.md).
 """
 
 from __future__ import annotations
