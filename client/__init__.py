@@ -1,9 +1,14 @@
 """The robot-side library: HTTP clients, wire codecs and depth-to-occupancy mapping.
 
 Imports numpy, httpx and opencv only (never torch or fastapi), so it runs on a robot. The HTTP
-parts (``Client``, ``AsyncClient``, their answers and ``ApiError``) load httpx on first use, so
+parts (``Client``, ``AsyncClient``, their answers and errors) load httpx on first use, so
 the pure parts (``client.grid``, ``client.mapping``, ``client.wire``, ``client.detections``)
 can be imported by code that never talks HTTP.
+
+A call that gets no usable answer raises ``ClientError``: ``ApiError`` when the server
+answered with an error (its ``code``), ``TransportError`` when no answer came (the server
+cannot be reached, the call ran out of time, the connection broke). docs/client.md says what
+robot code should catch.
 """
 
 from __future__ import annotations
@@ -16,16 +21,19 @@ from client.grid import FREE_THRESHOLD, OCCUPIED_THRESHOLD, UNKNOWN, OccupancyGr
 from client.wire import WireError, decode_grid, decode_image, encode_grid, encode_image
 
 if TYPE_CHECKING:
-    from client._client import AsyncClient, Client, retry_wait
+    from client._client import AsyncClient, Client
     from client._models import ModelInfo, NextGoal, PlanResult, ValueResult
-    from client.errors import ApiError
+    from client._transport import retry_wait
+    from client.errors import ApiError, ClientError, TransportError
 
 #: Names served by the HTTP modules, imported when first asked for.
 _LAZY = {
     "AsyncClient": "client._client",
     "Client": "client._client",
-    "retry_wait": "client._client",
+    "retry_wait": "client._transport",
     "ApiError": "client.errors",
+    "ClientError": "client.errors",
+    "TransportError": "client.errors",
     "ModelInfo": "client._models",
     "NextGoal": "client._models",
     "PlanResult": "client._models",
@@ -49,11 +57,13 @@ __all__ = [
     "ApiError",
     "AsyncClient",
     "Client",
+    "ClientError",
     "Detection",
     "ModelInfo",
     "NextGoal",
     "OccupancyGrid",
     "PlanResult",
+    "TransportError",
     "ValueResult",
     "WireError",
     "decode_grid",

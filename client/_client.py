@@ -1,10 +1,14 @@
-"""Sync and async HTTP clients over httpx; both share the request builders and parsers."""
+"""Sync and async HTTP clients over httpx; both share the request builders, the parsers and
+what happens around each exchange (:mod:`client._transport`).
+
+Every call either returns its answer or raises a :class:`~client.errors.ClientError`: an
+``ApiError`` when the server answered with an error, a ``TransportError`` when no answer came.
+"""
 
 from __future__ import annotations
 
 import asyncio
 import os
-import random
 import time
 from collections.abc import Sequence
 from typing import Any, Union
@@ -12,9 +16,25 @@ from typing import Any, Union
 import httpx
 import numpy as np
 
-from client._models import ModelInfo, NextGoal, PlanResult, ValueResult
+from client._models import (
+    ModelInfo,
+    NextGoal,
+    PlanResult,
+    ValueResult,
+    model_info_from,
+    next_goal_from,
+    plan_result_from,
+    value_result_from,
+)
+from client._transport import (
+    DEFAULT_RETRIES,
+    Attempts,
+    checked_deadline,
+    json_answer,
+    transport_error,
+)
 from client.detections import Detection
-from client.errors import ApiError
+from client.errors import ApiError, TransportError
 from client.grid import OccupancyGrid
 from client.wire import b64encode, encode_grid, encode_image
 
@@ -24,23 +44,6 @@ ImageLike = Union[np.ndarray, bytes, str]
 StartLike = Sequence[float]
 
 DEFAULT_TIMEOUT = httpx.Timeout(30.0, connect=5.0)
-#: 503 answers with Retry-After (OVERLOADED, SESSION_STORE_UNAVAILABLE) are retried this many
-#: times, after the server's Retry-After (at most MAX_RETRY_WAIT_S) with up to 50% jitter.
-DEFAULT_RETRIES = 3
-MAX_RETRY_WAIT_S = 10.0
-
-
-def retry_wait(response: httpx.Response, attempt: int, retries: int) -> float | None:
-    """Seconds to wait before retrying a 503 with Retry-After (at most MAX_RETRY_WAIT_S, plus
-    up to 50% jitter), or None to give up."""
-    after = response.headers.get("retry-after")
-    if response.status_code != 503 or after is None or attempt >= retries:
-        return None
-    try:
-        seconds = min(max(float(after), 0.0), MAX_RETRY_WAIT_S)
-    except ValueError:
-        return None
-    return seconds * (1.0 + 0.5 * random.random())
 
 
 def _image_b64(image: ImageLike, fmt: str) -> str:
@@ -118,27 +121,25 @@ def _next_goal_body(
     return body
 
 
-def _next_goal(data: dict[str, Any]) -> NextGoal:
-    return NextGoal(
-        action=data["action"],
-        goals_xy=np.asarray(data["goals_xy"], dtype=np.float64).reshape(-1, 2),
-        node=int(data["node"]),
-        direction=int(data["direction"]),
-        score=float(data["score"]),
-        status=data["status"],
-        heap_size=int(data["heap_size"]),
-        nodes=int(data["nodes"]),
-        timings_ms=dict(data.get("timings_ms", {})),
-    )
+def _url(base_url: httpx.URL, path: str) -> str:
+    """base_url and path, as httpx joins them for the calls (under base_url's own path)."""
+    return f"{str(base_url).rstrip('/')}{path}"
 
 
 def _view_url(base_url: httpx.URL, session_id: str) -> str:
-    return f"{str(base_url).rstrip('/')}/v1/sessions/{session_id}/view"  # as the calls, under it
+    return _url(base_url, f"/v1/sessions/{session_id}/view")
+
+
+def _attempts(client: Client | AsyncClient, deadline_s: float | None, timeout: Any) -> Attempts:
+    """A call's attempts: its own deadline, else the client's."""
+    deadline = checked_deadline(deadline_s) if deadline_s is not None else client.deadline_s
+    return Attempts(client.retries, deadline, timeout)
 
 
 def _check(response: httpx.Response) -> Any:
+    """A 2xx answer's JSON; ApiError for any other answer."""
     if response.is_success:
-        return response.json() if response.content else None
+        return json_answer(response)
     try:
         body = response.json()
     except ValueError:
@@ -151,44 +152,6 @@ def _png(response: httpx.Response) -> bytes:
     if not response.is_success:
         _check(response)
     return response.content
-
-
-def _value_result(data: dict[str, Any]) -> ValueResult:
-    return ValueResult(
-        classes=tuple(data["classes"]),
-        values=np.asarray(data["values"], dtype=np.float32).reshape(-1, len(data["classes"])),
-        q_values=np.asarray(data["q_values"], dtype=np.float32),
-    )
-
-
-def _plan_result(data: dict[str, Any]) -> PlanResult:
-    return PlanResult(
-        distance_m=float(data["distance_m"]),
-        path_xy=np.asarray(data["path_xy"], dtype=np.float64).reshape(-1, 2),
-        next_action=data["next_action"],
-        planning_ms=float(data["planning_ms"]),
-        goal_index=int(data["goal_index"]),
-        reached=bool(data["reached"]),
-    )
-
-
-def _model_info(data: dict[str, Any]) -> ModelInfo:
-    return ModelInfo(
-        classes=tuple(data["classes"]),
-        actions=tuple(data["actions"]),
-        input_size=(int(data["input_size"][0]), int(data["input_size"][1])),
-        architecture=data["architecture"],
-        checkpoint=data["checkpoint"],
-        trained=bool(data["trained"]),
-        runtime=data["runtime"],
-        metadata=dict(data.get("metadata", {})),
-        stop_distances={
-            m: {c: float(d) for c, d in per.items()}
-            for m, per in data.get("stop_distances", {}).items()
-        },
-        stop_distances_source=str(data.get("stop_distances_source", "defaults")),
-        runtime_selection=data.get("runtime_selection"),
-    )
 
 
 #: The environment variable a client takes its API key from when none is passed.
@@ -207,7 +170,12 @@ class Client:
     ``api_key`` is the bearer token of a server that has API keys on (default: the
     ``VLV_API_KEY`` environment variable, so the sim runner and its workers pick it up).
     ``retries``: how often a 503 with Retry-After (the server overloaded, its session store
-    away) is tried again, after the time it asks for plus jitter.
+    away) is tried again, after the time it asks for plus jitter. ``deadline_s``: every call's
+    deadline, retries included (``X-Request-Timeout``; ``value``, ``plan`` and ``next_goal``
+    take their own); None, the default, gives calls none beyond ``timeout``.
+
+    A call that gets no answer raises ``TransportError``; one answered with an error,
+    ``ApiError``; both are ``ClientError`` (docs/client.md says which to catch).
     """
 
     def __init__(
@@ -220,10 +188,12 @@ class Client:
         transport: httpx.BaseTransport | None = None,
         api_key: str | None = None,
         retries: int = DEFAULT_RETRIES,
+        deadline_s: float | None = None,
     ) -> None:
         self.image_format = image_format
         self.grid_encoding = grid_encoding
         self.retries = retries
+        self.deadline_s = checked_deadline(deadline_s)
         self._http = httpx.Client(
             base_url=base_url, timeout=timeout, transport=transport, headers=_auth(api_key)
         )
@@ -237,29 +207,39 @@ class Client:
     def close(self) -> None:
         self._http.close()
 
-    def _send(self, method: str, path: str, body: dict[str, Any] | None = None) -> Any:
-        for attempt in range(self.retries + 1):
-            response = self._http.request(method, path, json=body)
-            wait = retry_wait(response, attempt, self.retries)
+    def _exchange(
+        self, method: str, path: str, body: Any = None, deadline_s: float | None = None
+    ) -> httpx.Response:
+        """The answer to the request, after the retries that 503s ask for; TransportError
+        when none comes."""
+        attempts = _attempts(self, deadline_s, self._http.timeout)
+        while True:
+            try:
+                response = self._http.request(method, path, json=body, **attempts.options())
+            except httpx.HTTPError as exc:
+                raise transport_error(exc, method, _url(self._http.base_url, path)) from exc
+            wait = attempts.wait_before_retry(response)
             if wait is None:
-                return _check(response)
+                return response
             time.sleep(wait)
-        raise AssertionError("unreachable")
 
     def _get(self, path: str) -> Any:
-        return self._send("GET", path)
+        return _check(self._exchange("GET", path))
 
-    def _post(self, path: str, body: dict[str, Any]) -> Any:
-        return self._send("POST", path, body)
+    def _post(self, path: str, body: dict[str, Any], deadline_s: float | None = None) -> Any:
+        return _check(self._exchange("POST", path, body, deadline_s))
 
     def health(self) -> bool:
         """True when /healthz answers 200."""
         return self._get("/healthz")["status"] == "ok"
 
     def ready(self) -> bool:
-        """True once the model is loaded (/readyz 200), False on 503."""
+        """True once the server is ready (/readyz 200); False while it answers 503 (loading)
+        or cannot be reached (TransportError): poll it while the robot boots."""
         try:
             self._get("/readyz")
+        except TransportError:
+            return False
         except ApiError as exc:
             if exc.status == 503:
                 return False
@@ -268,11 +248,12 @@ class Client:
 
     def model(self) -> ModelInfo:
         """GET /v1/model."""
-        return _model_info(self._get("/v1/model"))
+        return model_info_from(self._get("/v1/model"))
 
-    def value(self, images: Sequence[ImageLike]) -> ValueResult:
+    def value(self, images: Sequence[ImageLike], *, deadline_s: float | None = None) -> ValueResult:
         """POST /v1/value: per-class values of each image, in order."""
-        return _value_result(self._post("/v1/value", _value_body(images, self.image_format)))
+        body = _value_body(images, self.image_format)
+        return value_result_from(self._post("/v1/value", body, deadline_s))
 
     def plan(
         self,
@@ -284,12 +265,13 @@ class Client:
         agent_radius_m: float = 0.1,
         goal_tolerance_m: float = 0.25,
         unknown: str = "free",
+        deadline_s: float | None = None,
     ) -> PlanResult:
         """POST /v1/plan from start (x, y[, heading_rad]) to a goal or the nearest of goals."""
         body = _plan_body(
             grid, start, goal, goals, agent_radius_m, goal_tolerance_m, unknown, self.grid_encoding
         )
-        return _plan_result(self._post("/v1/plan", body))
+        return plan_result_from(self._post("/v1/plan", body, deadline_s))
 
     def create_session(self, category: str, **options: Any) -> str:
         """POST /v1/sessions; options as docs/http-api.md lists them (method, lambdas,
@@ -306,12 +288,13 @@ class Client:
         detections: Sequence[Sequence[Detection | dict[str, Any]]] | None = None,
         grid: OccupancyGrid | dict[str, Any] | None = None,
         feedback: str | None = None,
+        deadline_s: float | None = None,
     ) -> NextGoal:
         """POST /v1/sessions/{id}/next_goal with the pose (x, y, heading_rad) and what is new."""
         body = _next_goal_body(
             pose, images, values, detections, grid, feedback, self.image_format, self.grid_encoding
         )
-        return _next_goal(self._post(f"/v1/sessions/{session_id}/next_goal", body))
+        return next_goal_from(self._post(f"/v1/sessions/{session_id}/next_goal", body, deadline_s))
 
     def session(self, session_id: str) -> dict[str, Any]:
         """GET /v1/sessions/{id}: nodes, scores, heap size, status."""
@@ -319,11 +302,11 @@ class Client:
 
     def session_map_png(self, session_id: str) -> bytes:
         """GET /v1/sessions/{id}/map.png: the picture of the graph on the map."""
-        return _png(self._http.get(f"/v1/sessions/{session_id}/map.png"))
+        return _png(self._exchange("GET", f"/v1/sessions/{session_id}/map.png"))
 
     def delete_session(self, session_id: str) -> None:
         """DELETE /v1/sessions/{id}."""
-        _check(self._http.delete(f"/v1/sessions/{session_id}"))
+        _check(self._exchange("DELETE", f"/v1/sessions/{session_id}"))
 
     def sessions(self, limit: int = 100) -> list[dict[str, Any]]:
         """GET /v1/sessions: this key's live sessions, most recently used first."""
@@ -354,10 +337,12 @@ class AsyncClient:
         max_connections: int = 100,
         api_key: str | None = None,
         retries: int = DEFAULT_RETRIES,
+        deadline_s: float | None = None,
     ) -> None:
         self.image_format = image_format
         self.grid_encoding = grid_encoding
         self.retries = retries
+        self.deadline_s = checked_deadline(deadline_s)
         limits = httpx.Limits(max_connections=max_connections)
         self._http = httpx.AsyncClient(
             base_url=base_url,
@@ -376,20 +361,25 @@ class AsyncClient:
     async def aclose(self) -> None:
         await self._http.aclose()
 
-    async def _send(self, method: str, path: str, body: dict[str, Any] | None = None) -> Any:
-        for attempt in range(self.retries + 1):
-            response = await self._http.request(method, path, json=body)
-            wait = retry_wait(response, attempt, self.retries)
+    async def _exchange(
+        self, method: str, path: str, body: Any = None, deadline_s: float | None = None
+    ) -> httpx.Response:
+        attempts = _attempts(self, deadline_s, self._http.timeout)
+        while True:
+            try:
+                response = await self._http.request(method, path, json=body, **attempts.options())
+            except httpx.HTTPError as exc:
+                raise transport_error(exc, method, _url(self._http.base_url, path)) from exc
+            wait = attempts.wait_before_retry(response)
             if wait is None:
-                return _check(response)
+                return response
             await asyncio.sleep(wait)
-        raise AssertionError("unreachable")
 
     async def _get(self, path: str) -> Any:
-        return await self._send("GET", path)
+        return _check(await self._exchange("GET", path))
 
-    async def _post(self, path: str, body: dict[str, Any]) -> Any:
-        return await self._send("POST", path, body)
+    async def _post(self, path: str, body: dict[str, Any], deadline_s: float | None = None) -> Any:
+        return _check(await self._exchange("POST", path, body, deadline_s))
 
     async def health(self) -> bool:
         return (await self._get("/healthz"))["status"] == "ok"
@@ -397,6 +387,8 @@ class AsyncClient:
     async def ready(self) -> bool:
         try:
             await self._get("/readyz")
+        except TransportError:
+            return False
         except ApiError as exc:
             if exc.status == 503:
                 return False
@@ -404,10 +396,13 @@ class AsyncClient:
         return True
 
     async def model(self) -> ModelInfo:
-        return _model_info(await self._get("/v1/model"))
+        return model_info_from(await self._get("/v1/model"))
 
-    async def value(self, images: Sequence[ImageLike]) -> ValueResult:
-        return _value_result(await self._post("/v1/value", _value_body(images, self.image_format)))
+    async def value(
+        self, images: Sequence[ImageLike], *, deadline_s: float | None = None
+    ) -> ValueResult:
+        body = _value_body(images, self.image_format)
+        return value_result_from(await self._post("/v1/value", body, deadline_s))
 
     async def plan(
         self,
@@ -419,11 +414,12 @@ class AsyncClient:
         agent_radius_m: float = 0.1,
         goal_tolerance_m: float = 0.25,
         unknown: str = "free",
+        deadline_s: float | None = None,
     ) -> PlanResult:
         body = _plan_body(
             grid, start, goal, goals, agent_radius_m, goal_tolerance_m, unknown, self.grid_encoding
         )
-        return _plan_result(await self._post("/v1/plan", body))
+        return plan_result_from(await self._post("/v1/plan", body, deadline_s))
 
     async def create_session(self, category: str, **options: Any) -> str:
         body = _session_body(category, options)
@@ -439,20 +435,22 @@ class AsyncClient:
         detections: Sequence[Sequence[Detection | dict[str, Any]]] | None = None,
         grid: OccupancyGrid | dict[str, Any] | None = None,
         feedback: str | None = None,
+        deadline_s: float | None = None,
     ) -> NextGoal:
         body = _next_goal_body(
             pose, images, values, detections, grid, feedback, self.image_format, self.grid_encoding
         )
-        return _next_goal(await self._post(f"/v1/sessions/{session_id}/next_goal", body))
+        path = f"/v1/sessions/{session_id}/next_goal"
+        return next_goal_from(await self._post(path, body, deadline_s))
 
     async def session(self, session_id: str) -> dict[str, Any]:
         return await self._get(f"/v1/sessions/{session_id}")
 
     async def session_map_png(self, session_id: str) -> bytes:
-        return _png(await self._http.get(f"/v1/sessions/{session_id}/map.png"))
+        return _png(await self._exchange("GET", f"/v1/sessions/{session_id}/map.png"))
 
     async def delete_session(self, session_id: str) -> None:
-        _check(await self._http.delete(f"/v1/sessions/{session_id}"))
+        _check(await self._exchange("DELETE", f"/v1/sessions/{session_id}"))
 
     async def sessions(self, limit: int = 100) -> list[dict[str, Any]]:
         return (await self._get(f"/v1/sessions?limit={int(limit)}"))["sessions"]

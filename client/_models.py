@@ -1,4 +1,4 @@
-"""Typed results of the client's calls."""
+"""Typed results of the client's calls, and how each is read from its JSON answer."""
 
 from __future__ import annotations
 
@@ -67,3 +67,59 @@ class ModelInfo:
     #: With VLV_RUNTIME=auto: the runtime chosen, why, and every candidate's images/s and
     #: agreement with fp32 (None where the server was told which runtime to use).
     runtime_selection: dict[str, Any] | None = None
+
+
+def next_goal_from(data: dict[str, Any]) -> NextGoal:
+    """The NextGoal of a JSON answer."""
+    return NextGoal(
+        action=data["action"],
+        goals_xy=np.asarray(data["goals_xy"], dtype=np.float64).reshape(-1, 2),
+        node=int(data["node"]),
+        direction=int(data["direction"]),
+        score=float(data["score"]),
+        status=data["status"],
+        heap_size=int(data["heap_size"]),
+        nodes=int(data["nodes"]),
+        timings_ms=dict(data.get("timings_ms", {})),
+    )
+
+
+def value_result_from(data: dict[str, Any]) -> ValueResult:
+    """The ValueResult of a JSON answer."""
+    return ValueResult(
+        classes=tuple(data["classes"]),
+        values=np.asarray(data["values"], dtype=np.float32).reshape(-1, len(data["classes"])),
+        q_values=np.asarray(data["q_values"], dtype=np.float32),
+    )
+
+
+def plan_result_from(data: dict[str, Any]) -> PlanResult:
+    """The PlanResult of a JSON answer."""
+    return PlanResult(
+        distance_m=float(data["distance_m"]),
+        path_xy=np.asarray(data["path_xy"], dtype=np.float64).reshape(-1, 2),
+        next_action=data["next_action"],
+        planning_ms=float(data["planning_ms"]),
+        goal_index=int(data["goal_index"]),
+        reached=bool(data["reached"]),
+    )
+
+
+def model_info_from(data: dict[str, Any]) -> ModelInfo:
+    """The ModelInfo of a JSON answer."""
+    return ModelInfo(
+        classes=tuple(data["classes"]),
+        actions=tuple(data["actions"]),
+        input_size=(int(data["input_size"][0]), int(data["input_size"][1])),
+        architecture=data["architecture"],
+        checkpoint=data["checkpoint"],
+        trained=bool(data["trained"]),
+        runtime=data["runtime"],
+        metadata=dict(data.get("metadata", {})),
+        stop_distances={
+            m: {c: float(d) for c, d in per.items()}
+            for m, per in data.get("stop_distances", {}).items()
+        },
+        stop_distances_source=str(data.get("stop_distances_source", "defaults")),
+        runtime_selection=data.get("runtime_selection"),
+    )

@@ -14,10 +14,9 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
-import httpx
 from tqdm import tqdm
 
-from client import ApiError, Client
+from client import ApiError, Client, TransportError
 from sim_runner.agent import AgentConfig, EpisodeController, EpisodeOver
 from sim_runner.episodes import Episode
 from sim_runner.metrics import EpisodeRecord
@@ -53,8 +52,8 @@ class EpisodeRunner:
             cause = over.cause
         except ApiError as exc:
             cause = f"server_error:{exc.code}"
-        except httpx.TransportError as exc:  # the server went away: this episode fails, not the run
-            cause = f"transport_error:{type(exc).__name__}"
+        except TransportError as exc:  # the server went away: this episode fails, not the run
+            cause = f"transport_error:{type(exc.__cause__).__name__}"
         return ep.record(cause)
 
 
