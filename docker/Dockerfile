@@ -5,7 +5,7 @@
 # slim image with that environment, a non-root user and a HEALTHCHECK on /healthz.
 #
 #   docker build -f docker/Dockerfile -t vlv-nav .        # from the repository root
-#   docker run --rm -p 8000:8000 vlv-nav
+#   docker run --rm -p 127.0.0.1:8000:8000 vlv-nav         # this machine only (docker/README.md)
 #
 # Both stages must use the same base image: the venv's python is a link to the base's.
 ARG PYTHON_IMAGE=python:3.11-slim

@@ -1,10 +1,12 @@
-# Two VLV server replicas sharing their sessions in one Redis (issue 6).
+# Two VLV server replicas sharing their sessions in one Redis.
 #
 #   docker compose -f docker/compose.yaml up --build       # from the repository root
 #   curl -s localhost:8000/readyz; curl -s localhost:8001/readyz
 #
-# A robot may send each request of a session to either replica. Redis is reachable only on
-# the compose network (no published port). Set VLV_API_KEYS in the shell to require keys.
+# A robot may send each request of a session to either replica. The servers are published on
+# 127.0.0.1 only; VLV_BIND=0.0.0.0 in the shell running compose publishes them on every
+# interface, and then set VLV_API_KEYS too. Redis is reachable only on the compose network (no
+# published port). docker/README.md says how to set keys and the address.
 name: vlv
 
 x-vlv-server: &vlv-server
@@ -37,12 +39,13 @@ services:
       start_period: 5s
     restart: unless-stopped
 
+  # Host address: 127.0.0.1 unless VLV_BIND says otherwise (0.0.0.0: every interface).
   vlv-a:
     <<: *vlv-server
     ports:
-      - "8000:8000"
+      - "${VLV_BIND:-127.0.0.1}:8000:8000"
 
   vlv-b:
     <<: *vlv-server
     ports:
-      - "8001:8000"
+      - "${VLV_BIND:-127.0.0.1}:8001:8000"

@@ -3,7 +3,9 @@
 The files are not built here (no Docker daemon on these machines), so these tests read them:
 stages, user, health check, ports, that everything the Dockerfile copies is in the build
 context (the repository root, filtered by .dockerignore with Docker's own matching rules), that
-the shipped default model travels with it, and that compose wires two servers to its Redis.
+the shipped default model travels with it, that compose wires two servers to its Redis and
+publishes them on 127.0.0.1 unless told otherwise, and that docker/README.md agrees with the
+files (the install line, the published addresses, the routes open without a key).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from urllib.parse import urlparse
 import pytest
 
 from service.policy.calibration import CALIBRATION_FILE
+from service.security import OPEN_PATHS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -30,6 +33,7 @@ from service.config import Settings
 ROOT = Path(__file__).resolve().parents[1]
 DOCKERFILE = ROOT / "docker" / "Dockerfile"
 COMPOSE = ROOT / "docker" / "compose.yaml"
+DOCKER_README = ROOT / "docker" / "README.md"
 DOCKERIGNORE = ROOT / ".dockerignore"
 DEFAULT_MODEL = "service/model/default/vlv-qnet.pt"
 
@@ -359,10 +363,75 @@ def test_compose_servers_share_that_redis(compose: dict) -> None:
         for key in env:
             assert key[4:].lower() in Settings.model_fields, key
         (port,) = s["ports"]
-        host, container = str(port).rsplit(":", 1)
+        _, host_port, container = published(port, {})
         assert container == "8000"
-        host_ports.append(host)
+        host_ports.append(host_port)
         build = s["build"]
         context = (COMPOSE.parent / build["context"]).resolve()
         assert context == ROOT and (context / build["dockerfile"]).resolve() == DOCKERFILE
     assert sorted(host_ports) == ["8000", "8001"]
+
+
+def interpolate(text: str, env: dict[str, str]) -> str:
+    """Compose's ``${VAR}`` and ``${VAR:-default}`` (default when VAR is unset or empty)."""
+
+    def value(m: re.Match[str]) -> str:
+        name, default = m.group(1), m.group(3)
+        got = env.get(name)
+        return got if got else (default or "")
+
+    return re.sub(r"\$\{(\w+)(:-([^}]*))?\}", value, text)
+
+
+def published(port: object, env: dict[str, str]) -> tuple[str, str, str]:
+    """(host address, host port, container port) of a short-syntax ``ports`` entry; an entry
+    without an address publishes on every interface (0.0.0.0)."""
+    parts = interpolate(str(port), env).split(":")
+    if len(parts) == 2:
+        parts.insert(0, "0.0.0.0")
+    assert len(parts) == 3, port
+    return parts[0], parts[1], parts[2]
+
+
+def server_ports(compose: dict, env: dict[str, str]) -> list[tuple[str, str, str]]:
+    services = compose["services"].values()
+    return sorted(published(p, env) for s in services for p in s.get("ports", []))
+
+
+def test_compose_publishes_on_loopback_unless_told_otherwise(compose: dict) -> None:
+    assert server_ports(compose, {}) == [
+        ("127.0.0.1", "8000", "8000"),
+        ("127.0.0.1", "8001", "8000"),
+    ]
+    assert {host for host, _, _ in server_ports(compose, {"VLV_BIND": "0.0.0.0"})} == {"0.0.0.0"}
+    assert {host for host, _, _ in server_ports(compose, {"VLV_BIND": "10.0.0.5"})} == {"10.0.0.5"}
+
+
+def test_docker_readme_says_what_compose_publishes_and_how_to_open_it(compose: dict) -> None:
+    text = DOCKER_README.read_text()
+    for host, port, _ in server_ports(compose, {}):
+        assert f"{host}:{port}" in text, f"docker/README.md does not say {host}:{port}"
+    assert "VLV_BIND=0.0.0.0" in text and "VLV_API_KEYS=" in text
+    # Every docker run in it publishes on this machine only, or turns keys on.
+    for line in text.splitlines():
+        if line.startswith("docker run") and " -p " in line:
+            assert "-p 127.0.0.1:" in line or "VLV_API_KEYS=" in line, line
+    dockerfile_runs = [line for line in DOCKERFILE.read_text().splitlines() if "docker run" in line]
+    assert dockerfile_runs and all("-p 127.0.0.1:" in line for line in dockerfile_runs)
+
+
+def install_extras(text: str) -> list[str]:
+    """The extras of every ``pip install ".[...]"`` of the project in text."""
+    return re.findall(r"""pip install ["']?\.\[([^\]]*)\]""", text)
+
+
+def test_docker_readme_installs_what_the_dockerfile_installs() -> None:
+    (dockerfile,) = install_extras(DOCKERFILE.read_text())
+    described = install_extras(DOCKER_README.read_text())
+    assert described and set(described) == {dockerfile}, (described, dockerfile)
+
+
+def test_docker_readme_lists_the_routes_open_without_a_key() -> None:
+    text = DOCKER_README.read_text()
+    for path in (*OPEN_PATHS, "/v1/view", "/v1/sessions/{id}/view"):
+        assert f"`{path}`" in text, f"docker/README.md does not list {path} as open"
