@@ -5,29 +5,35 @@ up to ``VLV_SHUTDOWN_GRACE_S`` (then cancels them), runs the app's shutdown (bat
 store) and exits with status 0. The grace is a hard bound: work still running on a worker
 thread then (a thread cannot be cancelled) does not hold the process; a warning names the
 requests cut off, and the process exits at most ``HARD_EXIT_MARGIN_S`` after the grace.
-Unusable settings (API keys, session store) exit with status 1 and a one-line reason.
+Unusable settings (API keys, session store) exit with status 1 and a one-line reason, and so
+does an address it cannot listen on (the port taken, a host that is not this machine's): the
+socket is bound first, before the model starts loading, so such a server exits at once.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import logging
 import os
 import signal
+import socket
 import sys
 import threading
 import time
 from types import FrameType
+from typing import TYPE_CHECKING
 
 import uvicorn
-from fastapi import FastAPI
 
-from service.app import create_app
 from service.config import Settings
 from service.connections import protocol_settings
 from service.inference.runtimes.names import RUNTIME_CHOICES
 from service.logs import configure_logging
 from service.middleware import CANCELLED, IN_FLIGHT
+
+if TYPE_CHECKING:
+    from fastapi import FastAPI
 
 log = logging.getLogger("service")
 
@@ -52,11 +58,33 @@ def main(argv: list[str] | None = None) -> None:
     overrides = {k: v for k, v in vars(args).items() if v is not None}
     settings = Settings(**overrides)
     configure_logging(settings)
+    sock = listening_socket(settings.host, settings.port)
+    # The app (torch, the model's code) loads only once the address is known to be free.
+    from service.app import create_app
+
     try:
         app = create_app(settings)
     except ValueError as exc:
         sys.exit(f"python -m service: {exc}")
-    serve(app, settings)
+    serve(app, settings, sock)
+
+
+def listening_socket(host: str, port: int) -> socket.socket:
+    """A TCP socket bound to host:port as uvicorn binds one (SO_REUSEADDR); SystemExit with a
+    one-line reason when it cannot be."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        if exc.errno == errno.EADDRINUSE:
+            why = "the port is in use (another server there? choose one with --port or VLV_PORT)"
+        else:
+            why = exc.strerror or str(exc)
+        sys.exit(f"python -m service: cannot listen on {host}:{port}: {why}")
+    return sock
 
 
 class _Server(uvicorn.Server):
@@ -75,8 +103,10 @@ class _Server(uvicorn.Server):
         super().handle_exit(sig, frame)
 
 
-def serve(app: FastAPI, settings: Settings) -> None:
-    """Run app with uvicorn on the settings' host and port until SIGTERM or SIGINT; exit 0."""
+def serve(app: FastAPI, settings: Settings, sock: socket.socket | None = None) -> None:
+    """Run app with uvicorn on sock (else the settings' host and port, bound here) until
+    SIGTERM or SIGINT; exit 0."""
+    sock = sock or listening_socket(settings.host, settings.port)
     config = uvicorn.Config(
         app,
         host=settings.host,
@@ -95,7 +125,7 @@ def serve(app: FastAPI, settings: Settings) -> None:
     # uvicorn catches SIGTERM, shuts down gracefully, then raises the signal again under the
     # handler that was there before it: this one, so a clean shutdown exits 0, not -SIGTERM.
     signal.signal(signal.SIGTERM, _exit_cleanly)
-    _Server(config, settings.shutdown_grace_s).run()
+    _Server(config, settings.shutdown_grace_s).run(sockets=[sock])
     _exit_cleanly(signal.SIGTERM, None)
 
 

@@ -100,6 +100,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
 async def _load_model(state: AppState) -> None:
     t0 = time.perf_counter()
+    settings = state.settings
+    log.info(
+        "loading the model (%s, runtime %s); /readyz answers 503 until it is ready",
+        "untrained" if settings.untrained else settings.checkpoint or "the shipped default model",
+        settings.runtime,
+    )
     try:
         value_model = await asyncio.to_thread(build_value_model, state.settings, state.metrics)
     except Exception as exc:

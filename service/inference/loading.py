@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import logging
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,6 +14,8 @@ from service.inference.runtimes.choice import RuntimeChoice, choose_runtime
 from service.inference.runtimes.names import REFERENCE
 from service.model.checkpoint import ModelMetadata
 from service.model.loading import UNTRAINED_INPUT_SIZE, load_network
+
+log = logging.getLogger("service")
 
 
 @dataclass(frozen=True)
@@ -54,7 +58,15 @@ def load_runtime(
     ``CheckpointError`` (a ValueError) for an unusable checkpoint and
     ``RuntimeUnavailableError`` for a runtime not installed.
     """
+    t0 = time.perf_counter()
     model, metadata, label = load_network(
         checkpoint, untrained=untrained, untrained_input_size=untrained_input_size
+    )
+    log.info(
+        "network %s (input %s) loaded in %.1f s; starting runtime %s",
+        label,
+        metadata.input_size,
+        time.perf_counter() - t0,
+        runtime,
     )
     return LoadedModel(label, choose_runtime(runtime, model, metadata, threads))

@@ -12,7 +12,9 @@ The fastest candidate that passes serves; where a more exact one is within ``TIE
 it, that one does (exactness order: ``names.RUNTIMES``, torch, onnx, bf16, int8). bf16 is a
 candidate only where the CPU computes it natively (:mod:`.cpu`); ONNX Runtime's two only where
 it is installed. What was measured and why the winner won is kept in a :class:`Selection`,
-which the server logs and reports in ``/v1/model``.
+which the server logs and reports in ``/v1/model``. Each step is logged as it starts and ends
+(the candidates, each build and its agreement, the timing and each speed), so a server that is
+still selecting says what it is doing.
 """
 
 from __future__ import annotations
@@ -148,7 +150,12 @@ def select_runtime(
             why = "no runtime panoramas to check it on"
         if why is not None:
             skipped[name] = why
+    _log_candidates(names, skipped)
+    for name, _ in names:
+        if name in skipped:
             continue
+        log.info("runtime auto: %s: building it and checking it against fp32", name)
+        t_build = time.perf_counter()
         try:
             runtime = _build(name, model, metadata, threads, range_images)
         except Exception as exc:  # an optional runtime that cannot run here must not stop auto
@@ -160,7 +167,11 @@ def select_runtime(
             agreements[name] = checker.check(runtime, steps=1 if name == "onnx" else None)
         else:  # fp32 runtimes need no check to agree with fp32
             agreements[name] = Agreement(panoramas=0, max_abs_diff=0.0, best_agreement=1.0)
+        _log_agreement(name, agreements[name], time.perf_counter() - t_build)
+    log.info("runtime auto: timing %s on one panorama", ", ".join(built))
     speeds = _images_per_s(built, timing_batch, timing_s)
+    for name, speed in speeds.items():
+        log.info("runtime auto: %s: %.0f images/s", name, speed)
     candidates = [
         Candidate(name, speeds.get(name), agreements.get(name), skipped.get(name))
         for name, _ in names
@@ -168,6 +179,30 @@ def select_runtime(
     chosen, reason = _choose(candidates)
     selection = Selection(chosen, reason, tuple(candidates), time.perf_counter() - t0)
     return built[chosen], selection
+
+
+def _log_candidates(names: list[tuple[str, str | None]], skipped: dict[str, str]) -> None:
+    tried = [name for name, _ in names if name not in skipped]
+    log.info(
+        "runtime auto: measuring %s on this CPU (%s)%s",
+        ", ".join(tried),
+        cpu_info().name or "unknown",
+        "".join(f"; {name} not tried: {why}" for name, why in skipped.items()),
+    )
+
+
+def _log_agreement(name: str, result: Agreement, seconds: float) -> None:
+    log.info(
+        "runtime auto: %s: %s fp32 on %d panoramas (max diff %.4f, same best direction %.0f%%),"
+        " %.1f s%s",
+        name,
+        "agrees with" if result.passes() else "disagrees with",
+        result.panoramas,
+        result.max_abs_diff,
+        100 * result.best_agreement,
+        seconds,
+        " (it is the reference)" if name == REFERENCE else "",
+    )
 
 
 def _build(
