@@ -129,3 +129,11 @@ def test_follow_replans_when_the_map_blocks_the_route(ep: EpisodeController) -> 
     assert ep.follow(route, collided=False) is None
     detour = reference(ep, goal)
     assert detour.distance_m > p.distance_m + 0.05  # the planner goes around it
+
+
+def test_an_episode_whose_server_is_gone_fails_with_the_transport_cause(runner_and_episode):
+    # Port 9 refuses: the client's TransportError ends this episode, not the run.
+    runner, episode = runner_and_episode
+    record = runner.run(episode)
+    assert not record.success
+    assert record.failure_cause == "transport_error:ConnectError"
