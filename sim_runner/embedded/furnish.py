@@ -25,7 +25,6 @@ from sim_runner.embedded.house import (
     TARGET_MARGIN_M,
     Door,
     House,
-    HouseObject,
     paint,
 )
 from sim_runner.embedded.layout import OPPOSITE, CellUnits, Rect
@@ -119,24 +118,9 @@ class Furnisher(CellUnits):
         main, accent = self.kind_hsv[kind]
         dv = self.rng.uniform(-0.03, 0.03)
         colours = (hsv(main[0], main[1], main[2] + dv), hsv(accent[0], accent[1], accent[2] + dv))
-        trim = None
         if self.contents is not None:
-            *colours, trim = self.contents.object_colours(kind)
-        h.objects.append(
-            HouseObject(
-                id=oid,
-                kind=kind,
-                category=category,
-                room=ri,
-                bbox_rc=bbox,
-                bbox_xy=h.rect_xy(bbox),
-                height_m=max(p[1] for p in parts),
-                rgb=colours[0],
-                accent_rgb=colours[1],
-                trim_rgb=trim,
-                facing=side,
-            )
-        )
+            colours = self.contents.object_colours(kind)
+        h.append_object(kind, category, ri, bbox, max(p[1] for p in parts), colours, side)
         return True
 
     def _room_ok(self, ri: int, target_id: int | None) -> bool:

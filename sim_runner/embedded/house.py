@@ -23,15 +23,7 @@ from client.grid import OccupancyGrid
 from client.vocabulary import CATEGORIES
 from sim_runner.embedded.furniture_shapes import detail_parts
 from sim_runner.embedded.layout import Rect
-from sim_runner.embedded.looks import (
-    DEFAULT_WORLD,
-    KIND_LOOK,
-    RGB,
-    RoomLook,
-    house_tints,
-    hsv,
-    room_look,
-)
+from sim_runner.embedded.looks import DEFAULT_WORLD, RGB, RoomLook, house_tints, kind_rgb, room_look
 
 ROOM_TYPES = ("bedroom", "bathroom", "kitchen", "dining", "living", "hallway")
 WALL_HEIGHT_M = 2.5
@@ -199,6 +191,35 @@ class House:
         """The objects of the 5 target categories."""
         return [o for o in self.objects if o.category is not None]
 
+    def append_object(
+        self,
+        kind: str,
+        category: str | None,
+        room: int,
+        bbox_rc: tuple[int, int, int, int],
+        height_m: float,
+        colours: tuple[RGB, RGB] | tuple[RGB, RGB, RGB],
+        facing: str = "",
+    ) -> HouseObject:
+        """Add the HouseObject of the next id over the bbox_rc cells (the caller paints them
+        with that id) and return it; colours: (main, accent) or (main, accent, trim)."""
+        rgb, accent_rgb, *trim = colours
+        obj = HouseObject(
+            id=len(self.objects),
+            kind=kind,
+            category=category,
+            room=room,
+            bbox_rc=bbox_rc,
+            bbox_xy=self.rect_xy(bbox_rc),
+            height_m=height_m,
+            rgb=rgb,
+            accent_rgb=accent_rgb,
+            trim_rgb=trim[0] if trim else None,
+            facing=facing,
+        )
+        self.objects.append(obj)
+        return obj
+
     def categories_present(self) -> list[str]:
         """Target categories with at least one instance, in CATEGORIES order."""
         present = {o.category for o in self.objects}
@@ -286,22 +307,10 @@ class House:
         if self.world == "contents":
             pieces = detail_parts(kind, Rect(c0, r0, c1, r1), facing, res)
             parts = [((p.y0, p.x0, p.y1, p.x1), h, surface) for p, h, surface in pieces]
-        main, accent = KIND_LOOK[kind]
-        obj = HouseObject(
-            id=len(self.objects),
-            kind=kind,
-            category=category,
-            room=room,
-            bbox_rc=bbox,
-            bbox_xy=self.rect_xy(bbox),
-            height_m=max(p[1] for p in parts),
-            rgb=hsv(*main),
-            accent_rgb=hsv(*accent),
-            facing=facing,
-        )
         for cells, h, surface in parts:
-            paint(self, cells, h, surface, obj.id, category)
-        self.objects.append(obj)
+            paint(self, cells, h, surface, len(self.objects), category)
+        height = max(p[1] for p in parts)
+        obj = self.append_object(kind, category, room, bbox, height, kind_rgb(kind), facing)
         self.version += 1
         return obj
 

@@ -69,6 +69,12 @@ def hsv(h_deg: float, s: float, v: float) -> RGB:
     return (r, g, b)
 
 
+def kind_rgb(kind: str) -> tuple[RGB, RGB]:
+    """The main and accent RGB of a furniture kind's own families (KIND_LOOK), unjittered."""
+    main, accent = KIND_LOOK[kind]
+    return hsv(*main), hsv(*accent)
+
+
 @dataclass(frozen=True)
 class RoomLook:
     """How a room looks: wall colour and floor pattern (colours are RGB in 0-1).

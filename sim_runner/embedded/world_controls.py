@@ -31,7 +31,7 @@ import numpy as np
 
 from client.vocabulary import CATEGORIES
 from sim_runner.embedded.house import ROOM_TYPES, SURFACE_FLOOR, House, HouseObject
-from sim_runner.embedded.looks import KIND_LOOK, house_tints, hsv, room_look
+from sim_runner.embedded.looks import house_tints, kind_rgb, room_look
 
 WORLD_CONTROLS: tuple[str, ...] = ("paint-swap", "recolour-target")
 #: eval --world-control's help.
@@ -115,7 +115,7 @@ def recolour_target(house: House, category: str) -> House:
     if donor is not None:  # the contents world's pieces have a third colour, their trim
         rgb, accent, trim = donor.rgb, donor.accent_rgb, donor.trim_rgb
     else:
-        rgb, accent, trim = hsv(*KIND_LOOK[other][0]), hsv(*KIND_LOOK[other][1]), None
+        (rgb, accent), trim = kind_rgb(other), None
     looks = {"rgb": rgb, "accent_rgb": accent, "trim_rgb": trim}
     objects: list[HouseObject] = [
         dataclasses.replace(o, **looks) if o.category == category else o for o in house.objects
