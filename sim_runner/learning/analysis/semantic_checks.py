@@ -46,6 +46,7 @@ from sim_runner.detector import GroundTruthDetector
 from sim_runner.embedded import EmbeddedEnv, House, generate_house
 from sim_runner.embedded.render import render
 from sim_runner.embedded.world_controls import paint_swap, remove_objects
+from sim_runner.learning.house_views import HouseViews
 from sim_runner.machine import cpu_model
 from sim_runner.nav_env import Observation, SimCamera
 from sim_runner.paired import FEW_HOUSES, cluster_interval
@@ -259,17 +260,14 @@ def model_value_fn(runtime: Any) -> ValueFn:
 
 
 @dataclass(frozen=True)
-class CheckSettings:
-    """Where the views come from and how many: split, first `houses` houses of it (None: the
-    simulator's count), points per house, at most views_per_house views per house."""
+class CheckSettings(HouseViews):
+    """Where the views come from and how many: the houses (HouseViews; houses None or 0: all of
+    the split), points per house, at most views_per_house views per house."""
 
     split: str = "val"
-    houses: int | None = None
     points_per_house: int = 16
     views_per_house: int = 15
-    look_noise: float = 0.0
     resolution: int = 128
-    seed: int = 0
     min_share: float = MIN_SHARE
     max_share: float | None = None
     resamples: int = 5000

@@ -17,6 +17,7 @@ import numpy as np
 from client.vocabulary import CATEGORIES, MOVE_ACTIONS
 from sim_runner.learning.formats import config_from_dict, config_to_dict
 from sim_runner.learning.labels.rewards import DEFAULT_THRESHOLDS, DETECTOR_SCALE, area_rewards
+from sim_runner.learning.rows import ArrayRows
 
 #: The success criterion's radius (the embedded simulator's): true rewards and the reports use it.
 SUCCESS_RADIUS_M = 1.0
@@ -65,8 +66,10 @@ class LabelConfig:
 
 
 @dataclass
-class Transitions:
-    """M transitions, grouped by stream (one per tour and view), in time order within each.
+class Transitions(ArrayRows):
+    """M transitions, grouped by stream (one per tour and view), in time order within each;
+    len: M; subset(mask): those where mask (M,) bool (or at an index array), the precomputed
+    next_action and mc_return kept as they were on the full streams.
 
     before, after (M,) int64: flat frame indices n * V + v into the features seen as
     (N * V, C, fh, fw); action (M,) int64 (MOVE_ACTIONS order); reward, terminal (M, 5) float32 in
@@ -83,14 +86,6 @@ class Transitions:
     next_action: np.ndarray
     mc_return: np.ndarray
     stream: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.before)
-
-    def subset(self, mask: np.ndarray) -> Transitions:
-        """The transitions where mask (M,) bool (or at index array mask); the precomputed
-        next_action and mc_return are kept as they were on the full streams."""
-        return Transitions(**{f.name: getattr(self, f.name)[mask] for f in fields(self)})
 
 
 def frame_scores(tours: Any, config: LabelConfig) -> np.ndarray:

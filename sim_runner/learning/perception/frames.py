@@ -25,7 +25,9 @@ from tqdm import tqdm
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.embedded.looks import KINDS
 from sim_runner.embedded.render import DEFAULT_MAX_RANGE_M, render
+from sim_runner.learning.house_views import HouseViews
 from sim_runner.learning.perception.labels import cell_depth, kind_house, kind_shares, trunk_grid
+from sim_runner.learning.rows import ArrayRows
 from sim_runner.nav_env import SimCamera
 
 FRAMES_FORMAT = "vlv-perception-frames"
@@ -33,24 +35,18 @@ FRAMES_VERSION = 1
 
 
 @dataclass(frozen=True)
-class FrameSpec:
-    """What a frame set is made of.
-
-    split: the houses (only "train" for training, "val" for the probe); frames: how many;
-    houses: the first this many houses of the split (None: all of it); resolution, hfov_deg:
-    the camera; input_size: the network's input side (frames are stored at it); look_noise:
-    the probability that a room looks like a random room type (classic world only); world: the
-    houses' looks (sim_runner.embedded.WORLDS).
+class FrameSpec(HouseViews):
+    """What a frame set is made of: the houses' views (HouseViews; split: only "train" for
+    training, "val" for the probe) and frames: how many; resolution, hfov_deg: the camera;
+    input_size: the network's input side (frames are stored at it); world: the houses' looks
+    (sim_runner.embedded.WORLDS).
     """
 
     split: str = "train"
     frames: int = 2000
-    houses: int | None = None
-    seed: int = 0
     resolution: int = 128
     hfov_deg: float = 90.0
     input_size: int = 96
-    look_noise: float = 0.0
     world: str = "classic"
 
     def key(self) -> str:
@@ -68,8 +64,8 @@ class FrameSpec:
 
 
 @dataclass
-class FrameSet:
-    """Frames and their labels.
+class FrameSet(ArrayRows):
+    """Frames and their labels (len: the frames; subset(index): the frames at index, a copy).
 
     rgb (N, S, S, 3) uint8 at the input size; shares (N, K, gh, gw) float16 share of each
     cell's pixels showing each kind (kinds order); depth (N, gh, gw) float16 mean metres per
@@ -83,23 +79,9 @@ class FrameSet:
     depth: np.ndarray
     house: np.ndarray
 
-    def __len__(self) -> int:
-        return len(self.rgb)
-
     def labels(self, min_share: float) -> np.ndarray:
         """(N, K, gh, gw) float32 0/1: a kind is in a cell when it covers >= min_share of it."""
         return (self.shares.astype(np.float32) >= min_share).astype(np.float32)
-
-    def subset(self, index: np.ndarray) -> FrameSet:
-        """The frames at index (a copy)."""
-        return FrameSet(
-            self.spec,
-            self.kinds,
-            self.rgb[index],
-            self.shares[index],
-            self.depth[index],
-            self.house[index],
-        )
 
     def summary(self, min_share: float) -> dict:
         """Counts for reports: frames, houses, and per kind the share of cells that show it."""

@@ -40,6 +40,7 @@ from client.vocabulary import CATEGORIES, FORWARD_STEP_M, MOVE_ACTIONS, TURN_RAD
 from service.planning import distance_field, next_action, sample_field
 from sim_runner.detector import GroundTruthDetector
 from sim_runner.embedded import EmbeddedEnv
+from sim_runner.learning.house_views import HouseViews
 from sim_runner.learning.tours.data import (
     VIEWS,
     clear_dataset,
@@ -61,21 +62,19 @@ _PLAN_OPENING = 5  # cells: navigable slivers narrower than this are not planned
 
 
 @dataclass(frozen=True)
-class TourConfig:
-    """Every option of a generation run (recorded in manifest["config"])."""
+class TourConfig(HouseViews):
+    """Every option of a generation run (recorded in manifest["config"]): the houses
+    (HouseViews; look_noise: the embedded houses'), then the tours' own."""
 
     split: str = "video"
-    houses: int | None = None
     tours_per_house: int = 4
     min_dist_m: float = 3.0
     max_dist_m: float = 10.0
     max_steps: int = 80
     random_action_prob: float = 0.2
     camera: SimCamera = DEFAULT_CAMERA
-    seed: int = 0
     goal_radius_m: float = GOAL_RADIUS_M
     max_pair_tries: int = 100
-    look_noise: float = 0.0  # embedded: how often a room looks like a random room type
     world: str = "classic"  # embedded: the houses' looks (sim_runner.embedded.WORLDS)
 
 

@@ -264,3 +264,20 @@ def test_frames_of_the_contents_world_come_from_its_houses() -> None:
     assert FrameSpec(world="classic").key() != FrameSpec(world="contents").key()
     assert not np.array_equal(classic.rgb, contents.rgb)
     assert np.array_equal(classic.house, contents.house)
+
+
+@pytest.mark.parametrize(
+    ("spec", "key"),
+    [
+        ({}, "ad02d605fae4"),
+        ({"split": "val", "frames": 500}, "355671cb354a"),
+        ({"frames": 16, "houses": 4, "resolution": 64, "input_size": 64}, "684792ea5e94"),
+        ({"world": "contents", "look_noise": 0.5, "hfov_deg": 79.0}, "0681c8d0d358"),
+    ],
+)
+def test_frame_set_names_stay_what_they_were(spec: dict, key: str) -> None:
+    """Cached frame sets are found by FrameSpec.key(): the same settings keep naming the same
+    file whatever the order or the home of the spec's fields."""
+    from sim_runner.learning.perception.frames import FrameSpec
+
+    assert FrameSpec(**spec).key() == key
