@@ -1,7 +1,7 @@
 """``python -m sim_runner tours``: generate a tours dataset and print a summary of it.
 
-run() runs generate_tours (sim_runner.learning.tours.walker) with the options and prints the summary
-of the dataset load_tours (sim_runner.learning.tours.data) reads back.
+run() runs write_tours (sim_runner.learning.tours.walker) with the options as a TourConfig and
+prints the summary of the dataset load_tours (sim_runner.learning.tours.data) reads back.
 
     python -m sim_runner tours --out data/tours
     python -m sim_runner tours --split train --random-action-prob 0.5 --out data/active
@@ -21,6 +21,7 @@ import numpy as np
 
 from client.vocabulary import MOVE_ACTIONS
 from sim_runner.commands.common import add_camera_options, add_walk_options, sim_options
+from sim_runner.options import options_from
 from sim_runner.simulators import env_factory, read_habitat_split
 
 if TYPE_CHECKING:
@@ -65,7 +66,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Generate the tours of args and print a summary paragraph."""
     from sim_runner.learning.tours.data import load_tours
-    from sim_runner.learning.tours.walker import generate_tours
+    from sim_runner.learning.tours.walker import TourConfig, write_tours
     from sim_runner.learning.tours.worlds import habitat_world
 
     sim = sim_options(args, episodes_file=args.episodes_file, split=args.split)
@@ -77,24 +78,11 @@ def run(args: argparse.Namespace) -> int:
             "dataset": str(args.episodes_file),
             "scenes_dir": str(args.scenes_dir) if args.scenes_dir else None,
         }
-    t0 = time.perf_counter()
-    generate_tours(
-        args.out,
-        split=args.split,
-        houses=args.houses,
-        tours_per_house=args.tours_per_house,
-        min_dist_m=args.min_dist,
-        max_dist_m=args.max_dist,
-        max_steps=args.max_steps,
-        random_action_prob=args.random_action_prob,
-        camera=sim.camera,
-        seed=args.seed,
-        workers=args.workers,
-        world=world,
-        world_info=info,
-        look_noise=args.look_noise,
-        house_world=args.world,
+    config = options_from(
+        TourConfig, args, min_dist_m=args.min_dist, max_dist_m=args.max_dist, camera=sim.camera
     )
+    t0 = time.perf_counter()
+    write_tours(args.out, config, workers=args.workers, world=world, world_info=info)
     wall = time.perf_counter() - t0
     print(summary(load_tours(args.out), wall))
     return 0

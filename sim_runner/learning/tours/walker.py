@@ -14,9 +14,9 @@ distances. With random_action_prob 0.5 in E_train houses the same generator give
 frames, with their true actions, for the inverse model.
 
 This module holds the walker (planner_action, walk_tour), what each step records (panorama,
-view_distances, detections) and the generation (generate_tours, one worker job per house). The
-dataset's files (shards, manifest) and load_tours live in sim_runner.learning.tours.data, the
-``tours`` command in sim_runner.commands.tours.
+view_distances, detections) and the generation (generate_tours, or write_tours of a TourConfig;
+one worker job per house). The dataset's files (shards, manifest) and load_tours live in
+sim_runner.learning.tours.data, the ``tours`` command in sim_runner.commands.tours.
 """
 
 from __future__ import annotations
@@ -404,12 +404,6 @@ def generate_tours(
     world_info: what to record of it in the manifest's config (its "simulator" and data);
     look_noise, house_world: the embedded houses' look noise and world (generate_house).
     """
-    if not 0.0 <= random_action_prob <= 1.0:
-        raise ValueError(f"random_action_prob must be in [0, 1], got {random_action_prob}")
-    if not 0.0 <= min_dist_m <= max_dist_m:
-        raise ValueError(f"need 0 <= min_dist_m <= max_dist_m, got {min_dist_m}, {max_dist_m}")
-    if max_steps < 1 or tours_per_house < 0 or (houses is not None and houses < 0):
-        raise ValueError("max_steps must be >= 1, tours_per_house and houses >= 0")
     config = TourConfig(
         split=split,
         houses=houses,
@@ -423,13 +417,34 @@ def generate_tours(
         look_noise=look_noise,
         world=house_world,
     )
+    return write_tours(out_dir, config, workers, progress, world, world_info)
+
+
+def write_tours(
+    out_dir: str | Path,
+    config: TourConfig,
+    workers: int = 1,
+    progress: bool = True,
+    world: Callable[[], TourWorld] | None = None,
+    world_info: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """generate_tours with its options in a TourConfig (as the ``tours`` command reads them)."""
+    if not 0.0 <= config.random_action_prob <= 1.0:
+        raise ValueError(f"random_action_prob must be in [0, 1], got {config.random_action_prob}")
+    if not 0.0 <= config.min_dist_m <= config.max_dist_m:
+        raise ValueError(
+            f"need 0 <= min_dist_m <= max_dist_m, got {config.min_dist_m}, {config.max_dist_m}"
+        )
+    houses = config.houses
+    if config.max_steps < 1 or config.tours_per_house < 0 or (houses or 0) < 0:
+        raise ValueError("max_steps must be >= 1, tours_per_house and houses >= 0")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     # A rerun replaces the dataset: drop the old one's files first, the manifest last written.
     clear_dataset(out)
     make_world = world or embedded_world(config)
     lister = make_world()
-    scenes = lister.scenes(split)[:houses]
+    scenes = lister.scenes(config.split)[:houses]
     lister.close()
     jobs = [_HouseJob(i, s, str(out / shard_name(i)), config) for i, s in enumerate(scenes)]
     t0 = time.perf_counter()
@@ -437,7 +452,9 @@ def generate_tours(
     info = world_info or {"simulator": "embedded"}
     run_config = {**asdict(config), **info, "workers": workers}
     wall_s = time.perf_counter() - t0
-    return write_manifest(out, split, scenes, camera, run_config, seed, shards, wall_s)
+    return write_manifest(
+        out, config.split, scenes, config.camera, run_config, config.seed, shards, wall_s
+    )
 
 
 def _run_jobs(

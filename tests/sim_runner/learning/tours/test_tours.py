@@ -288,3 +288,39 @@ def test_the_tours_command_writes_a_dataset_and_summarises_it(
     assert tours.manifest["scenes"] == ["embedded/train/0000"] and len(tours) <= 6
     out = capsys.readouterr().out
     assert "1 houses, 1 tours" in out and "frames/s" in out
+
+
+def test_the_command_writes_what_generate_tours_writes_with_its_options(tmp_path: Path) -> None:
+    """The command hands its options over as a TourConfig (write_tours): the same dataset, to
+    the array and the recorded config, as generate_tours called with those options."""
+    args = build_parser().parse_args(
+        [
+            *("tours", "--out", str(tmp_path / "cli"), "--houses", "1", "--split", "train"),
+            *("--tours-per-house", "2", "--resolution", "16", "--max-steps", "8", "--seed", "5"),
+            *("--min-dist", "1.5", "--max-dist", "6", "--random-action-prob", "0.4"),
+            *("--look-noise", "0.5"),
+        ]
+    )
+    assert args.func(args) == 0
+    direct = generate_tours(
+        tmp_path / "direct",
+        split="train",
+        houses=1,
+        tours_per_house=2,
+        min_dist_m=1.5,
+        max_dist_m=6.0,
+        max_steps=8,
+        random_action_prob=0.4,
+        camera=SimCamera(width=16, height=16),
+        seed=5,
+        progress=False,
+        look_noise=0.5,
+    )
+    cli = load_tours(tmp_path / "cli")
+    assert cli.manifest["config"] == direct["config"]
+    assert cli.manifest["config"]["look_noise"] == 0.5 and cli.manifest["seed"] == 5
+    again = load_tours(tmp_path / "direct")
+    for name in ("tour", "action", "xy", "random_action", "visible"):
+        np.testing.assert_array_equal(getattr(cli, name), getattr(again, name))
+    with pytest.raises(ValueError, match="random_action_prob"):
+        generate_tours(tmp_path / "bad", random_action_prob=1.5, progress=False)
