@@ -154,19 +154,6 @@ def summarise(
     }
 
 
-def probe_trunk(
-    trunk: nn.Module,
-    train: FrameSet,
-    val: FrameSet,
-    min_share: float,
-    min_positives: int = 20,
-    seed: int = 0,
-) -> dict[str, Any]:
-    """The probe of a trunk's cell features (see probe_with)."""
-    featurise = functools.partial(cell_features, trunk)
-    return probe_with(featurise, train, val, min_share, min_positives, seed)
-
-
 def colour_probe(
     train: FrameSet, val: FrameSet, min_share: float, min_positives: int = 20, seed: int = 0
 ) -> dict[str, Any]:
@@ -177,18 +164,23 @@ def colour_probe(
 
 
 def probe_with(
-    featurise: Callable[[np.ndarray], np.ndarray],
+    features: nn.Module | Callable[[np.ndarray], np.ndarray],
     train: FrameSet,
     val: FrameSet,
     min_share: float,
     min_positives: int = 20,
     seed: int = 0,
 ) -> dict[str, Any]:
-    """The probe of featurise's (frames -> per-cell features): fitted on train's cells and
+    """The probe of a trunk's cell features (cell_features) or of any featurise function
+    (frames -> per-cell features, in cell_features' order): fitted on train's cells and
     scored on val's (the summary's keys); that same fit scored on val's frames with their hues
     turned at random ("hue_shifted": a trunk that names kinds by colour falls there); and a
     probe fitted on hue-turned train frames, scored on the hue-turned val frames ("hue_free":
     what the features tell when hue tells nothing)."""
+    if isinstance(features, nn.Module):
+        featurise = functools.partial(cell_features, features)
+    else:
+        featurise = features
     y_train, y_val = cell_targets(train, min_share), cell_targets(val, min_share)
     x_val_turned = featurise(hue_shifted(val.rgb, seed))
     tests = {"val": (featurise(val.rgb), y_val), "hue_shifted": (x_val_turned, y_val)}
@@ -201,6 +193,10 @@ def probe_with(
         "hue_shifted": _brief(natural["hue_shifted"]),
         "hue_free": _brief(free["hue_free"]),
     }
+
+
+#: The probe of a trunk's cell features: probe_with, by the name the trunks' callers use.
+probe_trunk = probe_with
 
 
 def _brief(summary: dict[str, Any]) -> dict[str, Any]:
