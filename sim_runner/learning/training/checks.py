@@ -12,14 +12,14 @@ and videos: the classic world, noise-free). The summary goes into report.json un
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from sim_runner.learning.analysis.semantic_checks import CheckSettings, semantic_checks
 
 #: The checks' defaults after training: the views the shipped model's "before" figures used.
-POINTS_PER_HOUSE = 24
-VIEWS_PER_HOUSE = 20
+AFTER_TRAINING = CheckSettings(points_per_house=24, views_per_house=20)
 
 
 def check_world(tours: Any) -> tuple[str, float]:
@@ -36,13 +36,7 @@ def checks_after_training(
     """The semantic checks of checkpoint on the first `houses` val houses of the tours' world:
     the summary (with its verdict and wall time); files in out."""
     world, noise = check_world(tours)
-    settings = CheckSettings(
-        houses=houses,
-        points_per_house=POINTS_PER_HOUSE,
-        views_per_house=VIEWS_PER_HOUSE,
-        look_noise=noise,
-        world=world,
-    )
+    settings = replace(AFTER_TRAINING, houses=houses, look_noise=noise, world=world)
     t0 = time.perf_counter()
     summary = semantic_checks(checkpoint, out, settings, command=command)
     print(
