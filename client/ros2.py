@@ -306,15 +306,33 @@ def _image_msg(
 
 
 def image_to_msg(
-    image: np.ndarray,
+    pixels: np.ndarray,
     factory: MessageFactory,
     *,
     encoding: str = "rgb8",
     frame_id: str = "",
     stamp: Any = None,
 ) -> Any:
-    """(H, W, 3) uint8 RGB -> sensor_msgs/Image in rgb8, bgr8 or mono8 (from ``factory``),
-    rows unpadded, little-endian. mono8 takes (H, W) grey, or RGB whose channels are equal."""
+    """An image as sensor_msgs/Image (from ``factory``), rows unpadded, little-endian.
+
+    rgb8, bgr8: (H, W, 3) uint8 RGB; mono8: (H, W) grey, or RGB whose channels are equal;
+    32FC1, 16UC1: (H, W) depth in metres (16UC1 in millimetres, rounded; depth that is not
+    finite, not above 0 or beyond 65.535 m becomes 0, missing).
+    """
+    if encoding in ("32FC1", "16UC1"):
+        raw = _depth_pixels(pixels, encoding)
+    else:
+        raw = _colour_pixels(pixels, encoding)
+    return _image_msg(raw, encoding, factory, frame_id, stamp)
+
+
+def depth_to_msg(depth_m: np.ndarray, factory: MessageFactory, **options: Any) -> Any:
+    """(H, W) depth in metres as sensor_msgs/Image: image_to_msg with encoding 32FC1 unless
+    options say 16UC1 (options: encoding, frame_id, stamp)."""
+    return image_to_msg(depth_m, factory, **{"encoding": "32FC1", **options})
+
+
+def _colour_pixels(image: np.ndarray, encoding: str) -> np.ndarray:
     image = np.asarray(image)
     if image.dtype != np.uint8:
         raise ValueError(f"expected uint8 pixels, got {image.dtype}")
@@ -323,38 +341,24 @@ def image_to_msg(
             image = image[:, :, 0]
         if image.ndim != 2:
             raise ValueError(f"mono8 takes (H, W) grey or grey RGB, got shape {image.shape}")
-        return _image_msg(image, encoding, factory, frame_id, stamp)
+        return image
     if encoding not in ("rgb8", "bgr8"):
-        raise ValueError(f"encoding must be rgb8, bgr8 or mono8, got {encoding!r}")
+        raise ValueError(f"encoding must be rgb8, bgr8, mono8, 32FC1 or 16UC1, got {encoding!r}")
     if image.ndim != 3 or image.shape[2] != 3:
         raise ValueError(f"expected (H, W, 3) RGB, got shape {image.shape}")
-    pixels = image[:, :, ::-1] if encoding == "bgr8" else image
-    return _image_msg(pixels, encoding, factory, frame_id, stamp)
+    return image[:, :, ::-1] if encoding == "bgr8" else image
 
 
-def depth_to_msg(
-    depth_m: np.ndarray,
-    factory: MessageFactory,
-    *,
-    encoding: str = "32FC1",
-    frame_id: str = "",
-    stamp: Any = None,
-) -> Any:
-    """(H, W) depth in metres -> sensor_msgs/Image in 32FC1 or 16UC1 (millimetres, rounded).
-
-    In 16UC1, depth that is not finite, not above 0 or beyond 65.535 m becomes 0 (missing).
-    """
+def _depth_pixels(depth_m: np.ndarray, encoding: str) -> np.ndarray:
     depth = np.asarray(depth_m, np.float32)
     if depth.ndim != 2:
         raise ValueError(f"expected (H, W) depth, got shape {depth.shape}")
     if encoding == "32FC1":
-        return _image_msg(depth.astype("<f4"), encoding, factory, frame_id, stamp)
-    if encoding != "16UC1":
-        raise ValueError(f"encoding must be 32FC1 or 16UC1, got {encoding!r}")
+        return depth.astype("<f4")
     with np.errstate(invalid="ignore"):
         mm = np.rint(depth.astype(np.float64) * 1000.0)
         mm = np.where(np.isfinite(mm) & (mm > 0) & (mm <= 65535), mm, 0)
-    return _image_msg(mm.astype("<u2"), encoding, factory, frame_id, stamp)
+    return mm.astype("<u2")
 
 
 # --- detections ---------------------------------------------------------------------------------
