@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import sys
 import time
 from pathlib import Path
@@ -26,12 +25,14 @@ import numpy as np
 
 from client.vocabulary import CATEGORIES
 from sim_runner.learning.labels.rewards import DEFAULT_MIN_AREA, DEFAULT_MIN_SCORE, RewardRule
+from sim_runner.learning.videos.coco_check import DEFAULT_MAX_FILE_MB, read_json
 from sim_runner.learning.videos.detections import (
     DEFAULT_CLASS_MAP,
     DetectionsError,
     labels_from,
     parse_per_class,
 )
+from sim_runner.learning.videos.ingest import DEFAULT_MEMORY_MB
 from sim_runner.learning.videos.read import DEFAULT_FPS, ReadConfig
 from sim_runner.options import options_from
 
@@ -100,7 +101,37 @@ def _ingest_parser(sub: Any) -> None:
         help="colour-histogram distance between frames that starts a new shot (default "
         "%(default)g)",
     )
+    _limit_options(q.add_argument_group("limits (a video or file past one is skipped)"))
     _detection_options(q.add_argument_group("detections (one of --detections or --detector)"))
+
+
+def _limit_options(g: Any) -> None:
+    defaults = ReadConfig()
+    g.add_argument(
+        "--memory-mb",
+        type=float,
+        default=DEFAULT_MEMORY_MB,
+        help="frames held at once, MB: frames go to the dataset's shards as they are kept "
+        "(default %(default)g)",
+    )
+    g.add_argument(
+        "--max-frame-pixels",
+        type=int,
+        default=defaults.max_frame_pixels,
+        help="most pixels a video frame may have (default %(default)d: 8K UHD, 7680x4320)",
+    )
+    g.add_argument(
+        "--max-frames",
+        type=int,
+        default=defaults.max_frames,
+        help="most frames a video may have (default %(default)d)",
+    )
+    g.add_argument(
+        "--max-detections-mb",
+        type=float,
+        default=DEFAULT_MAX_FILE_MB,
+        help="largest detections file read, MB (default %(default)g)",
+    )
 
 
 def _detection_options(d: Any) -> None:
@@ -200,9 +231,9 @@ def _labels(path: Path | None) -> dict[int, str] | None:
     if path is None:
         return None
     try:
-        found = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"--labels {path}: cannot be read as JSON ({exc})") from exc
+        found = read_json(path)
+    except DetectionsError as exc:
+        raise ValueError(f"--labels {exc}") from exc
     return labels_from(found.get("categories") if isinstance(found, dict) else found, path)
 
 
@@ -231,7 +262,10 @@ def ingest(args: argparse.Namespace) -> int:
             detector=args.detector,
             labels=_labels(args.labels),
             class_map=_class_map(args.class_map),
+            max_mb=args.max_detections_mb,
         )
+        if not args.max_detections_mb > 0:
+            raise ValueError(f"--max-detections-mb must be > 0, got {args.max_detections_mb}")
         if args.detector is not None:
             from sim_runner.learning.videos.detections import load_detector
 
@@ -241,7 +275,9 @@ def ingest(args: argparse.Namespace) -> int:
         return 2
     t0 = time.perf_counter()
     try:
-        manifest, skipped = ingest_videos(args.videos, args.out, config, rule, source, args.hfov)
+        manifest, skipped = ingest_videos(
+            args.videos, args.out, config, rule, source, args.hfov, memory_mb=args.memory_mb
+        )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -268,7 +304,7 @@ def ingest(args: argparse.Namespace) -> int:
 
 def ingest_summary(manifest: dict[str, Any], wall_s: float, rewards: dict[str, int]) -> str:
     """One paragraph on an ingested dataset; rewards: frames rewarding each class."""
-    shards = manifest["shards"]
+    shards = manifest["videos"]
     decoded = sum(s["counts"]["decoded"] for s in shards)
     dropped = {
         k: sum(s["counts"][k] for s in shards)

@@ -474,7 +474,7 @@ def video_sources(videos: Any) -> dict[str, Any]:
             "frames": shard["steps"],
             "detections": shard.get("detections"),
         }
-        for shard in m["shards"]
+        for shard in m.get("videos", m["shards"])  # before "videos": one shard per video
     ]
     return {
         "dataset": str(videos.root),

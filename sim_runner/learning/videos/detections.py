@@ -25,9 +25,7 @@ c when the class's detections scoring at least ``min_score[c]`` together cover m
 from __future__ import annotations
 
 import importlib
-import json
 import math
-import re
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -38,6 +36,20 @@ import numpy as np
 
 from client.vocabulary import CATEGORIES
 from sim_runner.learning.labels.rewards import RewardRule
+from sim_runner.learning.videos.coco_check import (
+    DEFAULT_MAX_FILE_MB,
+    MAX_FRAME,
+    DetectionsError,
+    check_box,
+    check_segmentation,
+    clipped_polygons,
+    decode_rle,
+    frame_number,
+    number,
+    read_json,
+    show,
+    whole,
+)
 
 #: COCO 2017's 80 detection categories, by their ids in the annotation files (1-90, with gaps).
 _COCO_NAMES = (
@@ -61,10 +73,6 @@ DEFAULT_CLASS_MAP: dict[str, str] = {
     "dining table": "dining_table",
     "toilet": "toilet",
 }
-
-
-class DetectionsError(ValueError):
-    """Detections that cannot be used; the message names their file (or the detector)."""
 
 
 def parse_per_class(text: str, default: Mapping[str, float], what: str) -> dict[str, float]:
@@ -101,42 +109,33 @@ class VideoDetection:
 FrameDetections = dict[int, list[VideoDetection]]
 
 
-def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DetectionsError(f"{path}: cannot be read ({exc})") from exc
-    except json.JSONDecodeError as exc:
-        raise DetectionsError(f"{path}: not valid JSON ({exc})") from exc
-
-
-def _frame_of(file_name: str, first_frame_number: int) -> int | None:
-    digits = re.findall(r"\d+", Path(file_name).stem)
-    return int(digits[-1]) - first_frame_number if digits else None
-
-
 def load_coco(
     path: str | Path,
     labels: Mapping[int, str] | None = None,
     class_map: Mapping[str, str] | None = None,
     images: str | Path | None = None,
     first_frame_number: int = 1,
+    max_mb: float = DEFAULT_MAX_FILE_MB,
 ) -> FrameDetections:
     """The target-class detections of a COCO results file (a list of detections, or a dict
     with "annotations" and optionally "images" and "categories"), by frame index.
 
     labels: category id -> name (default the file's "categories", else COCO 2017's);
     class_map: name -> target class (default DEFAULT_CLASS_MAP); images: a COCO file whose
-    "images" map image ids to file names ending in frame numbers (default the file's own).
-    DetectionsError for a malformed file, an unknown category id or image id.
+    "images" map image ids to file names ending in frame numbers (default the file's own);
+    max_mb: the largest file read. DetectionsError naming the file for anything malformed
+    (sim_runner.learning.videos.coco_check lists what is checked), an unknown category id or
+    image id.
     """
     path = Path(path)
-    found = _read_json(path)
+    found = read_json(path, max_mb)
     listed_images: Any = None
     if isinstance(found, dict):
         if labels is None and "categories" in found:
             labels = labels_from(found["categories"], path)
         listed_images = found.get("images")
+        if listed_images is not None and not isinstance(listed_images, list):
+            raise DetectionsError(f"{path}: 'images' is {show(listed_images)}, not a list")
         found = found.get("annotations")
     if not isinstance(found, list):
         raise DetectionsError(
@@ -144,11 +143,14 @@ def load_coco(
         )
     if images is not None:
         images_file = Path(images)
-        listed = _read_json(images_file)
+        listed = read_json(images_file, max_mb)
         listed_images = listed.get("images") if isinstance(listed, dict) else listed
         if not isinstance(listed_images, list):
             raise DetectionsError(f"{images_file}: has no 'images' list")
-    frame_of = _image_frames(listed_images, path, first_frame_number)
+        path_of_images = images_file
+    else:
+        path_of_images = path
+    frame_of = _image_frames(listed_images, path_of_images, first_frame_number)
     labels = COCO_CATEGORIES if labels is None else labels
     class_map = DEFAULT_CLASS_MAP if class_map is None else class_map
     out: FrameDetections = {}
@@ -156,15 +158,16 @@ def load_coco(
         where = f"{path}: detection {k}"
         if not isinstance(det, dict):
             raise DetectionsError(f"{where} is not an object")
-        category_id = det.get("category_id")
-        if not isinstance(category_id, int) or category_id not in labels:
+        category_id = whole(det.get("category_id"))
+        if category_id is None or category_id not in labels:
             raise DetectionsError(
-                f"{where} has category_id {category_id!r}, which the label set does not name"
+                f"{where} has category_id {show(det.get('category_id'))}, which the label set "
+                "does not name"
             )
         image_id = det.get("image_id")
-        frame = frame_of(image_id) if frame_of is not None else image_id
-        if not isinstance(frame, int) or isinstance(frame, bool) or frame < 0:
-            raise DetectionsError(f"{where} has image_id {image_id!r}, which names no frame")
+        frame = frame_of(image_id) if frame_of is not None else whole(image_id)
+        if frame is None or not 0 <= frame < MAX_FRAME:
+            raise DetectionsError(f"{where} has image_id {show(image_id)}, which names no frame")
         target = class_map.get(labels[category_id])
         if target is None:
             continue
@@ -174,10 +177,15 @@ def load_coco(
 
 def labels_from(categories: Any, path: Path) -> dict[int, str]:
     """A COCO "categories" list [{id, name}] as id -> name; DetectionsError naming path."""
-    try:
-        return {int(c["id"]): str(c["name"]) for c in categories}
-    except (TypeError, KeyError, ValueError) as exc:
-        raise DetectionsError(f"{path}: 'categories' must list objects with id and name") from exc
+    ok = isinstance(categories, list) and all(
+        isinstance(c, dict) and whole(c.get("id")) is not None and isinstance(c.get("name"), str)
+        for c in categories
+    )
+    if not ok:
+        raise DetectionsError(
+            f"{path}: 'categories' must list objects with a whole-number id and a name"
+        )
+    return {c["id"]: c["name"] for c in categories}
 
 
 def _image_frames(
@@ -185,34 +193,40 @@ def _image_frames(
 ) -> Callable[[Any], int | None] | None:
     if images is None:
         return None
-    table: dict[Any, int | None] = {}
+    table: dict[int | str, int | None] = {}
     for entry in images:
-        if not isinstance(entry, dict) or "id" not in entry or "file_name" not in entry:
-            raise DetectionsError(f"{path}: each listed image needs an id and a file_name")
-        table[entry["id"]] = _frame_of(str(entry["file_name"]), first_frame_number)
+        image_id = entry.get("id") if isinstance(entry, dict) else None
+        name = entry.get("file_name") if isinstance(entry, dict) else None
+        if not (whole(image_id) is not None or isinstance(image_id, str)) or not isinstance(
+            name, str
+        ):
+            raise DetectionsError(
+                f"{path}: each listed image needs an id (a whole number or a string) and a "
+                f"file_name, not {show(entry)}"
+            )
+        table[image_id] = frame_number(name, first_frame_number)
 
     def frame_of(image_id: Any) -> int | None:
-        try:
-            return table.get(image_id)
-        except TypeError:  # an unhashable id (a list, say) names no image
-            return None
+        if whole(image_id) is None and not isinstance(image_id, str):
+            return None  # a list, a float, a bool: names no image
+        return table.get(image_id)
 
     return frame_of
 
 
 def _detection(det: Mapping[str, Any], target: str, where: str) -> VideoDetection:
-    score = det.get("score", 1.0)
-    bbox = det.get("bbox")
-    ok_score = isinstance(score, (int, float)) and 0.0 <= float(score) <= 1.0
-    if not ok_score:
-        raise DetectionsError(f"{where} has score {score!r}, not a number in [0, 1]")
-    try:
-        box = tuple(float(v) for v in bbox)  # type: ignore[union-attr]
-    except (TypeError, ValueError):
-        box = ()
-    if len(box) != 4 or not all(math.isfinite(v) for v in box) or box[2] < 0 or box[3] < 0:
-        raise DetectionsError(f"{where} has bbox {bbox!r}, not [x, y, width, height]")
-    return VideoDetection(target, float(score), box, det.get("segmentation"))  # type: ignore[arg-type]
+    raw_score, bbox = det.get("score", 1.0), det.get("bbox")
+    score = number(raw_score)
+    if score is None or not 0.0 <= score <= 1.0:
+        raise DetectionsError(f"{where} has score {show(raw_score)}, not a number in [0, 1]")
+    box = check_box(bbox)
+    if box is None:
+        raise DetectionsError(f"{where} has bbox {show(bbox)}, not [x, y, width, height]")
+    segmentation = det.get("segmentation")
+    why = check_segmentation(segmentation)
+    if why is not None:
+        raise DetectionsError(f"{where} has {why}")
+    return VideoDetection(target, score, box, segmentation)
 
 
 def load_detector(spec: str) -> Callable[[list[np.ndarray]], list[list[dict[str, Any]]]]:
@@ -261,12 +275,17 @@ def from_detector(
             target = class_map.get(category) or (category if category in CATEGORIES else None)
             if target is None:
                 continue
-            det = dict(det)
-            mask = det.pop("mask", None)
+            mask = det.get("mask")
+            det = {key: _plain(v) for key, v in det.items() if key != "mask"}
             if mask is not None:
                 det["segmentation"] = encode_mask(np.asarray(mask, bool))
             out.setdefault(int(frame), []).append(_detection(det, target, where))
     return out
+
+
+def _plain(value: Any) -> Any:
+    """A detector's numpy value (a float32 score, an array box) as the JSON value a file holds."""
+    return value.tolist() if isinstance(value, (np.ndarray, np.generic)) else value
 
 
 def _mask_utils() -> Any:
@@ -286,27 +305,33 @@ def encode_mask(mask: np.ndarray) -> dict[str, Any]:
 
 
 def _mask_of(det: VideoDetection, height: int, width: int) -> np.ndarray | None:
-    """The detection's (H, W) bool mask in source pixels, or None when it has none."""
+    """The detection's (H, W) bool mask in source pixels, or None when it has none. Polygons
+    are clipped to the frame before pycocotools rasterises them; RLE is decoded here."""
     seg = det.segmentation
     if not seg:
         return None
-    mask_utils = _mask_utils()
     try:
-        if isinstance(seg, list):  # polygons
-            rle = mask_utils.merge(mask_utils.frPyObjects(seg, height, width))
-        else:
-            counts = seg["counts"]
-            if isinstance(counts, list):  # uncompressed RLE
-                rle = mask_utils.frPyObjects(seg, height, width)
-            else:
-                rle = {"size": seg["size"], "counts": counts.encode("ascii")}
-            if list(rle["size"]) != [height, width]:
-                raise DetectionsError(f"a {seg['size']} mask on a {height}x{width} video frame")
+        if isinstance(seg, dict):
+            return decode_rle(seg, height, width)
+        polygons = clipped_polygons(seg, height, width)
+        if not polygons:
+            return np.zeros((height, width), bool)
+        mask_utils = _mask_utils()
+        rle = mask_utils.merge(mask_utils.frPyObjects(polygons, height, width))
         with warnings.catch_warnings():  # pycocotools' own use of numpy's copy keyword
             warnings.simplefilter("ignore", DeprecationWarning)
             return mask_utils.decode(rle).astype(bool)
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise DetectionsError(f"a segmentation pycocotools cannot decode ({exc})") from exc
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DetectionsError(f"a segmentation that cannot be decoded ({exc})") from exc
+
+
+def check_frames(detections: FrameDetections, frames_in_video: int, where: str) -> None:
+    """DetectionsError (naming where) when a detection names a frame past the video's end."""
+    beyond = [f for f in detections if f >= frames_in_video]
+    if beyond:
+        raise DetectionsError(
+            f"{where}: names frame {min(beyond)}, but the video has {frames_in_video} frames"
+        )
 
 
 def frame_arrays(
@@ -326,11 +351,7 @@ def frame_arrays(
     where given, else boxes). DetectionsError (naming where) when a detection names a frame
     past the video's end.
     """
-    beyond = [f for f in detections if f >= frames_in_video]
-    if beyond:
-        raise DetectionsError(
-            f"{where}: names frame {min(beyond)}, but the video has {frames_in_video} frames"
-        )
+    check_frames(detections, frames_in_video, where)
     score = np.zeros((len(source_index), len(CATEGORIES)), np.float32)
     area = np.zeros_like(score)
     x0, y0, side = crop.x0, crop.y0, crop.side

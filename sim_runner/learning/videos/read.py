@@ -24,7 +24,17 @@ backend. Every frame of the file is decoded once, in order:
   0 sharp to 1 flat; a blank wall counts as sharp) is dropped, and the shot is split there, so
   no transition spans the gap. Rendered views score 0.05-0.19; a Gaussian blur of 1.5 pixels
   or a 9-pixel motion streak scores above 0.5 on 95% of them.
-- Shots with fewer than ``min_segment_frames`` kept frames are dropped.
+- Shots with fewer than ``min_segment_frames`` kept frames are dropped, and a shot is split
+  every MAX_SEGMENT_FRAMES kept frames (a frame's step within its segment is an int16).
+
+**Streaming.** Kept frames are handed on as soon as their shot has ``min_segment_frames`` of
+them (stream_video's ``on_kept``), so a caller that writes them out holds none: memory does not
+grow with the video's length. read_video collects them, for short videos and tests.
+
+**Limits.** A stream whose frames have more than ``max_frame_pixels`` pixels (default 8K UHD,
+7680 x 4320) is refused before any frame is decoded; one with more than ``max_frames`` frames
+(default ten million, 93 hours at 30 frames/s) is refused as soon as its container lists them
+or the decoder passes them.
 
 A file that cannot be opened or decoded, or that ends before the frames its container lists
 (a truncated download), raises :class:`VideoError` naming it.
@@ -42,13 +52,20 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from sim_runner.learning.videos.measures import (
+    blur_score,
+    brightness,
+    cut_distance,
+    cut_histogram,
+)
+
 #: The walking speed and step length the default rate assumes: 1 m/s / 0.25 m = 4 frames/s.
 WALKING_SPEED_M_S = 1.0
 STEP_M = 0.25
 DEFAULT_FPS = WALKING_SPEED_M_S / STEP_M
 _CUT_WIDTH = 64  # px: the copy the cut histogram is computed on (sampled at twice this)
-_HIST_BINS = (12, 4, 4)
-_BLUR_TAPS = 9
+#: The most kept frames in one segment (its frames' step numbers are int16).
+MAX_SEGMENT_FRAMES = 2**15 - 1
 
 
 class VideoError(ValueError):
@@ -65,6 +82,8 @@ class ReadConfig:
     max_blur: float = 0.45
     cut_threshold: float = 0.40
     min_segment_frames: int = 2
+    max_frame_pixels: int = 7680 * 4320
+    max_frames: int = 10_000_000
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.fps) and self.fps > 0):
@@ -79,52 +98,14 @@ class ReadConfig:
             raise ValueError(f"cut_threshold must be > 0, got {self.cut_threshold}")
         if self.min_segment_frames < 2:
             raise ValueError("min_segment_frames must be >= 2 (a transition needs two frames)")
+        if self.max_frame_pixels < 4 or self.max_frames < self.min_segment_frames:
+            raise ValueError(
+                f"max_frame_pixels ({self.max_frame_pixels}) must be >= 4 and max_frames "
+                f"({self.max_frames}) >= min_segment_frames"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-# ---- per-frame measures -----------------------------------------------------------------------
-
-
-def brightness(rgb: np.ndarray) -> float:
-    """Mean luma of an (H, W, 3) uint8 RGB frame, in [0, 1]."""
-    return float(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).mean() / 255.0)
-
-
-def blur_score(rgb: np.ndarray) -> float:
-    """No-reference blur (Crete et al. 2007) of an RGB frame: 0 sharp, 1 blurred; 0 when flat.
-
-    Per axis, how much of the frame's neighbour-to-neighbour variation survives a further
-    9-tap box blur: a sharp frame loses most of it, an already blurred one little. The larger
-    of the two axes' values; an axis with (almost) no variation at all counts as sharp.
-    """
-    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
-    kernel = np.full(_BLUR_TAPS, 1.0 / _BLUR_TAPS, np.float32)
-    worst = 0.0
-    for axis, k in ((0, kernel.reshape(-1, 1)), (1, kernel.reshape(1, -1))):
-        smooth = cv2.filter2D(grey, -1, k, borderType=cv2.BORDER_REFLECT)
-        d_frame = np.abs(np.diff(grey, axis=axis))
-        d_smooth = np.abs(np.diff(smooth, axis=axis))
-        total = float(d_frame.sum())
-        if total < 1e-3 * grey.size:
-            continue
-        kept = float(np.maximum(d_frame - d_smooth, 0.0).sum())
-        worst = max(worst, (total - kept) / total)
-    return worst
-
-
-def cut_histogram(rgb: np.ndarray) -> np.ndarray:
-    """The normalised HSV histogram (12 x 4 x 4 bins) the cut test compares, float32."""
-    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
-    hist = cv2.calcHist([hsv], [0, 1, 2], None, list(_HIST_BINS), [0, 180, 0, 256, 0, 256])
-    hist = hist.ravel()
-    return (hist / max(float(hist.sum()), 1.0)).astype(np.float32)
-
-
-def cut_distance(a: np.ndarray, b: np.ndarray) -> float:
-    """Bhattacharyya distance of two cut histograms: 0 same colours, 1 disjoint."""
-    return float(cv2.compareHist(a, b, cv2.HISTCMP_BHATTACHARYYA))
 
 
 # ---- the file ---------------------------------------------------------------------------------
@@ -224,17 +205,35 @@ def _stream_info(stream: Any, container: Any) -> dict[str, Any]:
     }
 
 
-def read_video(
+#: Called with (source_index, time_s, segment, sized RGB frame) for each frame that is kept,
+#: once its segment is long enough, in order; segments numbered from 0 in time order.
+KeptHook = Callable[[int, float, int, np.ndarray], None]
+
+
+@dataclass
+class StreamedVideo:
+    """What stream_video learnt of a file: info (codec, width, height, fps, listed and decoded
+    frames, duration), crop, counts (decoded, sampled, kept, dark, blurred, cuts, short
+    segments dropped) and the number of segments handed on."""
+
+    path: Path
+    info: dict[str, Any]
+    crop: Crop
+    counts: dict[str, int]
+    segments: int
+
+
+def stream_video(
     path: str | Path,
+    on_kept: KeptHook,
     config: ReadConfig | None = None,
     on_frame: FrameHook | None = None,
     progress: bool = True,
-) -> VideoFrames:
-    """Decode path into the frames the config keeps (see the module docstring).
-
-    on_frame: called with each kept frame's source index and full-resolution RGB (for a
-    detector run in-process, before the crop). VideoError when the file cannot be used.
-    """
+) -> StreamedVideo:
+    """Decode path, handing each frame the config keeps to on_kept (see the module docstring);
+    holds no kept frame itself. on_frame: called with each kept frame's source index and
+    full-resolution RGB (for a detector run in-process, before the crop), as it is kept.
+    VideoError when the file cannot be used."""
     av = require_av()
     config = config or ReadConfig()
     path = Path(path)
@@ -243,15 +242,19 @@ def read_video(
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
         info = _stream_info(stream, container)
-        width, height = info["width"], info["height"]
-        if width < 2 or height < 2:
-            raise VideoError(f"{path}: a video stream of {width}x{height} pixels")
-        crop = Crop.centre(width, height)
-        reader = _Sampler(config, crop, width, height, info["fps"], on_frame)
+        crop = _check_limits(path, info, config)
+        segments = _Segments(config.min_segment_frames, on_kept)
+        reader = _Sampler(config, crop, info["width"], info["height"], info["fps"], on_frame)
+        reader.segments = segments
         total = info["frames_listed"] or None
         bar = tqdm(total=total, desc=path.name, unit="frame", disable=not progress, leave=False)
         try:
             for frame in container.decode(stream):
+                if reader.decoded >= config.max_frames:
+                    raise VideoError(
+                        f"{path}: more than {config.max_frames} frames (the most a video may "
+                        "have: --max-frames)"
+                    )
                 reader.add(frame)
                 bar.update(1)
         except av.error.FFmpegError as exc:
@@ -270,8 +273,92 @@ def read_video(
             f"{path}: truncated: {reader.decoded} of the {listed} frames its container "
             "lists could be decoded"
         )
+    segments.end()
     info["frames_decoded"] = reader.decoded
-    return reader.result(path, info)
+    counts = {
+        "decoded": reader.decoded,
+        **reader.counts,
+        "kept": segments.kept,
+        "short_segments_dropped": segments.dropped,
+    }
+    return StreamedVideo(path, info, crop, counts, segments.confirmed)
+
+
+def _check_limits(path: Path, info: dict[str, Any], config: ReadConfig) -> Crop:
+    """The stream's crop; VideoError when its frames are too small or too large, or its
+    container lists more frames than config allows."""
+    width, height = info["width"], info["height"]
+    if width < 2 or height < 2:
+        raise VideoError(f"{path}: a video stream of {width}x{height} pixels")
+    if width * height > config.max_frame_pixels:
+        raise VideoError(
+            f"{path}: {width}x{height} frames, over the limit of {config.max_frame_pixels} "
+            "pixels a frame (--max-frame-pixels)"
+        )
+    if info["frames_listed"] > config.max_frames:
+        raise VideoError(
+            f"{path}: {info['frames_listed']} frames, more than the {config.max_frames} a video "
+            "may have (--max-frames)"
+        )
+    return Crop.centre(width, height)
+
+
+def read_video(
+    path: str | Path,
+    config: ReadConfig | None = None,
+    on_frame: FrameHook | None = None,
+    progress: bool = True,
+) -> VideoFrames:
+    """stream_video's kept frames collected in memory (for short videos and tests)."""
+    config = config or ReadConfig()
+    rows: list[tuple[int, float, int, np.ndarray]] = []
+    done = stream_video(path, lambda *row: rows.append(row), config, on_frame, progress)
+    s = config.size
+    return VideoFrames(
+        path=done.path,
+        info=done.info,
+        crop=done.crop,
+        frames=np.stack([r[3] for r in rows]) if rows else np.zeros((0, s, s, 3), np.uint8),
+        source_index=np.asarray([r[0] for r in rows], np.int64),
+        time_s=np.asarray([r[1] for r in rows], np.float64),
+        segment=np.asarray([r[2] for r in rows], np.int64),
+        counts=done.counts,
+    )
+
+
+class _Segments:
+    """Kept frames passed on to on_kept once their segment has min_frames of them; a segment
+    that ends shorter is dropped, one that reaches MAX_SEGMENT_FRAMES is split."""
+
+    def __init__(self, min_frames: int, on_kept: KeptHook) -> None:
+        self.min_frames, self.on_kept = min_frames, on_kept
+        self.pending: list[tuple[int, float, np.ndarray]] = []
+        self.run = 0  # frames handed on of the current segment (0: not confirmed)
+        self.confirmed = self.kept = self.dropped = 0
+
+    def end(self) -> None:
+        """The current segment ends."""
+        if self.pending:
+            self.dropped += 1
+        self.pending, self.run = [], 0
+
+    def add(self, j: int, t: float, new_segment: bool, rgb: np.ndarray) -> None:
+        if new_segment or self.run >= MAX_SEGMENT_FRAMES:
+            self.end()
+        if self.run:
+            self.on_kept(j, t, self.confirmed - 1, rgb)
+            self.run += 1
+            self.kept += 1
+            return
+        self.pending.append((j, t, rgb))
+        if len(self.pending) < self.min_frames:
+            return
+        self.confirmed += 1
+        for row in self.pending:
+            self.on_kept(row[0], row[1], self.confirmed - 1, row[2])
+        self.run = len(self.pending)
+        self.kept += self.run
+        self.pending = []
 
 
 _PLANAR_420 = ("yuv420p", "yuvj420p")
@@ -330,12 +417,8 @@ class _Sampler:
         self.next_tick = -math.inf
         self.half_frame_s = 0.0
         self.last_time: float | None = None
-        self.segment = -1
         self.broken = True  # the next kept frame starts a new segment
-        self.frames: list[np.ndarray] = []
-        self.index: list[int] = []
-        self.times: list[float] = []
-        self.segments: list[int] = []
+        self.segments: _Segments | None = None
         self.counts = {"cuts": 0, "sampled": 0, "dark": 0, "blurred": 0}
 
     def _time(self, frame: Any) -> float:
@@ -406,37 +489,8 @@ class _Sampler:
             self.counts["blurred"] += 1
             self.broken = True
             return
-        if self.broken:
-            self.segment += 1
-            self.broken = False
+        new_segment, self.broken = self.broken, False
         if self.on_frame is not None:
             self.on_frame(j, frame.to_ndarray(format="rgb24"))
-        self.frames.append(rgb)
-        self.index.append(j)
-        self.times.append(t)
-        self.segments.append(self.segment)
-
-    def result(self, path: Path, info: dict[str, Any]) -> VideoFrames:
-        s = self.config.size
-        segment = np.asarray(self.segments, np.int64)
-        sizes = np.bincount(segment, minlength=self.segment + 1) if len(segment) else np.zeros(0)
-        keep_seg = sizes >= self.config.min_segment_frames
-        keep = keep_seg[segment] if len(segment) else np.zeros(0, bool)
-        renumber = np.cumsum(keep_seg) - 1
-        frames = np.stack(self.frames) if self.frames else np.zeros((0, s, s, 3), np.uint8)
-        counts = {
-            "decoded": self.decoded,
-            **self.counts,
-            "kept": int(keep.sum()),
-            "short_segments_dropped": int((~keep_seg).sum()),
-        }
-        return VideoFrames(
-            path=path,
-            info=info,
-            crop=self.crop,
-            frames=frames[keep],
-            source_index=np.asarray(self.index, np.int64)[keep],
-            time_s=np.asarray(self.times, np.float64)[keep],
-            segment=renumber[segment[keep]].astype(np.int64) if keep.any() else segment[keep],
-            counts=counts,
-        )
+        assert self.segments is not None
+        self.segments.add(j, t, new_segment, rgb)
