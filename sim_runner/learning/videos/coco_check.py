@@ -191,9 +191,10 @@ def _clip_edge(points: list[tuple[float, float]], axis: int, bound: float, keep_
         prev = points[k - 1]
         cur_in = cur[axis] <= bound if keep_below else cur[axis] >= bound
         prev_in = prev[axis] <= bound if keep_below else prev[axis] >= bound
-        if cur_in != prev_in:
-            f = (bound - prev[axis]) / (cur[axis] - prev[axis])
-            other = prev[1 - axis] + f * (cur[1 - axis] - prev[1 - axis])
+        if cur_in != prev_in:  # from the inside end: 1e30-sized outside ends lose nothing
+            a, b = (cur, prev) if cur_in else (prev, cur)
+            f = (bound - a[axis]) / (b[axis] - a[axis])
+            other = a[1 - axis] + f * (b[1 - axis] - a[1 - axis])
             out.append((bound, other) if axis == 0 else (other, bound))
         if cur_in:
             out.append(cur)

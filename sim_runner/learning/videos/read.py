@@ -330,8 +330,10 @@ class _Segments:
     """Kept frames passed on to on_kept once their segment has min_frames of them; a segment
     that ends shorter is dropped, one that reaches MAX_SEGMENT_FRAMES is split."""
 
-    def __init__(self, min_frames: int, on_kept: KeptHook) -> None:
-        self.min_frames, self.on_kept = min_frames, on_kept
+    def __init__(
+        self, min_frames: int, on_kept: KeptHook, longest: int = MAX_SEGMENT_FRAMES
+    ) -> None:
+        self.min_frames, self.on_kept, self.longest = min_frames, on_kept, longest
         self.pending: list[tuple[int, float, np.ndarray]] = []
         self.run = 0  # frames handed on of the current segment (0: not confirmed)
         self.confirmed = self.kept = self.dropped = 0
@@ -343,7 +345,7 @@ class _Segments:
         self.pending, self.run = [], 0
 
     def add(self, j: int, t: float, new_segment: bool, rgb: np.ndarray) -> None:
-        if new_segment or self.run >= MAX_SEGMENT_FRAMES:
+        if new_segment or self.run >= self.longest:
             self.end()
         if self.run:
             self.on_kept(j, t, self.confirmed - 1, rgb)
