@@ -202,6 +202,10 @@ class _VideoShards:
         name = shard_name(self.first_shard + len(self.shards))
         self.shards.append(write_shard(str(self.out / name), self.video, arrays, 0))
         self.n = 0
+        if self.detecting is not None:  # what it found up to here is written: let it go
+            last = int(source_index[-1])
+            for frame in [f for f in self.detecting.found if f <= last]:
+                del self.detecting.found[frame]
 
     def finish(self) -> list[dict[str, Any]]:
         """Write what is held; the shards' manifest entries."""
