@@ -115,10 +115,15 @@ def run_ingest(video: Path, out: Path, code_root: Path, args: argparse.Namespace
         command += ["--memory-mb", str(args.memory_mb)]
     env = {**os.environ, "PYTHONPATH": str(code_root)}
     t0 = time.perf_counter()
-    child = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(child.pid, 0)
-    wall = time.perf_counter() - t0
-    stdout, stderr = child.stdout.read().decode(), child.stderr.read().decode()  # type: ignore[union-attr]
+    # Files, not pipes: nothing reads a pipe while wait4 waits, and a full one stops the child.
+    with tempfile.TemporaryFile() as out_file, tempfile.TemporaryFile() as err_file:
+        child = subprocess.Popen(command, env=env, stdout=out_file, stderr=err_file)
+        _, status, usage = os.wait4(child.pid, 0)
+        wall = time.perf_counter() - t0
+        out_file.seek(0)
+        err_file.seek(0)
+        stdout = out_file.read().decode(errors="replace")
+        stderr = err_file.read().decode(errors="replace")
     manifest_path = out / "manifest.json"
     manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
     return {
