@@ -1,6 +1,6 @@
 """Peak memory of ``videos ingest`` for a 1-hour and a 10-hour synthetic walkthrough.
 
-    nice -n 5 python benchmarks/bench_ingest_memory.py [--hours 1 10] [--memory-mb 64]
+    nice -n 5 python benchmarks/bench_ingest_memory.py [--hours 1 10] [--memory-mb 64 512]
         [--baseline-root /path/to/an/older/checkout]
         [--json benchmarks/results/ingest-memory/ingest-memory.json]
 
@@ -10,15 +10,18 @@
    ``--shot-minutes`` (default 10). The 1-hour video and the 10-hour one differ only in length.
 2. ``python -m sim_runner videos ingest`` runs on each as a child process, at ``--keep-fps``
    (default 0.5 kept frames/s: the 10-hour run keeps 18000 frames, a minutes-long run on a
-   loaded 2-core machine) and ``--size`` 128, with ``--memory-mb``; its peak resident memory
-   is the child's ru_maxrss (os.wait4). Must hold: the 10-hour peak within 20% of the 1-hour
-   peak (what the code holds is set by --memory-mb, not by the video's length).
-3. ``--baseline-root``: the same runs with another checkout's code (PYTHONPATH), for the code
-   before frames were streamed to shards (it held every kept frame until the end).
+   loaded 2-core machine) and ``--size`` 128, once per ``--memory-mb`` budget (default 64 and
+   512); its peak resident memory is the child's ru_maxrss (os.wait4). Must hold: the
+   10-hour peak within 20% of the 1-hour peak at a budget the 1-hour run already fills (what
+   the code holds is set by --memory-mb, not by the video's length).
+3. ``--baseline-root``: the same runs with another checkout's code (run from that folder, on
+   its PYTHONPATH, without --memory-mb), for the code before frames were streamed to shards
+   (it held every kept frame until the end).
 
-The memory budget default (512 MB) holds 7800 frames of 128 px, more than the 1-hour run keeps
-at 0.5 frames/s, so the comparison uses a budget both runs exceed (64 MB by default); the
-default budget's peak is the same figure plus the larger buffer.
+The default budget (512 MB) holds 7800 frames of 128 px, more than the 1-hour run keeps at
+0.5 frames/s (1800): at that budget the 1-hour run holds all its frames and the 10-hour run a
+full buffer, so the 64 MB budget, which both runs fill, is the one that shows flatness; the
+512 MB runs show the ceiling.
 """
 
 from __future__ import annotations
@@ -106,18 +109,21 @@ def commit(root: Path) -> str | None:
     return out.stdout.strip() or None
 
 
-def run_ingest(video: Path, out: Path, code_root: Path, args: argparse.Namespace) -> dict:
-    """videos ingest of video as a child process with code_root's code; its peak RSS, wall
-    time, exit status and what it wrote."""
+def run_ingest(
+    video: Path, out: Path, code_root: Path, args: argparse.Namespace, memory_mb: float | None
+) -> dict:
+    """videos ingest of video as a child process with code_root's code (run from code_root:
+    ``-m`` puts the working folder first on sys.path), with --memory-mb unless None; its peak
+    RSS, wall time, exit status and what it wrote."""
     command = [sys.executable, "-m", "sim_runner", "videos", "ingest", str(video)]
     command += ["--out", str(out), "--fps", str(args.keep_fps), "--size", str(args.size)]
-    if args.memory_mb is not None and code_root == ROOT:
-        command += ["--memory-mb", str(args.memory_mb)]
+    if memory_mb is not None:
+        command += ["--memory-mb", str(memory_mb)]
     env = {**os.environ, "PYTHONPATH": str(code_root)}
     t0 = time.perf_counter()
     # Files, not pipes: nothing reads a pipe while wait4 waits, and a full one stops the child.
     with tempfile.TemporaryFile() as out_file, tempfile.TemporaryFile() as err_file:
-        child = subprocess.Popen(command, env=env, stdout=out_file, stderr=err_file)
+        child = subprocess.Popen(command, env=env, stdout=out_file, stderr=err_file, cwd=code_root)
         _, status, usage = os.wait4(child.pid, 0)
         wall = time.perf_counter() - t0
         out_file.seek(0)
@@ -147,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--keep-fps", type=float, default=0.5)
     p.add_argument("--shot-minutes", type=float, default=10.0)
     p.add_argument("--size", type=int, default=128)
-    p.add_argument("--memory-mb", type=float, default=64.0)
+    p.add_argument("--memory-mb", type=float, nargs="+", default=[64.0, 512.0])
     p.add_argument("--baseline-root", type=Path, help="another checkout to measure the same way")
     p.add_argument("--json", type=Path, help="write the results here")
     args = p.parse_args(argv)
@@ -166,20 +172,25 @@ def main(argv: list[str] | None = None) -> int:
             frames = make_walkthrough(video, hours, args.source_fps, args.shot_minutes)
             made = {"hours": hours, "source_frames": frames, "video_mb": video.stat().st_size / 1e6}
             made["make_s"] = round(time.perf_counter() - t0, 1)
-            roots = [("this", ROOT)] + (
-                [("baseline", args.baseline_root)] * bool(args.baseline_root)
-            )
-            for label, root in roots:
-                out = Path(tmp) / f"out-{label}-{hours:g}h"
-                run = {**made, "code": label, **run_ingest(video, out, root, args)}
+            runs: list[tuple[str, Path, float | None]] = [
+                ("this", ROOT, mb) for mb in args.memory_mb
+            ]
+            if args.baseline_root:
+                runs.append(("baseline", args.baseline_root.resolve(), None))
+            for label, root, mb in runs:
+                out = Path(tmp) / f"out-{label}-{mb}-{hours:g}h"
+                found = run_ingest(video, out, root, args, mb)
+                run = {**made, "code": label, "memory_mb": mb, **found}
                 print(json.dumps(run), flush=True)
                 results["runs"].append(run)
             video.unlink()
-    mine = [r for r in results["runs"] if r["code"] == "this"]
-    if len(mine) >= 2:
-        ratio = mine[-1]["peak_rss_mb"] / mine[0]["peak_rss_mb"]
-        results["peak_ratio_longest_to_shortest"] = round(ratio, 3)
-        results["flat_within_20_percent"] = abs(ratio - 1.0) <= 0.20
+    results["peak_ratio_longest_to_shortest"] = ratios = {}
+    for mb in args.memory_mb:
+        mine = [r for r in results["runs"] if r["code"] == "this" and r["memory_mb"] == mb]
+        if len(mine) >= 2:
+            ratio = mine[-1]["peak_rss_mb"] / mine[0]["peak_rss_mb"]
+            ratios[f"memory_mb={mb:g}"] = round(ratio, 3)
+    results["flat_within_20_percent"] = {k: abs(v - 1.0) <= 0.20 for k, v in ratios.items()}
     results["tracebacks"] = sum(r["traceback"] for r in results["runs"])
     results["load_average_after"] = list(os.getloadavg())
     text = json.dumps(results, indent=2) + "\n"

@@ -101,7 +101,11 @@ def _ingest_parser(sub: Any) -> None:
         help="colour-histogram distance between frames that starts a new shot (default "
         "%(default)g)",
     )
-    _limit_options(q.add_argument_group("limits (a video or file past one is skipped)"))
+    _limit_options(
+        q.add_argument_group(
+            "memory and limits (a video or detections file past a limit is skipped)"
+        )
+    )
     _detection_options(q.add_argument_group("detections (one of --detections or --detector)"))
 
 
