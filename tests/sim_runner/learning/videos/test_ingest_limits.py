@@ -8,7 +8,6 @@ The videos are made here, small and cheap (64x48, blocks of bright colour, H.264
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -21,13 +20,10 @@ from sim_runner.learning.tours.data import load_tours
 from sim_runner.learning.videos.export import VideoWriter
 from sim_runner.learning.videos.ingest import DetectionSource, ingest_videos
 from sim_runner.learning.videos.read import ReadConfig, _Segments
+from tests.sim_runner.learning.videos.hostile_cases import HOSTILE
 
 pytest.importorskip("av", reason="the video tests need PyAV: pip install -e '.[dev]'")
 pytest.importorskip("pycocotools", reason="the video tests need pycocotools")
-
-HOSTILE_TESTS = Path(__file__).with_name("test_hostile_detections.py")
-sys.path.insert(0, str(HOSTILE_TESTS.parent))
-from test_hostile_detections import HOSTILE  # noqa: E402
 
 W, H, RATE = 64, 48, 8
 CONFIG = ReadConfig(fps=RATE, size=32)
