@@ -82,25 +82,18 @@ def _ingest_parser(sub: Any) -> None:
     q.add_argument("--size", type=int, default=128, help="side of the kept square frames (px)")
     q.add_argument("--hfov", type=float, default=90.0, help="the crop's HFOV, recorded (degrees)")
     defaults = ReadConfig()
-    q.add_argument(
-        "--min-brightness",
-        type=float,
-        default=defaults.min_brightness,
-        help="drop frames whose mean luma is below this, 0-1 (default %(default)g)",
-    )
-    q.add_argument(
-        "--max-blur",
-        type=float,
-        default=defaults.max_blur,
-        help="drop frames blurrier than this, 0 sharp to 1 (default %(default)g)",
-    )
-    q.add_argument(
-        "--cut-threshold",
-        type=float,
-        default=defaults.cut_threshold,
-        help="colour-histogram distance between frames that starts a new shot (default "
-        "%(default)g)",
-    )
+    _add_all(
+        q,
+        (
+            ("--min-brightness", float, defaults.min_brightness,
+             "drop frames whose mean luma is below this, 0-1 (default %(default)g)"),
+            ("--max-blur", float, defaults.max_blur,
+             "drop frames blurrier than this, 0 sharp to 1 (default %(default)g)"),
+            ("--cut-threshold", float, defaults.cut_threshold,
+             "colour-histogram distance between frames that starts a new shot (default "
+             "%(default)g)"),
+        ),
+    )  # fmt: skip
     _limit_options(
         q.add_argument_group(
             "memory and limits (a video or detections file past a limit is skipped)"
@@ -109,33 +102,28 @@ def _ingest_parser(sub: Any) -> None:
     _detection_options(q.add_argument_group("detections (one of --detections or --detector)"))
 
 
+def _add_all(g: Any, options: tuple[tuple[str, type, Any, str], ...]) -> None:
+    """Add each (flag, type, default, help) option to the parser or group g."""
+    for flag, kind, default, text in options:
+        g.add_argument(flag, type=kind, default=default, help=text)
+
+
 def _limit_options(g: Any) -> None:
     defaults = ReadConfig()
-    g.add_argument(
-        "--memory-mb",
-        type=float,
-        default=DEFAULT_MEMORY_MB,
-        help="frames held at once, MB: frames go to the dataset's shards as they are kept "
-        "(default %(default)g)",
-    )
-    g.add_argument(
-        "--max-frame-pixels",
-        type=int,
-        default=defaults.max_frame_pixels,
-        help="most pixels a video frame may have (default %(default)d: 8K UHD, 7680x4320)",
-    )
-    g.add_argument(
-        "--max-frames",
-        type=int,
-        default=defaults.max_frames,
-        help="most frames a video may have (default %(default)d)",
-    )
-    g.add_argument(
-        "--max-detections-mb",
-        type=float,
-        default=DEFAULT_MAX_FILE_MB,
-        help="largest detections file read, MB (default %(default)g)",
-    )
+    _add_all(
+        g,
+        (
+            ("--memory-mb", float, DEFAULT_MEMORY_MB,
+             "frames held at once, MB: frames go to the dataset's shards as they are kept "
+             "(default %(default)g)"),
+            ("--max-frame-pixels", int, defaults.max_frame_pixels,
+             "most pixels a video frame may have (default %(default)d: 8K UHD, 7680x4320)"),
+            ("--max-frames", int, defaults.max_frames,
+             "most frames a video may have (default %(default)d)"),
+            ("--max-detections-mb", float, DEFAULT_MAX_FILE_MB,
+             "largest detections file read, MB (default %(default)g)"),
+        ),
+    )  # fmt: skip
 
 
 def _detection_options(d: Any) -> None:
