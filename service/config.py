@@ -88,6 +88,11 @@ class Settings(BaseSettings):
     api_keys_file: Path | None = Field(
         None, description="A file of bearer tokens, one per line (# comments); adds to api_keys."
     )
+    list_sessions_without_keys: bool = Field(
+        False,
+        description="Answer GET /v1/sessions while API keys are off: it lists every session, "
+        "and without keys a session's id is its only credential; off: 403 LISTING_DISABLED.",
+    )
     max_sessions_per_key: int = Field(
         100,
         ge=1,

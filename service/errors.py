@@ -18,9 +18,16 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from client.wire import WireError
 from service.inference.batching import DeadlineMissed, Overloaded
 from service.planning import PlanningError
+from service.policy import state_format
 from service.policy.high_level import PolicyInputError
+from service.policy.state_format import StateFormatUnknown, StateUnreadable
 from service.session_step import NodeLimitReached
-from service.sessions import SessionLimitReached, SessionNotFound, SessionStoreUnavailable
+from service.sessions import (
+    SessionCorrupt,
+    SessionLimitReached,
+    SessionNotFound,
+    SessionStoreUnavailable,
+)
 
 log = logging.getLogger("service")
 
@@ -186,6 +193,35 @@ async def _no_session(_: Request, exc: SessionNotFound) -> JSONResponse:
     )
 
 
+#: What a caller can do with a session that cannot be read: nothing but delete it.
+_CORRUPT_HINT = "; delete it (DELETE /v1/sessions/{id}) and start a new session"
+
+
+async def _corrupt_entry(_: Request, exc: SessionCorrupt) -> JSONResponse:
+    log.warning("session %s...: %s", exc.session_id[:6], exc.reason)
+    return error_response(
+        409, "SESSION_CORRUPT", f"this session's stored entry cannot be read{_CORRUPT_HINT}"
+    )
+
+
+async def _unreadable_state(_: Request, exc: StateUnreadable) -> JSONResponse:
+    log.warning("a session's stored state does not read: %s", exc)
+    return error_response(
+        409, "SESSION_CORRUPT", f"this session's stored state cannot be read{_CORRUPT_HINT}"
+    )
+
+
+async def _unknown_format(_: Request, exc: StateFormatUnknown) -> JSONResponse:
+    return error_response(
+        409,
+        "SESSION_FORMAT_UNSUPPORTED",
+        f"this session was stored in format {exc.found!r}, which this server version does not "
+        "read (a newer server wrote it, as during a rolling upgrade): retry on an upgraded "
+        "server, or delete the session",
+        {"format": exc.found, "readable": sorted(state_format.READABLE_FORMATS)},
+    )
+
+
 async def _store_unavailable(_: Request, exc: SessionStoreUnavailable) -> JSONResponse:
     log.warning("session store unavailable: %s", exc)  # where and why: for the log only
     response = error_response(
@@ -248,6 +284,9 @@ HANDLERS: tuple[tuple[type[Exception], Callable[[Request, Any], Awaitable[JSONRe
     (Overloaded, _overloaded),
     (DeadlineMissed, _deadline_missed),
     (SessionNotFound, _no_session),
+    (SessionCorrupt, _corrupt_entry),
+    (StateFormatUnknown, _unknown_format),
+    (StateUnreadable, _unreadable_state),
     (SessionStoreUnavailable, _store_unavailable),
     (SessionLimitReached, _session_limit),
     (RequestValidationError, _validation),

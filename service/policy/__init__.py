@@ -6,6 +6,7 @@ from service.policy.high_level import (
     SessionConfig,
     SessionState,
 )
+from service.policy.state_format import StateFormatUnknown, StateUnreadable
 from service.policy.stopping import (
     DEFAULT_STOP_DISTANCES_M,
     STOP_SCORE_THRESHOLD,
@@ -29,6 +30,8 @@ __all__ = [
     "ScoreWeights",
     "SessionConfig",
     "SessionState",
+    "StateFormatUnknown",
+    "StateUnreadable",
     "TopologicalGraph",
     "sample_goals",
     "should_stop",

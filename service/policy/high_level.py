@@ -14,10 +14,11 @@ no pickle) so any store, in memory or shared, keeps it between calls. Pure: no w
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
@@ -29,6 +30,12 @@ from client.grid import OccupancyGrid
 from client.vocabulary import CATEGORIES, DIRECTIONS
 from service.planning import distance_field, traversible_mask
 from service.policy.calibration import StopDistances
+from service.policy.state_format import (
+    StateUnreadable,
+    check_arrays,
+    check_format,
+    written_format,
+)
 from service.policy.stopping import (
     DEFAULT_STOP_DISTANCES_M,
     STOP_SCORE_THRESHOLD,
@@ -45,7 +52,6 @@ from service.policy.topological_graph import (
 )
 
 Feedback = Literal["reached", "infeasible", "timeout"]
-STATE_FORMAT = "vlv-session/1"
 
 
 #: The codes of PolicyInputError: the session has stopped, or the call is malformed for it.
@@ -309,7 +315,7 @@ class SessionState:
         """The whole state as an .npz of raw arrays plus one JSON record (no pickle)."""
         g = self.graph
         meta = {
-            "format": STATE_FORMAT,
+            "format": written_format(),
             "config": asdict(self.config),
             "pose": self.pose,
             "status": self.status,
@@ -342,58 +348,81 @@ class SessionState:
     @staticmethod
     def summary(data: bytes) -> dict[str, Any]:
         """category, method, status, nodes and calls of a to_bytes state, reading only its
-        small parts (not the map): what a list of sessions shows."""
-        with np.load(io.BytesIO(data), allow_pickle=False) as z:
-            meta = json.loads(z["meta"].tobytes())
-            nodes = len(z["xy"])
-        if meta.get("format") != STATE_FORMAT:
-            raise ValueError(f"not a {STATE_FORMAT} state: {meta.get('format')!r}")
-        config = meta["config"]
-        return {
-            "category": config["category"],
-            "method": config["method"],
-            "status": meta["status"],
-            "nodes": nodes,
-            "calls": meta["calls"],
-        }
+        small parts (not the map): what a list of sessions shows. Raises StateUnreadable (or
+        its StateFormatUnknown) for a state this server cannot read."""
+        with _reading():
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
+                meta = check_format(json.loads(z["meta"].tobytes()))
+                nodes = len(z["xy"])
+            config = meta["config"]
+            out = {
+                "category": config["category"],
+                "method": config["method"],
+                "status": meta["status"],
+                "nodes": nodes,
+                "calls": meta["calls"],
+            }
+            if not all(isinstance(out[k], str) for k in ("category", "method", "status")):
+                raise StateUnreadable("the state's category, method or status is not a string")
+            if type(out["calls"]) is not int:
+                raise StateUnreadable("the state's call count is not an integer")
+            return out
 
     @classmethod
     def from_bytes(cls, data: bytes) -> SessionState:
-        """Inverse of to_bytes."""
-        with np.load(io.BytesIO(data), allow_pickle=False) as z:
-            meta = json.loads(z["meta"].tobytes())
-            if meta.get("format") != STATE_FORMAT:
-                raise ValueError(f"not a {STATE_FORMAT} state: {meta.get('format')!r}")
-            c = meta["config"]
-            c["lambdas"] = tuple(c["lambdas"])
-            c["distance_range_m"] = tuple(c["distance_range_m"])
-            graph = TopologicalGraph()
-            graph.xy, graph.heading0 = z["xy"], z["heading0"]
-            graph.values, graph.detections = z["values"], z["detections"]
-            graph.open, graph.parent = z["open"].copy(), z["parent"]
-            grid = None
-            if meta["grid"] is not None:
-                grid = OccupancyGrid(
-                    z["grid"], meta["grid"]["resolution_m"], tuple(meta["grid"]["origin_xy"])
-                )
-            last = None
-            if meta["last"] is not None:
-                last = Decision(**{**meta["last"], "goals_xy": z["last_goals_xy"]})
-            rng = np.random.default_rng()
-            rng.bit_generator.state = meta["rng"]
-            return cls(
-                config=SessionConfig(**c),
-                graph=graph,
-                grid=grid,
-                pose=None if meta["pose"] is None else tuple(meta["pose"]),
-                visited_xy=z["visited_xy"],
-                status=meta["status"],
-                calls=meta["calls"],
-                pops=meta["pops"],
-                last_popped_node=meta["last_popped_node"],
-                last=last,
-                rng=rng,
+        """Inverse of to_bytes. Raises StateUnreadable for bytes that do not decode into a
+        consistent state, and its StateFormatUnknown for a version this server does not read."""
+        with _reading():
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
+                meta = check_format(json.loads(z["meta"].tobytes()))
+                arrays = {name: z[name] for name in z.files}
+            check_arrays(arrays)
+            return cls._from_parts(meta, arrays)
+
+    @classmethod
+    def _from_parts(cls, meta: dict[str, Any], z: dict[str, np.ndarray]) -> SessionState:
+        c = meta["config"]
+        c["lambdas"] = tuple(c["lambdas"])
+        c["distance_range_m"] = tuple(c["distance_range_m"])
+        graph = TopologicalGraph()
+        graph.xy, graph.heading0 = z["xy"], z["heading0"]
+        graph.values, graph.detections = z["values"], z["detections"]
+        graph.open, graph.parent = z["open"].copy(), z["parent"]
+        grid = None
+        if meta["grid"] is not None:
+            grid = OccupancyGrid(
+                z["grid"], meta["grid"]["resolution_m"], tuple(meta["grid"]["origin_xy"])
             )
+        last = None
+        if meta["last"] is not None:
+            last = Decision(**{**meta["last"], "goals_xy": z["last_goals_xy"]})
+        rng = np.random.default_rng()
+        rng.bit_generator.state = meta["rng"]
+        return cls(
+            config=SessionConfig(**c),
+            graph=graph,
+            grid=grid,
+            pose=None if meta["pose"] is None else tuple(meta["pose"]),
+            visited_xy=z["visited_xy"],
+            status=meta["status"],
+            calls=meta["calls"],
+            pops=meta["pops"],
+            last_popped_node=meta["last_popped_node"],
+            last=last,
+            rng=rng,
+        )
+
+
+@contextlib.contextmanager
+def _reading() -> Iterator[None]:
+    """Any failure to decode stored bytes (they may be a partial write or a forgery: numpy,
+    zipfile and json each raise their own kinds) as StateUnreadable, naming what failed."""
+    try:
+        yield
+    except StateUnreadable:
+        raise
+    except Exception as exc:
+        raise StateUnreadable(f"the stored state does not decode: {type(exc).__name__}") from exc
 
 
 class _Feasibility:

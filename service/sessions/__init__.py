@@ -3,6 +3,7 @@
 from service.sessions.store import (
     ID_BYTES,
     InMemorySessionStore,
+    SessionCorrupt,
     SessionInfo,
     SessionLimitReached,
     SessionNotFound,
@@ -13,6 +14,7 @@ from service.sessions.store import (
 __all__ = [
     "ID_BYTES",
     "InMemorySessionStore",
+    "SessionCorrupt",
     "SessionInfo",
     "SessionLimitReached",
     "SessionNotFound",

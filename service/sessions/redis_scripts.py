@@ -15,6 +15,16 @@ local function now_us()
   return tonumber(t[1]) * 1000000 + tonumber(t[2])
 end
 local function num(x) return string.format('%.0f', x) end
+-- A session key that exists but is not a hash (a forgery, a bug) is refused, never touched.
+local function kind(key) return redis.call('TYPE', key)['ok'] end
+-- true for a session hash that holds a state; else what LOAD and PEEK answer: false for no such
+-- session, {type} for an entry that is not a hash holding a state.
+local function usable(key)
+  local t = kind(key)
+  if t == 'none' then return false end
+  if t ~= 'hash' or redis.call('HEXISTS', key, 'state') == 0 then return {t} end
+  return true
+end
 local function touch(skey, lru, id, ttl_ms, oprefix)
   local now = num(now_us())
   redis.call('HSET', skey, 'last_used', now)
@@ -41,6 +51,7 @@ local ttl_ms, max_sessions, max_owned = tonumber(ARGV[5]), tonumber(ARGV[6]), to
 local sprefix, oprefix = ARGV[8], ARGV[9]
 if redis.call('EXISTS', skey) == 1 then
   -- A live 128-bit random id: in practice only this very call, retried after a lost reply.
+  if kind(skey) ~= 'hash' then return 0 end
   local old = redis.call('HMGET', skey, 'state', 'owner')
   local same_owner = (has_owner and old[2] == owner) or (not has_owner and not old[2])
   if old[1] == state and same_owner then return 1 end
@@ -61,8 +72,9 @@ if max_owned >= 0 then
 end
 while redis.call('ZCARD', lru) >= max_sessions do
   local victim = redis.call('ZPOPMIN', lru)[1]
-  local vowner = redis.call('HGET', sprefix .. victim, 'owner')
-  redis.call('DEL', sprefix .. victim)
+  local vkey, vowner = sprefix .. victim, false
+  if kind(vkey) == 'hash' then vowner = redis.call('HGET', vkey, 'owner') end
+  redis.call('DEL', vkey)
   if vowner then redis.call('ZREM', oprefix .. vowner, victim) end
 end
 redis.call('HSET', skey, 'state', state, 'created', num(now), 'last_used', num(now))
@@ -78,22 +90,50 @@ return 1
 """
 )
 
-# KEYS: session, lru. ARGV: id, ttl_ms, owner-key prefix. Returns the state, or nil.
+# KEYS: session, lru. ARGV: id, ttl_ms, owner-key prefix. Returns the state, nil for no such
+# session, or {type} for an entry that is not a hash holding a state (left untouched).
 LOAD = (
     LUA_COMMON
     + """
-if redis.call('EXISTS', KEYS[1]) == 0 then return false end
+local u = usable(KEYS[1])
+if u ~= true then return u end
 touch(KEYS[1], KEYS[2], ARGV[1], ARGV[2], ARGV[3])
 return redis.call('HGET', KEYS[1], 'state')
 """
 )
 
+# KEYS: session. Returns what LOAD does, touching nothing.
+PEEK = (
+    LUA_COMMON
+    + """
+local u = usable(KEYS[1])
+if u ~= true then return u end
+return redis.call('HGET', KEYS[1], 'state')
+"""
+)
+
+# KEYS: session. Returns nil for no such session, else {type, owner, created, last_used} (the
+# fields nil where absent; only the type for an entry that is not a hash).
+INFO = (
+    LUA_COMMON
+    + """
+local t = kind(KEYS[1])
+if t == 'none' then return false end
+if t ~= 'hash' then return {t} end
+local h = redis.call('HMGET', KEYS[1], 'owner', 'created', 'last_used')
+return {t, h[1], h[2], h[3]}
+"""
+)
+
 # KEYS: session, lru, lock. ARGV: id, ttl_ms, owner-key prefix, state, lock token ('': none).
-# Returns 1 saved, 0 no such session, -1 the lock is no longer this holder's.
+# Returns 1 saved, 0 no such session, -1 the lock is no longer this holder's, -2 the entry is
+# not a hash (left as it is).
 SAVE = (
     LUA_COMMON
     + """
-if redis.call('EXISTS', KEYS[1]) == 0 then return 0 end
+local t = kind(KEYS[1])
+if t == 'none' then return 0 end
+if t ~= 'hash' then return -2 end
 if ARGV[5] ~= '' and redis.call('GET', KEYS[3]) ~= ARGV[5] then return -1 end
 redis.call('HSET', KEYS[1], 'state', ARGV[4])
 touch(KEYS[1], KEYS[2], ARGV[1], ARGV[2], ARGV[3])
@@ -101,17 +141,23 @@ return 1
 """
 )
 
-# KEYS: session, lru. ARGV: id, owner-key prefix. Returns 1 deleted, 0 no such session.
-DELETE = """
-local owner = redis.call('HGET', KEYS[1], 'owner')
+# KEYS: session, lru. ARGV: id, owner-key prefix. Returns 1 deleted, 0 no such session. Any
+# entry goes, whatever it holds: its owner's set is cleaned when it names one.
+DELETE = (
+    LUA_COMMON
+    + """
+local owner = false
+if kind(KEYS[1]) == 'hash' then owner = redis.call('HGET', KEYS[1], 'owner') end
 if redis.call('DEL', KEYS[1]) == 0 then return 0 end
 redis.call('ZREM', KEYS[2], ARGV[1])
 if owner then redis.call('ZREM', ARGV[2] .. owner, ARGV[1]) end
 return 1
 """
+)
 
 # KEYS: a set (lru or one owner's). ARGV: ttl_ms, limit, session-key prefix. Returns its live
-# members, most recently used first, as flat (id, owner or '', created, last_used) quadruples.
+# members, most recently used first, as flat (id, type, owner, created, last_used) quintuples
+# ('' for a field that is absent; the store checks them, and skips an entry that does not read).
 LIST = (
     LUA_COMMON
     + """
@@ -119,12 +165,15 @@ local live = '(' .. num(now_us() - tonumber(ARGV[1]) * 1000)
 local ids = redis.call('ZREVRANGEBYSCORE', KEYS[1], '+inf', live, 'LIMIT', 0, tonumber(ARGV[2]))
 local out = {}
 for _, id in ipairs(ids) do
-  local h = redis.call('HMGET', ARGV[3] .. id, 'owner', 'created', 'last_used')
-  if h[2] then
+  local t = kind(ARGV[3] .. id)
+  if t ~= 'none' then
+    local h = {'', '', ''}
+    if t == 'hash' then h = redis.call('HMGET', ARGV[3] .. id, 'owner', 'created', 'last_used') end
     table.insert(out, id)
+    table.insert(out, t)
     table.insert(out, h[1] or '')
-    table.insert(out, h[2])
-    table.insert(out, h[3])
+    table.insert(out, h[2] or '')
+    table.insert(out, h[3] or '')
   end
 end
 return out

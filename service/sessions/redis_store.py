@@ -71,9 +71,10 @@ from redis.exceptions import (
 )
 from redis.exceptions import TimeoutError as RedisTimeoutError
 
-from service.sessions.redis_scripts import COUNT, CREATE, DELETE, LIST, LOAD, SAVE
+from service.sessions.redis_scripts import COUNT, CREATE, DELETE, INFO, LIST, LOAD, PEEK, SAVE
 from service.sessions.store import (
     ID_BYTES,
+    SessionCorrupt,
     SessionInfo,
     SessionLimitReached,
     SessionNotFound,
@@ -140,6 +141,8 @@ class RedisSessionStore(SessionStore):
         self._delete = client.register_script(DELETE)
         self._count = client.register_script(COUNT)
         self._list = client.register_script(LIST)
+        self._peek = client.register_script(PEEK)
+        self._info = client.register_script(INFO)
         kwargs = client.connection_pool.connection_kwargs
         # For messages: where, without the URL's password.
         self._where = kwargs.get("path") or f"{kwargs.get('host')}:{kwargs.get('port')}"
@@ -219,9 +222,7 @@ class RedisSessionStore(SessionStore):
                 keys=[self._sprefix + session_id, self._lru],
                 args=[session_id, self._ttl_ms, self._oprefix],
             )
-        if state is None:
-            raise SessionNotFound(session_id)
-        return state
+        return _state(session_id, state)
 
     async def save(self, session_id: str, state: bytes) -> None:
         """Replace the session's state and refresh its TTL (see :meth:`SessionStore.save`).
@@ -240,6 +241,8 @@ class RedisSessionStore(SessionStore):
             )
         if saved == 0:
             raise SessionNotFound(session_id)
+        if saved == -2:
+            raise SessionCorrupt(session_id, "the entry is not a hash", owner_known=False)
         if saved == -1:
             raise SessionStoreUnavailable(
                 f"the lock of session {session_id} lapsed before its state was saved "
@@ -250,10 +253,8 @@ class RedisSessionStore(SessionStore):
         """Return the session's state, not counting as use (see :meth:`SessionStore.peek`)."""
         self._check_open()
         with self._mapped():
-            state = await self._redis.hget(self._sprefix + session_id, "state")
-        if state is None:
-            raise SessionNotFound(session_id)
-        return state
+            state = await self._peek(keys=[self._sprefix + session_id])
+        return _state(session_id, state)
 
     async def delete(self, session_id: str) -> None:
         """Remove the session (see :meth:`SessionStore.delete`)."""
@@ -269,17 +270,14 @@ class RedisSessionStore(SessionStore):
         """Return the session's metadata (see :meth:`SessionStore.info`)."""
         self._check_open()
         with self._mapped():
-            owner, created, last_used = await self._redis.hmget(
-                self._sprefix + session_id, ["owner", "created", "last_used"]
-            )
-        if created is None or last_used is None:
+            found = await self._info(keys=[self._sprefix + session_id])
+        if found is None:
             raise SessionNotFound(session_id)
-        return SessionInfo(
-            session_id,
-            None if owner is None else owner.decode(),
-            int(created) / 1e6,
-            int(last_used) / 1e6,
-        )
+        if found[0] != b"hash":
+            raise SessionCorrupt(
+                session_id, f"the entry is a Redis {_text(found[0])}, not a hash", owner_known=False
+            )
+        return _info(session_id, *found[1:])
 
     def lock(self, session_id: str) -> AbstractAsyncContextManager[None]:
         """Hold the session's lock in Redis, across processes (see :meth:`SessionStore.lock`).
@@ -302,15 +300,15 @@ class RedisSessionStore(SessionStore):
         key = self._lru if owner is None else self._oprefix + owner
         with self._mapped():
             flat = await self._list(keys=[key], args=[self._ttl_ms, int(limit), self._sprefix])
-        return [
-            SessionInfo(
-                sid.decode(),
-                who.decode() or None,
-                int(created) / 1e6,
-                int(last_used) / 1e6,
-            )
-            for sid, who, created, last_used in zip(*[iter(flat)] * 4, strict=True)
-        ]
+        found = []
+        for sid, kind, who, created, last_used in zip(*[iter(flat)] * 5, strict=True):
+            try:
+                if kind != b"hash":
+                    raise SessionCorrupt(_text(sid), f"the entry is a Redis {_text(kind)}")
+                found.append(_info(_text(sid), who or None, created or None, last_used or None))
+            except SessionCorrupt as exc:
+                log.warning("listing skipped session %s: %s", _short(exc.session_id), exc.reason)
+        return found
 
     async def ping(self) -> None:
         """Raise :class:`SessionStoreUnavailable` unless Redis answers now."""
@@ -389,3 +387,42 @@ class RedisSessionStore(SessionStore):
             yield
         except _UNAVAILABLE as exc:
             raise SessionStoreUnavailable(f"Redis at {self._where}: {exc}") from exc
+
+
+def _state(session_id: str, reply: bytes | list | None) -> bytes:
+    """What LOAD and PEEK answer: the state, None for no such session, or the entry's type."""
+    if reply is None:
+        raise SessionNotFound(session_id)
+    if isinstance(reply, list):
+        what = "holds no state" if reply[0] == b"hash" else f"is a Redis {_text(reply[0])}"
+        raise SessionCorrupt(session_id, f"the entry {what}", owner_known=False)
+    return reply
+
+
+def _info(
+    session_id: str, owner: bytes | None, created: bytes | None, last_used: bytes | None
+) -> SessionInfo:
+    """A hash's fields as SessionInfo, or SessionCorrupt naming the first that does not read
+    (with the owner when that one does)."""
+    try:
+        who = None if owner is None else owner.decode("utf-8")
+    except UnicodeDecodeError:
+        raise SessionCorrupt(session_id, "its owner is not UTF-8", owner_known=False) from None
+    if who == "":
+        raise SessionCorrupt(session_id, "its owner is empty", owner_known=False)
+    times = []
+    for name, raw in (("created", created), ("last_used", last_used)):
+        if raw is None or not (raw.isdigit() and len(raw) <= 19):
+            raise SessionCorrupt(session_id, f"its {name} is {_text(raw)!r}", owner=who)
+        times.append(int(raw) / 1e6)
+    return SessionInfo(session_id, who, times[0], times[1])
+
+
+def _text(raw: bytes | None, limit: int = 40) -> str:
+    """Bytes from Redis for a message: decoded leniently and cut short."""
+    return "absent" if raw is None else raw[:limit].decode("utf-8", "replace")
+
+
+def _short(session_id: str) -> str:
+    """A session id for logs: its start only (without API keys an id is a credential)."""
+    return session_id[:6] + "..."

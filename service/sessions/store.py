@@ -45,6 +45,25 @@ class SessionNotFound(KeyError):
         return f"session not found: {self.session_id}"
 
 
+class SessionCorrupt(Exception):
+    """The session's entry exists but the store cannot read its metadata (created, last_used,
+    owner, or the entry's very shape): a partial write, a bug or a forgery.
+
+    ``owner`` is the owner the entry names when that much is readable, and ``owner_known`` says
+    whether it is: the HTTP layer still answers 404 to another key for an entry whose owner it
+    can read (409 ``SESSION_CORRUPT`` to the owner), and ``delete`` removes such an entry.
+    """
+
+    def __init__(
+        self, session_id: str, reason: str, *, owner: str | None = None, owner_known: bool = True
+    ) -> None:
+        super().__init__(f"session {session_id} is unreadable: {reason}")
+        self.session_id = session_id
+        self.reason = reason
+        self.owner = owner
+        self.owner_known = owner_known
+
+
 class SessionLimitReached(Exception):
     """``create(..., max_owned=limit)`` refused: ``owner`` already has ``limit`` live sessions.
 
@@ -118,11 +137,14 @@ class SessionStore(abc.ABC):
 
     @abc.abstractmethod
     async def delete(self, session_id: str) -> None:
-        """Remove the session."""
+        """Remove the session, whatever its entry holds (a corrupt one included)."""
 
     @abc.abstractmethod
     async def info(self, session_id: str) -> SessionInfo:
-        """Return the session's metadata without counting as use."""
+        """Return the session's metadata without counting as use.
+
+        Raises :class:`SessionCorrupt` for an entry whose metadata does not read.
+        """
 
     @abc.abstractmethod
     def lock(self, session_id: str) -> AbstractAsyncContextManager[None]:
@@ -140,7 +162,8 @@ class SessionStore(abc.ABC):
     @abc.abstractmethod
     async def list(self, owner: str | None = None, limit: int = 100) -> list[SessionInfo]:
         """The live sessions, most recently used first, at most ``limit`` of them; of
-        ``owner`` when given (None: every session). Does not count as use."""
+        ``owner`` when given (None: every session). Does not count as use. An entry whose
+        metadata does not read is left out (and logged), never failing the list."""
 
     @abc.abstractmethod
     async def ping(self) -> None:

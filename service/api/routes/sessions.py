@@ -7,8 +7,9 @@ for an unknown id (``check_owner``).
 from __future__ import annotations
 
 import asyncio
+import logging
 from dataclasses import asdict
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 from fastapi import APIRouter, Query, Request, Response
@@ -35,15 +36,16 @@ from service.api.schemas import (
     SessionSummary,
     SessionView,
 )
-from service.api.session_access import change_token, check_owner
+from service.api.session_access import change_token, check_may_delete, check_owner
 from service.api.waiting import request_deadline, while_wanted
 from service.config import Settings
 from service.errors import RouteError, error_responses
 from service.pictures import render_session_png, session_picture
-from service.policy import SessionConfig, SessionState
+from service.policy import SessionConfig, SessionState, StateUnreadable
 from service.session_step import GoalCall, StepLimits, step_session
-from service.sessions import SessionNotFound
+from service.sessions import SessionCorrupt, SessionInfo, SessionNotFound, SessionStore
 
+log = logging.getLogger("service")
 router = APIRouter(tags=["sessions"])
 #: The list, which the contract (docs/http-api.md) and the document give with the live view
 #: whose index page polls it.
@@ -93,31 +95,40 @@ async def create_session(
 @listing.get(
     "/v1/sessions",
     response_model=SessionList,
-    responses=error_responses(422, 503),
+    responses=error_responses(403, 422, 503),
 )
 async def list_sessions(
     store: StoreDep,
     principal: PrincipalDep,
     app_state: StateDep,
+    settings: SettingsDep,
     limit: Annotated[int, Query(ge=1, le=500, description="At most this many.")] = 100,
 ) -> SessionList:
     """The caller's live sessions, most recently used first: category, method, status, size.
 
-    With API keys on, only the sessions of the caller's key; without keys, every session.
+    With API keys on, only the sessions of the caller's key. Without keys, 403
+    ``LISTING_DISABLED`` unless the operator set ``VLV_LIST_SESSIONS_WITHOUT_KEYS`` (then every
+    session). A session this server cannot read is left out (``count`` still counts it).
     Listing does not count as use.
     """
-    infos = await store.list(principal, limit)
+    if principal is None and not settings.list_sessions_without_keys:
+        raise RouteError(
+            403,
+            "LISTING_DISABLED",
+            "listing sessions is off on this server: without API keys it would show every "
+            "session to anyone who asks. Open a session's live view by its id "
+            "(/v1/sessions/{id}/view), or the operator turns on API keys or "
+            "VLV_LIST_SESSIONS_WITHOUT_KEYS",
+        )
     cache = app_state.summaries
     summaries = []
-    for info in infos:
+    for info in await store.list(principal, limit):
         changed = change_token(info)
         meta = cache.get(info.session_id, changed)
         if meta is None:  # a session's summary is read once per change, not at every poll
-            try:
-                raw = await store.peek(info.session_id)
-            except SessionNotFound:  # deleted or expired since the listing
+            meta = await _summary(store, info)
+            if meta is None:
                 continue
-            meta = SessionState.summary(raw)
             cache.put(info.session_id, changed, meta)
         summaries.append(
             SessionSummary(
@@ -128,6 +139,19 @@ async def list_sessions(
             )
         )
     return SessionList(sessions=summaries, count=await store.count(principal))
+
+
+async def _summary(store: SessionStore, info: SessionInfo) -> dict[str, Any] | None:
+    """What the list shows of a session, or None to leave it out: gone since the listing, or
+    an entry this server cannot read (logged: the list itself never fails for it)."""
+    try:
+        return SessionState.summary(await store.peek(info.session_id))
+    except SessionNotFound:  # deleted or expired since the listing
+        return None
+    except (SessionCorrupt, StateUnreadable) as exc:
+        reason = exc.reason if isinstance(exc, SessionCorrupt) else str(exc)
+        log.warning("listing skipped session %s...: %s", info.session_id[:6], reason)
+        return None
 
 
 @router.post(
@@ -181,7 +205,9 @@ async def next_goal(
 
 
 @router.get(
-    "/v1/sessions/{session_id}", response_model=SessionView, responses=error_responses(404, 503)
+    "/v1/sessions/{session_id}",
+    response_model=SessionView,
+    responses=error_responses(404, 409, 503),
 )
 async def get_session(session_id: str, store: StoreDep, principal: PrincipalDep) -> SessionView:
     """The graph: nodes with their 12 values and current scores, the open heap, the status."""
@@ -229,7 +255,7 @@ async def get_session(session_id: str, store: StoreDep, principal: PrincipalDep)
 @router.get(
     "/v1/sessions/{session_id}/map.png",
     response_class=Response,
-    responses={200: {"content": {"image/png": {}}}, **error_responses(404, 422, 503)},
+    responses={200: {"content": {"image/png": {}}}, **error_responses(404, 409, 422, 503)},
 )
 async def session_map(
     session_id: str,
@@ -251,8 +277,9 @@ def _map_png(state: SessionState, max_side_px: int) -> bytes:
 
 @router.delete("/v1/sessions/{session_id}", status_code=204, responses=error_responses(404, 503))
 async def delete_session(session_id: str, store: StoreDep, principal: PrincipalDep) -> Response:
-    """Forget the session; later calls get 404 SESSION_NOT_FOUND."""
-    await check_owner(store, session_id, principal)
+    """Forget the session; later calls get 404 SESSION_NOT_FOUND. A session this server cannot
+    read (409 ``SESSION_CORRUPT`` or ``SESSION_FORMAT_UNSUPPORTED`` elsewhere) is deleted too."""
+    await check_may_delete(store, session_id, principal)
     async with store.lock(session_id):
         await store.delete(session_id)
     return Response(status_code=204)

@@ -36,21 +36,18 @@ PAGES = Path(__file__).resolve().parents[1] / "view"
 ASSETS_URL = "/v1/view/assets"
 INDEX_URL = "/v1/view"
 
-#: The pages load only what this server serves; nothing reaches another host.
-PAGE_HEADERS = {
-    "Content-Security-Policy": "default-src 'none'; script-src 'self'; style-src 'self'; "
-    "img-src 'self' data:; connect-src 'self'; base-uri 'none'; form-action 'none'; "
-    "frame-ancestors 'none'",
-    "Referrer-Policy": "no-referrer",
-    "X-Content-Type-Options": "nosniff",
-    "Cache-Control": "no-cache",
-}
+#: The pages' own headers; the security headers (CSP and the rest) are every response's
+#: (``service.security.SECURITY_HEADERS``), the static mount's copies of the pages included.
+PAGE_HEADERS = {"Cache-Control": "no-cache"}
 
 
 @router.get(
     "/v1/sessions/{session_id}/live",
     response_model=LiveView,
-    responses={304: {"description": "unchanged since the ETag sent"}, **error_responses(404, 503)},
+    responses={
+        304: {"description": "unchanged since the ETag sent"},
+        **error_responses(404, 409, 503),
+    },
 )
 async def live(
     session_id: str,

@@ -10,6 +10,12 @@ async function refresh() {
     await askForKey();
     return 0;
   }
+  if (r.status === 403 && r.body && r.body.error && r.body.error.code === "LISTING_DISABLED") {
+    // Not a failure to retry soon: the server's operator keeps the list closed, and says why.
+    setConnection(r.body.error.message, true);
+    document.getElementById("follow").hidden = true;
+    return 30000;
+  }
   if (r.status !== 200) {
     setConnection(errorText(r), true);
     return 3000;
