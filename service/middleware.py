@@ -3,7 +3,8 @@
 A request passes through, outermost first:
 
 1. :class:`RequestContext`: gives the request its id (the client's ``X-Request-ID`` when sane,
-   else a fresh one), puts it in the log context and on every response, writes the access line,
+   else a fresh one), puts it in the log context and on every response with the security
+   headers (``service.security.SECURITY_HEADERS``), writes the access line,
    and answers an exception that escaped everything below with the 500 envelope, logged, on a
    connection that stays open;
 2. :class:`RequestMetrics`: request count and latency per route template;
@@ -34,7 +35,13 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from service.config import Settings
 from service.errors import error_response
 from service.logs import REQUEST_ID, access_log, sane_request_id
-from service.security import PRINCIPAL_KEY, UNAUTHORIZED_MESSAGE, KeyRing, is_open_path
+from service.security import (
+    PRINCIPAL_KEY,
+    SECURITY_HEADERS,
+    UNAUTHORIZED_MESSAGE,
+    KeyRing,
+    is_open_path,
+)
 from service.telemetry import Metrics
 
 log = logging.getLogger("service")
@@ -102,7 +109,8 @@ class _HttpMiddleware:
 
 
 class RequestContext(_HttpMiddleware):
-    """Request id (contextvar + response header) and the access line; outermost."""
+    """Request id (contextvar + response header), the security headers on every response
+    (pages of any route or mount alike) and the access line; outermost."""
 
     def __init__(self, app: ASGIApp, header: str = "X-Request-ID") -> None:
         super().__init__(app)
@@ -126,7 +134,9 @@ class RequestContext(_HttpMiddleware):
             if message["type"] == "http.response.start":
                 started = True
                 status = message["status"]
-                MutableHeaders(scope=message)[self.header] = request_id
+                headers = MutableHeaders(scope=message)
+                headers[self.header] = request_id
+                headers.update(SECURITY_HEADERS)
             await send(message)
 
         try:

@@ -41,6 +41,18 @@ from service.config import Settings
 #: Paths that never need a key: probes, metrics, the OpenAPI document and its viewers.
 OPEN_PATHS = frozenset({"/healthz", "/readyz", "/metrics", "/openapi.json", "/docs"})
 
+#: The headers of every response, whatever route or mount serves it (``RequestContext`` sets
+#: them): a page loads only what this server serves, runs no inline script, reaches no other
+#: host and cannot be framed; no type is sniffed; no address leaks in a Referer.
+SECURITY_HEADERS = {
+    "Content-Security-Policy": "default-src 'none'; script-src 'self'; style-src 'self'; "
+    "img-src 'self' data:; connect-src 'self'; base-uri 'none'; form-action 'none'; "
+    "frame-ancestors 'none'",
+    "X-Frame-Options": "DENY",
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "no-referrer",
+}
+
 #: Where the middleware leaves the caller's principal (``request.state.principal``).
 PRINCIPAL_KEY = "principal"
 

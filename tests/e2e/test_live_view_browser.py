@@ -137,3 +137,40 @@ def test_the_page_follows_a_session_as_a_robot_advances_it(
     log = keyed_server.log_path.read_text(errors="replace")
     assert "GET /v1/sessions/{session_id}/live" in log  # the page's polls were logged
     assert KEY not in log  # neither in a path nor anywhere else
+
+
+@pytest.fixture(scope="module")
+def open_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
+    """Without API keys and with the list left off (the defaults)."""
+    env = {"VLV_LOG_LEVEL": "warning", "VLV_TORCH_THREADS": "1"}
+    with spawn_server(tmp_path_factory.mktemp("open-server"), env) as server:
+        yield server
+
+
+def test_without_keys_the_index_says_why_it_lists_nothing(
+    browser: Any, open_server: ServerProcess
+) -> None:
+    sid = Client(open_server.url).create_session("bed")
+    browser.get(f"{open_server.url}/v1/view")
+    said = wait_until(
+        "why the list is off",
+        lambda: "listing sessions is off" in (text := shown_text(browser)) and text,
+    )
+    assert "VLV_LIST_SESSIONS_WITHOUT_KEYS" in said
+    assert not browser.find_elements("css selector", "#sessions tbody tr")
+    assert sid not in browser.page_source
+    # The session's own page still opens by its id.
+    browser.get(f"{open_server.url}/v1/sessions/{sid}/view")
+    wait_until("the session", lambda: shown(browser)["calls"] == "0")
+
+
+def test_an_id_that_is_not_percent_encoding_is_said_not_left_connecting(
+    browser: Any, open_server: ServerProcess
+) -> None:
+    browser.get(f"{open_server.url}/v1/sessions/%E0%A4%A/view")
+    said = wait_until("an error", lambda: "percent-encoding" in (t := shown_text(browser)) and t)
+    assert "connecting" not in said
+
+
+def shown_text(driver: Any) -> str:
+    return driver.execute_script('return document.getElementById("connection").textContent')

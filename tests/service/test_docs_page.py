@@ -24,8 +24,11 @@ def test_the_docs_page_loads_nothing_from_another_host() -> None:
         assert page.status_code == 200 and "text/html" in page.headers["content-type"]
         refs = references(page.text)
         assert {"/docs/assets/swagger-ui-bundle.js", "/docs/assets/swagger-ui.css"} <= set(refs)
+        start = c.get("/docs/assets/start.js")  # what starts Swagger UI: a file, not inline
+        assert "<script>" not in page.text and "SwaggerUIBundle(" in start.text
+        refs += references(start.text)
         assert "/openapi.json" in refs
-        assert not re.search(r"https?://", page.text), "the page names another host"
+        assert not re.search(r"https?://", page.text + start.text), "the page names another host"
         for ref in refs:
             asset = c.get(ref)
             assert asset.status_code == 200 and len(asset.content) > 100, ref

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import logging
 
 from fastapi import APIRouter, Response
@@ -14,6 +15,10 @@ from service.sessions import SessionStoreUnavailable
 
 router = APIRouter(tags=["health"])
 log = logging.getLogger("service")
+
+#: /readyz waits this long for the session store to answer, so a probe always gets an answer
+#: well within its own timeout, however long the store's client would wait (and retry).
+STORE_PING_S = 1.5
 
 
 @router.get("/healthz", response_model=Status)
@@ -29,9 +34,11 @@ async def readyz(state: StateDep) -> Status:
         reason = state.load_error or "the model is still loading"
         raise RouteError(503, "NOT_READY", reason)
     try:
-        await state.sessions.ping()
-    except SessionStoreUnavailable as exc:
-        raise RouteError(503, "NOT_READY", f"the session store is unavailable: {exc}") from None
+        await asyncio.wait_for(state.sessions.ping(), STORE_PING_S)
+    except (SessionStoreUnavailable, TimeoutError) as exc:
+        # Where the store is (and why it failed) is for the log, not for whoever probes.
+        log.warning("not ready: session store: %s", exc or f"no answer in {STORE_PING_S:g} s")
+        raise RouteError(503, "NOT_READY", "session store unavailable") from None
     return Status(status="ready")
 
 

@@ -1,7 +1,10 @@
 // The live view of one session: polls /v1/sessions/{id}/live and draws it on a canvas.
 "use strict";
 
-const sessionId = decodeURIComponent(location.pathname.split("/")[3]);
+// An address whose id is not valid percent-encoding names no session: said, not polled.
+const sessionId = (() => {
+  try { return decodeURIComponent(location.pathname.split("/")[3]); } catch (e) { return null; }
+})();
 // Read at each use: adding #follow to the address takes effect without a reload.
 const following = () => new URLSearchParams(location.hash.slice(1)).has("follow");
 const canvas = document.getElementById("canvas");
@@ -25,7 +28,7 @@ let mapImage = null;
 let mapPixelM = 0; // metres per pixel of mapImage
 let shownId = "";
 
-document.getElementById("session-id").textContent = sessionId;
+document.getElementById("session-id").textContent = sessionId === null ? "?" : sessionId;
 
 function loadImage(image) {
   const img = new Image();
@@ -214,4 +217,8 @@ async function moveOn() {
   return 1000;
 }
 
-pollForever(poll, 2000);
+if (sessionId === null) {
+  setConnection("this address names no session: its id is not valid percent-encoding", true);
+} else {
+  pollForever(poll, 2000);
+}

@@ -370,3 +370,49 @@ def test_from_url_validates_its_arguments(redis_url: str) -> None:
     for kwargs in bad:
         with pytest.raises(ValueError):
             RedisSessionStore.from_url(redis_url, **kwargs)
+
+
+def test_readyz_answers_within_2_s_while_redis_hangs_and_recovers_after() -> None:
+    """A Redis that accepts nothing (SIGSTOP: connections open, no reply) makes the store's
+    client wait its socket timeout, three times with retries; /readyz must not."""
+    import shutil
+
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.config import Settings
+
+    binary = shutil.which("redis-server")
+    if binary is None:
+        pytest.skip("no redis-server binary to stop and continue")
+    port = free_port()
+    server = subprocess.Popen(
+        [binary, "--bind", "127.0.0.1", "--port", str(port), "--save", "", "--appendonly", "no"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        settings = Settings(session_store=f"redis://127.0.0.1:{port}/0", untrained=True)
+        with TestClient(create_app(settings), raise_server_exceptions=False) as client:
+            deadline = time.monotonic() + 60.0
+            while client.get("/readyz").status_code != 200:  # model and Redis both up
+                assert time.monotonic() < deadline, client.get("/readyz").text
+                time.sleep(0.1)
+            server.send_signal(signal.SIGSTOP)
+            for _ in range(3):
+                t0 = time.monotonic()
+                r = client.get("/readyz")
+                took = time.monotonic() - t0
+                assert took < 2.0, f"/readyz took {took:.2f} s while Redis hung"
+                assert r.status_code == 503
+                assert r.json()["error"]["message"] == "session store unavailable"
+                assert str(port) not in r.text
+            server.send_signal(signal.SIGCONT)
+            deadline = time.monotonic() + 20.0  # a connection cancelled mid-call is dropped
+            while (r := client.get("/readyz")).status_code != 200:
+                assert time.monotonic() < deadline, r.text
+                time.sleep(0.1)
+    finally:
+        server.send_signal(signal.SIGCONT)
+        server.kill()
+        server.wait(timeout=10)
