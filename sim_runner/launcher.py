@@ -67,14 +67,18 @@ def spawn_server(
     host: str = "127.0.0.1",
     port: int | None = None,
     ready_timeout_s: float = 120.0,
+    module: str = "service",
 ) -> ServerProcess:
-    """Start the server with extra ``VLV_*`` variables and wait (bounded) until /readyz is 200."""
+    """Start the server with extra ``VLV_*`` variables and wait (bounded) until /readyz is 200.
+
+    module: what ``python -m`` runs (one that takes the server's ``--host`` and ``--port``).
+    """
     port = port or free_port(host)
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f"server-{port}.log"
     with log_path.open("wb") as log:
         process = subprocess.Popen(
-            [sys.executable, "-m", "service", "--host", host, "--port", str(port)],
+            [sys.executable, "-m", module, "--host", host, "--port", str(port)],
             cwd=_ROOT,
             env={**os.environ, **(env or {})},
             stdout=log,
