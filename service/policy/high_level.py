@@ -14,11 +14,11 @@ no pickle) so any store, in memory or shared, keeps it between calls. Pure: no w
 
 from __future__ import annotations
 
-import contextlib
+import dataclasses
 import io
 import json
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
@@ -34,6 +34,8 @@ from service.policy.state_format import (
     StateUnreadable,
     check_arrays,
     check_format,
+    check_record,
+    reading,
     written_format,
 )
 from service.policy.stopping import (
@@ -350,33 +352,32 @@ class SessionState:
         """category, method, status, nodes and calls of a to_bytes state, reading only its
         small parts (not the map): what a list of sessions shows. Raises StateUnreadable (or
         its StateFormatUnknown) for a state this server cannot read."""
-        with _reading():
+        with reading():
             with np.load(io.BytesIO(data), allow_pickle=False) as z:
                 meta = check_format(json.loads(z["meta"].tobytes()))
                 nodes = len(z["xy"])
+            check_record(meta, _CONFIG_FIELDS, nodes)
             config = meta["config"]
-            out = {
+            return {
                 "category": config["category"],
                 "method": config["method"],
                 "status": meta["status"],
                 "nodes": nodes,
                 "calls": meta["calls"],
             }
-            if not all(isinstance(out[k], str) for k in ("category", "method", "status")):
-                raise StateUnreadable("the state's category, method or status is not a string")
-            if type(out["calls"]) is not int:
-                raise StateUnreadable("the state's call count is not an integer")
-            return out
 
     @classmethod
     def from_bytes(cls, data: bytes) -> SessionState:
         """Inverse of to_bytes. Raises StateUnreadable for bytes that do not decode into a
         consistent state, and its StateFormatUnknown for a version this server does not read."""
-        with _reading():
+        with reading():
             with np.load(io.BytesIO(data), allow_pickle=False) as z:
                 meta = check_format(json.loads(z["meta"].tobytes()))
                 arrays = {name: z[name] for name in z.files}
             check_arrays(arrays)
+            check_record(meta, _CONFIG_FIELDS, len(arrays["xy"]))
+            if (meta["grid"] is None) != ("grid" not in arrays):
+                raise StateUnreadable("the state's map and its record disagree")
             return cls._from_parts(meta, arrays)
 
     @classmethod
@@ -413,16 +414,12 @@ class SessionState:
         )
 
 
-@contextlib.contextmanager
-def _reading() -> Iterator[None]:
-    """Any failure to decode stored bytes (they may be a partial write or a forgery: numpy,
-    zipfile and json each raise their own kinds) as StateUnreadable, naming what failed."""
-    try:
-        yield
-    except StateUnreadable:
-        raise
-    except Exception as exc:
-        raise StateUnreadable(f"the stored state does not decode: {type(exc).__name__}") from exc
+#: SessionConfig's fields and their defaults ("" for the category, which has none): what a
+#: stored config must hold.
+_CONFIG_FIELDS = {
+    f.name: "" if f.default is dataclasses.MISSING else f.default
+    for f in dataclasses.fields(SessionConfig)
+}
 
 
 class _Feasibility:
