@@ -41,6 +41,13 @@ Failures: connection errors, timeouts, a read-only replica or an out-of-memory R
 with a short backoff, so a blip does not fail a request; every script is safe to run twice
 (``create`` recognises its own write; a repeated ``delete`` answers not found).
 
+Bad entries: a session key that is not a hash, a hash without its state, or ``created``,
+``last_used`` or ``owner`` that do not read (a partial write, a bug, an edit by hand) raise
+:class:`SessionCorrupt` from ``info``, ``load``, ``peek`` and ``save``, which touch nothing;
+``list`` leaves such entries out (logged), LRU eviction and ``delete`` remove them like any
+other. An entry that no longer names its owner leaves its member in the owner's set, which
+ages out with the idle TTL as an expired session's does.
+
 Deployment: one Redis (or a primary), not Redis Cluster (the scripts name keys they compute).
 Use ``maxmemory-policy noeviction``: a Redis that evicts keys on its own would evict sessions
 (and the sets that count them) behind the store's back. Sessions survive a replica's restart

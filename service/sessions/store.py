@@ -103,7 +103,9 @@ class SessionStore(abc.ABC):
     the least-recently-used order; ``info`` does not. Implementations decide where state lives;
     callers must assume nothing beyond this interface (in particular, not that a lock or a state
     is local to the process). A store whose data lives elsewhere (Redis) may raise
-    :class:`SessionStoreUnavailable` from any call.
+    :class:`SessionStoreUnavailable` from any call, and :class:`SessionCorrupt` from a call on
+    an entry it cannot read (which ``delete`` still removes). The states themselves are opaque
+    here: whether they decode is the caller's business.
     """
 
     @abc.abstractmethod
