@@ -63,7 +63,11 @@ def check_cells(what: str, metres: float, resolution_m: float, most: int) -> Non
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """A request body's part: no unknown field, and no conversion between JSON types (``true``
+    is no number, ``1`` no boolean, ``"5"`` no number, ``2.0`` no integer; an integer is a
+    number)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 # Worked examples for /docs ("Try it out" sends them as they are) and for the fuzz tests, which

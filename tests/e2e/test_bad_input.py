@@ -194,6 +194,31 @@ CASES: list[tuple[str, str, Any, int, str]] = [
         413,
         "GRID_TOO_LARGE",
     ),
+    # JSON's types are not converted: true is no number (nor 1), 1 no boolean, "1.5" no number.
+    ("true as an integer", "/v1/sessions", {"category": "bed", "k": True}, 422, "VALIDATION_ERROR"),
+    ("true as a seed", "/v1/sessions", {"category": "bed", "seed": True}, 422, "VALIDATION_ERROR"),
+    (
+        "true as a number",
+        "/v1/sessions",
+        {"category": "bed", "agent_radius_m": True},
+        422,
+        "VALIDATION_ERROR",
+    ),
+    (
+        "true as a coordinate",
+        "/v1/plan",
+        plan_body(start={"x": True, "y": 0.5, "heading_rad": 0.0}),
+        422,
+        "VALIDATION_ERROR",
+    ),
+    (
+        "1 as a boolean",
+        "/v1/sessions",
+        {"category": "bed", "policy_stop": 1},
+        422,
+        "VALIDATION_ERROR",
+    ),
+    ("a string as a number", "/v1/plan", plan_body(goal_xy=["1.5", 1.5]), 422, "VALIDATION_ERROR"),
 ]
 
 
