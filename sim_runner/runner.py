@@ -149,7 +149,9 @@ def _close_worker() -> None:
 
 # --------------------------------------------------------------------------- Ray (optional)
 
-RAY_MISSING = "--ray needs Ray, an optional extra: pip install 'vlv-nav[ray]'"
+#: How to install Ray (the project's optional extra `ray` is this requirement).
+RAY_INSTALL = "pip install 'ray>=2.9', or from the repository root pip install -e '.[ray]'"
+RAY_MISSING = f"--ray needs Ray, which is not installed here: {RAY_INSTALL}"
 #: The --ray value that starts a private local Ray (Ray's own name for it).
 LOCAL_RAY = "local"
 

@@ -16,10 +16,13 @@ from dataclasses import asdict
 from pathlib import Path
 
 NAME = "branching"
-HELP = (
-    "why Q-learning: it learns the best values from sub-optimal demonstrations past a branch "
-    "point, where TD(0) and Monte Carlo learn the demonstrator's"
+HELP = "why Q-learning: values past a branch point"
+DESCRIPTION = (
+    "Why Q-learning: in a small branching environment it learns the best values from "
+    "sub-optimal demonstrations past a branch point, where TD(0) and Monte Carlo learn the "
+    "demonstrator's. Writes values.json, values.csv and branching.png and prints the table."
 )
+EXAMPLES = ("python -m sim_runner branching --p-long 0.8 --out runs/branching",)
 REQUIRES = ("torch",)
 
 

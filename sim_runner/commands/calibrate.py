@@ -19,7 +19,16 @@ from sim_runner.commands.common import (
 from sim_runner.evaluation import METHODS, calibrate_stop
 
 NAME = "calibrate"
-HELP = "tune Policy Stop's stop distance per category (how close a detection must be)"
+HELP = "tune Policy Stop's stop distance per category"
+DESCRIPTION = (
+    "Tune Policy Stop's stop distance per category (how close a detection must be), from "
+    "episodes run without stopping on the training houses; the distances are merged into the "
+    "--write file, which eval --stop policy --stop-distances reads."
+)
+EXAMPLES = (
+    "python -m sim_runner calibrate --episodes 100 --write stop_distances.json",
+    "python -m sim_runner eval --stop policy --stop-distances stop_distances.json",
+)
 
 
 def add_arguments(c: argparse.ArgumentParser) -> None:

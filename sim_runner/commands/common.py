@@ -1,7 +1,8 @@
 """Options several commands share: the simulator and its camera (SimOptions from them), the
 camera, look noise or scenes of a command without the episodes, the server a run talks to,
 which episodes in how many workers, whole numbers; and EvalOptions from them (eval and
-calibrate)."""
+calibrate). An option that applies to one simulator, or to the server, goes in that group of
+the command's --help (option_group); the others are the command's common options."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from sim_runner.embedded.looks import DEFAULT_WORLD, WORLDS
 from sim_runner.evaluation import EvalOptions
 from sim_runner.nav_env import SPLIT_HELP, split_arg
 from sim_runner.options import options_from
-from sim_runner.runner import LOCAL_RAY
+from sim_runner.runner import LOCAL_RAY, RAY_INSTALL
 from sim_runner.simulators import SIMULATORS, SimOptions
 
 RUNTIME_HELP = (
@@ -25,14 +26,32 @@ SERVER_HELP = (
     "URL of a running server (default: spawn one); a server with API keys on takes the key from "
     "the VLV_API_KEY environment variable"
 )
+#: The option groups of a command's --help, by key (option_group).
+GROUPS = {
+    "server": "the server",
+    "embedded": "embedded simulator (--sim embedded, the default)",
+    "habitat": "Habitat (--sim habitat)",
+    "learning": "learning (the networks and their training)",
+    "ablations": "ablations (the truth instead of what the pipeline infers)",
+}
 RAY_HELP = (
-    "run the episodes as Ray tasks (the optional extra: pip install 'vlv-nav[ray]'). Alone (or "
+    f"run the episodes as Ray tasks (needs Ray: {RAY_INSTALL}). Alone (or "
     "'local'): a private local Ray with --workers CPUs (default: all cores); ADDRESS: an "
     "existing cluster, as ray.init takes it ('auto', 'ray://host:10001', 'host:6379'), at most "
     "--workers episodes at a time (default: all its CPUs). The workers must have this package "
     "installed and reach the server: a spawned server listens on 127.0.0.1, so for a cluster "
     "of other machines run one they can reach and pass --server URL"
 )
+
+
+def option_group(parser: argparse.ArgumentParser, key: str) -> argparse._ArgumentGroup:
+    """The parser's group of that GROUPS key, made on first use (so several helpers add to
+    one group, which --help lists where it was first made)."""
+    title = GROUPS[key]
+    for group in parser._action_groups:
+        if group.title == title:
+            return group
+    return parser.add_argument_group(title)
 
 
 def add_sim_options(parser: argparse.ArgumentParser) -> None:
@@ -47,35 +66,32 @@ def add_scene_options(parser: argparse.ArgumentParser) -> None:
     """--sim, --scene-dataset, --scenes-dir, --scenes, --look-noise, --world and
     --category-table."""
     parser.add_argument("--sim", choices=SIMULATORS, default="embedded", help="the simulator")
-    parser.add_argument(
-        "--scene-dataset", type=Path, help="habitat: the *.scene_dataset_config.json"
+    embedded, habitat = option_group(parser, "embedded"), option_group(parser, "habitat")
+    habitat.add_argument("--scene-dataset", type=Path, help="the *.scene_dataset_config.json")
+    habitat.add_argument(
+        "--scenes-dir", type=Path, help="the folder the dataset's scene ids are under"
     )
-    parser.add_argument(
-        "--scenes-dir", type=Path, help="habitat: the folder the dataset's scene ids are under"
-    )
-    parser.add_argument(
-        "--scenes", action="append", help="habitat: keep only these scenes (repeatable)"
-    )
-    parser.add_argument(
+    habitat.add_argument("--scenes", action="append", help="keep only these scenes (repeatable)")
+    embedded.add_argument(
         "--look-noise",
         type=look_noise_arg,
         default=0.0,
-        help="embedded: the probability that a room looks like a random room type (0: every "
-        "room has its type's look; 1: looks say nothing, only furniture and layout do)",
+        help="the probability that a room looks like a random room type (0: every room has "
+        "its type's look; 1: looks say nothing, only furniture and layout do)",
     )
-    parser.add_argument(
+    embedded.add_argument(
         "--world",
         choices=WORLDS,
         default=DEFAULT_WORLD,
-        help="embedded: the houses' looks (classic: each room type has its own walls and floor, "
+        help="the houses' looks (classic: each room type has its own walls and floor, "
         "each furniture kind its own colours; contents: walls, floors and furniture colours "
         "from pools shared by every type, so rooms are told by their furniture and furniture by "
         "its shape and texture; the same houses, furniture footprints and episodes)",
     )
-    parser.add_argument(
+    habitat.add_argument(
         "--category-table",
         type=Path,
-        help="habitat: the scene dataset's category table (habitat-sim's "
+        help="the scene dataset's category table (habitat-sim's "
         "hm3dsem_category_mappings.tsv or matterport_category_mappings.tsv), to know its raw "
         "object labels (default: exact names only)",
     )
@@ -105,10 +121,10 @@ def add_walk_options(parser: argparse.ArgumentParser, episodes_file: str) -> Non
     rather than running its episodes (tours, value-map): habitat takes the scenes of an
     ObjectNav split file; episodes_file says which of them the command walks."""
     add_scene_options(parser)
-    parser.add_argument(
+    option_group(parser, "habitat").add_argument(
         "--episodes-file",
         type=Path,
-        help=f"habitat: a habitat-lab ObjectNav split file; {episodes_file}",
+        help=f"a habitat-lab ObjectNav split file; {episodes_file}",
     )
 
 
@@ -158,24 +174,28 @@ def positive_int(text: str) -> int:
 
 
 def add_server_options(q: argparse.ArgumentParser) -> None:
-    """Which server the episodes go to, and the model a spawned one serves."""
-    q.add_argument("--checkpoint", type=Path, help="Q-network checkpoint for a spawned server")
-    q.add_argument(
+    """Which server the episodes go to, and the model a spawned one serves (their group)."""
+    server = option_group(q, "server")
+    server.add_argument("--checkpoint", type=Path, help="Q-network checkpoint for a spawned server")
+    server.add_argument(
         "--strong-checkpoint", type=Path, help="the strong-supervision baseline's checkpoint"
     )
-    q.add_argument("--strong-server", help="URL of a server running the strong-supervision model")
-    q.add_argument("--server", help=SERVER_HELP)
-    q.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS", help=RAY_HELP)
-    q.add_argument("--runtime", choices=RUNTIME_CHOICES, default=AUTO, help=RUNTIME_HELP)
+    server.add_argument(
+        "--strong-server", help="URL of a server running the strong-supervision model"
+    )
+    server.add_argument("--server", help=SERVER_HELP)
+    server.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS", help=RAY_HELP)
+    server.add_argument("--runtime", choices=RUNTIME_CHOICES, default=AUTO, help=RUNTIME_HELP)
 
 
 def add_run_options(q: argparse.ArgumentParser, split: str, name: str, defaults: str) -> None:
-    """Which episodes, in how many workers, into which run folder."""
-    q.add_argument(
+    """Which episodes (--split: an embedded option), in how many workers, into which run
+    folder."""
+    option_group(q, "embedded").add_argument(
         "--split",
         type=split_arg,
         default=split,
-        help=f"which houses' episodes (embedded): {SPLIT_HELP}",
+        help=f"which houses' episodes: {SPLIT_HELP}",
     )
     q.add_argument("--episodes", type=positive_int, help=f"episodes to run (default {defaults})")
     q.add_argument("--episodes-file", type=Path, help="run the episodes of this file")

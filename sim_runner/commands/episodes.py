@@ -14,7 +14,14 @@ from sim_runner.nav_env import SPLIT_HELP, split_arg
 from sim_runner.simulators import SimulatorUnavailable, env_factory
 
 NAME = "episodes"
-HELP = "generate an episode file"
+HELP = "generate an episode file of the embedded houses"
+DESCRIPTION = (
+    "Generate an episode file of the embedded simulator (starts and targets in the houses of "
+    "a split), for eval --episodes-file to run exactly again."
+)
+EXAMPLES = (
+    "python -m sim_runner episodes --split test --episodes 1075 --out episodes/test.json.gz",
+)
 
 
 def add_arguments(g: argparse.ArgumentParser) -> None:

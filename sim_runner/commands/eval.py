@@ -15,6 +15,7 @@ from sim_runner.commands.common import (
     add_server_options,
     add_sim_options,
     eval_options,
+    option_group,
     positive_int,
 )
 from sim_runner.embedded.world_controls import WORLD_CONTROLS, WORLD_HELP
@@ -22,15 +23,27 @@ from sim_runner.evaluation import METHODS, EvalOptions, evaluate
 from sim_runner.value_controls import VALUE_CONTROLS, control_label
 
 NAME = "eval"
-HELP = "run episodes through the server, print SPL and success"
+HELP = "run episodes through the server; print SPL and success"
+DESCRIPTION = (
+    "Run ObjectGoal episodes in a simulator through the server, as a robot would: each method "
+    "on the same episodes, against a server it spawns or one at --server. It writes the run "
+    "folder (records, summary.json, tables.md, plots) and prints the SPL and success tables, "
+    "then one line per method."
+)
+EXAMPLES = (
+    "python -m sim_runner eval --quick",
+    "python -m sim_runner eval --method vlv --method topological_exploration --episodes 200 \\\n"
+    "    --workers 2 --out runs/test200",
+    "python -m sim_runner eval --server http://127.0.0.1:8000 --episodes 20",
+)
 #: --quick: what it sets where the command line does not.
 QUICK = {"episodes": 9, "workers": 2, "methods": list(METHODS[:3])}
 
 
 def add_arguments(e: argparse.ArgumentParser) -> None:
-    """The ``eval`` command's options."""
-    add_sim_options(e)
-    add_server_options(e)
+    """The ``eval`` command's options: its own and the run's first, then the simulators' and
+    the server's."""
+    e.add_argument("--quick", action="store_true", help="3 methods x 9 test episodes, 2 workers")
     e.add_argument("--method", action="append", choices=METHODS, help="repeatable; default vlv")
     e.add_argument(
         "--value-control",
@@ -42,8 +55,10 @@ def add_arguments(e: argparse.ArgumentParser) -> None:
         "the mean of the five heads; shuffled: the 12 values permuted; untrained: the "
         "untrained network (a second spawned server)",
     )
-    e.add_argument("--world-control", choices=WORLD_CONTROLS, help=WORLD_HELP)
     add_run_options(e, "test", "eval", "50; quick 9")
+    option_group(e, "embedded").add_argument(
+        "--world-control", choices=WORLD_CONTROLS, help=WORLD_HELP
+    )
     e.add_argument(
         "--stop",
         choices=["oracle", "policy"],
@@ -70,7 +85,8 @@ def add_arguments(e: argparse.ArgumentParser) -> None:
         "session as the agent runs it, then follows the next episodes); with API keys on, add "
         "#key=<key> to it or type the key in the page",
     )
-    e.add_argument("--quick", action="store_true", help="3 methods x 9 test episodes, 2 workers")
+    add_sim_options(e)
+    add_server_options(e)
 
 
 def options(args: argparse.Namespace) -> EvalOptions:

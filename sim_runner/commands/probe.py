@@ -16,6 +16,11 @@ from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
 
 NAME = "probe"
 HELP = "rank 12 directions with a model vs the ground truth"
+DESCRIPTION = (
+    "Does a model point the right way? The ranking of 12 directions by a checkpoint's values "
+    "against the ground truth, printed and saved."
+)
+EXAMPLES = ("python -m sim_runner probe --checkpoint data/train-vlv/vlv-qnet.pt --json probe.json",)
 REQUIRES = ("torch",)
 
 

@@ -17,9 +17,15 @@ from sim_runner.metrics import summarise
 from sim_runner.report import format_tables, merge_runs, read_records, scene_top_down, write_run
 
 NAME = "report"
-HELP = (
-    "merge the records of run folders into one report (the trajectory maps of embedded runs "
-    "are redrawn; a Habitat run's need the simulator: eval draws them)"
+HELP = "merge run folders into one report, or compare two"
+DESCRIPTION = (
+    "Merge the records of run folders into one report (the trajectory maps of embedded runs "
+    "are redrawn; a Habitat run's need the simulator: eval draws them), or with --paired "
+    "compare two runs episode by episode."
+)
+EXAMPLES = (
+    "python -m sim_runner report runs/vlv runs/topological --out runs/report",
+    "python -m sim_runner report --paired runs/right-head runs/shuffled",
 )
 
 

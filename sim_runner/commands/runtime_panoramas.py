@@ -15,7 +15,19 @@ from sim_runner.commands.common import add_camera_options
 from sim_runner.nav_env import SPLIT_HELP, SimCamera, split_arg
 
 NAME = "runtime-panoramas"
-HELP = "render the panoramas a server checks its model runtimes on (VLV_RUNTIME=auto)"
+HELP = "render the panoramas the server checks runtimes on"
+DESCRIPTION = (
+    "Render the panoramas a server checks its model runtimes on at start-up (VLV_RUNTIME=auto: "
+    "each runtime's values are compared with fp32 torch's on them, and the first 8 calibrate "
+    "INT8), 12 views each, from houses of a split. The server reads the shipped file, "
+    "service/model/default/runtime-panoramas.npz (the default --out): render it again after "
+    "changing the camera or the houses."
+)
+EXAMPLES = (
+    "python -m sim_runner runtime-panoramas --panoramas 8 --out runs/panoramas.npz",
+    "python -m sim_runner runtime-panoramas --split val --panoramas 32 \\\n"
+    "    --out service/model/default/runtime-panoramas.npz   # the shipped file",
+)
 #: Where the shipped set lives (the server's default), relative to the repository root.
 DEFAULT_OUT = Path("service/model/default/runtime-panoramas.npz")
 

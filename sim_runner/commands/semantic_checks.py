@@ -22,7 +22,18 @@ from sim_runner.embedded.looks import DEFAULT_WORLD, WORLDS
 from sim_runner.options import options_from
 
 NAME = "semantic-checks"
-HELP = "does the value see the target object or the room's paint? (two counterfactuals)"
+HELP = "does the value see the object or the room's paint?"
+DESCRIPTION = (
+    "Does a model's value see the target object, or the room's paint? Two counterfactuals on "
+    "views of validation houses where a target object is visible but too small to be "
+    "detected: the object taken out of the view, and the walls and floors painted again; with "
+    "95%% intervals that resample houses."
+)
+EXAMPLES = (
+    "python -m sim_runner semantic-checks --out runs/semantic-checks",
+    "python -m sim_runner semantic-checks --look-noise 1 --checkpoint data/train/vlv-qnet.pt \\\n"
+    "    --out runs/semantic-checks-noise-1",
+)
 REQUIRES = ("torch",)
 
 

@@ -28,9 +28,14 @@ if TYPE_CHECKING:
     from sim_runner.learning.tours.data import Tours
 
 NAME = "tours"
-HELP = (
-    "render synthetic walkthrough videos (shortest paths with random actions) to learn from, or "
-    "frames with their true actions for the inverse model"
+HELP = "render walkthrough tours to learn from"
+DESCRIPTION = (
+    "Render synthetic walkthrough videos (shortest paths with random actions) to learn from, or "
+    "frames with their true actions for the inverse model."
+)
+EXAMPLES = (
+    "python -m sim_runner tours --out data/tours",
+    "python -m sim_runner tours --split train --random-action-prob 0.5 --out data/active",
 )
 
 

@@ -13,13 +13,23 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from sim_runner.commands.common import option_group
 from sim_runner.options import options_from
 
 if TYPE_CHECKING:
     from sim_runner.learning.training.pipeline import TrainOptions
 
 NAME = "train"
-HELP = "learn the value function from tours (inverse model, pseudo-labels, Q-learning)"
+HELP = "learn the value function from tours or videos"
+DESCRIPTION = (
+    "Learn the value function from tours or walkthrough videos, end to end: the trunk's "
+    "features, the inverse model, pseudo-labels, Q-learning; the checkpoint and its report "
+    "go to --out."
+)
+EXAMPLES = (
+    "python -m sim_runner train --tours data/tours --active data/active --out data/train-vlv",
+    "python -m sim_runner train --videos data/videos --active data/active --out data/train-videos",
+)
 REQUIRES = ("torch",)
 #: --supervision: vlv, Q-learning from the videos; strong, the strong-supervision baseline.
 SUPERVISION = ("vlv", "strong")
@@ -55,36 +65,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--out", type=Path, required=True, help="output folder (checkpoint, report)")
     p.add_argument("--work", type=Path, help="cache of features/inverse (default OUT/work)")
-    p.add_argument(
-        "--supervision",
-        choices=SUPERVISION,
-        default="vlv",
-        help="vlv: Q-learning from the videos; strong: regress the true distances (a baseline)",
-    )
-    p.add_argument("--true-actions", action="store_true", help="ablation: the tours' actions")
-    p.add_argument("--true-detections", action="store_true", help="ablation: noise-free scores")
-    p.add_argument("--true-rewards", action="store_true", help="ablation: geodesic < 1 m")
-    p.add_argument(
-        "--views",
-        type=_views,
-        default=(0, 1, 2, 3),
-        help="which of the tours' views make transitions, e.g. '0' for the front camera only "
-        "(as a video has; default all four)",
-    )
-    p.add_argument("--input-size", type=int, default=96, help="network input side (px)")
-    p.add_argument(
-        "--trunk-weights", type=Path, help="a train-trunk file or torchvision's ResNet-18 weights"
-    )
-    p.add_argument("--bn-images", type=int, default=4096, help="frames for BN statistics")
-    p.add_argument("--inverse-epochs", type=int, default=10, help="inverse model epochs")
-    p.add_argument("--inverse-lr", type=float, default=1e-4, help="Adam lr of the inverse model")
-    p.add_argument("--gamma", type=float, default=0.99, help="discount per step")
-    p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate of the Q-network")
-    p.add_argument("--batch-size", type=int, default=16, help="transitions per step")
-    p.add_argument("--steps", type=int, default=300_000, help="Q-learning steps")
-    p.add_argument(
-        "--target-sync", type=int, default=8000, help="steps between target-network copies"
-    )
     p.add_argument("--log-every", type=int, default=500, help="steps between progress lines")
     p.add_argument("--checkpoint-every", type=int, default=20_000, help="steps between checkpoints")
     p.add_argument("--seed", type=int, default=0, help="random seed")
@@ -100,6 +80,48 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="after training, the semantic checks on this many val houses (0: none); "
         "the report's semantic_checks and OUT/semantic-checks/",
     )
+
+    _add_learning_options(p)
+
+
+def _add_learning_options(p: argparse.ArgumentParser) -> None:
+    """The networks' and their training's options, and the ablations, in their groups."""
+    learning = option_group(p, "learning")
+    learning.add_argument(
+        "--supervision",
+        choices=SUPERVISION,
+        default="vlv",
+        help="vlv: Q-learning from the videos; strong: regress the true distances (a baseline)",
+    )
+    learning.add_argument(
+        "--views",
+        type=_views,
+        default=(0, 1, 2, 3),
+        help="which of the tours' views make transitions, e.g. '0' for the front camera only "
+        "(as a video has; default all four)",
+    )
+    learning.add_argument("--input-size", type=int, default=96, help="network input side (px)")
+    learning.add_argument(
+        "--trunk-weights", type=Path, help="a train-trunk file or torchvision's ResNet-18 weights"
+    )
+    learning.add_argument("--bn-images", type=int, default=4096, help="frames for BN statistics")
+    learning.add_argument("--inverse-epochs", type=int, default=10, help="inverse model epochs")
+    learning.add_argument(
+        "--inverse-lr", type=float, default=1e-4, help="Adam lr of the inverse model"
+    )
+    learning.add_argument("--gamma", type=float, default=0.99, help="discount per step")
+    learning.add_argument(
+        "--lr", type=float, default=1e-4, help="Adam learning rate of the Q-network"
+    )
+    learning.add_argument("--batch-size", type=int, default=16, help="transitions per step")
+    learning.add_argument("--steps", type=int, default=300_000, help="Q-learning steps")
+    learning.add_argument(
+        "--target-sync", type=int, default=8000, help="steps between target-network copies"
+    )
+    ablations = option_group(p, "ablations")
+    ablations.add_argument("--true-actions", action="store_true", help="the tours' actions")
+    ablations.add_argument("--true-detections", action="store_true", help="noise-free scores")
+    ablations.add_argument("--true-rewards", action="store_true", help="geodesic < 1 m")
 
 
 def _codec(text: str) -> Any:

@@ -19,7 +19,16 @@ from typing import Any
 from sim_runner.options import options_from
 
 NAME = "train-trunk"
-HELP = "pretrain the ResNet-18 trunk to see furniture (simulator labels, train houses)"
+HELP = "pretrain the ResNet-18 trunk to see furniture"
+DESCRIPTION = (
+    "Pretrain the ResNet-18 trunk to see furniture, from the simulator's own labels on views "
+    "of the train houses; the trunk file it writes is what train --trunk-weights takes."
+)
+EXAMPLES = (
+    "python -m sim_runner train-trunk --out runs/trunk-small --frames 2000 --epochs 2",
+    "python -m sim_runner train --trunk-weights runs/trunk-small/trunk.pt --tours data/tours \\\n"
+    "    --active data/active --out data/train-trunk",
+)
 REQUIRES = ("torch",)
 
 

@@ -25,7 +25,14 @@ if TYPE_CHECKING:
     from sim_runner.learning.tours.worlds import TourWorld
 
 NAME = "value-map"
-HELP = "colour a house's map by the value the model predicts there, beside the truth"
+HELP = "colour a house's map by the model's value"
+DESCRIPTION = (
+    "Colour a house's map by the value the model predicts there, beside the truth: per "
+    "category a PNG, a JSON and a CSV."
+)
+EXAMPLES = (
+    "python -m sim_runner value-map --scene embedded/test/0000 --category bed --spacing 0.5",
+)
 REQUIRES = ("torch",)
 #: The map's house without --scene or --split: the first test house.
 DEFAULT_SCENE = "embedded/test/0000"

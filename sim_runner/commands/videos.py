@@ -36,9 +36,14 @@ from sim_runner.learning.videos.read import DEFAULT_FPS, ReadConfig
 from sim_runner.options import options_from
 
 NAME = "videos"
-HELP = (
-    "learn from walkthrough videos: ingest video files and a detector's output, or export "
-    "rendered tours as videos"
+HELP = "ingest walkthrough videos, or export tours as videos"
+DESCRIPTION = (
+    "Learn from walkthrough videos: ingest video files and a detector's output, or export "
+    "rendered tours (or an eval run's episodes) as videos. Each subcommand has its own --help."
+)
+EXAMPLES = (
+    "python -m sim_runner videos ingest walkthroughs/ --detections detections/ --out data/videos",
+    "python -m sim_runner videos export data/tours --out data/tour-videos",
 )
 
 

@@ -39,7 +39,7 @@ from sim_runner.embedded.looks import ContentsLooks, house_tints, kind_rgb, room
 WORLD_CONTROLS: tuple[str, ...] = ("paint-swap", "recolour-target")
 #: eval --world-control's help.
 WORLD_HELP = (
-    "embedded: draw the houses differently, with the same geometry and episodes; recorded as "
+    "draw the houses differently, with the same geometry and episodes; recorded as "
     "method METHOD@CONTROL. paint-swap: each room type takes another type's looks (walls, "
     "floors), one swap per house (contents world: walls and floors drawn again); "
     "recolour-target: each episode's target drawn in another target class's colours"

@@ -123,3 +123,84 @@ def test_the_parsers_offer_what_the_algorithms_take() -> None:
     assert COMMANDS["branching"].get_default("gamma") == branching.GAMMA
     options = {a.dest for a in COMMANDS["train"]._actions} - {"help"}
     assert options == {f.name for f in fields(pipeline.TrainOptions)}
+
+
+def _modules() -> dict[str, object]:
+    import importlib
+
+    from sim_runner.commands import COMMANDS as REGISTRY
+
+    return {name: importlib.import_module(path) for name, path in REGISTRY.items()}
+
+
+def test_the_command_list_gives_each_command_one_line_and_an_example() -> None:
+    text = build_parser().format_help()
+    listing = text[text.index("commands:") : text.index("examples:")].splitlines()
+    modules = _modules()
+    for name, module in modules.items():
+        (line,) = [row for row in listing if row.split()[:1] == [name]]
+        assert line.split(None, 1)[1] == module.HELP, f"{name}'s summary wraps: {line!r}"
+        assert module.EXAMPLES[0].splitlines()[0] in text, name
+    assert text.splitlines()[0] == "usage: python -m sim_runner [-h] COMMAND ..."
+
+
+@pytest.mark.parametrize("name", sorted(_modules()))
+def test_each_command_describes_itself_and_its_examples_parse(name: str) -> None:
+    import shlex
+
+    module = _modules()[name]
+    parser = build_parser()
+    text = COMMANDS[name].format_help()
+    assert getattr(module, "DESCRIPTION", module.HELP).split()[0] in text
+    assert text.splitlines()[0].startswith(f"usage: python -m sim_runner {name} [options]")
+    assert module.EXAMPLES, f"{name} has no example"
+    for example in module.EXAMPLES:
+        for line in example.splitlines():
+            assert line in text, f"{name} --help lacks its example line {line!r}"
+        words = shlex.split(example.replace("\\\n", " "), comments=True)
+        assert words[:3] == ["python", "-m", "sim_runner"], example
+        args = parser.parse_args(words[3:])  # every option of the example is one it has
+        assert args.command == words[3]
+
+
+def test_eval_help_opens_with_one_usage_line_and_groups_its_options() -> None:
+    text = COMMANDS["eval"].format_help()
+    assert text.splitlines()[0] == "usage: python -m sim_runner eval [options]"
+    assert text.splitlines()[1] == ""
+    groups = {g.title: {o for a in g._group_actions for o in a.option_strings}
+              for g in COMMANDS["eval"]._action_groups}  # fmt: skip
+    assert {"--scene-dataset", "--scenes-dir", "--scenes", "--category-table"} <= groups[
+        "Habitat (--sim habitat)"
+    ]
+    assert {"--look-noise", "--world", "--world-control", "--split"} <= groups[
+        "embedded simulator (--sim embedded, the default)"
+    ]
+    assert {"--server", "--checkpoint", "--ray", "--runtime"} <= groups["the server"]
+    assert {"--quick", "--method", "--episodes", "--workers", "--out", "--sim"} <= groups[
+        "common options"
+    ]
+    learning = {o for g in COMMANDS["train"]._action_groups if g.title.startswith("learning")
+                for a in g._group_actions for o in a.option_strings}  # fmt: skip
+    assert {"--gamma", "--lr", "--steps", "--inverse-epochs"} <= learning
+
+
+def test_ray_help_names_what_pip_can_install() -> None:
+    # The project is installed from its checkout (it is not on the package index): the help
+    # names Ray itself, or the checkout's extra.
+    (ray,) = [a for a in COMMANDS["eval"]._actions if "--ray" in a.option_strings]
+    assert "pip install 'ray>=2.9'" in ray.help and "-e '.[ray]'" in ray.help
+    assert "vlv-nav[" not in COMMANDS["eval"].format_help()
+
+
+def test_without_torch_a_learning_command_with_options_says_what_it_needs() -> None:
+    blocked = (
+        "import sys\nsys.modules['torch'] = None\nfrom sim_runner.commands import main\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
+    done = _run_python(blocked, "train", "--tours", "x", "--steps", "10")
+    assert done.returncode == 2, done.stderr
+    assert "unrecognized arguments" not in done.stderr
+    assert "'train' needs the full project" in done.stderr
+    assert "pip install -e ." in done.stderr
+    done = _run_python(blocked, "eval", "--no-such-option")  # a whole parser still says so
+    assert done.returncode == 2 and "unrecognized arguments: --no-such-option" in done.stderr

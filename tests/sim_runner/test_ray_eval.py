@@ -36,6 +36,6 @@ def test_without_ray_installed_the_error_says_how_to_install_it(
 ) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now raises ImportError
     monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")  # restored after (ray_session sets it)
-    with pytest.raises(SystemExit, match=r"pip install 'vlv-nav\[ray\]'") as raised, ray_session():
+    with pytest.raises(SystemExit, match=r"pip install 'ray>=2.9'") as raised, ray_session():
         pass
     assert str(raised.value) == RAY_MISSING

@@ -273,7 +273,9 @@ def _mask_utils() -> Any:
     try:
         from pycocotools import mask as mask_utils
     except ImportError as exc:
-        raise ImportError("COCO masks need pycocotools: pip install 'vlv-nav[videos]'") from exc
+        raise ImportError(
+            "COCO masks need pycocotools: pip install -e '.[videos]' from the repository root"
+        ) from exc
     return mask_utils
 
 

@@ -179,7 +179,8 @@ def require_av() -> Any:
         import av
     except ImportError as exc:
         raise ImportError(
-            "reading and writing videos needs PyAV: pip install 'vlv-nav[videos]'"
+            "reading and writing videos needs PyAV: pip install -e '.[videos]' from the "
+            "repository root"
         ) from exc
     return av
 
