@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+from tqdm import tqdm
 
 from client import Client
 from service.inference.runtimes.names import AUTO
@@ -25,9 +26,10 @@ from sim_runner.calibrate import calibrate
 from sim_runner.embedded.world_controls import base_method, world_label
 from sim_runner.episodes import Episode, save_episodes
 from sim_runner.launcher import spawn_server
-from sim_runner.metrics import EpisodeRecord, summarise
+from sim_runner.metrics import EpisodeRecord
 from sim_runner.nav_env import NavEnv
-from sim_runner.report import format_tables, scene_top_down, write_run
+from sim_runner.report import SUMMARY_JSON, format_tables, scene_top_down, write_run
+from sim_runner.report_terminal import closing_lines
 from sim_runner.runner import LOCAL_RAY, Job, ray_session, run_episodes
 from sim_runner.simulators import EnvFactory, SimOptions, episodes_for
 from sim_runner.value_controls import parse_label
@@ -87,6 +89,16 @@ class PreparedRun:
     meta: dict[str, Any] = field(default_factory=dict)
 
 
+@dataclass
+class MethodRuns:
+    """What run_methods gives: the records (method, then episode order), the main server's
+    ModelInfo, and each method's wall time in seconds under its records' label."""
+
+    records: list[EpisodeRecord]
+    model: Any
+    wall_s: dict[str, float]
+
+
 @contextlib.contextmanager
 def server_url(
     options: EvalOptions,
@@ -120,7 +132,7 @@ def server_url(
         with Client(spawned.url) as c:  # the runtime it serves, as the server chose it
             served = c.model()
         how = " (auto)" if served.runtime_selection else ""
-        print(
+        tqdm.write(  # above the run's progress bar, where one is drawn
             f"server: {spawned.url} (spawned, runtime {served.runtime}{how}, {threads} model "
             f"threads, log {spawned.log_path})",
             file=sys.stderr,
@@ -156,8 +168,8 @@ def run_methods(
     workers: int,
     stop_distances: dict | None = None,
     on_ray: bool = False,
-) -> tuple[list[EpisodeRecord], Any]:
-    """Every method on every episode: (records, the main server's ModelInfo).
+) -> MethodRuns:
+    """Every method on every episode, under one progress bar for the whole run.
 
     on_ray: the episodes run as tasks on the connected Ray cluster, `workers` at a time.
 
@@ -165,53 +177,72 @@ def run_methods(
     with its own model, so it gets a second server (--strong-checkpoint or --strong-server).
     """
     methods = list(options.methods)
-    world = options.sim.world_control
-    records: list[EpisodeRecord] = []
-    model = None
-    for group in _server_groups(methods):
-        strong = group == ["strong_supervision"]
-        if strong and not (options.strong_checkpoint or options.strong_server):
-            raise SystemExit(
-                "strong_supervision needs --strong-checkpoint PATH (make one with `python -m "
-                "sim_runner train --supervision strong`) or --strong-server URL"
-            )
-        checkpoint = options.strong_checkpoint if strong else options.checkpoint
-        server = options.strong_server if strong else options.server
-        main = server_url(options, run.out, checkpoint, server, workers)
-        with main as url, contextlib.ExitStack() as extra:
-            with Client(url) as c:
-                info = c.model()
-            model = model if strong and model is not None else info
-            print(
-                f"model: {info.checkpoint} (trained={info.trained}, input {info.input_size}); "
-                f"{len(run.episodes)} episodes x {len(group)} methods, {workers} workers"
-                + (" on Ray" if on_ray else ""),
-                file=sys.stderr,
-            )
-            untrained_url = None
-            for method in group:
-                control = parse_label(method)
-                if control == "untrained" and untrained_url is None:
-                    untrained = server_url(
-                        options, run.out, None, None, workers, untrained_input=info.input_size[0]
-                    )
-                    untrained_url = extra.enter_context(untrained)
-                distances = (stop_distances or {}).get(method if control is None else "vlv", {})
-                config = AgentConfig(
-                    method=world_label(method, world),
-                    preset=SERVER_METHOD.get(method, "vlv" if control else world and method),
-                    stop=options.stop,
-                    stop_distances_m=distances,
-                    max_steps=options.max_steps,
-                    view_episode=run.episodes[0].episode_id if options.view else None,
-                    value_control=control,
-                    value_server=untrained_url if control == "untrained" else None,
-                )
-                job = Job(run.factory, url, config, options.seed)
-                records += run_episodes(job, run.episodes, workers, desc=method, on_ray=on_ray)
+    runs = MethodRuns([], None, {})
+    with tqdm(total=len(run.episodes) * len(methods), unit="ep") as bar:
+        for group in _server_groups(methods):
+            _run_group(options, run, group, workers, stop_distances or {}, on_ray, bar, runs)
     order = {e.episode_id: i for i, e in enumerate(run.episodes)}
-    records.sort(key=lambda r: (methods.index(base_method(r.method)), order[r.episode_id]))
-    return records, model
+    runs.records.sort(key=lambda r: (methods.index(base_method(r.method)), order[r.episode_id]))
+    return runs
+
+
+def _run_group(
+    options: EvalOptions,
+    run: PreparedRun,
+    group: list[str],
+    workers: int,
+    stop_distances: dict,
+    on_ray: bool,
+    bar: tqdm,
+    runs: MethodRuns,
+) -> None:
+    """The methods of one server (_server_groups) on every episode, added to runs."""
+    world = options.sim.world_control
+    strong = group == ["strong_supervision"]
+    if strong and not (options.strong_checkpoint or options.strong_server):
+        raise SystemExit(
+            "strong_supervision needs --strong-checkpoint PATH (make one with `python -m "
+            "sim_runner train --supervision strong`) or --strong-server URL"
+        )
+    checkpoint = options.strong_checkpoint if strong else options.checkpoint
+    server = options.strong_server if strong else options.server
+    with (
+        server_url(options, run.out, checkpoint, server, workers) as url,
+        contextlib.ExitStack() as extra,
+    ):
+        with Client(url) as c:
+            info = c.model()
+        runs.model = runs.model if strong and runs.model is not None else info
+        tqdm.write(
+            f"model: {info.checkpoint} (trained={info.trained}, input {info.input_size}); "
+            f"{len(run.episodes)} episodes x {len(group)} methods, {workers} workers"
+            + (" on Ray" if on_ray else ""),
+            file=sys.stderr,
+        )
+        untrained_url = None
+        for method in group:
+            control = parse_label(method)
+            if control == "untrained" and untrained_url is None:
+                untrained = server_url(
+                    options, run.out, None, None, workers, untrained_input=info.input_size[0]
+                )
+                untrained_url = extra.enter_context(untrained)
+            config = AgentConfig(
+                method=world_label(method, world),
+                preset=SERVER_METHOD.get(method, "vlv" if control else world and method),
+                stop=options.stop,
+                stop_distances_m=stop_distances.get(method if control is None else "vlv", {}),
+                max_steps=options.max_steps,
+                view_episode=run.episodes[0].episode_id if options.view else None,
+                value_control=control,
+                value_server=untrained_url if control == "untrained" else None,
+            )
+            job = Job(run.factory, url, config, options.seed)
+            t0 = time.perf_counter()
+            runs.records += run_episodes(
+                job, run.episodes, workers, desc=config.method, on_ray=on_ray, bar=bar
+            )
+            runs.wall_s[config.method] = time.perf_counter() - t0
 
 
 def _server_groups(methods: list[str]) -> list[list[str]]:
@@ -281,14 +312,17 @@ def evaluate(options: EvalOptions) -> int:
     with ray_or_not(options) as ray_cpus:
         # A spawned server's model threads leave each worker a core.
         workers = options.workers or ray_cpus or 1
-        records, model = run_methods(options, run, workers, stop_distances, on_ray=bool(ray_cpus))
+        runs = run_methods(options, run, workers, stop_distances, on_ray=bool(ray_cpus))
     wall = time.perf_counter() - t0
-    config = run_config(options, run, workers, model, wall)
+    config = run_config(options, run, workers, runs.model, wall)
     config["stop_distances"] = stop_distances
     config["value_controls"] = list(options.value_controls)
-    write_run(run.out, records, config, top_down=scene_top_down(run.env))
-    print(format_tables(summarise(records), config))
-    print(f"\n{len(records)} episodes in {wall:.0f} s; run folder: {run.out}")
+    config["method_wall_s"] = runs.wall_s
+    files = write_run(run.out, runs.records, config, top_down=scene_top_down(run.env))
+    # What the folder records, read back: the terminal says what summary.json says.
+    summary = json.loads(files[SUMMARY_JSON].read_text("utf-8"))
+    print(format_tables(summary))
+    print("\n".join(closing_lines(summary, run.out, files)))
     return 0
 
 
@@ -301,10 +335,10 @@ def calibrate_stop(options: EvalOptions, write: Path) -> int:
     t0 = time.perf_counter()
     with ray_or_not(options) as ray_cpus:
         workers = options.workers or ray_cpus or 1
-        records, model = run_methods(options, run, workers, on_ray=bool(ray_cpus))
+        runs = run_methods(options, run, workers, on_ray=bool(ray_cpus))
     wall = time.perf_counter() - t0
-    write_run(run.out, records, run_config(options, run, workers, model, wall))
-    table = calibrate(records, success_distance_m=run.env.success.distance_m)
+    write_run(run.out, runs.records, run_config(options, run, workers, runs.model, wall))
+    table = calibrate(runs.records, success_distance_m=run.env.success.distance_m)
     values = json.loads(write.read_text()) if write.exists() else {}
     values[method] = {c: v["d_c"] for c, v in table.items()}
     write.parent.mkdir(parents=True, exist_ok=True)

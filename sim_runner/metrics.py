@@ -222,7 +222,8 @@ class EpisodeRecord:
 class MeanSE:
     """Mean and standard error of the mean over n values; nan for both when n == 0.
 
-    se = std(ddof=1) / sqrt(n), 0 for n < 2. str() gives "0.452 ± 0.021" ("—" when n == 0).
+    se = std(ddof=1) / sqrt(n), 0 for n < 2. str() gives "0.452 ± 0.021" ("0.452 ± —" when
+    n == 1, where the mean says nothing of its error; "—" when n == 0).
     """
 
     mean: float
@@ -240,10 +241,12 @@ class MeanSE:
         return cls(float(v.mean()), se, n)
 
     def format(self, digits: int = 3) -> str:
-        """The cell text: mean ± se with `digits` decimals, "—" for an empty group."""
+        """The cell text: mean ± se with `digits` decimals; a dash for the se of one value,
+        "—" for an empty group."""
         if self.n == 0:
             return "—"
-        return f"{self.mean:.{digits}f} ± {self.se:.{digits}f}"
+        se = "—" if self.n == 1 else f"{self.se:.{digits}f}"
+        return f"{self.mean:.{digits}f} ± {se}"
 
     def __str__(self) -> str:
         return self.format()

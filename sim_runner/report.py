@@ -16,6 +16,7 @@ import importlib.util
 import io
 import json
 import sys
+import textwrap
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -26,6 +27,7 @@ from client.vocabulary import CATEGORIES
 from sim_runner.metrics import DIFFICULTIES, METRICS, EpisodeRecord, MeanSE, summarise
 from sim_runner.nav_env import NavEnv
 from sim_runner.report_plots import SceneObjects, TopDown, plot_by_difficulty, plot_trajectories
+from sim_runner.report_terminal import GAP, WIDTH, fit_columns
 from sim_runner.report_titles import CLASS_TITLES, DIFFICULTY_TITLES, METRIC_TITLES, STOP_TITLES
 
 EPISODES_JSONL = "episodes.jsonl"
@@ -39,7 +41,8 @@ TRAJECTORIES_PNG = "trajectories.png"
 DIFFICULTY_NOTE = (
     "Difficulty by d, the start's geodesic distance to the goal: easy d ≤ 3 m, medium "
     "3 < d ≤ 5 m, hard 5 < d ≤ 15 m. SPL's l is the geodesic distance to the success region "
-    "(the points from which success holds). Cells: mean ± standard error."
+    "(the points from which success holds). Cells: mean ± standard error (— for one "
+    "episode, which gives none)."
 )
 LEGACY_L_NOTE = (
     "Some of these records come from runs that measured SPL's l to the goal itself, not to "
@@ -430,24 +433,26 @@ def format_markdown(summary: Mapping[str, Any], config: Mapping[str, Any] | None
 
 
 def format_tables(summary: Mapping[str, Any], config: Mapping[str, Any] | None = None) -> str:
-    """The terminal's fixed-width tables (same layout as tables.md) for a summarise() result.
+    """The terminal's fixed-width tables (same layout as tables.md) for a summarise() result;
+    a table wider than the terminal's 100 columns goes on in a second part, and so on.
 
     Also accepts a summary.json dict; config (split...) defaults to its "config" entry.
     """
-    lines = [_run_title(summary, config), *_notes(summary)]
+    notes = [textwrap.fill(note, WIDTH) for note in _notes(summary)]
+    lines = [_run_title(summary, config), *notes]
     if not summary["stops"]:
         lines += ["No episodes.", ""]
     for section_title, tables in _tables(summary):
         lines += [f"== {section_title} ==", ""]
-        for title, header, rows in tables:
-            widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+        for title, full_header, full_rows in tables:
+            for k, (header, rows) in enumerate(fit_columns(full_header, full_rows)):
+                widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
 
-            def fmt(row: list[str], widths: list[int] = widths) -> str:
-                cells = [row[0].ljust(widths[0])]
-                cells += [c.rjust(w) for c, w in zip(row[1:], widths[1:])]
-                return "  ".join(cells).rstrip()
+                def fmt(row: list[str], widths: list[int] = widths) -> str:
+                    cells = [row[0].ljust(widths[0])]
+                    cells += [c.rjust(w) for c, w in zip(row[1:], widths[1:])]
+                    return GAP.join(cells).rstrip()
 
-            lines += [title, fmt(header), "  ".join("-" * w for w in widths)]
-            lines += [fmt(row) for row in rows]
-            lines.append("")
+                lines += [title + (" (continued)" if k else ""), fmt(header)]
+                lines += [GAP.join("-" * w for w in widths), *map(fmt, rows), ""]
     return "\n".join(lines)

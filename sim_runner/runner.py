@@ -93,25 +93,32 @@ def run_episodes(
     desc: str = "episodes",
     *,
     on_ray: bool = False,
+    bar: tqdm | None = None,
 ) -> list[EpisodeRecord]:
     """Records in episode order; the same for any number of workers (per-episode seeds).
 
     on_ray: each episode is a task on the Ray cluster this process is connected to (see
-    ray_session), at most `workers` of them in flight.
+    ray_session), at most `workers` of them in flight. bar: a progress bar over more than these
+    episodes (a whole run's methods), which this call advances and labels `desc` but does not
+    close; None: a bar of these episodes only.
     """
-    bar = tqdm(total=len(episodes), desc=desc, unit="ep")
+    own = bar is None
+    bar = tqdm(total=len(episodes), unit="ep") if bar is None else bar
+    bar.set_description(desc, refresh=False)
+    bar.set_postfix_str("")  # the figures are this call's episodes': none yet
     done: dict[int, EpisodeRecord] = {}
     results = _ray_results(job, episodes, workers) if on_ray else _results(job, episodes, workers)
     try:
         for i, record in results:
             done[i] = record
             bar.update(1)
-            bar.set_postfix(
+            bar.set_postfix(  # this call's episodes so far
                 success=f"{sum(r.success for r in done.values()) / len(done):.2f}",
                 spl=f"{sum(r.spl for r in done.values()) / len(done):.3f}",
             )
     finally:
-        bar.close()
+        if own:
+            bar.close()
     return [done[i] for i in range(len(episodes))]
 
 

@@ -15,6 +15,7 @@ from sim_runner.commands.common import positive_int
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.metrics import summarise
 from sim_runner.report import format_tables, merge_runs, read_records, scene_top_down, write_run
+from sim_runner.report_terminal import closing_lines
 
 NAME = "report"
 HELP = "merge run folders into one report, or compare two"
@@ -80,9 +81,11 @@ def run(args: argparse.Namespace) -> int:
     # Records read from a CSV have no path to draw.
     drawable = all(r.scene_id.startswith("embedded/") and r.path_xy for r in records)
     top_down = scene_top_down(EmbeddedEnv()) if records and drawable else None
-    write_run(args.out, records, config, top_down=top_down)
-    print(format_tables(summarise(records), config))
-    print(f"\n{len(records)} records from {len(args.runs)} runs; report folder: {args.out}")
+    files = write_run(args.out, records, config, top_down=top_down)
+    summary = {**summarise(records), "config": config}
+    *methods, where = closing_lines(summary, args.out, files, folder="report folder")
+    print(format_tables(summary))
+    print("\n".join([*methods, f"{where}; {len(records)} records from {len(args.runs)} runs"]))
     return 0
 
 

@@ -69,6 +69,7 @@ def two_methods(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Path
     )
     assert done.returncode == 0, done.stderr[-3000:]
     (out / "eval.stderr").write_text(done.stderr)
+    (out / "eval.stdout").write_text(done.stdout)
     return out
 
 
@@ -88,6 +89,23 @@ def test_run_folder_and_tables(two_methods: Path) -> None:
     assert summary["config"]["success"]["max_steps"] == BUDGET
     tables = (two_methods / "tables.md").read_text()
     assert "vlv" in tables and "topological_exploration" in tables and "±" in tables
+
+
+def test_eval_closes_with_a_line_per_method_and_one_progress_bar(two_methods: Path) -> None:
+    summary = json.loads((two_methods / "summary.json").read_text())
+    *_, vlv, topological, folder = (two_methods / "eval.stdout").read_text().splitlines()
+    for line, method in ((vlv, "vlv"), (topological, "topological_exploration")):
+        block = summary["stops"]["oracle"][method]
+        spl = block["spl"]["overall"]
+        assert line.split()[0] == method
+        assert f"SPL {spl['mean']:.3f} ± {spl['se']:.3f}, " in line
+        assert f", {block['n']} episodes, " in line
+    assert set(summary["config"]["method_wall_s"]) == {"vlv", "topological_exploration"}
+    assert folder.startswith(f"run folder: {two_methods} (plots: spl_by_difficulty.png, ")
+    # One bar over both methods' episodes (tqdm redraws it in place: each state has the total).
+    stderr = (two_methods / "eval.stderr").read_text()
+    totals = set(re.findall(r"\| *\d+/(\d+) \[[^]]*ep/s", stderr))
+    assert totals == {"8"}, totals
 
 
 def test_view_prints_the_first_episodes_live_view_for_each_method(

@@ -366,6 +366,12 @@ def test_tables_warn_only_when_records_of_the_earlier_measure_are_mixed_in() -> 
 
     new = record(shortest_m=2.5, goal_distance_m=3.5)
     legacy = record(episode_id="ep1", goal_distance_m=None)
-    for fmt in (format_markdown, format_tables):
-        assert LEGACY_L_NOTE not in fmt(summarise([new]))
-        assert LEGACY_L_NOTE in fmt(summarise([new, legacy]))
+    for fmt in (format_markdown, format_tables):  # the terminal's lines wrap at 100 columns
+        assert LEGACY_L_NOTE not in " ".join(fmt(summarise([new])).split())
+        assert LEGACY_L_NOTE in " ".join(fmt(summarise([new, legacy])).split())
+
+
+def test_one_value_has_a_mean_and_a_dash_for_its_error() -> None:
+    assert MeanSE.of([0.5]).format() == "0.500 ± —"
+    assert MeanSE.of([]).format() == "—"
+    assert MeanSE.of([0.5, 0.5]).format() == "0.500 ± 0.000"  # two equal values: truly 0

@@ -7,6 +7,7 @@ import dataclasses
 import gzip
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -216,7 +217,8 @@ def test_format_tables_has_a_row_per_method(run: dict, records: list[EpisodeReco
     lines = text.splitlines()
     for method in METHODS:
         rows = [line for line in lines if line.startswith(method + " ")]
-        assert sum("±" in row for row in rows) == 4
+        # SPL and success by difficulty (4 cells) and by class (5), whichever part holds them.
+        assert sum(row.count("±") for row in rows) == 2 * 4 + 2 * 5
     header = next(line for line in lines if line.startswith("Method") and "Easy" in line)
     assert header.split() == ["Method", "Episodes", "Easy", "Medium", "Hard", "Overall"]
     # summary.json works too, the split read from its config.
@@ -305,3 +307,71 @@ def test_a_broken_csv_or_folder_is_named(tmp_path: Path, records: list[EpisodeRe
         read_csv(path)
     with pytest.raises(FileNotFoundError, match="is it a run folder"):
         read_records(tmp_path / "nothing-here")
+
+
+def test_a_one_episode_bin_shows_a_dash_for_its_error(
+    tmp_path: Path, records: list[EpisodeRecord]
+) -> None:
+    # vlv keeps one hard episode: its hard cell has a mean and no standard error.
+    hard = [r for r in records if r.method == "vlv" and r.difficulty == "hard"]
+    one = [r for r in records if r.method != "vlv" or r.difficulty != "hard"] + hard[:1]
+    files = write_run(tmp_path, one, CONFIG)
+    terminal = format_tables(summarise(one)).splitlines()
+    markdown = files[TABLES_MD].read_text("utf-8").splitlines()
+    header = next(line for line in terminal if line.startswith("Method") and "Hard" in line)
+    vlv = next(line for line in terminal if line.startswith("vlv "))
+    hard_cell = vlv[: header.index("Hard") + len("Hard")].rsplit("  ", 1)[1].strip()
+    assert hard_cell == f"{hard[0].spl:.3f} ± —"
+    md_row = next(line for line in markdown if line.startswith("| vlv |")).split(" | ")
+    assert md_row[4] == f"{hard[0].spl:.3f} ± —"
+    # SPL's and success's hard cell; the classes keep 4 or more episodes each.
+    assert sum(line.startswith("vlv ") and "± —" in line for line in terminal) == 2
+    assert sum(line.startswith("| vlv |") and "± —" in line for line in markdown) == 2
+
+
+def test_printed_tables_fit_100_columns(records: list[EpisodeRecord]) -> None:
+    # Many timing stages and a long method label: the widest tables a run prints.
+    stages = [f"stage_{k}_of_the_robot_loop" for k in range(9)]
+    wide = [
+        dataclasses.replace(
+            r,
+            method=f"{r.method}+wrong-category@paint-swap",
+            timings_s={s: 0.001 * k for k, s in enumerate(stages)},
+        )
+        for r in records
+    ]
+    text = format_tables(summarise(wide), CONFIG)
+    assert max(map(len, text.splitlines())) <= 100
+    for stage in stages:  # every column is still there, in some part of its table
+        assert f"{stage} time (s)" in text
+    assert "Mean per episode (continued)" in text
+
+
+def test_the_closing_lines_say_what_summary_json_says(
+    tmp_path: Path, records: list[EpisodeRecord]
+) -> None:
+    from sim_runner.report_terminal import closing_lines
+
+    config = {**CONFIG, "method_wall_s": {"vlv": 42.0, "detection_seeker": 750.0}, "wall_s": 800}
+    files = write_run(tmp_path, records, config, top_down=lambda s: house())
+    summary = json.loads(files[SUMMARY_JSON].read_text("utf-8"))
+    *lines, last = closing_lines(summary, tmp_path, files)
+    assert len(lines) == len(METHODS)
+    figures = re.compile(
+        r"(\S+) +SPL ([\d.]+) ± ([\d.]+), success ([\d.]+) ± ([\d.]+), (\d+) episodes, (.+)$"
+    )
+    took = {}
+    for line in lines:
+        assert len(line) <= 100
+        method, spl_, spl_se, success, success_se, n, took[method] = figures.match(line).groups()
+        block = summary["stops"]["oracle"][method]
+        assert float(spl_) == round(block["spl"]["overall"]["mean"], 3)
+        assert float(spl_se) == round(block["spl"]["overall"]["se"], 3)
+        assert float(success) == round(block["success"]["overall"]["mean"], 3)
+        assert float(success_se) == round(block["success"]["overall"]["se"], 3)
+        assert int(n) == block["n"] == len([r for r in records if r.method == method])
+    assert took == {"vlv": "42 s", "detection_seeker": "12.5 min"}
+    assert last.startswith(f"run folder: {tmp_path} (plots: ")
+    for name in (SPL_PNG, SUCCESS_PNG, TRAJECTORIES_PNG):
+        assert name in last and (tmp_path / name).is_file()
+    assert last.endswith(f"; {len(records)} episode records in 13.3 min")
