@@ -206,10 +206,8 @@ def _run_group(
         )
     checkpoint = options.strong_checkpoint if strong else options.checkpoint
     server = options.strong_server if strong else options.server
-    with (
-        server_url(options, run.out, checkpoint, server, workers) as url,
-        contextlib.ExitStack() as extra,
-    ):
+    main = server_url(options, run.out, checkpoint, server, workers)
+    with main as url, contextlib.ExitStack() as extra:  # one line: the harness runs on 3.9
         with Client(url) as c:
             info = c.model()
         runs.model = runs.model if strong and runs.model is not None else info

@@ -235,12 +235,13 @@ def test_the_learning_commands_say_what_they_need(harness: tuple[Path, Path]) ->
         check=False,
     )
     assert done.returncode == 0  # --help of the stand-in parser
-    done = subprocess.run(
-        [str(vpython), "-m", "sim_runner", "train"],
-        cwd=code,
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert done.returncode == 2
-    assert "needs the full project" in done.stderr
+    for options in ([], ["--tours", "data/tours", "--out", "x"]):  # options change nothing
+        done = subprocess.run(
+            [str(vpython), "-m", "sim_runner", "train", *options],
+            cwd=code,
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        assert done.returncode == 2
+        assert "needs the full project" in done.stderr and "pip install -e ." in done.stderr
