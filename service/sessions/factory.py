@@ -24,7 +24,8 @@ def open_store(settings: Settings) -> SessionStore:
             from service.sessions.redis_store import RedisSessionStore
         except ImportError as exc:  # redis-py is the optional extra "redis"
             raise ValueError(
-                f"VLV_SESSION_STORE={where!r} needs redis-py: pip install 'vlv-nav[redis]' ({exc})"
+                f"VLV_SESSION_STORE={where!r} needs redis-py: pip install 'redis>=5.0', or from "
+                f"the repository root pip install -e '.[redis]' ({exc})"
             ) from exc
         return RedisSessionStore.from_url(
             where,
