@@ -58,6 +58,7 @@ from sim_runner.learning.videos.measures import (
     cut_distance,
     cut_histogram,
 )
+from sim_runner.learning.videos.y4m import y4m_claim
 
 #: The walking speed and step length the default rate assumes: 1 m/s / 0.25 m = 4 frames/s.
 WALKING_SPEED_M_S = 1.0
@@ -168,11 +169,11 @@ def require_av() -> Any:
 
 def _open(path: Path) -> Any:
     av = require_av()
-
     try:
         container = av.open(str(path))
     except (av.error.FFmpegError, OSError, UnicodeDecodeError) as exc:
-        raise VideoError(f"{path}: not a readable video ({exc})") from exc
+        why = y4m_claim(path) or exc  # FFmpeg refuses huge Y4M frames with EBUSY, no size named
+        raise VideoError(f"{path}: not a readable video ({why})") from exc
     if not container.streams.video:
         container.close()
         raise VideoError(f"{path}: has no video stream")

@@ -226,3 +226,20 @@ def test_a_segment_is_split_at_its_longest_and_a_short_one_dropped() -> None:
     # 0-2 and 3-5 (split at 3 frames), 6 alone (short), 7 alone (short), 8-9.
     assert got == [(0, 0), (1, 0), (2, 0), (3, 1), (4, 1), (5, 1), (8, 2), (9, 2)]
     assert (segments.confirmed, segments.kept, segments.dropped) == (3, 8, 2)
+
+
+def test_a_y4m_claiming_huge_frames_is_skipped_naming_its_claim(tmp_path: Path) -> None:
+    """FFmpeg refuses a Y4M header of 100000x100000 with EBUSY ('Device or resource busy');
+    the skip names what the header claims instead."""
+    from sim_runner.learning.videos.read import VideoError, probe
+
+    path = tmp_path / "huge.y4m"
+    path.write_bytes(b"YUV4MPEG2 W100000 H100000 F25:1 Ip A1:1 C420jpeg\nFRAME\n" + bytes(64))
+    with pytest.raises(VideoError, match="its Y4M header claims 100000x100000 frames") as err:
+        probe(path)
+    assert "busy" not in str(err.value)
+    other = tmp_path / "noise.mp4"
+    other.write_bytes(bytes(64))
+    with pytest.raises(VideoError, match="not a readable video") as err:
+        probe(other)
+    assert "Y4M" not in str(err.value)
