@@ -3,8 +3,10 @@
 The page at ``GET /v1/sessions/{id}/view`` draws it: the map (a small grey image), the graph's
 nodes and edges, every direction with its score and the three terms of that score (value,
 detection, spatial), the agent's pose and trail, the last short-term goals and the path the
-planner finds to them from the pose, and the session's status. Everything is in world metres
-and radians, with world +y up; the page does the drawing.
+planner finds to them from the pose, the session's status, counters (calls, distance
+travelled, times) and what the robot saw at its newest node: its 12 images as small JPEG
+thumbnails. Everything is in world metres and radians, with world +y up; the page does the
+drawing.
 """
 
 from __future__ import annotations
@@ -83,8 +85,39 @@ def planned_path(state: SessionState) -> tuple[list[list[float]], str | None]:
     return path.path_xy.tolist(), None
 
 
-def live_view(state: SessionState, session_id: str, version: str) -> dict[str, Any]:
-    """The live view's data of one session (the ``LiveView`` schema), map image included."""
+def travelled_m(trail: np.ndarray) -> float:
+    """The length of the trail: straight lines between the poses reported, in order."""
+    if len(trail) < 2:
+        return 0.0
+    return float(np.hypot(*np.diff(trail, axis=0).T).sum())
+
+
+def panorama(state: SessionState) -> dict[str, Any] | None:
+    """The newest node: its 12 values and detector scores, and its images' thumbnails (base64
+    JPEG, direction 0 first; none when the robot sent values, not images); None before the
+    first node."""
+    g = state.graph
+    node = len(g) - 1
+    if node < 0:
+        return None
+    thumbnails = state.thumbnails if state.thumbnails_node == node else []
+    return {
+        "node": node,
+        "values": g.values[node].tolist(),
+        "detections": g.detections[node].tolist(),
+        "jpegs": [b64encode(t) for t in thumbnails],
+    }
+
+
+def live_view(
+    state: SessionState,
+    session_id: str,
+    version: str,
+    created: float | None = None,
+    last_used: float | None = None,
+) -> dict[str, Any]:
+    """The live view's data of one session (the ``LiveView`` schema), map image included;
+    created and last_used: the store's times of the session (Unix seconds), when known."""
     g, cfg = state.graph, state.config
     terms, distances = state.current_terms()
     scores = g.scores(cfg.weights(), distances)
@@ -118,6 +151,10 @@ def live_view(state: SessionState, session_id: str, version: str) -> dict[str, A
         "lambdas": list(cfg.lambdas),
         "calls": state.calls,
         "pops": state.pops,
+        "travelled_m": travelled_m(state.visited_xy),
+        "created": created,
+        "last_used": last_used,
+        "panorama": panorama(state),
         "heap_size": g.heap_size,
         "nodes": [
             {

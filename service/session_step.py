@@ -5,8 +5,8 @@ The web layer validates the request and hands it over as a :class:`GoalCall`, wi
 :class:`StepLimits` it may cost; :func:`step_session` does the work in order and says where
 the time went:
 
-1. decode the map and the panorama's images (on a worker thread: PNG and JPEG decoding is CPU
-   work);
+1. decode the map and the panorama's images, and make the images' small thumbnails that the
+   live view shows (on a worker thread: PNG and JPEG decoding is CPU work);
 2. score the images with the value model (every class: the session picks its own category's
    column of the model's class list), or take the robot's own panorama values;
 3. under the session's lock: load its state, check the node cap, step the high-level policy and
@@ -26,6 +26,7 @@ import numpy as np
 
 from client.grid import OccupancyGrid
 from client.wire import decode_images
+from service.pictures.thumbnails import panorama_thumbnails
 from service.policy import Decision, Detection, SessionState
 from service.policy.high_level import Feedback
 from service.sessions.store import SessionStore
@@ -106,7 +107,7 @@ async def step_session(
     if call.images is not None and value_model is not None:
         admission = value_model.batcher.admit(len(call.images), deadline)  # before decoding
     t0 = time.perf_counter()
-    grid, images = await asyncio.to_thread(_decode, call, limits)
+    grid, images, thumbnails = await asyncio.to_thread(_decode, call, limits)
     t1 = time.perf_counter()
     all_values = None  # (12, classes) from the model, or (12, 1) given by the robot
     classes = None  # the columns of all_values: the model's classes, or None for the robot's
@@ -128,6 +129,7 @@ async def step_session(
             all_values,
             classes,
             limits.max_nodes,
+            thumbnails,
         )
         await store.save(session_id, new_bytes)
     t3 = time.perf_counter()
@@ -137,14 +139,14 @@ async def step_session(
 
 def _decode(
     call: GoalCall, limits: StepLimits
-) -> tuple[OccupancyGrid | None, list[np.ndarray] | None]:
+) -> tuple[OccupancyGrid | None, list[np.ndarray] | None, list[bytes]]:
     grid = call.map.decode(limits.max_grid_cells) if call.map is not None else None
-    images = None
-    if call.images is not None:
-        images = decode_images(
-            call.images, max_side=limits.max_image_side, max_pixels=limits.max_request_pixels
-        )
-    return grid, images
+    if call.images is None:
+        return grid, None, []
+    images = decode_images(
+        call.images, max_side=limits.max_image_side, max_pixels=limits.max_request_pixels
+    )
+    return grid, images, panorama_thumbnails(images)
 
 
 def _advance(
@@ -154,9 +156,11 @@ def _advance(
     all_values: np.ndarray | None,
     classes: Sequence[str] | None,
     max_nodes: int,
+    thumbnails: Sequence[bytes] = (),
 ) -> tuple[Decision, SessionState, bytes]:
     """Load, step and re-serialise the session (on a worker thread). classes: all_values'
-    columns (the model's class list), or None where the robot gave its category's values."""
+    columns (the model's class list), or None where the robot gave its category's values;
+    thumbnails: the panorama's, kept with the node it adds."""
     state = SessionState.from_bytes(state_bytes)
     if all_values is not None and len(state.graph) >= max_nodes:
         raise NodeLimitReached(len(state.graph), max_nodes)
@@ -170,5 +174,6 @@ def _advance(
         detections=call.detections,
         grid=grid,
         feedback=call.feedback,
+        thumbnails=thumbnails,
     )
     return decision, state, state.to_bytes()

@@ -40,6 +40,8 @@ MAX_VALUE = 1e6
 Coordinate = Annotated[FiniteFloat, Field(ge=-MAX_COORD_M, le=MAX_COORD_M)]
 Heading = Annotated[FiniteFloat, Field(ge=-MAX_HEADING_RAD, le=MAX_HEADING_RAD)]
 Resolution = Annotated[FiniteFloat, Field(ge=MIN_RESOLUTION_M, le=MAX_RESOLUTION_M)]
+#: Base64 text (the standard alphabet, padded): all a thumbnail's text may hold.
+BASE64_PATTERN = r"^[A-Za-z0-9+/]*={0,2}$"
 Point = Annotated[list[Coordinate], Field(min_length=2, max_length=2, examples=[[1.0, 2.0]])]
 
 
@@ -436,6 +438,16 @@ class LiveMap(BaseModel):
     image: LiveMapImage | None = Field(description="null when map_version named this map")
 
 
+class LivePanorama(BaseModel):
+    node: int = Field(description="the newest node, whose panorama this is")
+    values: list[float] = Field(description="the value of each of its 12 images for the class")
+    detections: list[float] = Field(description="the detector's best score in each image")
+    jpegs: list[Annotated[str, Field(pattern=BASE64_PATTERN)]] = Field(
+        description="base64 JPEG thumbnails of its 12 images, direction 0 first (at most 64 "
+        "pixels a side); empty when the robot sent values instead of images"
+    )
+
+
 class LiveView(BaseModel):
     session_id: str
     version: str = Field(description="the ETag: changes whenever the session does")
@@ -445,6 +457,10 @@ class LiveView(BaseModel):
     lambdas: list[float]
     calls: int
     pops: int
+    travelled_m: float = Field(description="length of the trail: the poses reported, in order")
+    created: float | None = Field(description="Unix time the session was created, seconds")
+    last_used: float | None = Field(description="Unix time of its last call, seconds")
+    panorama: LivePanorama | None = Field(description="what the robot saw at its newest node")
     heap_size: int
     nodes: list[LiveNode]
     edges: list[list[int]]

@@ -156,6 +156,9 @@ class SessionState:
     last_popped_node: int = -1
     last: Decision | None = None
     rng: np.random.Generator | None = None
+    #: JPEG thumbnails of the newest node's panorama images (none when the robot sent values)
+    thumbnails: list[bytes] = field(default_factory=list)
+    thumbnails_node: int = -1
 
     def __post_init__(self) -> None:
         if self.rng is None:
@@ -223,11 +226,13 @@ class SessionState:
         detections: Sequence[Sequence[Detection]] | None = None,
         grid: OccupancyGrid | None = None,
         feedback: Feedback | None = None,
+        thumbnails: Sequence[bytes] = (),
     ) -> Decision:
         """One next_goal call: maybe add a node and stop; else pop a direction and return goals.
 
         panorama_values: (12,) f(I, c) of the images facing heading + i * 2pi/12, given at a
-        semantic-reasoning location; detections: 12 lists, one per image.
+        semantic-reasoning location; detections: 12 lists, one per image; thumbnails: the
+        images' small JPEGs, kept (replacing the last node's) for the live view.
         """
         if panorama_values is not None:
             panorama_values = np.asarray(panorama_values, np.float64).reshape(-1)
@@ -245,6 +250,7 @@ class SessionState:
             node = self.graph.add_node(
                 self.pose[:2], self.pose[2], panorama_values, max_scores(det, cfg.category), parent
             )
+            self.thumbnails, self.thumbnails_node = list(thumbnails), node
             if self.status == "exhausted":
                 self.status = "active"
             hit = should_stop(det, cfg.category, cfg.stop_distance_m, cfg.stop_score_threshold)
@@ -316,6 +322,7 @@ class SessionState:
             "calls": self.calls,
             "pops": self.pops,
             "last_popped_node": self.last_popped_node,
+            "thumbnails_node": self.thumbnails_node,
             "last": None if self.last is None else {**self.last.to_dict(), "goals_xy": None},
             "rng": self.rng.bit_generator.state,  # type: ignore[union-attr]
             "grid": None
@@ -332,6 +339,8 @@ class SessionState:
             "parent": g.parent,
             "visited_xy": self.visited_xy,
             "last_goals_xy": self.last.goals_xy if self.last is not None else np.zeros((0, 2)),
+            "thumbnails": np.frombuffer(b"".join(self.thumbnails), np.uint8),
+            "thumbnail_sizes": np.array([len(t) for t in self.thumbnails], np.int64),
         }
         if self.grid is not None:
             arrays["grid"] = self.grid.data
@@ -381,6 +390,7 @@ class SessionState:
                 last = Decision(**{**meta["last"], "goals_xy": z["last_goals_xy"]})
             rng = np.random.default_rng()
             rng.bit_generator.state = meta["rng"]
+            thumbnails = _unpack(z["thumbnails"], z["thumbnail_sizes"]) if "thumbnails" in z else []
             return cls(
                 config=SessionConfig(**c),
                 graph=graph,
@@ -393,7 +403,16 @@ class SessionState:
                 last_popped_node=meta["last_popped_node"],
                 last=last,
                 rng=rng,
+                thumbnails=thumbnails,
+                thumbnails_node=meta.get("thumbnails_node", -1),
             )
+
+
+def _unpack(data: np.ndarray, sizes: np.ndarray) -> list[bytes]:
+    """The byte strings that to_bytes joined into data, of these sizes."""
+    ends = np.cumsum(sizes)
+    blob = data.tobytes()
+    return [blob[end - size : end] for size, end in zip(sizes.tolist(), ends.tolist(), strict=True)]
 
 
 class _Feasibility:

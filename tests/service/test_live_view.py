@@ -9,7 +9,9 @@ another host.
 from __future__ import annotations
 
 import base64
+import io
 import re
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -18,12 +20,13 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from client import OccupancyGrid, encode_grid
+from client import OccupancyGrid, encode_grid, encode_image
 from client.vocabulary import DIRECTIONS
 from service.api.routes import view as view_routes
 from service.app import create_app
 from service.config import Settings
 from service.live_view import live_view, map_image
+from service.pictures.thumbnails import THUMBNAIL_SIDE_PX, panorama_thumbnails
 from service.policy import SessionConfig, SessionState
 from service.policy.high_level import Decision
 
@@ -156,6 +159,81 @@ def test_live_carries_the_graph_scores_terms_path_and_map(c: TestClient) -> None
     assert png[70, 70] not in (png[0, 0], png[10, 10])  # unknown is its own grey
 
 
+def photos(seed: int, shape: tuple[int, int] = (120, 160)) -> list[np.ndarray]:
+    """12 textured RGB images, each its own, as a camera might send."""
+    rng = np.random.default_rng(seed)
+    base = cv2.resize(rng.integers(0, 255, (12, 16, 3), np.uint8), shape[::-1])
+    return [np.roll(base, 10 * i, axis=1) for i in range(DIRECTIONS)]
+
+
+def jpeg(text: str) -> np.ndarray:
+    raw = base64.b64decode(text)
+    assert raw[:2] == b"\xff\xd8"  # a JPEG, as the page's data:image/jpeg address says
+    return cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
+
+
+def test_live_shows_the_newest_panoramas_thumbnails_values_and_counters(c: TestClient) -> None:
+    deadline = time.monotonic() + 60
+    while c.get("/readyz").status_code != 200:  # the images need the value model
+        assert time.monotonic() < deadline, "the model did not load"
+        time.sleep(0.05)
+    sid = create(c, "viewer-a")
+    images = photos(1)
+    body = {"pose": POSE, "panorama": {"images": [encode_image(i) for i in images]}}
+    r = c.post(f"/v1/sessions/{sid}/next_goal", json=body, headers=auth("viewer-a"))
+    assert r.status_code == 200, r.text
+    view = live(c, sid, "viewer-a").json()
+    pano = view["panorama"]
+    assert pano["node"] == 0 and len(pano["jpegs"]) == DIRECTIONS
+    session = c.get(f"/v1/sessions/{sid}", headers=auth("viewer-a")).json()
+    assert pano["values"] == session["nodes"][0]["values"]
+    assert pano["detections"] == session["nodes"][0]["detections"]
+    for text, image in zip(pano["jpegs"], images, strict=True):
+        small = jpeg(text)[:, :, ::-1]
+        assert small.shape == (48, 64, 3)  # the longer side at THUMBNAIL_SIDE_PX
+        like = cv2.resize(image, (64, 48), interpolation=cv2.INTER_AREA)
+        assert np.abs(small.astype(int) - like).mean() < 12  # the image itself, made small
+    assert view["travelled_m"] == 0.0
+    assert view["created"] <= view["last_used"]
+    moved = {"pose": {**POSE, "x": 0.3}, "panorama": panorama(9)}  # values, no images
+    c.post(f"/v1/sessions/{sid}/next_goal", json=moved, headers=auth("viewer-a"))
+    moved["pose"]["y"] = 0.4
+    c.post(f"/v1/sessions/{sid}/next_goal", json={"pose": moved["pose"]}, headers=auth("viewer-a"))
+    view = live(c, sid, "viewer-a").json()
+    assert view["panorama"]["node"] == 1 and view["panorama"]["jpegs"] == []  # not node 0's
+    assert view["panorama"]["values"] == panorama(9)["values"]
+    assert view["travelled_m"] == pytest.approx(0.7)
+    assert view["calls"] == 3 and view["last_used"] > view["created"]
+
+
+def test_the_thumbnails_are_small_kept_for_the_newest_node_only_and_round_trip() -> None:
+    state = SessionState(SessionConfig.create("bed"))
+    plain = SessionState(SessionConfig.create("bed"))
+    grown = []
+    for n in range(4):
+        thumbs = panorama_thumbnails(photos(n, (480, 640)))
+        assert all(len(t) < 3000 for t in thumbs)
+        values = np.linspace(0, 1, DIRECTIONS)
+        state.step((0.5 * n, 0.0, 0.0), panorama_values=values, grid=room_grid(), thumbnails=thumbs)
+        plain.step((0.5 * n, 0.0, 0.0), panorama_values=values, grid=room_grid())
+        grown.append(len(state.to_bytes()) - len(plain.to_bytes()))
+    assert max(grown) < DIRECTIONS * 3000 and max(grown) - min(grown) < 3000  # no per-node growth
+    back = SessionState.from_bytes(state.to_bytes())
+    assert back.thumbnails == thumbs and back.thumbnails_node == 3
+    assert jpeg(base64.b64encode(thumbs[0]).decode()).shape == (48, THUMBNAIL_SIDE_PX, 3)
+
+
+def test_a_session_stored_before_thumbnails_still_loads() -> None:
+    state = SessionState(SessionConfig.create("bed"))
+    state.step((0.0, 0.0, 0.0), panorama_values=np.linspace(0, 1, DIRECTIONS))
+    with np.load(io.BytesIO(state.to_bytes())) as z:
+        arrays = {k: z[k] for k in z.files if not k.startswith("thumbnail")}
+    out = io.BytesIO()
+    np.savez(out, **arrays)
+    old = SessionState.from_bytes(out.getvalue())
+    assert old.thumbnails == [] and live_view(old, "s", "v")["panorama"]["jpegs"] == []
+
+
 def test_polls_get_304_until_the_session_changes(c: TestClient) -> None:
     sid = create(c, "viewer-a")
     step(c, sid, "viewer-a", 0.0, 3)
@@ -178,7 +256,7 @@ def test_a_view_is_drawn_once_per_change_however_often_it_is_polled(
     drawn = []
 
     def counting(*args: Any) -> dict:  # the real drawing, counted
-        drawn.append(args[1])
+        drawn.append(args[1].session_id)
         return real(*args)
 
     real = view_routes._live

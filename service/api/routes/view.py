@@ -27,6 +27,7 @@ from service.api.session_access import change_token, check_owner
 from service.errors import error_responses
 from service.live_view import live_view
 from service.policy import SessionState
+from service.sessions import SessionInfo
 
 router = APIRouter(tags=["view"])
 #: The pages: open, so the document gives them no security requirement (see install_view).
@@ -79,13 +80,14 @@ async def live(
     view = cache.get(session_id, changed)
     if view is None:  # drawn once per change, however often (or tag-less) the polls come
         raw = await store.peek(session_id)
-        view = await asyncio.to_thread(_live, raw, session_id)
+        view = await asyncio.to_thread(_live, raw, info)
         cache.put(session_id, changed, view)
     return JSONResponse(_for_caller(view, etag, map_version), headers=headers)
 
 
-def _live(raw: bytes, session_id: str) -> dict:
-    view = live_view(SessionState.from_bytes(raw), session_id, version="")
+def _live(raw: bytes, info: SessionInfo) -> dict:
+    state = SessionState.from_bytes(raw)
+    view = live_view(state, info.session_id, "", created=info.created, last_used=info.last_used)
     return LiveView.model_validate(view).model_dump(mode="json")
 
 

@@ -56,7 +56,8 @@ function askForKey() {
   });
 }
 
-// GET a JSON resource: {status, etag, body} (body null for 304 and errors' envelopes parsed).
+// GET a JSON resource: {status, etag, body, serverNow} (body null for 304, errors' envelopes
+// parsed; serverNow: the server's clock from the Date header, in Unix seconds, else this one's).
 async function getJson(url, etag) {
   const headers = { Accept: "application/json", ...authHeaders() };
   if (etag) headers["If-None-Match"] = etag;
@@ -65,7 +66,35 @@ async function getJson(url, etag) {
   if (response.status !== 304) {
     try { body = await response.json(); } catch (e) { body = null; }
   }
-  return { status: response.status, etag: response.headers.get("ETag"), body };
+  const date = Date.parse(response.headers.get("Date") || "");
+  const serverNow = (Number.isFinite(date) ? date : Date.now()) / 1000;
+  return { status: response.status, etag: response.headers.get("ETag"), body, serverNow };
+}
+
+// "1 session", "3 sessions".
+const plural = (n, word) => `${n} ${word}${n === 1 ? "" : "s"}`;
+
+// A duration for a person: "42 s", "3 min 05 s", "2 h 07 min".
+function duration(seconds) {
+  const s = Math.max(0, Math.round(seconds));
+  const pad = (v) => String(v).padStart(2, "0");
+  if (s < 60) return `${s} s`;
+  if (s < 3600) return `${Math.floor(s / 60)} min ${pad(s % 60)} s`;
+  return `${Math.floor(s / 3600)} h ${pad(Math.floor((s % 3600) / 60))} min`;
+}
+
+// A session's short name: the class it looks for and the start of its id.
+const shortId = (id) => id.slice(0, 8);
+
+// A table row of text cells (never markup: session data is shown as text only).
+function textRow(cells) {
+  const tr = document.createElement("tr");
+  cells.forEach((text) => {
+    const td = document.createElement("td");
+    td.textContent = String(text);
+    tr.appendChild(td);
+  });
+  return tr;
 }
 
 function setConnection(text, isError) {

@@ -3,6 +3,24 @@
 
 const viewOf = (id) => `/v1/sessions/${encodeURIComponent(id)}/view`;
 
+// One session's row: its short id (linked), class, status, steps, nodes, method, age and the
+// time since its last call, all as text.
+function sessionRow(s, now) {
+  const tr = textRow([s.category, s.status, s.calls, s.nodes, s.method,
+    duration(now - s.created), s.calls ? duration(now - s.last_used) + " ago" : "-"]);
+  tr.dataset.sessionId = s.session_id;
+  tr.cells[1].className = "status-" + s.status;
+  const link = document.createElement("a");
+  link.href = viewOf(s.session_id);
+  link.textContent = shortId(s.session_id);
+  link.title = s.session_id;
+  const first = document.createElement("td");
+  first.className = "mono";
+  first.appendChild(link);
+  tr.prepend(first);
+  return tr;
+}
+
 async function refresh() {
   const r = await getJson("/v1/sessions?limit=200");
   if (r.status === 401) {
@@ -14,28 +32,15 @@ async function refresh() {
     setConnection(errorText(r), true);
     return 3000;
   }
-  const body = document.querySelector("#sessions tbody");
-  body.replaceChildren(...r.body.sessions.map((s) => {
-    const tr = document.createElement("tr");
-    tr.dataset.sessionId = s.session_id;
-    const link = document.createElement("a");
-    link.href = viewOf(s.session_id);
-    link.textContent = s.session_id.slice(0, 12) + "...";
-    const first = document.createElement("td");
-    first.appendChild(link);
-    tr.appendChild(first);
-    [s.category, s.method, s.status, s.nodes, s.calls,
-      new Date(s.last_used * 1000).toLocaleTimeString()].forEach((text) => {
-      const td = document.createElement("td");
-      td.textContent = String(text);
-      tr.appendChild(td);
-    });
-    return tr;
-  }));
-  const newest = r.body.sessions.find((s) => s.status === "active");
+  const { sessions, count } = r.body;
+  document.querySelector("#sessions tbody").replaceChildren(
+    ...sessions.map((s) => sessionRow(s, r.serverNow)));
+  const newest = sessions.find((s) => s.status === "active");
   const follow = document.getElementById("follow");
   follow.href = newest ? viewOf(newest.session_id) + "#follow" : "#";
-  setConnection(`${r.body.count} sessions, updated at ${new Date().toLocaleTimeString()}`);
+  const shown = sessions.length < count ? `, the ${sessions.length} most recent shown` : "";
+  const what = count ? plural(count, "session") + shown : "no sessions yet";
+  setConnection(`${what}; updated at ${new Date().toLocaleTimeString()}`);
   return 2000;
 }
 

@@ -25,7 +25,8 @@ let mapImage = null;
 let mapPixelM = 0; // metres per pixel of mapImage
 let shownId = "";
 
-document.getElementById("session-id").textContent = sessionId;
+document.getElementById("session-id").textContent = shortId(sessionId);
+document.getElementById("session-id").title = sessionId;
 
 function loadImage(image) {
   const img = new Image();
@@ -100,12 +101,8 @@ function draw(view) {
   line(view.pose && view.path.length ? view.path : [], COLORS.goal, 2.5);
   view.goals.forEach((g) => dot(g, 3, COLORS.goal));
 
-  ctx.font = "11px sans-serif";
-  view.nodes.forEach((n) => {
-    dot(n.xy, 4.5, COLORS.node);
-    ctx.fillStyle = COLORS.node;
-    ctx.fillText(String(n.id), X(n.xy[0]) + 6, Y(n.xy[1]) - 6);
-  });
+  view.nodes.forEach((n) => dot(n.xy, 4.5, COLORS.node));
+  labelNodes(view, X, Y);
 
   if (view.pose) {
     const [x, y, h] = view.pose;
@@ -114,21 +111,74 @@ function draw(view) {
     line([[x, y], [x + HEADING_M * Math.cos(h), y + HEADING_M * Math.sin(h)]], COLORS.agent, 2.5);
   }
 
-  ctx.fillStyle = "#1e1e1e"; ctx.font = "bold 13px sans-serif";
-  ctx.fillText(`${view.category} | ${view.method} | ${view.nodes.length} nodes | ${view.status}`, 8, 18);
   document.getElementById("node-count").textContent = String(view.nodes.length);
+}
+
+// Where a node's number may go, around its dot (pixels from the centre to the text's
+// bottom-left corner), tried in turn; a label that fits nowhere is left out.
+const LABEL_SPOTS = [[6, -5], [6, 15], [-6, -5], [-6, 15], [8, 5], [-8, 5], [-3, -8], [-3, 19],
+  [12, -11], [12, 21], [-12, -11], [-12, 21]];
+const LABEL_PX = 12;
+
+const overlaps = (a, b) => a.x < b.x + b.w && b.x < a.x + a.w && a.y < b.y + b.h && b.y < a.y + a.h;
+
+// Numbers the nodes without overlap: the newest node and the last answer's first, then newest
+// first; each label goes to the first free spot around its dot (clear of every dot and label
+// placed), or is left out. The boxes drawn are kept in the canvas's data-labels.
+function labelNodes(view, X, Y) {
+  const placed = view.nodes.map((n) => ({ x: X(n.xy[0]) - 5, y: Y(n.xy[1]) - 5, w: 10, h: 10 }));
+  const dots = placed.length;
+  const first = new Set([view.nodes.length - 1, view.last ? view.last.node : -1]);
+  const order = [...view.nodes].reverse().sort((a, b) => first.has(b.id) - first.has(a.id));
+  ctx.font = `${LABEL_PX}px sans-serif`;
+  ctx.lineJoin = "round";
+  const drawn = [];
+  order.forEach((n) => {
+    const text = String(n.id), w = ctx.measureText(text).width;
+    const cx = X(n.xy[0]), cy = Y(n.xy[1]);
+    for (const [dx, dy] of LABEL_SPOTS) {
+      const x = dx >= 0 ? cx + dx : cx + dx - w;
+      const box = { x, y: cy + dy - LABEL_PX + 2, w, h: LABEL_PX };
+      if (placed.some((other) => overlaps(box, other))) continue;
+      ctx.strokeStyle = "#ffffff"; ctx.lineWidth = 3; ctx.strokeText(text, x, cy + dy);
+      ctx.fillStyle = COLORS.node; ctx.fillText(text, x, cy + dy);
+      placed.push(box);
+      drawn.push({ id: n.id, ...box });
+      break;
+    }
+  });
+  canvas.dataset.labels = JSON.stringify(drawn);
+  canvas.dataset.dots = String(dots);
 }
 
 const fixed = (v, digits = 3) => (v === null || v === undefined ? "-" : Number(v).toFixed(digits));
 
-function panel(view) {
+const STATUS_NOTES = {
+  active: "searching",
+  stopped: "Policy Stop: the class is in sight",
+  exhausted: "no open direction left",
+};
+
+// The title (the class and the start of the id) and the counters above the picture.
+function counters(view) {
+  const name = `${view.category} \u00b7 ${shortId(sessionId)}`;
+  document.getElementById("title").textContent = view.category;
+  document.title = `${name} \u00b7 live view`;
   const status = document.getElementById("status");
   status.textContent = view.status;
-  status.className = "status-" + view.status;
+  status.className = "value status-" + view.status;
+  document.getElementById("status-note").textContent = STATUS_NOTES[view.status] || "";
   document.getElementById("category").textContent = view.category;
+  document.getElementById("steps").textContent = String(view.calls);
+  const elapsed = view.created !== null && view.last_used !== null
+    ? duration(view.last_used - view.created) : "-";
+  document.getElementById("elapsed").textContent = elapsed;
+  document.getElementById("travelled").textContent = `${view.travelled_m.toFixed(1)} m`;
+}
+
+function panel(view) {
   document.getElementById("method").textContent = view.method;
   document.getElementById("lambdas").textContent = view.lambdas.map((v) => fixed(v, 2)).join(", ");
-  document.getElementById("calls").textContent = String(view.calls);
   document.getElementById("heap-size").textContent = String(view.heap_size);
   const last = view.last;
   document.getElementById("last").textContent = !last ? "-"
@@ -145,14 +195,9 @@ function panel(view) {
     .sort((a, b) => b.score - a.score).slice(0, 30);
   const body = document.querySelector("#directions tbody");
   body.replaceChildren(...rows.map((d) => {
-    const tr = document.createElement("tr");
+    const tr = textRow([d.node, d.direction, fixed(d.score), fixed(d.value), fixed(d.detection),
+      fixed(d.spatial), fixed(d.distance_m, 2)]);
     tr.dataset.node = d.node; tr.dataset.direction = d.direction; tr.dataset.score = d.score;
-    [d.node, d.direction, fixed(d.score), fixed(d.value), fixed(d.detection), fixed(d.spatial),
-      fixed(d.distance_m, 2)].forEach((text) => {
-      const td = document.createElement("td");
-      td.textContent = String(text);
-      tr.appendChild(td);
-    });
     return tr;
   }));
 }
@@ -186,6 +231,8 @@ async function poll() {
     etag = r.etag;
     shownId = sessionId;
     draw(view);
+    counters(view);
+    drawPanorama(view);
     panel(view);
     document.body.dataset.version = view.version;
     document.body.dataset.calls = String(view.calls);
