@@ -188,7 +188,7 @@ def test_the_page_follows_a_session_as_a_robot_advances_it(
         assert len(np.unique(pictures.reshape(-1, 3), axis=0)) > 500  # photographs, not blanks
         keep_small(img, os.environ.get("VLV_LIVE_VIEW_SCREENSHOT"))
 
-        check_index(browser, keyed_server.url, sid)
+        check_index(browser, keyed_server.url, sid, tmp_path)
         check_markup_as_text(browser, keyed_server.url)
 
         robot.delete_session(sid)
@@ -230,10 +230,11 @@ return row && {
 """
 
 
-def check_index(browser: Any, url: str, sid: str) -> None:
+def check_index(browser: Any, url: str, sid: str, tmp_path: Path) -> None:
     """The index lists the session by its short id with its class, status, steps and age."""
     browser.get(f"{url}/v1/view")  # the key stays in this tab
     index = wait_until("the session in the index", lambda: browser.execute_script(INDEX_JS, sid))
+    assert browser.save_screenshot(str(tmp_path / "index.png"))
     row = dict(zip(index["head"], index["cells"], strict=True))
     assert row["session"] == sid[:8] and row["looking for"] == "bed"
     assert (row["status"], row["steps"], row["nodes"]) == ("active", str(CALLS), str(CALLS))

@@ -118,7 +118,7 @@ function draw(view) {
 // bottom-left corner), tried in turn; a label that fits nowhere is left out.
 const LABEL_SPOTS = [[6, -5], [6, 15], [-6, -5], [-6, 15], [8, 5], [-8, 5], [-3, -8], [-3, 19],
   [12, -11], [12, 21], [-12, -11], [-12, 21]];
-const LABEL_PX = 12;
+const LABEL_PX = 13;
 
 const overlaps = (a, b) => a.x < b.x + b.w && b.x < a.x + a.w && a.y < b.y + b.h && b.y < a.y + a.h;
 
@@ -130,7 +130,7 @@ function labelNodes(view, X, Y) {
   const dots = placed.length;
   const first = new Set([view.nodes.length - 1, view.last ? view.last.node : -1]);
   const order = [...view.nodes].reverse().sort((a, b) => first.has(b.id) - first.has(a.id));
-  ctx.font = `${LABEL_PX}px sans-serif`;
+  ctx.font = `bold ${LABEL_PX}px sans-serif`;
   ctx.lineJoin = "round";
   const drawn = [];
   order.forEach((n) => {
