@@ -71,6 +71,9 @@ async function getJson(url, etag) {
   return { status: response.status, etag: response.headers.get("ETag"), body, serverNow };
 }
 
+// A number with this many digits, or a dash for none.
+const fixed = (v, digits = 3) => (v === null || v === undefined ? "-" : Number(v).toFixed(digits));
+
 // "1 session", "3 sessions".
 const plural = (n, word) => `${n} ${word}${n === 1 ? "" : "s"}`;
 

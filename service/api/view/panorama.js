@@ -5,10 +5,6 @@
 
 const BASE64 = /^[A-Za-z0-9+/]*={0,2}$/;
 
-function fixedOrDash(v, digits) {
-  return v === null || v === undefined ? "-" : Number(v).toFixed(digits);
-}
-
 // The direction of the panorama's node that the last answer chose (a goal) or stopped at, and
 // what it did there: {direction, action} or null.
 function chosenHere(view, node) {
@@ -44,8 +40,8 @@ function figure(pano, d, heading, open, chosen) {
   const caption = document.createElement("figcaption");
   const lines = [
     `${d} \u00b7 ${Math.round(((heading * 180) / Math.PI % 360 + 360) % 360)}\u00b0`,
-    `value ${fixedOrDash(value, 3)}`,
-    `det ${fixedOrDash(det, 2)}`,
+    `value ${fixed(value, 3)}`,
+    `det ${fixed(det, 2)}`,
     fig.classList.contains("chosen") ? "goal" : fig.classList.contains("found") ? "target seen"
       : open ? "" : "taken",
   ];

@@ -151,7 +151,6 @@ function labelNodes(view, X, Y) {
   canvas.dataset.dots = String(dots);
 }
 
-const fixed = (v, digits = 3) => (v === null || v === undefined ? "-" : Number(v).toFixed(digits));
 
 const STATUS_NOTES = {
   active: "searching",
