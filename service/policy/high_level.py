@@ -29,6 +29,7 @@ from client.grid import OccupancyGrid
 from client.vocabulary import CATEGORIES, DIRECTIONS
 from service.planning import distance_field, traversible_mask
 from service.policy.calibration import StopDistances
+from service.policy.state_thumbnails import thumbnail_arrays, thumbnails_from
 from service.policy.stopping import (
     DEFAULT_STOP_DISTANCES_M,
     STOP_SCORE_THRESHOLD,
@@ -156,8 +157,7 @@ class SessionState:
     last_popped_node: int = -1
     last: Decision | None = None
     rng: np.random.Generator | None = None
-    #: JPEG thumbnails of the newest node's panorama images (none when the robot sent values)
-    thumbnails: list[bytes] = field(default_factory=list)
+    thumbnails: list[bytes] = field(default_factory=list)  # JPEGs of thumbnails_node's images
     thumbnails_node: int = -1
 
     def __post_init__(self) -> None:
@@ -231,8 +231,8 @@ class SessionState:
         """One next_goal call: maybe add a node and stop; else pop a direction and return goals.
 
         panorama_values: (12,) f(I, c) of the images facing heading + i * 2pi/12, given at a
-        semantic-reasoning location; detections: 12 lists, one per image; thumbnails: the
-        images' small JPEGs, kept (replacing the last node's) for the live view.
+        semantic-reasoning location; detections: 12 lists, one per image; thumbnails: their
+        small JPEGs, kept for the live view (the newest node's only).
         """
         if panorama_values is not None:
             panorama_values = np.asarray(panorama_values, np.float64).reshape(-1)
@@ -322,7 +322,6 @@ class SessionState:
             "calls": self.calls,
             "pops": self.pops,
             "last_popped_node": self.last_popped_node,
-            "thumbnails_node": self.thumbnails_node,
             "last": None if self.last is None else {**self.last.to_dict(), "goals_xy": None},
             "rng": self.rng.bit_generator.state,  # type: ignore[union-attr]
             "grid": None
@@ -339,8 +338,7 @@ class SessionState:
             "parent": g.parent,
             "visited_xy": self.visited_xy,
             "last_goals_xy": self.last.goals_xy if self.last is not None else np.zeros((0, 2)),
-            "thumbnails": np.frombuffer(b"".join(self.thumbnails), np.uint8),
-            "thumbnail_sizes": np.array([len(t) for t in self.thumbnails], np.int64),
+            **thumbnail_arrays(self.thumbnails, self.thumbnails_node),
         }
         if self.grid is not None:
             arrays["grid"] = self.grid.data
@@ -390,7 +388,6 @@ class SessionState:
                 last = Decision(**{**meta["last"], "goals_xy": z["last_goals_xy"]})
             rng = np.random.default_rng()
             rng.bit_generator.state = meta["rng"]
-            thumbnails = _unpack(z["thumbnails"], z["thumbnail_sizes"]) if "thumbnails" in z else []
             return cls(
                 config=SessionConfig(**c),
                 graph=graph,
@@ -403,16 +400,8 @@ class SessionState:
                 last_popped_node=meta["last_popped_node"],
                 last=last,
                 rng=rng,
-                thumbnails=thumbnails,
-                thumbnails_node=meta.get("thumbnails_node", -1),
+                **thumbnails_from(z),
             )
-
-
-def _unpack(data: np.ndarray, sizes: np.ndarray) -> list[bytes]:
-    """The byte strings that to_bytes joined into data, of these sizes."""
-    ends = np.cumsum(sizes)
-    blob = data.tobytes()
-    return [blob[end - size : end] for size, end in zip(sizes.tolist(), ends.tolist(), strict=True)]
 
 
 class _Feasibility:

@@ -234,6 +234,30 @@ def test_a_session_stored_before_thumbnails_still_loads() -> None:
     assert old.thumbnails == [] and live_view(old, "s", "v")["panorama"]["jpegs"] == []
 
 
+@pytest.mark.parametrize(
+    "forged",
+    [
+        {"thumbnail_sizes": np.array([5, 5])},  # more than the bytes stored
+        {"thumbnail_sizes": np.array([-1, 3])},
+        {"thumbnail_sizes": np.ones(13, np.int64)},  # more images than a panorama has
+        {"thumbnails": np.array([0.5, 1.0])},  # not bytes
+        {"thumbnails_node": np.array([1, 2])},
+        {"thumbnails": np.frombuffer(b"<svg>", np.uint8), "thumbnail_sizes": np.array([5])},
+    ],
+)
+def test_forged_thumbnails_are_refused(forged: dict[str, np.ndarray]) -> None:
+    state = SessionState(SessionConfig.create("bed"))
+    thumbs = panorama_thumbnails(photos(0)[:1])
+    state.step((0.0, 0.0, 0.0), panorama_values=np.zeros(DIRECTIONS), thumbnails=thumbs)
+    with np.load(io.BytesIO(state.to_bytes())) as z:
+        arrays = {k: z[k] for k in z.files}
+    out = io.BytesIO()
+    np.savez(out, **{**arrays, **forged})
+    with pytest.raises(ValueError) as refused:  # StateUnreadable, where the store wraps it
+        SessionState.from_bytes(out.getvalue())
+    assert "thumbnail" in str(refused.value.__cause__ or refused.value)
+
+
 def test_polls_get_304_until_the_session_changes(c: TestClient) -> None:
     sid = create(c, "viewer-a")
     step(c, sid, "viewer-a", 0.0, 3)
