@@ -96,6 +96,14 @@ def shown(driver: Any) -> dict[str, Any]:
     return driver.execute_script(SHOWN_JS)
 
 
+#: Records what the page's content security policy blocks (an image, a style, a script).
+WATCH_CSP_JS = """
+window.cspViolations = [];
+document.addEventListener("securitypolicyviolation",
+  (e) => window.cspViolations.push(`${e.violatedDirective} ${e.blockedURI}`));
+"""
+
+
 def overlapping(boxes: list[dict[str, float]]) -> list[tuple[int, int]]:
     """The pairs of node labels whose boxes overlap."""
     return [
@@ -145,6 +153,7 @@ def test_the_page_follows_a_session_as_a_robot_advances_it(
         browser.get(f"{robot.view_url(sid)}#key={KEY}")
         wait_until("the empty session", lambda: shown(browser)["calls"] == "0")
         assert "key=" not in browser.current_url  # taken out of the address bar
+        browser.execute_script(WATCH_CSP_JS)  # before any thumbnail is drawn
         before = shown(browser)
         assert (before["nodes"], before["scores"]) == (0, [])
         for call in range(1, CALLS + 1):
@@ -166,6 +175,7 @@ def test_the_page_follows_a_session_as_a_robot_advances_it(
             before = now
             x, y = (float(v) for v in step.goals_xy[0])
 
+        assert browser.execute_script("return window.cspViolations") == []  # images allowed
         shot = tmp_path / "live_view.png"
         canvas = browser.find_element("id", "canvas")
         browser.set_window_size(1400, 1250)  # the whole page: counters, images, map

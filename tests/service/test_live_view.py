@@ -365,6 +365,8 @@ def test_the_pages_are_open_hold_no_data_and_load_only_from_this_server(
     assert "default-src 'none'" in csp and "connect-src 'self'" in csp
     assert page.headers["referrer-policy"] == "no-referrer"
     assert not re.search(r"https?://", page.text), "the page names another host"
+    assert not re.search(r"<script(?![^>]*\bsrc=)", page.text), "an inline script"
+    assert not re.search(r"\s(on\w+|style)\s*=", page.text), "an inline handler or style"
     for ref in references(page.text):
         if ref.startswith(("data:", "#")) or ref == "/v1/view":
             continue
