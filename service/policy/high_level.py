@@ -38,6 +38,7 @@ from service.policy.state_format import (
     reading,
     written_format,
 )
+from service.policy.state_thumbnails import thumbnail_arrays, thumbnails_from
 from service.policy.stopping import (
     DEFAULT_STOP_DISTANCES_M,
     STOP_SCORE_THRESHOLD,
@@ -164,6 +165,8 @@ class SessionState:
     last_popped_node: int = -1
     last: Decision | None = None
     rng: np.random.Generator | None = None
+    thumbnails: list[bytes] = field(default_factory=list)  # JPEGs of thumbnails_node's images
+    thumbnails_node: int = -1
 
     def __post_init__(self) -> None:
         if self.rng is None:
@@ -231,11 +234,13 @@ class SessionState:
         detections: Sequence[Sequence[Detection]] | None = None,
         grid: OccupancyGrid | None = None,
         feedback: Feedback | None = None,
+        thumbnails: Sequence[bytes] = (),
     ) -> Decision:
         """One next_goal call: maybe add a node and stop; else pop a direction and return goals.
 
         panorama_values: (12,) f(I, c) of the images facing heading + i * 2pi/12, given at a
-        semantic-reasoning location; detections: 12 lists, one per image.
+        semantic-reasoning location; detections: 12 lists, one per image; thumbnails: their
+        small JPEGs, kept for the live view (the newest node's only).
         """
         if panorama_values is not None:
             panorama_values = np.asarray(panorama_values, np.float64).reshape(-1)
@@ -253,6 +258,7 @@ class SessionState:
             node = self.graph.add_node(
                 self.pose[:2], self.pose[2], panorama_values, max_scores(det, cfg.category), parent
             )
+            self.thumbnails, self.thumbnails_node = list(thumbnails), node
             if self.status == "exhausted":
                 self.status = "active"
             hit = should_stop(det, cfg.category, cfg.stop_distance_m, cfg.stop_score_threshold)
@@ -340,6 +346,7 @@ class SessionState:
             "parent": g.parent,
             "visited_xy": self.visited_xy,
             "last_goals_xy": self.last.goals_xy if self.last is not None else np.zeros((0, 2)),
+            **thumbnail_arrays(self.thumbnails, self.thumbnails_node),
         }
         if self.grid is not None:
             arrays["grid"] = self.grid.data
@@ -411,6 +418,7 @@ class SessionState:
             last_popped_node=meta["last_popped_node"],
             last=last,
             rng=rng,
+            **thumbnails_from(z),
         )
 
 
