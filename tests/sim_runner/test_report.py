@@ -7,8 +7,11 @@ import dataclasses
 import gzip
 import json
 import math
+import re
+import statistics
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import cv2
@@ -168,14 +171,56 @@ def test_csv_has_one_flat_row_per_episode(run: dict, records: list[EpisodeRecord
     assert rows[0]["actions"].startswith("L") and rows[0]["actions"].endswith("S")
 
 
-def test_summary_json_equals_summarise(run: dict, records: list[EpisodeRecord]) -> None:
+def by_hand(
+    records: list[EpisodeRecord], method: str, metric: str, key: str
+) -> tuple[float, float, int]:
+    """(mean, standard error, n) of one method's `metric` over the records whose difficulty or
+    class is `key` ("overall": all of them), computed with the statistics module: an oracle
+    that shares no code with sim_runner.metrics. se = stdev / sqrt(n), 0 for a single value."""
+    values = [
+        float(getattr(r, metric))
+        for r in records
+        if r.method == method and key in ("overall", r.difficulty, r.category)
+    ]
+    n = len(values)
+    se = statistics.stdev(values) / math.sqrt(n) if n > 1 else 0.0
+    return statistics.fmean(values), se, n
+
+
+#: Every cell the tables show: (metric, key) with key a difficulty, a class or "overall".
+CELLS = [(m, k) for m in ("spl", "success") for k in (*DIFFICULTIES, "overall", *CATEGORIES)]
+
+
+def test_summary_json_holds_the_means_and_errors_by_hand(
+    run: dict, records: list[EpisodeRecord]
+) -> None:
     text = run[SUMMARY_JSON].read_text("utf-8")
     assert "NaN" not in text and "Infinity" not in text
     summary = json.loads(text)
-    expected = summarise(records)
-    for key, value in expected.items():
-        assert summary[key] == value
     assert summary["config"] == CONFIG
+    assert summary["n_episodes"] == len(records)
+    assert list(summary["stops"]) == ["oracle"]
+    for method in METHODS:
+        mine = [r for r in records if r.method == method]
+        got = summary["stops"]["oracle"][method]
+        assert got["n"] == len(mine) == 30
+        for metric, key in CELLS:
+            block = got[metric]
+            cell = (
+                block["overall"]
+                if key == "overall"
+                else block["by_difficulty" if key in DIFFICULTIES else "by_class"][key]
+            )
+            mean, se, n = by_hand(records, method, metric, key)
+            assert cell["n"] == n, (method, metric, key)
+            assert cell["mean"] == pytest.approx(mean, rel=1e-12, abs=1e-12), (method, metric, key)
+            assert cell["se"] == pytest.approx(se, rel=1e-9, abs=1e-12), (method, metric, key)
+        causes = Counter(r.failure_cause for r in mine if r.failure_cause)
+        assert got["failure_causes"] == dict(causes)
+        assert got["mean_steps"] == pytest.approx(statistics.fmean(r.steps for r in mine))
+        assert got["mean_travelled_m"] == pytest.approx(
+            statistics.fmean(r.travelled_m for r in mine)
+        )
     counts = summary["counts"]
     assert counts["records"] == len(records) == 2 * counts["episodes"]
     assert counts["scenes"] == 2
@@ -184,7 +229,25 @@ def test_summary_json_equals_summarise(run: dict, records: list[EpisodeRecord]) 
     assert sum(counts["outcomes"].values()) == len(records)
 
 
-def test_tables_md_has_the_papers_layout(run: dict) -> None:
+def expected_row(records: list[EpisodeRecord], method: str, metric: str, keys: list[str]) -> list:
+    """A metric table's row for a method as the tables must print it, from by_hand."""
+    cells = []
+    for key in keys:
+        mean, se, _ = by_hand(records, method, metric, key)
+        cells.append(f"{mean:.3f} ± {se:.3f}")
+    return [method, str(sum(r.method == method for r in records)), *cells]
+
+
+#: The four metric tables: (title, metric, the columns' keys).
+METRIC_TABLES = [
+    ("SPL by difficulty", "spl", [*DIFFICULTIES, "overall"]),
+    ("Success rate by difficulty", "success", [*DIFFICULTIES, "overall"]),
+    ("SPL by class", "spl", list(CATEGORIES)),
+    ("Success rate by class", "success", list(CATEGORIES)),
+]
+
+
+def test_tables_md_has_the_papers_layout(run: dict, records: list[EpisodeRecord]) -> None:
     md = run[TABLES_MD].read_text("utf-8")
     assert "'test'" in md and "Oracle Stop" in md and "30 episodes each" in md
     difficulty_header = "| Method | Episodes | Easy | Medium | Hard | Overall |"
@@ -193,12 +256,13 @@ def test_tables_md_has_the_papers_layout(run: dict) -> None:
     assert md.count(class_header) == 2
     for title in ("SPL by difficulty", "Success rate by difficulty", "SPL by class"):
         assert f"### {title}" in md
-    for method in METHODS:
-        rows = [line for line in md.splitlines() if line.startswith(f"| {method} |")]
-        # 4 metric tables of "±" cells, then failure causes and timings.
-        metric_rows = [row for row in rows if "±" in row]
-        assert len(metric_rows) == 4
-        assert all(row.count("±") in (4, 5) for row in metric_rows)
+    tables = {}  # title -> the rows under it, split into cells
+    for block in md.split("### ")[1:]:
+        title, *lines = block.splitlines()
+        tables[title] = [[c.strip() for c in line.strip("|").split("|")] for line in lines[3:]]
+    for title, metric, keys in METRIC_TABLES:
+        rows = [row for row in tables[title] if row != [""]]
+        assert rows == [expected_row(records, m, metric, keys) for m in METHODS], title
 
 
 def test_pngs_decode_with_a_sensible_size(run: dict) -> None:
@@ -214,9 +278,10 @@ def test_format_tables_has_a_row_per_method(run: dict, records: list[EpisodeReco
     text = format_tables(summarise(records), CONFIG)
     assert "'test'" in text and "Oracle Stop" in text
     lines = text.splitlines()
-    for method in METHODS:
-        rows = [line for line in lines if line.startswith(method + " ")]
-        assert sum("±" in row for row in rows) == 4
+    for title, metric, keys in METRIC_TABLES:
+        at = lines.index(title)
+        rows = [re.split(r"\s{2,}", line.strip()) for line in lines[at + 3 : at + 3 + len(METHODS)]]
+        assert rows == [expected_row(records, m, metric, keys) for m in METHODS], title
     header = next(line for line in lines if line.startswith("Method") and "Easy" in line)
     assert header.split() == ["Method", "Episodes", "Easy", "Medium", "Hard", "Overall"]
     # summary.json works too, the split read from its config.
