@@ -20,6 +20,7 @@ from __future__ import annotations
 import glob
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -43,8 +44,24 @@ def find_python(version: str) -> str | None:
     return None
 
 
+#: What pip writes when it cannot reach the package index (a connection refused, no DNS, no
+#: route, a proxy or TLS failure): the one case the test skips for. Anything else (a broken
+#: pyproject, a requirement that does not exist, a build failure) fails it.
+INDEX_UNREACHABLE = re.compile(
+    r"connection broken by|Failed to establish a new connection|NewConnectionError|"
+    r"Temporary failure in name resolution|Name or service not known|Network is unreachable|"
+    r"ConnectTimeoutError|Read timed out|ProxyError|SSLError|Could not fetch URL"
+)
+
+
+def index_unreachable(stderr: str) -> bool:
+    """Whether a failed pip install failed because the package index could not be reached."""
+    return INDEX_UNREACHABLE.search(stderr) is not None
+
+
 def pip_install(vpython: Path, cwd: Path, what: str, *args: str) -> None:
-    """pip install into a test venv from the package index; skips the test when it cannot."""
+    """pip install into a test venv from the package index; skips the test when the index
+    cannot be reached, fails it on any other pip failure."""
     done = subprocess.run(
         [str(vpython), "-m", "pip", "install", "-q", *args],
         cwd=cwd,
@@ -53,8 +70,29 @@ def pip_install(vpython: Path, cwd: Path, what: str, *args: str) -> None:
         timeout=900,
         check=False,
     )
-    if done.returncode != 0:
-        pytest.skip(f"could not install {what}: {done.stderr[-800:]}")
+    if done.returncode != 0 and index_unreachable(done.stderr):
+        pytest.skip(f"the package index cannot be reached to install {what}: {done.stderr[-800:]}")
+    assert done.returncode == 0, f"could not install {what}: {done.stderr[-3000:]}"
+
+
+def test_only_an_unreachable_index_is_a_reason_to_skip() -> None:
+    offline = (
+        "WARNING: Retrying (Retry(total=4, connect=None, read=None, redirect=None, status=None))"
+        " after connection broken by 'NewConnectionError('<pip._vendor.urllib3.connection."
+        "HTTPSConnection object at 0x7f3>: Failed to establish a new connection: [Errno -3]"
+        " Temporary failure in name resolution')': /simple/httpx/\n"
+        "ERROR: Could not find a version that satisfies the requirement httpx (from versions:"
+        " none)\nERROR: No matching distribution found for httpx\n"
+    )
+    assert index_unreachable(offline)
+    broken = [
+        "ERROR: Could not find a version that satisfies the requirement httpxx (from versions:"
+        " none)\nERROR: No matching distribution found for httpxx\n",
+        "ERROR: Invalid requirement: 'numpy>=>1': Expected end or semicolon\n",
+        "  error: subprocess-exited-with-error\n  × Getting requirements to build wheel did not"
+        " run successfully.\n",
+    ]
+    assert not any(index_unreachable(text) for text in broken)
 
 
 @pytest.fixture(scope="module")

@@ -25,7 +25,11 @@ GRID = OccupancyGrid(np.zeros((40, 40), np.int8), 0.05, (0.0, 0.0))
 VALUES = [0.1 * i for i in range(12)]
 
 
-def refused(c: httpx.Client, path: str, body: Any, status: int | None = None) -> dict:
+def refused(
+    c: httpx.Client, path: str, body: Any, status: int | None = None, code: str | None = None
+) -> dict:
+    """The error of a refused call: a 4xx (`status` if given) with the envelope (its code `code`
+    if given) within BUDGET_S, and the server still healthy after it."""
     t0 = time.perf_counter()
     r = c.post(path, json=body)
     took = time.perf_counter() - t0
@@ -35,6 +39,8 @@ def refused(c: httpx.Client, path: str, body: Any, status: int | None = None) ->
     assert took < BUDGET_S, f"{path} took {took:.1f} s"
     error = r.json()["error"]
     assert set(error) == {"code", "message", "details"} and error["code"].isupper()
+    if code is not None:
+        assert error["code"] == code, error
     assert c.get("/healthz").status_code == 200
     return error
 
@@ -48,7 +54,8 @@ def plan(**kw: Any) -> dict[str, Any]:
 def test_plan_resolutions_no_robot_means(base_url: str, resolution: float) -> None:
     with httpx.Client(base_url=base_url, timeout=30) as c:
         grid = {**encode_grid(GRID), "resolution_m": resolution}
-        refused(c, "/v1/plan", plan(map=grid, agent_radius_m=2.0), 422)
+        error = refused(c, "/v1/plan", plan(map=grid, agent_radius_m=2.0), 422, "VALIDATION_ERROR")
+    assert error["message"].startswith("map.resolution_m: "), error
 
 
 @pytest.mark.parametrize(
@@ -76,24 +83,30 @@ def test_plan_cell_sizes_are_bounded(base_url: str, resolution: float, options: 
 @pytest.mark.parametrize("x", [1.7e308, -1e200, 1e5, -10_001.0])
 def test_plan_coordinates_beyond_any_building(base_url: str, x: float) -> None:
     with httpx.Client(base_url=base_url, timeout=30) as c:
-        refused(c, "/v1/plan", plan(start={"x": x, "y": 0.5}), 422)
-        refused(c, "/v1/plan", plan(goal_xy=[1.0, x]), 422)
-        refused(c, "/v1/plan", plan(map={**encode_grid(GRID), "origin_xy": [x, 0.0]}), 422)
+        bodies = {
+            "start.": plan(start={"x": x, "y": 0.5}),
+            "goal_xy.1: ": plan(goal_xy=[1.0, x]),
+            "map.origin_xy.0: ": plan(map={**encode_grid(GRID), "origin_xy": [x, 0.0]}),
+        }
+        for field, body in bodies.items():
+            error = refused(c, "/v1/plan", body, 422, "VALIDATION_ERROR")
+            assert error["message"].startswith(field), error
 
 
 @pytest.mark.parametrize(
-    "options",
+    ("options", "code", "field"),
     [
-        {"map_resolution_m": 5e-324},
-        {"map_resolution_m": 1e-300},
-        {"map_resolution_m": 0.001, "agent_radius_m": 0.2},
-        {"lambdas": [1e300, 1.0, 1.0]},
-        {"lambdas": [1.0, -1e7, 1.0]},
+        ({"map_resolution_m": 5e-324}, "VALIDATION_ERROR", "map_resolution_m"),
+        ({"map_resolution_m": 1e-300}, "VALIDATION_ERROR", "map_resolution_m"),
+        ({"map_resolution_m": 0.001, "agent_radius_m": 0.2}, "RESOLUTION_TOO_FINE", "body"),
+        ({"lambdas": [1e300, 1.0, 1.0]}, "VALIDATION_ERROR", "lambdas.0"),
+        ({"lambdas": [1.0, -1e7, 1.0]}, "VALIDATION_ERROR", "lambdas.1"),
     ],
 )
-def test_session_options_are_bounded(base_url: str, options: dict) -> None:
+def test_session_options_are_bounded(base_url: str, options: dict, code: str, field: str) -> None:
     with httpx.Client(base_url=base_url, timeout=30) as c:
-        refused(c, "/v1/sessions", {"category": "bed", **options}, 422)
+        error = refused(c, "/v1/sessions", {"category": "bed", **options}, 422, code)
+    assert error["message"].startswith(f"{field}: "), error
 
 
 def snapshot(c: httpx.Client, sid: str) -> tuple[dict, bytes]:
@@ -149,8 +162,12 @@ def test_a_padded_jpeg_header_still_counts(base_url: str, fill: int) -> None:
     with httpx.Client(base_url=base_url, timeout=60) as c:
         error = refused(c, "/v1/value", {"images": [b64(big)]}, 413)
         assert error["code"] == "IMAGE_TOO_LARGE" and error["details"]["height"] == 6000
-        r = c.post("/v1/value", json={"images": [b64(small)]})  # padding alone is fine
-        assert r.status_code in (200, 503), r.text[:300]
+        # Padding alone is fine: the padded JPEG is valued as the same JPEG without it.
+        r = c.post("/v1/value", json={"images": [b64(small)]})
+        plain = c.post("/v1/value", json={"images": [b64(jpeg(64, 48))]})
+        assert (r.status_code, plain.status_code) == (200, 200), (r.text[:300], plain.text[:300])
+        assert len(r.json()["values"]) == 1
+        assert r.json()["values"] == plain.json()["values"]
 
 
 def test_an_image_whose_size_cannot_be_read_is_refused(base_url: str) -> None:

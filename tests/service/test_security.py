@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import re
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -120,7 +121,13 @@ def test_a_right_key_works_and_the_scheme_is_case_insensitive(c: TestClient) -> 
 
 def test_probes_metrics_and_docs_stay_open(c: TestClient) -> None:
     assert c.get("/healthz").status_code == 200
-    assert c.get("/readyz").status_code in (200, 503)
+    # Without a key /readyz answers as the probe (never 401): NOT_READY while the model loads
+    # in the background, then 200 "ready" (polled, with a deadline).
+    deadline = time.monotonic() + 60
+    while (r := c.get("/readyz")).status_code == 503 and time.monotonic() < deadline:
+        assert r.json()["error"]["code"] == "NOT_READY", r.text
+        time.sleep(0.05)
+    assert (r.status_code, r.json()) == (200, {"status": "ready"}), r.text
     assert c.get("/metrics").status_code == 200
     assert c.get("/openapi.json").status_code == 200
     assert c.get("/docs").status_code == 200

@@ -66,10 +66,11 @@ def test_refused_calls_leave_the_session_as_it_was() -> None:
             step_session(store, sid, GoalCall(pose=(0.0, 0.0, 0.0), feedback="reached"), LIMITS)
         )
     assert bad.value.code == "PANORAMA_REQUIRED"
-    with pytest.raises(WireError):
+    with pytest.raises(WireError) as broken:
         asyncio.run(
             step_session(store, sid, GoalCall(pose=(0.0, 0.0, 0.0), images=["%%"] * 12), LIMITS)
         )
+    assert broken.value.code == "INVALID_BASE64"
     assert asyncio.run(store.load(sid)) == before
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gzip
+
 import pytest
 
 from sim_runner.episodes import (
@@ -35,5 +37,5 @@ def test_episode_file_round_trip(tmp_path) -> None:
     back, meta = load_episodes(path)
     assert back == eps and meta == {"split": "test", "seed": 3}
     (tmp_path / "bad.json.gz").write_bytes(b"not gzip")
-    with pytest.raises(OSError):
+    with pytest.raises(gzip.BadGzipFile, match="Not a gzipped file"):
         load_episodes(tmp_path / "bad.json.gz")

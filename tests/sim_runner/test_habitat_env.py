@@ -275,7 +275,7 @@ def test_turns_and_stop(env: HabitatEnv) -> None:
     assert angle_diff(right.state.heading_rad, 0.0) < 1e-4
     stop = env.step("stop")
     assert stop.moved_m == 0.0 and not stop.collided and stop.state == right.state
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unknown action 'jump'"):
         env.step("jump")
 
 

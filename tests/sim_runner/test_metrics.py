@@ -98,10 +98,16 @@ def test_success_at_the_start_with_no_motion_is_one_not_nan() -> None:
 
 
 @pytest.mark.parametrize(
-    ("shortest", "travelled"), [(-1.0, 1.0), (1.0, -0.1), (math.nan, 1.0), (1.0, math.inf)]
+    ("shortest", "travelled", "name"),
+    [
+        (-1.0, 1.0, "shortest_m"),
+        (1.0, -0.1, "travelled_m"),
+        (math.nan, 1.0, "shortest_m"),
+        (1.0, math.inf, "travelled_m"),
+    ],
 )
-def test_spl_rejects_invalid_distances(shortest: float, travelled: float) -> None:
-    with pytest.raises(ValueError):
+def test_spl_rejects_invalid_distances(shortest: float, travelled: float, name: str) -> None:
+    with pytest.raises(ValueError, match=f"^{name} must be finite and >= 0"):
         spl(True, shortest, travelled)
 
 
@@ -118,10 +124,15 @@ def test_path_length_of_degenerate_paths_is_zero() -> None:
 
 
 @pytest.mark.parametrize(
-    "bad", [np.zeros((3, 3)), np.zeros(4), np.array([[0.0, 0.0], [np.nan, 1]])]
+    ("bad", "why"),
+    [
+        (np.zeros((3, 3)), r"shape \(T, 2\), got \(3, 3\)"),
+        (np.zeros(4), r"shape \(T, 2\), got \(4,\)"),
+        (np.array([[0.0, 0.0], [np.nan, 1]]), "must be finite"),
+    ],
 )
-def test_path_length_rejects_bad_shapes_and_values(bad: np.ndarray) -> None:
-    with pytest.raises(ValueError):
+def test_path_length_rejects_bad_shapes_and_values(bad: np.ndarray, why: str) -> None:
+    with pytest.raises(ValueError, match=why):
         path_length(bad)
 
 
@@ -145,7 +156,7 @@ def test_difficulty_boundaries(distance: float, expected: str) -> None:
 
 @pytest.mark.parametrize("bad", [-0.1, math.nan, math.inf])
 def test_difficulty_rejects_invalid_distances(bad: float) -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="distance must be finite and >= 0 m"):
         difficulty(bad)
 
 
@@ -210,20 +221,20 @@ def test_record_allows_an_unreachable_final_distance() -> None:
 
 
 @pytest.mark.parametrize(
-    "change",
+    ("change", "why"),
     [
-        {"difficulty": "hard"},  # 2 m is easy
-        {"spl": 0.5},  # S * l / max(l, p) is 1
-        {"outcome": "failure"},
-        {"failure_cause": "stopped_too_far"},  # a success has no cause
-        {"category": "sofa"},
-        {"stop": "auto"},
-        {"start": (0.0, 0.0)},
-        {"steps": -1},
+        ({"difficulty": "hard"}, r"difficulty 'hard' disagrees with the goal distance 2\.0"),
+        ({"spl": 0.5}, r"spl 0\.5 != S \* l / max\(l, p\) = 1\.0"),
+        ({"outcome": "failure"}, "outcome 'failure' disagrees with success"),
+        ({"failure_cause": "stopped_too_far"}, "a success has no failure_cause"),
+        ({"category": "sofa"}, "category 'sofa' not in"),
+        ({"stop": "auto"}, "stop 'auto' not in"),
+        ({"start": (0.0, 0.0)}, r"start must be \(x, y, heading_rad\)"),
+        ({"steps": -1}, "steps must be >= 0, got -1"),
     ],
 )
-def test_record_rejects_inconsistent_fields(change: dict) -> None:
-    with pytest.raises(ValueError):
+def test_record_rejects_inconsistent_fields(change: dict, why: str) -> None:
+    with pytest.raises(ValueError, match=r"^episode house0/ep0 \(vlv\): " + why):
         record(**change)
 
 

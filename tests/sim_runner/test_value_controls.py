@@ -45,5 +45,5 @@ def test_labels_round_trip() -> None:
     for control in VALUE_CONTROLS:
         assert parse_label(control_label(control)) == control
     assert parse_label("vlv") is None and parse_label("detection_seeker") is None
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unknown value control 'sideways'"):
         parse_label("vlv+sideways")

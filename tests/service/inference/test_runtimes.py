@@ -162,5 +162,7 @@ def test_load_runtime_returns_one_object_naming_the_network_and_its_runtime():
     assert isinstance(loaded, LoadedModel) and loaded.label == "untrained"
     assert loaded.runtime.name == "torch" and loaded.selection is None
     assert loaded.metadata is loaded.runtime.metadata and loaded.metadata.input_size == (32, 32)
+    # frozen: nothing is attached afterwards (the type alone is the contract: dataclasses raise
+    # FrozenInstanceError, an AttributeError, with a message of their own)
     with pytest.raises(AttributeError):
-        loaded.label = "other"  # frozen: nothing is attached afterwards
+        loaded.label = "other"

@@ -278,7 +278,7 @@ def test_traversible_mask_inflates_by_the_radius() -> None:
     grid = OccupancyGrid(data, RES)
     assert traversible_mask(grid, unknown="free")[0, 0]
     assert not traversible_mask(grid, unknown="occupied")[2, 0]
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unknown must be 'free' or 'occupied', got 'maybe'"):
         traversible_mask(grid, unknown="maybe")  # type: ignore[arg-type]
 
 
@@ -425,9 +425,9 @@ def test_many_goals_and_bad_options() -> None:
     to_goals = [sample_field(field, (y / RES, x / RES)) for x, y in goals]
     assert result.distance_m <= min(to_goals) + 2 * RES
     np.testing.assert_allclose(result.path_xy[-1], goals[result.goal_index])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="goal_tolerance_m must be finite and >= 0, got nan"):
         plan(grid, start, goals, goal_tolerance_m=float("nan"))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"heading_rad must be finite, got .*, inf"):
         plan(grid, start, goals, heading_rad=float("inf"))
 
 

@@ -368,5 +368,6 @@ def test_from_url_validates_its_arguments(redis_url: str) -> None:
         {"lock_wait_s": -1},
     ]
     for kwargs in bad:
-        with pytest.raises(ValueError):
+        (name,) = kwargs
+        with pytest.raises(ValueError, match=f"^{name} must"):
             RedisSessionStore.from_url(redis_url, **kwargs)

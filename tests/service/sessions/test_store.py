@@ -69,10 +69,11 @@ def test_session_not_found_carries_the_id() -> None:
 
 def test_is_a_session_store_and_validates_arguments() -> None:
     assert isinstance(make_store(), SessionStore)
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match="abstract"):
         SessionStore()  # type: ignore[abstract]
     for kwargs in ({"ttl_s": 0}, {"ttl_s": -1}, {"ttl_s": float("nan")}, {"max_sessions": 0}):
-        with pytest.raises(ValueError):
+        (name,) = kwargs
+        with pytest.raises(ValueError, match=f"^{name} must be"):
             InMemorySessionStore(**kwargs)
 
 

@@ -93,10 +93,10 @@ def test_store_keeps_its_own_immutable_copy(stores: Stores) -> None:
 def test_non_bytes_state_is_rejected(stores: Stores, bad: Any) -> None:
     async def body() -> None:
         store = stores.make()
-        with pytest.raises(TypeError):
+        with pytest.raises(TypeError, match=f"state must be bytes, got {type(bad).__name__}"):
             await store.create(bad)
         sid = await store.create(b"ok")
-        with pytest.raises(TypeError):
+        with pytest.raises(TypeError, match=f"state must be bytes, got {type(bad).__name__}"):
             await store.save(sid, bad)
         assert await store.load(sid) == b"ok"
         assert await store.count() == 1
@@ -123,9 +123,9 @@ def test_close_is_idempotent_and_later_calls_fail(stores: Stores) -> None:
         await store.close()
         await store.close()
         for call in (store.load(sid), store.count(), store.create(b"x"), store.ping()):
-            with pytest.raises(RuntimeError):
+            with pytest.raises(RuntimeError, match="session store is closed"):
                 await call
-        with pytest.raises(RuntimeError):
+        with pytest.raises(RuntimeError, match="session store is closed"):
             store.lock(sid)
 
     stores.run(body)

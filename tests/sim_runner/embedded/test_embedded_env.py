@@ -47,9 +47,9 @@ def test_is_a_nav_env_and_lists_disjoint_splits() -> None:
         for b in names[i + 1 :]:
             assert not (seeds[a] & seeds[b]), (a, b)
     assert len(_env(houses_per_split={"test": 3}).scenes("test")) == 3
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unknown split 'validation'"):
         env.scenes("validation")
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="not an embedded scene id: 'habitat/test/0001'"):
         env.load("habitat/test/0001")
 
 
@@ -67,9 +67,11 @@ def test_houses_addressed_by_seed() -> None:
     for bad in ("seeds:5:0", "seeds:-1:3", "seeds:a:3", "seeds:5", "seeds:5:3:1"):
         with pytest.raises(ValueError, match="seeds:START:COUNT"):
             env.scenes(bad)
-    for bad in ("embedded/seed/x", "embedded/seed/-4", "embedded/seed/4294967296"):
-        with pytest.raises(ValueError):
+    for bad in ("embedded/seed/x", "embedded/seed/-4"):
+        with pytest.raises(ValueError, match=f"not an embedded scene id: '{bad}'"):
             env.scene_seed(bad)
+    with pytest.raises(ValueError, match="house seed out of range"):
+        env.scene_seed("embedded/seed/4294967296")
 
 
 def test_split_option_takes_names_and_seed_ranges() -> None:
@@ -80,7 +82,7 @@ def test_split_option_takes_names_and_seed_ranges() -> None:
     assert split_arg("val") == "val"
     assert split_arg("seeds:7:2") == "seeds:7:2"
     for bad in ("validation", "seeds:7", "seeds:7:0"):
-        with pytest.raises(argparse.ArgumentTypeError):
+        with pytest.raises(argparse.ArgumentTypeError, match=f"got '{bad}'|split '{bad}'"):
             split_arg(bad)
 
 
@@ -140,11 +142,11 @@ def test_reset_rejects_a_start_inside_an_obstacle() -> None:
     house = House.empty_room(6.0, 6.0)
     house.add_object("bed", (2.0, 2.0, 4.0, 4.0))
     env = _env(house)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"start \(3\.000, 3\.000\) is not free"):
         env.reset(AgentState(3.0, 3.0, 0.0))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"start \(0\.100, 3\.000\) is not free"):
         env.reset(AgentState(0.1, 3.0, 0.0))  # the disk would reach into the wall
-    with pytest.raises(RuntimeError):
+    with pytest.raises(RuntimeError, match="not placed: call reset"):
         _env().step("move_forward")  # nothing loaded, nothing placed
 
 
@@ -182,7 +184,7 @@ def test_geodesic_is_the_straight_line_in_an_empty_room() -> None:
         straight = math.hypot(gx, gy) - reach
         assert env.geodesic_distance(xy, "toilet") == pytest.approx(straight, rel=0.02)
     assert env.geodesic_distance((1.0, 3.0), "bed") == math.inf  # none in the room
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unknown category 'sofa'"):
         env.geodesic_distance((1.0, 3.0), "sofa")
 
 

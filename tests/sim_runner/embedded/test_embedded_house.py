@@ -195,7 +195,7 @@ def test_split_seeds_are_disjoint() -> None:
     assert not (splits["test"] & splits["video"])
     assert not (splits["val"] & (splits["train"] | splits["test"] | splits["video"]))
     assert split_seeds("test", 3) == split_seeds("test", 5)[:3]
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unknown split 'validation'"):
         split_seeds("validation", 3)
 
 

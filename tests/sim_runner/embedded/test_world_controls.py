@@ -138,5 +138,5 @@ def test_labels_carry_the_world_control() -> None:
     assert world_label("detection_seeker", "paint-swap") == "detection_seeker@paint-swap"
     assert base_method(world_label("vlv+shuffled", "recolour-target")) == "vlv+shuffled"
     assert base_method("vlv") == "vlv"
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unknown world control 'sideways'"):
         base_method("vlv@sideways")

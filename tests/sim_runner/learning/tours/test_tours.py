@@ -99,7 +99,7 @@ def test_iter_rgb_and_rgb_give_the_frames_in_global_order(noisy: Path) -> None:
     assert frames.shape == (len(tours), VIEWS, 48, 48, 3)
     picks = [len(tours) - 1, 0, 40, int(tours.offsets[1])]
     assert np.array_equal(tours.rgb(picks), frames[picks])
-    with pytest.raises(IndexError):
+    with pytest.raises(IndexError, match=r"step indices must be in \[0, 192\), got \[192\]"):
         tours.rgb([len(tours)])
 
 

@@ -49,9 +49,16 @@ def test_dynamics_of_a_tiny_env() -> None:
         env.step(5, FORWARD)
 
 
-@pytest.mark.parametrize("sizes", [(0, 1, 2), (1, 0, 2), (1, 3, 3)])
-def test_env_rejects_bad_sizes(sizes: tuple[int, int, int]) -> None:
-    with pytest.raises(ValueError):
+@pytest.mark.parametrize(
+    ("sizes", "why"),
+    [
+        ((0, 1, 2), "n1 and k1 must be >= 1, got n1=0 k1=1"),
+        ((1, 0, 2), "n1 and k1 must be >= 1, got n1=1 k1=0"),
+        ((1, 3, 3), "k2 must be > k1, got k1=3 k2=3"),
+    ],
+)
+def test_env_rejects_bad_sizes(sizes: tuple[int, int, int], why: str) -> None:
+    with pytest.raises(ValueError, match=why):
         BranchingEnv(*sizes)
 
 
@@ -116,9 +123,9 @@ def test_demonstrations_branch_choice_follows_p_long() -> None:
     assert np.all(always_short.action[always_short.before == env.branch] == LEFT)
     many = demonstrations(env, 2000, p_long=P_LONG, seed=1)
     assert np.mean(many.action[many.before == env.branch] == RIGHT) == pytest.approx(0.8, abs=0.03)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="episodes must be >= 1, got 0"):
         demonstrations(env, 0, 0.5)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"p_long must be in \[0, 1\], got 1\.5"):
         demonstrations(env, 3, 1.5)
 
 
