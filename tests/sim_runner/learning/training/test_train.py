@@ -68,8 +68,14 @@ def test_pipeline_writes_a_trained_checkpoint_the_server_can_load(trained: Path)
 
 def test_pipeline_loss_falls_and_reports(trained: Path) -> None:
     report = json.loads((trained / "report.json").read_text())
-    acc = report["inverse"]["heldout_accuracy"]
-    assert acc is None or 0.0 <= acc <= 1.0
+    inverse = report["inverse"]
+    # Held-out pairs exist, and the accuracy is the share of them on the confusion's diagonal.
+    confusion = np.array(inverse["confusion"])
+    assert confusion.sum() == inverse["pairs"]["heldout"] > 0
+    assert confusion.sum(axis=1).tolist() == inverse["action_counts"]["heldout"]
+    assert inverse["heldout_accuracy"] == pytest.approx(np.trace(confusion) / confusion.sum())
+    # The pseudo-actions are the inverse model's, not the recorded ones: they disagree somewhere.
+    assert 0.0 < report["labels"]["report"]["action_agreement"] < 1.0
     assert report["labels"]["config"]["true_actions"] is False
     rows = [line.split(",") for line in (trained / "learning_curve.csv").read_text().split()]
     head, body = rows[0], np.array(rows[1:], dtype=float)
@@ -115,3 +121,11 @@ def test_true_actions_ablation_skips_the_inverse_model(
     assert "inverse" not in report
     assert report["labels"]["config"]["true_actions"] is True
     assert report["labels"]["config"]["true_rewards"] is True
+    # The labels are the ground truth: the recorded actions and the geodesic rewards.
+    labels = report["labels"]["report"]
+    assert labels["transitions"] > 0 and labels["action_agreement"] == 1.0
+    assert labels["reward_rate"] == labels["true_reward_rate"]
+    rewarded = [c for c, rate in labels["true_reward_rate"].items() if rate]
+    assert rewarded, labels["true_reward_rate"]  # some class is close on some tour
+    for c in rewarded:
+        assert labels["precision"][c] == labels["recall"][c] == 1.0, c
