@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import asyncio
+import base64
+import json
 import re
 from pathlib import Path
 
+import cv2
 import httpx
 import numpy as np
 import pytest
+import torch
 
 from client import AsyncClient, Client, encode_image
 from service.model import DEFAULT_CHECKPOINT
@@ -39,13 +43,17 @@ def test_health_ready_and_model(base_url: str) -> None:
     # The shipped default model (issue 5), made by `python -m sim_runner train`.
     assert info.trained is True
     assert Path(info.checkpoint) == DEFAULT_CHECKPOINT
-    assert info.input_size == (96, 96)
+    # What the shipped files say, read here without the server's readers.
+    shipped = torch.load(DEFAULT_CHECKPOINT, weights_only=True)["metadata"]
+    assert info.input_size == tuple(shipped["input_size"])
+    assert info.metadata["training"] == shipped["training"]
     assert info.metadata["training"]["supervision"] == "vlv"
     assert info.runtime == "torch"
     assert info.metadata["architecture"] == info.architecture
     # Its calibration ships beside it, and the client reads it back.
-    assert info.stop_distances["vlv"]["toilet"] == 1.15
-    assert info.stop_distances_source.endswith("stop_distances.json")
+    calibration = DEFAULT_CHECKPOINT.parent / "stop_distances.json"
+    assert info.stop_distances == json.loads(calibration.read_text())
+    assert Path(info.stop_distances_source) == calibration
 
 
 def test_values_one_finite_row_per_image_in_request_order(base_url: str) -> None:
@@ -72,8 +80,14 @@ def test_jpeg_and_data_url_inputs(base_url: str) -> None:
         data_url = c.value(["data:image/png;base64," + png]).values
         jpeg = c.value([encode_image(image, "jpeg", jpeg_quality=100)]).values
     np.testing.assert_allclose(plain, data_url, atol=1e-6)
-    assert np.isfinite(jpeg).all()
-    assert np.abs(jpeg - plain).max() < 0.5  # lossy, but the same picture
+    # The server values a JPEG as the pixels it decodes to: the same pixels sent as a PNG get
+    # the same values (decoded here with OpenCV, as the server does).
+    jpeg_bytes = base64.b64decode(encode_image(image, "jpeg", jpeg_quality=100))
+    decoded = cv2.imdecode(np.frombuffer(jpeg_bytes, np.uint8), cv2.IMREAD_COLOR)[:, :, ::-1]
+    assert np.abs(decoded.astype(int) - image).max() > 0  # lossy: the pixels changed
+    with Client(base_url) as c:
+        as_png = c.value([encode_image(np.ascontiguousarray(decoded), "png")]).values
+    np.testing.assert_allclose(jpeg, as_png, rtol=0, atol=1e-5)
 
 
 def test_64_concurrent_requests_are_batched(base_url: str) -> None:
