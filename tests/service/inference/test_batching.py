@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -13,19 +14,31 @@ from service.inference.batching import DeadlineMissed, DynamicBatcher, Overloade
 
 
 class Recorder:
-    """A predict function that returns row sums and records each call's batch size."""
+    """A predict function that returns row sums and records each call's batch size (when the
+    call starts) and when it ended. With a gate, each call waits for the gate to open: a test
+    holds a forward pass for as long as it needs, instead of sleeping past it."""
 
-    def __init__(self, delay_s: float = 0.0, fail_on: int | None = None) -> None:
+    def __init__(
+        self,
+        delay_s: float = 0.0,
+        fail_on: int | None = None,
+        gate: threading.Event | None = None,
+    ) -> None:
         self.sizes: list[int] = []
+        self.ended: list[float] = []
         self.threads: set[str] = set()
         self.delay_s = delay_s
         self.fail_on = fail_on
+        self.gate = gate
 
     def __call__(self, batch: np.ndarray) -> np.ndarray:
         self.sizes.append(len(batch))
         self.threads.add(threading.current_thread().name)
+        if self.gate is not None:
+            assert self.gate.wait(timeout=30), "the test never opened the gate"
         if self.delay_s:
             time.sleep(self.delay_s)
+        self.ended.append(time.monotonic())
         if self.fail_on is not None and (batch == self.fail_on).any():
             raise RuntimeError("forward failed")
         return batch.sum(axis=1, keepdims=True) * 2.0
@@ -33,6 +46,14 @@ class Recorder:
 
 def run(coro):
     return asyncio.run(coro)
+
+
+async def until(what: str, condition: Callable[[], bool], timeout_s: float = 10.0) -> None:
+    """Poll `condition` (every millisecond) until it holds; fail naming `what` after timeout_s."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"{what}: not within {timeout_s} s"
+        await asyncio.sleep(0.001)
 
 
 def test_concurrent_submits_are_merged_and_answered_in_order() -> None:
@@ -166,17 +187,18 @@ def test_on_idle_runs_once_per_idle_spell_on_the_worker_thread() -> None:
             idle_after_s=0.1,
         )
         await b.start()
-        await asyncio.sleep(0.3)
+        await asyncio.sleep(0.3)  # waiting longer only gives it more chances to be wrong
         assert idle == []  # never before a first forward pass
-        t0 = time.monotonic()
         await b.submit(np.ones((2, 3), np.float32))
-        await asyncio.sleep(0.05)
-        assert idle == []  # not yet idle long enough
-        await asyncio.sleep(0.4)
+        await until("the first idle call", lambda: len(idle) == 1)
+        # Not before idle_after_s of idleness: the pass's own end is the reference, so a slow
+        # machine can only make the gap longer.
+        assert idle[0][0] - rec.ended[0] >= 0.1
+        await asyncio.sleep(0.4)  # four more idle_after_s
         assert len(idle) == 1  # once per idle spell, not every idle_after_s
-        assert idle[0][0] - t0 >= 0.1
         await b.submit(np.ones((1, 3), np.float32))  # busy again: one more after it
-        await asyncio.sleep(0.3)
+        await until("the second idle call", lambda: len(idle) == 2)
+        assert idle[1][0] - rec.ended[1] >= 0.1
         await b.stop()
 
     run(main())
@@ -221,22 +243,22 @@ def test_a_full_queue_refuses_at_once_and_says_when_to_retry() -> None:
 
 
 def test_a_caller_that_leaves_takes_its_images_out_of_the_queue() -> None:
-    rec = Recorder(delay_s=0.1)
+    gate = threading.Event()
+    rec = Recorder(gate=gate)
     depths: list[int] = []
 
     async def body() -> None:
         b = DynamicBatcher(rec, max_batch_size=2, max_wait_s=0.0, on_queue=depths.append)
         await b.start()
         first = asyncio.ensure_future(b.submit(np.ones((2, 2), np.float32)))
-        await asyncio.sleep(0.02)  # the first is in its forward pass
+        await until("the first request's pass", lambda: rec.sizes == [2])  # held at the gate
         gone = asyncio.ensure_future(b.submit(np.full((6, 2), 7.0, np.float32)))
-        await asyncio.sleep(0.01)
+        await until("the second request queued", lambda: depths and depths[-1] == 6)
         gone.cancel()
-        await asyncio.sleep(0.01)
-        assert depths[-1] == 0  # its three chunks left the queue unrun
+        await until("the queue emptied", lambda: depths[-1] == 0)  # its chunks left unrun
+        gate.set()
         await first
-        await asyncio.sleep(0.15)
-        await b.stop()
+        await b.stop()  # stop finishes queued work: chunks left behind would run now
 
     run(body())
     assert rec.sizes == [2]  # only the first request ever ran
@@ -290,8 +312,10 @@ def test_admission_learns_how_much_longer_requests_take_than_the_queue_alone() -
         outcome = []
         for b in (fresh, taught):
             idle = await admitted(b, 0.15)
+            calls = len(rec.sizes)
             running = asyncio.ensure_future(b.submit(np.ones((1, 2), np.float32)))
-            await asyncio.sleep(0.01)  # in its pass: about 0.04 s left, then 0.05 s for one
+            # In its pass (about 0.05 s left at most), then 0.05 s for one more.
+            await until("the pass started", lambda calls=calls: len(rec.sizes) > calls)
             outcome.append((idle, await admitted(b, 0.15)))
             await running
             await b.stop()
