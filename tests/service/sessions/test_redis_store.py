@@ -83,18 +83,20 @@ def test_info_times_come_from_the_redis_clock(redis_stores: Stores) -> None:
 
 def test_the_ttl_lives_in_redis(redis_stores: Stores) -> None:
     async def body() -> None:
-        store = redis_stores.make(ttl_s=0.3)
+        store = redis_stores.make(ttl_s=2.0)
         sid = await store.create(b"s", owner="o")
         key = f"{redis_stores.prefix}s:{sid}"
         with sync_client(redis_stores) as client:
-            assert 0 < client.pttl(key) <= 300
-            await asyncio.sleep(0.15)
-            assert client.pttl(key) <= 200
+            assert 0 < client.pttl(key) <= 2000
+            await asyncio.sleep(1.0)  # a slower machine only lowers the TTL left further
+            assert client.pttl(key) <= 1000
             await store.load(sid)
-            assert client.pttl(key) > 200  # refreshed by the load
-            await asyncio.sleep(0.5)
-            # Redis forgot the session, and the sets that counted it expire with it.
-            assert client.exists(key) == 0
+            assert client.pttl(key) > 1000  # refreshed by the load (a second of margin)
+            # Redis forgets the session (polled), and the sets that counted it expire with it.
+            deadline = time.monotonic() + 10
+            while client.exists(key):
+                assert time.monotonic() < deadline, "Redis never expired the session"
+                await asyncio.sleep(0.02)
         with pytest.raises(SessionNotFound):
             await store.save(sid, b"late")
         assert redis_stores.keys() == []

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import re
+import time
 from typing import Any
 
 import pytest
@@ -207,14 +208,21 @@ def test_list_is_newest_use_first_of_one_owner_or_all_and_bounded(stores: Stores
 
 def test_list_leaves_out_expired_sessions(stores: Stores) -> None:
     async def body() -> None:
-        store = stores.make(ttl_s=0.5)
+        store = stores.make(ttl_s=2.0)
         old = await store.create(b"old", owner="x")
-        await asyncio.sleep(0.3)
+        await asyncio.sleep(1.0)
         new = await store.create(b"new", owner="x")
-        await asyncio.sleep(0.35)  # old idle 0.65 s: gone; new idle 0.35 s: live
+        born = time.monotonic()
+        # Polled until old (idle 2 s) is gone: then new has been idle about 1 s, a second short
+        # of its TTL, however slow the machine was before.
+        deadline = time.monotonic() + 10
+        while len(await store.list("x")) == 2:
+            assert time.monotonic() < deadline, "the old session never expired"
+            await asyncio.sleep(0.02)
         assert [i.session_id for i in await store.list("x")] == [new]
         assert [i.session_id for i in await store.list()] == [new]
         assert old not in {i.session_id for i in await store.list()}
+        assert time.monotonic() - born < 2.0  # the checks ran while new was live
 
     stores.run(body)
 
