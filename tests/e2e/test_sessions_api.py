@@ -381,16 +381,23 @@ def test_one_session_hammered_concurrently_stays_consistent(base_url: str) -> No
 
 
 def test_eviction_and_ttl_over_http(tmp_path) -> None:
-    env = {"VLV_MAX_SESSIONS": "3", "VLV_SESSION_TTL_S": "1.0", "VLV_LOG_LEVEL": "warning"}
+    import time
+
+    ttl_s = 3.0  # the eviction checks run within it with seconds to spare
+    env = {"VLV_MAX_SESSIONS": "3", "VLV_SESSION_TTL_S": str(ttl_s), "VLV_LOG_LEVEL": "warning"}
     with spawn_server(tmp_path, env) as server, Client(server.url) as c:
         ids = [c.create_session("bed") for _ in range(4)]
         with pytest.raises(ApiError) as err:
             c.session(ids[0])  # the least recently used went when the 4th came
         assert err.value.code == "SESSION_NOT_FOUND"
-        c.session(ids[3])
-        import time
-
-        time.sleep(1.3)
+        used = time.monotonic()
+        c.session(ids[3])  # a use: its idle TTL starts again here
+        # Polled through the listing, which does not count as use, until it is gone.
+        deadline = used + ttl_s + 15
+        while ids[3] in {s["session_id"] for s in c.sessions()}:
+            assert time.monotonic() < deadline, "the session outlived its TTL"
+            time.sleep(0.05)
+        assert time.monotonic() - used >= ttl_s  # not before the TTL after its last use
         with pytest.raises(ApiError) as err:
             c.session(ids[3])  # idle past the TTL
         assert err.value.code == "SESSION_NOT_FOUND"
