@@ -60,6 +60,12 @@ class ServerProcess:
         self.stop()
 
 
+#: What uvicorn logs when the port it was given is taken (errno 98 / 48 / WSAEADDRINUSE).
+_PORT_TAKEN = ("address already in use", "only one usage of each socket address")
+#: Fresh ports tried when a free_port() was taken by someone else before the server bound it.
+_PORT_TRIES = 5
+
+
 def spawn_server(
     log_dir: Path,
     env: dict[str, str] | None = None,
@@ -68,9 +74,23 @@ def spawn_server(
     port: int | None = None,
     ready_timeout_s: float = 120.0,
 ) -> ServerProcess:
-    """Start the server with extra ``VLV_*`` variables and wait (bounded) until /readyz is 200."""
-    port = port or free_port(host)
+    """Start the server with extra ``VLV_*`` variables and wait (bounded) until /readyz is 200.
+
+    Without ``port`` a free one is picked; between picking it and the server binding it another
+    process may take it, and then the server is started again on a fresh port (a few times).
+    """
     log_dir.mkdir(parents=True, exist_ok=True)
+    deadline = time.monotonic() + ready_timeout_s
+    for _ in range(1 if port else _PORT_TRIES):
+        server = _start(log_dir, env, host, port or free_port(host))
+        if _wait_ready(server, deadline, ready_timeout_s) == "ready":
+            return server
+    if port:
+        raise RuntimeError(f"port {port} on {host} is taken:\n{server.log()}")
+    raise RuntimeError(f"the server lost its port {_PORT_TRIES} times in a row:\n{server.log()}")
+
+
+def _start(log_dir: Path, env: dict[str, str] | None, host: str, port: int) -> ServerProcess:
     log_path = log_dir / f"server-{port}.log"
     with log_path.open("wb") as log:
         process = subprocess.Popen(
@@ -80,16 +100,23 @@ def spawn_server(
             stdout=log,
             stderr=subprocess.STDOUT,
         )
-    server = ServerProcess(f"http://{host}:{port}", process, log_path)
-    deadline = time.monotonic() + ready_timeout_s
+    return ServerProcess(f"http://{host}:{port}", process, log_path)
+
+
+def _wait_ready(server: ServerProcess, deadline: float, budget_s: float) -> str:
+    """ "ready" once /readyz is 200, "port taken" if the server exited because its port was
+    taken; RuntimeError if it exited otherwise or is not ready by the deadline."""
     while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise RuntimeError(f"server exited with code {process.returncode}:\n{server.log()}")
+        if server.process.poll() is not None:
+            if any(words in server.log().lower() for words in _PORT_TAKEN):
+                return "port taken"
+            code = server.process.returncode
+            raise RuntimeError(f"server exited with code {code}:\n{server.log()}")
         try:
             if httpx.get(f"{server.url}/readyz", timeout=2).status_code == 200:
-                return server
+                return "ready"
         except httpx.TransportError:
             pass
         time.sleep(0.2)
     server.stop()
-    raise RuntimeError(f"server not ready within {ready_timeout_s} s:\n{server.log()}")
+    raise RuntimeError(f"server not ready within {budget_s} s:\n{server.log()}")

@@ -1,0 +1,46 @@
+"""spawn_server when the port it picked is taken before the server binds it (the race between
+free_port() closing its socket and uvicorn binding the number)."""
+
+from __future__ import annotations
+
+import socket
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+
+from sim_runner import launcher
+
+pytestmark = pytest.mark.e2e
+ENV = {"VLV_UNTRAINED": "1", "VLV_UNTRAINED_INPUT_SIZE": "32", "VLV_LOG_LEVEL": "warning"}
+
+
+@pytest.fixture
+def taken() -> Iterator[int]:
+    """A loopback port someone else listens on."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        yield s.getsockname()[1]
+
+
+def test_a_port_taken_in_the_race_is_replaced(
+    taken: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    picks = iter([taken])
+    real = launcher.free_port
+    monkeypatch.setattr(
+        launcher, "free_port", lambda host="127.0.0.1": next(picks, None) or real(host)
+    )
+    with launcher.spawn_server(tmp_path, ENV) as server:
+        assert not server.url.endswith(f":{taken}")
+        assert httpx.get(f"{server.url}/readyz", timeout=10).json() == {"status": "ready"}
+    first_log = (tmp_path / f"server-{taken}.log").read_text().lower()
+    assert "address already in use" in first_log  # the first start did lose the race
+
+
+def test_a_taken_port_asked_for_is_an_error_naming_it(taken: int, tmp_path: Path) -> None:
+    with pytest.raises(RuntimeError, match=f"port {taken} on 127.0.0.1 is taken") as err:
+        launcher.spawn_server(tmp_path, ENV, port=taken)
+    assert "address already in use" in str(err.value).lower()
