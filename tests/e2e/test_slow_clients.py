@@ -68,8 +68,28 @@ def port(server: ServerProcess) -> int:
 
 
 def wait_for_free_slots(server: ServerProcess) -> None:
-    """Earlier cases' connections are closed by the server within the head deadline."""
-    time.sleep(HEAD_S + 0.3)
+    """Until every connection slot is free again (earlier cases' connections are closed by the
+    server within the head deadline): polled with MAX_CONNECTIONS requests at once, each
+    answered 200 only while the server holds no more than MAX_CONNECTIONS connections."""
+    port = int(server.url.rsplit(":", 1)[1])
+    deadline = time.monotonic() + HEAD_S + BODY_S + MARGIN_S + 10
+    while True:
+        socks = [connect(port) for _ in range(MAX_CONNECTIONS)]
+        try:
+            for sock in socks:
+                sock.sendall(
+                    b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n"
+                )
+            statuses = [read_response(sock)[0] for sock in socks]
+            for sock in socks:  # the server closes each after its answer
+                assert closed_by_server(sock)
+        finally:
+            for sock in socks:
+                sock.close()
+        if statuses == [200] * MAX_CONNECTIONS:
+            return
+        assert time.monotonic() < deadline, f"connection slots still taken: {statuses}"
+        time.sleep(0.05)
 
 
 def connect(port: int) -> socket.socket:
@@ -238,8 +258,7 @@ def test_connections_over_the_cap_get_503_overloaded_until_slots_free(port: int)
             assert_envelope(body, "OVERLOADED")
             assert closed_by_server(extra)
         # The held connections send nothing: the head deadline frees their slots.
-        time.sleep(HEAD_S + 0.5)
-        for sock in held:
+        for sock in held:  # each read waits for its 408 (the socket's timeout bounds it)
             assert_cut_off_with_408(sock)
     finally:
         for sock in held:
