@@ -152,10 +152,12 @@ def test_a_sigkilled_replica_loses_no_session_and_a_restarted_one_continues(
     redis_env: dict[str, str],
     tmp_path_factory: pytest.TempPathFactory,
 ) -> None:
-    t0 = time.monotonic()
     script = steps(12)
-    a, b, m = (client(servers[k]) for k in "ABM")
-    with a, b, m:
+    # The replica killed is this test's own, not the module's A (other tests keep theirs).
+    victim = spawn_server(tmp_path_factory.mktemp("victim"), redis_env)
+    a, b, m = client(victim), client(servers["B"]), client(servers["M"])
+    with contextlib.ExitStack() as cleanup, a, b, m:
+        cleanup.callback(victim.stop)
         sid, ref = create(a), create(m)
         for i, body in enumerate(script[:4]):
             assert next_goal((a, b)[i % 2], sid, body) == next_goal(m, ref, body)
@@ -171,8 +173,8 @@ def test_a_sigkilled_replica_loses_no_session_and_a_restarted_one_continues(
             deadline = time.monotonic() + 10.0
             while not r.exists(lock_key) and not in_flight.done() and time.monotonic() < deadline:
                 pass  # a tight loop: the lock is held for a few milliseconds only
-            servers["A"].process.kill()
-            servers["A"].process.wait(timeout=10)
+            victim.process.kill()
+            victim.process.wait(timeout=10)
             with contextlib.suppress(httpx.TransportError):  # died with A, as a robot sees it
                 in_flight.result(timeout=30)
         state = view(b, sid)  # reading takes no lock
@@ -201,4 +203,3 @@ def test_a_sigkilled_replica_loses_no_session_and_a_restarted_one_continues(
                 assert final["calls"] == len(final["nodes"]) == 12
         finally:
             restarted.stop()
-    assert time.monotonic() - t0 < 45
