@@ -5,7 +5,8 @@ up to ``VLV_SHUTDOWN_GRACE_S`` (then cancels them), runs the app's shutdown (bat
 store) and exits with status 0. The grace is a hard bound: work still running on a worker
 thread then (a thread cannot be cancelled) does not hold the process; a warning names the
 requests cut off, and the process exits at most ``HARD_EXIT_MARGIN_S`` after the grace.
-Unusable settings (API keys, session store) exit with status 1 and a one-line reason.
+Unusable settings (a VLV_* value of the wrong type or range, API keys, session store) exit
+with status 1 and a one-line reason.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from types import FrameType
 
 import uvicorn
 from fastapi import FastAPI
+from pydantic import ValidationError
 
 from service.app import create_app
 from service.config import Settings
@@ -50,13 +52,26 @@ def main(argv: list[str] | None = None) -> None:
     )
     args = parser.parse_args(argv)
     overrides = {k: v for k, v in vars(args).items() if v is not None}
-    settings = Settings(**overrides)
+    try:
+        settings = Settings(**overrides)
+    except ValidationError as exc:
+        sys.exit(f"python -m service: {settings_problem(exc)}")
     configure_logging(settings)
     try:
         app = create_app(settings)
     except ValueError as exc:
         sys.exit(f"python -m service: {exc}")
     serve(app, settings)
+
+
+def settings_problem(exc: ValidationError) -> str:
+    """One line naming each unusable VLV_* variable, its value and what is wrong with it."""
+    problems = []
+    for error in exc.errors():
+        name = "VLV_" + "_".join(str(part) for part in error["loc"]).upper()
+        value = error.get("input")
+        problems.append(f"{name}={value!r}: {error['msg']}" if error["loc"] else error["msg"])
+    return "; ".join(problems)
 
 
 class _Server(uvicorn.Server):

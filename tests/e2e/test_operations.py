@@ -161,6 +161,44 @@ def test_an_empty_key_file_stops_the_server_at_startup(tmp_path: Path) -> None:
     assert "holds no key" in done.stderr and "Traceback" not in done.stderr
 
 
+@pytest.mark.parametrize(
+    ("variable", "value", "why"),
+    [
+        ("VLV_MAX_SESSIONS", "abc", "valid integer"),
+        ("VLV_MAX_SESSIONS", "0", "greater than or equal to 1"),
+        ("VLV_SESSION_TTL_S", "-1", "greater than 0"),
+        ("VLV_RUNTIME", "gpu", "'auto', 'torch'"),
+        ("VLV_UNTRAINED_INPUT_SIZE", "8", "greater than or equal to 32"),
+    ],
+)
+def test_an_unusable_setting_is_one_line_naming_it(
+    variable: str, value: str, why: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from service.__main__ import main
+
+    monkeypatch.setenv(variable, value)
+    with pytest.raises(SystemExit) as done:
+        main(["--port", "0"])
+    message = str(done.value.code)
+    assert message.startswith(f"python -m service: {variable}={value!r}: "), message
+    assert why in message and "\n" not in message
+
+
+def test_unusable_settings_stop_the_server_at_startup_without_a_traceback() -> None:
+    env = {**os.environ, **BASE_ENV, "VLV_MAX_SESSIONS": "many", "VLV_RUNTIME": "gpu"}
+    done = subprocess.run(
+        [sys.executable, "-m", "service", "--port", "0"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 1
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert "VLV_MAX_SESSIONS='many'" in lines[0] and "VLV_RUNTIME='gpu'" in lines[0]
+
+
 # --- limits and the request id on the shared server ------------------------------------------
 
 
