@@ -151,3 +151,4 @@ def test_success_is_measured_to_the_view_points(habitat_sim) -> None:
     frame = env.step("stop").observation
     seen = set(np.unique(frame.instance)) - {-1}
     assert seen <= {11, 12, 21, 41}
+    assert 11 in seen  # the armchair it stands at (facing +x towards it) fills part of the view
