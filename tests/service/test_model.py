@@ -127,12 +127,17 @@ def test_trunk_names_are_torchvision_names_without_fc():
 
 
 def test_full_resnet18_loads_strictly_and_classifies():
-    sd = _seeded(1, ResNet18).state_dict()
+    source = _seeded(1, ResNet18).eval()
     other = ResNet18()
-    other.load_state_dict(sd, strict=True)
+    other.load_state_dict(source.state_dict(), strict=True)
+    x = torch.randn(2, 3, 64, 64, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
-        logits = other.eval()(torch.zeros(2, 3, 64, 64))
-    assert logits.shape == (2, 1000)
+        logits = other.eval()(x)
+        assert logits.shape == (2, 1000)
+        # Every weight and statistic came across: the copy classifies exactly as its source,
+        # not as a network of its own initialisation.
+        assert torch.equal(logits, source(x))
+        assert not torch.allclose(logits, _seeded(2, ResNet18).eval()(x))
 
 
 def test_load_torchvision_trunk_changes_outputs_and_copies_weights():
