@@ -146,17 +146,21 @@ def refused(host: str | None, port: int | None) -> bool:
         return True
 
 
-def test_an_empty_key_file_stops_the_server_at_startup(tmp_path: Path) -> None:
-    keys = tmp_path / "keys.txt"
-    keys.write_text("# no keys yet\n\n")
-    env = {**os.environ, **BASE_ENV, "VLV_API_KEYS_FILE": str(keys)}
-    done = subprocess.run(
+def start_up(**env: str) -> subprocess.CompletedProcess[str]:
+    """`python -m service` with these VLV_* variables, to the end (it is meant to refuse)."""
+    return subprocess.run(
         [sys.executable, "-m", "service", "--port", "0"],
-        env=env,
+        env={**os.environ, **BASE_ENV, **env},
         capture_output=True,
         text=True,
         timeout=120,
     )
+
+
+def test_an_empty_key_file_stops_the_server_at_startup(tmp_path: Path) -> None:
+    keys = tmp_path / "keys.txt"
+    keys.write_text("# no keys yet\n\n")
+    done = start_up(VLV_API_KEYS_FILE=str(keys))
     assert done.returncode == 1
     assert "holds no key" in done.stderr and "Traceback" not in done.stderr
 
@@ -185,14 +189,7 @@ def test_an_unusable_setting_is_one_line_naming_it(
 
 
 def test_unusable_settings_stop_the_server_at_startup_without_a_traceback() -> None:
-    env = {**os.environ, **BASE_ENV, "VLV_MAX_SESSIONS": "many", "VLV_RUNTIME": "gpu"}
-    done = subprocess.run(
-        [sys.executable, "-m", "service", "--port", "0"],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    done = start_up(VLV_MAX_SESSIONS="many", VLV_RUNTIME="gpu")
     assert done.returncode == 1
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
