@@ -7,9 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from client.vocabulary import CATEGORIES
 from service.inference.runtimes.build import make_runtime
 from service.model import untrained_model
 from sim_runner.embedded import EmbeddedEnv, House
+from sim_runner.learning.analysis import probe
 from sim_runner.learning.analysis.probe import (
     DIRECTIONS,
     direction_ranking,
@@ -61,3 +63,34 @@ def test_direction_ranking_statistics_are_bounded_and_deterministic() -> None:
     assert sum(v["n"] for v in a["by_category"].values()) == 2 * len(
         [c for c, v in a["by_category"].items() if v["n"]]
     )
+
+
+def oracle_views(sign: float):
+    """A stand-in for view_values whose 'model' scores each direction by its ground truth
+    (times sign): the statistics are under test here, the model's values are their input
+    (the real model runs in the test above)."""
+
+    def views(env: EmbeddedEnv, runtime, points: np.ndarray, directions: int, progress=False):
+        out = np.zeros((len(points), directions, len(CATEGORIES)))
+        cats = env.house.categories_present()
+        for k, p in enumerate(points):
+            gt = direction_values(env, tuple(p), cats)
+            for ci, c in enumerate(cats):
+                out[k, :, CATEGORIES.index(c)] = sign * gt[ci]
+        return out
+
+    return views
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_direction_ranking_of_the_ground_truth_is_perfect_and_of_its_opposite_reversed(
+    monkeypatch: pytest.MonkeyPatch, sign: float
+) -> None:
+    monkeypatch.setattr(probe, "view_values", oracle_views(sign))
+    env = EmbeddedEnv(camera=SimCamera(width=32, height=32))
+    stats = direction_ranking(env, None, "test", houses=1, points_per_house=3, seed=0)
+    assert stats["points"] == 3
+    assert stats["spearman"] == pytest.approx(sign)
+    assert stats["specific"] == pytest.approx(sign)
+    # The ground truth's best direction always gets closer; its worst never does.
+    assert stats["top1_good"] == (1.0 if sign > 0 else 0.0)
