@@ -74,6 +74,16 @@ def test_topological_exploration_prefers_the_nearer_direction_after_moving() -> 
     a = s.step((-1.5, 0.0, 0.0), feedback="infeasible")
     b = s2.step((0.0, 1.5, 0.0), feedback="infeasible")
     assert a.direction != b.direction
+    # The direction towards the agent (6, west, for A; 3, north, for B) or a neighbour of it
+    # (goals right beside where the agent stands are rejected as backtracking) ...
+    assert abs(a.direction - 6) <= 1 and abs(b.direction - 3) <= 1, (a.direction, b.direction)
+
+    # ... so each run's goals are nearer its own agent than the other run's goals are.
+    def mean_distance(goals: np.ndarray, xy: tuple[float, float]) -> float:
+        return float(np.hypot(*(goals - np.array(xy)).T).mean())
+
+    assert mean_distance(a.goals_xy, (-1.5, 0.0)) < mean_distance(b.goals_xy, (-1.5, 0.0)) - 1
+    assert mean_distance(b.goals_xy, (0.0, 1.5)) < mean_distance(a.goals_xy, (0.0, 1.5)) - 1
 
 
 def test_backtrack_rejection_drops_goals_near_visited_positions() -> None:
