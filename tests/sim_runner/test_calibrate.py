@@ -68,11 +68,15 @@ def test_calibrate_picks_the_best_d_c_per_category() -> None:
 
 
 def test_a_calibration_run_folder_can_be_written(tmp_path) -> None:
-    from sim_runner.report import format_tables, write_run
+    from sim_runner.report import read_records, write_run
 
     recs = [record("bed", [step(2.0, 0.5, (0.9, 0.8))], k=k) for k in range(3)]
-    files = write_run(tmp_path, recs, {"split": "train", "stop": "none"})
-    assert "No stop" in (tmp_path / "tables.md").read_text()
-    assert files and "vlv" in format_tables(
-        __import__("sim_runner.metrics").metrics.summarise(recs)
-    )
+    write_run(tmp_path, recs, {"split": "train", "stop": "none"})
+    md = (tmp_path / "tables.md").read_text()
+    assert "## No stop (calibration runs): 1 method, 3 episodes each" in md
+    assert "| vlv | 3 | — | 0.000 ± 0.000 | — | 0.000 ± 0.000 |" in md  # all medium, none stopped
+    # The folder keeps the reasoning steps: calibrate replays the records read back from it.
+    back = read_records(tmp_path)
+    assert back == recs and back[0].reasoning == recs[0].reasoning
+    assert calibrate(back) == calibrate(recs)
+    assert calibrate(back)["bed"]["success"] == 1.0
