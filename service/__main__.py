@@ -5,9 +5,10 @@ up to ``VLV_SHUTDOWN_GRACE_S`` (then cancels them), runs the app's shutdown (bat
 store) and exits with status 0. The grace is a hard bound: work still running on a worker
 thread then (a thread cannot be cancelled) does not hold the process; a warning names the
 requests cut off, and the process exits at most ``HARD_EXIT_MARGIN_S`` after the grace.
-Unusable settings (API keys, session store) exit with status 1 and a one-line reason, and so
-does an address it cannot listen on (the port taken, a host that is not this machine's): the
-socket is bound first, before the model starts loading, so such a server exits at once.
+Unusable settings (a VLV_* value of the wrong type or range, API keys, session store) exit
+with status 1 and a one-line reason, and so does an address it cannot listen on (the port
+taken, a host that is not this machine's): the socket is bound first, before the model starts
+loading, so such a server exits at once.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from types import FrameType
 from typing import TYPE_CHECKING
 
 import uvicorn
+from pydantic import ValidationError
 
 from service.config import Settings
 from service.connections import protocol_settings
@@ -56,7 +58,10 @@ def main(argv: list[str] | None = None) -> None:
     )
     args = parser.parse_args(argv)
     overrides = {k: v for k, v in vars(args).items() if v is not None}
-    settings = Settings(**overrides)
+    try:
+        settings = Settings(**overrides)
+    except ValidationError as exc:
+        sys.exit(f"python -m service: {settings_problem(exc)}")
     configure_logging(settings)
     sock = listening_socket(settings.host, settings.port)
     # The app (torch, the model's code) loads only once the address is known to be free.
@@ -85,6 +90,16 @@ def listening_socket(host: str, port: int) -> socket.socket:
             why = exc.strerror or str(exc)
         sys.exit(f"python -m service: cannot listen on {host}:{port}: {why}")
     return sock
+
+
+def settings_problem(exc: ValidationError) -> str:
+    """One line naming each unusable VLV_* variable, its value and what is wrong with it."""
+    problems = []
+    for error in exc.errors():
+        name = "VLV_" + "_".join(str(part) for part in error["loc"]).upper()
+        value = error.get("input")
+        problems.append(f"{name}={value!r}: {error['msg']}" if error["loc"] else error["msg"])
+    return "; ".join(problems)
 
 
 class _Server(uvicorn.Server):

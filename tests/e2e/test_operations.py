@@ -146,19 +146,54 @@ def refused(host: str | None, port: int | None) -> bool:
         return True
 
 
-def test_an_empty_key_file_stops_the_server_at_startup(tmp_path: Path) -> None:
-    keys = tmp_path / "keys.txt"
-    keys.write_text("# no keys yet\n\n")
-    env = {**os.environ, **BASE_ENV, "VLV_API_KEYS_FILE": str(keys)}
-    done = subprocess.run(
+def start_up(**env: str) -> subprocess.CompletedProcess[str]:
+    """`python -m service` with these VLV_* variables, to the end (it is meant to refuse)."""
+    return subprocess.run(
         [sys.executable, "-m", "service", "--port", "0"],
-        env=env,
+        env={**os.environ, **BASE_ENV, **env},
         capture_output=True,
         text=True,
         timeout=120,
     )
+
+
+def test_an_empty_key_file_stops_the_server_at_startup(tmp_path: Path) -> None:
+    keys = tmp_path / "keys.txt"
+    keys.write_text("# no keys yet\n\n")
+    done = start_up(VLV_API_KEYS_FILE=str(keys))
     assert done.returncode == 1
     assert "holds no key" in done.stderr and "Traceback" not in done.stderr
+
+
+@pytest.mark.parametrize(
+    ("variable", "value", "why"),
+    [
+        ("VLV_MAX_SESSIONS", "abc", "valid integer"),
+        ("VLV_MAX_SESSIONS", "0", "greater than or equal to 1"),
+        ("VLV_SESSION_TTL_S", "-1", "greater than 0"),
+        ("VLV_RUNTIME", "gpu", "'auto', 'torch'"),
+        ("VLV_UNTRAINED_INPUT_SIZE", "8", "greater than or equal to 32"),
+    ],
+)
+def test_an_unusable_setting_is_one_line_naming_it(
+    variable: str, value: str, why: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from service.__main__ import main
+
+    monkeypatch.setenv(variable, value)
+    with pytest.raises(SystemExit) as done:
+        main(["--port", "0"])
+    message = str(done.value.code)
+    assert message.startswith(f"python -m service: {variable}={value!r}: "), message
+    assert why in message and "\n" not in message
+
+
+def test_unusable_settings_stop_the_server_at_startup_without_a_traceback() -> None:
+    done = start_up(VLV_MAX_SESSIONS="many", VLV_RUNTIME="gpu")
+    assert done.returncode == 1
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert "VLV_MAX_SESSIONS='many'" in lines[0] and "VLV_RUNTIME='gpu'" in lines[0]
 
 
 # --- limits and the request id on the shared server ------------------------------------------

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import re
+import time
 from typing import Any
 
 import pytest
@@ -93,10 +94,10 @@ def test_store_keeps_its_own_immutable_copy(stores: Stores) -> None:
 def test_non_bytes_state_is_rejected(stores: Stores, bad: Any) -> None:
     async def body() -> None:
         store = stores.make()
-        with pytest.raises(TypeError):
+        with pytest.raises(TypeError, match=f"state must be bytes, got {type(bad).__name__}"):
             await store.create(bad)
         sid = await store.create(b"ok")
-        with pytest.raises(TypeError):
+        with pytest.raises(TypeError, match=f"state must be bytes, got {type(bad).__name__}"):
             await store.save(sid, bad)
         assert await store.load(sid) == b"ok"
         assert await store.count() == 1
@@ -123,9 +124,9 @@ def test_close_is_idempotent_and_later_calls_fail(stores: Stores) -> None:
         await store.close()
         await store.close()
         for call in (store.load(sid), store.count(), store.create(b"x"), store.ping()):
-            with pytest.raises(RuntimeError):
+            with pytest.raises(RuntimeError, match="session store is closed"):
                 await call
-        with pytest.raises(RuntimeError):
+        with pytest.raises(RuntimeError, match="session store is closed"):
             store.lock(sid)
 
     stores.run(body)
@@ -207,14 +208,21 @@ def test_list_is_newest_use_first_of_one_owner_or_all_and_bounded(stores: Stores
 
 def test_list_leaves_out_expired_sessions(stores: Stores) -> None:
     async def body() -> None:
-        store = stores.make(ttl_s=0.5)
+        store = stores.make(ttl_s=2.0)
         old = await store.create(b"old", owner="x")
-        await asyncio.sleep(0.3)
+        await asyncio.sleep(1.0)
         new = await store.create(b"new", owner="x")
-        await asyncio.sleep(0.35)  # old idle 0.65 s: gone; new idle 0.35 s: live
+        born = time.monotonic()
+        # Polled until old (idle 2 s) is gone: then new has been idle about 1 s, a second short
+        # of its TTL, however slow the machine was before.
+        deadline = time.monotonic() + 10
+        while len(await store.list("x")) == 2:
+            assert time.monotonic() < deadline, "the old session never expired"
+            await asyncio.sleep(0.02)
         assert [i.session_id for i in await store.list("x")] == [new]
         assert [i.session_id for i in await store.list()] == [new]
         assert old not in {i.session_id for i in await store.list()}
+        assert time.monotonic() - born < 2.0  # the checks ran while new was live
 
     stores.run(body)
 
