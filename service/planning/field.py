@@ -124,9 +124,22 @@ def _march(
         np.maximum(field, 0.0, out=field)
         if isinstance(d, np.ma.MaskedArray) and d.mask is not np.ma.nomask:
             field[d.mask] = np.inf
+        if _clipped(sources, r0, h, w):
+            # A disk cut by the grid's edge has a rim on one side only, and skfmm measures
+            # the cells inside it from that rim. Inside a disk (clear of walls by
+            # _source_radius, and convex where the grid cuts it) the straight line is the
+            # geodesic: take it there.
+            inside_disks = traversible & (phi < 0)
+            field[inside_disks] = (phi[inside_disks] + r0) * resolution_m
     if max_distance_m is not None:
         field[field > max_distance_m] = np.inf
     return field
+
+
+def _clipped(sources: np.ndarray, r0: float, h: int, w: int) -> bool:
+    """Whether any source's disk of radius r0 (cells) reaches past the grid's edge."""
+    r, c = sources[:, 0], sources[:, 1]
+    return bool(((r - r0 < 0) | (r + r0 > h) | (c - r0 < 0) | (c + r0 > w)).any())
 
 
 def sample_field(field: np.ndarray, point_rc: tuple[float, float]) -> float:

@@ -476,3 +476,22 @@ def test_the_banded_first_march_plans_exactly_as_the_whole_grid(monkeypatch):
             banded_kept += whole[0] != "error" and whole[0] + 0.4 <= 1.5 * straight + 1.0
     assert compared == 36
     assert banded_kept >= 10  # the band was used, not only the fallback
+
+
+@pytest.mark.parametrize("row", [0.0, 0.5, 0.999])
+def test_a_source_whose_disk_the_grid_cuts_gets_straight_line_distances(row: float) -> None:
+    """A one-row map of 2 m cells: the source's disk (2 cells) runs past the grid's edge, so
+    its rim is on one side only. Inside it the field is the straight line (it was 0 beside
+    the source, and a plan 3.1 m long said 'reached'); beyond it the march goes on."""
+    traversible = np.ones((1, 4), bool)
+    source = np.array([[row, 1.5625]])
+    centres = np.hypot(0.5 - row, np.arange(4) + 0.5 - 1.5625) * 2.0
+    for band in (None, 5.6875):
+        field = distance_field(traversible, source, 2.0, max_distance_m=band)
+        np.testing.assert_allclose(field[0, :3], centres[:3], atol=1e-9)
+        assert abs(field[0, 3] - centres[3]) < 0.1 * 2.0
+    grid = OccupancyGrid(np.zeros((1, 4), np.int8), 2.0, (0.0, 0.0))
+    result = plan(grid, (0.0, 0.0, 0.0), [(3.125, 2.0 * row)], agent_radius_m=0.0,
+                  goal_tolerance_m=0.0)  # fmt: skip
+    assert not result.reached and result.next_action is None
+    assert result.distance_m >= math.hypot(3.125, 2.0 * row) - 1.5 * 2.0
