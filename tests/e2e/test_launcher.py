@@ -37,10 +37,10 @@ def test_a_port_taken_in_the_race_is_replaced(
         assert not server.url.endswith(f":{taken}")
         assert httpx.get(f"{server.url}/readyz", timeout=10).json() == {"status": "ready"}
     first_log = (tmp_path / f"server-{taken}.log").read_text().lower()
-    assert "address already in use" in first_log  # the first start did lose the race
+    assert "the port is in use" in first_log  # the first start did lose the race
 
 
 def test_a_taken_port_asked_for_is_an_error_naming_it(taken: int, tmp_path: Path) -> None:
     with pytest.raises(RuntimeError, match=f"port {taken} on 127.0.0.1 is taken") as err:
         launcher.spawn_server(tmp_path, ENV, port=taken)
-    assert "address already in use" in str(err.value).lower()
+    assert "the port is in use" in str(err.value)

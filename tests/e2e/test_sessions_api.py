@@ -385,6 +385,7 @@ def test_eviction_and_ttl_over_http(tmp_path) -> None:
 
     ttl_s = 3.0  # the eviction checks run within it with seconds to spare
     env = {"VLV_MAX_SESSIONS": "3", "VLV_SESSION_TTL_S": str(ttl_s), "VLV_LOG_LEVEL": "warning"}
+    env["VLV_LIST_SESSIONS_WITHOUT_KEYS"] = "true"  # the test polls the listing, keys are off
     with spawn_server(tmp_path, env) as server, Client(server.url) as c:
         ids = [c.create_session("bed") for _ in range(4)]
         with pytest.raises(ApiError) as err:
