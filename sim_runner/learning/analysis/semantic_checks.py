@@ -226,7 +226,8 @@ def _fmt(e: dict[str, float], signed: bool = True) -> str:
 
 
 def verdict(overall: dict[str, Any]) -> str:
-    """One line with both figures and what they say."""
+    """One line with both figures, the class-specific part's size against the paint effect
+    (a part above zero may still be a sliver of it), and what they say."""
     if "object_target" not in overall:
         return "no qualifying view: nothing measured"
     spec, paint = overall["object_specific"], overall["paint_target"]
@@ -238,9 +239,12 @@ def verdict(overall: dict[str, Any]) -> str:
         reads = "the value reads paint"
     else:
         reads = "the value reads neither"
+    share = ""
+    if paint["mean"] > 0:
+        share = f" (the class-specific part is {spec['mean'] / paint['mean']:.0%} of it)"
     return (
         f"object effect {_fmt(overall['object_target'])} (target head minus the others "
-        f"{_fmt(spec)}) vs paint effect {_fmt(paint, signed=False)}: {reads}"
+        f"{_fmt(spec)}) vs paint effect {_fmt(paint, signed=False)}{share}: {reads}"
     )
 
 

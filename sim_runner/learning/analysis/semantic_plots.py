@@ -54,7 +54,8 @@ def effects_plot(summary: dict[str, Any], path: Path) -> Path:
     ax.set_ylabel("change of the value")
     ax.legend(fontsize=8, loc="upper left")
     settings = summary.get("settings", {})
-    title = f"look noise {settings.get('look_noise')}: {summary.get('verdict', '')}"
+    where = f"{settings.get('world', 'classic')} world, look noise {settings.get('look_noise')}"
+    title = f"{where}: {summary.get('verdict', '')}"
     ax.set_title(textwrap.fill(title, 120), fontsize=8)
     fig.tight_layout()
     return save_figure(fig, path)

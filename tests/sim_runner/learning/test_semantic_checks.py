@@ -139,6 +139,7 @@ def test_a_value_reading_the_target_sees_the_object_not_the_paint(views_and_hous
     assert overall["object_target"]["lo"] > 0 and overall["object_specific"]["lo"] > 0
     assert overall["paint_target"]["mean"] == 0.0  # paint changes no object's pixels
     assert "reads the object" in verdict(overall)
+    assert "class-specific part is" not in verdict(overall)  # no paint effect to compare with
     # Without its object the target head reads nothing: the class's pixels are all gone.
     heads = [CATEGORIES.index(v.category) for v in views]
     assert (values[np.arange(len(views)), 1, heads] == 0).all()
@@ -151,6 +152,7 @@ def test_a_value_reading_paint_sees_the_paint_not_the_object(views_and_houses) -
     assert overall["paint_target"]["lo"] > 0.005
     assert overall["object_specific"]["mean"] == pytest.approx(0.0, abs=1e-12)
     assert verdict(overall).endswith("the value reads paint")
+    assert "(the class-specific part is 0% of it)" in verdict(overall)
 
 
 def test_the_checks_refuse_test_houses() -> None:
