@@ -4,11 +4,10 @@ document names every TransportError code the client has."""
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 from client.errors import TRANSPORT_CODES
+from tests.e2e.doc_examples import run_python_example
 
 ROOT = Path(__file__).resolve().parents[2]
 DOC = (ROOT / "docs" / "client.md").read_text()
@@ -18,15 +17,7 @@ PYTHON = re.findall(r"```python\n(.*?)```", DOC, re.S)
 def test_the_robot_loop_runs(base_url: str, tmp_path: Path) -> None:
     (code,) = PYTHON
     assert "except TransportError" in code and "except ApiError" in code
-    done = subprocess.run(
-        [sys.executable, "-c", code.replace("http://127.0.0.1:8000", base_url)],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
-    )
+    done = run_python_example(code, base_url, tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     action, status = done.stdout.split()
     assert action in ("goal", "stop", "exhausted") and status

@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from sim_runner.launcher import ServerProcess, spawn_server
+from tests.e2e.doc_examples import run_python_example
 
 pytestmark = pytest.mark.e2e
 
@@ -73,16 +74,7 @@ def ids(examples: list[tuple[str, str]]) -> list[str]:
 
 @pytest.mark.parametrize(("document", "snippet"), PYTHON, ids=ids(PYTHON))
 def test_python_example_runs(document: str, snippet: str, base_url: str, tmp_path: Path) -> None:
-    code = snippet.replace("http://127.0.0.1:8000", base_url)
-    done = subprocess.run(
-        [sys.executable, "-c", code],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
-    )
+    done = run_python_example(snippet, base_url, tmp_path)
     assert done.returncode == 0, f"{document}: {done.stderr[-3000:]}"
     assert done.stdout.strip()  # each prints what it got
 
