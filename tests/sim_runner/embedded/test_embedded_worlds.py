@@ -231,16 +231,25 @@ def test_recolour_target_works_in_the_contents_world() -> None:
     assert recoloured.world == "contents"
 
 
-def test_tours_record_the_world_and_walk_in_it(tmp_path: Path) -> None:
-    from sim_runner.learning.tours.data import load_tours
+TOUR_CAMERA = SimCamera(width=32, height=32)
+
+
+def contents_tours(tmp_path: Path) -> Path:
+    """One short tour of the first video house in the contents world, in tmp_path/tours."""
     from sim_runner.learning.tours.walker import generate_tours
 
-    cam = SimCamera(width=32, height=32)
     out = tmp_path / "tours"
     generate_tours(
-        out, houses=1, tours_per_house=1, max_steps=5, camera=cam, house_world="contents",
-        progress=False,
+        out, houses=1, tours_per_house=1, max_steps=5, camera=TOUR_CAMERA,
+        house_world="contents", progress=False,
     )  # fmt: skip
+    return out
+
+
+def test_tours_record_the_world_and_walk_in_it(tmp_path: Path) -> None:
+    from sim_runner.learning.tours.data import load_tours
+
+    cam, out = TOUR_CAMERA, contents_tours(tmp_path)
     data = load_tours(out)
     assert data.manifest["config"]["world"] == "contents"
     env = EmbeddedEnv(camera=cam, world="contents")
@@ -263,15 +272,9 @@ def test_contents_kinds_draw_their_colours_from_one_pool() -> None:
 def test_tours_of_the_contents_world_export_in_that_world(tmp_path: Path) -> None:
     av = pytest.importorskip("av")
     from sim_runner.learning.tours.data import load_tours
-    from sim_runner.learning.tours.walker import generate_tours
     from sim_runner.learning.videos.export import export_tours
 
-    cam = SimCamera(width=32, height=32)
-    out = tmp_path / "tours"
-    generate_tours(
-        out, houses=1, tours_per_house=1, max_steps=5, camera=cam, house_world="contents",
-        progress=False,
-    )  # fmt: skip
+    out = contents_tours(tmp_path)
     manifest = export_tours(out, tmp_path / "mp4", substeps=1, progress=False)
     assert manifest["world"] == "contents"
     with av.open(str(tmp_path / "mp4" / manifest["videos"][0]["video"])) as c:
