@@ -239,11 +239,19 @@ def plan(
     distance = sample_field(field, start)
     if not math.isfinite(field[si, sj]):
         raise errors.unreachable(sxy, goals[kept], unknown)
-    nearest, points, bottom = _descend_to_goal(field, traversible, start, sources)
-    goal_rc = frame.to_rc(*goals[kept[nearest]])
-    if math.dist(points[-1], goal_rc) > tol_cells + 1e-9:
-        raise errors.stalled(sxy, bottom, math.dist(points[-1], goal_rc) * frame.res)
-    path = shorten(points, traversible)
+    direct = _direct_source(traversible, start, sources, distance / frame.res)
+    if direct is not None:
+        # A goal in plain sight no farther than the field says: the straight line is the
+        # geodesic, exactly (the field, read at a cell centre, can only approximate it).
+        nearest, path = direct, [start, sources[direct]]
+        distance = math.dist(start, sources[direct]) * frame.res
+        goal_rc = frame.to_rc(*goals[kept[nearest]])
+    else:
+        nearest, points, bottom = _descend_to_goal(field, traversible, start, sources)
+        goal_rc = frame.to_rc(*goals[kept[nearest]])
+        if math.dist(points[-1], goal_rc) > tol_cells + 1e-9:
+            raise errors.stalled(sxy, bottom, math.dist(points[-1], goal_rc) * frame.res)
+        path = shorten(points, traversible)
 
     # A substitute source lies short of its goal: count that gap against the tolerance.
     reached = distance + math.dist(sources[nearest], goal_rc) * frame.res <= goal_tolerance_m
@@ -362,6 +370,28 @@ def _descend_to_goal(
     if sources[nearest] != end and segment_is_traversible(traversible, end, sources[nearest]):
         points.append(sources[nearest])
     return nearest, points, cells[-1]
+
+
+def _direct_source(
+    traversible: np.ndarray,
+    start: tuple[float, float],
+    sources: list[tuple[float, float]],
+    field_cells: float,
+) -> int | None:
+    """The nearest source whose straight segment from the start is traversible, if it is no
+    farther than field_cells (the field read at the start, in cells); else None.
+
+    No path is shorter than the straight line, so such a source is the nearest goal and the
+    segment its path. Without this, a start near one goal but far from its own cell's centre
+    (coarse cells) reads that goal's distance at the centre and may descend to another goal.
+    """
+    gaps = [math.dist(start, s) for s in sources]
+    for k in sorted(range(len(sources)), key=gaps.__getitem__):
+        if gaps[k] > field_cells + 1e-9:
+            return None
+        if segment_is_traversible(traversible, start, sources[k]):
+            return k
+    return None
 
 
 def _reachable_point(

@@ -495,3 +495,15 @@ def test_a_source_whose_disk_the_grid_cuts_gets_straight_line_distances(row: flo
                   goal_tolerance_m=0.0)  # fmt: skip
     assert not result.reached and result.next_action is None
     assert result.distance_m >= math.hypot(3.125, 2.0 * row) - 1.5 * 2.0
+
+
+def test_a_start_on_a_goal_far_from_its_cell_centre_stops_there() -> None:
+    """2 m cells: the start lies on goal 0 at its cell's corner, 1.41 m from the centre the
+    field is read at; goal 1 lies 0.25 m from its own cell's centre, 3 m away. The plan is
+    goal 0, 0 m, reached (the descent from the start's cell went to goal 1)."""
+    grid = OccupancyGrid(np.zeros((3, 6), np.int8), 2.0, (0.0, 0.0))
+    goals = [(0.0, 0.0), (3.25, 3.0)]
+    result = plan(grid, (0.0, 0.0), goals, heading_rad=0.0, agent_radius_m=0.0,
+                  goal_tolerance_m=0.0)  # fmt: skip
+    assert result.goal_index == 0 and result.reached and result.next_action == "stop"
+    assert result.distance_m == 0.0
