@@ -239,19 +239,11 @@ def plan(
     distance = sample_field(field, start)
     if not math.isfinite(field[si, sj]):
         raise errors.unreachable(sxy, goals[kept], unknown)
-    direct = _direct_source(traversible, start, sources, distance / frame.res)
-    if direct is not None:
-        # A goal in plain sight no farther than the field says: the straight line is the
-        # geodesic, exactly (the field, read at a cell centre, can only approximate it).
-        nearest, path = direct, [start, sources[direct]]
-        distance = math.dist(start, sources[direct]) * frame.res
-        goal_rc = frame.to_rc(*goals[kept[nearest]])
-    else:
-        nearest, points, bottom = _descend_to_goal(field, traversible, start, sources)
-        goal_rc = frame.to_rc(*goals[kept[nearest]])
-        if math.dist(points[-1], goal_rc) > tol_cells + 1e-9:
-            raise errors.stalled(sxy, bottom, math.dist(points[-1], goal_rc) * frame.res)
-        path = shorten(points, traversible)
+    nearest, path, distance = _route(field, traversible, start, sources, distance, frame.res)
+    goal_rc = frame.to_rc(*goals[kept[nearest]])
+    if math.dist(path[-1], goal_rc) > tol_cells + 1e-9:
+        bottom = (math.floor(path[-1][0]), math.floor(path[-1][1]))
+        raise errors.stalled(sxy, bottom, math.dist(path[-1], goal_rc) * frame.res)
 
     # A substitute source lies short of its goal: count that gap against the tolerance.
     reached = distance + math.dist(sources[nearest], goal_rc) * frame.res <= goal_tolerance_m
@@ -370,6 +362,28 @@ def _descend_to_goal(
     if sources[nearest] != end and segment_is_traversible(traversible, end, sources[nearest]):
         points.append(sources[nearest])
     return nearest, points, cells[-1]
+
+
+def _route(
+    field: np.ndarray,
+    traversible: np.ndarray,
+    start: tuple[float, float],
+    sources: list[tuple[float, float]],
+    distance_m: float,
+    res: float,
+) -> tuple[int, list[tuple[float, float]], float]:
+    """The nearest source's index, the path to it and its length in metres.
+
+    distance_m: the field read at the start. A source in plain sight no farther than that gets
+    the straight line and its exact length (the field, read at a cell centre, can only
+    approximate it); else the path descends the field and is shortened, and distance_m is its
+    length.
+    """
+    direct = _direct_source(traversible, start, sources, distance_m / res)
+    if direct is not None:
+        return direct, [start, sources[direct]], math.dist(start, sources[direct]) * res
+    nearest, points, _ = _descend_to_goal(field, traversible, start, sources)
+    return nearest, shorten(points, traversible), distance_m
 
 
 def _direct_source(
