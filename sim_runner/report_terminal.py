@@ -8,6 +8,7 @@ the run's config), so what the terminal says is what the folder records.
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -48,11 +49,15 @@ def closing_lines(
     run_dir: Path,
     files: Mapping[str, Path] | None = None,
     folder: str = "run folder",
+    tally: str | None = None,
 ) -> list[str]:
     """One line per method (and stop mode, where a run has several): SPL and success (mean ±
     standard error over the episodes), the episodes and the method's wall time where the config
-    records it; then the folder (called `folder`), the plots among files (write_run's answer)
-    and the run's wall time."""
+    records it; then the folder (called `folder`) on a line of its own, the plots among files
+    (write_run's answer), and `tally` (by default the records and the run's wall time).
+
+    Every line fits WIDTH columns but the folder's, which holds the path alone so that it can
+    be copied whole; a method whose label leaves no room has its figures on the next line."""
     config = summary.get("config") or {}
     wall = config.get("method_wall_s") or {}
     stops = summary["stops"]
@@ -66,11 +71,20 @@ def closing_lines(
             took = f", {_duration(seconds)}" if seconds is not None else ""
             rows.append((label, f"SPL {spl}, success {success}, {g['n']} episodes{took}"))
     pad = max((len(label) for label, _ in rows), default=0)
-    lines = [f"{label.ljust(pad)}  {text}" for label, text in rows]
-    plots = [name for name in files or {} if name.endswith(".png")]
-    total = config.get("wall_s")
-    took = f"; {summary['n_episodes']} episode records in {_duration(total)}" if total else ""
-    lines.append(f"{folder}: {run_dir} (plots: {', '.join(plots) or 'none'}){took}")
+    lines = []
+    for label, text in rows:
+        if pad + len(GAP) + len(text) <= WIDTH:
+            lines.append(f"{label.ljust(pad)}{GAP}{text}")
+        else:
+            lines += [label, f"{GAP}{text}"]
+    plots = ", ".join(name for name in files or {} if name.endswith(".png")) or "none"
+    if tally is None:
+        total = config.get("wall_s")
+        tally = f"{summary['n_episodes']} episode records"
+        tally += f" in {_duration(total)}" if total else ""
+    lines.append(f"{folder}: {run_dir}")
+    lines += textwrap.wrap(f"plots: {plots}", WIDTH, initial_indent=GAP, subsequent_indent=GAP * 2)
+    lines.append(f"{GAP}{tally}")
     return lines
 
 

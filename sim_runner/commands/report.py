@@ -83,9 +83,9 @@ def run(args: argparse.Namespace) -> int:
     top_down = scene_top_down(EmbeddedEnv()) if records and drawable else None
     files = write_run(args.out, records, config, top_down=top_down)
     summary = {**summarise(records), "config": config}
-    *methods, where = closing_lines(summary, args.out, files, folder="report folder")
+    tally = f"{len(records)} records from {len(args.runs)} runs"
     print(format_tables(summary))
-    print("\n".join([*methods, f"{where}; {len(records)} records from {len(args.runs)} runs"]))
+    print("\n".join(closing_lines(summary, args.out, files, "report folder", tally)))
     return 0
 
 

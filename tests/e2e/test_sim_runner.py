@@ -93,7 +93,9 @@ def test_run_folder_and_tables(two_methods: Path) -> None:
 
 def test_eval_closes_with_a_line_per_method_and_one_progress_bar(two_methods: Path) -> None:
     summary = json.loads((two_methods / "summary.json").read_text())
-    *_, vlv, topological, folder = (two_methods / "eval.stdout").read_text().splitlines()
+    *_, vlv, topological, folder, plots, tally = (
+        (two_methods / "eval.stdout").read_text().splitlines()
+    )
     for line, method in ((vlv, "vlv"), (topological, "topological_exploration")):
         block = summary["stops"]["oracle"][method]
         spl = block["spl"]["overall"]
@@ -101,7 +103,9 @@ def test_eval_closes_with_a_line_per_method_and_one_progress_bar(two_methods: Pa
         assert f"SPL {spl['mean']:.3f} ± {spl['se']:.3f}, " in line
         assert f", {block['n']} episodes, " in line
     assert set(summary["config"]["method_wall_s"]) == {"vlv", "topological_exploration"}
-    assert folder.startswith(f"run folder: {two_methods} (plots: spl_by_difficulty.png, ")
+    assert folder == f"run folder: {two_methods}"
+    assert plots.startswith("  plots: spl_by_difficulty.png, ")
+    assert re.fullmatch(r"  8 episode records in \d+(\.\d)? (s|min)", tally), tally
     # One bar over both methods' episodes (tqdm redraws it in place: each state has the total).
     stderr = (two_methods / "eval.stderr").read_text()
     totals = set(re.findall(r"\| *\d+/(\d+) \[[^]]*ep/s", stderr))

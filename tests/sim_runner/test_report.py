@@ -426,7 +426,7 @@ def test_the_closing_lines_say_what_summary_json_says(
     config = {**CONFIG, "method_wall_s": {"vlv": 42.0, "detection_seeker": 750.0}, "wall_s": 800}
     files = write_run(tmp_path, records, config, top_down=lambda s: house())
     summary = json.loads(files[SUMMARY_JSON].read_text("utf-8"))
-    *lines, last = closing_lines(summary, tmp_path, files)
+    *lines, where, plots, tally = closing_lines(summary, tmp_path, files)
     assert len(lines) == len(METHODS)
     figures = re.compile(
         r"(\S+) +SPL ([\d.]+) ± ([\d.]+), success ([\d.]+) ± ([\d.]+), (\d+) episodes, (.+)$"
@@ -442,7 +442,37 @@ def test_the_closing_lines_say_what_summary_json_says(
         assert float(success_se) == round(block["success"]["overall"]["se"], 3)
         assert int(n) == block["n"] == len([r for r in records if r.method == method])
     assert took == {"vlv": "42 s", "detection_seeker": "12.5 min"}
-    assert last.startswith(f"run folder: {tmp_path} (plots: ")
+    assert where == f"run folder: {tmp_path}"
+    assert plots == f"  plots: {SPL_PNG}, {SUCCESS_PNG}, {TRAJECTORIES_PNG}"
     for name in (SPL_PNG, SUCCESS_PNG, TRAJECTORIES_PNG):
-        assert name in last and (tmp_path / name).is_file()
-    assert last.endswith(f"; {len(records)} episode records in 13.3 min")
+        assert (tmp_path / name).is_file()
+    assert tally == f"  {len(records)} episode records in 13.3 min"
+
+
+def test_the_closing_lines_fit_100_columns(tmp_path: Path, records: list[EpisodeRecord]) -> None:
+    """The run folder's path stands on a line of its own, the plots and the tally on theirs,
+    and a label too long to share its line with the figures puts them on the next."""
+    from sim_runner.report_terminal import closing_lines
+
+    long_label = "topological_exploration+wrong-category@recolour-target"
+    labelled = [
+        dataclasses.replace(r, method=long_label) if r.method == "vlv" else r for r in records
+    ]
+    config = {**CONFIG, "method_wall_s": {long_label: 4000.0}, "wall_s": 9000.0}
+    files = write_run(tmp_path, labelled, config, top_down=lambda s: house())
+    summary = json.loads(files[SUMMARY_JSON].read_text("utf-8"))
+    run_dir = Path("runs") / "eval-20261220-231500"  # what eval names a run by default
+    lines = closing_lines(summary, run_dir, files)
+    assert max(map(len, lines)) <= 100, lines
+    assert lines[-3:] == [
+        f"run folder: {run_dir}",
+        f"  plots: {SPL_PNG}, {SUCCESS_PNG}, {TRAJECTORIES_PNG}",
+        f"  {len(labelled)} episode records in 2.5 h",
+    ]
+    at = lines.index(long_label)
+    assert re.fullmatch(r"  SPL [\d.]+ ± [\d.]+, success .+ episodes, 66\.7 min", lines[at + 1])
+    # A path longer than the terminal is not broken: it is the one line allowed past 100.
+    deep = tmp_path / ("a-very-long-folder-name-" * 4) / "eval-20261220-231500"
+    *_, where, plots, tally = closing_lines(summary, deep, files, tally="40 records from 2 runs")
+    assert where == f"run folder: {deep}" and len(plots) <= 100
+    assert tally == "  40 records from 2 runs"
