@@ -29,7 +29,9 @@ class Settings(BaseSettings):
         60.0, gt=0, description="A request's body must arrive within this after its head (408)."
     )
     max_header_bytes: int = Field(
-        16 * 1024, ge=1024, description="Largest request head, bytes (uvicorn's 400 above it)."
+        16 * 1024,
+        ge=1024,
+        description="Largest request head, bytes (431 HEADERS_TOO_LARGE above it).",
     )
     max_connections: int = Field(
         512, ge=1, description="Open client connections, at most; more get 503 OVERLOADED."
