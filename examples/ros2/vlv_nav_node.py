@@ -24,7 +24,6 @@ import threading
 import time
 from typing import Any
 
-import httpx
 import numpy as np
 import rclpy
 from action_msgs.msg import GoalStatus
@@ -42,7 +41,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import Image
 from tf2_ros import Buffer, TransformException, TransformListener
 
-from client import ApiError, Client, OccupancyGrid
+from client import ApiError, Client, OccupancyGrid, TransportError
 from client.ros2 import (
     compose,
     depth_from_msg,
@@ -56,12 +55,11 @@ from client.ros2 import (
 )
 from client.vocabulary import DIRECTION_STEP_RAD, DIRECTIONS
 
-#: Failures of the connection itself (the server down, a timeout, a broken answer); an
-#: ApiError is an answer. Only those that mean the request never left are tried again:
-#: after a lost answer the server may have taken the call, and sending a panorama twice would
-#: add a node twice.
-TRANSPORT_ERRORS = (httpx.TransportError,)
-NOT_SENT = (httpx.ConnectError, httpx.ConnectTimeout)
+#: The client's TransportError is a failure of the connection itself (the server down, a
+#: timeout, a broken answer); an ApiError is an answer. Only a TransportError whose code says
+#: the request never left is tried again: after a lost answer the server may have taken the
+#: call, and sending a panorama twice would add a node twice.
+NOT_SENT = "UNREACHABLE"
 
 #: The node's parameters and their defaults (docs/ros2.md describes each).
 PARAMETERS: dict[str, Any] = {
@@ -262,11 +260,10 @@ class VlvNavNode(Node):
         for attempt in range(self.p["retries"] + 1):
             try:
                 return fn(*args, **kwargs)
-            except NOT_SENT as exc:
-                problem = f"the server cannot be reached ({type(exc).__name__}: {exc})"
-            except TRANSPORT_ERRORS as exc:
-                lost = f"the answer was lost ({type(exc).__name__}: {exc})"
-                raise SearchOver(f"{what}: {lost}") from exc
+            except TransportError as exc:
+                if exc.code != NOT_SENT:
+                    raise SearchOver(f"{what}: the answer was lost ({exc})") from exc
+                problem = f"the server cannot be reached ({exc})"
             except ApiError as exc:
                 if exc.status != 503:
                     raise
@@ -293,7 +290,7 @@ class VlvNavNode(Node):
             try:
                 return self.search(c, sid)
             finally:
-                with contextlib.suppress(ApiError, *TRANSPORT_ERRORS):
+                with contextlib.suppress(ApiError, TransportError):
                     c.delete_session(sid)
 
     def search(self, c: Client, sid: str) -> str:

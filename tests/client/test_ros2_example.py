@@ -65,7 +65,23 @@ def test_the_document_names_every_ros_package_the_node_imports() -> None:
         for alias in node.names
     }
     ros = packages - {"__future__", "client", "contextlib", "math", "threading", "time"}
-    ros -= {"typing", "httpx", "numpy"}
+    ros -= {"typing", "numpy"}
     assert {"rclpy", "nav2_msgs", "tf2_ros", "vision_msgs"} <= ros
     missing = sorted(p for p in ros if p not in text)
     assert not missing, f"docs/ros2.md does not name {missing}"
+
+
+def test_the_node_catches_the_clients_errors_not_httpxs() -> None:
+    """The client raises TransportError (never httpx's exceptions) when no answer comes: a node
+    that caught httpx's would never retry an unreachable server, and would crash instead."""
+    names = {n for m, ns in imports() if m == "client" for n in ns}
+    assert {"ApiError", "TransportError"} <= names
+    handled = {
+        ast.unparse(node.type)
+        for node in ast.walk(tree())
+        if isinstance(node, ast.ExceptHandler) and node.type is not None
+    }
+    assert "TransportError" in handled
+    assert not any("httpx" in h for h in handled), handled
+    source = NODE.read_text(encoding="utf-8")
+    assert "import httpx" not in source
