@@ -27,7 +27,7 @@ DESCRIPTION = (
     "Does a model's value see the target object, or the room's paint? Two counterfactuals on "
     "views of validation houses where a target object is visible but too small to be "
     "detected: the object taken out of the view, and the walls and floors painted again; with "
-    "95%% intervals that resample houses."
+    "95% intervals that resample houses."
 )
 EXAMPLES = (
     "python -m sim_runner semantic-checks --out runs/semantic-checks",

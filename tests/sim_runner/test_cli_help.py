@@ -204,3 +204,12 @@ def test_without_torch_a_learning_command_with_options_says_what_it_needs() -> N
     assert "pip install -e ." in done.stderr
     done = _run_python(blocked, "eval", "--no-such-option")  # a whole parser still says so
     assert done.returncode == 2 and "unrecognized arguments: --no-such-option" in done.stderr
+
+
+def test_no_help_shows_an_escaped_percent() -> None:
+    """argparse formats an option's help with %, not a description: '%%' in a description is
+    printed as it is written."""
+    shown = {name: p.format_help() for name, p in COMMANDS.items()}
+    escaped = sorted(name for name, text in shown.items() if "%%" in text)
+    assert not escaped, f"--help of {escaped} shows '%%'"
+    assert "95% intervals" in shown["semantic-checks"]
