@@ -73,8 +73,10 @@ def test_reset_writes_xyzw_quaternions_and_reads_them_back(habitat_sim) -> None:
     env.load(SCENE_A)
     for heading in (0.0, 1.0, -2.5):
         obs = env.reset(AgentState(1.0, 2.0, heading))
-        rotation = env._sim.get_agent(0).get_state().rotation
-        assert np.allclose(rotation, heading_to_quaternion(heading))
+        rotation = env._sim.get_agent(0).get_state().rotation  # a quaternion, as habitat's
+        assert not isinstance(rotation, np.ndarray)
+        coeffs = habitat_sim.utils.common.quat_to_coeffs(rotation)
+        assert np.allclose(coeffs, heading_to_quaternion(heading))
         s = env.state
         assert (s.x, s.y) == pytest.approx((1.0, 2.0), abs=1e-6)
         assert math.remainder(s.heading_rad - heading, 2 * math.pi) == pytest.approx(0, abs=1e-9)
