@@ -19,6 +19,7 @@ import numpy as np
 from client.grid import OccupancyGrid
 from client.vocabulary import ACTIONS, CATEGORIES
 from sim_runner.habitat_categories import DEFAULT_CATEGORY_MAP, normalise
+from sim_runner.habitat_checks import require_annotations, scene_labels
 from sim_runner.habitat_config import (
     disjoint_splits,
     import_habitat_sim,
@@ -166,6 +167,8 @@ class HabitatEnv:
             self._sim = self._hs.Simulator(config)
         else:
             self._sim.reconfigure(config)
+        self._scene_id = None  # until it is known to be usable
+        require_annotations(scene_id, self._sim.semantic_scene)
         self._scene_id = scene_id
         self._placed = False
         self._fit_navmesh()
@@ -226,6 +229,10 @@ class HabitatEnv:
         x, y = habitat_to_world(s.position)
         heading = quaternion_to_heading(rotation_coeffs(s.rotation))
         return AgentState(x, y, heading, float(np.asarray(s.position)[1]))
+
+    def labels(self) -> list[str]:
+        """The raw labels of the current scene's annotated objects, ours or not."""
+        return scene_labels(self._require_sim().semantic_scene)
 
     def objects(self) -> list[ObjectInstance]:
         """The current scene's objects of our categories (instance_id = semantic id)."""

@@ -10,7 +10,9 @@ An episode gives ``scene_id`` (relative to the scenes folder; habitat-lab strips
 ``data/scene_datasets/`` and joins its ``scenes_dir``), ``start_position`` (Habitat x, y up, z),
 ``start_rotation`` (a quaternion, [x, y, z, w]), ``object_category`` and
 ``info.geodesic_distance``. Each goal has ``view_points``: agent states around the object
-whose positions the success measure's distance is taken to.
+whose positions the success measure's distance is taken to. Older files (no
+``goals_by_category``; each episode carries its own ``goals``) may leave ``object_category``
+out: habitat-lab then takes it from the first goal's, and so does this reader.
 
 The categories are the dataset's own: HM3D ObjectNav has chair, bed, plant, toilet,
 tv_monitor and sofa; MP3D's 21 include table, which covers desks, coffee and side tables.
@@ -109,27 +111,49 @@ def read_objectnav(
     split = ObjectNavSplit()
     skipped: Counter[str] = Counter()
     for file, body in files:
-        goals = body.get("goals_by_category") or {}
+        goals = body.get("goals_by_category")
         for index, raw in enumerate(body.get("episodes", [])):
             if limit is not None and len(split.episodes) >= limit:
                 break
             scene_id = _scene_path(str(raw["scene_id"]), scenes_dir)
             if wanted is not None and not wanted & _scene_names(scene_id):
                 continue
-            category = DATASET_CATEGORIES.get(str(raw["object_category"]))
+            named = _dataset_category(raw, goals is None, file, index)
+            category = DATASET_CATEGORIES.get(named)
             if category is None:
-                skipped[str(raw["object_category"])] += 1
+                skipped[named] += 1
                 continue
             episode = _episode(raw, scene_id, category, index, file)
             split.episodes.append(episode)
             key = (scene_id, category)
             if key not in split.view_points:
-                goals_key = f"{os.path.basename(str(raw['scene_id']))}_{raw['object_category']}"
-                split.view_points[key] = _view_points(goals.get(goals_key) or raw.get("goals"))
+                goals_key = f"{os.path.basename(str(raw['scene_id']))}_{named}"
+                split.view_points[key] = _view_points(
+                    (goals or {}).get(goals_key) or raw.get("goals")
+                )
             if split.scene_dataset_config is None and raw.get("scene_dataset_config"):
                 split.scene_dataset_config = str(raw["scene_dataset_config"])
     split.skipped = dict(sorted(skipped.items()))
     return split
+
+
+def _dataset_category(raw: Mapping[str, Any], inline_goals: bool, file: Path, index: int) -> str:
+    """The episode's category as habitat-lab reads it: a file without goals_by_category (the
+    older layout, each episode with its own goals) takes it from the first goal's
+    object_category (ObjectNavDatasetV1.dedup_goals), else the episode's object_category."""
+    goals = raw.get("goals") or []
+    if inline_goals and goals and goals[0].get("object_category") is not None:
+        return str(goals[0]["object_category"])
+    if raw.get("object_category") is not None:
+        return str(raw["object_category"])
+    if inline_goals:
+        raise ValueError(
+            f"{file}: episode {index} has no object_category and no goals to take it from"
+        )
+    raise ValueError(
+        f"{file}: episode {index} has no object_category (habitat-lab needs it to find the "
+        "episode's goals in the file's goals_by_category)"
+    )
 
 
 def _read(path: Path) -> Any:

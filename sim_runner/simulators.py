@@ -8,7 +8,9 @@
   are relative to (habitat-lab's ``data/scene_datasets``), ``--scene-dataset`` the
   ``*.scene_dataset_config.json`` (default: the episodes' own), ``--scenes`` keeps some scenes.
   Episodes are judged as habitat-lab's ObjectNav judges them (distance to the goals' view
-  points, 0.1 m, 500 steps).
+  points, 0.1 m, 500 steps). A missing scene dataset config, a scene without semantic
+  annotations or a category table that matches none of a scene's objects stops the command
+  before its first episode (sim_runner.habitat_checks).
 
 A command's options become a SimOptions in sim_runner.commands.common (add_sim_options,
 add_scene_options, sim_options); nothing here reads a command line.
@@ -89,19 +91,21 @@ def read_habitat_split(options: SimOptions) -> ObjectNavSplit:
         raise SimulatorUnavailable(
             f"--episodes-file {path} is not a habitat-lab ObjectNav dataset file"
         )
-    split = read_objectnav(
-        path,
-        scenes_dir=options.scenes_dir,
-        scenes=options.scenes,
-        limit=options.episodes,
-    )
+    try:
+        split = read_objectnav(
+            path, scenes_dir=options.scenes_dir, scenes=options.scenes, limit=options.episodes
+        )
+    except ValueError as exc:  # an episode habitat-lab could not read either
+        raise SimulatorUnavailable(str(exc)) from None
     if not split.episodes:
         raise SimulatorUnavailable(f"{path} has no episode of bed, chair, couch or toilet here")
     return split
 
 
 def env_factory(options: SimOptions, split: ObjectNavSplit | None = None) -> EnvFactory:
-    """A picklable factory of the --sim environment (workers build their own)."""
+    """A picklable factory of the --sim environment (workers build their own). Habitat: the
+    scene dataset config resolved (sim_runner.habitat_checks) and every scene loaded once to
+    check it, so bad data fails here, before the first episode."""
     camera = options.camera
     world = options.world_control
     if options.sim == "embedded":
@@ -123,21 +127,31 @@ def env_factory(options: SimOptions, split: ObjectNavSplit | None = None) -> Env
             f"scene {missing[0]} is not there ({len(missing)} of {len(split.scenes)} missing): "
             "pass --scenes-dir (the folder of the dataset's scenes) or --scene-dataset"
         )
+    from sim_runner.habitat_checks import SceneDataError, check_scenes, resolve_scene_dataset
     from sim_runner.habitat_env import HabitatEnv
 
-    config = str(options.scene_dataset) if options.scene_dataset else split.scene_dataset_config
     table = options.category_table
     if table is not None and not Path(table).is_file():
         raise SimulatorUnavailable(f"--category-table {table}: no such file")
     split_name = options.split or "test"
-    return functools.partial(
-        HabitatEnv,
-        {split_name: split.scenes},
-        scene_dataset_config=config,
-        camera=camera,
-        category_map=read_category_table(table) if table is not None else None,
-        view_points=split.view_points,
-    )
+    try:
+        given = str(options.scene_dataset) if options.scene_dataset else None
+        config = resolve_scene_dataset(
+            given or split.scene_dataset_config, options.scenes_dir, explicit=given is not None
+        )
+        factory = functools.partial(
+            HabitatEnv,
+            {split_name: split.scenes},
+            scene_dataset_config=config,
+            camera=camera,
+            category_map=read_category_table(table) if table is not None else None,
+            view_points=split.view_points,
+        )
+        # Before the first episode: every scene has annotations and objects of our classes.
+        check_scenes(factory, split.scenes, str(table) if table is not None else None)
+    except SceneDataError as exc:
+        raise SimulatorUnavailable(str(exc)) from None
+    return factory
 
 
 def episodes_for(

@@ -6,7 +6,9 @@ its .json.gz files; tests/sim_runner/test_objectnav_data.py checks they match).
 The split is in habitat-lab's layout (ObjectNavDatasetV1): ``val/val.json.gz`` holds the
 category tables and no episodes, ``val/content/<scene>.json.gz`` each scene's episodes and the
 goals they share, ``goals_by_category``, keyed ``"<basename of scene_id>_<object_category>"``.
-Positions are Habitat's (x, y up, z = -y_world); the scenes are tests/data/objectnav/scenes.
+``inline/val/val.json.gz`` is the older layout: one file whose episodes carry their goals and
+no object_category. Positions are Habitat's (x, y up, z = -y_world); the scenes are
+tests/data/objectnav/scenes.
 """
 
 from __future__ import annotations
@@ -114,11 +116,40 @@ CONTENT_B = {
     },
 }
 
+
+def inline(episode_: dict[str, Any], *goals: dict) -> dict[str, Any]:
+    """An episode of the older layout: its goals inline and, as in those files, no
+    object_category (habitat-lab takes it from the first goal's)."""
+    out = {k: v for k, v in episode_.items() if k != "object_category"}
+    return {**out, "goals": list(goals)}
+
+
+#: The older layout: one file, no content folder, no goals_by_category.
+INLINE = {
+    "episodes": [
+        inline(
+            episode(0, SCENE_A, [1.0, 0.1, -2.0], IDENTITY, "chair", 2.5),
+            *CONTENT_A["goals_by_category"]["sceneA.basis.glb_chair"],
+        ),
+        inline(
+            episode(1, SCENE_A, [0.5, 0.1, -0.5], yaw(-90), "toilet", 7.5),
+            *CONTENT_A["goals_by_category"]["sceneA.basis.glb_toilet"],
+        ),
+        {  # object_category given too: the first goal's still wins, as in habitat-lab
+            **episode(2, SCENE_B, [1.0, 3.1, 1.0], yaw(180), "plant", 5.5),
+            "goals": CONTENT_B["goals_by_category"]["sceneB.glb_bed"],
+        },
+    ],
+    "category_to_task_category_id": CATEGORY_IDS,
+    "category_to_scene_annotation_category_id": CATEGORY_IDS,
+}
+
 #: Relative path -> the decoded JSON of each file.
 FILES: dict[str, Any] = {
     "val/val.json.gz": SPLIT,
     "val/content/sceneA.json.gz": CONTENT_A,
     "val/content/sceneB.json.gz": CONTENT_B,
+    "inline/val/val.json.gz": INLINE,
 }
 
 
