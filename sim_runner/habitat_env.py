@@ -19,7 +19,7 @@ import numpy as np
 from client.grid import OccupancyGrid
 from client.vocabulary import ACTIONS, CATEGORIES
 from sim_runner.habitat_categories import DEFAULT_CATEGORY_MAP, normalise
-from sim_runner.habitat_checks import require_annotations, scene_labels
+from sim_runner.habitat_checks import SceneDataError, require_annotations, scene_labels
 from sim_runner.habitat_config import (
     disjoint_splits,
     import_habitat_sim,
@@ -167,8 +167,11 @@ class HabitatEnv:
             self._sim = self._hs.Simulator(config)
         else:
             self._sim.reconfigure(config)
-        self._scene_id = None  # until it is known to be usable
-        require_annotations(scene_id, self._sim.semantic_scene)
+        try:
+            require_annotations(scene_id, self._sim.semantic_scene)
+        except SceneDataError:
+            self.close()  # no half-loaded scene stays current
+            raise
         self._scene_id = scene_id
         self._placed = False
         self._fit_navmesh()

@@ -110,7 +110,9 @@ def test_a_scene_without_annotations_is_refused_by_name(habitat_sim, tmp_path: P
     env = make_env(habitat_sim)
     with pytest.raises(SceneDataError, match=r"bare.basis.glb: the scene has no semantic anno"):
         env.load(bare)
-    env.load(SCENE_A)  # the env is still usable
+    with pytest.raises(RuntimeError, match="no scene loaded"):
+        env.objects()  # no half-loaded scene stays current
+    env.load(SCENE_A)  # and the env is still usable
     assert env.objects()
     split = one_episode_split(tmp_path, bare)
     with pytest.raises(SimulatorUnavailable, match=r"hm3d_annotated_basis\.scene_dataset_config"):

@@ -89,8 +89,8 @@ def test_rotations_are_quaternions_and_coefficients_convert_in_place(habitat_sim
     assert np.allclose(quat_to_coeffs(got), [0.0, math.sin(half), 0.0, math.cos(half)])
     # turn_left is +amount about +y: looking along -z, a left turn looks towards -x.
     agent.set_state(habitat_sim.AgentState([1.0, 0.1, -2.0], [0.0, 0.0, 0.0, 1.0]))
-    for _ in range(9):  # 9 x 10 degrees (the double's own default action space is not used:
-        sim.step("turn_left")  # the adapter's configuration turns by TURN_RAD)
+    for _ in range(9):  # by the adapter's configuration's turn amount each
+        sim.step("turn_left")
     forward = quat_rotate_vector(agent.get_state().rotation, [0.0, 0.0, -1.0])
     turn = math.atan2(-forward[0], -forward[2])
     amount = sim.config.agents[0].action_space["turn_left"].actuation.amount

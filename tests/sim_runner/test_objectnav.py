@@ -1,4 +1,5 @@
-"""habitat-lab ObjectNav datasets read directly, on a small hand-written split in tests/data.
+"""habitat-lab ObjectNav datasets read directly, on a small hand-made split in tests/data
+(its plain source: tests/data/objectnav/make_objectnav.py).
 
 The split (tests/data/objectnav/val) is in habitat-lab's real layout: val.json.gz with the
 category tables and no episodes, and content/<scene>.json.gz per scene with its episodes and
