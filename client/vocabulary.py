@@ -1,6 +1,9 @@
 """The terms the robot, the server and the harness share (standard library only).
 
-- ``CATEGORIES``: the object categories of ObjectGoal, in the Q-network's class order.
+- ``CATEGORIES``: the object categories of ObjectGoal, in the Q-network's class order: the
+  shipped model's five, the default of a model that names none. A model may have other classes
+  (a checkpoint records its own; ``GET /v1/model`` lists the served one's); any class is a name
+  ``is_category_name`` accepts.
 - ``ACTIONS``: the agent's four discrete actions, as the planner's ``next_action`` names them and
   the simulators execute them; ``MOVE_ACTIONS``, the three that move the camera, is the
   Q-network's action axis (the value of an image is the max over those three).
@@ -17,8 +20,11 @@ package, which each of them has), so none of them reaches into another's code fo
 from __future__ import annotations
 
 import math
+import re
 
 CATEGORIES: tuple[str, ...] = ("bed", "chair", "couch", "dining_table", "toilet")
+#: What a class may be called: a letter or digit, then up to 63 letters, digits, "_" or "-".
+CATEGORY_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
 
 ACTIONS: tuple[str, ...] = ("move_forward", "turn_left", "turn_right", "stop")
 MOVE_ACTIONS: tuple[str, ...] = ACTIONS[:3]
@@ -32,3 +38,8 @@ DIRECTION_STEP_RAD = 2.0 * math.pi / DIRECTIONS
 
 #: Detections count for Policy Stop above this score.
 STOP_SCORE_THRESHOLD = 0.75
+
+
+def is_category_name(name: object) -> bool:
+    """Whether name can name a class ("tv_monitor" can; "", "a b" and 65 letters cannot)."""
+    return isinstance(name, str) and CATEGORY_NAME.fullmatch(name) is not None

@@ -21,7 +21,7 @@ from service.config import Settings
 from service.errors import install_error_handlers
 from service.inference.value_model import build_value_model
 from service.middleware import install_middleware
-from service.model.loading import served_checkpoint
+from service.model.loading import served_checkpoint, served_classes
 from service.policy.calibration import served_stop_distances
 from service.security import BEARER, KeyRing
 from service.sessions.factory import open_store
@@ -49,10 +49,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             settings.max_sessions,
         )
     checkpoint = served_checkpoint(settings.checkpoint, settings.untrained)
-    stop_distances = served_stop_distances(checkpoint, settings.stop_distances)
+    categories = served_classes(settings.checkpoint, settings.untrained)
+    stop_distances = served_stop_distances(checkpoint, settings.stop_distances, categories)
     sessions = open_store(settings)
     state = AppState(
-        settings=settings, metrics=Metrics(), sessions=sessions, stop_distances=stop_distances
+        settings=settings,
+        metrics=Metrics(),
+        sessions=sessions,
+        stop_distances=stop_distances,
+        categories=categories,
     )
 
     @asynccontextmanager
@@ -113,6 +118,7 @@ async def _load_model(state: AppState) -> None:
         log.error("model failed to load: %s", state.load_error)
         return
     await value_model.batcher.start()
+    state.categories = value_model.metadata.classes  # the file's, read again with its weights
     state.value_model = value_model
     state.metrics.model_ready.set(1)
     selection = value_model.selection

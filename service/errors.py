@@ -19,6 +19,7 @@ from client.wire import WireError
 from service.inference.batching import DeadlineMissed, Overloaded
 from service.planning import PlanningError
 from service.policy import state_format
+from service.policy.categories import CategoryNotServed, UnknownCategory
 from service.policy.high_level import PolicyInputError
 from service.policy.state_format import StateFormatUnknown, StateUnreadable
 from service.session_step import NodeLimitReached
@@ -108,7 +109,6 @@ _FASTAPI_BODY_ERROR = "There was an error parsing the body"
 #: Validation error types the schemas raise (``service.api.schemas``) with a code of their own,
 #: one robots rely on, instead of the generic VALIDATION_ERROR.
 ERROR_TYPE_CODES = {
-    "unknown_category": "UNKNOWN_CATEGORY",
     "panorama_size": "INVALID_PANORAMA",
     "resolution_too_fine": "RESOLUTION_TOO_FINE",
 }
@@ -155,6 +155,24 @@ async def _planning_error(_: Request, exc: PlanningError) -> JSONResponse:
 async def _policy_input(_: Request, exc: PolicyInputError) -> JSONResponse:
     status = POLICY_CODE_STATUS.get(exc.code, 422)
     return error_response(status, exc.code, exc.message, exc.details)
+
+
+async def _unknown_category(_: Request, exc: UnknownCategory) -> JSONResponse:
+    # The shape a schema's validation error has: the category is checked against the served
+    # model's classes, which no schema knows.
+    message = str(exc)
+    details = [{"type": "unknown_category", "loc": ["body", "category"], "msg": message}]
+    details[0]["input"] = exc.category[:200]
+    return error_response(422, "UNKNOWN_CATEGORY", f"category: {message}", details)
+
+
+async def _category_not_served(_: Request, exc: CategoryNotServed) -> JSONResponse:
+    return error_response(
+        409,
+        "CATEGORY_NOT_SERVED",
+        f"{exc}: send the panorama's values, or start a new session for one of its classes",
+        {"category": exc.category, "categories": list(exc.categories)},
+    )
 
 
 async def _node_limit(_: Request, exc: NodeLimitReached) -> JSONResponse:
@@ -281,6 +299,8 @@ HANDLERS: tuple[tuple[type[Exception], Callable[[Request, Any], Awaitable[JSONRe
     (PlanningError, _planning_error),
     (PolicyInputError, _policy_input),
     (NodeLimitReached, _node_limit),
+    (UnknownCategory, _unknown_category),
+    (CategoryNotServed, _category_not_served),
     (Overloaded, _overloaded),
     (DeadlineMissed, _deadline_missed),
     (SessionNotFound, _no_session),

@@ -10,8 +10,9 @@ the time went:
 2. score the images with the value model (every class: the session picks its own category's
    column of the model's class list), or take the robot's own panorama values;
 3. under the session's lock: load its state, check the node cap, step the high-level policy and
-   save the new state. A call the policy refuses (``PolicyInputError``) or one over the node cap
-   (:class:`NodeLimitReached`) raises before the save, so the stored session is unchanged.
+   save the new state. A call the policy refuses (``PolicyInputError``), one over the node cap
+   (:class:`NodeLimitReached`) and images for a category the model has no class for
+   (``CategoryNotServed``) raise before the save, so the stored session is unchanged.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from client.grid import OccupancyGrid
 from client.wire import decode_images
 from service.pictures.thumbnails import panorama_thumbnails
 from service.policy import Decision, Detection, SessionState
+from service.policy.categories import CategoryNotServed
 from service.policy.high_level import Feedback
 from service.sessions.store import SessionStore
 
@@ -166,7 +168,7 @@ def _advance(
         raise NodeLimitReached(len(state.graph), max_nodes)
     values = None
     if all_values is not None:
-        column = 0 if classes is None else classes.index(state.config.category)
+        column = 0 if classes is None else _column(classes, state.config.category)
         values = all_values[:, column]
     decision = state.step(
         call.pose,
@@ -177,3 +179,10 @@ def _advance(
         thumbnails=thumbnails,
     )
     return decision, state, state.to_bytes()
+
+
+def _column(classes: Sequence[str], category: str) -> int:
+    """The model's column of category; CategoryNotServed where it has none."""
+    if category not in classes:
+        raise CategoryNotServed(category, classes)
+    return list(classes).index(category)

@@ -7,6 +7,7 @@ from typing import Annotated
 
 from fastapi import Depends, Request
 
+from client.vocabulary import CATEGORIES
 from service.api.session_access import ChangeCache
 from service.config import Settings
 from service.errors import RouteError
@@ -19,13 +20,15 @@ from service.telemetry import Metrics
 
 @dataclass
 class AppState:
-    """What the routes share: settings, metrics, the session store, the model once it has
-    loaded, and what was made of sessions (by change, see ``ChangeCache``)."""
+    """What the routes share: settings, metrics, the session store, the categories sessions
+    may search for (the served checkpoint's classes, known before its network has loaded), the
+    model once it has loaded, and what was made of sessions (by change, see ``ChangeCache``)."""
 
     settings: Settings
     metrics: Metrics
     sessions: SessionStore
     stop_distances: StopDistances = field(default_factory=StopDistances)
+    categories: tuple[str, ...] = CATEGORIES
     value_model: ValueModel | None = None
     load_error: str | None = None
     #: The live views drawn: whole views, maps and paths included.

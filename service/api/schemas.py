@@ -17,7 +17,7 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from client.grid import OccupancyGrid
-from client.vocabulary import ACTIONS, CATEGORIES, DIRECTIONS
+from client.vocabulary import ACTIONS, DIRECTIONS
 from client.wire import decode_grid
 
 Action = Literal[ACTIONS]  # type: ignore[valid-type]
@@ -227,7 +227,10 @@ Feedback = Literal["reached", "infeasible", "timeout"]
 class SessionCreate(_Strict):
     """A search for one category; every field but the category has the seed's default."""
 
-    category: str = Field(examples=["toilet"], description=", ".join(CATEGORIES))
+    category: str = Field(
+        examples=["toilet"],
+        description="one of the served model's classes (GET /v1/model's classes)",
+    )
     method: Method | None = Field(None, description="lambda preset; default vlv")
     lambdas: list[Annotated[FiniteFloat, Field(ge=-MAX_VALUE, le=MAX_VALUE)]] | None = Field(
         None, min_length=3, max_length=3, description="(l1, l2, l3) of f_comb; overrides method"
@@ -246,17 +249,6 @@ class SessionCreate(_Strict):
     backtrack_rejection: bool = Field(True, description="drop goals near visited positions")
     backtrack_radius_m: FiniteFloat = Field(0.9, ge=0, le=10)
     seed: int = Field(0, ge=0, le=2**63 - 1, description="goal sampling is deterministic per seed")
-
-    @field_validator("category")
-    @classmethod
-    def _known_category(cls, category: str) -> str:
-        if category not in CATEGORIES:
-            raise PydanticCustomError(
-                "unknown_category",
-                "unknown category '{category}'; one of {categories}",
-                {"category": category, "categories": ", ".join(CATEGORIES)},
-            )
-        return category
 
     @model_validator(mode="after")
     def _cells_within_bounds(self) -> SessionCreate:

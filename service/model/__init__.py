@@ -12,6 +12,7 @@ from service.model.checkpoint import (
     ModelMetadata,
     check_compatible,
     load_checkpoint,
+    read_metadata,
     save_checkpoint,
     untrained_model,
 )
@@ -43,6 +44,7 @@ __all__ = [
     "check_compatible",
     "load_checkpoint",
     "preprocess",
+    "read_metadata",
     "save_checkpoint",
     "untrained_model",
     "values",

@@ -6,6 +6,10 @@ code)::
     {"format": "vlv-qnet", "format_version": 1,
      "metadata": ModelMetadata.to_dict(),   # JSON-able
      "state_dict": QNetwork.state_dict()}
+
+The metadata's ``classes`` name the network's class rows, in order: the server serves exactly
+those categories. A checkpoint whose metadata names none holds the five of
+``client.vocabulary.CATEGORIES`` (the shipped model's).
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from datetime import datetime, timezone
 from pathlib import Path
@@ -21,7 +25,7 @@ from typing import Any
 
 import torch
 
-from client.vocabulary import MOVE_ACTIONS
+from client.vocabulary import MOVE_ACTIONS, is_category_name
 from service.model.qnetwork import CLASSES, IMAGENET_MEAN, IMAGENET_STD, QNetwork
 
 FORMAT = "vlv-qnet"
@@ -72,6 +76,7 @@ class ModelMetadata:
             put("std", tuple(float(v) for v in self.std))
         except (TypeError, ValueError) as exc:
             raise CheckpointError(f"malformed model metadata: {exc}") from exc
+        _check_classes(self.classes)
         if len(self.input_size) != 2 or min(self.input_size) < 1:
             raise CheckpointError(f"input_size must be (h, w) > 0, got {self.input_size}")
         if len(self.mean) != 3 or len(self.std) != 3 or min(self.std) <= 0:
@@ -91,15 +96,29 @@ class ModelMetadata:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ModelMetadata:
-        """Inverse of to_dict. Unknown keys are ignored so newer writers stay readable."""
+        """Inverse of to_dict. Unknown keys are ignored so newer writers stay readable; without
+        ``classes`` (older writers), the five CLASSES."""
         if not isinstance(data, Mapping):
             raise CheckpointError(f"metadata must be a dict, got {type(data).__name__}")
         known = {f.name for f in fields(cls)}
-        required = known - {"training", "created"}
+        required = known - {"training", "created", "classes"}
         missing = sorted(required - data.keys())
         if missing:
             raise CheckpointError(f"metadata lacks {', '.join(missing)}")
         return cls(**{k: v for k, v in data.items() if k in known})
+
+
+def _check_classes(classes: tuple[str, ...]) -> None:
+    if not classes:
+        raise CheckpointError("metadata classes are empty: a network has at least one class")
+    bad = [c for c in classes if not is_category_name(c)]
+    if bad:
+        raise CheckpointError(
+            f"metadata class {bad[0]!r} is no class name (a letter or digit, then up to 63 "
+            "letters, digits, '_' or '-')"
+        )
+    if len(set(classes)) != len(classes):
+        raise CheckpointError(f"metadata classes repeat a name: {list(classes)}")
 
 
 def check_compatible(model: QNetwork, metadata: ModelMetadata) -> None:
@@ -109,9 +128,10 @@ def check_compatible(model: QNetwork, metadata: ModelMetadata) -> None:
             f"architecture {metadata.architecture!r} is not supported (expected {ARCHITECTURE!r})"
         )
     # The output rows are indexed by position, so the order matters as much as the names.
-    if metadata.classes != CLASSES:
+    if metadata.classes != model.classes:
         raise CheckpointError(
-            f"metadata classes {list(metadata.classes)} disagree with the network's {list(CLASSES)}"
+            f"metadata classes {list(metadata.classes)} disagree with the network's "
+            f"{list(model.classes)}"
         )
     if metadata.actions != MOVE_ACTIONS:
         raise CheckpointError(
@@ -155,25 +175,13 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[QNetwork, ModelMetada
     unsupported format version, or metadata that disagrees with the weights.
     """
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint not found: {path}")
-    try:
-        payload = torch.load(path, weights_only=True, map_location="cpu")
-    except Exception as exc:  # torch raises several types for foreign or corrupt files
-        raise CheckpointError(f"{path} is not a readable torch checkpoint: {exc}") from exc
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a {FORMAT} checkpoint (no format={FORMAT!r} key)")
-    version = payload.get("format_version")
-    if version != FORMAT_VERSION:
-        raise CheckpointError(
-            f"{path} has format_version {version!r}; this build reads {FORMAT_VERSION}"
-        )
+    payload = _read_payload(path, mmap=False)
     state_dict = payload.get("state_dict")
     if not isinstance(state_dict, dict):
         raise CheckpointError(f"{path} has no state_dict")
     metadata = ModelMetadata.from_dict(payload.get("metadata"))
 
-    model = QNetwork(metadata.input_size)
+    model = QNetwork(metadata.input_size, metadata.classes)
     check_compatible(model, metadata)
     try:
         model.load_state_dict(state_dict, strict=True)
@@ -185,17 +193,43 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[QNetwork, ModelMetada
     return model.eval(), metadata
 
 
+def read_metadata(path: str | os.PathLike[str]) -> ModelMetadata:
+    """A checkpoint's metadata alone, its weights left on disk (memory-mapped, not read): what
+    the server knows of its model (its classes) before the network is loaded. Raises
+    CheckpointError as load_checkpoint does for the file and its metadata."""
+    return ModelMetadata.from_dict(_read_payload(Path(path), mmap=True).get("metadata"))
+
+
+def _read_payload(path: Path, *, mmap: bool) -> dict[str, Any]:
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint not found: {path}")
+    try:
+        payload = torch.load(path, weights_only=True, map_location="cpu", mmap=mmap)
+    except Exception as exc:  # torch raises several types for foreign or corrupt files
+        raise CheckpointError(f"{path} is not a readable torch checkpoint: {exc}") from exc
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a {FORMAT} checkpoint (no format={FORMAT!r} key)")
+    version = payload.get("format_version")
+    if version != FORMAT_VERSION:
+        raise CheckpointError(
+            f"{path} has format_version {version!r}; this build reads {FORMAT_VERSION}"
+        )
+    return payload
+
+
 def untrained_model(
-    input_size: tuple[int, int] = (128, 128), seed: int = 0
+    input_size: tuple[int, int] = (128, 128), seed: int = 0, classes: Sequence[str] = CLASSES
 ) -> tuple[QNetwork, ModelMetadata]:
-    """A deterministically initialised, explicitly untrained network and its metadata.
+    """A deterministically initialised, explicitly untrained network and its metadata, for
+    ``classes`` (default the five CLASSES).
 
     The same seed gives the same weights; the global torch RNG is left as it was.
     """
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        model = QNetwork(input_size)
+        model = QNetwork(input_size, classes)
     metadata = ModelMetadata(
+        classes=model.classes,
         input_size=model.input_size,
         trained=False,
         training={"note": "untrained: random initialisation, values are meaningless", "seed": seed},

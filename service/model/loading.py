@@ -12,11 +12,13 @@ from pathlib import Path
 
 from service.model.checkpoint import (
     DEFAULT_CHECKPOINT,
+    CheckpointError,
     ModelMetadata,
     load_checkpoint,
+    read_metadata,
     untrained_model,
 )
-from service.model.qnetwork import QNetwork
+from service.model.qnetwork import CLASSES, QNetwork
 
 log = logging.getLogger("service")
 
@@ -36,6 +38,19 @@ def resolve_checkpoint(checkpoint: Path | None) -> Path | None:
 def served_checkpoint(checkpoint: Path | None, untrained: bool = False) -> Path | None:
     """The checkpoint a server with these settings serves: None for the untrained network."""
     return None if untrained else resolve_checkpoint(checkpoint)
+
+
+def served_classes(checkpoint: Path | None, untrained: bool = False) -> tuple[str, ...]:
+    """The categories a server with these settings serves: its checkpoint's classes, read
+    before the network loads (the five CLASSES for the untrained network, and for a
+    checkpoint that cannot be read: its load fails and says why)."""
+    path = served_checkpoint(checkpoint, untrained)
+    if path is None:
+        return CLASSES
+    try:
+        return read_metadata(path).classes
+    except CheckpointError:
+        return CLASSES
 
 
 def load_network(

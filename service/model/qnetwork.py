@@ -1,12 +1,13 @@
 """The Q-network of Value Learning from Videos (seed S2.4 item 4).
 
-ResNet-18 conv trunk -> conv 3x3 (64) -> FC 512 -> FC 256 -> FC 15, reshaped to 5 classes x 3
-actions. The value of an image for a class is the max over actions: f(I, c) = max_a Q(I, a, c).
+ResNet-18 conv trunk -> conv 3x3 (64) -> FC 512 -> FC 256 -> FC C x 3, reshaped to C classes x 3
+actions (the shipped model: the five CLASSES, FC 15). The value of an image for a class is the
+max over actions: f(I, c) = max_a Q(I, a, c).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import TypeVar
 
 import numpy as np
@@ -16,6 +17,7 @@ from torch import nn
 from client.vocabulary import CATEGORIES, MOVE_ACTIONS
 from service.model.resnet import TRUNK_CHANNELS, ResNet18Trunk
 
+#: The classes of a network that names none: the shipped model's five (client.vocabulary).
 CLASSES: tuple[str, ...] = CATEGORIES
 # ImageNet statistics of RGB in [0, 1]: what the torchvision trunk was trained with.
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
@@ -31,19 +33,25 @@ class TrunkStateDictError(ValueError):
 
 
 class QNetwork(nn.Module):
-    """Q(I, a, c) for the 5 classes x 3 actions.
+    """Q(I, a, c) for C classes x 3 actions.
 
     forward: x (B, 3, H, W) float32, ImageNet-normalised RGB, (H, W) == input_size
-    -> q (B, 5, 3), q[b, c, a] with c indexing CLASSES and a indexing MOVE_ACTIONS.
+    -> q (B, C, 3), q[b, c, a] with c indexing ``classes`` (default the five CLASSES) and a
+    indexing MOVE_ACTIONS.
     """
 
-    def __init__(self, input_size: tuple[int, int] = (128, 128)) -> None:
+    def __init__(
+        self, input_size: tuple[int, int] = (128, 128), classes: Sequence[str] = CLASSES
+    ) -> None:
         super().__init__()
         h, w = (int(v) for v in input_size)
         if h < 1 or w < 1:
             raise ValueError(f"input_size must be positive (h, w), got {input_size!r}")
         self.input_size = (h, w)
-        self.num_classes = len(CLASSES)
+        self.classes = tuple(str(c) for c in classes)
+        if not self.classes:
+            raise ValueError("a Q-network needs at least one class")
+        self.num_classes = len(self.classes)
         self.num_actions = len(MOVE_ACTIONS)
 
         self.trunk = ResNet18Trunk()
@@ -66,7 +74,7 @@ class QNetwork(nn.Module):
         return self.head(self.trunk(x))
 
     def head(self, features: torch.Tensor) -> torch.Tensor:
-        """The layers after the trunk: features (B, 512, h/32, w/32) -> q (B, 5, 3).
+        """The layers after the trunk: features (B, 512, h/32, w/32) -> q (B, C, 3).
 
         Training on cached trunk features (a frozen trunk) runs only this part.
         """
@@ -74,12 +82,12 @@ class QNetwork(nn.Module):
         x = x.flatten(1)  # (B, 64 * h/32 * w/32)
         x = torch.relu(self.fc1(x))  # (B, 512)
         x = torch.relu(self.fc2(x))  # (B, 256)
-        x = self.fc3(x)  # (B, 15)
-        return x.unflatten(1, (self.num_classes, self.num_actions))  # (B, 5, 3)
+        x = self.fc3(x)  # (B, C * 3)
+        return x.unflatten(1, (self.num_classes, self.num_actions))  # (B, C, 3)
 
     @staticmethod
     def values(q: torch.Tensor) -> torch.Tensor:
-        """Values f(I, c) = max over actions: q (B, 5, 3) -> (B, 5)."""
+        """Values f(I, c) = max over actions: q (B, C, 3) -> (B, C)."""
         return values(q)
 
     def load_torchvision_trunk(self, state_dict: Mapping[str, torch.Tensor]) -> None:
@@ -123,7 +131,7 @@ class QNetwork(nn.Module):
 
 
 def values(q: ArrayT) -> ArrayT:
-    """Values f(I, c) = max over actions: q (..., 5, 3) -> (..., 5); numpy or torch."""
+    """Values f(I, c) = max over actions: q (..., C, 3) -> (..., C); numpy or torch."""
     if isinstance(q, torch.Tensor):
         return q.amax(dim=-1)
     return np.asarray(q).max(axis=-1)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,8 +38,9 @@ class StopDistances:
         return calibrated if calibrated is not None else DEFAULT_STOP_DISTANCES_M.get(category, 1.0)
 
 
-def read_stop_distances(path: Path) -> StopDistances:
-    """A calibration file; ValueError naming the file and what is wrong with it."""
+def read_stop_distances(path: Path, categories: Sequence[str] = CATEGORIES) -> StopDistances:
+    """A calibration file of some of categories (the served model's classes); ValueError naming
+    the file and what is wrong with it."""
     try:
         data = json.loads(Path(path).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -51,7 +52,7 @@ def read_stop_distances(path: Path) -> StopDistances:
         if not isinstance(per_category, dict):
             raise ValueError(f"stop distances {path}: {method!r} is not an object of categories")
         for category, metres in per_category.items():
-            if category not in CATEGORIES:
+            if category not in categories:
                 raise ValueError(
                     f"stop distances {path}: unknown category {category!r} under {method!r}"
                 )
@@ -65,13 +66,18 @@ def read_stop_distances(path: Path) -> StopDistances:
     return StopDistances(table, str(path))
 
 
-def served_stop_distances(checkpoint: Path | None, override: Path | None = None) -> StopDistances:
+def served_stop_distances(
+    checkpoint: Path | None,
+    override: Path | None = None,
+    categories: Sequence[str] = CATEGORIES,
+) -> StopDistances:
     """override if given; else the calibration beside checkpoint if there is one; else the
-    defaults (also for an untrained network: checkpoint None)."""
+    defaults (also for an untrained network: checkpoint None). categories: the served model's
+    classes, the only ones a calibration may name."""
     if override is not None:
-        return read_stop_distances(override)
+        return read_stop_distances(override, categories)
     if checkpoint is not None:
         beside = Path(checkpoint).parent / CALIBRATION_FILE
         if beside.is_file():
-            return read_stop_distances(beside)
+            return read_stop_distances(beside, categories)
     return StopDistances()

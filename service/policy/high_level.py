@@ -27,9 +27,10 @@ import numpy as np
 
 from client.errors import CodedError
 from client.grid import OccupancyGrid
-from client.vocabulary import CATEGORIES, DIRECTIONS
+from client.vocabulary import CATEGORIES, DIRECTIONS, is_category_name
 from service.planning import distance_field, traversible_mask
 from service.policy.calibration import StopDistances
+from service.policy.categories import check_category
 from service.policy.state_format import (
     StateUnreadable,
     check_arrays,
@@ -94,8 +95,8 @@ class SessionConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.category not in CATEGORIES:
-            raise ValueError(f"unknown category {self.category!r}; one of {', '.join(CATEGORIES)}")
+        if not is_category_name(self.category):
+            raise ValueError(f"category {self.category!r} is no class name")
         lo, hi = self.distance_range_m
         if not 0 < lo <= hi:
             raise ValueError(f"distance_range_m must satisfy 0 < min <= max, got {lo}, {hi}")
@@ -107,13 +108,16 @@ class SessionConfig:
         method: str | None = None,
         lambdas: Sequence[float] | None = None,
         stop_distances: StopDistances | None = None,
+        categories: Sequence[str] = CATEGORIES,
         **kw: Any,
     ) -> SessionConfig:
-        """A config from a preset name and/or explicit lambdas (explicit lambdas win).
+        """A config from a preset name and/or explicit lambdas (explicit lambdas win), for one
+        of categories (the served model's classes; UnknownCategory for another).
 
         Without a stop_distance_m, the session gets the calibrated one of its method and
         category from stop_distances (a preset's name; custom lambdas: the defaults).
         """
+        check_category(category, categories)
         if method is not None and method not in METHOD_LAMBDAS:
             raise ValueError(f"unknown method {method!r}; one of {', '.join(METHOD_LAMBDAS)}")
         if lambdas is not None:

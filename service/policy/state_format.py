@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from client.vocabulary import CATEGORIES, DIRECTIONS
+from client.vocabulary import DIRECTIONS, is_category_name
 
 #: The family of every version's name; what follows the slash is the version number.
 FORMAT_FAMILY = "vlv-session/"
@@ -110,8 +110,10 @@ def check_record(meta: dict[str, Any], config_fields: Mapping[str, Any], nodes: 
         raise StateUnreadable("the state's config does not hold a session's settings")
     for name, default in config_fields.items():
         _check_setting(name, config[name], default)
-    if config["category"] not in CATEGORIES or config["unknown"] not in ("free", "occupied"):
-        raise StateUnreadable("the state's config names no known category or unknown-cell rule")
+    # Any class name: the served model's classes are checked where a session is created and
+    # where its panorama's images are scored, so a state survives a change of model.
+    if not is_category_name(config["category"]) or config["unknown"] not in ("free", "occupied"):
+        raise StateUnreadable("the state's config names no category or unknown-cell rule")
     if config["agent_radius_m"] / config["map_resolution_m"] > MAX_INFLATION_CELLS:
         raise StateUnreadable("the state's agent radius is too many map cells")
     if _field(meta, "status", str) not in _STATUSES:

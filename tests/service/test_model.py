@@ -242,8 +242,11 @@ def test_metadata_dict_round_trip_is_json():
     assert data["classes"] == list(CLASSES)
     assert ModelMetadata.from_dict(data) == metadata
     assert ModelMetadata.from_dict({**data, "added_in_a_later_writer": 1}) == metadata
-    with pytest.raises(CheckpointError, match="lacks classes"):
-        ModelMetadata.from_dict({k: v for k, v in data.items() if k != "classes"})
+    # An older writer's metadata names no classes: it held the five.
+    older = ModelMetadata.from_dict({k: v for k, v in data.items() if k != "classes"})
+    assert older.classes == CLASSES == ("bed", "chair", "couch", "dining_table", "toilet")
+    with pytest.raises(CheckpointError, match="lacks actions"):
+        ModelMetadata.from_dict({k: v for k, v in data.items() if k != "actions"})
     with pytest.raises(CheckpointError, match="JSON-able"):
         ModelMetadata(training={"bad": object()})
     with pytest.raises(CheckpointError, match="input_size"):
@@ -278,11 +281,16 @@ def test_load_checkpoint_errors(tmp_path):
     with pytest.raises(CheckpointError, match="format_version 2; this build reads 1"):
         load_checkpoint(future)
 
-    reordered = tmp_path / "reordered.pt"
-    meta = {**payload["metadata"], "classes": ["chair", "bed", "couch", "dining_table", "toilet"]}
-    _write(reordered, {**payload, "metadata": meta})
+    # The metadata's classes name the weights' rows: six names for five rows do not fit, and
+    # a network saved with metadata naming other classes than its own is refused.
+    six = tmp_path / "six.pt"
+    meta = {**payload["metadata"], "classes": [*CLASSES, "plant"]}
+    _write(six, {**payload, "metadata": meta})
+    with pytest.raises(CheckpointError, match=r"weights do not fit.*fc3\.weight"):
+        load_checkpoint(six)
+    reordered = _metadata(classes=("chair", "bed", "couch", "dining_table", "toilet"))
     with pytest.raises(CheckpointError, match=r"classes .* disagree"):
-        load_checkpoint(reordered)
+        save_checkpoint(tmp_path / "reordered.pt", model, reordered)
 
     actions = tmp_path / "actions.pt"
     _write(actions, {**payload, "metadata": {**payload["metadata"], "actions": ["stop"]}})

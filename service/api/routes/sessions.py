@@ -42,6 +42,7 @@ from service.config import Settings
 from service.errors import RouteError, error_responses
 from service.pictures import render_session_png, session_picture
 from service.policy import SessionConfig, SessionState, StateUnreadable
+from service.policy.categories import UnknownCategory
 from service.session_step import GoalCall, StepLimits, step_session
 from service.sessions import SessionCorrupt, SessionInfo, SessionNotFound, SessionStore
 
@@ -65,7 +66,8 @@ async def create_session(
     principal: PrincipalDep,
     app_state: StateDep,
 ) -> SessionCreated:
-    """Start a search for one category; returns an unguessable session id.
+    """Start a search for one category, one of the served model's classes (``GET /v1/model``
+    lists them; another is 422 ``UNKNOWN_CATEGORY``); returns an unguessable session id.
 
     With API keys on, the session belongs to the caller's key (other keys get 404 for it), and a
     key may hold ``max_sessions_per_key`` open sessions: one more is 429 ``SESSION_LIMIT``.
@@ -81,8 +83,11 @@ async def create_session(
             body.method,
             body.lambdas,
             stop_distances=app_state.stop_distances,
+            categories=app_state.categories,
             **options,
         )
+    except UnknownCategory:
+        raise  # 422 UNKNOWN_CATEGORY
     except ValueError as exc:
         raise RouteError(422, "INVALID_SESSION_CONFIG", str(exc)) from None
     max_owned = settings.max_sessions_per_key if principal is not None else None
