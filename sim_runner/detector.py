@@ -23,13 +23,15 @@ class GroundTruthDetector:
     """score = 1 - exp(-visible_fraction / scale) + N(0, noise), clipped to [0, 1].
 
     With scale 0.02 an instance covering 2% of the image scores about 0.63 and 5% about 0.92;
-    detections below min_score are dropped, as a detector's output threshold would.
+    detections below min_score are dropped, as a detector's output threshold would. classes:
+    what the semantic image's values index (the world's; the embedded houses' five).
     """
 
     scale: float = 0.02
     noise: float = 0.05
     min_score: float = 0.2
     min_pixels: int = 4
+    classes: tuple[str, ...] = CATEGORIES
 
     def detect(self, obs: Observation, rng: np.random.Generator) -> list[Detection]:
         """Detections of the target categories in one frame, most confident first."""
@@ -39,7 +41,7 @@ class GroundTruthDetector:
             if n < self.min_pixels:
                 continue
             mask = obs.instance == instance_id
-            category = CATEGORIES[int(obs.semantic[mask][0])]
+            category = self.classes[int(obs.semantic[mask][0])]
             fraction = n / obs.instance.size
             score = 1.0 - math.exp(-fraction / self.scale) + rng.normal(0.0, self.noise)
             score = float(min(max(score, 0.0), 1.0))

@@ -12,13 +12,17 @@ is not a dining table. habitat-sim ships each dataset's table from raw label to 
 
 :func:`read_category_table` reads either into raw label -> our category, through
 :data:`MPCAT40_CATEGORIES`. Without a table, :data:`DEFAULT_CATEGORY_MAP` maps the few exact
-names that need none.
+names that need none. A model of other classes (HM3D ObjectNav's chair, bed, plant, toilet,
+tv_monitor, sofa, which are mpcat40 names) gets them through the same tables: an mpcat40 class
+that is one of its classes is itself (:func:`read_category_table` with ``categories``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+
+from client.vocabulary import CATEGORIES
 
 #: mpcat40 classes -> ours. mpcat40 has no dining table ("table" is every table), so the
 #: dining table episodes of these datasets cannot be told from desks: left out.
@@ -41,6 +45,13 @@ DEFAULT_CATEGORY_MAP: dict[str, str] = {
 }
 
 
+def default_category_map(categories: Sequence[str] = CATEGORIES) -> dict[str, str]:
+    """Labels that name one of categories as they stand, for scenes read without a table: each
+    class's own name, and DEFAULT_CATEGORY_MAP's that name one of them (the five: exactly it)."""
+    own = {normalise(c): c for c in categories}
+    return {**own, **{k: v for k, v in DEFAULT_CATEGORY_MAP.items() if v in categories}}
+
+
 def normalise(name: str) -> str:
     """A label compared case- and space-insensitively ("Office_Chair" -> "office chair")."""
     return " ".join(name.replace("_", " ").lower().split())
@@ -53,11 +64,12 @@ def target_category(name: str | None, category_map: Mapping[str, str]) -> str | 
     return category_map.get(normalise(name))
 
 
-def read_category_table(path: str | Path) -> dict[str, str]:
-    """Raw label (normalised) -> our category, from an HM3D or MP3D category table.
+def read_category_table(path: str | Path, categories: Sequence[str] = CATEGORIES) -> dict[str, str]:
+    """Raw label (normalised) -> one of categories, from an HM3D or MP3D category table: the
+    label's mpcat40 class where that is one of them, else its MPCAT40_CATEGORIES name.
 
-    Labels whose mpcat40 class is not one of ours are left out. Raises ValueError for a file in
-    neither format.
+    Labels whose mpcat40 class is none of categories are left out. Raises ValueError for a file
+    in neither format.
     """
     lines = Path(path).read_text(encoding="utf-8").splitlines()
     if not lines:
@@ -78,7 +90,8 @@ def read_category_table(path: str | Path) -> dict[str, str]:
         cells = [c.strip() for c in line.split(split)]
         if len(cells) <= max(raw_at, cat_at):
             continue
-        ours = MPCAT40_CATEGORIES.get(cells[cat_at])
-        if ours is not None and cells[raw_at]:
+        mpcat40 = cells[cat_at]
+        ours = mpcat40 if mpcat40 in categories else MPCAT40_CATEGORIES.get(mpcat40)
+        if ours in categories and cells[raw_at]:
             table[normalise(cells[raw_at])] = ours
     return table

@@ -10,7 +10,7 @@ configuration (sensors, actions, agent): ``sim_runner.habitat_config``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import cv2
@@ -18,7 +18,7 @@ import numpy as np
 
 from client.grid import OccupancyGrid
 from client.vocabulary import ACTIONS, CATEGORIES
-from sim_runner.habitat_categories import DEFAULT_CATEGORY_MAP, normalise
+from sim_runner.habitat_categories import default_category_map, normalise
 from sim_runner.habitat_config import (
     disjoint_splits,
     import_habitat_sim,
@@ -43,7 +43,6 @@ from sim_runner.nav_env import (
     SimCamera,
     StepResult,
     SuccessCriterion,
-    category_index,
 )
 
 #: habitat-lab's ObjectNav (objectnav_hm3d.yaml, objectnav_mp3d.yaml): success within 0.1 m
@@ -79,8 +78,10 @@ class HabitatEnv:
     scenes_by_split: split name -> scene ids (a .glb path, or a scene name of
     scene_dataset_config); the splits must be disjoint. camera: all three sensors share it.
     agent_radius_m, agent_height_m: the agent's cylinder, also used to (re)build the navmesh.
-    category_map: object label -> one of CATEGORIES (default DEFAULT_CATEGORY_MAP; a scene
-    dataset's own table: sim_runner.habitat_categories.read_category_table).
+    category_map: object label -> one of categories (default: default_category_map; a scene
+    dataset's own table: sim_runner.habitat_categories.read_category_table). categories: the
+    classes the semantic images and geodesics name, in order (default the five CATEGORIES; an
+    ObjectNav dataset's own, as ``tours --classes dataset`` walks them).
     allow_sliding: habitat-sim's wall sliding on blocked moves (habitat-lab's ObjectNav turns it
     off, and so does the default here).
     view_points: (scene id, category) -> (N, 3) Habitat positions the goal distance is measured
@@ -109,12 +110,14 @@ class HabitatEnv:
         gpu_device_id: int = 0,
         view_points: Mapping[tuple[str, str], np.ndarray] | None = None,
         success: SuccessCriterion = OBJECTNAV_SUCCESS,
+        categories: Sequence[str] = CATEGORIES,
     ) -> None:
         self._scenes_by_split = disjoint_splits(scenes_by_split)
-        mapping = DEFAULT_CATEGORY_MAP if category_map is None else category_map
-        bad = sorted(set(mapping.values()) - set(CATEGORIES))
+        self.categories = tuple(categories)
+        mapping = default_category_map(self.categories) if category_map is None else category_map
+        bad = sorted(set(mapping.values()) - set(self.categories))
         if bad:
-            raise ValueError(f"category_map values must be in {CATEGORIES}, got {bad}")
+            raise ValueError(f"category_map values must be in {self.categories}, got {bad}")
         if not (agent_radius_m > 0 and agent_height_m > 0):
             raise ValueError("agent_radius_m and agent_height_m must be > 0")
         self._hs = import_habitat_sim()
@@ -237,8 +240,8 @@ class HabitatEnv:
     ) -> float:
         """Navmesh path length (m) from xy (on the floor at floor_height_m if given, else the
         class docstring's floor) to the nearest goal point of category; inf if none."""
-        if category not in CATEGORIES:
-            raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES}")
+        if category not in self.categories:
+            raise ValueError(f"unknown category {category!r}; expected one of {self.categories}")
         sim = self._require_sim()
         ends = self._goals(category)
         start = self._navmesh_point(xy, floor_height_m)
@@ -325,7 +328,7 @@ class HabitatEnv:
         self._category_of_id = np.full(n, -1, dtype=np.int16)
         self._instance_of_id = np.full(n, -1, dtype=np.int32)
         for o in self._objects:
-            self._category_of_id[o.instance_id] = category_index(o.category)
+            self._category_of_id[o.instance_id] = self.categories.index(o.category)
             self._instance_of_id[o.instance_id] = o.instance_id
 
     def _find_largest_island(self) -> int | None:

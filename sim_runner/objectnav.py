@@ -14,8 +14,10 @@ whose positions the success measure's distance is taken to.
 
 The categories are the dataset's own: HM3D ObjectNav has chair, bed, plant, toilet,
 tv_monitor and sofa; MP3D's 21 include table, which covers desks, coffee and side tables.
-:data:`DATASET_CATEGORIES` maps the ones the value model has a head for; episodes of the others
-are skipped and counted (:attr:`ObjectNavSplit.skipped`), never relabelled.
+:data:`DATASET_CATEGORIES` maps the ones the shipped value model has a head for; episodes of the
+others are skipped and counted (:attr:`ObjectNavSplit.skipped`), never relabelled. Read with
+``own_categories``, a split keeps the dataset's own classes instead (its split file's
+``category_to_task_category_id``, in id order), for a model of those classes.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from client.vocabulary import CATEGORIES
 from sim_runner.episodes import Episode
 from sim_runner.habitat_geometry import habitat_to_world, quaternion_to_heading
 from sim_runner.metrics import difficulty
@@ -59,8 +62,11 @@ class ObjectNavSplit:
     of every goal object of that category in the scene. skipped: the dataset's category ->
     episodes left out because the value model has no head for it. scene_dataset_config: the
     episodes' ``scene_dataset_config`` (habitat-lab takes the first episode's), or None.
+    categories: the classes its episodes' categories are of, in order (the five CATEGORIES, or
+    the dataset's own).
     """
 
+    categories: tuple[str, ...] = CATEGORIES
     episodes: list[Episode] = field(default_factory=list)
     view_points: dict[tuple[str, str], np.ndarray] = field(default_factory=dict)
     skipped: dict[str, int] = field(default_factory=dict)
@@ -88,6 +94,7 @@ def read_objectnav(
     scenes_dir: str | Path | None = None,
     scenes: Iterable[str] | None = None,
     limit: int | None = None,
+    own_categories: bool = False,
 ) -> ObjectNavSplit:
     """Read a split file and its content files.
 
@@ -95,7 +102,9 @@ def read_objectnav(
     the ids as written). scenes: keep only episodes whose scene id, or its file name without
     extensions, or its folder name, is one of these. limit: the first ``limit`` episodes in file
     order (content files sorted by name, as habitat-lab lists them), after the scene filter and
-    after skipped categories. Raises ValueError for a file that is not an ObjectNav split.
+    after skipped categories. own_categories: keep the dataset's classes (HM3D's six) rather
+    than map them to the five CATEGORIES. Raises ValueError for a file that is not an ObjectNav
+    split (or, with own_categories, one that names no classes).
     """
     path = Path(path)
     top = _read(path)
@@ -106,7 +115,9 @@ def read_objectnav(
     if content.is_dir():
         files += [(p, _read(p)) for p in sorted(content.glob("*.json.gz"))]
     wanted = set(scenes) if scenes is not None else None
-    split = ObjectNavSplit()
+    names = dataset_categories(top, path) if own_categories else None
+    mapping = {c: c for c in names} if names else DATASET_CATEGORIES
+    split = ObjectNavSplit(categories=names or CATEGORIES)
     skipped: Counter[str] = Counter()
     for file, body in files:
         goals = body.get("goals_by_category") or {}
@@ -116,7 +127,7 @@ def read_objectnav(
             scene_id = _scene_path(str(raw["scene_id"]), scenes_dir)
             if wanted is not None and not wanted & _scene_names(scene_id):
                 continue
-            category = DATASET_CATEGORIES.get(str(raw["object_category"]))
+            category = mapping.get(str(raw["object_category"]))
             if category is None:
                 skipped[str(raw["object_category"])] += 1
                 continue
@@ -130,6 +141,14 @@ def read_objectnav(
                 split.scene_dataset_config = str(raw["scene_dataset_config"])
     split.skipped = dict(sorted(skipped.items()))
     return split
+
+
+def dataset_categories(top: Mapping[str, Any], path: Path) -> tuple[str, ...]:
+    """A split file's classes in task id order (its ``category_to_task_category_id``)."""
+    table = top.get("category_to_task_category_id")
+    if not isinstance(table, dict) or not table:
+        raise ValueError(f"{path} names no classes (no category_to_task_category_id)")
+    return tuple(sorted(table, key=lambda c: table[c]))
 
 
 def _read(path: Path) -> Any:

@@ -8,7 +8,8 @@
   are relative to (habitat-lab's ``data/scene_datasets``), ``--scene-dataset`` the
   ``*.scene_dataset_config.json`` (default: the episodes' own), ``--scenes`` keeps some scenes.
   Episodes are judged as habitat-lab's ObjectNav judges them (distance to the goals' view
-  points, 0.1 m, 500 steps).
+  points, 0.1 m, 500 steps). ``tours --classes dataset`` keeps the dataset's own classes
+  (HM3D's six) for the scenes' objects, where the default maps them to the five.
 
 A command's options become a SimOptions in sim_runner.commands.common (add_sim_options,
 add_scene_options, sim_options); nothing here reads a command line.
@@ -53,7 +54,8 @@ class SimOptions:
     ObjectNav split, required); episodes: how many (None: a command's default, or all of the
     file); split: which houses (embedded), or the name a habitat dataset's scenes go under;
     world_control: embedded, one of sim_runner.embedded.world_controls.WORLD_CONTROLS or None;
-    world: embedded, the houses' looks, one of sim_runner.embedded.WORLDS.
+    world: embedded, the houses' looks, one of sim_runner.embedded.WORLDS; own_categories:
+    habitat, the dataset's own classes rather than the five CATEGORIES.
     """
 
     sim: str = "embedded"
@@ -69,6 +71,7 @@ class SimOptions:
     split: str | None = None
     world_control: str | None = None
     world: str = DEFAULT_WORLD
+    own_categories: bool = False
 
     @property
     def camera(self) -> SimCamera:
@@ -94,9 +97,11 @@ def read_habitat_split(options: SimOptions) -> ObjectNavSplit:
         scenes_dir=options.scenes_dir,
         scenes=options.scenes,
         limit=options.episodes,
+        own_categories=options.own_categories,
     )
     if not split.episodes:
-        raise SimulatorUnavailable(f"{path} has no episode of bed, chair, couch or toilet here")
+        names = ", ".join(split.categories)
+        raise SimulatorUnavailable(f"{path} has no episode of {names} here")
     return split
 
 
@@ -135,8 +140,9 @@ def env_factory(options: SimOptions, split: ObjectNavSplit | None = None) -> Env
         {split_name: split.scenes},
         scene_dataset_config=config,
         camera=camera,
-        category_map=read_category_table(table) if table is not None else None,
+        category_map=read_category_table(table, split.categories) if table is not None else None,
         view_points=split.view_points,
+        categories=split.categories,
     )
 
 

@@ -7,11 +7,13 @@ prints the summary of the dataset load_tours (sim_runner.learning.tours.data) re
     python -m sim_runner tours --split train --random-action-prob 0.5 --out data/active
     python -m sim_runner tours --sim habitat --episodes-file .../train/train.json.gz \
         --scenes-dir data/scene_datasets --out data/tours-hm3d
+    python -m sim_runner tours --sim habitat --classes dataset ...   # HM3D's six classes
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import time
 from pathlib import Path
@@ -61,6 +63,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="chance of a random action instead of the planner's at each step",
     )
     add_camera_options(p)
+    p.add_argument(
+        "--classes",
+        choices=["default", "dataset"],
+        default="default",
+        help="the classes the tours record (rewards, ground truth; a model trained on them has "
+        "them): default, the five of the shipped model; dataset, a habitat dataset's own "
+        "(HM3D ObjectNav: chair, bed, plant, toilet, tv_monitor, sofa)",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed of the tours")
     p.add_argument("--workers", type=int, default=1, help="worker processes")
     add_walk_options(
@@ -75,6 +85,10 @@ def run(args: argparse.Namespace) -> int:
     from sim_runner.learning.tours.worlds import habitat_world
 
     sim = sim_options(args, episodes_file=args.episodes_file, split=args.split)
+    if args.classes == "dataset":
+        if sim.sim != "habitat":
+            raise SystemExit("error: --classes dataset takes a habitat dataset's: --sim habitat")
+        sim = dataclasses.replace(sim, own_categories=True)
     world, info = None, None
     if sim.sim == "habitat":
         world = functools.partial(habitat_world, env_factory(sim, read_habitat_split(sim)))

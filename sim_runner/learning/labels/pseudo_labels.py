@@ -14,9 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from client.vocabulary import CATEGORIES, MOVE_ACTIONS
+from client.vocabulary import CATEGORIES, MOVE_ACTIONS, is_category_name
 from sim_runner.learning.formats import config_from_dict, config_to_dict
-from sim_runner.learning.labels.rewards import DEFAULT_THRESHOLDS, DETECTOR_SCALE, area_rewards
+from sim_runner.learning.labels.rewards import (
+    DEFAULT_THRESHOLDS,
+    DETECTOR_SCALE,
+    area_rewards,
+    class_threshold,
+)
 from sim_runner.learning.rows import ArrayRows
 
 #: The success criterion's radius (the embedded simulator's): true rewards and the reports use it.
@@ -27,7 +32,8 @@ SUCCESS_RADIUS_M = 1.0
 class LabelConfig:
     """How transitions are labelled; the true_* switches are the Table S6 ablations.
 
-    thresholds: per-class score thresholds (reward iff score > threshold); views: which views
+    thresholds: per-class score thresholds (reward iff score > threshold), naming every class
+    of the tours labelled (the five by default; ``class_thresholds`` for others); views: which views
     make transition streams; true_actions: the recorded action instead of the pseudo-action;
     true_detections: the noise-free score 1 - exp(-visible / detector_scale) instead of
     det_score; true_rewards: reward iff geodesic[n + 1, c] < true_reward_radius_m (every view);
@@ -44,8 +50,11 @@ class LabelConfig:
     gamma: float = 0.99
 
     def __post_init__(self) -> None:
-        if set(self.thresholds) != set(CATEGORIES):
-            raise ValueError(f"thresholds must name exactly {CATEGORIES}, got {self.thresholds}")
+        bad = {
+            c: t for c, t in self.thresholds.items() if not is_category_name(c) or not 0 <= t <= 1
+        }
+        if bad or not self.thresholds:
+            raise ValueError(f"thresholds must be class names -> [0, 1], got {self.thresholds}")
         if not self.views or min(self.views) < 0 or len(set(self.views)) != len(self.views):
             raise ValueError(f"views must be distinct view indices, got {self.views}")
         if not 0.0 <= self.gamma <= 1.0:
@@ -53,9 +62,12 @@ class LabelConfig:
         if self.detector_scale <= 0:
             raise ValueError(f"detector_scale must be > 0, got {self.detector_scale}")
 
-    def threshold_array(self) -> np.ndarray:
-        """(5,) thresholds in CATEGORIES order."""
-        return np.array([self.thresholds[c] for c in CATEGORIES], dtype=np.float64)
+    def threshold_array(self, classes: tuple[str, ...] = CATEGORIES) -> np.ndarray:
+        """(C,) thresholds of classes, in their order; ValueError for a class without one."""
+        missing = [c for c in classes if c not in self.thresholds]
+        if missing:
+            raise ValueError(f"thresholds name no {', '.join(missing)}: {self.thresholds}")
+        return np.array([self.thresholds[c] for c in classes], dtype=np.float64)
 
     def to_dict(self) -> dict[str, Any]:
         return config_to_dict(self, ("views",))
@@ -72,9 +84,9 @@ class Transitions(ArrayRows):
     next_action and mc_return kept as they were on the full streams.
 
     before, after (M,) int64: flat frame indices n * V + v into the features seen as
-    (N * V, C, fh, fw); action (M,) int64 (MOVE_ACTIONS order); reward, terminal (M, 5) float32 in
-    {0, 1} (terminal = reward); next_action (M,) int64, the stream's next transition's action,
-    -1 at the stream's end; mc_return (M, 5) float32, the discounted return from here to the
+    (N * V, C, fh, fw); action (M,) int64 (MOVE_ACTIONS order); reward, terminal (M, K) float32
+    in {0, 1} (terminal = reward; K the tours' classes); next_action (M,) int64, the stream's
+    next action, -1 at the stream's end; mc_return (M, K) float32, the discounted return to the
     class's first terminal (0 when none before the stream ends); stream (M,) int64.
     """
 
@@ -114,7 +126,8 @@ def frame_rewards(tours: Any, config: LabelConfig) -> np.ndarray:
         close = np.asarray(tours.geodesic) < config.true_reward_radius_m  # (N, 5)
         views = np.asarray(tours.det_score).shape[1]
         return np.repeat(close[:, None, :], views, axis=1).astype(np.float32)
-    return (frame_scores(tours, config) > config.threshold_array()).astype(np.float32)
+    classes = tuple(getattr(tours, "classes", CATEGORIES))
+    return (frame_scores(tours, config) > config.threshold_array(classes)).astype(np.float32)
 
 
 def _mc_returns(terminal: np.ndarray, stream: np.ndarray, gamma: float) -> np.ndarray:
@@ -213,7 +226,7 @@ def label_report(
     n, v = transitions.before // nviews, transitions.before % nviews
     true_action = np.asarray(tours.action)[n]
     if len(true_action) and true_action.min() < 0:  # videos: no true actions to agree with
-        return _video_label_report(transitions)
+        return _video_label_report(transitions, _classes(tours))
     agree = transitions.action == true_action
     geodesic = np.asarray(tours.geodesic)
     true = geodesic[transitions.after // nviews] < radius_m  # (M, 5)
@@ -244,7 +257,7 @@ def label_report(
         "terminal",
     )
     report.update({key: {} for key in per_class})
-    for c, name in enumerate(CATEGORIES):
+    for c, name in enumerate(_classes(tours)):
         g, t = given[:, c], true[:, c]
         report["reward_rate"][name] = _ratio(g.sum(), len(g))
         report["true_reward_rate"][name] = _ratio(t.sum(), len(t))
@@ -257,7 +270,11 @@ def label_report(
     return report
 
 
-def _video_label_report(transitions: Transitions) -> dict[str, Any]:
+def _classes(tours: Any) -> tuple[str, ...]:
+    return tuple(getattr(tours, "classes", CATEGORIES))
+
+
+def _video_label_report(transitions: Transitions, classes: tuple[str, ...]) -> dict[str, Any]:
     """label_report of transitions without ground truth: sizes, actions, reward rates."""
     return {
         "transitions": len(transitions),
@@ -267,10 +284,10 @@ def _video_label_report(transitions: Transitions) -> dict[str, Any]:
         ),
         "reward_rate": {
             name: _ratio(transitions.reward[:, c].sum(), len(transitions))
-            for c, name in enumerate(CATEGORIES)
+            for c, name in enumerate(classes)
         },
         "terminal": {
-            name: int((transitions.terminal[:, c] > 0).sum()) for c, name in enumerate(CATEGORIES)
+            name: int((transitions.terminal[:, c] > 0).sum()) for c, name in enumerate(classes)
         },
     }
 
@@ -333,10 +350,10 @@ def fit_reward_thresholds(tours: Any, radius_m: float = SUCCESS_RADIUS_M) -> dic
     by the many easy far-away negatives, picks low thresholds that reward every glimpse. A
     class without close steps (or without distinct scores) keeps its DEFAULT_THRESHOLDS value.
     """
-    score = np.asarray(tours.det_score, dtype=np.float64).max(axis=1)  # (N, 5)
-    close = np.asarray(tours.geodesic) < radius_m  # (N, 5)
+    score = np.asarray(tours.det_score, dtype=np.float64).max(axis=1)  # (N, C)
+    close = np.asarray(tours.geodesic) < radius_m  # (N, C)
     out = {}
-    for c, name in enumerate(CATEGORIES):
+    for c, name in enumerate(_classes(tours)):
         t = _best_f1_threshold(score[:, c], close[:, c])
-        out[name] = DEFAULT_THRESHOLDS[name] if t is None else t
+        out[name] = class_threshold(name) if t is None else t
     return out

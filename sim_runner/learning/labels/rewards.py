@@ -18,7 +18,7 @@ Both the pseudo-labels (sim_runner.learning.labels.pseudo_labels) and the video 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,6 +43,9 @@ DEFAULT_THRESHOLDS: dict[str, float] = {
     "dining_table": 0.92,
     "toilet": 0.90,
 }
+#: The threshold of a class the five have none for (a dataset's own, HM3D's plant or
+#: tv_monitor): the five's median, about 5% of the view; ``fit_reward_thresholds`` fits its own.
+OTHER_THRESHOLD = 0.92
 #: The embedded detector's scale: its score is 1 - exp(-visible fraction / scale).
 DETECTOR_SCALE = 0.02
 DEFAULT_MIN_SCORE = 0.5
@@ -50,6 +53,16 @@ DEFAULT_MIN_SCORE = 0.5
 DEFAULT_MIN_AREA: dict[str, float] = {
     c: -DETECTOR_SCALE * math.log(1.0 - t) for c, t in DEFAULT_THRESHOLDS.items()
 }
+
+
+def class_threshold(name: str) -> float:
+    """A class's default score threshold: its DEFAULT_THRESHOLDS entry, else OTHER_THRESHOLD."""
+    return DEFAULT_THRESHOLDS.get(name, OTHER_THRESHOLD)
+
+
+def class_thresholds(classes: Sequence[str]) -> dict[str, float]:
+    """The default thresholds of classes (the five's: DEFAULT_THRESHOLDS)."""
+    return {c: class_threshold(c) for c in classes}
 
 
 @dataclass(frozen=True)

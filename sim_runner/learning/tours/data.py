@@ -3,7 +3,10 @@
 A dataset folder holds manifest.json and one np.savez_compressed shard per house
 (shard-00000.npz, ...) with the arrays shard_layout lists, one row per step of the house's
 tours. The manifest records the format and its version, the split, the scenes, the camera, the
-generation config, the counts, and one entry per shard (file, scene, tours, steps, reached).
+classes, the generation config, the counts, and one entry per shard (file, scene, tours, steps,
+reached). The classes name the per-class arrays' last axis, in order: the world's (the embedded
+houses' five CATEGORIES; a habitat dataset's own with ``tours --classes dataset``); a manifest
+without them holds the five.
 Tours is a loaded dataset: every array but the frames in memory, the frames read from the
 shards on demand.
 
@@ -44,9 +47,16 @@ def shard_name(position: int) -> str:
     return f"shard-{position:05d}.npz"
 
 
-def shard_layout(camera: SimCamera) -> dict[str, tuple[tuple[int, ...], type]]:
+def manifest_classes(manifest: dict[str, Any]) -> tuple[str, ...]:
+    """The classes of a dataset's per-class arrays (the five CATEGORIES where none are named)."""
+    return tuple(manifest.get("classes") or CATEGORIES)
+
+
+def shard_layout(
+    camera: SimCamera, classes: Sequence[str] = CATEGORIES
+) -> dict[str, tuple[tuple[int, ...], type]]:
     """Each shard array's shape after the step axis, and its dtype."""
-    v, c = VIEWS, len(CATEGORIES)
+    v, c = VIEWS, len(classes)
     return {
         "rgb": ((v, camera.height, camera.width, 3), np.uint8),
         "tour": ((), np.int32),
@@ -62,9 +72,11 @@ def shard_layout(camera: SimCamera) -> dict[str, tuple[tuple[int, ...], type]]:
     }
 
 
-def video_layout(camera: SimCamera) -> dict[str, tuple[tuple[int, ...], type]]:
+def video_layout(
+    camera: SimCamera, classes: Sequence[str] = CATEGORIES
+) -> dict[str, tuple[tuple[int, ...], type]]:
     """The arrays of a video dataset's shard (one view), as shard_layout."""
-    c = len(CATEGORIES)
+    c = len(classes)
     return {
         "rgb": ((1, camera.height, camera.width, 3), np.uint8),
         "tour": ((), np.int32),
@@ -116,15 +128,18 @@ def write_manifest(
     seed: int,
     shards: list[dict[str, Any]],
     wall_s: float,
+    classes: Sequence[str] = CATEGORIES,
 ) -> dict[str, Any]:
     """Write out/manifest.json for the shards (write_shard's entries, in scene order); returns
-    the manifest. config: every option of the run, recorded as given."""
+    the manifest. config: every option of the run, recorded as given; classes: the per-class
+    arrays' names."""
     manifest = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "split": split,
         "scenes": scenes,
         "camera": asdict(camera),
+        "classes": list(classes),
         "views": VIEWS,
         "config": config,
         "seed": seed,
@@ -144,10 +159,11 @@ class Tours:
     """A tours dataset, all arrays but rgb in memory, concatenated over shards (N steps).
 
     tour (N,) int32, t (N,) int16, xy (N, 2) float32 m, heading (N,) float32 rad, action (N,)
-    int8 (-1 ends a tour), random_action (N,) bool, det_score and visible (N, V, 5) float32,
-    geodesic (N, 5) float32 m, geodesic_view (N, V, 5) float32 m, scene (N,) int32 index into
-    manifest["scenes"]. Frames stay on disk: iter_rgb streams them, rgb reads a few.
-    A video dataset (is_video) also has det_area (N, 1, 5) float32, source_frame (N,) int32 and
+    int8 (-1 ends a tour), random_action (N,) bool, det_score and visible (N, V, C) float32,
+    geodesic (N, C) float32 m, geodesic_view (N, V, C) float32 m, scene (N,) int32 index into
+    manifest["scenes"]; C counts ``classes``. Frames stay on disk: iter_rgb streams them, rgb
+    reads a few.
+    A video dataset (is_video) also has det_area (N, 1, C) float32, source_frame (N,) int32 and
     time_s (N,) float32; its poses and ground truth are NaN, its random_action False.
     """
 
@@ -168,6 +184,11 @@ class Tours:
     det_area: np.ndarray | None = None
     source_frame: np.ndarray | None = None
     time_s: np.ndarray | None = None
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        """The names of the per-class arrays' last axis, in order."""
+        return manifest_classes(self.manifest)
 
     @property
     def is_video(self) -> bool:
@@ -232,7 +253,8 @@ def load_tours(root: str | Path) -> Tours:
     scenes = manifest["scenes"]
     video = manifest.get("source") == VIDEO_SOURCE
     camera = SimCamera(**manifest["camera"])
-    layout = video_layout(camera) if video else shard_layout(camera)
+    classes = manifest_classes(manifest)
+    layout = video_layout(camera, classes) if video else shard_layout(camera, classes)
     layout["scene"] = ((), np.int32)
     names = [k for k in layout if k not in ("rgb", "scene")]
     parts: dict[str, list[np.ndarray]] = {k: [] for k in [*names, "scene"]}
@@ -253,13 +275,12 @@ def load_tours(root: str | Path) -> Tours:
         )
     arrays = {k: concat_steps(v, *layout[k]) for k, v in parts.items()}
     if video:
-        arrays.update(_no_ground_truth(offsets[-1]))
+        arrays.update(_no_ground_truth(offsets[-1], len(classes)))
     return Tours(root=root, manifest=manifest, offsets=np.asarray(offsets), **arrays)
 
 
-def _no_ground_truth(n: int) -> dict[str, np.ndarray]:
+def _no_ground_truth(n: int, c: int) -> dict[str, np.ndarray]:
     """A video dataset's stand-ins for what only a simulator knows: NaN, and no random actions."""
-    c = len(CATEGORIES)
     return {
         "xy": np.full((n, 2), np.nan, np.float32),
         "heading": np.full(n, np.nan, np.float32),

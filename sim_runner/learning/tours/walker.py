@@ -50,7 +50,7 @@ from sim_runner.learning.tours.data import (
     write_manifest,
     write_shard,
 )
-from sim_runner.learning.tours.worlds import TourWorld
+from sim_runner.learning.tours.worlds import TourWorld, world_classes
 from sim_runner.nav_env import AgentState, Observation, SimCamera
 
 DEFAULT_CAMERA = SimCamera()
@@ -249,14 +249,14 @@ def walk_tour(
 
 
 def _geodesics(env: TourWorld, xy: tuple[float, float]) -> np.ndarray:
-    """(5,) ground-truth geodesic metres from xy to each category (inf when absent)."""
-    return np.array([env.geodesic_distance(xy, c) for c in CATEGORIES])
+    """(C,) ground-truth geodesic metres from xy to each of the world's classes (inf if none)."""
+    return np.array([env.geodesic_distance(xy, c) for c in world_classes(env)])
 
 
 def view_distances(env: TourWorld, xy: tuple[float, float], heading: float) -> np.ndarray:
-    """(V, 5) value distance of each view direction: |p_v - xy| + geodesic(p_v, c), p_v the
+    """(V, C) value distance of each view direction: |p_v - xy| + geodesic(p_v, c), p_v the
     farthest point within VIEW_REACH_M along heading + v * 90 deg that the disk reaches."""
-    out = np.empty((VIEWS, len(CATEGORIES)))
+    out = np.empty((VIEWS, len(world_classes(env))))
     for v in range(VIEWS):
         angle = heading + v * math.pi / 2
         reach = straight_reach(env, xy, angle, VIEW_REACH_M)
@@ -265,19 +265,19 @@ def view_distances(env: TourWorld, xy: tuple[float, float], heading: float) -> n
     return out
 
 
-def visible_fractions(obs: Observation) -> np.ndarray:
-    """(5,) fraction of the view's pixels showing each category (noise-free)."""
+def visible_fractions(obs: Observation, count: int = len(CATEGORIES)) -> np.ndarray:
+    """(count,) fraction of the view's pixels showing each of count classes (noise-free)."""
     sem = obs.semantic[obs.semantic >= 0].astype(np.intp)
-    return np.bincount(sem, minlength=len(CATEGORIES))[: len(CATEGORIES)] / obs.semantic.size
+    return np.bincount(sem, minlength=count)[:count] / obs.semantic.size
 
 
 def detector_scores(
     detector: GroundTruthDetector, obs: Observation, rng: np.random.Generator
 ) -> np.ndarray:
-    """(5,) the detector's max score per category in the view, 0 where none."""
-    scores = np.zeros(len(CATEGORIES))
+    """(C,) the detector's max score per class (its classes) in the view, 0 where none."""
+    scores = np.zeros(len(detector.classes))
     for d in detector.detect(obs, rng):
-        k = CATEGORIES.index(d.category)
+        k = detector.classes.index(d.category)
         scores[k] = max(scores[k], d.score)
     return scores
 
@@ -328,10 +328,11 @@ def house_tours(env: TourWorld, job: _HouseJob) -> tuple[dict[str, np.ndarray], 
     config = job.config
     walk_seed, det_seed = np.random.SeedSequence([config.seed, job.position]).spawn(2)
     rng, det_rng = np.random.default_rng(walk_seed), np.random.default_rng(det_seed)
-    detector = GroundTruthDetector()
+    classes = world_classes(env)
+    detector = GroundTruthDetector(classes=classes)
     env.load(job.scene_id)
     mask = planning_mask(env)
-    layout = shard_layout(config.camera)
+    layout = shard_layout(config.camera, classes)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in layout}
     reached = 0
     for k in range(config.tours_per_house):
@@ -343,14 +344,14 @@ def house_tours(env: TourWorld, job: _HouseJob) -> tuple[dict[str, np.ndarray], 
         reached += walk.reached
         n = len(walk.action)
         rgb = np.empty((n, VIEWS, config.camera.height, config.camera.width, 3), np.uint8)
-        det = np.empty((n, VIEWS, len(CATEGORIES)), np.float32)
+        det = np.empty((n, VIEWS, len(classes)), np.float32)
         visible = np.empty_like(det)
         poses = [(float(x), float(y)) for x, y in walk.xy]
         for t, (xy, h) in enumerate(zip(poses, walk.heading.tolist())):
             for v, obs in enumerate(panorama(env, walk.frames[t], xy, h)):
                 rgb[t, v] = obs.rgb
                 det[t, v] = detector_scores(detector, obs, det_rng)
-                visible[t, v] = visible_fractions(obs)
+                visible[t, v] = visible_fractions(obs, len(classes))
         parts["rgb"].append(rgb)
         parts["tour"].append(np.full(n, job.position * config.tours_per_house + k, np.int32))
         parts["t"].append(np.arange(n, dtype=np.int16))
@@ -443,7 +444,7 @@ def write_tours(
     clear_dataset(out)
     make_world = world or embedded_world(config)
     lister = make_world()
-    scenes = lister.scenes(config.split)[:houses]
+    scenes, classes = lister.scenes(config.split)[:houses], world_classes(lister)
     lister.close()
     jobs = [_HouseJob(i, s, str(out / shard_name(i)), config) for i, s in enumerate(scenes)]
     t0 = time.perf_counter()
@@ -452,7 +453,7 @@ def write_tours(
     run_config = {**asdict(config), **info, "workers": workers}
     wall_s = time.perf_counter() - t0
     return write_manifest(
-        out, config.split, scenes, config.camera, run_config, config.seed, shards, wall_s
+        out, config.split, scenes, config.camera, run_config, config.seed, shards, wall_s, classes
     )
 
 

@@ -18,6 +18,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from client.grid import OccupancyGrid
+from client.vocabulary import CATEGORIES
 from sim_runner.habitat_geometry import habitat_to_world
 from sim_runner.nav_env import AgentState, NavEnv, ObjectInstance, Observation, StepResult
 
@@ -51,6 +52,12 @@ class TourWorld(NavEnv, Protocol):
         ...
 
 
+def world_classes(world: Any) -> tuple[str, ...]:
+    """The classes a world's semantic images and geodesics name, in order: a HabitatEnv's own
+    ``categories``, else (the embedded houses) the five CATEGORIES."""
+    return tuple(getattr(world, "categories", CATEGORIES))
+
+
 def main_floor_height(heights: np.ndarray, band_m: float = FLOOR_BAND_M) -> float:
     """The height most of the points lie at: the median of the fullest band_m-wide bin."""
     heights = np.asarray(heights, dtype=np.float64)
@@ -81,6 +88,10 @@ class HabitatTourWorld:
     @property
     def camera(self) -> Any:
         return self.env.camera
+
+    @property
+    def categories(self) -> tuple[str, ...]:
+        return world_classes(self.env)
 
     # -- scenes and the floor --------------------------------------------------------------------
 

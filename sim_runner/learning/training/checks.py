@@ -6,7 +6,8 @@ visible but undetected, the value's change when the target is removed against th
 change, and its change when the walls and floors are painted again. The views come from the
 world the tours were made in (the manifest's world and look noise; tours of other simulators
 and videos: the classic world, noise-free). The summary goes into report.json under
-"semantic_checks", its files (JSON, per-view CSV, plots) into OUT/semantic-checks/.
+"semantic_checks", its files (JSON, per-view CSV, plots) into OUT/semantic-checks/. A model of
+other classes than the embedded houses' five (a habitat dataset's own) is not checked there.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from client.vocabulary import CATEGORIES
+from service.model.checkpoint import read_metadata
 from sim_runner.learning.analysis.semantic_checks import CheckSettings, semantic_checks
 
 #: The checks' defaults after training: the views the shipped model's "before" figures used.
@@ -35,6 +38,13 @@ def checks_after_training(
 ) -> dict[str, Any]:
     """The semantic checks of checkpoint on the first `houses` val houses of the tours' world:
     the summary (with its verdict and wall time); files in out."""
+    classes = read_metadata(checkpoint).classes
+    if classes != CATEGORIES:
+        why = (
+            f"the embedded houses hold {', '.join(CATEGORIES)}; the model has {', '.join(classes)}"
+        )
+        print(f"semantic checks skipped: {why}")
+        return {"verdict": f"skipped: {why}", "skipped": why}
     world, noise = check_world(tours)
     settings = replace(AFTER_TRAINING, houses=houses, look_noise=noise, world=world)
     t0 = time.perf_counter()

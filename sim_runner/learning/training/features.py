@@ -15,7 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -25,8 +25,9 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
+from service.model.checkpoint import ModelMetadata, save_checkpoint
 from service.model.preprocess import preprocess
-from service.model.qnetwork import IMAGENET_MEAN, IMAGENET_STD, QNetwork
+from service.model.qnetwork import CLASSES, IMAGENET_MEAN, IMAGENET_STD, QNetwork
 from service.model.resnet import TRUNK_CHANNELS
 
 FEATURES_FORMAT = "vlv-features"
@@ -49,12 +50,15 @@ class TrunkSpec:
     bn_images: int = 4096
 
 
-def make_network(spec: TrunkSpec, bn_frames: Iterable[np.ndarray] = ()) -> QNetwork:
-    """A Q-network with the frozen trunk of spec: seeded init, optional torchvision weights, BN
-    statistics re-estimated on bn_frames (uint8 (H, W, 3) RGB images, any size)."""
+def make_network(
+    spec: TrunkSpec, bn_frames: Iterable[np.ndarray] = (), classes: Sequence[str] = CLASSES
+) -> QNetwork:
+    """A Q-network of classes (its heads: default the five) with the frozen trunk of spec:
+    seeded init, optional torchvision weights, BN statistics re-estimated on bn_frames (uint8
+    (H, W, 3) RGB images, any size)."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(spec.seed)
-        net = QNetwork(tuple(spec.input_size))
+        net = QNetwork(tuple(spec.input_size), classes)
     if spec.weights:  # a train-trunk file or torchvision's ResNet-18 state dict
         from sim_runner.learning.perception.weights import load_trunk_weights
 
@@ -62,6 +66,19 @@ def make_network(spec: TrunkSpec, bn_frames: Iterable[np.ndarray] = ()) -> QNetw
     if spec.bn_images > 0:
         reestimate_bn_statistics(net.trunk, bn_frames, spec.input_size, limit=spec.bn_images)
     return net.eval()
+
+
+def trained_metadata(net: QNetwork, training: dict[str, Any]) -> ModelMetadata:
+    """The metadata of a trained net: its classes and input size, and the training record."""
+    return ModelMetadata(net.classes, input_size=net.input_size, trained=True, training=training)
+
+
+def save_half(path: Path, net: QNetwork, metadata: ModelMetadata) -> Path:
+    """save_checkpoint with float16 weights (half the size; loading casts back to float32)."""
+    half = QNetwork(net.input_size, net.classes)
+    half.load_state_dict(net.state_dict())
+    half.half()
+    return save_checkpoint(path, half, metadata)
 
 
 @torch.inference_mode()

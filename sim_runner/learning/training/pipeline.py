@@ -31,7 +31,6 @@ from typing import Any
 import numpy as np
 import torch
 
-from service.model.checkpoint import ModelMetadata, save_checkpoint
 from service.model.qnetwork import QNetwork
 from sim_runner.learning.formats import write_csv
 from sim_runner.learning.perception.weights import trunk_file_error, weights_record
@@ -40,7 +39,9 @@ from sim_runner.learning.training.features import (
     TrunkSpec,
     extract_features,
     make_network,
+    save_half,
     spec_dict,
+    trained_metadata,
     trunk_fingerprint,
 )
 from sim_runner.learning.training.qlearning import (
@@ -130,14 +131,6 @@ def git_commit() -> str | None:
         return None
 
 
-def save_half(path: Path, net: QNetwork, metadata: ModelMetadata) -> Path:
-    """save_checkpoint with float16 weights (half the size; loading casts back to float32)."""
-    half = QNetwork(net.input_size)
-    half.load_state_dict(net.state_dict())
-    half.half()
-    return save_checkpoint(path, half, metadata)
-
-
 def strong_targets(tours: Any, gamma: float) -> dict[str, np.ndarray]:
     """Regression data of the strong-supervision baseline: every (step, view) frame with the
     value gamma^(d / 0.25) of its direction (tours.geodesic_view, labeled maps)."""
@@ -220,7 +213,7 @@ def train(options: TrainOptions) -> dict:
 
     timings["total_s"] = time.perf_counter() - t_all
     training = _training_metadata(run, inputs, trainer, data, labels_info)
-    metadata = ModelMetadata(input_size=inputs.net.input_size, trained=True, training=training)
+    metadata = trained_metadata(inputs.net, training)  # the datasets' classes: the server's
     checkpoint = save_half(out / "vlv-qnet.pt", inputs.net, metadata)
     if options.semantic_checks > 0:
         command = f"python -m sim_runner semantic-checks --checkpoint {checkpoint}"
@@ -296,8 +289,11 @@ def _trunk_and_features(run: _Run) -> _Inputs:
         weights=str(options.trunk_weights) if options.trunk_weights else None,
         bn_images=options.bn_images,
     )
+    classes = {d.classes for d in (tours, videos) if d is not None}
+    if len(classes) > 1:
+        raise SystemExit(f"error: the tours and the videos name different classes: {classes}")
     with run.timed("trunk_s"):
-        net = make_network(spec, _bn_source(tours, videos, spec.bn_images))
+        net = make_network(spec, _bn_source(tours, videos, spec.bn_images), *classes)
     fingerprint = trunk_fingerprint(net)
     print(f"trunk {fingerprint}: {spec}", file=sys.stderr)
 
@@ -345,7 +341,10 @@ def _training_data(run: _Run, inputs: _Inputs) -> tuple[Any, str, dict[str, Any]
     if options.supervision != "vlv":
         labels_info = {"targets": "gamma^(geodesic_view / 0.25)", "gamma": options.gamma}
         return strong_targets(inputs.tours, options.gamma), "regress", labels_info
+    from sim_runner.learning.labels.rewards import class_thresholds
+
     label_cfg = LabelConfig(
+        thresholds=class_thresholds(inputs.net.classes),
         views=tuple(options.views),
         true_actions=options.true_actions,
         true_detections=options.true_detections,
