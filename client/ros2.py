@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import array
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -399,16 +399,18 @@ def detections_from_msg(
     depth_m: np.ndarray | None = None,
     *,
     labels: Mapping[str, str] | None = None,
+    categories: Sequence[str] = CATEGORIES,
 ) -> list[Detection]:
     """vision_msgs/Detection2DArray -> the detections of one panorama image.
 
-    Each detection's best hypothesis whose label is a category (or maps to one through
-    ``labels``, by default DEFAULT_LABELS; labels are matched without case) becomes a
+    Each detection's best hypothesis whose label is one of ``categories`` (default the five;
+    a server's model may have others: ``Client.model().classes``), or maps to one through
+    ``labels`` (by default DEFAULT_LABELS; labels are matched without case), becomes a
     Detection; the rest are dropped. Its distance is the median depth inside its box, from
     ``depth_m`` aligned with the image the boxes are in (None without depth, or with none
     valid in the box). Scores are clipped to [0, 1].
     """
-    names = {c: c for c in CATEGORIES}
+    names = {c.lower(): c for c in categories}
     names.update({k.lower(): v for k, v in (DEFAULT_LABELS if labels is None else labels).items()})
     out = []
     for detection in msg.detections:

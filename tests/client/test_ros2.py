@@ -355,3 +355,22 @@ def test_detections_from_boxes_with_their_median_depth(old: bool) -> None:
     assert [d.distance_m for d in detections_from_msg(msg)] == [None, None]
     mine = detections_from_msg(msg, depth, labels={"person": "chair"})
     assert [d.category for d in mine] == ["chair", "toilet", "chair"]
+
+
+def test_detections_of_a_models_own_classes() -> None:
+    """A server whose model has other classes (HM3D's six): its class names are taken."""
+    msg = ros.Detection2DArray(
+        detections=[
+            ros.Detection2D(results=[hypothesis("Plant", 0.8)], bbox=box(4, 4, 2, 2)),
+            ros.Detection2D(results=[hypothesis("toilet", 0.6)], bbox=box(4, 4, 2, 2)),
+            ros.Detection2D(results=[hypothesis("tv_monitor", 0.9)], bbox=box(4, 4, 2, 2)),
+        ]
+    )
+    assert [d.category for d in detections_from_msg(msg)] == ["toilet"]  # the five by default
+    six = ("chair", "bed", "plant", "toilet", "tv_monitor", "sofa")
+    found = detections_from_msg(msg, categories=six, labels={})
+    assert [(d.category, d.score) for d in found] == [
+        ("plant", 0.8),
+        ("toilet", 0.6),
+        ("tv_monitor", 0.9),
+    ]

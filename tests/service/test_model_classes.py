@@ -119,7 +119,7 @@ def test_a_checkpoint_names_its_classes_well() -> None:
     from service.model import CheckpointError, ModelMetadata
 
     for bad in ((), ("chair", "chair"), ("tv monitor",), ("",)):
-        with pytest.raises(CheckpointError, match="classes|class"):
+        with pytest.raises(CheckpointError, match="metadata class"):
             ModelMetadata(classes=bad)
     assert ModelMetadata(classes=["tv_monitor", "sofa"]).classes == ("tv_monitor", "sofa")
 

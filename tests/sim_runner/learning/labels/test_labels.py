@@ -151,8 +151,12 @@ def test_views_subset_and_pseudo_actions_must_cover_them():
         build_transitions(tiny(), front_only, LabelConfig(views=(0, 1)))
     with pytest.raises(ValueError, match="out of range"):
         build_transitions(tiny(), PSEUDO, LabelConfig(views=(0, 2)))
-    with pytest.raises(ValueError, match="thresholds"):
-        LabelConfig(thresholds={"bed": 0.9})
+    # Thresholds may name any classes; labelling needs one for each class of the tours.
+    with pytest.raises(ValueError, match="thresholds name no chair, couch, dining_table, toilet"):
+        build_transitions(tiny(), PSEUDO, LabelConfig(views=(0,), thresholds={"bed": 0.9}))
+    for bad in ({"bed": 1.5}, {"tv monitor": 0.9}, {}):
+        with pytest.raises(ValueError, match="thresholds must be class names"):
+            LabelConfig(thresholds=bad)
 
 
 def test_subset_keeps_the_stream_labels():
