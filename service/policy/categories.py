@@ -14,7 +14,8 @@ class UnknownCategory(ValueError):
     def __init__(self, category: str, categories: Sequence[str]) -> None:
         self.category = category
         self.categories = tuple(categories)
-        super().__init__(f"unknown category '{category}'; one of {', '.join(self.categories)}")
+        shown = category if len(category) <= 64 else category[:64] + "..."  # no echo of a flood
+        super().__init__(f"unknown category '{shown}'; one of {', '.join(self.categories)}")
 
 
 def check_category(category: str, categories: Sequence[str]) -> None:

@@ -214,3 +214,9 @@ def test_a_stored_state_names_any_class_but_only_a_class_name() -> None:
     object.__setattr__(forged, "category", "tv monitor")  # no class name: a forgery
     with pytest.raises(StateUnreadable, match="names no category"):
         SessionState.from_bytes(SessionState(forged).to_bytes())
+
+
+def test_a_flood_of_a_category_is_not_echoed(five: TestClient) -> None:
+    r = five.post("/v1/sessions", json={"category": "x" * 100_000})
+    assert r.status_code == 422 and r.json()["error"]["code"] == "UNKNOWN_CATEGORY"
+    assert len(r.text) < 1000  # the name cut to 64 characters, the details' input to 200
