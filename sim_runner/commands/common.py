@@ -7,6 +7,7 @@ the command's --help (option_group); the others are the command's common options
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 from pathlib import Path
 
@@ -121,11 +122,31 @@ def add_walk_options(parser: argparse.ArgumentParser, episodes_file: str) -> Non
     rather than running its episodes (tours, value-map): habitat takes the scenes of an
     ObjectNav split file; episodes_file says which of them the command walks."""
     add_scene_options(parser)
-    option_group(parser, "habitat").add_argument(
+    habitat = option_group(parser, "habitat")
+    habitat.add_argument(
         "--episodes-file",
         type=Path,
         help=f"a habitat-lab ObjectNav split file; {episodes_file}",
     )
+    habitat.add_argument(
+        "--classes",
+        choices=["default", "dataset"],
+        default="default",
+        help="the classes the scenes' objects are of: default, the shipped model's five; "
+        "dataset, the ObjectNav dataset's own (HM3D: chair, bed, plant, toilet, tv_monitor, "
+        "sofa), for a model of those classes",
+    )
+
+
+def walk_sim_options(args: argparse.Namespace) -> SimOptions:
+    """The SimOptions of a command add_walk_options made (--classes dataset: the dataset's
+    own classes); SystemExit for --classes dataset without --sim habitat."""
+    sim = sim_options(args, episodes_file=args.episodes_file, split=args.split)
+    if args.classes != "dataset":
+        return sim
+    if sim.sim != "habitat":
+        raise SystemExit("error: --classes dataset takes a habitat dataset's: --sim habitat")
+    return dataclasses.replace(sim, own_categories=True)
 
 
 def look_noise_arg(text: str) -> float:

@@ -13,7 +13,6 @@ prints the summary of the dataset load_tours (sim_runner.learning.tours.data) re
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import functools
 import time
 from pathlib import Path
@@ -22,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from client.vocabulary import MOVE_ACTIONS
-from sim_runner.commands.common import add_camera_options, add_walk_options, sim_options
+from sim_runner.commands.common import add_camera_options, add_walk_options, walk_sim_options
 from sim_runner.options import options_from
 from sim_runner.simulators import env_factory, read_habitat_split
 
@@ -63,14 +62,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="chance of a random action instead of the planner's at each step",
     )
     add_camera_options(p)
-    p.add_argument(
-        "--classes",
-        choices=["default", "dataset"],
-        default="default",
-        help="the classes the tours record (rewards, ground truth; a model trained on them has "
-        "them): default, the five of the shipped model; dataset, a habitat dataset's own "
-        "(HM3D ObjectNav: chair, bed, plant, toilet, tv_monitor, sofa)",
-    )
     p.add_argument("--seed", type=int, default=0, help="random seed of the tours")
     p.add_argument("--workers", type=int, default=1, help="worker processes")
     add_walk_options(
@@ -84,11 +75,7 @@ def run(args: argparse.Namespace) -> int:
     from sim_runner.learning.tours.walker import TourConfig, write_tours
     from sim_runner.learning.tours.worlds import habitat_world
 
-    sim = sim_options(args, episodes_file=args.episodes_file, split=args.split)
-    if args.classes == "dataset":
-        if sim.sim != "habitat":
-            raise SystemExit("error: --classes dataset takes a habitat dataset's: --sim habitat")
-        sim = dataclasses.replace(sim, own_categories=True)
+    sim = walk_sim_options(args)  # --classes dataset: the classes the tours and model have
     world, info = None, None
     if sim.sim == "habitat":
         world = functools.partial(habitat_world, env_factory(sim, read_habitat_split(sim)))

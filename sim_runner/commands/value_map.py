@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from client.vocabulary import CATEGORIES, DIRECTIONS
-from sim_runner.commands.common import add_camera_options, add_walk_options, sim_options
+from sim_runner.commands.common import add_camera_options, add_walk_options, walk_sim_options
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.nav_env import SPLIT_HELP, split_arg
 from sim_runner.simulators import env_factory, read_habitat_split
@@ -55,7 +55,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--untrained-input-size", type=int, default=128, help="its input side (px, default 128)"
     )
-    p.add_argument("--category", action="append", choices=CATEGORIES, help="repeatable; all")
+    p.add_argument(
+        "--category",
+        action="append",
+        help="repeatable; default every class of the model the scenes have (the shipped "
+        f"model's: {', '.join(CATEGORIES)})",
+    )
     p.add_argument("--spacing", type=float, default=0.5, help="grid spacing (m, default 0.5)")
     p.add_argument(
         "--directions", type=int, default=DIRECTIONS, help="headings per point (default 12)"
@@ -73,7 +78,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _world(args: argparse.Namespace) -> TourWorld:
     """The --sim simulator the map is drawn in."""
-    sim = sim_options(args, episodes_file=args.episodes_file, split=args.split)
+    sim = walk_sim_options(args)
     if sim.sim == "embedded":
         return EmbeddedEnv(camera=sim.camera, look_noise=sim.look_noise, world=sim.world)
     from sim_runner.learning.tours.worlds import habitat_world
@@ -101,11 +106,11 @@ def run(args: argparse.Namespace) -> int:
     """Draw the value maps: per category a PNG, a JSON and a CSV; prints Spearman."""
     from service.inference.loading import load_runtime
     from sim_runner.learning.analysis.value_map import render_value_map, value_maps, write_value_map
+    from sim_runner.learning.tours.worlds import world_classes
 
     env = _world(args)
     try:
         scene_id = _scene_id(args, env)
-        categories = args.category or list(CATEGORIES)
         # The server's own resolution of its default model, so the map shows what a served
         # robot would get.
         loaded = load_runtime(
@@ -114,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
             untrained_input_size=args.untrained_input_size,
         )
         runtime, label = loaded.runtime, loaded.label
+        scene_classes = world_classes(env)
+        categories = args.category or [c for c in runtime.metadata.classes if c in scene_classes]
     except ValueError as exc:  # CheckpointError is a ValueError
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -29,7 +29,7 @@ from client.vocabulary import CATEGORIES, DIRECTIONS, FORWARD_STEP_M
 from service.inference.runtimes.base import ModelRuntime
 from service.model import preprocess, values
 from sim_runner.embedded import HouseObject
-from sim_runner.learning.tours.worlds import TourWorld
+from sim_runner.learning.tours.worlds import TourWorld, world_classes
 from sim_runner.learning.training.qlearning import discount_value
 from sim_runner.nav_env import ObjectInstance
 from sim_runner.report_plots import map_image, save_figure
@@ -155,13 +155,17 @@ def grid_points(env: TourWorld, spacing_m: float) -> tuple[np.ndarray, np.ndarra
 
 
 def _check_options(
-    categories: Sequence[str], directions: int, reduce: str, batch_size: int
+    categories: Sequence[str],
+    directions: int,
+    reduce: str,
+    batch_size: int,
+    known: Sequence[str] = CATEGORIES,
 ) -> None:
     if not categories:
         raise ValueError("no category given")
     for c in categories:
-        if c not in CATEGORIES:
-            raise ValueError(f"unknown category {c!r}; expected one of {CATEGORIES}")
+        if c not in known:
+            raise ValueError(f"unknown category {c!r}; expected one of {tuple(known)}")
     if directions < 1:
         raise ValueError(f"directions must be >= 1, got {directions}")
     if reduce not in REDUCTIONS:
@@ -212,7 +216,8 @@ def value_maps(
 
     The network scores all classes at once, so the views are rendered and scored once.
     """
-    _check_options(categories, directions, reduce, batch_size)
+    known = [c for c in runtime.metadata.classes if c in world_classes(env)]
+    _check_options(categories, directions, reduce, batch_size, known)
     env.load(scene_id)
     points, cells, spacing = grid_points(env, spacing_m)
     if len(points) == 0:

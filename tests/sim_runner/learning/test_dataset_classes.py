@@ -171,3 +171,20 @@ def test_the_six_class_checkpoint_serves_and_searches(chain: tuple[Path, Path]) 
 def test_the_embedded_houses_have_no_dataset_classes(tmp_path: Path) -> None:
     done = sim_runner("tours", "--classes", "dataset", "--out", str(tmp_path / "t"))
     assert done.returncode != 0 and "--classes dataset" in done.stderr
+
+
+def test_a_value_map_of_a_dataset_class(chain: tuple[Path, Path], tmp_path: Path) -> None:
+    """`value-map --classes dataset` draws the six-class model's sofa (HM3D's, not the five's
+    couch) in a Habitat scene; a class the model lacks is refused."""
+    common = [
+        "value-map", "--sim", "habitat", "--classes", "dataset",
+        "--episodes-file", str(SPLIT), "--scenes-dir", str(DATA / "objectnav/scenes"),
+        "--category-table", str(TABLE), "--checkpoint", str(chain[1]), "--resolution", "32",
+        "--spacing", "1.0", "--directions", "4",
+    ]  # fmt: skip
+    done = sim_runner(*common, "--category", "sofa", "--out", str(tmp_path / "vm"), fakes=True)
+    assert done.returncode == 0, done.stderr[-3000:]
+    vm = json.loads((tmp_path / "vm" / "sofa.json").read_text())
+    assert vm["category"] == "sofa" and len(vm["values"]) > 20
+    done = sim_runner(*common, "--category", "couch", "--out", str(tmp_path / "no"), fakes=True)
+    assert done.returncode == 2 and "unknown category 'couch'" in done.stderr
