@@ -161,9 +161,13 @@ async def _unknown_category(_: Request, exc: UnknownCategory) -> JSONResponse:
     # The shape a schema's validation error has: the category is checked against the served
     # model's classes, which no schema knows.
     message = str(exc)
-    details = [{"type": "unknown_category", "loc": ["body", "category"], "msg": message}]
-    details[0]["input"] = exc.category[:200]
-    return error_response(422, "UNKNOWN_CATEGORY", f"category: {message}", details)
+    error = {
+        "type": "unknown_category",
+        "loc": ["body", "category"],
+        "msg": message,
+        "input": exc.category[:200],
+    }
+    return error_response(422, "UNKNOWN_CATEGORY", f"category: {message}", [error])
 
 
 async def _category_not_served(_: Request, exc: CategoryNotServed) -> JSONResponse:
