@@ -10,7 +10,9 @@
   Episodes are judged as habitat-lab's ObjectNav judges them (distance to the goals' view
   points, 0.1 m, 500 steps). A missing scene dataset config, a scene without semantic
   annotations or a category table that matches none of a scene's objects stops the command
-  before its first episode (sim_runner.habitat_checks).
+  before its first episode (sim_runner.habitat_checks). ``tours --classes dataset`` keeps the
+  dataset's own classes (HM3D's six) for the scenes' objects, where the default maps them to
+  the five.
 
 A command's options become a SimOptions in sim_runner.commands.common (add_sim_options,
 add_scene_options, sim_options); nothing here reads a command line.
@@ -55,7 +57,8 @@ class SimOptions:
     ObjectNav split, required); episodes: how many (None: a command's default, or all of the
     file); split: which houses (embedded), or the name a habitat dataset's scenes go under;
     world_control: embedded, one of sim_runner.embedded.world_controls.WORLD_CONTROLS or None;
-    world: embedded, the houses' looks, one of sim_runner.embedded.WORLDS.
+    world: embedded, the houses' looks, one of sim_runner.embedded.WORLDS; own_categories:
+    habitat, the dataset's own classes rather than the five CATEGORIES.
     """
 
     sim: str = "embedded"
@@ -71,6 +74,7 @@ class SimOptions:
     split: str | None = None
     world_control: str | None = None
     world: str = DEFAULT_WORLD
+    own_categories: bool = False
 
     @property
     def camera(self) -> SimCamera:
@@ -93,12 +97,17 @@ def read_habitat_split(options: SimOptions) -> ObjectNavSplit:
         )
     try:
         split = read_objectnav(
-            path, scenes_dir=options.scenes_dir, scenes=options.scenes, limit=options.episodes
+            path,
+            scenes_dir=options.scenes_dir,
+            scenes=options.scenes,
+            limit=options.episodes,
+            own_categories=options.own_categories,
         )
     except ValueError as exc:  # an episode habitat-lab could not read either
         raise SimulatorUnavailable(str(exc)) from None
     if not split.episodes:
-        raise SimulatorUnavailable(f"{path} has no episode of bed, chair, couch or toilet here")
+        names = ", ".join(split.categories)
+        raise SimulatorUnavailable(f"{path} has no episode of {names} here")
     return split
 
 
@@ -144,8 +153,11 @@ def env_factory(options: SimOptions, split: ObjectNavSplit | None = None) -> Env
             {split_name: split.scenes},
             scene_dataset_config=config,
             camera=camera,
-            category_map=read_category_table(table) if table is not None else None,
+            category_map=read_category_table(table, split.categories)
+            if table is not None
+            else None,
             view_points=split.view_points,
+            categories=split.categories,
         )
         # Before the first episode: every scene has annotations and objects of our classes.
         check_scenes(factory, split.scenes, str(table) if table is not None else None)

@@ -7,6 +7,7 @@ prints the summary of the dataset load_tours (sim_runner.learning.tours.data) re
     python -m sim_runner tours --split train --random-action-prob 0.5 --out data/active
     python -m sim_runner tours --sim habitat --episodes-file .../train/train.json.gz \
         --scenes-dir data/scene_datasets --out data/tours-hm3d
+    python -m sim_runner tours --sim habitat --classes dataset ...   # HM3D's six classes
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from client.vocabulary import MOVE_ACTIONS
-from sim_runner.commands.common import add_camera_options, add_walk_options, sim_options
+from sim_runner.commands.common import add_camera_options, add_walk_options, walk_sim_options
 from sim_runner.options import options_from
 from sim_runner.simulators import env_factory, read_habitat_split
 
@@ -74,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     from sim_runner.learning.tours.walker import TourConfig, write_tours
     from sim_runner.learning.tours.worlds import habitat_world
 
-    sim = sim_options(args, episodes_file=args.episodes_file, split=args.split)
+    sim = walk_sim_options(args)  # --classes dataset: the classes the tours and model have
     world, info = None, None
     if sim.sim == "habitat":
         world = functools.partial(habitat_world, env_factory(sim, read_habitat_split(sim)))
