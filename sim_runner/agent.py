@@ -34,7 +34,7 @@ from client.mapping import (
 )
 from client.vocabulary import DIRECTIONS, FORWARD_STEP_M, TURN_RAD
 from service.planning import segment_is_traversible, traversible_mask
-from sim_runner.detector import GroundTruthDetector
+from sim_runner.detector import GroundTruthDetector, ModuleDetector
 from sim_runner.episode_log import EpisodeLog
 from sim_runner.episodes import Episode, start_state
 from sim_runner.metrics import EpisodeRecord
@@ -60,7 +60,10 @@ class AgentConfig:
     map_margin_m: float = 1.0  # uploads are cropped to the known area plus this
     # d_c per category for Policy Stop (from `calibrate`); missing: the server's default.
     stop_distances_m: dict[str, float] = field(default_factory=dict)
-    detector: GroundTruthDetector | None = field(default_factory=GroundTruthDetector)
+    # The ground-truth detector (the default), a module:function one, or None (no detections).
+    detector: GroundTruthDetector | ModuleDetector | None = field(
+        default_factory=GroundTruthDetector
+    )
     image_format: str = "png"
     # Between plans the last plan's path is followed for at most this many actions (1: plan
     # after every action); sooner when off it by more than off_path_m, or within
@@ -421,6 +424,14 @@ class EpisodeController:
     # --- the record -------------------------------------------------------------------------
 
     def record(self, cause: str | None) -> EpisodeRecord:
-        """The episode's record, ended by cause (None: success)."""
+        """The episode's record, ended by cause (None: success). A simulator that measures
+        habitat-lab's SPL itself (``protocol_measures``: l at reset, p in 3-D) gives l and p;
+        where its l is not finite (no goal reachable from the start) the episode's is kept."""
+        final = float(self.distance_to_goal())
+        measures = getattr(self.env, "protocol_measures", None)
+        if measures is not None:
+            l_m, p_m = measures(self.episode.category)
+            if math.isfinite(l_m):
+                return self.log.record(cause, l_m, final, travelled_m=p_m, goal_distance_m=l_m)
         shortest = self.env.success.shortest_path_m(self.episode.shortest_m)
-        return self.log.record(cause, shortest, float(self.distance_to_goal()))
+        return self.log.record(cause, shortest, final)

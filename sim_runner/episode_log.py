@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim_runner.episodes import Episode
-from sim_runner.metrics import EpisodeRecord, path_length, spl
+from sim_runner.metrics import EpisodeRecord, difficulty, path_length, spl
 
 
 def _timings() -> dict[str, float]:
@@ -60,13 +60,23 @@ class EpisodeLog:
         )
 
     def record(
-        self, cause: str | None, shortest_m: float, final_distance_m: float
+        self,
+        cause: str | None,
+        shortest_m: float,
+        final_distance_m: float,
+        *,
+        travelled_m: float | None = None,
+        goal_distance_m: float | None = None,
     ) -> EpisodeRecord:
         """The episode's record; cause None is a success, else why it failed. shortest_m: the
-        shortest path length success is judged against (the simulator's rule)."""
+        shortest path length success is judged against (the simulator's rule). travelled_m:
+        p of SPL where the simulator measures it (habitat-lab's 3-D steps; default the 2-D
+        path's length); goal_distance_m: the start's distance to the goal as the simulator
+        measured it at reset (default the episode's; the difficulty bin follows it)."""
         e = self.episode
         success = cause is None
-        travelled = self.travelled_m()
+        travelled = self.travelled_m() if travelled_m is None else float(travelled_m)
+        goal = e.shortest_m if goal_distance_m is None else float(goal_distance_m)
         return EpisodeRecord(
             episode_id=e.episode_id,
             scene_id=e.scene_id,
@@ -75,7 +85,7 @@ class EpisodeLog:
             stop=self.stop,
             start=e.start,
             shortest_m=shortest_m,
-            difficulty=e.difficulty,
+            difficulty=e.difficulty if goal_distance_m is None else difficulty(goal),
             success=success,
             spl=spl(success, shortest_m, travelled),
             travelled_m=travelled,
@@ -88,5 +98,5 @@ class EpisodeLog:
             goals_xy=list(self.goals),
             timings_s=dict(self.timings),
             reasoning=self.reasoning,
-            goal_distance_m=e.shortest_m,
+            goal_distance_m=goal,
         )

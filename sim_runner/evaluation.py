@@ -23,12 +23,14 @@ from client import Client
 from service.inference.runtimes.names import AUTO
 from sim_runner.agent import AgentConfig
 from sim_runner.calibrate import calibrate
+from sim_runner.detector import GroundTruthDetector, ModuleDetector, detector_label
 from sim_runner.embedded.world_controls import base_method, world_label
 from sim_runner.episodes import Episode, save_episodes
 from sim_runner.launcher import spawn_server
 from sim_runner.metrics import EpisodeRecord
 from sim_runner.nav_env import NavEnv
-from sim_runner.report import SUMMARY_JSON, format_tables, scene_top_down, write_run
+from sim_runner.protocol_metrics import format_protocol, protocol_summary
+from sim_runner.report import SUMMARY_JSON, TABLES_MD, format_tables, scene_top_down, write_run
 from sim_runner.report_terminal import closing_lines
 from sim_runner.runner import LOCAL_RAY, Job, ray_session, run_episodes
 from sim_runner.simulators import EnvFactory, SimOptions, episodes_for
@@ -53,7 +55,10 @@ class EvalOptions:
     or a Ray address; out: the run folder (None: runs/<kind>-<time>); max_steps: the actions
     per episode (None: the simulator's); view: print the first episode's live-view address;
     stop_distances: a JSON file of Policy Stop's distances per method and category;
-    value_controls: the controls run, as the run's configuration records them.
+    value_controls: the controls run, as the run's configuration records them; detector: a
+    ``module:function`` detector (None: the ground-truth one); skip_unknown_categories: leave
+    the episodes of categories the model does not know out of habitat-lab's metrics (else they
+    count as failures); benchmark: what the run records of its --benchmark preset, or None.
 
     The server: server, a running one's URL (None: spawn one serving checkpoint, None the
     default model, with the model runtime `runtime`); strong_server / strong_checkpoint the
@@ -71,6 +76,9 @@ class EvalOptions:
     view: bool = False
     stop_distances: Path | None = None
     value_controls: tuple[str, ...] = ()
+    detector: str | None = None
+    skip_unknown_categories: bool = False
+    benchmark: dict[str, Any] | None = None
     server: str | None = None
     checkpoint: Path | None = None
     strong_server: str | None = None
@@ -211,6 +219,7 @@ def _run_group(
         with Client(url) as c:
             info = c.model()
         runs.model = runs.model if strong and runs.model is not None else info
+        episodes = known_episodes(options, run, info.classes)
         tqdm.write(
             f"model: {info.checkpoint} (trained={info.trained}, input {info.input_size}); "
             f"{len(run.episodes)} episodes x {len(group)} methods, {workers} workers"
@@ -231,16 +240,39 @@ def _run_group(
                 stop=options.stop,
                 stop_distances_m=stop_distances.get(method if control is None else "vlv", {}),
                 max_steps=options.max_steps,
-                view_episode=run.episodes[0].episode_id if options.view else None,
+                view_episode=episodes[0].episode_id if options.view and episodes else None,
+                detector=agent_detector(options),
                 value_control=control,
                 value_server=untrained_url if control == "untrained" else None,
             )
             job = Job(run.factory, url, config, options.seed)
             t0 = time.perf_counter()
             runs.records += run_episodes(
-                job, run.episodes, workers, desc=config.method, on_ray=on_ray, bar=bar
+                job, episodes, workers, desc=config.method, on_ray=on_ray, bar=bar
             )
             runs.wall_s[config.method] = time.perf_counter() - t0
+
+
+def agent_detector(options: EvalOptions) -> GroundTruthDetector | ModuleDetector:
+    """The agents' detector: --detector's module:function, else the ground-truth one."""
+    return ModuleDetector(options.detector) if options.detector else GroundTruthDetector()
+
+
+def known_episodes(options: EvalOptions, run: PreparedRun, classes: Any) -> list[Episode]:
+    """The episodes a Habitat run gives the agent: those of the categories the model knows
+    (GET /v1/model's classes); the others join run.meta's "unknown_episodes", scored by
+    habitat-lab's metrics as failures. An embedded run's episodes, all of them."""
+    if options.sim.sim != "habitat":
+        return run.episodes
+    known = set(classes)
+    unknown = run.meta.setdefault("unknown_episodes", [])
+    listed = {u["episode_id"] for u in unknown}
+    for e in run.episodes:
+        if e.category not in known and e.episode_id not in listed:
+            unknown.append(
+                {"episode_id": e.episode_id, "category": e.category, "distance_m": e.shortest_m}
+            )
+    return [e for e in run.episodes if e.category in known]
 
 
 def _server_groups(methods: list[str]) -> list[list[str]]:
@@ -276,6 +308,9 @@ def run_config(
         "world": getattr(env, "world", None),
         "success": {**env.success.to_dict(), "max_steps": max_steps},
         "skipped_categories": run.meta.get("skipped_categories", {}),
+        "depth_range_m": getattr(env, "depth_range_m", None),
+        "detector": detector_label(agent_detector(options)),
+        "benchmark": options.benchmark,
         "wall_s": wall,
     }
 
@@ -316,12 +351,33 @@ def evaluate(options: EvalOptions) -> int:
     config["stop_distances"] = stop_distances
     config["value_controls"] = list(options.value_controls)
     config["method_wall_s"] = runs.wall_s
+    protocol = habitat_protocol(options, run, runs.records, config)
     files = write_run(run.out, runs.records, config, top_down=scene_top_down(run.env))
     # What the folder records, read back: the terminal says what summary.json says.
     summary = json.loads(files[SUMMARY_JSON].read_text("utf-8"))
     print(format_tables(summary))
+    if protocol is not None:
+        print(protocol)
+        with open(files[TABLES_MD], "a", encoding="utf-8") as f:
+            f.write("\n" + protocol)
     print("\n".join(closing_lines(summary, run.out, files)))
     return 0
+
+
+def habitat_protocol(
+    options: EvalOptions, run: PreparedRun, records: list[EpisodeRecord], config: dict[str, Any]
+) -> str | None:
+    """For a Habitat run: habitat-lab's metrics and the episodes not run, added to config; the
+    section that prints them. None for another simulator."""
+    if run.env.name != "habitat":
+        return None
+    unknown = run.meta.get("unknown_episodes", [])
+    config["unknown_episodes"] = unknown
+    config["habitat_metrics"] = protocol_summary(
+        records, unknown, skip_unknown=options.skip_unknown_categories
+    )
+    episodes_run = len({(r.scene_id, r.episode_id) for r in records})
+    return format_protocol(config["habitat_metrics"], config, episodes_run)
 
 
 def calibrate_stop(options: EvalOptions, write: Path) -> int:

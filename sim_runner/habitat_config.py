@@ -92,6 +92,31 @@ def simulator_configuration(
     return hs.Configuration(sim_cfg, [agent_cfg])
 
 
+def fit_navmesh(
+    hs: Any, sim: Any, agent_radius_height_m: tuple[float, float], scene_id: str
+) -> None:
+    """Rebuild sim's navmesh for the agent's cylinder unless the loaded one already fits it."""
+    settings = hs.NavMeshSettings()
+    settings.set_defaults()
+    settings.agent_radius, settings.agent_height = agent_radius_height_m
+    pf = sim.pathfinder
+    loaded = getattr(pf, "nav_mesh_settings", None) if pf.is_loaded else None
+    # A scene's shipped .navmesh is usually built for habitat's default 0.1 m radius.
+    if loaded is None or loaded != settings:
+        sim.recompute_navmesh(pf, settings)
+    if not sim.pathfinder.is_loaded:
+        raise RuntimeError(f"no navmesh could be loaded or built for {scene_id!r}")
+
+
+def largest_island(pf: Any) -> int | None:
+    """The index of the pathfinder's largest navmesh island, or None where it cannot say."""
+    # num_islands / island_area exist from habitat-sim 0.2.3; older ones sample anywhere.
+    if not (hasattr(pf, "num_islands") and hasattr(pf, "island_area")):
+        return None
+    areas = [float(pf.island_area(i)) for i in range(int(pf.num_islands))]
+    return int(np.argmax(areas)) if areas else None
+
+
 def camera_spec(hs: Any, uuid: str, sensor_type: Any, camera: SimCamera) -> Any:
     """A pinhole ``CameraSensorSpec`` at the camera's height, zero pitch."""
     spec = hs.CameraSensorSpec()
@@ -141,14 +166,27 @@ def target_objects(
 
 
 def observation(
-    obs: Mapping[str, Any], category_of_id: np.ndarray, instance_of_id: np.ndarray
+    obs: Mapping[str, Any],
+    category_of_id: np.ndarray,
+    instance_of_id: np.ndarray,
+    depth_range_m: tuple[float, float] | None = None,
 ) -> Observation:
-    """Habitat's sensor dict -> Observation (RGB uint8, depth m, category / instance ids)."""
+    """Habitat's sensor dict -> Observation (RGB uint8, depth m, category / instance ids).
+
+    depth_range_m: (min, max) of a depth sensor with a range (habitat-lab's ObjectNav: 0.5 to
+    5 m): readings nearer than min read min, as habitat-lab clips them; readings beyond max
+    read 0, no return (habitat-lab clips them to max, which the mapper would take for an
+    obstacle at max). None: the readings as habitat-sim gives them.
+    """
     rgb = np.ascontiguousarray(np.asarray(obs[UUID_RGB])[..., :3], dtype=np.uint8)
     depth = np.asarray(obs[UUID_DEPTH], dtype=np.float32)
     depth = np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
     if depth.ndim == 3:
         depth = depth[..., 0]
+    if depth_range_m is not None:
+        near, far = depth_range_m
+        seen = (depth > 0) & (depth <= far)
+        depth = np.where(seen, np.maximum(depth, near), 0.0).astype(np.float32)
     ids = np.asarray(obs[UUID_SEMANTIC])
     if ids.ndim == 3:
         ids = ids[..., 0]

@@ -21,7 +21,9 @@ from client.vocabulary import ACTIONS, CATEGORIES
 from sim_runner.habitat_categories import DEFAULT_CATEGORY_MAP, normalise
 from sim_runner.habitat_config import (
     disjoint_splits,
+    fit_navmesh,
     import_habitat_sim,
+    largest_island,
     observation,
     rotation_coeffs,
     simulator_configuration,
@@ -87,6 +89,11 @@ class HabitatEnv:
     to (an ObjectNav dataset's view points); where given, success is judged as habitat-lab's
     ObjectNav does (``success``), elsewhere to navigable points beside the objects' boxes.
     success: how episodes are judged (default: habitat-lab's ObjectNav, 0.1 m, 500 steps).
+    depth_range_m: the depth sensor's (min, max) range (habitat_config.observation), or None.
+
+    habitat-lab's SPL, read by the agent through ``protocol_measures``: l is the geodesic
+    distance from the agent's point at reset to the nearest goal point (MultiGoalShortestPath,
+    as habitat-lab's DistanceToGoal measures it), p the sum of the 3-D lengths of its steps.
 
     Positions are 2-D, so a scene's floor is chosen for an (x, y): the floor a start names
     (``AgentState.floor_height_m``), the agent's own point when it stands there, else the height
@@ -109,6 +116,7 @@ class HabitatEnv:
         gpu_device_id: int = 0,
         view_points: Mapping[tuple[str, str], np.ndarray] | None = None,
         success: SuccessCriterion = OBJECTNAV_SUCCESS,
+        depth_range_m: tuple[float, float] | None = None,
     ) -> None:
         self._scenes_by_split = disjoint_splits(scenes_by_split)
         mapping = DEFAULT_CATEGORY_MAP if category_map is None else category_map
@@ -130,6 +138,14 @@ class HabitatEnv:
             for k, v in (view_points or {}).items()
         }
         self.success = success
+        self.depth_range_m = None if depth_range_m is None else tuple(map(float, depth_range_m))
+        if (
+            self.depth_range_m is not None
+            and not 0 <= self.depth_range_m[0] < self.depth_range_m[1]
+        ):
+            raise ValueError(f"depth_range_m must be 0 <= min < max, got {depth_range_m}")
+        self._reset_point: np.ndarray | None = None  # the agent's point at reset
+        self._travelled_3d_m = 0.0  # metres moved since reset, 3-D (habitat-lab's SPL's p)
 
         self._sim: Any = None
         self._scene_id: str | None = None
@@ -168,11 +184,11 @@ class HabitatEnv:
             self._sim.reconfigure(config)
         self._scene_id = scene_id
         self._placed = False
-        self._fit_navmesh()
+        fit_navmesh(self._hs, self._sim, (self.agent_radius_m, self.agent_height_m), scene_id)
         self._index_objects()
         self._goal_points.clear()
         self._goal_paths.clear()
-        self._largest_island = self._find_largest_island()
+        self._largest_island = largest_island(self._sim.pathfinder)
 
     def reset(self, start: AgentState) -> Observation:
         """Place the agent at start, on the floor it names, and return its first frame.
@@ -195,6 +211,8 @@ class HabitatEnv:
         )
         sim.get_agent(0).set_state(state)
         self._placed = True
+        self._reset_point = self._agent_position()
+        self._travelled_3d_m = 0.0
         return self._observation(sim.get_sensor_observations())
 
     def step(self, action: str) -> StepResult:
@@ -211,6 +229,7 @@ class HabitatEnv:
             collided = bool(obs.get("collided", False))
         after = self._agent_position()
         moved = float(np.hypot(after[0] - before[0], after[2] - before[2]))
+        self._travelled_3d_m += float(np.linalg.norm(after - before))
         return StepResult(self._observation(obs), self.state, collided, moved)
 
     @property
@@ -239,9 +258,20 @@ class HabitatEnv:
         class docstring's floor) to the nearest goal point of category; inf if none."""
         if category not in CATEGORIES:
             raise ValueError(f"unknown category {category!r}; expected one of {CATEGORIES}")
-        sim = self._require_sim()
+        self._require_sim()
+        return self._geodesic_from(self._navmesh_point(xy, floor_height_m), category)
+
+    def protocol_measures(self, category: str) -> tuple[float, float]:
+        """(l, p) of habitat-lab's SPL for the episode since reset: the geodesic distance (m)
+        from the agent's point at reset to the nearest goal point of category (inf if none is
+        reachable), and the metres moved, summed over the steps' 3-D lengths."""
+        self._require_placed()
+        return self._geodesic_from(self._reset_point, category), self._travelled_3d_m
+
+    def _geodesic_from(self, start: np.ndarray | None, category: str) -> float:
+        """MultiGoalShortestPath distance from a navmesh point to category's goal points."""
+        sim = self._sim
         ends = self._goals(category)
-        start = self._navmesh_point(xy, floor_height_m)
         if ends.shape[0] == 0 or start is None:
             return math.inf
         path = self._goal_paths.get(category)
@@ -303,21 +333,6 @@ class HabitatEnv:
 
     # -- configuration -------------------------------------------------------------------------
 
-    def _fit_navmesh(self) -> None:
-        """Rebuild the navmesh for our agent's cylinder unless the loaded one already fits it."""
-        hs, sim = self._hs, self._sim
-        settings = hs.NavMeshSettings()
-        settings.set_defaults()
-        settings.agent_radius = self.agent_radius_m
-        settings.agent_height = self.agent_height_m
-        pf = sim.pathfinder
-        loaded = getattr(pf, "nav_mesh_settings", None) if pf.is_loaded else None
-        # A scene's shipped .navmesh is usually built for habitat's default 0.1 m radius.
-        if loaded is None or loaded != settings:
-            sim.recompute_navmesh(pf, settings)
-        if not sim.pathfinder.is_loaded:
-            raise RuntimeError(f"no navmesh could be loaded or built for {self._scene_id!r}")
-
     def _index_objects(self) -> None:
         """Target objects of the semantic scene and the id -> category / instance tables."""
         self._objects, self._boxes = target_objects(self._sim.semantic_scene, self._category_map)
@@ -327,14 +342,6 @@ class HabitatEnv:
         for o in self._objects:
             self._category_of_id[o.instance_id] = category_index(o.category)
             self._instance_of_id[o.instance_id] = o.instance_id
-
-    def _find_largest_island(self) -> int | None:
-        pf = self._sim.pathfinder
-        # num_islands / island_area exist from habitat-sim 0.2.3; older ones sample anywhere.
-        if not (hasattr(pf, "num_islands") and hasattr(pf, "island_area")):
-            return None
-        areas = [float(pf.island_area(i)) for i in range(int(pf.num_islands))]
-        return int(np.argmax(areas)) if areas else None
 
     # -- queries -------------------------------------------------------------------------------
 
@@ -469,7 +476,7 @@ class HabitatEnv:
     # -- plumbing ------------------------------------------------------------------------------
 
     def _observation(self, obs: Mapping[str, Any]) -> Observation:
-        return observation(obs, self._category_of_id, self._instance_of_id)
+        return observation(obs, self._category_of_id, self._instance_of_id, self.depth_range_m)
 
     def _agent_position(self) -> np.ndarray:
         return np.asarray(self._sim.get_agent(0).get_state().position, dtype=np.float64)

@@ -15,7 +15,9 @@ whose positions the success measure's distance is taken to.
 The categories are the dataset's own: HM3D ObjectNav has chair, bed, plant, toilet,
 tv_monitor and sofa; MP3D's 21 include table, which covers desks, coffee and side tables.
 :data:`DATASET_CATEGORIES` maps the ones the value model has a head for; episodes of the others
-are skipped and counted (:attr:`ObjectNavSplit.skipped`), never relabelled.
+are not run, never relabelled: they are counted (:attr:`ObjectNavSplit.skipped`) and kept with
+their start's distance to the goal (:attr:`ObjectNavSplit.unknown`), so that a benchmark run
+can score them as failures.
 """
 
 from __future__ import annotations
@@ -51,19 +53,33 @@ DATASET_CATEGORIES: dict[str, str] = {
 SCENE_PATH_PREFIX = "data/scene_datasets/"
 
 
+@dataclass(frozen=True)
+class UnknownEpisode:
+    """An episode of a category the value model has no head for: its id (as Episode's), the
+    dataset's category and the start's geodesic distance to the goal (info.geodesic_distance,
+    what habitat-lab's distance_to_goal reads for an agent that stops where it starts)."""
+
+    episode_id: str
+    category: str
+    distance_m: float
+
+
 @dataclass
 class ObjectNavSplit:
     """The episodes of a dataset split, in file order, with their goals' view points.
 
     view_points: (scene_id, our category) -> (N, 3) float32 Habitat positions, every view point
     of every goal object of that category in the scene. skipped: the dataset's category ->
-    episodes left out because the value model has no head for it. scene_dataset_config: the
-    episodes' ``scene_dataset_config`` (habitat-lab takes the first episode's), or None.
+    episodes left out because the value model has no head for it; unknown: those episodes
+    (after the scene filter; with ``limit``, those met before it was reached), each as
+    :class:`UnknownEpisode`. scene_dataset_config: the episodes' ``scene_dataset_config``
+    (habitat-lab takes the first episode's), or None.
     """
 
     episodes: list[Episode] = field(default_factory=list)
     view_points: dict[tuple[str, str], np.ndarray] = field(default_factory=dict)
     skipped: dict[str, int] = field(default_factory=dict)
+    unknown: list[UnknownEpisode] = field(default_factory=list)
     scene_dataset_config: str | None = None
 
     @property
@@ -119,6 +135,7 @@ def read_objectnav(
             category = DATASET_CATEGORIES.get(str(raw["object_category"]))
             if category is None:
                 skipped[str(raw["object_category"])] += 1
+                split.unknown.append(_unknown(raw, scene_id, index, file))
                 continue
             episode = _episode(raw, scene_id, category, index, file)
             split.episodes.append(episode)
@@ -154,19 +171,33 @@ def _scene_names(scene_id: str) -> set[str]:
     return {scene_id, p.name.split(".")[0], p.parent.name}
 
 
-def _episode(raw: Mapping[str, Any], scene_id: str, category: str, index: int, file: Path):
-    position = np.asarray(raw["start_position"], dtype=np.float64).reshape(3)
-    x, y = habitat_to_world(position)
-    heading = quaternion_to_heading(np.asarray(raw["start_rotation"], dtype=np.float64))
+def _geodesic(raw: Mapping[str, Any], index: int, file: Path) -> float:
     shortest = (raw.get("info") or {}).get("geodesic_distance")
     if not isinstance(shortest, (int, float)) or not np.isfinite(shortest) or shortest < 0:
         raise ValueError(
             f"{file}: episode {index} has no usable info.geodesic_distance ({shortest!r})"
         )
+    return float(shortest)
+
+
+def _episode_id(raw: Mapping[str, Any], scene_id: str, index: int) -> str:
     # habitat-lab numbers episodes per content file, so the scene keeps ids unique.
     scene = Path(scene_id).name.split(".")[0]
+    return f"{scene}-{raw.get('episode_id', index)}"
+
+
+def _unknown(raw: Mapping[str, Any], scene_id: str, index: int, file: Path) -> UnknownEpisode:
+    distance = _geodesic(raw, index, file)
+    return UnknownEpisode(_episode_id(raw, scene_id, index), str(raw["object_category"]), distance)
+
+
+def _episode(raw: Mapping[str, Any], scene_id: str, category: str, index: int, file: Path):
+    position = np.asarray(raw["start_position"], dtype=np.float64).reshape(3)
+    x, y = habitat_to_world(position)
+    heading = quaternion_to_heading(np.asarray(raw["start_rotation"], dtype=np.float64))
+    shortest = _geodesic(raw, index, file)
     return Episode(
-        episode_id=f"{scene}-{raw.get('episode_id', index)}",
+        episode_id=_episode_id(raw, scene_id, index),
         scene_id=scene_id,
         category=category,
         start=(x, y, heading),

@@ -18,18 +18,21 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 from sim_runner.embedded import DEFAULT_WORLD, EmbeddedEnv
 from sim_runner.episodes import Episode, generate_episodes, load_episodes
 from sim_runner.habitat_categories import read_category_table
-from sim_runner.nav_env import NavEnv, SimCamera
+from sim_runner.nav_env import NavEnv, SimCamera, SuccessCriterion
 from sim_runner.objectnav import ObjectNavSplit, is_objectnav_file, read_objectnav
 
 SIMULATORS = ("embedded", "habitat")
+#: habitat-lab's ObjectNav step budget (objectnav_hm3d.yaml, max_episode_steps).
+OBJECTNAV_MAX_STEPS = 500
 HABITAT_INSTALL = (
     "habitat-sim is not installed in this Python: install it with conda (conda install "
     "habitat-sim -c conda-forge -c aihabitat), or use --sim embedded"
@@ -46,7 +49,10 @@ class SimulatorUnavailable(RuntimeError):
 class SimOptions:
     """The simulator a command drives and where its episodes come from.
 
-    sim: "embedded" or "habitat"; resolution, hfov: the camera (square images); look_noise:
+    sim: "embedded" or "habitat"; resolution, hfov, sensor_height: the camera (square images
+    of side resolution, unless image_width / image_height say otherwise: habitat only);
+    min_depth, max_depth: habitat, the depth sensor's range (None: as habitat-sim gives it);
+    success_distance: habitat, metres to the goals' view points (None: 0.1); look_noise:
     embedded, the chance that a room looks like a random room type; scene_dataset,
     scenes_dir, scenes, category_table: habitat (see the module's docstring); episodes_file:
     an episode file (embedded: one ``sim_runner episodes`` wrote; habitat: a habitat-lab
@@ -69,10 +75,46 @@ class SimOptions:
     split: str | None = None
     world_control: str | None = None
     world: str = DEFAULT_WORLD
+    image_width: int | None = None
+    image_height: int | None = None
+    sensor_height: float = 0.88
+    min_depth: float | None = None
+    max_depth: float | None = None
+    success_distance: float | None = None
 
     @property
     def camera(self) -> SimCamera:
-        return SimCamera(width=self.resolution, height=self.resolution, hfov_deg=self.hfov)
+        return SimCamera(
+            width=self.image_width or self.resolution,
+            height=self.image_height or self.resolution,
+            hfov_deg=self.hfov,
+            height_m=self.sensor_height,
+        )
+
+    def habitat_extras(self) -> dict[str, Any]:
+        """HabitatEnv's keyword arguments for the depth range and the success distance."""
+        extra: dict[str, Any] = {}
+        if self.min_depth is not None or self.max_depth is not None:
+            extra["depth_range_m"] = (self.min_depth or 0.0, self.max_depth or math.inf)
+        if self.success_distance is not None:
+            if not self.success_distance > 0:
+                raise SimulatorUnavailable("--success-distance must be > 0 m")
+            extra["success"] = SuccessCriterion(
+                self.success_distance, OBJECTNAV_MAX_STEPS, "view_points"
+            )
+        return extra
+
+    def habitat_only(self) -> list[str]:
+        """The Habitat options set here, as --help names them (the embedded simulator's
+        camera is square and its depth has no range)."""
+        camera = self.camera
+        named = {
+            "--image-width/--image-height": camera.width != camera.height,
+            "--min-depth": self.min_depth is not None,
+            "--max-depth": self.max_depth is not None,
+            "--success-distance": self.success_distance is not None,
+        }
+        return [name for name, given in named.items() if given]
 
 
 def read_habitat_split(options: SimOptions) -> ObjectNavSplit:
@@ -105,6 +147,9 @@ def env_factory(options: SimOptions, split: ObjectNavSplit | None = None) -> Env
     camera = options.camera
     world = options.world_control
     if options.sim == "embedded":
+        habitat_only = options.habitat_only()
+        if habitat_only:
+            raise SimulatorUnavailable(f"{', '.join(habitat_only)}: --sim habitat only")
         extra = {"world_control": world} if world else {}
         if options.world != DEFAULT_WORLD:
             if options.look_noise > 0:
@@ -137,6 +182,7 @@ def env_factory(options: SimOptions, split: ObjectNavSplit | None = None) -> Env
         camera=camera,
         category_map=read_category_table(table) if table is not None else None,
         view_points=split.view_points,
+        **options.habitat_extras(),
     )
 
 
@@ -156,6 +202,7 @@ def episodes_for(
             "dataset": str(options.episodes_file),
             "scenes_dir": str(options.scenes_dir) if options.scenes_dir else None,
             "skipped_categories": split.skipped,
+            "unknown_episodes": [asdict(u) for u in split.unknown],
         }
         return env_factory(options, split), split.episodes, meta
     factory = env_factory(options)

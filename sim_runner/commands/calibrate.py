@@ -11,10 +11,13 @@ import argparse
 from pathlib import Path
 
 from sim_runner.commands.common import (
+    add_benchmark_options,
     add_run_options,
     add_server_options,
     add_sim_options,
+    benchmark_preset,
     eval_options,
+    track_explicit,
 )
 from sim_runner.evaluation import METHODS, calibrate_stop
 
@@ -43,12 +46,22 @@ def add_arguments(c: argparse.ArgumentParser) -> None:
         default=Path("stop_distances.json"),
         help="JSON of stop distances per method and category, merged into the file",
     )
+    add_benchmark_options(c, unknown=False)
+    track_explicit(c)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the episodes without stopping, write the stop distances, print the table."""
-    # No stopping at all: the whole search is recorded and Policy Stop is replayed on it.
+    # No stopping at all: the whole search is recorded and Policy Stop is replayed on it. A
+    # --benchmark preset sets the camera, the task and the episodes (its stop mode aside).
+    benchmark = benchmark_preset(args)
     options = eval_options(
-        args, methods=[args.method], stop="none", episodes=args.episodes, workers=args.workers
+        args,
+        methods=[args.method],
+        stop="none",
+        episodes=args.episodes,
+        workers=args.workers,
+        max_steps=getattr(args, "max_steps", None),
+        benchmark=benchmark,
     )
     return calibrate_stop(options, args.write)

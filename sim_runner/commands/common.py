@@ -7,14 +7,17 @@ the command's --help (option_group); the others are the command's common options
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 from pathlib import Path
+from typing import Any
 
 from service.inference.runtimes.names import AUTO, RUNTIME_CHOICES
 from sim_runner.embedded.looks import DEFAULT_WORLD, WORLDS
 from sim_runner.evaluation import EvalOptions
 from sim_runner.nav_env import SPLIT_HELP, split_arg
 from sim_runner.options import options_from
+from sim_runner.protocol import BENCHMARKS, PresetError, apply_preset
 from sim_runner.runner import LOCAL_RAY, RAY_INSTALL
 from sim_runner.simulators import SIMULATORS, SimOptions
 
@@ -55,11 +58,107 @@ def option_group(parser: argparse.ArgumentParser, key: str) -> argparse._Argumen
 
 
 def add_sim_options(parser: argparse.ArgumentParser) -> None:
-    """--sim, --scene-dataset, --scenes-dir, --scenes, --category-table, the camera, --seed."""
+    """--sim, --scene-dataset, --scenes-dir, --scenes, --category-table, the camera, --seed,
+    and Habitat's sensor and task options (add_habitat_sensor_options)."""
     add_scene_options(parser)
     parser.add_argument("--resolution", type=int, default=128, help="camera image side (px)")
     parser.add_argument("--hfov", type=float, default=90.0, help="camera HFOV (degrees)")
     parser.add_argument("--seed", type=int, default=0, help="which episodes are drawn")
+    parser.add_argument(
+        "--sensor-height", type=float, default=0.88, help="camera height above the floor (m)"
+    )
+    add_habitat_sensor_options(parser)
+
+
+def add_habitat_sensor_options(parser: argparse.ArgumentParser) -> None:
+    """--image-width, --image-height, --min-depth, --max-depth, --success-distance (Habitat)."""
+    habitat = option_group(parser, "habitat")
+    for side in ("width", "height"):
+        habitat.add_argument(
+            f"--image-{side}",
+            type=positive_int,
+            help=f"camera image {side} (px; default --resolution): a camera need not be square",
+        )
+    habitat.add_argument(
+        "--min-depth",
+        type=float,
+        help="depth sensor's range (m): nearer readings read this (default: no range)",
+    )
+    habitat.add_argument(
+        "--max-depth", type=float, help="depth sensor's range (m): farther readings read no return"
+    )
+    habitat.add_argument(
+        "--success-distance",
+        type=float,
+        help="success within this geodesic distance (m) of a goal's view points (default 0.1)",
+    )
+
+
+def add_benchmark_options(parser: argparse.ArgumentParser, *, unknown: bool = True) -> None:
+    """--benchmark, --detector and (unless unknown is False) --skip-unknown-categories. The
+    command calls track_explicit once its options are all added: a preset yields to those the
+    command line gives."""
+    parser.add_argument(
+        "--benchmark",
+        choices=BENCHMARKS,
+        help="set habitat-lab's ObjectNav protocol (sim_runner/presets/NAME.toml: the camera, "
+        "depth range, step budget, success distance, Policy Stop, every episode of the split); "
+        "options given here win over it",
+    )
+    parser.add_argument(
+        "--detector",
+        metavar="MODULE:FUNCTION",
+        help="a detector run on each frame instead of the ground-truth one (default), as "
+        "videos ingest --detector takes it: RGB frames in, COCO-style detections out",
+    )
+    if unknown:
+        parser.add_argument(
+            "--skip-unknown-categories",
+            action="store_true",
+            help="leave the episodes of categories the model does not know out of habitat-lab's "
+            "metrics (default: they count as failures)",
+        )
+
+
+#: Where a parsed Namespace keeps the destinations its command line set (track_explicit).
+_EXPLICIT = "_explicit_options"
+
+
+def track_explicit(parser: argparse.ArgumentParser) -> None:
+    """Make each of the parser's options note, when the command line gives it, its destination
+    in the Namespace (read back with explicit_options)."""
+    for action in parser._actions:
+        if action.option_strings and not isinstance(action, argparse._HelpAction):
+            action.__class__ = _noting(type(action))
+
+
+@functools.cache
+def _noting(cls: type) -> type:
+    def __call__(
+        self: argparse.Action,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        setattr(namespace, _EXPLICIT, {*getattr(namespace, _EXPLICIT, ()), self.dest})
+        cls.__call__(self, parser, namespace, values, option_string)
+
+    return type(cls.__name__, (cls,), {"__call__": __call__})
+
+
+def explicit_options(args: argparse.Namespace) -> set[str]:
+    """The destinations of the options the command line gave (track_explicit)."""
+    return set(getattr(args, _EXPLICIT, ()))
+
+
+def benchmark_preset(args: argparse.Namespace) -> dict[str, Any] | None:
+    """Apply --benchmark's preset to args (protocol.apply_preset); what the run records of it,
+    or None. A preset that cannot be read ends the command with one line."""
+    try:
+        return apply_preset(args, explicit_options(args))
+    except PresetError as exc:
+        raise SystemExit(f"error: {exc}") from None
 
 
 def add_scene_options(parser: argparse.ArgumentParser) -> None:
@@ -215,6 +314,7 @@ def eval_options(
     stop_distances: Path | None = None,
     value_controls: tuple[str, ...] = (),
     world_control: str | None = None,
+    benchmark: dict[str, Any] | None = None,
 ) -> EvalOptions:
     """The EvalOptions of eval's or calibrate's parsed options (add_sim_options,
     add_server_options, add_run_options): the seed, the server's options and --out under
@@ -237,4 +337,5 @@ def eval_options(
         view=view,
         stop_distances=stop_distances,
         value_controls=value_controls,
+        benchmark=benchmark,
     )

@@ -11,12 +11,15 @@ import argparse
 from pathlib import Path
 
 from sim_runner.commands.common import (
+    add_benchmark_options,
     add_run_options,
     add_server_options,
     add_sim_options,
+    benchmark_preset,
     eval_options,
     option_group,
     positive_int,
+    track_explicit,
 )
 from sim_runner.embedded.world_controls import WORLD_CONTROLS, WORLD_HELP
 from sim_runner.evaluation import METHODS, EvalOptions, evaluate
@@ -35,6 +38,8 @@ EXAMPLES = (
     "python -m sim_runner eval --method vlv --method topological_exploration --episodes 200 \\\n"
     "    --workers 2 --out runs/test200",
     "python -m sim_runner eval --server http://127.0.0.1:8000 --episodes 20",
+    "python -m sim_runner eval --benchmark hm3d-objectnav --server http://127.0.0.1:8000 \\\n"
+    "    --scene-dataset data/scene_datasets/hm3d/hm3d_annotated_basis.scene_dataset_config.json",
 )
 #: --quick: what it sets where the command line does not.
 QUICK = {"episodes": 9, "workers": 2, "methods": list(METHODS[:3])}
@@ -86,12 +91,16 @@ def add_arguments(e: argparse.ArgumentParser) -> None:
         "#key=<key> to it or type the key in the page",
     )
     add_sim_options(e)
+    add_benchmark_options(e)
     add_server_options(e)
+    track_explicit(e)
 
 
 def options(args: argparse.Namespace) -> EvalOptions:
-    """The run the options ask for: --quick's settings where not given; the methods, then vlv
-    under each --value-control."""
+    """The run the options ask for: --benchmark's preset where the command line does not say
+    otherwise; --quick's settings where not given; the methods, then vlv under each
+    --value-control."""
+    benchmark = benchmark_preset(args)
     episodes, workers, method = args.episodes, args.workers, args.method
     if args.quick:
         episodes = episodes or QUICK["episodes"]
@@ -110,6 +119,7 @@ def options(args: argparse.Namespace) -> EvalOptions:
         stop_distances=args.stop_distances,
         value_controls=tuple(controls),
         world_control=args.world_control,
+        benchmark=benchmark,
     )
 
 

@@ -356,8 +356,9 @@ def test_preprocess_keeps_channel_order_and_layout_of_non_square_images():
 
 def test_preprocess_interpolation_area_when_shrinking_linear_when_enlarging():
     rng = np.random.default_rng(0)
-    big = rng.integers(0, 256, (90, 130, 3), np.uint8)
-    small = rng.integers(0, 256, (10, 12, 3), np.uint8)
+    # Of the inputs' aspect ratios, so that no crop comes first (test_preprocess_centre_crop...).
+    big = rng.integers(0, 256, (90, 120, 3), np.uint8)
+    small = rng.integers(0, 256, (8, 10, 3), np.uint8)
     ident = ((0.0, 0.0, 0.0), (1 / 255, 1 / 255, 1 / 255))  # output = raw pixel values
     shrunk = preprocess([big], (30, 40), *ident)[0].transpose(1, 2, 0)
     grown = preprocess([small], (40, 50), *ident)[0].transpose(1, 2, 0)
@@ -365,8 +366,37 @@ def test_preprocess_interpolation_area_when_shrinking_linear_when_enlarging():
     linear = cv2.resize(small, (50, 40), interpolation=cv2.INTER_LINEAR)
     np.testing.assert_allclose(shrunk, area, atol=1e-4)
     np.testing.assert_allclose(grown, linear, atol=1e-4)
-    same = preprocess([big], (90, 130), *ident)[0].transpose(1, 2, 0)
+    same = preprocess([big], (90, 120), *ident)[0].transpose(1, 2, 0)
     np.testing.assert_allclose(same, big, atol=1e-4)  # no resampling at the native size
+
+
+def test_preprocess_centre_crops_an_image_of_another_aspect_ratio_before_resizing():
+    # A 640 x 480 camera's frame for a square input: its centre 480 x 480 is what is scored,
+    # not the frame squashed (which would make every object a third narrower).
+    frame = np.zeros((480, 640, 3), np.uint8)
+    frame[:, :80] = (255, 0, 0)  # the 80 columns each side the crop leaves out
+    frame[:, 560:] = (0, 0, 255)
+    frame[:, 80:560] = (0, 255, 0)
+    frame[:240, 300:340] = (255, 255, 255)  # a post in the top half of the centre
+    ident = ((0.0, 0.0, 0.0), (1 / 255, 1 / 255, 1 / 255))
+    out = preprocess([frame], (96, 96), *ident)[0].transpose(1, 2, 0)
+    centre = cv2.resize(frame[:, 80:560], (96, 96), interpolation=cv2.INTER_AREA)
+    np.testing.assert_allclose(out, centre, atol=1e-4)
+    assert out[..., 0].max() == 255 and out[:, :5, 0].max() == 0  # no red edge: cropped
+    # The post keeps its shape: 40 of 480 columns -> 8 of 96.
+    assert int((out[10, :, 2] == 255).sum()) == 8
+    # A tall image loses its top and bottom, as much of each.
+    tall = np.zeros((100, 50, 3), np.uint8)
+    tall[25:75] = 200
+    out = preprocess([tall], (10, 10), *ident)[0]
+    assert np.all(out == 200)
+    # Square frames for a square input are untouched (the embedded simulator's).
+    square = np.random.default_rng(1).integers(0, 256, (128, 128, 3), np.uint8)
+    np.testing.assert_allclose(
+        preprocess([square], (96, 96), *ident)[0].transpose(1, 2, 0),
+        cv2.resize(square, (96, 96), interpolation=cv2.INTER_AREA),
+        atol=1e-4,
+    )
 
 
 def test_preprocess_accepts_views_and_rejects_bad_images():

@@ -1,0 +1,142 @@
+"""habitat-lab's ObjectNav metrics of a Habitat run, beside the project's tables.
+
+habitat-lab (habitat-lab/habitat/tasks/nav/nav.py) measures, at an episode's end:
+
+- ``success``: 1 when the agent called stop within success_distance (0.1 m) of a goal's view
+  point (Success), else 0;
+- ``spl``: success * l / max(l, p) (SPL), l the geodesic distance from the start to the
+  nearest view point at reset (DistanceToGoal), p the sum of the agent's 3-D step lengths;
+- ``soft_spl``: max(0, 1 - d / l) * l / max(l, p) (SoftSPL), d the final distance_to_goal;
+- ``distance_to_goal``: d, the geodesic distance from the agent's last point to the nearest
+  view point (DistanceToGoal).
+
+A Habitat run's records hold them: success, spl (from l = shortest_m and p = travelled_m, as the
+Habitat backend measures them), final_distance_m = d. Where l is 0 (the agent starts on a view
+point) habitat-lab divides by zero; here the ratio l / max(l, p) is 1 and soft success is 1 at
+d = 0, else 0.
+
+Episodes of categories the model does not know are not run: unless the run skips them, each
+counts as an agent that stopped where it started (success 0, spl 0, soft_spl 0,
+distance_to_goal its start's distance), and a coverage line says how many and of which
+categories.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+from sim_runner.metrics import EpisodeRecord, MeanSE
+
+#: habitat-lab's measure names, in the order its ObjectNav reports them.
+HABITAT_METRICS: tuple[str, ...] = ("success", "spl", "soft_spl", "distance_to_goal")
+
+
+def soft_spl(shortest_m: float, travelled_m: float, final_distance_m: float) -> float:
+    """habitat-lab's SoftSPL of one episode: max(0, 1 - d / l) * l / max(l, p)."""
+    l_m, p_m, d_m = float(shortest_m), float(travelled_m), float(final_distance_m)
+    if l_m == 0.0:
+        return 1.0 if d_m == 0.0 else 0.0
+    soft = max(0.0, 1.0 - d_m / l_m)
+    return soft * l_m / max(l_m, p_m)
+
+
+def episode_metrics(record: EpisodeRecord) -> dict[str, float]:
+    """The four measures of one run episode."""
+    return {
+        "success": float(record.success),
+        "spl": float(record.spl),
+        "soft_spl": soft_spl(record.shortest_m, record.travelled_m, record.final_distance_m),
+        "distance_to_goal": float(record.final_distance_m),
+    }
+
+
+def unknown_metrics(distance_m: float) -> dict[str, float]:
+    """The four measures of an episode that was not run: the agent stopped at its start."""
+    return {"success": 0.0, "spl": 0.0, "soft_spl": 0.0, "distance_to_goal": float(distance_m)}
+
+
+def protocol_summary(
+    records: Sequence[EpisodeRecord],
+    unknown: Iterable[Mapping[str, Any]],
+    *,
+    skip_unknown: bool = False,
+) -> dict[str, Any]:
+    """habitat-lab's metrics (mean ± se) per stop mode and method, and the coverage.
+
+    unknown: the episodes not run, each {"episode_id", "category", "distance_m"}; they count
+    in every method's means unless skip_unknown. distance_to_goal's mean is over the episodes
+    whose distance is finite (an agent can end where no goal is reachable): ``unreachable``
+    counts the others. JSON-able.
+    """
+    unknown = list(unknown)
+    scored_unknown = [] if skip_unknown else [unknown_metrics(u["distance_m"]) for u in unknown]
+    stops: dict[str, dict[str, Any]] = {}
+    groups: dict[tuple[str, str], list[dict[str, float]]] = {}
+    for r in records:
+        groups.setdefault((r.stop, r.method), []).append(episode_metrics(r))
+    for (stop, method), rows in groups.items():
+        rows = rows + scored_unknown
+        block: dict[str, Any] = {"n": len(rows), "run": len(rows) - len(scored_unknown)}
+        for metric in HABITAT_METRICS:
+            values = [row[metric] for row in rows]
+            finite = [v for v in values if math.isfinite(v)]
+            block[metric] = MeanSE.of(finite).to_dict()
+            if metric == "distance_to_goal":
+                block["unreachable"] = len(values) - len(finite)
+        stops.setdefault(stop, {})[method] = block
+    return {
+        "metrics": list(HABITAT_METRICS),
+        "unknown_episodes": len(unknown),
+        "unknown_by_category": dict(sorted(Counter(u["category"] for u in unknown).items())),
+        "skip_unknown": bool(skip_unknown),
+        "stops": stops,
+    }
+
+
+def coverage_line(summary: Mapping[str, Any], episodes_run: int) -> str:
+    """How many episodes of the split were run, and what became of the others."""
+    n_unknown = int(summary["unknown_episodes"])
+    total = episodes_run + n_unknown
+    if not n_unknown:
+        return f"coverage: {episodes_run} of {total} episodes run (every category is known)"
+    which = ", ".join(f"{c} {n}" for c, n in summary["unknown_by_category"].items())
+    fate = "left out" if summary["skip_unknown"] else "scored as failures"
+    return (
+        f"coverage: {episodes_run} of {total} episodes run; {n_unknown} of categories the "
+        f"model does not know ({which}) {fate}"
+    )
+
+
+def detector_line(detector: Mapping[str, Any]) -> str:
+    """The run's detector, and whether it is privileged."""
+    if detector.get("privileged"):
+        return "detector: ground truth from the simulator's semantic image (privileged)"
+    if detector.get("kind") == "module":
+        return f"detector: {detector['name']} (not privileged)"
+    return "detector: none"
+
+
+def format_protocol(
+    summary: Mapping[str, Any], config: Mapping[str, Any], episodes_run: int
+) -> str:
+    """The section tables.md and the terminal give habitat-lab's metrics: a title, the
+    benchmark, detector and coverage lines, and one row per method (mean ± se)."""
+    benchmark = (config.get("benchmark") or {}).get("name")
+    title = "habitat-lab's ObjectNav metrics" + (f" ({benchmark})" if benchmark else "")
+    lines = [f"== {title} ==", "", detector_line(config.get("detector") or {})]
+    lines += [coverage_line(summary, episodes_run), ""]
+    header = ["method", *HABITAT_METRICS, "n"]
+    rows = []
+    for stop, methods in summary["stops"].items():
+        for method, block in methods.items():
+            label = f"{method} ({stop} stop)" if len(summary["stops"]) > 1 else method
+            cells = [MeanSE.from_dict(block[m]).format() for m in HABITAT_METRICS]
+            rows.append([label, *cells, str(block["n"])])
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    for row in [header, ["-" * w for w in widths], *rows]:
+        cells = [row[0].ljust(widths[0]), *(c.rjust(w) for c, w in zip(row[1:], widths[1:]))]
+        lines.append("  ".join(cells).rstrip())
+    return "\n".join([*lines, ""])
