@@ -54,9 +54,13 @@ def test_the_datasets_episodes_run_in_file_order(run: Path) -> None:
     got = records(run)
     assert [r.episode_id for r in got] == ["sceneA-0", "sceneA-1", "sceneA-3", "sceneB-0"]
     assert [r.category for r in got] == ["chair", "couch", "toilet", "bed"]
-    # info.geodesic_distance, to the view points: l of SPL and the bins' distance both.
-    assert [r.shortest_m for r in got] == [2.5, 4.0, 7.5, 5.5]
-    assert [r.goal_distance_m for r in got] == [2.5, 4.0, 7.5, 5.5]
+    # l of SPL and the bins' distance both: the geodesic distance to the nearest view point
+    # as the simulator measures it at reset (habitat-lab's DistanceToGoal), not the file's
+    # hand-written info.geodesic_distance (2.5, 4.0, 7.5, 5.5). The chair's start (1, 2) has
+    # two view points 1.5 m away in open floor.
+    assert got[0].shortest_m == pytest.approx(1.5, abs=0.05)
+    assert all(r.goal_distance_m == r.shortest_m for r in got)
+    assert all(0 < r.shortest_m < float("inf") for r in got)
     assert all(r.steps <= BUDGET for r in got)
 
 
@@ -82,3 +86,50 @@ def test_success_and_spl_follow_the_view_points(run: Path) -> None:
     bed = records(run)[-1]
     # The bed is upstairs: a start put on the lowest floor could never reach it.
     assert bed.final_distance_m < float("inf")
+
+
+@pytest.fixture(scope="module")
+def benchmark_run(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    """--benchmark hm3d-objectnav on the test split, its camera made small from the command
+    line (48 x 32: not square), with a short step budget."""
+    out = tmp_path_factory.mktemp("habitat-benchmark")
+    cmd = [
+        sys.executable, "-m", "sim_runner", "eval", "--benchmark", "hm3d-objectnav",
+        "--server", base_url, "--out", str(out),
+        "--episodes-file", str(DATA / "objectnav/val/val.json.gz"),
+        "--scenes-dir", str(DATA / "objectnav/scenes"),
+        "--category-table", str(DATA / "category_tables/hm3dsem_category_mappings.tsv"),
+        "--method", "detection_seeker", "--image-width", "48", "--image-height", "32",
+        "--max-steps", "60",
+    ]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "tests/fakes"), str(ROOT)])}
+    done = subprocess.run(
+        cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900, check=False
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    return out, done.stdout
+
+
+def test_a_benchmark_run_records_its_protocol_and_habitat_labs_metrics(benchmark_run) -> None:
+    out, stdout = benchmark_run
+    config = json.loads((out / "summary.json").read_text())["config"]
+    bench = config["benchmark"]
+    assert bench["name"] == "hm3d-objectnav"
+    assert bench["from_command_line"] == [
+        "episodes_file", "image_height", "image_width", "max_steps", "scenes_dir",
+    ]  # fmt: skip
+    assert bench["values"]["min_depth"] == 0.5 and bench["values"]["success_distance"] == 0.1
+    assert config["camera"] == {"width": 48, "height": 32, "hfov_deg": 79.0, "height_m": 0.88}
+    assert config["depth_range_m"] == [0.5, 5.0] and config["stop"] == "policy"
+    assert config["detector"]["privileged"] is True
+    metrics = config["habitat_metrics"]
+    assert metrics["metrics"] == ["success", "spl", "soft_spl", "distance_to_goal"]
+    (block,) = metrics["stops"]["policy"].values()
+    # 4 episodes run, and plant's and tv_monitor's scored as failures.
+    assert block["n"] == 6 and block["run"] == 4
+    assert metrics["unknown_by_category"] == {"plant": 1, "tv_monitor": 1}
+    tables = (out / "tables.md").read_text()
+    for text in (tables, stdout):
+        assert "habitat-lab's ObjectNav metrics (hm3d-objectnav)" in text
+        assert "(privileged)" in text and "soft_spl" in text and "distance_to_goal" in text
+        assert "2 of categories the model does not know (plant 1, tv_monitor 1)" in text
