@@ -24,11 +24,13 @@ categories.
 from __future__ import annotations
 
 import math
+import textwrap
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from sim_runner.metrics import EpisodeRecord, MeanSE
+from sim_runner.report_terminal import WIDTH
 
 #: habitat-lab's measure names, in the order its ObjectNav reports them.
 HABITAT_METRICS: tuple[str, ...] = ("success", "spl", "soft_spl", "distance_to_goal")
@@ -126,8 +128,8 @@ def format_protocol(
     benchmark, detector and coverage lines, and one row per method (mean ± se)."""
     benchmark = (config.get("benchmark") or {}).get("name")
     title = "habitat-lab's ObjectNav metrics" + (f" ({benchmark})" if benchmark else "")
-    lines = [f"== {title} ==", "", detector_line(config.get("detector") or {})]
-    lines += [coverage_line(summary, episodes_run), ""]
+    notes = [detector_line(config.get("detector") or {}), coverage_line(summary, episodes_run)]
+    lines = [f"== {title} ==", "", *(textwrap.fill(n, WIDTH) for n in notes), ""]
     header = ["method", *HABITAT_METRICS, "n"]
     rows = []
     for stop, methods in summary["stops"].items():

@@ -129,7 +129,7 @@ def test_a_benchmark_run_records_its_protocol_and_habitat_labs_metrics(benchmark
     assert block["n"] == 6 and block["run"] == 4
     assert metrics["unknown_by_category"] == {"plant": 1, "tv_monitor": 1}
     tables = (out / "tables.md").read_text()
-    for text in (tables, stdout):
+    for text in (" ".join(tables.split()), " ".join(stdout.split())):
         assert "habitat-lab's ObjectNav metrics (hm3d-objectnav)" in text
         assert "(privileged)" in text and "soft_spl" in text and "distance_to_goal" in text
         assert "2 of categories the model does not know (plant 1, tv_monitor 1)" in text

@@ -141,6 +141,7 @@ def test_unknown_categories_count_as_failures_unless_skipped(habitat_sim) -> Non
     )
     text = format_protocol(protocol_summary([run], unknown), {"detector": {"privileged": True}}, 1)
     assert "success" in text and "soft_spl" in text and "distance_to_goal" in text
+    text = " ".join(text.split())  # the notes are wrapped to the terminal's width
     assert "(privileged)" in text and "scored as failures" in text
 
 
