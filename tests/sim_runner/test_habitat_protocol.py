@@ -214,3 +214,20 @@ def test_the_mapper_takes_fy_equal_to_fx_for_a_wide_camera() -> None:
     assert ys.min() == pytest.approx(-2 * math.tan(hfov / 2), abs=3 * res)
     free_c = np.nonzero(grid.data == 0)[1]
     assert (ox + (free_c + 0.5) * res).max() < 2.0  # the floor before the bar is free
+
+
+def test_episodes_of_classes_the_model_lacks_are_not_run_but_listed() -> None:
+    from sim_runner.evaluation import EvalOptions, PreparedRun, known_episodes
+    from sim_runner.simulators import SimOptions
+
+    bed = Episode("s-1", SCENE_A, "bed", (0.0, 0.0, 0.0), 4.0, "medium")
+    run = PreparedRun(Path("."), None, None, [CHAIR, bed], {"unknown_episodes": []})
+    # A model of chairs only (GET /v1/model's classes): the bed episode is scored, not run.
+    habitat = EvalOptions(sim=SimOptions(sim="habitat"))
+    assert known_episodes(habitat, run, ("chair",)) == [CHAIR]
+    assert known_episodes(habitat, run, ("chair",)) == [CHAIR]  # a second method: listed once
+    assert run.meta["unknown_episodes"] == [
+        {"episode_id": "s-1", "category": "bed", "distance_m": 4.0}
+    ]
+    # The embedded simulator runs every episode, as it always has.
+    assert known_episodes(EvalOptions(sim=SimOptions()), run, ("chair",)) == [CHAIR, bed]
