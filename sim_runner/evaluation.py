@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import sys
 import time
@@ -29,8 +30,8 @@ from sim_runner.episodes import Episode, save_episodes
 from sim_runner.launcher import spawn_server
 from sim_runner.metrics import EpisodeRecord
 from sim_runner.nav_env import NavEnv
-from sim_runner.protocol_metrics import format_protocol, protocol_summary
-from sim_runner.report import SUMMARY_JSON, TABLES_MD, format_tables, scene_top_down, write_run
+from sim_runner.protocol_metrics import protocol_summary
+from sim_runner.report import SUMMARY_JSON, format_tables, scene_top_down, write_run
 from sim_runner.report_terminal import closing_lines
 from sim_runner.runner import LOCAL_RAY, Job, ray_session, run_episodes
 from sim_runner.simulators import EnvFactory, SimOptions, episodes_for
@@ -308,11 +309,18 @@ def run_config(
         "world": getattr(env, "world", None),
         "success": {**env.success.to_dict(), "max_steps": max_steps},
         "skipped_categories": run.meta.get("skipped_categories", {}),
-        "depth_range_m": getattr(env, "depth_range_m", None),
+        "depth_range_m": _range(getattr(env, "depth_range_m", None)),
         "detector": detector_label(agent_detector(options)),
         "benchmark": options.benchmark,
         "wall_s": wall,
     }
+
+
+def _range(depth_range_m: tuple[float, float] | None) -> list[float | None] | None:
+    """A depth range as JSON holds it: no upper bound (inf) is None."""
+    if depth_range_m is None:
+        return None
+    return [v if math.isfinite(v) else None for v in depth_range_m]
 
 
 @contextlib.contextmanager
@@ -351,33 +359,27 @@ def evaluate(options: EvalOptions) -> int:
     config["stop_distances"] = stop_distances
     config["value_controls"] = list(options.value_controls)
     config["method_wall_s"] = runs.wall_s
-    protocol = habitat_protocol(options, run, runs.records, config)
+    habitat_protocol(options, run, runs.records, config)
     files = write_run(run.out, runs.records, config, top_down=scene_top_down(run.env))
     # What the folder records, read back: the terminal says what summary.json says.
     summary = json.loads(files[SUMMARY_JSON].read_text("utf-8"))
-    print(format_tables(summary))
-    if protocol is not None:
-        print(protocol)
-        with open(files[TABLES_MD], "a", encoding="utf-8") as f:
-            f.write("\n" + protocol)
+    print(format_tables(summary))  # a Habitat run's habitat-lab section after the tables
     print("\n".join(closing_lines(summary, run.out, files)))
     return 0
 
 
 def habitat_protocol(
     options: EvalOptions, run: PreparedRun, records: list[EpisodeRecord], config: dict[str, Any]
-) -> str | None:
-    """For a Habitat run: habitat-lab's metrics and the episodes not run, added to config; the
-    section that prints them. None for another simulator."""
+) -> None:
+    """For a Habitat run: habitat-lab's metrics and the episodes not run, added to config
+    (where the tables find them); nothing for another simulator."""
     if run.env.name != "habitat":
-        return None
+        return
     unknown = run.meta.get("unknown_episodes", [])
     config["unknown_episodes"] = unknown
     config["habitat_metrics"] = protocol_summary(
         records, unknown, skip_unknown=options.skip_unknown_categories
     )
-    episodes_run = len({(r.scene_id, r.episode_id) for r in records})
-    return format_protocol(config["habitat_metrics"], config, episodes_run)
 
 
 def calibrate_stop(options: EvalOptions, write: Path) -> int:

@@ -91,6 +91,7 @@ def protocol_summary(
         stops.setdefault(stop, {})[method] = block
     return {
         "metrics": list(HABITAT_METRICS),
+        "episodes_run": len({(r.scene_id, r.episode_id) for r in records}),
         "unknown_episodes": len(unknown),
         "unknown_by_category": dict(sorted(Counter(u["category"] for u in unknown).items())),
         "skip_unknown": bool(skip_unknown),
@@ -98,8 +99,31 @@ def protocol_summary(
     }
 
 
-def coverage_line(summary: Mapping[str, Any], episodes_run: int) -> str:
+def merged_protocol(
+    records: Sequence[EpisodeRecord], configs: Sequence[Mapping[str, Any]]
+) -> dict[str, Any]:
+    """What a report over several runs' folders records of habitat-lab's metrics: where every
+    run is a Habitat one, the metrics of the merged records, the runs' episodes not run (each
+    once), and the detector and the benchmark where the runs agree on them; else nothing."""
+    if not configs or any(c.get("habitat_metrics") is None for c in configs):
+        return {}
+    listed = {u["episode_id"]: u for c in configs for u in c.get("unknown_episodes") or []}
+    unknown = list(listed.values())
+    skip = any(c["habitat_metrics"].get("skip_unknown") for c in configs)
+    out: dict[str, Any] = {
+        "unknown_episodes": unknown,
+        "habitat_metrics": protocol_summary(records, unknown, skip_unknown=skip),
+    }
+    for key in ("detector", "benchmark"):
+        values = [c.get(key) for c in configs]
+        if all(v == values[0] for v in values):
+            out[key] = values[0]
+    return out
+
+
+def coverage_line(summary: Mapping[str, Any]) -> str:
     """How many episodes of the split were run, and what became of the others."""
+    episodes_run = int(summary["episodes_run"])
     n_unknown = int(summary["unknown_episodes"])
     total = episodes_run + n_unknown
     if not n_unknown:
@@ -121,14 +145,12 @@ def detector_line(detector: Mapping[str, Any]) -> str:
     return "detector: none"
 
 
-def format_protocol(
-    summary: Mapping[str, Any], config: Mapping[str, Any], episodes_run: int
-) -> str:
+def format_protocol(summary: Mapping[str, Any], config: Mapping[str, Any]) -> str:
     """The section tables.md and the terminal give habitat-lab's metrics: a title, the
     benchmark, detector and coverage lines, and one row per method (mean ± se)."""
     benchmark = (config.get("benchmark") or {}).get("name")
     title = "habitat-lab's ObjectNav metrics" + (f" ({benchmark})" if benchmark else "")
-    notes = [detector_line(config.get("detector") or {}), coverage_line(summary, episodes_run)]
+    notes = [detector_line(config.get("detector") or {}), coverage_line(summary)]
     lines = [f"== {title} ==", "", *(textwrap.fill(n, WIDTH) for n in notes), ""]
     header = ["method", *HABITAT_METRICS, "n"]
     rows = []
@@ -142,3 +164,15 @@ def format_protocol(
         cells = [row[0].ljust(widths[0]), *(c.rjust(w) for c, w in zip(row[1:], widths[1:]))]
         lines.append("  ".join(cells).rstrip())
     return "\n".join([*lines, ""])
+
+
+def protocol_section(config: Mapping[str, Any] | None, *, markdown: bool = False) -> list[str]:
+    """The lines of habitat-lab's section after a run's tables where its config holds
+    habitat_metrics (a Habitat run), else none; markdown: tables.md's, a heading and the rest
+    as a fixed-width block."""
+    if not config or not config.get("habitat_metrics"):
+        return []
+    title, *rest = format_protocol(config["habitat_metrics"], config).splitlines()
+    if not markdown:
+        return [title, *rest]
+    return [f"## {title.strip('= ')}", "", "```", *rest[1:], "```", ""]

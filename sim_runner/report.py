@@ -26,6 +26,7 @@ from client.grid import OccupancyGrid
 from client.vocabulary import CATEGORIES
 from sim_runner.metrics import DIFFICULTIES, METRICS, EpisodeRecord, MeanSE, summarise
 from sim_runner.nav_env import NavEnv
+from sim_runner.protocol_metrics import protocol_section
 from sim_runner.report_plots import SceneObjects, TopDown, plot_by_difficulty, plot_trajectories
 from sim_runner.report_terminal import GAP, WIDTH, fit_columns
 from sim_runner.report_titles import CLASS_TITLES, DIFFICULTY_TITLES, METRIC_TITLES, STOP_TITLES
@@ -429,7 +430,8 @@ def format_markdown(summary: Mapping[str, Any], config: Mapping[str, Any] | None
             lines.append("|" + "|".join([":---", *(["---:"] * (len(header) - 1))]) + "|")
             lines += ["| " + " | ".join(row) + " |" for row in rows]
             lines.append("")
-    return "\n".join(lines)
+    cfg = config if config is not None else summary.get("config")
+    return "\n".join([*lines, *protocol_section(cfg, markdown=True)])
 
 
 def format_tables(summary: Mapping[str, Any], config: Mapping[str, Any] | None = None) -> str:
@@ -455,4 +457,5 @@ def format_tables(summary: Mapping[str, Any], config: Mapping[str, Any] | None =
 
                 lines += [title + (" (continued)" if k else ""), fmt(header)]
                 lines += [GAP.join("-" * w for w in widths), *map(fmt, rows), ""]
-    return "\n".join(lines)
+    cfg = config if config is not None else summary.get("config")
+    return "\n".join([*lines, *protocol_section(cfg)])

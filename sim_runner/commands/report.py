@@ -14,6 +14,7 @@ from pathlib import Path
 from sim_runner.commands.common import positive_int
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.metrics import summarise
+from sim_runner.protocol_metrics import merged_protocol
 from sim_runner.report import format_tables, merge_runs, read_records, scene_top_down, write_run
 from sim_runner.report_terminal import closing_lines
 
@@ -77,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
         "stop": stops.pop() if len(stops) == 1 else "mixed",
         "split": splits.pop() if len(splits) == 1 else "mixed",
         "methods": list(dict.fromkeys(r.method for r in records)),
+        **merged_protocol(records, configs),  # Habitat runs: habitat-lab's metrics of them all
     }
     # Records read from a CSV have no path to draw.
     drawable = all(r.scene_id.startswith("embedded/") and r.path_xy for r in records)

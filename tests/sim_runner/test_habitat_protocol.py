@@ -135,11 +135,12 @@ def test_unknown_categories_count_as_failures_unless_skipped(habitat_sim) -> Non
     summary = protocol_summary([run], unknown, skip_unknown=True)
     skipped = summary["stops"]["policy"]["vlv"]
     assert skipped["n"] == 1 and skipped["success"]["mean"] == 1.0
-    assert coverage_line(summary, 1) == (
+    assert summary["episodes_run"] == 1
+    assert coverage_line(summary) == (
         "coverage: 1 of 3 episodes run; 2 of categories the model does not know "
         "(plant 1, tv_monitor 1) left out"
     )
-    text = format_protocol(protocol_summary([run], unknown), {"detector": {"privileged": True}}, 1)
+    text = format_protocol(protocol_summary([run], unknown), {"detector": {"privileged": True}})
     assert "success" in text and "soft_spl" in text and "distance_to_goal" in text
     text = " ".join(text.split())  # the notes are wrapped to the terminal's width
     assert "(privileged)" in text and "scored as failures" in text
@@ -231,3 +232,35 @@ def test_episodes_of_classes_the_model_lacks_are_not_run_but_listed() -> None:
     ]
     # The embedded simulator runs every episode, as it always has.
     assert known_episodes(EvalOptions(sim=SimOptions()), run, ("chair",)) == [CHAIR, bed]
+
+
+def test_the_tables_and_a_merged_report_carry_habitat_labs_section(habitat_sim) -> None:
+    from sim_runner.metrics import summarise
+    from sim_runner.protocol_metrics import merged_protocol
+    from sim_runner.report import format_markdown, format_tables
+
+    env = habitat_env(habitat_sim)
+    e = controller(env, CHAIR)
+    run = e.record("step_budget")
+    plant = {"episode_id": "sceneA-2", "category": "plant", "distance_m": 3.0}
+    tv = {"episode_id": "sceneB-1", "category": "tv_monitor", "distance_m": 2.0}
+    detector = {"kind": "ground_truth", "name": "GroundTruthDetector", "privileged": True}
+    configs = [
+        {
+            "habitat_metrics": protocol_summary([run], unknown),
+            "unknown_episodes": unknown,
+            "detector": detector,
+        }
+        for unknown in ([plant], [plant, tv])
+    ]
+    merged = merged_protocol([run], configs)
+    assert merged["unknown_episodes"] == [plant, tv] and merged["detector"] == detector
+    assert merged["habitat_metrics"]["stops"]["policy"]["vlv"]["n"] == 3
+    summary = {**summarise([run]), "config": merged}
+    for text in (format_tables(summary), format_markdown(summary, merged)):
+        flat = " ".join(text.split())
+        assert "habitat-lab's ObjectNav metrics" in flat and "(privileged)" in flat
+        assert "1 of 3 episodes run; 2 of categories the model does not know" in flat
+    # An embedded run's tables have no such section, and a mix of runs gets none.
+    assert "habitat-lab" not in format_tables(summarise([run]), {})
+    assert merged_protocol([run], [configs[0], {"simulator": "embedded"}]) == {}
