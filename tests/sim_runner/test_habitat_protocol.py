@@ -95,6 +95,27 @@ def test_a_failed_episode_keeps_its_soft_spl(habitat_sim) -> None:
     assert expected == pytest.approx(2 / 3, abs=0.03)
 
 
+def test_p_is_the_3d_length_of_the_steps(habitat_sim, monkeypatch) -> None:
+    # A ramp: each forward move also climbs 0.1 m (the double's floors are flat, so its step is
+    # wrapped to lift the agent, as a sloped navmesh would).
+    step = habitat_sim.Simulator.step
+
+    def climbing(self, action):
+        obs = step(self, action)
+        if action == "move_forward":
+            self._agent.state.position[1] += 0.1
+        return obs
+
+    monkeypatch.setattr(habitat_sim.Simulator, "step", climbing)
+    env = habitat_env(habitat_sim)
+    e = controller(env, Episode("sceneA-0", SCENE_A, "chair", (1.0, 2.0, 0.0), 2.5, "easy"))
+    for _ in range(4):
+        e.act("move_forward")
+    r = e.record("stopped_too_far")
+    assert r.travelled_m == pytest.approx(4 * math.hypot(0.25, 0.1), abs=1e-5)  # not 1.0
+    assert path_length(np.asarray(r.path_xy)) == pytest.approx(1.0, abs=1e-5)
+
+
 def test_the_embedded_simulator_keeps_its_spl() -> None:
     env = EmbeddedEnv()
     episode = generate_episodes(env, "test", 1, seed=0)[0]
