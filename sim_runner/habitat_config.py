@@ -165,6 +165,18 @@ def target_objects(
     return objects, boxes
 
 
+def checked_depth_range(
+    depth_range_m: tuple[float, float] | None,
+) -> tuple[float, float] | None:
+    """A depth sensor's (min, max) range as floats; ValueError unless 0 <= min < max."""
+    if depth_range_m is None:
+        return None
+    near, far = (float(v) for v in depth_range_m)
+    if not 0 <= near < far:
+        raise ValueError(f"depth_range_m must be 0 <= min < max, got {depth_range_m}")
+    return near, far
+
+
 def observation(
     obs: Mapping[str, Any],
     category_of_id: np.ndarray,

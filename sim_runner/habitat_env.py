@@ -20,6 +20,7 @@ from client.grid import OccupancyGrid
 from client.vocabulary import ACTIONS, CATEGORIES
 from sim_runner.habitat_categories import DEFAULT_CATEGORY_MAP, normalise
 from sim_runner.habitat_config import (
+    checked_depth_range,
     disjoint_splits,
     fit_navmesh,
     import_habitat_sim,
@@ -90,10 +91,7 @@ class HabitatEnv:
     ObjectNav does (``success``), elsewhere to navigable points beside the objects' boxes.
     success: how episodes are judged (default: habitat-lab's ObjectNav, 0.1 m, 500 steps).
     depth_range_m: the depth sensor's (min, max) range (habitat_config.observation), or None.
-
-    habitat-lab's SPL, read by the agent through ``protocol_measures``: l is the geodesic
-    distance from the agent's point at reset to the nearest goal point (MultiGoalShortestPath,
-    as habitat-lab's DistanceToGoal measures it), p the sum of the 3-D lengths of its steps.
+    ``protocol_measures`` gives habitat-lab's SPL's l (at reset, as DistanceToGoal) and p (3-D).
 
     Positions are 2-D, so a scene's floor is chosen for an (x, y): the floor a start names
     (``AgentState.floor_height_m``), the agent's own point when it stands there, else the height
@@ -138,12 +136,7 @@ class HabitatEnv:
             for k, v in (view_points or {}).items()
         }
         self.success = success
-        self.depth_range_m = None if depth_range_m is None else tuple(map(float, depth_range_m))
-        if (
-            self.depth_range_m is not None
-            and not 0 <= self.depth_range_m[0] < self.depth_range_m[1]
-        ):
-            raise ValueError(f"depth_range_m must be 0 <= min < max, got {depth_range_m}")
+        self.depth_range_m = checked_depth_range(depth_range_m)
         self._reset_point: np.ndarray | None = None  # the agent's point at reset
         self._travelled_3d_m = 0.0  # metres moved since reset, 3-D (habitat-lab's SPL's p)
 

@@ -96,14 +96,22 @@ def test_a_failed_episode_keeps_its_soft_spl(habitat_sim) -> None:
 
 
 def test_p_is_the_3d_length_of_the_steps(habitat_sim, monkeypatch) -> None:
-    # A ramp: each forward move also climbs 0.1 m (the double's floors are flat, so its step is
-    # wrapped to lift the agent, as a sloped navmesh would).
+    # A ramp: the double's floors are flat, so each forward move is followed by putting the
+    # agent where a ramp climbing 0.1 m per 0.25 m step would have it (through the public
+    # Agent.set_state), whatever the double's own step did.
     step = habitat_sim.Simulator.step
+    start = np.array([1.0, 0.1, -2.0])  # world (1, 2), heading 0: forward is Habitat's +x
+    moves = []
 
     def climbing(self, action):
         obs = step(self, action)
         if action == "move_forward":
-            self._agent.state.position[1] += 0.1
+            moves.append(action)
+            agent = self.get_agent(0)
+            state = agent.get_state()
+            k = len(moves)
+            state.position = (start + k * np.array([0.25, 0.1, 0.0])).astype(np.float32)
+            agent.set_state(state)
         return obs
 
     monkeypatch.setattr(habitat_sim.Simulator, "step", climbing)
