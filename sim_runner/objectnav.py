@@ -17,9 +17,11 @@ out: habitat-lab then takes it from the first goal's, and so does this reader.
 The categories are the dataset's own: HM3D ObjectNav has chair, bed, plant, toilet,
 tv_monitor and sofa; MP3D's 21 include table, which covers desks, coffee and side tables.
 :data:`DATASET_CATEGORIES` maps the ones the shipped value model has a head for; episodes of the
-others are skipped and counted (:attr:`ObjectNavSplit.skipped`), never relabelled. Read with
-``own_categories``, a split keeps the dataset's own classes instead (its split file's
-``category_to_task_category_id``, in id order), for a model of those classes.
+others are not run, never relabelled: they are counted (:attr:`ObjectNavSplit.skipped`) and kept
+with their start's distance to the goal (:attr:`ObjectNavSplit.unknown`), so that a benchmark
+run can score them as failures. Read with ``own_categories``, a split keeps the dataset's own
+classes instead (its split file's ``category_to_task_category_id``, in id order), for a model
+of those classes.
 """
 
 from __future__ import annotations
@@ -56,22 +58,35 @@ DATASET_CATEGORIES: dict[str, str] = {
 SCENE_PATH_PREFIX = "data/scene_datasets/"
 
 
+@dataclass(frozen=True)
+class UnknownEpisode:
+    """An episode of a category the value model has no head for: its id (as Episode's), the
+    dataset's category and the start's geodesic distance to the goal (info.geodesic_distance,
+    what habitat-lab's distance_to_goal reads for an agent that stops where it starts)."""
+
+    episode_id: str
+    category: str
+    distance_m: float
+
+
 @dataclass
 class ObjectNavSplit:
     """The episodes of a dataset split, in file order, with their goals' view points.
 
     view_points: (scene_id, our category) -> (N, 3) float32 Habitat positions, every view point
     of every goal object of that category in the scene. skipped: the dataset's category ->
-    episodes left out because the value model has no head for it. scene_dataset_config: the
-    episodes' ``scene_dataset_config`` (habitat-lab takes the first episode's), or None.
-    categories: the classes its episodes' categories are of, in order (the five CATEGORIES, or
-    the dataset's own).
+    episodes left out because the value model has no head for it; unknown: those episodes
+    (after the scene filter; with ``limit``, those met before it was reached), each as
+    :class:`UnknownEpisode`. scene_dataset_config: the episodes' ``scene_dataset_config``
+    (habitat-lab takes the first episode's), or None. categories: the classes its episodes'
+    categories are of, in order (the five CATEGORIES, or the dataset's own).
     """
 
     categories: tuple[str, ...] = CATEGORIES
     episodes: list[Episode] = field(default_factory=list)
     view_points: dict[tuple[str, str], np.ndarray] = field(default_factory=dict)
     skipped: dict[str, int] = field(default_factory=dict)
+    unknown: list[UnknownEpisode] = field(default_factory=list)
     scene_dataset_config: str | None = None
 
     @property
@@ -133,6 +148,7 @@ def read_objectnav(
             category = mapping.get(named)
             if category is None:
                 skipped[named] += 1
+                split.unknown.append(_unknown(raw, named, scene_id, index, file))
                 continue
             episode = _episode(raw, scene_id, category, index, file)
             split.episodes.append(episode)
@@ -197,19 +213,35 @@ def _scene_names(scene_id: str) -> set[str]:
     return {scene_id, p.name.split(".")[0], p.parent.name}
 
 
-def _episode(raw: Mapping[str, Any], scene_id: str, category: str, index: int, file: Path):
-    position = np.asarray(raw["start_position"], dtype=np.float64).reshape(3)
-    x, y = habitat_to_world(position)
-    heading = quaternion_to_heading(np.asarray(raw["start_rotation"], dtype=np.float64))
+def _geodesic(raw: Mapping[str, Any], index: int, file: Path) -> float:
     shortest = (raw.get("info") or {}).get("geodesic_distance")
     if not isinstance(shortest, (int, float)) or not np.isfinite(shortest) or shortest < 0:
         raise ValueError(
             f"{file}: episode {index} has no usable info.geodesic_distance ({shortest!r})"
         )
+    return float(shortest)
+
+
+def _episode_id(raw: Mapping[str, Any], scene_id: str, index: int) -> str:
     # habitat-lab numbers episodes per content file, so the scene keeps ids unique.
     scene = Path(scene_id).name.split(".")[0]
+    return f"{scene}-{raw.get('episode_id', index)}"
+
+
+def _unknown(
+    raw: Mapping[str, Any], category: str, scene_id: str, index: int, file: Path
+) -> UnknownEpisode:
+    distance = _geodesic(raw, index, file)
+    return UnknownEpisode(_episode_id(raw, scene_id, index), category, distance)
+
+
+def _episode(raw: Mapping[str, Any], scene_id: str, category: str, index: int, file: Path):
+    position = np.asarray(raw["start_position"], dtype=np.float64).reshape(3)
+    x, y = habitat_to_world(position)
+    heading = quaternion_to_heading(np.asarray(raw["start_rotation"], dtype=np.float64))
+    shortest = _geodesic(raw, index, file)
     return Episode(
-        episode_id=f"{scene}-{raw.get('episode_id', index)}",
+        episode_id=_episode_id(raw, scene_id, index),
         scene_id=scene_id,
         category=category,
         start=(x, y, heading),
