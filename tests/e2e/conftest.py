@@ -15,6 +15,7 @@ from typing import Any
 import pytest
 
 from sim_runner.launcher import ServerProcess, spawn_server
+from tests.service.inprocess import TEST_ENV
 
 #: Headless Chromium without its background connections (this network is closed to them).
 CHROME_FLAGS = (
@@ -28,17 +29,6 @@ CHROME_FLAGS = (
     "--disable-sync",
     "--window-size=1400,1000",
 )
-
-
-#: Limits the e2e tests probe; small so the oversize cases stay cheap.
-TEST_ENV = {
-    "VLV_MAX_BODY_BYTES": str(4 * 1024 * 1024),
-    "VLV_MAX_GRID_CELLS": str(1000 * 1000),
-    "VLV_MAX_IMAGE_SIDE": "1024",
-    "VLV_MAX_IMAGES": "64",
-    "VLV_MAX_WAIT_MS": "10",
-    "VLV_LOG_LEVEL": "warning",
-}
 
 
 @pytest.fixture(scope="session")

@@ -10,7 +10,6 @@ import time
 import httpx
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 
 from client import ApiError as ClientApiError
 from client import Client, encode_image, retry_wait
@@ -18,20 +17,9 @@ from service.api.waiting import Deadline, while_wanted
 from service.app import create_app
 from service.config import Settings
 from service.errors import RouteError
+from tests.service.inprocess import ReadyClient
 
 IMAGES = [encode_image(np.full((32, 32, 3), i * 20, np.uint8)) for i in range(12)]
-
-
-class ReadyClient(TestClient):
-    """A TestClient that waits (bounded) for the model to load on entering."""
-
-    def __enter__(self) -> ReadyClient:
-        super().__enter__()
-        deadline = time.monotonic() + 60
-        while self.get("/readyz").status_code != 200:
-            assert time.monotonic() < deadline, "the model did not load"
-            time.sleep(0.05)
-        return self
 
 
 def app_with(**kw) -> ReadyClient:

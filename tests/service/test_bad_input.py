@@ -1,4 +1,9 @@
-"""Malformed requests: each is a 4xx with the error envelope and a useful code; never a 5xx."""
+"""Malformed requests: each is a 4xx with the error envelope and a useful code; never a 5xx.
+
+In-process (the app the server builds with tests.service.inprocess.TEST_ENV); what depends on
+the HTTP server itself (a body's length, chunked bodies, raw bytes on the wire) is checked
+against a real uvicorn server in tests/e2e/test_bad_input_over_http.py.
+"""
 
 from __future__ import annotations
 
@@ -13,6 +18,7 @@ import numpy as np
 import pytest
 
 from client import OccupancyGrid, encode_grid, encode_image
+from tests.service.inprocess import ReadyClient
 
 PNG = encode_image(np.full((32, 32, 3), 128, np.uint8))
 GRID = OccupancyGrid(np.zeros((40, 40), np.int8), 0.05, (0.0, 0.0))
@@ -226,41 +232,23 @@ CASES: list[tuple[str, str, Any, int, str]] = [
     ("route", "body", "status", "code"), [c[1:] for c in CASES], ids=[c[0] for c in CASES]
 )
 def test_bad_input_gets_the_envelope(
-    base_url: str, route: str, body: Any, status: int, code: str
+    api: ReadyClient, route: str, body: Any, status: int, code: str
 ) -> None:
+    assert_refused(api, route, body, status, code)
+
+
+def assert_refused(c: httpx.Client, route: str, body: Any, status: int, code: str) -> None:
+    """POST body (a dict as JSON, a str verbatim) to route: status, the envelope with code, and
+    the server still healthy after it."""
     if isinstance(body, str):
-        r = httpx.post(base_url + route, content=body, headers={"content-type": "application/json"})
+        r = c.post(route, content=body, headers={"content-type": "application/json"})
     else:
-        r = httpx.post(base_url + route, json=body)
+        r = c.post(route, json=body)
     assert r.status_code == status, r.text
     err = r.json()["error"]
     assert err["code"] == code, err
     assert isinstance(err["message"], str) and len(err["message"]) > 5
-    assert httpx.get(base_url + "/healthz").status_code == 200
-
-
-def test_body_over_the_limit_is_413(base_url: str, server_env: dict[str, str]) -> None:
-    limit = int(server_env["VLV_MAX_BODY_BYTES"])
-    big = {"images": ["A" * (limit + 1024)]}
-    r = httpx.post(base_url + "/v1/value", json=big)
-    assert r.status_code == 413
-    assert r.json()["error"]["code"] == "PAYLOAD_TOO_LARGE"
-
-
-def test_chunked_body_over_the_limit_is_413(base_url: str, server_env: dict[str, str]) -> None:
-    limit = int(server_env["VLV_MAX_BODY_BYTES"])
-
-    def chunks():
-        yield b'{"images": ["'
-        for _ in range(limit // 65536 + 2):
-            yield b"A" * 65536
-        yield b'"]}'
-
-    r = httpx.post(
-        base_url + "/v1/value", content=chunks(), headers={"content-type": "application/json"}
-    )
-    assert r.status_code == 413
-    assert r.json()["error"]["code"] == "PAYLOAD_TOO_LARGE"
+    assert c.get("/healthz").status_code == 200
 
 
 @pytest.mark.parametrize(
@@ -272,8 +260,8 @@ def test_chunked_body_over_the_limit_is_413(base_url: str, server_env: dict[str,
     ],
 )
 def test_unknown_routes_and_methods(
-    base_url: str, method: str, route: str, status: int, code: str
+    api: ReadyClient, method: str, route: str, status: int, code: str
 ) -> None:
-    r = httpx.request(method, base_url + route)
+    r = api.request(method, route)
     assert r.status_code == status
     assert r.json()["error"]["code"] == code
