@@ -24,7 +24,8 @@ from service.middleware import install_middleware
 from service.model.loading import served_checkpoint
 from service.policy.calibration import served_stop_distances
 from service.security import BEARER, KeyRing
-from service.sessions.factory import open_store
+from service.sessions.factory import open_store, probe_store, shown
+from service.sessions.store import SessionStore
 from service.telemetry import Metrics
 
 log = logging.getLogger("service")
@@ -57,13 +58,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        loader = asyncio.create_task(_load_model(state), name="load-model")
+        tasks = [
+            asyncio.create_task(_load_model(state), name="load-model"),
+            asyncio.create_task(_probe_store(settings, sessions), name="probe-store"),
+        ]
         try:
             yield
         finally:
-            loader.cancel()
-            with suppress(asyncio.CancelledError, Exception):
-                await loader
+            for task in tasks:
+                task.cancel()
+                with suppress(asyncio.CancelledError, Exception):
+                    await task
             if state.value_model is not None:
                 await state.value_model.batcher.stop()
             await sessions.close()
@@ -96,6 +101,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_view(app)
     install_middleware(app, settings, keys, state.metrics)
     return app
+
+
+async def _probe_store(settings: Settings, store: SessionStore) -> None:
+    """One line at start-up: the session store answers, or why it does not (the server serves
+    anyway: a Redis may come up after it)."""
+    where = shown(settings.session_store.strip())
+    problem = await probe_store(store, health.STORE_PING_S)  # as long as /readyz waits
+    if problem is None:
+        log.info("session store %s answers", where)
+    else:
+        log.warning(
+            "session store %s does not answer at start-up (%s): /readyz and the session "
+            "routes answer 503 until it does",
+            where,
+            problem,
+        )
 
 
 async def _load_model(state: AppState) -> None:

@@ -9,6 +9,7 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from service.inference.runtimes.names import AUTO, RuntimeName
+from service.sessions.store import MAX_LOCK_TIMEOUT_S, MAX_TTL_S
 
 
 class Settings(BaseSettings):
@@ -60,7 +61,11 @@ class Settings(BaseSettings):
     )
 
     session_ttl_s: float = Field(
-        3600.0, gt=0, description="Idle time after which a session is forgotten."
+        3600.0,
+        gt=0,
+        le=MAX_TTL_S,
+        allow_inf_nan=False,
+        description="Idle time after which a session is forgotten (at most a year).",
     )
     max_sessions: int = Field(
         1000, ge=1, description="Open sessions, at most (the least recently used is evicted)."
@@ -76,8 +81,10 @@ class Settings(BaseSettings):
     session_lock_timeout_s: float = Field(
         30.0,
         gt=0,
+        le=MAX_LOCK_TIMEOUT_S,
+        allow_inf_nan=False,
         description="Lease of a session lock in Redis: a holder that died (SIGKILL) frees it "
-        "after this long.",
+        "after this long (at most an hour).",
     )
 
     api_keys: str | None = Field(

@@ -36,10 +36,11 @@ it checks the lock still holds its token, in the same script as the write, and r
 (default: two leases) with :class:`SessionStoreUnavailable`, never waiting forever. A request
 cancelled (client gone) while its ``SET`` is in flight may leave a lock to its lease.
 
-Failures: connection errors, timeouts, a read-only replica or an out-of-memory Redis raise
-:class:`SessionStoreUnavailable` (503 ``SESSION_STORE_UNAVAILABLE``). The client retries twice
-with a short backoff, so a blip does not fail a request; every script is safe to run twice
-(``create`` recognises its own write; a repeated ``delete`` answers not found).
+Failures: connection errors, timeouts, a read-only replica, an out-of-memory Redis or one without
+the database the URL names raise :class:`SessionStoreUnavailable` (503
+``SESSION_STORE_UNAVAILABLE``). The client retries twice with a short backoff, so a blip does
+not fail a request; every script is safe to run twice (``create`` recognises its own write; a
+repeated ``delete`` answers not found).
 
 Bad entries: a session key that is not a hash, a hash without its state, or ``created``,
 ``last_used`` or ``owner`` that do not read (a partial write, a bug, an edit by hand) raise
@@ -75,12 +76,14 @@ from redis.exceptions import (
     OutOfMemoryError,
     ReadOnlyError,
     RedisError,
+    ResponseError,
 )
 from redis.exceptions import TimeoutError as RedisTimeoutError
 
 from service.sessions.redis_scripts import COUNT, CREATE, DELETE, INFO, LIST, LOAD, PEEK, SAVE
 from service.sessions.store import (
     ID_BYTES,
+    MAX_LOCK_TIMEOUT_S,
     SessionCorrupt,
     SessionInfo,
     SessionLimitReached,
@@ -88,6 +91,7 @@ from service.sessions.store import (
     SessionStore,
     SessionStoreUnavailable,
     _frozen,
+    check_ttl,
 )
 
 log = logging.getLogger("service.sessions")
@@ -96,6 +100,8 @@ log = logging.getLogger("service.sessions")
 LOCK_POLL_S = 0.02
 
 _UNAVAILABLE = (RedisConnectionError, RedisTimeoutError, ReadOnlyError, OutOfMemoryError)
+#: What Redis answers a new connection's set-up with when the URL names a database it lacks.
+_REFUSED_SETUP = ("DB index is out of range",)
 
 #: Lock tokens the current task holds, by lock key: what ``save`` fences with.
 _HELD: contextvars.ContextVar[dict[str, str]] = contextvars.ContextVar("vlv_session_locks")
@@ -121,17 +127,19 @@ class RedisSessionStore(SessionStore):
         lock_timeout_s: float = 30.0,
         lock_wait_s: float | None = None,
     ) -> None:
-        if not ttl_s > 0:  # also rejects NaN
-            raise ValueError(f"ttl_s must be > 0, got {ttl_s}")
+        check_ttl(ttl_s)
         if max_sessions < 1:
             raise ValueError(f"max_sessions must be >= 1, got {max_sessions}")
         if not prefix:
             raise ValueError("prefix must not be empty")
-        if not lock_timeout_s > 0:
-            raise ValueError(f"lock_timeout_s must be > 0, got {lock_timeout_s}")
+        if not 0 < lock_timeout_s <= MAX_LOCK_TIMEOUT_S:  # also rejects NaN
+            raise ValueError(
+                f"lock_timeout_s must be > 0 and at most {MAX_LOCK_TIMEOUT_S:g}, "
+                f"got {lock_timeout_s}"
+            )
         lock_wait_s = 2.0 * lock_timeout_s if lock_wait_s is None else lock_wait_s
-        if not lock_wait_s > 0:
-            raise ValueError(f"lock_wait_s must be > 0, got {lock_wait_s}")
+        if not 0 < lock_wait_s < math.inf:
+            raise ValueError(f"lock_wait_s must be > 0 and finite, got {lock_wait_s}")
         self.ttl_s = float(ttl_s)
         self.max_sessions = int(max_sessions)
         self.prefix = prefix
@@ -171,6 +179,9 @@ class RedisSessionStore(SessionStore):
         """A store on its own connection pool to ``url`` (redis://, rediss:// or unix://).
 
         Nothing connects yet: a Redis that is down makes calls (and /readyz) fail, not this.
+        The URL's options are checked now, though (one connection is made, not connected): one
+        redis-py does not take raises ``TypeError``, a value it cannot use ``ValueError`` or
+        ``RedisError``, where otherwise every request would fail on them.
         socket_timeout_s: longest wait for one reply; connect_timeout_s: for one connection.
         """
         client = aioredis.Redis.from_url(
@@ -179,6 +190,7 @@ class RedisSessionStore(SessionStore):
             socket_connect_timeout=connect_timeout_s,
             retry=Retry(ExponentialBackoff(cap=0.2, base=0.02), retries=2),
         )
+        client.connection_pool.make_connection()
         return cls(
             client,
             ttl_s=ttl_s,
@@ -393,6 +405,12 @@ class RedisSessionStore(SessionStore):
         try:
             yield
         except _UNAVAILABLE as exc:
+            raise SessionStoreUnavailable(f"Redis at {self._where}: {exc}") from exc
+        except ResponseError as exc:
+            if not str(exc).startswith(_REFUSED_SETUP):
+                raise
+            # A connection's set-up (SELECT) refused: no request can be served, and no input
+            # is to blame (the database comes from VLV_SESSION_STORE).
             raise SessionStoreUnavailable(f"Redis at {self._where}: {exc}") from exc
 
 

@@ -25,6 +25,12 @@ from collections.abc import AsyncIterator, Callable
 from contextlib import AbstractAsyncContextManager
 from dataclasses import dataclass
 
+#: The longest idle TTL, seconds (a year): what a longer one would mean is no TTL, and Redis
+#: keeps an expiry only up to a bound of its own.
+MAX_TTL_S = 365 * 24 * 3600.0
+#: The longest lease of a session lock, seconds: a holder that died keeps its session that long.
+MAX_LOCK_TIMEOUT_S = 3600.0
+
 #: Random bytes per session id: 128 bits, 22 URL-safe characters. Ids are the only credential
 #: a session has until API keys arrive, so they must not be guessable.
 ID_BYTES = 16
@@ -222,8 +228,7 @@ class InMemorySessionStore(SessionStore):
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
     ) -> None:
-        if not ttl_s > 0:  # also rejects NaN
-            raise ValueError(f"ttl_s must be > 0, got {ttl_s}")
+        check_ttl(ttl_s)
         if max_sessions < 1:
             raise ValueError(f"max_sessions must be >= 1, got {max_sessions}")
         self.ttl_s = float(ttl_s)
@@ -388,6 +393,12 @@ class InMemorySessionStore(SessionStore):
         entry.last_used = self._wall_clock()
         self._sessions.move_to_end(session_id)
         return entry
+
+
+def check_ttl(ttl_s: float) -> None:
+    """ValueError unless ``ttl_s`` is an idle TTL a store can keep: > 0, at most MAX_TTL_S."""
+    if not 0 < ttl_s <= MAX_TTL_S:  # also rejects NaN
+        raise ValueError(f"ttl_s must be > 0 and at most {MAX_TTL_S:g}, got {ttl_s}")
 
 
 def _frozen(state: bytes) -> bytes:
