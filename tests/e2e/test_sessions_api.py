@@ -1,4 +1,5 @@
-"""Sessions over a real server: a scripted route against the pure module, bad input, concurrency."""
+"""Sessions over a real server: a scripted route against the pure module, and concurrency (the
+bad calls run in-process: tests/service/test_bad_session_calls.py)."""
 
 from __future__ import annotations
 
@@ -10,27 +11,11 @@ import httpx
 import numpy as np
 import pytest
 
-from client import ApiError, AsyncClient, Client, Detection, OccupancyGrid, encode_grid
+from client import ApiError, AsyncClient, Client, Detection
 from service.policy import Detection as PolicyDetection
 from service.policy import SessionConfig, SessionState
 from sim_runner.launcher import spawn_server
-
-RES = 0.05
-
-
-def house() -> OccupancyGrid:
-    """12 x 8 m, origin (-2, -2): two rooms joined by a 1.2 m door, furniture in one."""
-    data = np.zeros((160, 240), np.int8)
-    data[:3, :] = data[-3:, :] = data[:, :3] = data[:, -3:] = 100
-    data[:, 118:121] = 100
-    data[60:84, 118:121] = 0  # the door, y in [1, 2.2)
-    data[100:130, 170:200] = 100  # a table
-    data[:, 200:] = np.where(data[:, 200:] == 0, -1, data[:, 200:])  # unexplored east end
-    return OccupancyGrid(data, RES, (-2.0, -2.0))
-
-
-def panorama_values(seed: int) -> list[float]:
-    return np.random.default_rng(seed).uniform(0, 1, 12).round(6).tolist()
+from tests.service.test_bad_session_calls import house, panorama_values
 
 
 def script(seed: int = 0) -> list[dict[str, Any]]:
@@ -199,132 +184,6 @@ def test_detection_from_mask_helper_feeds_policy_stop(c: Client) -> None:
     sid = c.create_session("toilet", stop_distance_m=1.0)
     r = c.next_goal(sid, (0.0, 0.0, 0.0), values=[0.0] * 12, detections=detections)
     assert r.action == "stop" and r.direction == 0
-
-
-# --- bad input: a 4xx with a code, and the session unchanged --------------------------------
-
-
-def raw_next_goal(base_url: str, sid: str, body: Any) -> httpx.Response:
-    if isinstance(body, str):
-        return httpx.post(
-            f"{base_url}/v1/sessions/{sid}/next_goal",
-            content=body,
-            headers={"content-type": "application/json"},
-        )
-    return httpx.post(f"{base_url}/v1/sessions/{sid}/next_goal", json=body)
-
-
-POSE = {"x": 0.5, "y": 0.2, "heading_rad": 0.0}
-OTHER_RES = OccupancyGrid(np.zeros((40, 40), np.int8), 0.1, (-2.0, -2.0))
-BAD_CALLS: list[tuple[str, Any, int, str]] = [
-    ("11 values", {"pose": POSE, "panorama": {"values": [0.1] * 11}}, 422, "INVALID_PANORAMA"),
-    ("13 images", {"pose": POSE, "panorama": {"images": ["AAAA"] * 13}}, 422, "INVALID_PANORAMA"),
-    (
-        "NaN pose",
-        '{"pose": {"x": NaN, "y": 0, "heading_rad": 0}, "feedback": "infeasible"}',
-        422,
-        "VALIDATION_ERROR",
-    ),
-    ("pose missing heading", {"pose": {"x": 0.0, "y": 0.0}}, 422, "VALIDATION_ERROR"),
-    (
-        "NaN value",
-        '{"pose": {"x": 0, "y": 0, "heading_rad": 0}, "panorama": {"values": '
-        "[NaN,0,0,0,0,0,0,0,0,0,0,0]}}",
-        422,
-        "VALIDATION_ERROR",
-    ),
-    (
-        "other resolution",
-        {"pose": POSE, "feedback": "infeasible", "map": encode_grid(OTHER_RES)},
-        422,
-        "MAP_RESOLUTION_MISMATCH",
-    ),
-    (
-        "pose off the map",
-        {"pose": {"x": 50.0, "y": 0.0, "heading_rad": 0.0}, "feedback": "infeasible"},
-        422,
-        "POSE_OUTSIDE_MAP",
-    ),
-    ("reached without panorama", {"pose": POSE, "feedback": "reached"}, 422, "PANORAMA_REQUIRED"),
-    (
-        "11 detection lists",
-        {"pose": POSE, "panorama": {"values": [0.1] * 12}, "detections": [[]] * 11},
-        422,
-        "INVALID_DETECTIONS",
-    ),
-    (
-        "detection score 2",
-        {
-            "pose": POSE,
-            "panorama": {"values": [0.1] * 12},
-            "detections": [[{"category": "bed", "score": 2.0}]] + [[]] * 11,
-        },
-        422,
-        "VALIDATION_ERROR",
-    ),
-    ("bad feedback", {"pose": POSE, "feedback": "lost"}, 422, "VALIDATION_ERROR"),
-    (
-        "both panorama kinds",
-        {"pose": POSE, "panorama": {"values": [0.0] * 12, "images": []}},
-        422,
-        "VALIDATION_ERROR",
-    ),
-    ("bad image", {"pose": POSE, "panorama": {"images": ["!!"] * 12}}, 422, "INVALID_BASE64"),
-    (
-        "bad map",
-        {
-            "pose": POSE,
-            "feedback": "infeasible",
-            "map": {"encoding": "png", "data": "AAAA", "resolution_m": 0.05, "origin_xy": [0, 0]},
-        },
-        422,
-        "INVALID_MAP",
-    ),
-]
-
-
-@pytest.mark.parametrize(
-    ("body", "status", "code"), [b[1:] for b in BAD_CALLS], ids=[b[0] for b in BAD_CALLS]
-)
-def test_bad_next_goal_leaves_the_session_unchanged(
-    c: Client, base_url: str, body: Any, status: int, code: str
-) -> None:
-    sid = c.create_session("bed", seed=2)
-    c.next_goal(sid, (0.0, 0.0, 0.0), values=panorama_values(1), grid=house())
-    before = c.session(sid)
-    r = raw_next_goal(base_url, sid, body)
-    assert r.status_code == status, r.text
-    assert r.json()["error"]["code"] == code
-    assert c.session(sid) == before
-    # And it still answers exactly as a session that never saw the bad call.
-    twin = c.create_session("bed", seed=2)
-    c.next_goal(twin, (0.0, 0.0, 0.0), values=panorama_values(1), grid=house())
-    a = c.next_goal(sid, (0.3, 0.1, 0.0), feedback="infeasible")
-    b = c.next_goal(twin, (0.3, 0.1, 0.0), feedback="infeasible")
-    assert (a.node, a.direction) == (b.node, b.direction)
-    np.testing.assert_array_equal(a.goals_xy, b.goals_xy)
-
-
-@pytest.mark.parametrize(
-    ("body", "code"),
-    [
-        ({"category": "sofa"}, "UNKNOWN_CATEGORY"),
-        ({"category": "bed", "method": "random"}, "VALIDATION_ERROR"),
-        ({"category": "bed", "lambdas": [1, 1]}, "VALIDATION_ERROR"),
-        ({"category": "bed", "distance_range_m": [2.0, 1.0]}, "INVALID_SESSION_CONFIG"),
-        ({"category": "bed", "k": 0}, "VALIDATION_ERROR"),
-        ({"category": "bed", "stop_distance_m": -1}, "VALIDATION_ERROR"),
-        ({}, "VALIDATION_ERROR"),
-    ],
-)
-def test_bad_session_create(base_url: str, body: dict, code: str) -> None:
-    r = httpx.post(f"{base_url}/v1/sessions", json=body)
-    assert r.status_code == 422 and r.json()["error"]["code"] == code
-
-
-def test_session_id_from_nowhere(base_url: str) -> None:
-    r = raw_next_goal(base_url, "made-up-id", {"pose": POSE, "panorama": {"values": [0.0] * 12}})
-    assert r.status_code == 404 and r.json()["error"]["code"] == "SESSION_NOT_FOUND"
 
 
 # --- concurrency ---------------------------------------------------------------------------

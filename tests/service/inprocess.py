@@ -8,6 +8,7 @@ import os
 import time
 from unittest import mock
 
+import httpx
 from fastapi.testclient import TestClient
 
 from service.config import Settings
@@ -46,3 +47,16 @@ def ready_client(env: dict[str, str]) -> ReadyClient:
     from service.app import create_app  # torch and the model's code: only where an app is made
 
     return ReadyClient(create_app(settings_from_env(env)))
+
+
+class AppTransport(httpx.BaseTransport):
+    """An httpx transport to an in-process app: the project's Client over a TestClient."""
+
+    def __init__(self, app_client: TestClient) -> None:
+        self.app_client = app_client
+
+    def handle_request(self, request: httpx.Request) -> httpx.Response:
+        r = self.app_client.request(
+            request.method, str(request.url), headers=request.headers, content=request.read()
+        )
+        return httpx.Response(r.status_code, headers=r.headers, content=r.content)
