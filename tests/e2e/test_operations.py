@@ -1,4 +1,5 @@
-"""Operations over a real server process: JSON logs with request ids, graceful SIGTERM, limits."""
+"""Operations over a real server process: JSON logs with request ids, graceful SIGTERM, the body
+limit."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ import httpx
 import numpy as np
 import pytest
 
-from client import OccupancyGrid, encode_grid, encode_image
+from client import encode_image
 from sim_runner.launcher import ServerProcess, spawn_server
 
 KEY = "ops-test-key-0123456789"
@@ -31,7 +32,6 @@ BASE_ENV = {
     "VLV_LOG_LEVEL": "info",
 }
 PNG = encode_image(np.full((32, 32, 3), 128, np.uint8))
-POSE = {"x": 0.0, "y": 0.0, "heading_rad": 0.0}
 
 
 def log_records(server: ServerProcess) -> list[dict[str, Any]]:
@@ -196,7 +196,8 @@ def test_unusable_settings_stop_the_server_at_startup_without_a_traceback() -> N
     assert "VLV_MAX_SESSIONS='many'" in lines[0] and "VLV_RUNTIME='gpu'" in lines[0]
 
 
-# --- limits and the request id on the shared server ------------------------------------------
+# --- the body limit and the request id on the shared server (the other limits: in-process,
+# tests/service/test_bad_session_calls.py) ----------------------------------------------------
 
 
 def test_the_body_limits_413_echoes_the_request_id(
@@ -208,30 +209,6 @@ def test_the_body_limits_413_echoes_the_request_id(
     )
     assert r.status_code == 413 and r.json()["error"]["code"] == "PAYLOAD_TOO_LARGE"
     assert r.headers["x-request-id"] == "big-1"
-
-
-def test_next_goal_images_and_maps_over_the_limits_are_413(
-    base_url: str, server_env: dict[str, str]
-) -> None:
-    side = int(server_env["VLV_MAX_IMAGE_SIDE"])
-    cells = int(server_env["VLV_MAX_GRID_CELLS"])
-    sid = httpx.post(f"{base_url}/v1/sessions", json={"category": "bed"}).json()["session_id"]
-    big_image = encode_image(np.zeros((4, side + 1, 3), np.uint8))
-    big_grid = OccupancyGrid(np.zeros((cells // 1000 + 1, 1000), np.int8), 0.05)
-    bodies = [
-        ({"pose": POSE, "panorama": {"images": [PNG] * 11 + [big_image]}}, "IMAGE_TOO_LARGE"),
-        (
-            {"pose": POSE, "panorama": {"values": [0.0] * 12}, "map": encode_grid(big_grid)},
-            "GRID_TOO_LARGE",
-        ),
-    ]
-    for body, code in bodies:
-        r = httpx.post(f"{base_url}/v1/sessions/{sid}/next_goal", json=body, timeout=30)
-        assert r.status_code == 413, r.text
-        assert r.json()["error"]["code"] == code
-    view = httpx.get(f"{base_url}/v1/sessions/{sid}").json()
-    assert view["nodes"] == [] and view["calls"] == 0
-    httpx.delete(f"{base_url}/v1/sessions/{sid}")
 
 
 def test_the_client_sends_its_api_key(

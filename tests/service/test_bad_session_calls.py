@@ -11,8 +11,8 @@ import httpx
 import numpy as np
 import pytest
 
-from client import Client, OccupancyGrid, encode_grid
-from tests.service.inprocess import AppTransport, ReadyClient
+from client import Client, OccupancyGrid, encode_grid, encode_image
+from tests.service.inprocess import TEST_ENV, AppTransport, ReadyClient
 
 RES = 0.05
 
@@ -160,3 +160,27 @@ def test_bad_session_create(api: ReadyClient, body: dict, code: str) -> None:
 def test_session_id_from_nowhere(api: ReadyClient) -> None:
     r = raw_next_goal(api, "made-up-id", {"pose": POSE, "panorama": {"values": [0.0] * 12}})
     assert r.status_code == 404 and r.json()["error"]["code"] == "SESSION_NOT_FOUND"
+
+
+def test_next_goal_images_and_maps_over_the_limits_are_413(api: ReadyClient) -> None:
+    side = int(TEST_ENV["VLV_MAX_IMAGE_SIDE"])
+    cells = int(TEST_ENV["VLV_MAX_GRID_CELLS"])
+    sid = api.post("/v1/sessions", json={"category": "bed"}).json()["session_id"]
+    png = encode_image(np.full((32, 32, 3), 128, np.uint8))
+    big_image = encode_image(np.zeros((4, side + 1, 3), np.uint8))
+    big_grid = OccupancyGrid(np.zeros((cells // 1000 + 1, 1000), np.int8), 0.05)
+    pose = {"x": 0.0, "y": 0.0, "heading_rad": 0.0}
+    bodies = [
+        ({"pose": pose, "panorama": {"images": [png] * 11 + [big_image]}}, "IMAGE_TOO_LARGE"),
+        (
+            {"pose": pose, "panorama": {"values": [0.0] * 12}, "map": encode_grid(big_grid)},
+            "GRID_TOO_LARGE",
+        ),
+    ]
+    for body, code in bodies:
+        r = api.post(f"/v1/sessions/{sid}/next_goal", json=body)
+        assert r.status_code == 413, r.text
+        assert r.json()["error"]["code"] == code
+    view = api.get(f"/v1/sessions/{sid}").json()
+    assert view["nodes"] == [] and view["calls"] == 0
+    api.delete(f"/v1/sessions/{sid}")
