@@ -162,10 +162,20 @@ def _hard_exit() -> None:
 
 def _exit_now() -> None:
     """Exit 0 without joining worker threads (a thread cannot be cancelled)."""
+    _save_coverage()
     logging.shutdown()
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
+
+
+def _save_coverage() -> None:
+    """os._exit skips atexit: a server measured by coverage (the tests' --cov) saves it here."""
+    coverage = sys.modules.get("coverage")
+    current = coverage.Coverage.current() if coverage is not None else None
+    if current is not None:
+        current.stop()
+        current.save()
 
 
 def _exit_cleanly(signum: int, frame: FrameType | None) -> None:
