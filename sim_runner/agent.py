@@ -14,7 +14,6 @@ forward move marks obstacle cells ahead.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import math
 import sys
@@ -37,6 +36,7 @@ from service.planning import segment_is_traversible, traversible_mask
 from sim_runner.detector import GroundTruthDetector, ModuleDetector
 from sim_runner.episode_log import EpisodeLog
 from sim_runner.episodes import Episode, start_state
+from sim_runner.floor_maps import FloorMaps, FloorSessions
 from sim_runner.metrics import EpisodeRecord
 from sim_runner.nav_env import NavEnv, Observation
 from sim_runner.value_controls import control_values
@@ -156,7 +156,11 @@ class EpisodeController:
             size_m=config.map_size_m,
             agent_radius_m=env.agent_radius_m,
         )
-        self.mapper = OccupancyMapper(env.camera.intrinsics, mapper_config, center_xy=state.xy)
+        heights = env.floor_heights() if hasattr(env, "floor_heights") else []
+        self.floors = FloorMaps(
+            heights, lambda xy: OccupancyMapper(env.camera.intrinsics, mapper_config, center_xy=xy)
+        )
+        self.floors.select(state.floor_height_m, state.xy)
         self._integrate(self.obs)
         self.mapper.mark_visited(*state.xy)
 
@@ -177,6 +181,7 @@ class EpisodeController:
         self.log.path.append(state.xy)
         self.obs = result.observation
         t0 = time.perf_counter()
+        self.floors.select(state.floor_height_m, state.xy)  # a level change switches maps
         collided = action == "move_forward" and result.moved_m < COLLISION_MIN_ADVANCE_M
         self.mapper.mark_visited(*state.xy)
         if collided:  # where the move stopped, facing as it was
@@ -186,6 +191,11 @@ class EpisodeController:
         if self.cfg.stop == "oracle" and self.distance_to_goal() < self.env.success.distance_m:
             raise EpisodeOver(None)
         return collided
+
+    @property
+    def mapper(self) -> OccupancyMapper:
+        """The map of the floor the agent stands on (sim_runner.floor_maps)."""
+        return self.floors.mapper
 
     def _integrate(self, obs: Observation) -> None:
         s = self.env.state
@@ -213,20 +223,21 @@ class EpisodeController:
         options = {"method": method, "policy_stop": cfg.stop == "policy"}
         if self.episode.category in cfg.stop_distances_m:
             options["stop_distance_m"] = cfg.stop_distances_m[self.episode.category]
-        self.session = self.client.create_session(
-            self.episode.category,
-            seed=self.seed,
-            agent_radius_m=cfg.plan_radius_m,
-            **options,
+        self.sessions = FloorSessions(
+            lambda: self.client.create_session(
+                self.episode.category, seed=self.seed, agent_radius_m=cfg.plan_radius_m, **options
+            ),
+            self.client.delete_session,
         )
-        if cfg.view_episode == self.episode.episode_id:
-            url = self.client.view_url(self.session)
-            print(f"\nwatch episode {self.episode.episode_id}: {url}#follow", file=sys.stderr)
         try:
+            self.session = ""
+            self.floor_session()
             feedback: str | None = None
             images, detections = self.scan()
             while True:
                 state = self.env.state
+                if self.floor_session():
+                    feedback = None  # it was about the other floor's goal
                 grid = self.grid()  # timed as mapping
                 panorama = self.panorama(images)
                 t0 = time.perf_counter()
@@ -254,8 +265,17 @@ class EpisodeController:
                 else:
                     images, detections = self.scan()
         finally:
-            with contextlib.suppress(ApiError):
-                self.client.delete_session(self.session)
+            self.sessions.delete_all()
+
+    def floor_session(self) -> bool:
+        """Make self.session the one of the floor the agent stands on (sim_runner.floor_maps;
+        made on first arrival); whether it changed."""
+        session, made = self.sessions.session(self.floors.current)
+        if made and self.cfg.view_episode == self.episode.episode_id:
+            url = self.client.view_url(session)
+            print(f"\nwatch episode {self.episode.episode_id}: {url}#follow", file=sys.stderr)
+        changed, self.session = session != self.session, session
+        return changed
 
     def panorama(self, images: list[np.ndarray] | None) -> dict[str, Any]:
         """next_goal's panorama: the images, or under a value control its 12 values."""

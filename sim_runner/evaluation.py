@@ -27,6 +27,7 @@ from sim_runner.calibrate import calibrate
 from sim_runner.detector import GroundTruthDetector, ModuleDetector, detector_label
 from sim_runner.embedded.world_controls import base_method, world_label
 from sim_runner.episodes import Episode, save_episodes
+from sim_runner.habitat_floors import other_floor_episodes
 from sim_runner.launcher import spawn_server
 from sim_runner.metrics import EpisodeRecord
 from sim_runner.nav_env import NavEnv
@@ -377,8 +378,11 @@ def habitat_protocol(
         return
     unknown = run.meta.get("unknown_episodes", [])
     config["unknown_episodes"] = unknown
+    ran = {(r.scene_id, r.episode_id) for r in records}
+    episodes = [e for e in run.episodes if (e.scene_id, e.episode_id) in ran]
+    config["other_floor_episodes"] = other_floor = other_floor_episodes(run.env, episodes)
     config["habitat_metrics"] = protocol_summary(
-        records, unknown, skip_unknown=options.skip_unknown_categories
+        records, unknown, skip_unknown=options.skip_unknown_categories, other_floor=other_floor
     )
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from client.grid import OccupancyGrid
 from client.vocabulary import ACTIONS, CATEGORIES
+from sim_runner import habitat_floors as floors
 from sim_runner.habitat_categories import default_category_map, normalise
 from sim_runner.habitat_checks import SceneDataError, require_annotations, scene_labels
 from sim_runner.habitat_config import (
@@ -63,15 +64,7 @@ TOP_DOWN_RESOLUTION_M = 0.05
 # PathFinder.is_navigable's own tests: the snapped point keeps x, z within 1 cm and y within 0.5 m.
 _NAVIGABLE_XZ_TOL_M = 0.01
 _NAVIGABLE_Y_TOL_M = 0.5
-# PathFinder's nearest-polygon search spans +-4 m vertically; floors are probed every metre.
-_FLOOR_PROBE_STEP_M = 1.0
 _MAX_SAMPLE_TRIES = 20
-_MAX_REMEMBERED_HEIGHTS = 200_000  # per scene: floor heights of points sample_navigable returned
-
-
-def _height_key(x: float, y: float) -> tuple[float, float]:
-    return (round(x, 4), round(y, 4))
-
 
 # ---- the environment ------------------------------------------------------------------------
 
@@ -154,6 +147,7 @@ class HabitatEnv:
         self._goal_points: dict[str, np.ndarray] = {}
         self._goal_paths: dict[str, Any] = {}
         self._largest_island: int | None = None
+        self._floors: list[float] | None = None  # the scene's floor heights, once asked
         self._heights: dict[str, dict[tuple[float, float], float]] = {}
 
     # -- NavEnv --------------------------------------------------------------------------------
@@ -190,6 +184,7 @@ class HabitatEnv:
         self._index_objects()
         self._goal_points.clear()
         self._goal_paths.clear()
+        self._floors = None
         self._largest_island = largest_island(self._sim.pathfinder)
 
     def reset(self, start: AgentState) -> Observation:
@@ -306,11 +301,7 @@ class HabitatEnv:
             pf.seed(int(rng.integers(0, 2**32 - 1)))
             point = self._random_point(pf)
             if np.all(np.isfinite(point)):
-                x, y = habitat_to_world(point)
-                heights = self._heights.setdefault(str(self._scene_id), {})
-                if len(heights) >= _MAX_REMEMBERED_HEIGHTS:
-                    heights.clear()
-                heights[_height_key(x, y)] = float(point[1])
+                floors.remember_height(self._heights.setdefault(str(self._scene_id), {}), point)
                 return np.asarray(point, dtype=np.float64)
         raise RuntimeError(f"could not sample a navigable point in {self._scene_id!r}")
 
@@ -328,6 +319,21 @@ class HabitatEnv:
         disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
         free = cv2.dilate(navigable.astype(np.uint8), disk).astype(bool)
         return topdown_view_to_grid(free, bounds_min, resolution_m)
+
+    def floor_heights(self) -> list[float]:
+        """The current scene's floor heights (m, y_up, ascending), from its navmesh's samples."""
+        if self._floors is None:
+            self._floors = floors.navmesh_floor_heights(self._require_sim().pathfinder)
+        return list(self._floors)
+
+    def goal_points(self, category: str) -> np.ndarray:
+        """(N, 3) Habitat points the goal distance of category is measured to."""
+        return self._goals(category).copy()
+
+    def start_height(self, start: AgentState) -> float | None:
+        """The height (m, y_up) of the navmesh point a reset at start would use, or None."""
+        point = self._navmesh_point(start.xy, start.floor_height_m)
+        return None if point is None else float(point[1])
 
     def close(self) -> None:
         """Release the simulator (and its GL context)."""
@@ -390,20 +396,10 @@ class HabitatEnv:
             here = self._agent_position()
             if math.hypot(here[0] - x, -here[2] - y) < 1e-6:
                 return here
-        height = self._heights.get(str(self._scene_id), {}).get(_height_key(x, y))
+        height = self._heights.get(str(self._scene_id), {}).get(floors.height_key(x, y))
         if height is None:
-            height = self._lowest_floor(x, y)
+            height = floors.lowest_floor(self._sim.pathfinder, x, y, self._on_navmesh_at)
         return self._snap(world_to_habitat(x, y, height))
-
-    def _lowest_floor(self, x: float, y: float) -> float:
-        """Height (m, y_up) of the lowest navmesh floor at world (x, y), else the navmesh's base."""
-        lo, hi = (np.asarray(b, dtype=np.float64) for b in self._sim.pathfinder.get_bounds())
-        for h in np.arange(lo[1], hi[1] + _FLOOR_PROBE_STEP_M, _FLOOR_PROBE_STEP_M):
-            # Probes lie up to a metre off a floor, so only the (x, z) match is asked for.
-            s = self._on_navmesh_at(world_to_habitat(x, y, float(h)), y_tol_m=None)
-            if s is not None:
-                return float(s[1])
-        return float(lo[1])
 
     def _goals(self, category: str) -> np.ndarray:
         """(N, 3) float32 Habitat goal points of all instances of category, cached per scene."""

@@ -18,7 +18,9 @@ d = 0, else 0.
 Episodes of categories the model does not know are not run: unless the run skips them, each
 counts as an agent that stopped where it started (success 0, spl 0, soft_spl 0,
 distance_to_goal its start's distance), and a coverage line says how many and of which
-categories.
+categories. It also counts the run episodes whose goals all lie on another floor than their
+start (sim_runner.habitat_floors): the agent maps and plans one floor, so they are unreachable
+by design (they are run and scored as any other).
 """
 
 from __future__ import annotations
@@ -65,15 +67,17 @@ def protocol_summary(
     unknown: Iterable[Mapping[str, Any]],
     *,
     skip_unknown: bool = False,
+    other_floor: Iterable[Mapping[str, Any]] = (),
 ) -> dict[str, Any]:
     """habitat-lab's metrics (mean ± se) per stop mode and method, and the coverage.
 
     unknown: the episodes not run, each {"episode_id", "category", "distance_m"}; they count
     in every method's means unless skip_unknown. distance_to_goal's mean is over the episodes
     whose distance is finite (an agent can end where no goal is reachable): ``unreachable``
-    counts the others. JSON-able.
+    counts the others. other_floor: the run episodes whose goals lie on another floor only
+    ({"episode_id", "category", ...}). JSON-able.
     """
-    unknown = list(unknown)
+    unknown, other_floor = list(unknown), list(other_floor)
     scored_unknown = [] if skip_unknown else [unknown_metrics(u["distance_m"]) for u in unknown]
     stops: dict[str, dict[str, Any]] = {}
     groups: dict[tuple[str, str], list[dict[str, float]]] = {}
@@ -95,6 +99,10 @@ def protocol_summary(
         "unknown_episodes": len(unknown),
         "unknown_by_category": dict(sorted(Counter(u["category"] for u in unknown).items())),
         "skip_unknown": bool(skip_unknown),
+        "other_floor_episodes": len(other_floor),
+        "other_floor_by_category": dict(
+            sorted(Counter(o["category"] for o in other_floor).items())
+        ),
         "stops": stops,
     }
 
@@ -103,16 +111,20 @@ def merged_protocol(
     records: Sequence[EpisodeRecord], configs: Sequence[Mapping[str, Any]]
 ) -> dict[str, Any]:
     """What a report over several runs' folders records of habitat-lab's metrics: where every
-    run is a Habitat one, the metrics of the merged records, the runs' episodes not run (each
-    once), and the detector and the benchmark where the runs agree on them; else nothing."""
+    run is a Habitat one, the metrics of the merged records, the runs' episodes not run and
+    those with goals on another floor only (each once), and the detector and the benchmark
+    where the runs agree on them; else nothing."""
     if not configs or any(c.get("habitat_metrics") is None for c in configs):
         return {}
     listed = {u["episode_id"]: u for c in configs for u in c.get("unknown_episodes") or []}
     unknown = list(listed.values())
     skip = any(c["habitat_metrics"].get("skip_unknown") for c in configs)
+    floors = {o["episode_id"]: o for c in configs for o in c.get("other_floor_episodes") or []}
+    summary = protocol_summary(records, unknown, skip_unknown=skip, other_floor=floors.values())
     out: dict[str, Any] = {
         "unknown_episodes": unknown,
-        "habitat_metrics": protocol_summary(records, unknown, skip_unknown=skip),
+        "other_floor_episodes": list(floors.values()),
+        "habitat_metrics": summary,
     }
     for key in ("detector", "benchmark"):
         values = [c.get(key) for c in configs]
@@ -127,12 +139,21 @@ def coverage_line(summary: Mapping[str, Any]) -> str:
     n_unknown = int(summary["unknown_episodes"])
     total = episodes_run + n_unknown
     if not n_unknown:
-        return f"coverage: {episodes_run} of {total} episodes run (every category is known)"
-    which = ", ".join(f"{c} {n}" for c, n in summary["unknown_by_category"].items())
-    fate = "left out" if summary["skip_unknown"] else "scored as failures"
+        line = f"coverage: {episodes_run} of {total} episodes run (every category is known)"
+    else:
+        which = ", ".join(f"{c} {n}" for c, n in summary["unknown_by_category"].items())
+        fate = "left out" if summary["skip_unknown"] else "scored as failures"
+        line = (
+            f"coverage: {episodes_run} of {total} episodes run; {n_unknown} of categories the "
+            f"model does not know ({which}) {fate}"
+        )
+    n_other = int(summary.get("other_floor_episodes", 0))  # absent in older summaries
+    if not n_other:
+        return line
+    which = ", ".join(f"{c} {n}" for c, n in summary["other_floor_by_category"].items())
     return (
-        f"coverage: {episodes_run} of {total} episodes run; {n_unknown} of categories the "
-        f"model does not know ({which}) {fate}"
+        f"{line}; {n_other} run with goals only on another floor than the start ({which}), "
+        "unreachable by design (one floor is mapped at a time)"
     )
 
 

@@ -164,6 +164,7 @@ def _session(habitat_sim) -> None:
         env.objects()
         env.top_down_map()
         env.floor_mask(0.1)
+        env.floor_heights()
         x, y = env.sample_navigable(rng)
         env.reset(AgentState(x, y, 0.0))
         for action in ("move_forward", "turn_left", "turn_right", "stop"):
