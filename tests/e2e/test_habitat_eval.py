@@ -8,6 +8,7 @@ dataset reader, the adapter and the server are the real ones.
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 import subprocess
@@ -133,3 +134,44 @@ def test_a_benchmark_run_records_its_protocol_and_habitat_labs_metrics(benchmark
         assert "habitat-lab's ObjectNav metrics (hm3d-objectnav)" in text
         assert "(privileged)" in text and "soft_spl" in text and "distance_to_goal" in text
         assert "2 of categories the model does not know (plant 1, tv_monitor 1)" in text
+
+
+def test_episodes_with_goals_on_another_floor_are_counted(
+    base_url: str, tmp_path: Path, run: Path
+) -> None:
+    """sceneB's split with one more bed episode, started on the lower floor: the bed is
+    upstairs and the double has no stairs, so its goal is out of reach by design."""
+    split = tmp_path / "val"
+    (split / "content").mkdir(parents=True)
+    (split / "val.json.gz").write_bytes((DATA / "objectnav/val/val.json.gz").read_bytes())
+    content = json.loads(
+        gzip.decompress((DATA / "objectnav/val/content/sceneB.json.gz").read_bytes())
+    )
+    (upstairs,) = [e for e in content["episodes"] if e["object_category"] == "bed"]
+    content["episodes"].append({**upstairs, "episode_id": "2", "start_position": [1.0, 0.1, 1.0]})
+    (split / "content/sceneB.json.gz").write_bytes(gzip.compress(json.dumps(content).encode()))
+    out = tmp_path / "out"
+    cmd = [
+        sys.executable, "-m", "sim_runner", "eval", "--sim", "habitat",
+        "--server", base_url, "--out", str(out),
+        "--episodes-file", str(split / "val.json.gz"),
+        "--scenes-dir", str(DATA / "objectnav/scenes"),
+        "--category-table", str(DATA / "category_tables/hm3dsem_category_mappings.tsv"),
+        "--method", "detection_seeker", "--workers", "1", "--resolution", "32",
+        "--max-steps", "30",
+    ]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "tests/fakes"), str(ROOT)])}
+    done = subprocess.run(
+        cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900, check=False
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    config = json.loads((out / "summary.json").read_text())["config"]
+    (other,) = config["other_floor_episodes"]
+    assert other["category"] == "bed" and other["start_floor_m"] == pytest.approx(0.1)
+    assert other["goal_floors_m"] == [pytest.approx(3.1)]
+    assert config["habitat_metrics"]["other_floor_by_category"] == {"bed": 1}
+    assert "1 run with goals only on another floor than the start (bed 1)" in " ".join(
+        done.stdout.split()
+    )
+    # The shipped split's bed episode starts upstairs, beside its goal: not counted.
+    assert json.loads((run / "summary.json").read_text())["config"]["other_floor_episodes"] == []
