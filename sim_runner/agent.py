@@ -9,7 +9,8 @@ planner's own rule (turn toward the next waypoint until within half a turn of it
 forward where the inflated map lets it) and plans again when it must: after a collision, after
 ``replan_every`` actions, off the path, near its end, or when the map ahead stops being
 traversible. The map is built from depth with ``client.mapping`` at every step; a blocked
-forward move marks obstacle cells ahead.
+forward move marks obstacle cells ahead. In a scene of several floors the map and the server
+session are those of the floor the agent stands on (``sim_runner.floor_maps``).
 """
 
 from __future__ import annotations
