@@ -7,9 +7,11 @@ EvalOptions; nothing here reads a command line.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from collections.abc import Iterator
@@ -34,7 +36,13 @@ from sim_runner.protocol_metrics import protocol_summary
 from sim_runner.report import SUMMARY_JSON, format_tables, scene_top_down, write_run
 from sim_runner.report_terminal import closing_lines
 from sim_runner.runner import LOCAL_RAY, Job, ray_session, run_episodes
-from sim_runner.simulators import EnvFactory, SimOptions, episodes_for
+from sim_runner.simulators import (
+    EnvFactory,
+    SimOptions,
+    SimulatorUnavailable,
+    check_habitat,
+    episodes_for,
+)
 from sim_runner.value_controls import parse_label
 
 METHODS = ("vlv", "detection_seeker", "topological_exploration", "strong_supervision")
@@ -157,18 +165,63 @@ def require_reachable(url: str, timeout_s: float = 10.0) -> None:
         raise SystemExit(f"error: the server at {url} cannot be reached: {e}") from None
 
 
-def prepare_run(options: EvalOptions, kind: str, default_count: int) -> PreparedRun:
-    """The run folder, the env factory, an env, and the episodes (saved in the folder, so an
-    embedded run can be repeated; a habitat run is repeated from its dataset file). A server
-    given by URL that nothing answers at ends the command first, in one line."""
+def require_servers(options: EvalOptions) -> None:
+    """require_reachable for each server the options name by URL."""
     for url in (options.server, options.strong_server):
         if url:
             require_reachable(url)
+
+
+def prepare_run(
+    options: EvalOptions, kind: str, default_count: int, out: Path | None = None
+) -> PreparedRun:
+    """The run folder (out, else run_folder's), the env factory, an env, and the episodes (saved
+    in the folder, so an embedded run can be repeated; a habitat run is repeated from its
+    dataset file). A server given by URL that nothing answers at ends the command first, in
+    one line."""
+    require_servers(options)
     factory, episodes, meta = episodes_for(options.sim, options.seed, default_count)
-    out = options.out or Path("runs") / time.strftime(f"{kind}-%Y%m%d-%H%M%S")
+    out = out or run_folder(options, kind)
     out.mkdir(parents=True, exist_ok=True)
     save_episodes(out / "episodes.json.gz", episodes, meta)
     return PreparedRun(out, factory, factory(), episodes, meta)
+
+
+def run_folder(options: EvalOptions, kind: str) -> Path:
+    """The run's folder: --out, else runs/<kind>-<time>."""
+    return options.out or Path("runs") / time.strftime(f"{kind}-%Y%m%d-%H%M%S")
+
+
+@contextlib.contextmanager
+def prepared_run(
+    options: EvalOptions, kind: str, default_count: int, workers: int
+) -> Iterator[tuple[EvalOptions, PreparedRun]]:
+    """prepare_run's run, and the options to run it with. Habitat: the main server (--server's,
+    or one spawned here for the whole run, which the options then name) is asked for its
+    model's classes (GET /v1/model) first, and the dataset's categories are mapped onto them
+    (sim_runner.objectnav.category_mapping): a six-class HM3D model runs every HM3D category
+    with its own head, the five-class model sofa as couch. A run that fails before its first
+    episode leaves no folder it made."""
+    if options.sim.sim != "habitat":
+        yield options, prepare_run(options, kind, default_count)
+        return
+    check_habitat(options.sim)
+    require_servers(options)
+    out = run_folder(options, kind)
+    fresh, run = not out.exists(), None
+    try:
+        with server_url(options, out, options.checkpoint, options.server, workers) as url:
+            with Client(url) as c:
+                classes = tuple(c.model().classes)
+            options = dataclasses.replace(
+                options, server=url, sim=dataclasses.replace(options.sim, classes=classes)
+            )
+            run = prepare_run(options, kind, default_count, out)
+            yield options, run
+    except SimulatorUnavailable:
+        if run is None and fresh:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
 
 
 def run_methods(
@@ -242,7 +295,7 @@ def _run_group(
                 stop_distances_m=stop_distances.get(method if control is None else "vlv", {}),
                 max_steps=options.max_steps,
                 view_episode=episodes[0].episode_id if options.view and episodes else None,
-                detector=agent_detector(options),
+                detector=agent_detector(options, getattr(run.env, "categories", None)),
                 value_control=control,
                 value_server=untrained_url if control == "untrained" else None,
             )
@@ -254,9 +307,14 @@ def _run_group(
             runs.wall_s[config.method] = time.perf_counter() - t0
 
 
-def agent_detector(options: EvalOptions) -> GroundTruthDetector | ModuleDetector:
-    """The agents' detector: --detector's module:function, else the ground-truth one."""
-    return ModuleDetector(options.detector) if options.detector else GroundTruthDetector()
+def agent_detector(
+    options: EvalOptions, classes: tuple[str, ...] | None = None
+) -> GroundTruthDetector | ModuleDetector:
+    """The agents' detector: --detector's module:function, else the ground-truth one reading
+    the semantic images of classes (the env's; None: the five)."""
+    if options.detector:
+        return ModuleDetector(options.detector)
+    return GroundTruthDetector(classes=classes) if classes else GroundTruthDetector()
 
 
 def known_episodes(options: EvalOptions, run: PreparedRun, classes: Any) -> list[Episode]:
@@ -285,10 +343,12 @@ def _server_groups(methods: list[str]) -> list[list[str]]:
 def run_config(
     options: EvalOptions, run: PreparedRun, workers: int, model: Any, wall: float
 ) -> dict[str, Any]:
-    """The run's configuration, as its folder records it (summary.json)."""
+    """The run's configuration, as its folder records it (summary.json); a Habitat run's
+    "classes", its episodes' (the model's), are the columns of its tables by class."""
     env = run.env
     max_steps = options.max_steps or env.success.max_steps
     strong = options.strong_checkpoint
+    classes = {"classes": list(env.categories)} if env.name == "habitat" else {}
     return {
         "methods": [world_label(m, options.sim.world_control) for m in options.methods],
         "world_control": options.sim.world_control,
@@ -312,6 +372,7 @@ def run_config(
         "depth_range_m": _range(getattr(env, "depth_range_m", None)),
         "detector": detector_label(agent_detector(options)),
         "benchmark": options.benchmark,
+        **classes,
         "wall_s": wall,
     }
 
@@ -344,17 +405,16 @@ def ray_or_not(options: EvalOptions) -> Iterator[int | None]:
 
 def evaluate(options: EvalOptions) -> int:
     """Run the episodes, write the run folder, print the tables; the exit status."""
-    run = prepare_run(options, "eval", 50)
     stop_distances = (
         json.loads(options.stop_distances.read_text()) if options.stop_distances else {}
     )
-
-    t0 = time.perf_counter()
     with ray_or_not(options) as ray_cpus:
         # A spawned server's model threads leave each worker a core.
         workers = options.workers or ray_cpus or 1
-        runs = run_methods(options, run, workers, stop_distances, on_ray=bool(ray_cpus))
-    wall = time.perf_counter() - t0
+        with prepared_run(options, "eval", 50, workers) as (options, run):
+            t0 = time.perf_counter()
+            runs = run_methods(options, run, workers, stop_distances, on_ray=bool(ray_cpus))
+            wall = time.perf_counter() - t0
     config = run_config(options, run, workers, runs.model, wall)
     config["stop_distances"] = stop_distances
     config["value_controls"] = list(options.value_controls)
@@ -387,12 +447,12 @@ def calibrate_stop(options: EvalOptions, write: Path) -> int:
     without stopping (the whole search recorded, Policy Stop replayed on it); merged into the
     JSON file `write`, the table beside the run's records. The exit status."""
     (method,) = options.methods
-    run = prepare_run(options, "calibrate", 100)
-    t0 = time.perf_counter()
     with ray_or_not(options) as ray_cpus:
         workers = options.workers or ray_cpus or 1
-        runs = run_methods(options, run, workers, on_ray=bool(ray_cpus))
-    wall = time.perf_counter() - t0
+        with prepared_run(options, "calibrate", 100, workers) as (options, run):
+            t0 = time.perf_counter()
+            runs = run_methods(options, run, workers, on_ray=bool(ray_cpus))
+            wall = time.perf_counter() - t0
     write_run(run.out, runs.records, run_config(options, run, workers, runs.model, wall))
     table = calibrate(runs.records, success_distance_m=run.env.success.distance_m)
     values = json.loads(write.read_text()) if write.exists() else {}

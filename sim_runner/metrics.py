@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from client.vocabulary import CATEGORIES
+from client.vocabulary import CATEGORIES, is_category_name
 
 DIFFICULTIES: tuple[str, ...] = ("easy", "medium", "hard")
 #: Upper bounds (inclusive, metres) of the easy and medium bins; hard is everything above.
@@ -157,8 +157,8 @@ class EpisodeRecord:
         ctx = f"episode {self.scene_id}/{self.episode_id} ({self.method})"
         if len(self.start) != 3:
             raise ValueError(f"{ctx}: start must be (x, y, heading_rad), got {self.start}")
-        if self.category not in CATEGORIES:
-            raise ValueError(f"{ctx}: category {self.category!r} not in {CATEGORIES}")
+        if not is_category_name(self.category):
+            raise ValueError(f"{ctx}: category {self.category!r} is not a class name")
         if self.stop not in STOP_MODES:
             raise ValueError(f"{ctx}: stop {self.stop!r} not in {STOP_MODES}")
         if self.goal_distance_m is not None and not (
@@ -268,7 +268,19 @@ class MeanSE:
         )
 
 
-def _metric_block(group: Sequence[EpisodeRecord], metric: str) -> dict[str, Any]:
+def run_categories(
+    records: Iterable[EpisodeRecord], classes: Sequence[str] | None = None
+) -> tuple[str, ...]:
+    """The classes a run's tables list: classes (its model's, as its configuration records
+    them) where given, else the five CATEGORIES; then any other class its records hold, in
+    first-seen order."""
+    base = tuple(classes) if classes else CATEGORIES
+    return (*base, *dict.fromkeys(r.category for r in records if r.category not in base))
+
+
+def _metric_block(
+    group: Sequence[EpisodeRecord], metric: str, categories: Sequence[str]
+) -> dict[str, Any]:
     """One metric's MeanSE dicts overall, by difficulty and by class for a group of records."""
 
     def stat(rs: Iterable[EpisodeRecord]) -> dict[str, Any]:
@@ -277,12 +289,15 @@ def _metric_block(group: Sequence[EpisodeRecord], metric: str) -> dict[str, Any]
     return {
         "overall": stat(group),
         "by_difficulty": {d: stat(r for r in group if r.difficulty == d) for d in DIFFICULTIES},
-        "by_class": {c: stat(r for r in group if r.category == c) for c in CATEGORIES},
+        "by_class": {c: stat(r for r in group if r.category == c) for c in categories},
     }
 
 
-def summarise(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
-    """SPL and success (mean ± se) per stop mode and method: overall, by difficulty, by class.
+def summarise(
+    records: Sequence[EpisodeRecord], classes: Sequence[str] | None = None
+) -> dict[str, Any]:
+    """SPL and success (mean ± se) per stop mode and method: overall, by difficulty, by class
+    (the classes of run_categories: the model's, else the five, and any others recorded).
 
     Returns a JSON-able dict:
       {"n_episodes": int, "legacy_l_records": int, "difficulties": [...], "categories": [...],
@@ -298,6 +313,7 @@ def summarise(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
     apart because Oracle and Policy Stop are different tables (S2/S3 vs S4/S5); stops and
     methods keep their order of first appearance in records.
     """
+    categories = run_categories(records, classes)
     seen: set[tuple[str, str, str, str]] = set()
     groups: dict[str, dict[str, list[EpisodeRecord]]] = {}
     for r in records:
@@ -315,7 +331,7 @@ def summarise(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
             stage_names = sorted({k for r in group for k in r.timings_s})
             stops[stop][method] = {
                 "n": len(group),
-                **{m: _metric_block(group, m) for m in METRICS},
+                **{m: _metric_block(group, m, categories) for m in METRICS},
                 "failure_causes": dict(
                     sorted(Counter(r.failure_cause for r in group if r.failure_cause).items())
                 ),
@@ -331,7 +347,7 @@ def summarise(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
         # Records of the earlier protocol (l to the goal, not the success region).
         "legacy_l_records": sum(r.legacy_l for r in records),
         "difficulties": list(DIFFICULTIES),
-        "categories": list(CATEGORIES),
+        "categories": list(categories),
         "metrics": list(METRICS),
         "stops": stops,
     }

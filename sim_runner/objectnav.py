@@ -21,7 +21,9 @@ others are not run, never relabelled: they are counted (:attr:`ObjectNavSplit.sk
 with their start's distance to the goal (:attr:`ObjectNavSplit.unknown`), so that a benchmark
 run can score them as failures. Read with ``own_categories``, a split keeps the dataset's own
 classes instead (its split file's ``category_to_task_category_id``, in id order), for a model
-of those classes.
+of those classes; read with ``classes`` (a served model's), each category is mapped onto them
+(:func:`category_mapping`): its own name where the model has that class, else its
+DATASET_CATEGORIES name where the model has that (the five's couch for sofa).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import gzip
 import json
 import os
 from collections import Counter
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -112,6 +114,7 @@ def read_objectnav(
     scenes: Iterable[str] | None = None,
     limit: int | None = None,
     own_categories: bool = False,
+    classes: Sequence[str] | None = None,
 ) -> ObjectNavSplit:
     """Read a split file and its content files.
 
@@ -120,8 +123,10 @@ def read_objectnav(
     extensions, or its folder name, is one of these. limit: the first ``limit`` episodes in file
     order (content files sorted by name, as habitat-lab lists them), after the scene filter and
     after skipped categories. own_categories: keep the dataset's classes (HM3D's six) rather
-    than map them to the five CATEGORIES. Raises ValueError for a file that is not an ObjectNav
-    split (or, with own_categories, one that names no classes).
+    than map them to the five CATEGORIES; classes: map them onto these (a model's classes, in
+    its order; the split's categories are then these) rather than the five. Raises ValueError
+    for a file that is not an ObjectNav split (or, with own_categories, one that names no
+    classes).
     """
     path = Path(path)
     top = _read(path)
@@ -132,9 +137,9 @@ def read_objectnav(
     if content.is_dir():
         files += [(p, _read(p)) for p in sorted(content.glob("*.json.gz"))]
     wanted = set(scenes) if scenes is not None else None
-    names = dataset_categories(top, path) if own_categories else None
-    mapping = {c: c for c in names} if names else DATASET_CATEGORIES
-    split = ObjectNavSplit(categories=names or CATEGORIES)
+    names = dataset_categories(top, path) if own_categories else classes
+    mapping = category_mapping(names) if names else DATASET_CATEGORIES
+    split = ObjectNavSplit(categories=tuple(names) if names else CATEGORIES)
     skipped: Counter[str] = Counter()
     for file, body in files:
         goals = body.get("goals_by_category")
@@ -162,6 +167,16 @@ def read_objectnav(
                 split.scene_dataset_config = str(raw["scene_dataset_config"])
     split.skipped = dict(sorted(skipped.items()))
     return split
+
+
+def category_mapping(classes: Sequence[str]) -> dict[str, str]:
+    """The dataset's category names -> classes: each class is itself, and a DATASET_CATEGORIES
+    name maps to its class where classes hold that (sofa -> couch for the five; sofa -> sofa for
+    HM3D's six)."""
+    return {
+        **{k: v for k, v in DATASET_CATEGORIES.items() if v in classes},
+        **{c: c for c in classes},
+    }
 
 
 def _dataset_category(raw: Mapping[str, Any], inline_goals: bool, file: Path, index: int) -> str:

@@ -21,8 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from client.vocabulary import CATEGORIES
-from sim_runner.metrics import EpisodeRecord
+from sim_runner.metrics import EpisodeRecord, run_categories
 
 #: What is compared, per episode: the field of the record.
 METRICS = ("spl", "success")
@@ -153,7 +152,8 @@ def paired_comparison_of_means(
     houses = np.array([ra.scene_id for ra, _ in pairs])
     category = np.array([ra.category for ra, _ in pairs])
     groups: dict[str, np.ndarray] = {"all": np.ones(len(pairs), bool)}
-    groups.update({c: category == c for c in CATEGORIES if (category == c).any()})
+    present = [c for c in run_categories(ra for ra, _ in pairs) if (category == c).any()]
+    groups.update({c: category == c for c in present})
     result: dict[str, Any] = {
         "episodes": len(pairs),
         "houses": len(set(houses.tolist())),

@@ -23,13 +23,18 @@ from pathlib import Path
 from typing import Any
 
 from client.grid import OccupancyGrid
-from client.vocabulary import CATEGORIES
-from sim_runner.metrics import DIFFICULTIES, METRICS, EpisodeRecord, MeanSE, summarise
+from sim_runner.metrics import (
+    DIFFICULTIES,
+    METRICS,
+    EpisodeRecord,
+    MeanSE,
+    summarise,
+)
 from sim_runner.nav_env import NavEnv
 from sim_runner.protocol_metrics import protocol_section
 from sim_runner.report_plots import SceneObjects, TopDown, plot_by_difficulty, plot_trajectories
 from sim_runner.report_terminal import GAP, WIDTH, fit_columns
-from sim_runner.report_titles import CLASS_TITLES, DIFFICULTY_TITLES, METRIC_TITLES, STOP_TITLES
+from sim_runner.report_titles import DIFFICULTY_TITLES, METRIC_TITLES, STOP_TITLES, class_title
 
 EPISODES_JSONL = "episodes.jsonl"
 EPISODES_CSV = "episodes.csv"
@@ -99,13 +104,13 @@ def write_run(
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    summary = summarise(records)
+    summary = summarise(records, config.get("classes"))
     out: dict[str, Path] = {}
 
     out[EPISODES_JSONL] = write_jsonl(run_dir / EPISODES_JSONL, records)
     out[EPISODES_CSV] = write_csv(run_dir / EPISODES_CSV, records)
 
-    full = {**summary, "config": config, "counts": _counts(records)}
+    full = {**summary, "config": config, "counts": _counts(records, summary["categories"])}
     path = run_dir / SUMMARY_JSON
     # allow_nan=False: summarise() already writes None for empty groups; fail loudly otherwise.
     path.write_text(json.dumps(full, indent=2, allow_nan=False, default=str) + "\n", "utf-8")
@@ -320,7 +325,7 @@ def write_csv(path: Path, records: Sequence[EpisodeRecord]) -> Path:
     return Path(path)
 
 
-def _counts(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
+def _counts(records: Sequence[EpisodeRecord], categories: Sequence[str]) -> dict[str, Any]:
     """Episode counts for summary.json: records, distinct episodes, scenes, bins, outcomes."""
     unique = {(r.scene_id, r.episode_id): r for r in records}
     return {
@@ -328,7 +333,7 @@ def _counts(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
         "episodes": len(unique),
         "scenes": len({r.scene_id for r in records}),
         "by_difficulty": {d: sum(r.difficulty == d for r in unique.values()) for d in DIFFICULTIES},
-        "by_class": {c: sum(r.category == c for r in unique.values()) for c in CATEGORIES},
+        "by_class": {c: sum(r.category == c for r in unique.values()) for c in categories},
         "outcomes": dict(Counter(r.failure_cause or "success" for r in records).most_common()),
     }
 
@@ -363,10 +368,14 @@ def _tables(summary: Mapping[str, Any]) -> list[tuple[str, list[Table]]]:
     for stop, methods in summary["stops"].items():
         tables: list[Table] = []
         for axis in ("difficulty", "class"):
-            keys = [*DIFFICULTIES, "overall"] if axis == "difficulty" else list(CATEGORIES)
-            titles = DIFFICULTY_TITLES if axis == "difficulty" else CLASS_TITLES
+            if axis == "difficulty":
+                keys = [*DIFFICULTIES, "overall"]
+                titles = [DIFFICULTY_TITLES[k] for k in keys]
+            else:
+                keys = list(summary["categories"])
+                titles = [class_title(k) for k in keys]
             for metric in METRICS:
-                header = ["Method", "Episodes", *(titles[k] for k in keys)]
+                header = ["Method", "Episodes", *titles]
                 rows = []
                 for method, g in methods.items():
                     block = g[metric]

@@ -21,11 +21,11 @@ from client.grid import OccupancyGrid
 from sim_runner.metrics import DIFFICULTIES, EpisodeRecord, MeanSE
 from sim_runner.nav_env import ObjectInstance
 from sim_runner.report_titles import (
-    CLASS_TITLES,
     DIFFICULTY_RANGES,
     DIFFICULTY_TITLES,
     METRIC_TITLES,
     STOP_TITLES,
+    class_title,
 )
 
 #: scene id -> the scene's ground-truth occupancy (for the trajectory maps).
@@ -321,7 +321,7 @@ def _draw_episode(
 
     title = [
         f"{first.scene_id} / {first.episode_id}",
-        f"find {CLASS_TITLES[first.category].lower()} · {first.difficulty}, "
+        f"find {class_title(first.category).lower()} · {first.difficulty}, "
         f"{first.binned_distance_m:.1f} m from the goal",
         *(_outcome_text(r, with_method=not style.by_time) for r in group),
     ]

@@ -16,3 +16,8 @@ METRIC_TITLES = {"spl": "SPL", "success": "Success rate"}
 DIFFICULTY_TITLES = {"easy": "Easy", "medium": "Medium", "hard": "Hard", "overall": "Overall"}
 DIFFICULTY_RANGES = {"easy": "≤ 3 m", "medium": "3–5 m", "hard": "5–15 m"}
 CLASS_TITLES = {c: c.replace("_", " ").title() for c in CATEGORIES}
+
+
+def class_title(name: str) -> str:
+    """A class's title ("tv_monitor" -> "Tv Monitor"; the five's as CLASS_TITLES)."""
+    return CLASS_TITLES.get(name) or name.replace("_", " ").title()

@@ -64,7 +64,8 @@ class SimOptions:
     file); split: which houses (embedded), or the name a habitat dataset's scenes go under;
     world_control: embedded, one of sim_runner.embedded.world_controls.WORLD_CONTROLS or None;
     world: embedded, the houses' looks, one of sim_runner.embedded.WORLDS; own_categories:
-    habitat, the dataset's own classes rather than the five CATEGORIES.
+    habitat, the dataset's own classes rather than the five CATEGORIES; classes: habitat, a
+    served model's classes the dataset's categories are mapped onto (None: the five).
     """
 
     sim: str = "embedded"
@@ -87,6 +88,7 @@ class SimOptions:
     min_depth: float | None = None
     max_depth: float | None = None
     success_distance: float | None = None
+    classes: tuple[str, ...] | None = None
 
     @property
     def camera(self) -> SimCamera:
@@ -123,8 +125,9 @@ class SimOptions:
         return [name for name, given in named.items() if given]
 
 
-def read_habitat_split(options: SimOptions) -> ObjectNavSplit:
-    """The --episodes-file ObjectNav split, filtered by --scenes and cut to --episodes."""
+def habitat_episodes_file(options: SimOptions) -> Path:
+    """The --episodes-file of a Habitat command, checked to be an ObjectNav split file (before
+    anything slower, such as a server, starts); SimulatorUnavailable saying what is wrong."""
     path = options.episodes_file
     if path is None:
         raise SimulatorUnavailable(
@@ -137,6 +140,21 @@ def read_habitat_split(options: SimOptions) -> ObjectNavSplit:
         raise SimulatorUnavailable(
             f"--episodes-file {path} is not a habitat-lab ObjectNav dataset file"
         )
+    return Path(path)
+
+
+def check_habitat(options: SimOptions) -> None:
+    """SimulatorUnavailable unless habitat-sim is installed and --episodes-file is a split file:
+    what a Habitat command checks before it starts a server."""
+    if importlib.util.find_spec("habitat_sim") is None:
+        raise SimulatorUnavailable(HABITAT_INSTALL)
+    habitat_episodes_file(options)
+
+
+def read_habitat_split(options: SimOptions) -> ObjectNavSplit:
+    """The --episodes-file ObjectNav split, filtered by --scenes and cut to --episodes, its
+    categories mapped onto options.classes (or the dataset's own, or the five)."""
+    path = habitat_episodes_file(options)
     try:
         split = read_objectnav(
             path,
@@ -144,6 +162,7 @@ def read_habitat_split(options: SimOptions) -> ObjectNavSplit:
             scenes=options.scenes,
             limit=options.episodes,
             own_categories=options.own_categories,
+            classes=options.classes,
         )
     except ValueError as exc:  # an episode habitat-lab could not read either
         raise SimulatorUnavailable(str(exc)) from None

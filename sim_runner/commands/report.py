@@ -80,11 +80,14 @@ def run(args: argparse.Namespace) -> int:
         "methods": list(dict.fromkeys(r.method for r in records)),
         **merged_protocol(records, configs),  # Habitat runs: habitat-lab's metrics of them all
     }
+    classes = [c for cfg in configs for c in cfg.get("classes") or []]
+    if classes:  # Habitat runs: their models' classes, the tables' columns
+        config["classes"] = list(dict.fromkeys(classes))
     # Records read from a CSV have no path to draw.
     drawable = all(r.scene_id.startswith("embedded/") and r.path_xy for r in records)
     top_down = scene_top_down(EmbeddedEnv()) if records and drawable else None
     files = write_run(args.out, records, config, top_down=top_down)
-    summary = {**summarise(records), "config": config}
+    summary = {**summarise(records, config.get("classes")), "config": config}
     tally = f"{len(records)} records from {len(args.runs)} runs"
     print(format_tables(summary))
     print("\n".join(closing_lines(summary, args.out, files, "report folder", tally)))

@@ -227,7 +227,7 @@ def test_record_allows_an_unreachable_final_distance() -> None:
         ({"spl": 0.5}, r"spl 0\.5 != S \* l / max\(l, p\) = 1\.0"),
         ({"outcome": "failure"}, "outcome 'failure' disagrees with success"),
         ({"failure_cause": "stopped_too_far"}, "a success has no failure_cause"),
-        ({"category": "sofa"}, "category 'sofa' not in"),
+        ({"category": "sofa bed"}, "category 'sofa bed' is not a class name"),
         ({"stop": "auto"}, "stop 'auto' not in"),
         ({"start": (0.0, 0.0)}, r"start must be \(x, y, heading_rad\)"),
         ({"steps": -1}, "steps must be >= 0, got -1"),
@@ -236,6 +236,22 @@ def test_record_allows_an_unreachable_final_distance() -> None:
 def test_record_rejects_inconsistent_fields(change: dict, why: str) -> None:
     with pytest.raises(ValueError, match=r"^episode house0/ep0 \(vlv\): " + why):
         record(**change)
+
+
+def test_a_record_takes_any_class_name_and_the_summary_lists_the_models() -> None:
+    """Records and summaries take a model's classes (tv_monitor), not only the five: given the
+    model's classes they are the summary's columns; without, the five and any others met."""
+    hm3d = ("chair", "bed", "plant", "toilet", "tv_monitor", "sofa")
+    tv = record(category="tv_monitor", episode_id="ep1")
+    s = summarise([record(category="chair"), tv], hm3d)
+    assert s["categories"] == list(hm3d)
+    by_class = s["stops"]["oracle"]["vlv"]["spl"]["by_class"]
+    assert list(by_class) == list(hm3d) and by_class["tv_monitor"]["n"] == 1
+    assert summarise([record(), tv])["categories"] == [*CATEGORIES, "tv_monitor"]
+    assert summarise([record()])["categories"] == list(CATEGORIES)  # the five, as they were
+    for bad in ("", "x" * 65, "a/b"):
+        with pytest.raises(ValueError, match="is not a class name"):
+            record(category=bad)
 
 
 def test_record_failure_needs_a_cause() -> None:
