@@ -144,11 +144,18 @@ def habitat_episodes_file(options: SimOptions) -> Path:
 
 
 def check_habitat(options: SimOptions) -> None:
-    """SimulatorUnavailable unless habitat-sim is installed and --episodes-file is a split file:
-    what a Habitat command checks before it starts a server."""
+    """SimulatorUnavailable unless habitat-sim is installed, --episodes-file is a split file and
+    a --scene-dataset given is there: what a Habitat command checks before it starts a server."""
     if importlib.util.find_spec("habitat_sim") is None:
         raise SimulatorUnavailable(HABITAT_INSTALL)
     habitat_episodes_file(options)
+    if options.scene_dataset is not None:
+        from sim_runner.habitat_checks import SceneDataError, resolve_scene_dataset
+
+        try:
+            resolve_scene_dataset(str(options.scene_dataset), options.scenes_dir, explicit=True)
+        except SceneDataError as exc:
+            raise SimulatorUnavailable(str(exc)) from None
 
 
 def read_habitat_split(options: SimOptions) -> ObjectNavSplit:

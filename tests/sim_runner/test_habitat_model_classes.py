@@ -109,3 +109,26 @@ def test_the_datasets_categories_map_onto_the_models_classes() -> None:
     assert category_mapping(HM3D)["sofa"] == "sofa" and category_mapping(CATEGORIES)["sofa"] == (
         "couch"
     )
+
+
+def test_a_run_that_fails_after_its_server_started_leaves_no_folder(
+    habitat_sim, tmp_path: Path, capsys
+) -> None:
+    """The server starts (to say its classes) before the scenes are checked: a category table
+    that matches nothing still ends the command in one line, and the folder it made is gone."""
+    from sim_runner.commands import main
+
+    table = tmp_path / "lamps.tsv"
+    table.write_text("raw_category\tcategory\tmpcat40\nlamp\tlamp\tlighting\n")
+    out = tmp_path / "run"
+    argv = [
+        "eval", "--sim", "habitat", "--episodes-file", str(SPLIT),
+        "--scenes-dir", str(DATA / "objectnav/scenes"), "--scenes", "sceneB",
+        "--category-table", str(table), "--resolution", "32",
+        "--checkpoint", str(checkpoint(tmp_path, CATEGORIES)), "--out", str(out),
+    ]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.splitlines()[-1].startswith("error: ") and "matches none" in err
+    assert "Traceback" not in err
+    assert not out.exists()
