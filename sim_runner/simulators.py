@@ -12,7 +12,7 @@
   annotations or a category table that matches none of a scene's objects stops the command
   before its first episode (sim_runner.habitat_checks). ``tours --classes dataset`` keeps the
   dataset's own classes (HM3D's six) for the scenes' objects, where the default maps them to
-  the five.
+  the five; ``eval`` maps them onto its served model's classes (SimOptions.classes).
 
 A command's options become a SimOptions in sim_runner.commands.common (add_sim_options,
 add_scene_options, sim_options); nothing here reads a command line.
