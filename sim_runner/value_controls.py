@@ -20,6 +20,8 @@ If the value is semantic, each control loses SPL against ``right-head`` on the s
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from client import ValueResult
@@ -32,10 +34,17 @@ VALUE_CONTROLS: tuple[str, ...] = (
     "shuffled",
     "untrained",
 )
-#: The class whose head scores each target under ``wrong-category``: the next in class order.
-WRONG_CATEGORY: dict[str, str] = {
-    c: CATEGORIES[(i + 1) % len(CATEGORIES)] for i, c in enumerate(CATEGORIES)
-}
+
+
+def wrong_category(category: str, classes: Sequence[str] = CATEGORIES) -> str:
+    """The class whose head scores category under ``wrong-category``: the next in the model's
+    class order (classes, as /v1/value gives them)."""
+    at = list(classes).index(category)
+    return classes[(at + 1) % len(classes)]
+
+
+#: wrong_category of each of the five, for the shipped model.
+WRONG_CATEGORY: dict[str, str] = {c: wrong_category(c) for c in CATEGORIES}
 
 
 def control_label(control: str) -> str:
@@ -61,7 +70,7 @@ def control_values(
     if control in ("right-head", "untrained"):
         values = result.for_class(category)
     elif control == "wrong-category":
-        values = result.for_class(WRONG_CATEGORY[category])
+        values = result.for_class(wrong_category(category, result.classes))
     elif control == "mean-head":
         values = result.values.mean(axis=1)
     elif control == "shuffled":

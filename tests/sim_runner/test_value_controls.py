@@ -27,6 +27,16 @@ def test_the_wrong_category_is_a_derangement_of_the_classes() -> None:
     assert WRONG_CATEGORY["bed"] == "chair" and WRONG_CATEGORY["toilet"] == "bed"
 
 
+def test_the_wrong_category_is_the_next_of_the_models_own_classes() -> None:
+    """A six-class HM3D model's plant is scored with its toilet head, its sofa with its chair."""
+    hm3d = ("chair", "bed", "plant", "toilet", "tv_monitor", "sofa")
+    values = np.arange(12 * 6, dtype=np.float64).reshape(12, 6) / 100.0
+    r = ValueResult(classes=hm3d, values=values, q_values=values[:, :, None])
+    rng = np.random.default_rng(0)
+    assert np.array_equal(control_values("wrong-category", r, "plant", rng), values[:, 3])
+    assert np.array_equal(control_values("wrong-category", r, "sofa", rng), values[:, 0])
+
+
 def test_each_control_sends_what_it_says() -> None:
     r, rng = _result(), np.random.default_rng(0)
     bed = r.values[:, 0]
