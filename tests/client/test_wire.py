@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
+import client.mapping as mapping  # imported with OpenCV; a test reloads it without OpenCV
 from client import (
     OccupancyGrid,
     WireError,
@@ -180,7 +181,6 @@ def test_without_opencv_png_images_and_grids_encode_to_the_same_pixels(no_opencv
         decode_image(image_wire)
     with pytest.raises(ImportError, match="Decoding a PNG map needs OpenCV"):
         decode_grid(**grid_wire)
-    mapping = importlib.import_module("client.mapping")
     with pytest.raises(ImportError, match=r"mapper\) needs OpenCV"):
         importlib.reload(mapping)
     encode_grid(g, "npy")  # needs numpy only
