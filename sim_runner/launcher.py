@@ -10,14 +10,19 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 
 import httpx
 
 _ROOT = Path(__file__).resolve().parents[1]
+
+
+def _terminated(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -34,6 +39,7 @@ class ServerProcess:
     url: str
     process: subprocess.Popen[bytes]
     log_path: Path
+    _previous_sigterm: object = field(default=None, repr=False)
 
     def log(self, tail: int = 4000) -> str:
         return self.log_path.read_text(errors="replace")[-tail:]
@@ -49,6 +55,11 @@ class ServerProcess:
                 self.process.wait(timeout=5)
 
     def __enter__(self) -> ServerProcess:
+        # SIGTERM's default action ends this process without unwinding, which would leave the
+        # server running with no one to stop it: inside the with block it exits as SystemExit,
+        # so __exit__ stops the server first.
+        if threading.current_thread() is threading.main_thread():
+            self._previous_sigterm = signal.signal(signal.SIGTERM, _terminated)
         return self
 
     def __exit__(
@@ -57,7 +68,12 @@ class ServerProcess:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        self.stop()
+        try:
+            self.stop()
+        finally:
+            if self._previous_sigterm is not None:
+                signal.signal(signal.SIGTERM, self._previous_sigterm)
+                self._previous_sigterm = None
 
 
 #: What uvicorn logs when the port it was given is taken (errno 98 / 48 / WSAEADDRINUSE).
