@@ -279,6 +279,9 @@ def sim_options(
         split=split,
         world_control=world_control,
         world=args.world,
+        # --classes (tours, value-map) says where the scenes' classes come from, not which:
+        # SimOptions.classes is a served model's list, which eval reads from the server.
+        classes=None,
     )
 
 
