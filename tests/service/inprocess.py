@@ -49,6 +49,14 @@ def ready_client(env: dict[str, str]) -> ReadyClient:
     return ReadyClient(create_app(settings_from_env(env)))
 
 
+def ready_app(settings: Settings) -> ReadyClient:
+    """A ReadyClient on the app of ``settings``, entered (the model has loaded); the caller
+    ends it with ``__exit__(None, None, None)``."""
+    from service.app import create_app  # torch and the model's code: only where an app is made
+
+    return ReadyClient(create_app(settings)).__enter__()
+
+
 class AppTransport(httpx.BaseTransport):
     """An httpx transport to an in-process app: the project's Client over a TestClient."""
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -20,7 +19,6 @@ from fastapi.testclient import TestClient
 
 from client.vocabulary import CATEGORIES, DIRECTIONS
 from client.wire import encode_image
-from service.app import create_app
 from service.config import Settings
 from service.inference.runtimes.build import make_runtime
 from service.model import (
@@ -34,6 +32,7 @@ from service.model import (
 from service.model.loading import served_classes
 from service.policy import SessionConfig, SessionState, StateUnreadable
 from service.policy.categories import UnknownCategory
+from tests.service.inprocess import ready_app as ready
 
 HM3D = ("chair", "bed", "plant", "toilet", "tv_monitor", "sofa")
 SIZE = (32, 32)
@@ -63,16 +62,6 @@ def six_class_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # A calibration beside it may name the model's own classes.
     (path.parent / "stop_distances.json").write_text(json.dumps({"vlv": {"plant": 0.9}}))
     return path
-
-
-def ready(settings: Settings) -> TestClient:
-    client = TestClient(create_app(settings))
-    client.__enter__()
-    deadline = time.monotonic() + 60
-    while client.get("/readyz").status_code != 200:
-        assert time.monotonic() < deadline, "the model did not load"
-        time.sleep(0.05)
-    return client
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import time
 from pathlib import Path
 
 import pytest
@@ -20,18 +19,9 @@ from service.config import Settings
 from service.model.checkpoint import DEFAULT_CHECKPOINT
 from service.policy import DEFAULT_STOP_DISTANCES_M
 from service.policy.calibration import read_stop_distances
+from tests.service.inprocess import ready_app as ready
 
 SHIPPED = json.loads((DEFAULT_CHECKPOINT.parent / "stop_distances.json").read_text())
-
-
-def ready(settings: Settings) -> TestClient:
-    client = TestClient(create_app(settings))
-    client.__enter__()
-    deadline = time.monotonic() + 60
-    while client.get("/readyz").status_code != 200:
-        assert time.monotonic() < deadline, "the model did not load"
-        time.sleep(0.05)
-    return client
 
 
 def session_stop(c: TestClient, **body) -> float:

@@ -12,7 +12,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +20,6 @@ from fastapi.testclient import TestClient
 
 from client.vocabulary import CATEGORIES, DIRECTIONS
 from client.wire import encode_image
-from service.app import create_app
 from service.config import Settings
 from service.model import load_checkpoint
 from sim_runner.habitat_categories import (
@@ -31,6 +29,7 @@ from sim_runner.habitat_categories import (
 )
 from sim_runner.learning.tours.data import load_tours
 from sim_runner.objectnav import read_objectnav
+from tests.service.inprocess import ready_app as ready
 
 TESTS = Path(__file__).resolve().parents[2]
 ROOT = TESTS.parent
@@ -120,16 +119,6 @@ def test_training_makes_a_six_class_checkpoint(chain: tuple[Path, Path]) -> None
     report = json.loads((chain[1].parent / "report.json").read_text())
     assert set(report["labels"]["report"]["reward_rate"]) == set(HM3D)
     assert report["labels"]["report"]["reward_rate"]["tv_monitor"] > 0
-
-
-def ready(settings: Settings) -> TestClient:
-    client = TestClient(create_app(settings))
-    client.__enter__()
-    deadline = time.monotonic() + 60
-    while client.get("/readyz").status_code != 200:
-        assert time.monotonic() < deadline, "the model did not load"
-        time.sleep(0.05)
-    return client
 
 
 def images() -> dict:
