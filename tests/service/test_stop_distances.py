@@ -36,11 +36,12 @@ def test_the_shipped_model_serves_its_calibration() -> None:
         info = c.get("/v1/model").json()
         assert info["stop_distances"] == SHIPPED
         assert info["stop_distances_source"].endswith("default/stop_distances.json")
-        for category, metres in SHIPPED["vlv"].items():
-            assert session_stop(c, category=category, method="vlv") == metres
-        # The shipped file calibrates vlv only: the other presets keep the defaults.
-        got = session_stop(c, category="toilet", method="detection_seeker")
-        assert got == DEFAULT_STOP_DISTANCES_M["toilet"] != SHIPPED["vlv"]["toilet"]
+        # The shipped file calibrates each of the three presets, each its own distances.
+        assert set(SHIPPED) == {"vlv", "detection_seeker", "topological_exploration"}
+        for method, distances in SHIPPED.items():
+            for category, metres in distances.items():
+                assert session_stop(c, category=category, method=method) == metres
+        assert SHIPPED["detection_seeker"]["bed"] != SHIPPED["vlv"]["bed"]
         # Custom lambdas are no calibrated method; a session's own distance always wins.
         assert session_stop(c, category="bed", lambdas=[1, 1, 1]) == DEFAULT_STOP_DISTANCES_M["bed"]
         assert session_stop(c, category="bed", method="vlv", stop_distance_m=0.4) == 0.4
