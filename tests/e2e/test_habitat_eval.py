@@ -26,23 +26,30 @@ pytestmark = pytest.mark.e2e
 BUDGET = 200
 
 
-@pytest.fixture(scope="module")
-def run(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("habitat-eval")
+def habitat_eval(base_url: str, out: Path, episodes_file: Path, *options: str) -> str:
+    """`eval` on the habitat test double against the test server, detection_seeker on the
+    test scenes with the HM3D category table; its stdout (a failed run fails the test)."""
     cmd = [
-        sys.executable, "-m", "sim_runner", "eval", "--sim", "habitat",
-        "--server", base_url, "--out", str(out),
-        "--episodes-file", str(DATA / "objectnav/val/val.json.gz"),
+        sys.executable, "-m", "sim_runner", "eval", *options,
+        "--server", base_url, "--out", str(out), "--episodes-file", str(episodes_file),
         "--scenes-dir", str(DATA / "objectnav/scenes"),
         "--category-table", str(DATA / "category_tables/hm3dsem_category_mappings.tsv"),
-        "--method", "detection_seeker", "--workers", "1", "--resolution", "32",
-        "--max-steps", str(BUDGET),
+        "--method", "detection_seeker",
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "tests/fakes"), str(ROOT)])}
     done = subprocess.run(
         cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900, check=False
     )
     assert done.returncode == 0, done.stderr[-3000:]
+    return done.stdout
+
+
+@pytest.fixture(scope="module")
+def run(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("habitat-eval")
+    options = ("--sim", "habitat", "--workers", "1", "--resolution", "32")
+    habitat_eval(base_url, out, DATA / "objectnav/val/val.json.gz", *options,
+                 "--max-steps", str(BUDGET))  # fmt: skip
     return out
 
 
@@ -94,21 +101,11 @@ def benchmark_run(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> tu
     """--benchmark hm3d-objectnav on the test split, its camera made small from the command
     line (48 x 32: not square), with a short step budget."""
     out = tmp_path_factory.mktemp("habitat-benchmark")
-    cmd = [
-        sys.executable, "-m", "sim_runner", "eval", "--benchmark", "hm3d-objectnav",
-        "--server", base_url, "--out", str(out),
-        "--episodes-file", str(DATA / "objectnav/val/val.json.gz"),
-        "--scenes-dir", str(DATA / "objectnav/scenes"),
-        "--category-table", str(DATA / "category_tables/hm3dsem_category_mappings.tsv"),
-        "--method", "detection_seeker", "--image-width", "48", "--image-height", "32",
-        "--max-steps", "60",
-    ]  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "tests/fakes"), str(ROOT)])}
-    done = subprocess.run(
-        cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900, check=False
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
-    return out, done.stdout
+    stdout = habitat_eval(
+        base_url, out, DATA / "objectnav/val/val.json.gz", "--benchmark", "hm3d-objectnav",
+        "--image-width", "48", "--image-height", "32", "--max-steps", "60",
+    )  # fmt: skip
+    return out, stdout
 
 
 def test_a_benchmark_run_records_its_protocol_and_habitat_labs_metrics(benchmark_run) -> None:
@@ -151,27 +148,15 @@ def test_episodes_with_goals_on_another_floor_are_counted(
     content["episodes"].append({**upstairs, "episode_id": "2", "start_position": [1.0, 0.1, 1.0]})
     (split / "content/sceneB.json.gz").write_bytes(gzip.compress(json.dumps(content).encode()))
     out = tmp_path / "out"
-    cmd = [
-        sys.executable, "-m", "sim_runner", "eval", "--sim", "habitat",
-        "--server", base_url, "--out", str(out),
-        "--episodes-file", str(split / "val.json.gz"),
-        "--scenes-dir", str(DATA / "objectnav/scenes"),
-        "--category-table", str(DATA / "category_tables/hm3dsem_category_mappings.tsv"),
-        "--method", "detection_seeker", "--workers", "1", "--resolution", "32",
-        "--max-steps", "30",
-    ]  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "tests/fakes"), str(ROOT)])}
-    done = subprocess.run(
-        cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900, check=False
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
+    options = ("--sim", "habitat", "--workers", "1", "--resolution", "32", "--max-steps", "30")
+    stdout = habitat_eval(base_url, out, split / "val.json.gz", *options)
     config = json.loads((out / "summary.json").read_text())["config"]
     (other,) = config["other_floor_episodes"]
     assert other["category"] == "bed" and other["start_floor_m"] == pytest.approx(0.1)
     assert other["goal_floors_m"] == [pytest.approx(3.1)]
     assert config["habitat_metrics"]["other_floor_by_category"] == {"bed": 1}
     assert "1 run with goals only on another floor than the start (bed 1)" in " ".join(
-        done.stdout.split()
+        stdout.split()
     )
     # The shipped split's bed episode starts upstairs, beside its goal: not counted.
     assert json.loads((run / "summary.json").read_text())["config"]["other_floor_episodes"] == []
