@@ -155,6 +155,10 @@ class EpisodeRecord:
 
     def _validate(self) -> None:
         ctx = f"episode {self.scene_id}/{self.episode_id} ({self.method})"
+        for name in ("episode_id", "scene_id"):
+            if "\x00" in getattr(self, name):
+                # Python 3.10's csv module can neither write nor read one.
+                raise ValueError(f"{ctx!r}: {name} holds a NUL character, which no CSV keeps")
         if len(self.start) != 3:
             raise ValueError(f"{ctx}: start must be (x, y, heading_rad), got {self.start}")
         if not is_category_name(self.category):

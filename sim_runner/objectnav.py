@@ -237,17 +237,20 @@ def _geodesic(raw: Mapping[str, Any], index: int, file: Path) -> float:
     return float(shortest)
 
 
-def _episode_id(raw: Mapping[str, Any], scene_id: str, index: int) -> str:
+def _episode_id(raw: Mapping[str, Any], scene_id: str, index: int, file: Path) -> str:
     # habitat-lab numbers episodes per content file, so the scene keeps ids unique.
     scene = Path(scene_id).name.split(".")[0]
-    return f"{scene}-{raw.get('episode_id', index)}"
+    episode_id = f"{scene}-{raw.get('episode_id', index)}"
+    if "\x00" in episode_id:
+        raise ValueError(f"{file}: episode {index}'s id {episode_id!r} holds a NUL character")
+    return episode_id
 
 
 def _unknown(
     raw: Mapping[str, Any], category: str, scene_id: str, index: int, file: Path
 ) -> UnknownEpisode:
     distance = _geodesic(raw, index, file)
-    return UnknownEpisode(_episode_id(raw, scene_id, index), category, distance)
+    return UnknownEpisode(_episode_id(raw, scene_id, index, file), category, distance)
 
 
 def _episode(raw: Mapping[str, Any], scene_id: str, category: str, index: int, file: Path):
@@ -256,7 +259,7 @@ def _episode(raw: Mapping[str, Any], scene_id: str, category: str, index: int, f
     heading = quaternion_to_heading(np.asarray(raw["start_rotation"], dtype=np.float64))
     shortest = _geodesic(raw, index, file)
     return Episode(
-        episode_id=_episode_id(raw, scene_id, index),
+        episode_id=_episode_id(raw, scene_id, index, file),
         scene_id=scene_id,
         category=category,
         start=(x, y, heading),

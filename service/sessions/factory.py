@@ -95,7 +95,7 @@ async def probe_store(store: SessionStore, timeout_s: float) -> str | None:
         await asyncio.wait_for(store.ping(), timeout_s)
     except SessionStoreUnavailable as exc:
         return _one_line(str(exc))
-    except TimeoutError:
+    except asyncio.TimeoutError:  # not TimeoutError before 3.11
         return f"no answer within {timeout_s:g} s"
     return None
 

@@ -41,6 +41,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The command's options."""
     parser.add_argument("--checkpoint", type=Path, help="default: the shipped model")
     parser.add_argument(
+        "--perception",
+        type=Path,
+        help="instead of a model: a train-trunk state.pt, whose kind head is checked (does the "
+        "trunk see the target at all?); the value of a view for a class is the largest chance "
+        "over its cells that the cell shows that class",
+    )
+    parser.add_argument(
+        "--input-size", type=int, default=96, help="the trunk's input side with --perception"
+    )
+    parser.add_argument(
         "--split", choices=("val", "train"), default="val", help="houses (never test)"
     )
     parser.add_argument("--houses", type=int, help="the split's first houses (default: all)")
@@ -70,8 +80,9 @@ def command_line(args: argparse.Namespace) -> str:
     """The command that reproduces a run of these options."""
     parts = ["python", "-m", "sim_runner", NAME]
     for option in (
-        "checkpoint", "split", "houses", "points_per_house", "views_per_house", "look_noise",
-        "world", "resolution", "min_share", "seed", "resamples", "out",
+        "checkpoint", "perception", "input_size", "split", "houses", "points_per_house",
+        "views_per_house", "look_noise", "world", "resolution", "min_share", "seed",
+        "resamples", "out",
     ):  # fmt: skip
         value = getattr(args, option)
         if value is not None:
@@ -88,8 +99,17 @@ def run(args: argparse.Namespace) -> int:
     if args.world != "classic" and args.look_noise > 0:
         print("error: look_noise applies to the classic world only", file=sys.stderr)
         return 2
+    if args.perception is not None and args.checkpoint is not None:
+        print("error: give --checkpoint or --perception, not both", file=sys.stderr)
+        return 2
     summary = semantic_checks(
-        args.checkpoint, args.out, settings, progress=True, command=command_line(args)
+        args.checkpoint,
+        args.out,
+        settings,
+        progress=True,
+        command=command_line(args),
+        perception=args.perception,
+        input_size=args.input_size,
     )
     where = f"{args.world} world, look noise {args.look_noise}"
     print(f"{summary['checkpoint']}, {where}: {summary['verdict']}")

@@ -110,6 +110,12 @@ def test_other_files_are_refused(tmp_path: Path) -> None:
         )
     with pytest.raises(ValueError, match="geodesic_distance"):
         read_objectnav(broken)
+    body = json.loads(gzip.decompress(broken.read_bytes()))
+    body["episodes"][0].update(episode_id="7\x00", info={"geodesic_distance": 2.0})
+    nul = tmp_path / "nul.json.gz"
+    nul.write_bytes(gzip.compress(json.dumps(body).encode()))
+    with pytest.raises(ValueError, match="holds a NUL character"):
+        read_objectnav(nul)
 
 
 def habitat_options(**kw) -> SimOptions:

@@ -35,7 +35,7 @@ async def readyz(state: StateDep) -> Status:
         raise RouteError(503, "NOT_READY", reason)
     try:
         await asyncio.wait_for(state.sessions.ping(), STORE_PING_S)
-    except (SessionStoreUnavailable, TimeoutError) as exc:
+    except (SessionStoreUnavailable, asyncio.TimeoutError) as exc:  # not TimeoutError before 3.11
         # Where the store is (and why it failed) is for the log, not for whoever probes.
         log.warning("not ready: session store: %s", exc or f"no answer in {STORE_PING_S:g} s")
         raise RouteError(503, "NOT_READY", "session store unavailable") from None

@@ -264,6 +264,35 @@ def model_value_fn(runtime: Any) -> ValueFn:
     return value_fn
 
 
+def perception_value_fn(state: Path, input_size: int = 96, threads: int = 1) -> ValueFn:
+    """The value of images under a perception trunk's own kind head (train-trunk's state.pt):
+    for class c, the largest probability over the image's cells that the cell shows c. What
+    the checks give then is whether the trunk sees the target at all, before any value head."""
+    import torch
+
+    from service.model.preprocess import preprocess
+    from sim_runner.embedded.looks import KINDS
+    from sim_runner.learning.perception.model import PerceptionNet
+
+    saved = torch.load(state, weights_only=True, map_location="cpu")
+    if not isinstance(saved, dict) or "net" not in saved:
+        raise ValueError(f"{state} is not a train-trunk state.pt (no 'net' weights)")
+    net = PerceptionNet(len(KINDS), depth_head="depth.weight" in saved["net"])
+    net.load_state_dict(saved["net"])
+    net.eval()
+    torch.set_num_threads(threads)
+    order = [KINDS.index(c) for c in CATEGORIES]
+
+    def value_fn(images: Sequence[np.ndarray]) -> np.ndarray:
+        x = torch.from_numpy(preprocess(list(images), (input_size, input_size)))
+        with torch.no_grad():
+            logits, _ = net(x)  # (B, K, gh, gw)
+        cells = torch.sigmoid(logits[:, order]).flatten(2)  # (B, classes, cells)
+        return cells.max(dim=2).values.numpy().astype(np.float64)
+
+    return value_fn
+
+
 @dataclass(frozen=True)
 class CheckSettings(HouseViews):
     """Where the views come from and how many: the houses (HouseViews; houses None or 0: all of
@@ -324,15 +353,23 @@ def semantic_checks(
     *,
     progress: bool = False,
     command: str | None = None,
+    perception: Path | None = None,
+    input_size: int = 96,
 ) -> dict[str, Any]:
     """The checks of a checkpoint (None: the shipped default model): the summary dict; with
-    out, also its files (write_outputs). What training's report calls."""
+    out, also its files (write_outputs). What training's report calls. With perception (a
+    train-trunk state.pt, at input_size px), the checks of that trunk's kind head instead."""
     from service.inference.loading import load_runtime
 
-    loaded = load_runtime(checkpoint, runtime="torch", threads=1)
-    runtime, label = loaded.runtime, loaded.label
-    views, values, summary = run_checks(model_value_fn(runtime), settings, progress)
-    summary = {"checkpoint": label, "trained": runtime.metadata.trained, **summary}
+    if perception is not None:
+        value_fn = perception_value_fn(perception, input_size)
+        label, trained = f"{perception} (the perception trunk's kind head)", True
+    else:
+        loaded = load_runtime(checkpoint, runtime="torch", threads=1)
+        value_fn, label = model_value_fn(loaded.runtime), loaded.label
+        trained = loaded.runtime.metadata.trained
+    views, values, summary = run_checks(value_fn, settings, progress)
+    summary = {"checkpoint": label, "trained": trained, **summary}
     summary["command"] = command
     summary["machine"] = cpu_model()
     if out is not None:
