@@ -33,6 +33,8 @@ EXAMPLES = (
 REQUIRES = ("torch",)
 #: --supervision: vlv, Q-learning from the videos; strong, the strong-supervision baseline.
 SUPERVISION = ("vlv", "strong")
+#: --returns: the learning targets of vlv supervision (sim_runner.learning.training.qlearning).
+RETURNS = ("double_dqn", "td0", "mc")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -110,6 +112,14 @@ def _add_learning_options(p: argparse.ArgumentParser) -> None:
         "--inverse-lr", type=float, default=1e-4, help="Adam lr of the inverse model"
     )
     learning.add_argument("--gamma", type=float, default=0.99, help="discount per step")
+    learning.add_argument(
+        "--returns",
+        choices=RETURNS,
+        default="double_dqn",
+        help="what the head learns from the pseudo-labelled transitions: double_dqn, the "
+        "paper's Q-learning; td0, the value of the tours' own driving, bootstrapped; mc, the "
+        "discounted return to the class's first reward along the tour (0 where none)",
+    )
     learning.add_argument(
         "--lr", type=float, default=1e-4, help="Adam learning rate of the Q-network"
     )

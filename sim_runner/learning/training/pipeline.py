@@ -91,6 +91,7 @@ class TrainOptions:
     threads: int
     resume: bool
     semantic_checks: int = 0
+    returns: str = "double_dqn"
 
 
 def bn_frames(tours: Any, limit: int, stride: int = 7) -> Iterator[np.ndarray]:
@@ -242,6 +243,8 @@ def _check_sources(options: TrainOptions) -> None:
             raise SystemExit(f"error: {', '.join(truths)}: videos carry no ground truth")
         if options.supervision != "vlv":
             raise SystemExit("error: --supervision strong needs the tours' maps; videos have none")
+    if options.supervision != "vlv" and options.returns != "double_dqn":
+        raise SystemExit("error: --returns is for Q-learning; --supervision strong regresses")
     if options.active_codec is not None and (options.true_actions or options.supervision != "vlv"):
         raise SystemExit("error: --active-codec trains the inverse model, which this run has not")
     if options.trunk_weights is not None and (why := trunk_file_error(options.trunk_weights)):
@@ -371,7 +374,7 @@ def _training_data(run: _Run, inputs: _Inputs) -> tuple[Any, str, dict[str, Any]
         first, second = len(parts[0][0]), len(parts[1][0])
         transitions = transitions.subset(mix_index(first, second, options.video_share))
         labels_info["video_share"] = options.video_share
-    return transitions, "double_dqn", labels_info
+    return transitions, options.returns, labels_info
 
 
 def _pseudo_actions(run: _Run, inputs: _Inputs) -> tuple[np.ndarray | None, np.ndarray | None]:

@@ -112,6 +112,24 @@ def test_strong_supervision_regresses_the_geodesic_values(
     assert report["final"]["loss"] < 0.5
 
 
+def test_returns_picks_what_the_head_learns(
+    datasets: tuple[Path, Path], trained: Path, tmp_path: Path
+) -> None:
+    """--returns mc and td0 train on the same transitions with their own targets: the mode is
+    recorded and the heads differ from double DQN's; strong supervision refuses the option."""
+    heads = {"double_dqn": load_checkpoint(trained / "vlv-qnet.pt")[0].state_dict()}
+    for mode in ("mc", "td0"):
+        out = tmp_path / mode
+        _train(*datasets, out, "--returns", mode)
+        model, meta = load_checkpoint(out / "vlv-qnet.pt")
+        assert meta.training["mode"] == mode and meta.training["supervision"] == "vlv"
+        heads[mode] = model.state_dict()
+    for mode in ("mc", "td0"):
+        assert not torch.equal(heads[mode]["fc3.weight"], heads["double_dqn"]["fc3.weight"])
+    with pytest.raises(SystemExit, match="--returns is for Q-learning"):
+        _train(*datasets, tmp_path / "refused", "--supervision", "strong", "--returns", "mc")
+
+
 def test_true_actions_ablation_skips_the_inverse_model(
     datasets: tuple[Path, Path], tmp_path: Path
 ) -> None:
