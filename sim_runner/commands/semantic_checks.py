@@ -48,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "over its cells that the cell shows that class",
     )
     parser.add_argument(
-        "--input-size", type=int, default=96, help="the trunk's input side with --perception"
+        "--input-size", type=int, help="the trunk's input side with --perception (default: 96)"
     )
     parser.add_argument(
         "--split", choices=("val", "train"), default="val", help="houses (never test)"
@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
         progress=True,
         command=command_line(args),
         perception=args.perception,
-        input_size=args.input_size,
+        input_size=args.input_size or 96,
     )
     where = f"{args.world} world, look noise {args.look_noise}"
     print(f"{summary['checkpoint']}, {where}: {summary['verdict']}")

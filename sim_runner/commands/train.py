@@ -167,4 +167,6 @@ def train_options(args: argparse.Namespace) -> TrainOptions:
     """The TrainOptions of the parsed options (each field is the option of its name)."""
     from sim_runner.learning.training.pipeline import TrainOptions
 
+    if args.supervision != "vlv" and args.returns != "double_dqn":
+        raise SystemExit("error: --returns is for Q-learning; --supervision strong regresses")
     return options_from(TrainOptions, args)

@@ -9,8 +9,8 @@ Stages, each cached in the work folder so a rerun picks up where it stopped:
 2. the inverse model, trained on the active frames' true actions; its held-out accuracy;
 3. pseudo-labels for the tours: actions from the inverse model, rewards from the detector on
    the after-frame, terminal = reward (Table S6's switches replace any of them by the truth);
-4. offline Q-learning of the head (double DQN), or with ``--supervision strong`` the
-   strong-supervision baseline (regression on gamma^(d / 0.25) from the labeled maps);
+4. offline Q-learning of the head (double DQN; ``--returns``: TD(0) or Monte Carlo), or with
+   ``--supervision strong`` a regression on gamma^(d / 0.25) from the labeled maps (a baseline);
 5. the checkpoint (the whole Q-network, float16 weights), a learning curve, a report;
 6. the checkpoint's semantic checks (``--semantic-checks HOUSES``; training.checks).
 """
@@ -243,8 +243,6 @@ def _check_sources(options: TrainOptions) -> None:
             raise SystemExit(f"error: {', '.join(truths)}: videos carry no ground truth")
         if options.supervision != "vlv":
             raise SystemExit("error: --supervision strong needs the tours' maps; videos have none")
-    if options.supervision != "vlv" and options.returns != "double_dqn":
-        raise SystemExit("error: --returns is for Q-learning; --supervision strong regresses")
     if options.active_codec is not None and (options.true_actions or options.supervision != "vlv"):
         raise SystemExit("error: --active-codec trains the inverse model, which this run has not")
     if options.trunk_weights is not None and (why := trunk_file_error(options.trunk_weights)):

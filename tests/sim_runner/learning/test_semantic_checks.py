@@ -174,6 +174,41 @@ def test_the_command_writes_its_files_from_the_shipped_model(tmp_path: Path) -> 
     assert (out / "effects.png").stat().st_size > 0 and (out / "contact-sheet.png").exists()
 
 
+def test_perception_checks_read_the_trunks_own_kind_head(tmp_path: Path) -> None:
+    """--perception STATE: a view's value for a class is the largest sigmoid of that class's
+    kind logit over the trunk's cells; the command runs on a train-trunk state and refuses a
+    file that is none, and refuses a checkpoint beside it."""
+    import torch
+
+    from service.model.preprocess import preprocess
+    from sim_runner.embedded.looks import KINDS
+    from sim_runner.learning.analysis.semantic_checks import perception_value_fn
+    from sim_runner.learning.perception.model import seeded_net
+
+    net = seeded_net(len(KINDS), depth_head=True, seed=3).eval()
+    state = tmp_path / "state.pt"
+    torch.save({"net": net.state_dict(), "epoch": 0}, state)
+    rng = np.random.default_rng(0)
+    images = [rng.integers(0, 256, (64, 64, 3), dtype=np.uint8) for _ in range(3)]
+    got = perception_value_fn(state, input_size=64)(images)
+    with torch.no_grad():
+        logits, _ = net(torch.from_numpy(preprocess(images, (64, 64))))
+    for j, c in enumerate(CATEGORIES):
+        want = torch.sigmoid(logits[:, KINDS.index(c)]).amax(dim=(1, 2)).numpy()
+        np.testing.assert_allclose(got[:, j], want, rtol=1e-5)
+    assert got.shape == (3, len(CATEGORIES)) and np.ptp(got) > 0
+    out = tmp_path / "checks"
+    args = ["semantic-checks", "--houses", "1", "--points-per-house", "3", "--resolution", "64"]
+    args += ["--perception", str(state), "--input-size", "64", "--resamples", "100"]
+    assert main([*args, "--out", str(out)]) == 0
+    summary = json.loads((out / "semantic-checks.json").read_text())
+    assert "kind head" in summary["checkpoint"] and "--perception" in summary["command"]
+    torch.save({"weights": 1}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match=r"not a train-trunk state\.pt"):
+        perception_value_fn(tmp_path / "other.pt")
+    assert main(["semantic-checks", "--perception", str(state), "--checkpoint", "x.pt"]) == 2
+
+
 def test_the_checks_run_in_the_contents_world(tmp_path: Path) -> None:
     """--world contents: the views come from the contents world's houses (their furniture is
     drawn in the house's materials, not the classic kinds' colours), and the paint variant
