@@ -254,6 +254,15 @@ def test_a_record_takes_any_class_name_and_the_summary_lists_the_models() -> Non
             record(category=bad)
 
 
+def test_record_refuses_a_nul_in_its_ids() -> None:
+    """No CSV keeps a NUL on Python 3.10 (its csv module neither writes nor reads one), so a
+    record whose episode or scene id holds one is refused when it is made, not when written."""
+    record(episode_id="a-b", scene_id="house-b")  # the same record without the NUL is made
+    for name in ("episode_id", "scene_id"):
+        with pytest.raises(ValueError, match=f"{name} holds a NUL character"):
+            record(**{name: "a\x00b"})
+
+
 def test_record_failure_needs_a_cause() -> None:
     with pytest.raises(ValueError, match="failure_cause"):
         record(success=False, failure_cause=None)

@@ -10,7 +10,6 @@ from collections import Counter
 from fractions import Fraction
 from pathlib import Path
 
-import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
@@ -27,7 +26,7 @@ SETTINGS = settings(max_examples=100, deadline=None, suppress_health_check=[Heal
 metres = st.floats(0.0, 15.0, allow_nan=False)
 coordinate = st.floats(-100.0, 100.0, allow_nan=False)
 # Ids a CSV must quote or keep: commas, quotes, newlines, non-ASCII.
-# NUL is refused (a record holding one raises; see test_a_nul_in_an_id_is_refused).
+# NUL is refused (a record holding one raises: test_metrics.test_record_refuses_a_nul_in_its_ids).
 ids = st.text(
     st.characters(codec="utf-8", exclude_categories=["Cs"], exclude_characters="\x00"),
     min_size=1,
@@ -96,34 +95,6 @@ def test_records_round_trip_through_jsonl_and_csv(tmp_path_factory) -> None:
     round_trip()
     print(f"record round trip: {dict(seen)}")
     assert min(seen.values()) >= 8 and len(seen) == 3, seen
-
-
-def test_a_nul_in_an_id_is_refused() -> None:
-    """No CSV keeps a NUL on Python 3.10 (its csv module neither writes nor reads one), so a
-    record whose episode or scene id holds one is refused when it is made, not when written."""
-    base = dict(
-        episode_id="e1",
-        scene_id="house-1",
-        category="bed",
-        method="vlv",
-        stop="oracle",
-        start=(0.0, 0.0, 0.0),
-        shortest_m=2.0,
-        difficulty=difficulty(2.0),
-        success=False,
-        spl=0.0,
-        travelled_m=3.0,
-        steps=12,
-        final_distance_m=4.0,
-        outcome="failure",
-        failure_cause="step_budget",
-        actions=["move_forward"] * 12,
-        path_xy=[(0.0, 0.0), (3.0, 0.0)],
-    )
-    EpisodeRecord(**base)  # the same record without the NUL is made
-    for name in ("episode_id", "scene_id"):
-        with pytest.raises(ValueError, match=f"{name} holds a NUL character"):
-            EpisodeRecord(**{**base, name: "a\x00b"})
 
 
 def test_spl_is_in_the_unit_interval_and_equals_its_definition() -> None:
