@@ -31,6 +31,9 @@ from service.model.qnetwork import CLASSES, IMAGENET_MEAN, IMAGENET_STD, QNetwor
 FORMAT = "vlv-qnet"
 FORMAT_VERSION = 1
 ARCHITECTURE = "qnet-resnet18"
+#: The same network with the object head (QNetwork(object_head=True)).
+ARCHITECTURE_OBJECTS = "qnet-resnet18-objects"
+ARCHITECTURES = (ARCHITECTURE, ARCHITECTURE_OBJECTS)
 # The model shipped with the package (made by `python -m sim_runner train`, see its MODEL_CARD).
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "default" / "vlv-qnet.pt"
 
@@ -121,11 +124,21 @@ def _check_classes(classes: tuple[str, ...]) -> None:
         raise CheckpointError(f"metadata classes repeat a name: {list(classes)}")
 
 
+def _check_architecture(architecture: str) -> None:
+    if architecture not in ARCHITECTURES:
+        raise CheckpointError(
+            f"architecture {architecture!r} is not supported (expected one of "
+            f"{', '.join(repr(a) for a in ARCHITECTURES)})"
+        )
+
+
 def check_compatible(model: QNetwork, metadata: ModelMetadata) -> None:
     """Raise CheckpointError unless metadata describes this network (classes, actions, size)."""
-    if metadata.architecture != ARCHITECTURE:
+    _check_architecture(metadata.architecture)
+    if metadata.architecture != architecture_of(model):
         raise CheckpointError(
-            f"architecture {metadata.architecture!r} is not supported (expected {ARCHITECTURE!r})"
+            f"metadata architecture {metadata.architecture!r} disagrees with the network's "
+            f"{architecture_of(model)!r}"
         )
     # The output rows are indexed by position, so the order matters as much as the names.
     if metadata.classes != model.classes:
@@ -143,6 +156,22 @@ def check_compatible(model: QNetwork, metadata: ModelMetadata) -> None:
             f"metadata input_size {metadata.input_size} disagrees with the network's "
             f"{model.input_size}"
         )
+
+
+def architecture_of(model: QNetwork) -> str:
+    """The metadata's name of model's architecture."""
+    return ARCHITECTURE_OBJECTS if model.object_head else ARCHITECTURE
+
+
+def network_for(metadata: ModelMetadata) -> QNetwork:
+    """A fresh QNetwork of the shape metadata describes (CheckpointError for an architecture
+    this code does not build)."""
+    _check_architecture(metadata.architecture)
+    return QNetwork(
+        metadata.input_size,
+        metadata.classes,
+        object_head=metadata.architecture == ARCHITECTURE_OBJECTS,
+    )
 
 
 def save_checkpoint(path: str | os.PathLike[str], model: QNetwork, metadata: ModelMetadata) -> Path:
@@ -181,7 +210,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[QNetwork, ModelMetada
         raise CheckpointError(f"{path} has no state_dict")
     metadata = ModelMetadata.from_dict(payload.get("metadata"))
 
-    model = QNetwork(metadata.input_size, metadata.classes)
+    model = network_for(metadata)
     check_compatible(model, metadata)
     try:
         model.load_state_dict(state_dict, strict=True)

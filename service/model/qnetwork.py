@@ -3,6 +3,13 @@
 ResNet-18 conv trunk -> conv 3x3 (64) -> FC 512 -> FC 256 -> FC C x 3, reshaped to C classes x 3
 actions (the shipped model: the five CLASSES, FC 15). The value of an image for a class is the
 max over actions: f(I, c) = max_a Q(I, a, c).
+
+With ``object_head`` the network also reads, for each class, the trunk's own per-cell chance
+that the cell shows an object of that class (a frozen 1x1 conv: the kind head of perception
+pretraining, ``train-trunk``) and adds a learned weight per class, action and cell times that
+chance to Q. The class's head then has a direct path from "a bed is there, left of centre" to
+"turn left is worth more for bed", which the FC layers would otherwise have to find among
+everything else the features hold (wall paint included).
 """
 
 from __future__ import annotations
@@ -41,7 +48,10 @@ class QNetwork(nn.Module):
     """
 
     def __init__(
-        self, input_size: tuple[int, int] = (128, 128), classes: Sequence[str] = CLASSES
+        self,
+        input_size: tuple[int, int] = (128, 128),
+        classes: Sequence[str] = CLASSES,
+        object_head: bool = False,
     ) -> None:
         super().__init__()
         h, w = (int(v) for v in input_size)
@@ -63,6 +73,30 @@ class QNetwork(nn.Module):
         self.fc1 = nn.Linear(HEAD_CHANNELS * fh * fw, 512)
         self.fc2 = nn.Linear(512, 256)
         self.fc3 = nn.Linear(256, self.num_classes * self.num_actions)
+        # Made after the layers above, so a seed gives those the same weights either way.
+        self.kinds: nn.Conv2d | None = None
+        self.object_q: nn.Parameter | None = None
+        if object_head:
+            self.kinds = nn.Conv2d(TRUNK_CHANNELS, self.num_classes, kernel_size=1)
+            self.kinds.requires_grad_(False)  # perception's, set by set_kind_head
+            self.object_q = nn.Parameter(torch.zeros(self.num_classes, self.num_actions, fh, fw))
+
+    @property
+    def object_head(self) -> bool:
+        """Whether Q also reads the trunk's per-cell object chances (see the module doc)."""
+        return self.kinds is not None
+
+    def set_kind_head(self, weight: torch.Tensor, bias: torch.Tensor) -> None:
+        """Give the object head its per-cell kind logits: weight (C, 512) or (C, 512, 1, 1) and
+        bias (C,), rows in ``classes`` order (perception.weights.read_kind_head)."""
+        if self.kinds is None:
+            raise ValueError("this network has no object head")
+        c = self.num_classes
+        w = torch.as_tensor(weight, dtype=torch.float32).reshape(c, TRUNK_CHANNELS, 1, 1)
+        b = torch.as_tensor(bias, dtype=torch.float32).reshape(c)
+        with torch.no_grad():
+            self.kinds.weight.copy_(w)
+            self.kinds.bias.copy_(b)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # A wrong size would otherwise surface as an opaque matmul error in fc1. Tracing (ONNX
@@ -83,7 +117,11 @@ class QNetwork(nn.Module):
         x = torch.relu(self.fc1(x))  # (B, 512)
         x = torch.relu(self.fc2(x))  # (B, 256)
         x = self.fc3(x)  # (B, C * 3)
-        return x.unflatten(1, (self.num_classes, self.num_actions))  # (B, C, 3)
+        q = x.unflatten(1, (self.num_classes, self.num_actions))  # (B, C, 3)
+        if self.kinds is not None and self.object_q is not None:
+            chances = torch.sigmoid(self.kinds(features))  # (B, C, h/32, w/32)
+            q = q + torch.einsum("bchw,cahw->bca", chances, self.object_q)
+        return q
 
     @staticmethod
     def values(q: torch.Tensor) -> torch.Tensor:

@@ -106,6 +106,12 @@ def _add_learning_options(p: argparse.ArgumentParser) -> None:
     learning.add_argument(
         "--trunk-weights", type=Path, help="a train-trunk file or torchvision's ResNet-18 weights"
     )
+    learning.add_argument(
+        "--object-head",
+        action="store_true",
+        help="the network also reads the trunk's per-cell chance of each class's object (the "
+        "kind head that --trunk-weights, a train-trunk file, carries)",
+    )
     learning.add_argument("--bn-images", type=int, default=4096, help="frames for BN statistics")
     learning.add_argument("--inverse-epochs", type=int, default=10, help="inverse model epochs")
     learning.add_argument(
@@ -169,4 +175,19 @@ def train_options(args: argparse.Namespace) -> TrainOptions:
 
     if args.supervision != "vlv" and args.returns != "double_dqn":
         raise SystemExit("error: --returns is for Q-learning; --supervision strong regresses")
+    if args.object_head:
+        _check_kind_head(args.trunk_weights)
     return options_from(TrainOptions, args)
+
+
+def _check_kind_head(trunk_weights: Path | None) -> None:
+    """SystemExit unless trunk_weights carries a kind head (that it names each class the
+    tours name is checked when the network is made)."""
+    from sim_runner.learning.perception.weights import TrunkWeightsError, read_kind_head
+
+    if trunk_weights is None:
+        raise SystemExit("error: --object-head needs --trunk-weights, a train-trunk file")
+    try:
+        read_kind_head(trunk_weights, ())
+    except TrunkWeightsError as exc:
+        raise SystemExit(f"error: --object-head: {exc}") from None

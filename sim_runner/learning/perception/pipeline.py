@@ -79,7 +79,7 @@ def pretrain(opts: PretrainOptions) -> dict[str, Any]:
         "epochs_done": trainer.epoch,
         "command": opts.command,
     }
-    trunk_path = save_trunk(out / TRUNK_FILE, trainer.net.trunk, info)
+    trunk_path = save_trunk(out / TRUNK_FILE, trainer.net.trunk, info, trainer.net.kinds)
     plot_losses(trainer.history, out / "loss.png", "perception pretraining")
     write_csv(out / "loss.csv", trainer.history["train"])
 

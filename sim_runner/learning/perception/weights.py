@@ -8,6 +8,10 @@ classifier (conv1.weight, bn1.*, layer1.0.conv1.weight, ...), so
 ``module.`` prefix are ignored. Anything else is refused with the first key or shape that
 does not fit. Both kinds of trunk expect ImageNet-normalised RGB (qnetwork.IMAGENET_MEAN/STD),
 which is what the Q-network's preprocessing gives.
+
+A trunk file from ``train-trunk`` also carries the kind head it was trained with
+(``"kind_head": {"weight": (K, 512, 1, 1), "bias": (K,)}``, rows in ``info["kinds"]`` order):
+the per-cell object chances the Q-network's object head reads (read_kind_head).
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import torch
 from torch import nn
 
 from service.model.qnetwork import QNetwork
-from service.model.resnet import ResNet18Trunk
+from service.model.resnet import TRUNK_CHANNELS, ResNet18Trunk
 
 TRUNK_FORMAT = "vlv-trunk"
 TRUNK_FORMAT_VERSION = 1
@@ -33,9 +37,14 @@ class TrunkWeightsError(ValueError):
     """A file that is neither a trunk file nor a torchvision ResNet-18 state dict."""
 
 
-def save_trunk(path: str | Path, trunk: nn.Module, info: Mapping[str, Any]) -> Path:
+def save_trunk(
+    path: str | Path,
+    trunk: nn.Module,
+    info: Mapping[str, Any],
+    kind_head: nn.Conv2d | None = None,
+) -> Path:
     """Write trunk's state dict (torchvision names, float32) with info (JSON-like) as a trunk
-    file; returns the path."""
+    file, with kind_head's weights when given (its rows: info["kinds"]); returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {
@@ -48,6 +57,14 @@ def save_trunk(path: str | Path, trunk: nn.Module, info: Mapping[str, Any]) -> P
         "info": dict(info),
         "state_dict": state,
     }
+    if kind_head is not None:
+        kinds = list(info.get("kinds", ()))
+        if kind_head.out_channels != len(kinds):
+            raise ValueError(f"the kind head has {kind_head.out_channels} rows, info names {kinds}")
+        payload["kind_head"] = {
+            "weight": kind_head.weight.detach().cpu().float().clone(),
+            "bias": kind_head.bias.detach().cpu().float().clone(),
+        }
     tmp = path.with_name(path.name + ".tmp")
     torch.save(payload, tmp)
     tmp.replace(path)
@@ -130,6 +147,35 @@ def load_trunk_weights(net: QNetwork, path: str | Path) -> dict[str, Any]:
     state, identity = read_trunk_weights(path)
     net.load_torchvision_trunk(state)
     return identity
+
+
+def read_kind_head(path: str | Path, classes: tuple[str, ...]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(weight (C, 512, 1, 1), bias (C,)) of a trunk file's kind head, one row per class in
+    classes order. TrunkWeightsError when the file has no kind head (a torchvision file, or a
+    trunk file written before kind heads were kept) or its kinds lack one of classes."""
+    path = Path(path)
+    _, identity = read_trunk_weights(path)
+    obj = torch.load(path, weights_only=True, map_location="cpu")
+    head = obj.get("kind_head") if isinstance(obj, Mapping) else None
+    if identity["source"] != SOURCE_TRAINED or not isinstance(head, Mapping):
+        raise TrunkWeightsError(
+            f"{path}: has no kind head (the object head needs a trunk file from train-trunk)"
+        )
+    kinds = [str(k) for k in identity.get("info", {}).get("kinds", ())]
+    missing = [c for c in classes if c not in kinds]
+    if missing:
+        raise TrunkWeightsError(f"{path}: its kind head names no {missing[0]!r} (it has {kinds})")
+    weight, bias = head.get("weight"), head.get("bias")
+    n = len(kinds)
+    if not (
+        isinstance(weight, torch.Tensor)
+        and isinstance(bias, torch.Tensor)
+        and tuple(weight.shape) == (n, TRUNK_CHANNELS, 1, 1)
+        and tuple(bias.shape) == (n,)
+    ):
+        raise TrunkWeightsError(f"{path}: its kind head is not ({n}, 512, 1, 1) weights and a bias")
+    rows = [kinds.index(c) for c in classes]
+    return weight[rows].float(), bias[rows].float()
 
 
 def trunk_file_error(path: str | Path) -> str | None:

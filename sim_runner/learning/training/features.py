@@ -25,7 +25,7 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from service.model.checkpoint import ModelMetadata, save_checkpoint
+from service.model.checkpoint import ModelMetadata, architecture_of, save_checkpoint
 from service.model.preprocess import preprocess
 from service.model.qnetwork import CLASSES, IMAGENET_MEAN, IMAGENET_STD, QNetwork
 from service.model.resnet import TRUNK_CHANNELS
@@ -41,13 +41,16 @@ class TrunkSpec:
     seed: initialisation of the whole Q-network (trunk and head); input_size: (h, w) the
     network sees; weights: a trunk file (``train-trunk``) or torchvision ResNet-18 state dict
     file, or None for the seeded initialisation; bn_images: frames used to re-estimate the
-    BatchNorm statistics (0 keeps them as loaded).
+    BatchNorm statistics (0 keeps them as loaded); object_head: the network also reads the
+    trunk's per-cell chances of each class's object (QNetwork's object head), whose kind head
+    weights must then come in the trunk file (``train-trunk`` writes them).
     """
 
     seed: int = 0
     input_size: tuple[int, int] = (96, 96)
     weights: str | None = None
     bn_images: int = 4096
+    object_head: bool = False
 
 
 def make_network(
@@ -58,11 +61,15 @@ def make_network(
     (H, W, 3) RGB images, any size)."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(spec.seed)
-        net = QNetwork(tuple(spec.input_size), classes)
+        net = QNetwork(tuple(spec.input_size), classes, object_head=spec.object_head)
+    if spec.object_head and not spec.weights:
+        raise ValueError("an object head needs a trunk file with a kind head (train-trunk's)")
     if spec.weights:  # a train-trunk file or torchvision's ResNet-18 state dict
-        from sim_runner.learning.perception.weights import load_trunk_weights
+        from sim_runner.learning.perception.weights import load_trunk_weights, read_kind_head
 
         load_trunk_weights(net, spec.weights)
+        if spec.object_head:
+            net.set_kind_head(*read_kind_head(spec.weights, net.classes))
     if spec.bn_images > 0:
         reestimate_bn_statistics(net.trunk, bn_frames, spec.input_size, limit=spec.bn_images)
     return net.eval()
@@ -70,12 +77,18 @@ def make_network(
 
 def trained_metadata(net: QNetwork, training: dict[str, Any]) -> ModelMetadata:
     """The metadata of a trained net: its classes and input size, and the training record."""
-    return ModelMetadata(net.classes, input_size=net.input_size, trained=True, training=training)
+    return ModelMetadata(
+        net.classes,
+        input_size=net.input_size,
+        architecture=architecture_of(net),
+        trained=True,
+        training=training,
+    )
 
 
 def save_half(path: Path, net: QNetwork, metadata: ModelMetadata) -> Path:
     """save_checkpoint with float16 weights (half the size; loading casts back to float32)."""
-    half = QNetwork(net.input_size, net.classes)
+    half = QNetwork(net.input_size, net.classes, object_head=net.object_head)
     half.load_state_dict(net.state_dict())
     half.half()
     return save_checkpoint(path, half, metadata)

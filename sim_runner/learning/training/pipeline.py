@@ -20,7 +20,6 @@ from __future__ import annotations
 import contextlib
 import json
 import platform
-import subprocess
 import sys
 import time
 from collections.abc import Iterator
@@ -44,6 +43,7 @@ from sim_runner.learning.training.features import (
     trained_metadata,
     trunk_fingerprint,
 )
+from sim_runner.learning.training.provenance import command_line, git_commit
 from sim_runner.learning.training.qlearning import (
     HeadOnly,
     QConfig,
@@ -78,6 +78,7 @@ class TrainOptions:
     input_size: int
     trunk_weights: Path | None
     bn_images: int
+    object_head: bool
     inverse_epochs: int
     inverse_lr: float
     gamma: float
@@ -106,30 +107,6 @@ def bn_frames(tours: Any, limit: int, stride: int = 7) -> Iterator[np.ndarray]:
                 seen += 1
                 if seen >= limit:
                     return
-
-
-def command_line() -> str:
-    """This process's command, as a user would type it (``python -m sim_runner ...``)."""
-    if sys.argv and sys.argv[0].endswith(("__main__.py", "sim_runner")):
-        return " ".join(["python -m sim_runner", *sys.argv[1:]])
-    return " ".join(sys.argv)
-
-
-def git_commit() -> str | None:
-    """The working tree's commit (with -dirty), or None outside a git checkout."""
-    try:
-        root = Path(__file__).resolve().parents[2]
-        out = subprocess.run(
-            ["git", "describe", "--always", "--dirty", "--abbrev=12"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        )
-        return out.stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        return None
 
 
 def strong_targets(tours: Any, gamma: float) -> dict[str, np.ndarray]:
@@ -289,6 +266,7 @@ def _trunk_and_features(run: _Run) -> _Inputs:
         input_size=(options.input_size, options.input_size),
         weights=str(options.trunk_weights) if options.trunk_weights else None,
         bn_images=options.bn_images,
+        object_head=options.object_head,
     )
     classes = {d.classes for d in (tours, videos) if d is not None}
     if len(classes) > 1:

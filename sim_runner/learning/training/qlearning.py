@@ -395,8 +395,13 @@ class HeadOnly(nn.Module):
 
 
 def head_parameters(qnet: nn.Module) -> list[nn.Parameter]:
-    """The trainable parameters when the trunk is frozen."""
-    return [p for name, p in qnet.named_parameters() if not name.startswith("trunk.")]
+    """The trainable parameters when the trunk is frozen (and the object head's kind head,
+    which is perception's, never trains here)."""
+    return [
+        p
+        for name, p in qnet.named_parameters()
+        if not name.startswith("trunk.") and p.requires_grad
+    ]
 
 
 def plot_learning_curve(history: list[dict[str, float]], path: str | Path, title: str) -> Path:
