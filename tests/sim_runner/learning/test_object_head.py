@@ -193,13 +193,11 @@ def test_train_object_head_learns_the_head_and_keeps_the_kind_head(
     assert model.object_q.abs().max().item() > 0  # it learned (it starts at zero)
 
 
-def test_train_object_head_refuses_a_trunk_without_a_kind_head(
-    tours: Path, tmp_path: Path
-) -> None:
+def test_train_object_head_refuses_a_trunk_without_a_kind_head(tours: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
     with pytest.raises(SystemExit, match="--object-head needs --trunk-weights"):
         _train(tours, out, "--object-head")
     bare, _ = _trunk_file(tmp_path, with_head=False)
-    with pytest.raises(SystemExit, match="--object-head: .*has no kind head"):
+    with pytest.raises(SystemExit, match=r"--object-head: .*has no kind head"):
         _train(tours, out, "--trunk-weights", str(bare), "--object-head")
     assert not out.exists()
