@@ -113,16 +113,20 @@ def run(args: argparse.Namespace) -> int:
     )
     where = f"{args.world} world, look noise {args.look_noise}"
     print(f"{summary['checkpoint']}, {where}: {summary['verdict']}")
-    print(f"{'class':<13} {'views':>5} {'houses':>6} {'object':>8} {'others':>8} {'paint':>7}")
+    print(
+        f"{'class':<13} {'views':>5} {'houses':>6} {'object':>8} {'others':>8} {'paint':>7} "
+        f"{'contents':>8}"
+    )
     for name in ("overall", *CATEGORIES):
         b = summary["overall"] if name == "overall" else summary["by_category"][name]
         if "object_target" not in b:
             print(f"{name:<13} {b['views']:>5} {b['houses']:>6}")
             continue
-        figures = [b[k]["mean"] for k in ("object_target", "object_others", "paint_target")]
+        keys = ("object_target", "object_others", "paint_target", "contents_target")
+        figures = [b[k]["mean"] for k in keys]
         print(
             f"{name:<13} {b['views']:>5} {b['houses']:>6} {figures[0]:>+8.3f} "
-            f"{figures[1]:>+8.3f} {figures[2]:>7.3f}"
+            f"{figures[1]:>+8.3f} {figures[2]:>7.3f} {figures[3]:>+8.3f}"
         )
     if args.out is not None:
         print(f"wrote {args.out}")

@@ -18,6 +18,10 @@ the same views measure both, where the answer is not given away by a detection:
 - **Paint effect.** The same view in the house with its walls and floors painted again
   (world_controls.repaint: in the classic world room looks swapped across room types, in the
   contents world new wall and floor pools): the absolute change of the target head's value.
+- **Contents effect.** The same view in the house stripped of every object but the view's
+  class (other targets and clutter become floor; the target stays): the target head's value
+  with the room's contents minus without. A value that tells a bedroom by its wardrobe and
+  nightstand drops; one that reads paint, or the target alone, does not.
 
 The value of an image is the server's: max over the move actions of the class head's Q. Means
 come with 95% percentile intervals that resample houses (sim_runner.paired.cluster_interval),
@@ -63,10 +67,18 @@ DETECTION_THRESHOLD = 0.5
 MIN_SHARE = 0.003
 #: The house grid's cell size, metres (the embedded simulator's default).
 RESOLUTION_M = 0.05
-#: The renders of each view, in order: as it is, without the target, with the paint swapped.
-VARIANTS = ("with", "without", "paint")
+#: The renders of each view, in order: as it is, without the target, with the paint swapped,
+#: without anything but the target's class.
+VARIANTS = ("with", "without", "paint", "bare")
 #: The per-view effects, as summarised.
-EFFECTS = ("object_target", "object_others", "object_specific", "paint_target", "paint_others")
+EFFECTS = (
+    "object_target",
+    "object_others",
+    "object_specific",
+    "paint_target",
+    "paint_others",
+    "contents_target",
+)
 
 
 def undetected_share(
@@ -144,17 +156,20 @@ def find_views(
     return found
 
 
-def variant_houses(house: House, views: Sequence[View]) -> list[tuple[House, House, House]]:
+def variant_houses(house: House, views: Sequence[View]) -> list[tuple[House, House, House, House]]:
     """Per view, the houses of VARIANTS: as it is, without any object of the view's class
-    (not only those in view: one they hid would show instead), painted again (repaint)."""
+    (not only those in view: one they hid would show instead), painted again (repaint), and
+    without any object but those of the view's class."""
     paint = repaint(house)
-    removed: dict[str, House] = {}
+    removed: dict[str, tuple[House, House]] = {}
     out = []
     for v in views:
         if v.category not in removed:
             ids = frozenset(o.id for o in house.objects if o.category == v.category)
-            removed[v.category] = remove_objects(house, ids)
-        out.append((house, removed[v.category], paint))
+            rest = frozenset(o.id for o in house.objects) - ids
+            removed[v.category] = (remove_objects(house, ids), remove_objects(house, rest))
+        without, bare = removed[v.category]
+        out.append((house, without, paint, bare))
     return out
 
 
@@ -176,7 +191,8 @@ def measure(
 def view_effects(values: np.ndarray, categories: Sequence[str]) -> dict[str, np.ndarray]:
     """Per view (EFFECTS): the target head's change with minus without its object, the mean
     change of the other heads, their difference; the absolute change of the target head when
-    the paint is swapped, and the other heads' mean absolute change."""
+    the paint is swapped, and the other heads' mean absolute change; the target head's change
+    with the room's contents minus without them."""
     n = len(categories)
     target = np.zeros((n, values.shape[2]), bool)
     target[np.arange(n), [CATEGORIES.index(c) for c in categories]] = True
@@ -190,6 +206,7 @@ def view_effects(values: np.ndarray, categories: Sequence[str]) -> dict[str, np.
         "object_specific": t_obj - o_obj,
         "paint_target": paint[target],
         "paint_others": (paint * ~target).sum(axis=1) / others,
+        "contents_target": (values[:, 0] - values[:, 3])[target],
     }
 
 
@@ -242,9 +259,12 @@ def verdict(overall: dict[str, Any]) -> str:
     share = ""
     if paint["mean"] > 0:
         share = f" (the class-specific part is {spec['mean'] / paint['mean']:.0%} of it)"
+    contents = ""
+    if "contents_target" in overall:
+        contents = f"; contents effect {_fmt(overall['contents_target'])}"
     return (
         f"object effect {_fmt(overall['object_target'])} (target head minus the others "
-        f"{_fmt(spec)}) vs paint effect {_fmt(paint, signed=False)}{share}: {reads}"
+        f"{_fmt(spec)}) vs paint effect {_fmt(paint, signed=False)}{share}{contents}: {reads}"
     )
 
 
@@ -310,7 +330,7 @@ class CheckSettings(HouseViews):
 def run_checks(
     value_fn: ValueFn, settings: CheckSettings = CheckSettings(), progress: bool = False
 ) -> tuple[list[View], np.ndarray, dict[str, Any]]:
-    """The views, their (V, 3, classes) values and the summary (with its verdict)."""
+    """The views, their (V, len(VARIANTS), classes) values and the summary (its verdict)."""
     if settings.split not in CHECK_SPLITS:
         raise ValueError(f"the checks draw views from {CHECK_SPLITS}, never {settings.split!r}")
     camera = SimCamera(width=settings.resolution, height=settings.resolution)

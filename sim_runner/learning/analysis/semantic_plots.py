@@ -2,7 +2,8 @@
 
 effects_plot draws effects.png from a summary (sim_runner.learning.analysis.semantic_checks);
 contact_sheet draws the images it is given in a grid (the checks give a few views as they are,
-without their target and with the paint swapped), for a person to look at. matplotlib is
+without their target, with the paint swapped and stripped to their target),
+for a person to look at. matplotlib is
 imported inside the functions (rendered with FigureCanvasAgg, no pyplot).
 """
 
@@ -23,6 +24,7 @@ _BARS = (
     ("object_others", "object: other heads"),
     ("object_specific", "object: target - others"),
     ("paint_target", "paint: |target head|"),
+    ("contents_target", "contents: target head"),
 )
 
 

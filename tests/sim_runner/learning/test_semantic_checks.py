@@ -82,6 +82,13 @@ def object_reader(images) -> np.ndarray:
     return 10.0 * pixels_of(images)
 
 
+def contents_reader(images) -> np.ndarray:
+    """Each head: 10 x the share of the image in the other classes' colours (the room's
+    contents, as far as this test can tell them from the image)."""
+    shares = pixels_of(images)
+    return 10.0 * (shares.sum(axis=1, keepdims=True) - shares)
+
+
 def paint_reader(images) -> np.ndarray:
     """Every head: the image's mean brightness (0-1)."""
     mean = np.array([image.mean() / 255.0 for image in images])
@@ -124,7 +131,7 @@ def test_undetected_views_are_seen_but_not_detected(views_and_houses) -> None:
 
 def test_the_counterfactual_view_has_no_pixel_of_the_object(views_and_houses) -> None:
     for house, views in views_and_houses:
-        for v, (with_, without, _) in zip(views, variant_houses(house, views), strict=True):
+        for v, (with_, without, *_) in zip(views, variant_houses(house, views), strict=True):
             a = render(with_, v.x, v.y, v.heading_rad, CAM)
             b = render(without, v.x, v.y, v.heading_rad, CAM)
             assert np.isin(a.instance, v.object_ids).any()
@@ -153,6 +160,35 @@ def test_a_value_reading_paint_sees_the_paint_not_the_object(views_and_houses) -
     assert overall["object_specific"]["mean"] == pytest.approx(0.0, abs=1e-12)
     assert verdict(overall).endswith("the value reads paint")
     assert "(the class-specific part is 0% of it)" in verdict(overall)
+
+
+def test_a_value_reading_the_rooms_contents_drops_when_they_go(views_and_houses) -> None:
+    views, values, summary = checks(views_and_houses, contents_reader)
+    heads = np.array([CATEGORIES.index(v.category) for v in views])
+    rows = np.arange(len(views))
+    # Stripped to its class, a view shows no other class: the reader reads 0 there, so the
+    # contents effect of each view is its value as it is.
+    assert (values[rows, 3, heads] == 0).all() and (values[rows, 0, heads] > 0).any()
+    overall = summary["overall"]
+    assert overall["contents_target"]["mean"] == pytest.approx(values[rows, 0, heads].mean())
+    assert overall["contents_target"]["lo"] > 0
+    # Removing the target cannot lower its own head (it reads the others' colours; what the
+    # target hid may show instead).
+    assert (values[rows, 0, heads] <= values[rows, 1, heads]).all()
+    assert "; contents effect +" in verdict(overall)
+    # The object reader is not moved by the contents (taking them away can only unhide it).
+    _, _, by_object = checks(views_and_houses, object_reader)
+    assert by_object["overall"]["contents_target"]["mean"] <= 0.0
+
+
+def test_the_stripped_view_shows_the_target_and_nothing_else(views_and_houses) -> None:
+    for house, views in views_and_houses:
+        for v, (*_, bare) in zip(views, variant_houses(house, views), strict=True):
+            b = render(bare, v.x, v.y, v.heading_rad, CAM)
+            shown = set(np.unique(b.instance[b.instance >= 0]).tolist())
+            assert set(v.object_ids) <= shown  # the target is still there...
+            category = {o.id: o.category for o in house.objects}
+            assert {category[i] for i in shown} == {v.category}  # ...and only its class
 
 
 def test_the_checks_refuse_test_houses() -> None:
