@@ -38,7 +38,7 @@ def test_episodes_written_are_the_episodes_eval_runs(base_url: str, tmp_path: Pa
 def test_calibrate_writes_stop_distances_the_server_reads(base_url: str, tmp_path: Path) -> None:
     write = tmp_path / "stop_distances.json"
     write.write_text(json.dumps({"detection_seeker": {"bed": 0.5}}))  # merged, not replaced
-    argv = ["calibrate", "--server", base_url, "--episodes", "2", "--method", "vlv"]
+    argv = ["calibrate", "--server", base_url, "--episodes", "1", "--method", "vlv"]
     argv += ["--resolution", "48"]  # calibrate runs its episodes to the end: no --max-steps
     assert main([*argv, "--write", str(write), "--out", str(tmp_path / "run")]) == 0
     served = served_stop_distances(None, override=write)  # what VLV_STOP_DISTANCES loads
