@@ -2,9 +2,9 @@
 
 effects_plot draws effects.png from a summary (sim_runner.learning.analysis.semantic_checks);
 contact_sheet draws the images it is given in a grid (the checks give a few views as they are,
-without their target, with the paint swapped and stripped to their target),
-for a person to look at. matplotlib is
-imported inside the functions (rendered with FigureCanvasAgg, no pyplot).
+without their target, with the paint swapped and stripped to their target), for a person to
+look at. matplotlib is imported inside the functions (rendered with FigureCanvasAgg, no
+pyplot).
 """
 
 from __future__ import annotations
