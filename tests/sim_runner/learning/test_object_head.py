@@ -137,7 +137,7 @@ def test_checkpoints_keep_the_architecture_and_refuse_a_mismatch(tmp_path: Path)
     assert ModelMetadata().architecture == ARCHITECTURE
 
 
-@pytest.mark.parametrize("runtime", ["onnx", "int8"])
+@pytest.mark.parametrize("runtime", ["onnx", "bf16", "int8"])
 def test_the_exported_runtimes_compute_the_object_head(runtime: str) -> None:
     net = _net(True)
     with torch.no_grad():
@@ -155,7 +155,7 @@ def test_the_exported_runtimes_compute_the_object_head(runtime: str) -> None:
     head_part = np.abs(want - without).mean()
     if runtime == "onnx":  # exact up to float rounding
         assert np.abs(got - want).max() < 1e-4 < head_part
-    else:  # quantized: much nearer the network than the network without its object head
+    else:  # bf16 or INT8: much nearer the network than the network without its object head
         assert np.abs(got - want).mean() < 0.25 * head_part
 
 
