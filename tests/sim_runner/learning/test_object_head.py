@@ -25,7 +25,6 @@ from service.model.checkpoint import (
 )
 from service.model.qnetwork import CLASSES, QNetwork
 from service.model.resnet import TRUNK_CHANNELS
-from sim_runner.commands import build_parser
 from sim_runner.embedded.looks import KINDS
 from sim_runner.learning.perception.model import seeded_net
 from sim_runner.learning.perception.weights import (
@@ -33,10 +32,9 @@ from sim_runner.learning.perception.weights import (
     read_kind_head,
     save_trunk,
 )
-from sim_runner.learning.tours.walker import generate_tours
 from sim_runner.learning.training.features import TrunkSpec, make_network
 from sim_runner.learning.training.qlearning import head_parameters
-from sim_runner.nav_env import SimCamera
+from tests.sim_runner.learning.tiny_training import tiny_tours, train_tiny
 
 
 def _net(object_head: bool, seed: int = 3, size: int = 64) -> QNetwork:
@@ -161,20 +159,7 @@ def test_the_exported_runtimes_compute_the_object_head(runtime: str) -> None:
 
 @pytest.fixture(scope="module")
 def tours(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("tours")
-    small = {"houses": 1, "tours_per_house": 2, "max_steps": 16, "progress": False}
-    generate_tours(root / "video", split="video", camera=SimCamera(width=32, height=32), **small)
-    return root / "video"
-
-
-def _train(tours: Path, out: Path, *extra: str) -> dict:
-    from sim_runner.commands.train import train_options
-    from sim_runner.learning.training.pipeline import train
-
-    argv = ["train", "--tours", str(tours), "--out", str(out), "--input-size", "32"]
-    argv += ["--bn-images", "32", "--true-actions", "--true-rewards", "--steps", "30"]
-    argv += ["--log-every", "10", "--threads", "1", "--semantic-checks", "0", *extra]
-    return train(train_options(build_parser().parse_args(argv)))
+    return tiny_tours(tmp_path_factory.mktemp("tours"))
 
 
 def test_train_object_head_learns_the_head_and_keeps_the_kind_head(
@@ -182,7 +167,9 @@ def test_train_object_head_learns_the_head_and_keeps_the_kind_head(
 ) -> None:
     path, kinds = _trunk_file(tmp_path)
     out = tmp_path / "run"
-    _train(tours, out, "--trunk-weights", str(path), "--object-head", "--lr", "1e-2")
+    train_tiny(
+        tours, out, "--trunk-weights", str(path), "--object-head", "--lr", "1e-2", "--steps", "30"
+    )
     model, meta = load_checkpoint(out / "vlv-qnet.pt")
     assert meta.architecture == ARCHITECTURE_OBJECTS and meta.training["trunk"]["object_head"]
     rows = [KINDS.index(c) for c in CLASSES]
@@ -196,8 +183,8 @@ def test_train_object_head_learns_the_head_and_keeps_the_kind_head(
 def test_train_object_head_refuses_a_trunk_without_a_kind_head(tours: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
     with pytest.raises(SystemExit, match="--object-head needs --trunk-weights"):
-        _train(tours, out, "--object-head")
+        train_tiny(tours, out, "--object-head")
     bare, _ = _trunk_file(tmp_path, with_head=False)
     with pytest.raises(SystemExit, match=r"--object-head: .*has no kind head"):
-        _train(tours, out, "--trunk-weights", str(bare), "--object-head")
+        train_tiny(tours, out, "--trunk-weights", str(bare), "--object-head")
     assert not out.exists()

@@ -12,7 +12,6 @@ from service.model import load_checkpoint
 from service.model.checkpoint import ModelMetadata, save_checkpoint
 from service.model.qnetwork import QNetwork
 from service.model.resnet import ResNet18
-from sim_runner.commands import build_parser
 from sim_runner.embedded.looks import KINDS
 from sim_runner.learning.perception.model import seeded_net
 from sim_runner.learning.perception.weights import (
@@ -25,9 +24,8 @@ from sim_runner.learning.perception.weights import (
     trunk_file_error,
     weights_record,
 )
-from sim_runner.learning.tours.walker import generate_tours
 from sim_runner.learning.training.features import TrunkSpec, make_network, trunk_fingerprint
-from sim_runner.nav_env import SimCamera
+from tests.sim_runner.learning.tiny_training import tiny_tours, train_tiny
 
 
 def _trained_trunk(tmp_path: Path) -> tuple[Path, torch.nn.Module]:
@@ -116,26 +114,13 @@ def test_files_that_are_no_trunk_are_refused(tmp_path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def tours(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("tours")
-    small = {"houses": 1, "tours_per_house": 2, "max_steps": 16, "progress": False}
-    generate_tours(root / "video", split="video", camera=SimCamera(width=32, height=32), **small)
-    return root / "video"
-
-
-def _train(tours: Path, out: Path, *extra: str) -> dict:
-    from sim_runner.commands.train import train_options
-    from sim_runner.learning.training.pipeline import train
-
-    argv = ["train", "--tours", str(tours), "--out", str(out), "--input-size", "32"]
-    argv += ["--bn-images", "32", "--true-actions", "--true-rewards", "--steps", "20"]
-    argv += ["--log-every", "10", "--threads", "1", "--semantic-checks", "0", *extra]
-    return train(train_options(build_parser().parse_args(argv)))
+    return tiny_tours(tmp_path_factory.mktemp("tours"))
 
 
 def test_train_uses_the_given_trunk_and_records_it(tours: Path, tmp_path: Path) -> None:
     path, trunk = _trained_trunk(tmp_path)
     out = tmp_path / "run"
-    _train(tours, out, "--trunk-weights", str(path))
+    train_tiny(tours, out, "--trunk-weights", str(path))
     model, meta = load_checkpoint(out / "vlv-qnet.pt")
     record = meta.training["trunk"]
     assert record["weights"] == str(path) and record["weights_source"]["source"] == SOURCE_TRAINED
@@ -155,5 +140,5 @@ def test_train_refuses_a_wrong_trunk_file_before_any_work(tours: Path, tmp_path:
     torch.save(state, tmp_path / "grey.pth")
     out = tmp_path / "run"
     with pytest.raises(SystemExit, match=r"--trunk-weights: .*conv1\.weight has shape"):
-        _train(tours, out, "--trunk-weights", str(tmp_path / "grey.pth"))
+        train_tiny(tours, out, "--trunk-weights", str(tmp_path / "grey.pth"))
     assert not out.exists()
