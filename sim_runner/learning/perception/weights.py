@@ -85,6 +85,11 @@ def read_trunk_weights(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[
     ResNet-18 state dict. identity: source ("train-trunk" or "torchvision"), file, sha256,
     and a trunk file's info. TrunkWeightsError for any other file."""
     path = Path(path)
+    return _trunk_weights(path, _load(path))
+
+
+def _load(path: Path) -> Mapping[str, Any]:
+    """The file's torch.load'ed mapping (TrunkWeightsError for a missing or foreign file)."""
     if not path.is_file():
         raise TrunkWeightsError(f"{path}: no such file")
     try:
@@ -93,6 +98,13 @@ def read_trunk_weights(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[
         raise TrunkWeightsError(f"{path}: not a torch weights file ({exc})") from None
     if not isinstance(obj, Mapping):
         raise TrunkWeightsError(f"{path}: holds a {type(obj).__name__}, not a state dict")
+    return obj
+
+
+def _trunk_weights(
+    path: Path, obj: Mapping[str, Any]
+) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """read_trunk_weights of the mapping obj, already loaded from path."""
     identity: dict[str, Any] = {"file": str(path), "sha256": file_sha256(path)}
     if obj.get("format") == TRUNK_FORMAT:
         if obj.get("format_version") != TRUNK_FORMAT_VERSION:
@@ -154,9 +166,9 @@ def read_kind_head(path: str | Path, classes: tuple[str, ...]) -> tuple[torch.Te
     classes order. TrunkWeightsError when the file has no kind head (a torchvision file, or a
     trunk file written before kind heads were kept) or its kinds lack one of classes."""
     path = Path(path)
-    _, identity = read_trunk_weights(path)
-    obj = torch.load(path, weights_only=True, map_location="cpu")
-    head = obj.get("kind_head") if isinstance(obj, Mapping) else None
+    obj = _load(path)
+    _, identity = _trunk_weights(path, obj)
+    head = obj.get("kind_head")
     if identity["source"] != SOURCE_TRAINED or not isinstance(head, Mapping):
         raise TrunkWeightsError(
             f"{path}: has no kind head (the object head needs a trunk file from train-trunk)"
