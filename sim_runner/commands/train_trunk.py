@@ -44,6 +44,10 @@ def _input_size(text: str) -> int:
 
 _INPUT_SIZE_HELP = "network input side (px, a multiple of 32: 96 as the shipped model, or 128)"
 _MIN_SHARE_HELP = "a kind is in a cell when it covers at least this share of the cell's pixels"
+_INVARIANCE_HELP = (
+    "weight of the paint loss: how far the walls' and floors' paint moves the trunk's features "
+    "(needs --repaint; 0: none)"
+)
 #: (flag, type, default, help) of each option after --out; type bool: a switch.
 _OPTIONS: tuple[tuple[str, Any, Any, str], ...] = (
     ("--cache", Path, None, "folder of the rendered frame sets (default OUT)"),
@@ -61,6 +65,8 @@ _OPTIONS: tuple[tuple[str, Any, Any, str], ...] = (
     ("--weight-decay", float, 1e-4, "Adam weight decay"),
     ("--min-share", float, 0.1, _MIN_SHARE_HELP),
     ("--depth-weight", float, 0.5, "weight of the depth loss (0: none)"),
+    ("--repaint", bool, False, "render every view again with other walls and floors"),
+    ("--invariance", float, 0.0, _INVARIANCE_HELP),
     ("--hue-jitter", float, 180.0, "hue turns by up to this (degrees)"),
     ("--saturation-jitter", float, 0.8, "saturation x 1 +- s"),
     ("--brightness-jitter", float, 0.3, "brightness x 1 +- b"),
@@ -102,6 +108,9 @@ def run(args: argparse.Namespace) -> int:
         contrast=args.contrast_jitter,
         flip=0.0 if args.no_flip else 0.5,
     )
+    if args.invariance < 0 or (args.invariance > 0 and not args.repaint):
+        print("error: --invariance takes a weight >= 0, and needs --repaint", file=sys.stderr)
+        return 2
     opts = options_from(
         PretrainOptions,
         args,

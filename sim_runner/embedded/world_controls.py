@@ -20,7 +20,8 @@ and other colours; generation itself is untouched.
 
 Helpers of the semantic checks live here too: ``remove_objects`` (the same house without some
 objects: their cells become floor of their room) and ``repaint`` (paint-swap's house in either
-world, the checks' paint counterfactual).
+world, the checks' paint counterfactual); ``random_paint`` (any walls and floors, from a given
+random stream) serves perception pretraining.
 
 The records of a run under a world control carry it in the method label, ``vlv@paint-swap``
 (world_label), beside a value control's ``vlv+shuffled`` (``vlv+shuffled@paint-swap``).
@@ -116,6 +117,15 @@ def repaint(house: House) -> House:
         return paint_swap(house)
     seed = 0 if house.seed is None else int(house.seed)
     looks = ContentsLooks(np.random.default_rng([seed, _PAINT_STREAM, 2]))
+    return _copy(house, rooms=[dataclasses.replace(r, look=looks.room_look()) for r in house.rooms])
+
+
+def random_paint(house: House, rng: np.random.Generator) -> House:
+    """The house with walls and floors drawn from rng, furniture untouched: a fresh pool of
+    contents-world wall and floor looks (ContentsLooks), each room taking one of each, in
+    either world. Perception pretraining renders a view again in such a house to learn what
+    does not change with the paint."""
+    looks = ContentsLooks(rng)
     return _copy(house, rooms=[dataclasses.replace(r, look=looks.room_look()) for r in house.rooms])
 
 

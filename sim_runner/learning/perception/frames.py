@@ -7,6 +7,11 @@ at full resolution: per cell of the trunk's output grid the share of each furnit
 (labels.kind_shares) and the mean depth. Frames are spread evenly over the split's houses;
 house h's views come from their own random stream (seed, h), so a set is the same whatever
 else runs. A set is written once to an .npz file named by everything that makes it.
+
+With ``repaint``, every frame is rendered a second time from the same pose in its house with
+other walls and floors (world_controls.random_paint, a fresh paint per frame from the stream
+(seed, h, PAINT_STREAM)): the pair differs by the paint alone, and its labels are the same.
+The frames themselves are those of the same spec without ``repaint``.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from tqdm import tqdm
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.embedded.looks import KINDS
 from sim_runner.embedded.render import DEFAULT_MAX_RANGE_M, render
+from sim_runner.embedded.world_controls import random_paint
 from sim_runner.learning.house_views import HouseViews
 from sim_runner.learning.perception.labels import cell_depth, kind_house, kind_shares, trunk_grid
 from sim_runner.learning.rows import ArrayRows
@@ -32,13 +38,16 @@ from sim_runner.nav_env import SimCamera
 
 FRAMES_FORMAT = "vlv-perception-frames"
 FRAMES_VERSION = 1
+#: The random stream of a house's repainted frames: (seed, house, PAINT_STREAM).
+PAINT_STREAM = 0x9A1
 
 
 @dataclass(frozen=True)
 class FrameSpec(HouseViews):
     """What a frame set is made of: the houses' views (HouseViews; split: only "train" for
     training, "val" for the probe) and frames: how many; resolution, hfov_deg: the camera;
-    input_size: the network's input side (frames are stored at it).
+    input_size: the network's input side (frames are stored at it); repaint: render each
+    frame again with other walls and floors (FrameSet.rgb_paint).
     """
 
     split: str = "train"
@@ -46,12 +55,15 @@ class FrameSpec(HouseViews):
     resolution: int = 128
     hfov_deg: float = 90.0
     input_size: int = 96
+    repaint: bool = False
 
     def key(self) -> str:
         """12 hex naming the set: the spec, the kinds and the format version."""
         spec = asdict(self)
         if spec["world"] == "classic":  # keys of classic-world sets from before worlds existed
             del spec["world"]
+        if not spec["repaint"]:  # keys of sets from before repainted pairs existed
+            del spec["repaint"]
         text = json.dumps([FRAMES_VERSION, spec, list(KINDS)], sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:12]
 
@@ -67,7 +79,8 @@ class FrameSet(ArrayRows):
 
     rgb (N, S, S, 3) uint8 at the input size; shares (N, K, gh, gw) float16 share of each
     cell's pixels showing each kind (kinds order); depth (N, gh, gw) float16 mean metres per
-    cell; house (N,) int32 index of the house in the split.
+    cell; house (N,) int32 index of the house in the split; rgb_paint (N, S, S, 3) uint8 the
+    same views with other walls and floors (None: a set without repaint).
     """
 
     spec: FrameSpec
@@ -76,6 +89,7 @@ class FrameSet(ArrayRows):
     shares: np.ndarray
     depth: np.ndarray
     house: np.ndarray
+    rgb_paint: np.ndarray | None = None
 
     def labels(self, min_share: float) -> np.ndarray:
         """(N, K, gh, gw) float32 0/1: a kind is in a cell when it covers >= min_share of it."""
@@ -113,6 +127,7 @@ def render_frames(spec: FrameSpec, progress: bool = True) -> FrameSet:
     shares = np.zeros((spec.frames, k, *grid), np.float16)
     depth = np.zeros((spec.frames, *grid), np.float16)
     house = np.zeros(spec.frames, np.int32)
+    painted = np.zeros_like(rgb) if spec.repaint else None
     n = 0
     bar = tqdm(total=spec.frames, desc=f"frames {spec.split}", unit="frame", disable=not progress)
     try:
@@ -122,11 +137,15 @@ def render_frames(spec: FrameSpec, progress: bool = True) -> FrameSet:
             env.load(scene)
             labelled = kind_house(env.house)
             rng = np.random.default_rng([spec.seed, h])
+            paint_rng = np.random.default_rng([spec.seed, h, PAINT_STREAM])
             for _ in range(count):
                 x, y = env.sample_navigable(rng)
                 heading = float(rng.uniform(-math.pi, math.pi))
                 obs = render(labelled, x, y, heading, camera)
                 rgb[n] = cv2.resize(obs.rgb, (s, s), interpolation=_interpolation(spec))
+                if painted is not None:
+                    other = render(random_paint(labelled, paint_rng), x, y, heading, camera)
+                    painted[n] = cv2.resize(other.rgb, (s, s), interpolation=_interpolation(spec))
                 shares[n] = kind_shares(obs.semantic, grid, k)
                 depth[n] = cell_depth(obs.depth, grid, DEFAULT_MAX_RANGE_M)
                 house[n] = h
@@ -135,7 +154,7 @@ def render_frames(spec: FrameSpec, progress: bool = True) -> FrameSet:
     finally:
         bar.close()
         env.close()
-    return FrameSet(spec, KINDS, rgb, shares, depth, house)
+    return FrameSet(spec, KINDS, rgb, shares, depth, house, painted)
 
 
 def _interpolation(spec: FrameSpec) -> int:
@@ -159,6 +178,7 @@ def save_frames(path: str | Path, frames: FrameSet) -> Path:
         "kinds": list(frames.kinds),
     }
     tmp = path.with_name(path.name + ".tmp.npz")
+    extra = {} if frames.rgb_paint is None else {"rgb_paint": frames.rgb_paint}
     np.savez(
         tmp,
         meta=np.array(json.dumps(meta)),
@@ -166,6 +186,7 @@ def save_frames(path: str | Path, frames: FrameSet) -> Path:
         shares=frames.shares,
         depth=frames.depth,
         house=frames.house,
+        **extra,
     )
     tmp.replace(path)
     return path
@@ -185,6 +206,7 @@ def load_frames(path: str | Path) -> FrameSet:
             data["shares"],
             data["depth"],
             data["house"],
+            data.get("rgb_paint"),
         )
 
 

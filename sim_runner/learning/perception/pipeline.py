@@ -84,6 +84,8 @@ def pretrain(opts: PretrainOptions) -> dict[str, Any]:
     write_csv(out / "loss.csv", trainer.history["train"])
 
     report = _report(opts, train, val, trainer, trunk_path)
+    if val.rgb_paint is not None:
+        report["paint_share"] = compare_paint(trunk_path, train, val, opts)
     if opts.probe_frames > 0:
         t = time.perf_counter()
         report["probe"] = compare_trunks(trunk_path, train, val, opts)
@@ -111,26 +113,64 @@ def _train(
     return trainer
 
 
+def _frozen_trunks(trunk_path: Path, train: FrameSet, opts: PretrainOptions) -> dict[str, Any]:
+    """The random and the learned trunk as the training pipeline makes its frozen trunk
+    (training.features.make_network: seeded, the learned one loaded from trunk_path,
+    BatchNorm statistics re-estimated on train frames)."""
+    from sim_runner.learning.training.features import TrunkSpec, make_network
+
+    size = (opts.train.input_size, opts.train.input_size)
+    bn = min(4096, len(train))
+    nets = {}
+    for name, weights in (("random", None), ("learned", str(trunk_path))):
+        spec = TrunkSpec(seed=opts.config.seed, input_size=size, weights=weights, bn_images=bn)
+        nets[name] = make_network(spec, iter(train.rgb)).trunk
+    return nets
+
+
+def compare_paint(
+    trunk_path: Path, train: FrameSet, val: FrameSet, opts: PretrainOptions
+) -> dict[str, float]:
+    """The paint share (training.paint_share) of the random and the learned frozen trunk on
+    the val frames and their repainted twins: how much of the features the walls' and floors'
+    paint explains."""
+    trunks = _frozen_trunks(trunk_path, train, opts)
+    shares = {name: trunk_paint_share(trunk, val) for name, trunk in trunks.items()}
+    print(f"paint share on val houses: learned {shares['learned']} vs random {shares['random']}")
+    return shares
+
+
+@torch.inference_mode()
+def trunk_paint_share(trunk: torch.nn.Module, frames: FrameSet, batch_size: int = 128) -> float:
+    """The mean paint share of a trunk (eval mode) over a set's views and repainted twins."""
+    from sim_runner.learning.perception.model import to_input
+    from sim_runner.learning.perception.training import paint_share
+
+    if frames.rgb_paint is None:
+        raise ValueError("the frames have no repainted twins")
+    trunk.eval()
+    shares = []
+    for i in range(0, len(frames), batch_size):
+        a = to_input(torch.from_numpy(frames.rgb[i : i + batch_size]))
+        b = to_input(torch.from_numpy(frames.rgb_paint[i : i + batch_size]))
+        shares.append(float(paint_share(trunk(a), trunk(b))))
+    return round(float(np.mean(shares)), 4)
+
+
 def compare_trunks(
     trunk_path: Path, train: FrameSet, val: FrameSet, opts: PretrainOptions
 ) -> dict[str, Any]:
     """The linear probe of the learned trunk against the random one, each made as the training
-    pipeline makes its frozen trunk (training.features.make_network: seeded, the learned one
-    loaded from trunk_path, BatchNorm statistics re-estimated on train frames), and of the
-    cells' colour statistics alone."""
+    pipeline makes its frozen trunk (_frozen_trunks), and of the cells' colour statistics
+    alone."""
     from sim_runner.learning.perception.linear_probe import colour_probe
-    from sim_runner.learning.training.features import TrunkSpec, make_network
 
     rng = np.random.default_rng(opts.config.seed)
     pick = np.sort(rng.permutation(len(train))[: opts.probe_frames])
     fit_on = train.subset(pick)
-    size = (opts.train.input_size, opts.train.input_size)
-    bn = min(4096, len(train))
     result: dict[str, Any] = {"min_share": opts.config.min_share, "fit_frames": len(fit_on)}
-    for name, weights in (("random", None), ("learned", str(trunk_path))):
-        spec = TrunkSpec(seed=opts.config.seed, input_size=size, weights=weights, bn_images=bn)
-        net = make_network(spec, iter(train.rgb))
-        result[name] = probe_trunk(net.trunk, fit_on, val, opts.config.min_share)
+    for name, trunk in _frozen_trunks(trunk_path, train, opts).items():
+        result[name] = probe_trunk(trunk, fit_on, val, opts.config.min_share)
     result["colour"] = colour_probe(fit_on, val, opts.config.min_share)
     r, lrn, c = result["random"], result["learned"], result["colour"]
     print(

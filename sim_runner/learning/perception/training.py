@@ -1,5 +1,12 @@
 """The supervised loop of perception pretraining: BCE on the kinds of every cell, smooth L1 on
-the cells' log depth, Adam, augmented batches; resumable per epoch, with a loss plot."""
+the cells' log depth, Adam, augmented batches; resumable per epoch, with a loss plot.
+
+With repainted pairs (frames rendered again with other walls and floors) and an invariance
+weight, each step also sees every view's repainted twin, augmented the same way, and adds the
+paint share of the trunk's features (paint_share: how far the paint moves each cell's feature
+vector, against how far two unrelated cells lie apart) to the loss, so the trunk learns to see
+furniture and ignore the paint.
+"""
 
 from __future__ import annotations
 
@@ -29,7 +36,8 @@ class TrainConfig:
     """Options of the loop. lr: Adam's rate at the start, falling along a cosine to
     final_lr_share of it at the last step; min_share: a kind is in a cell when it covers at
     least this share of it; depth_weight: the depth loss's weight (0: no depth head);
-    log_every: steps per row of the training history."""
+    invariance: the paint share's weight (0: repainted twins unused); log_every: steps per
+    row of the training history."""
 
     epochs: int = 2
     batch_size: int = 64
@@ -38,6 +46,7 @@ class TrainConfig:
     weight_decay: float = 1e-4
     min_share: float = 0.1
     depth_weight: float = 0.5
+    invariance: float = 0.0
     seed: int = 0
     jitter: Jitter = field(default_factory=Jitter)
     log_every: int = 10
@@ -63,22 +72,65 @@ def batch_loss(
     return bce + depth_weight * d, bce, d
 
 
+def paint_share(fa: torch.Tensor, fb: torch.Tensor) -> torch.Tensor:
+    """How much of the features the paint explains: fa, fb (B, C, gh, gw) the trunk's features
+    of the same views before and after repainting -> the mean squared distance between a
+    cell's two feature vectors over twice the features' variance (over all cells of both):
+    0 when the paint changes nothing, about 1 when it changes them as much as another view
+    would. Scale-free, so shrinking the features does not lower it."""
+    diff = (fa - fb).pow(2).sum(1).mean()
+    f = torch.cat([fa, fb]).permute(0, 2, 3, 1).reshape(-1, fa.shape[1])
+    spread = (f - f.mean(0, keepdim=True)).pow(2).sum(1).mean()
+    return diff / (2.0 * spread).clamp(min=1e-12)
+
+
+def pair_loss(
+    net: PerceptionNet,
+    xa: torch.Tensor,
+    xb: torch.Tensor,
+    labels: torch.Tensor,
+    depth_m: torch.Tensor,
+    config: TrainConfig,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(loss, kinds BCE, depth smooth L1, paint share) of views xa and their repainted twins
+    xb (the same labels): the supervised losses over both, plus invariance x paint share."""
+    f = net.trunk(torch.cat([xa, xb]))
+    logits = net.kinds(f)
+    both = torch.cat([labels, labels])
+    bce = F.binary_cross_entropy_with_logits(logits, both)
+    share = paint_share(*f.chunk(2))
+    loss = bce + config.invariance * share
+    d = torch.zeros((), dtype=bce.dtype)
+    if net.depth is not None and config.depth_weight > 0:
+        d = F.smooth_l1_loss(net.depth(f)[:, 0], log_depth(torch.cat([depth_m, depth_m])))
+        loss = loss + config.depth_weight * d
+    return loss, bce, d, share
+
+
 @torch.inference_mode()
 def evaluate(
     net: PerceptionNet, frames: FrameSet, config: TrainConfig, batch_size: int = 128
 ) -> dict[str, float]:
-    """Mean losses over a set, unaugmented, the net in eval mode (left in it)."""
+    """Mean losses over a set, unaugmented, the net in eval mode (left in it); with repainted
+    twins also their paint share ("paint", the mean of the batches'), whatever the weight."""
     net.eval()
     labels = torch.from_numpy(frames.labels(config.min_share))
     depth = torch.from_numpy(frames.depth.astype(np.float32))
     rgb = torch.from_numpy(np.ascontiguousarray(frames.rgb))
-    sums = np.zeros(3)
+    paint = None if frames.rgb_paint is None else torch.from_numpy(frames.rgb_paint)
+    sums, shares = np.zeros(3), []
     for i in range(0, len(frames), batch_size):
         sl = slice(i, i + batch_size)
         out = batch_loss(net, to_input(rgb[sl]), labels[sl], depth[sl], config.depth_weight)
         sums += np.array([float(v) for v in out]) * len(rgb[sl])
+        if paint is not None:
+            fa, fb = net.trunk(to_input(rgb[sl])), net.trunk(to_input(paint[sl]))
+            shares.append(float(paint_share(fa, fb)))
     loss, bce, d = sums / max(len(frames), 1)
-    return {"loss": float(loss), "bce": float(bce), "depth": float(d)}
+    scores = {"loss": float(loss), "bce": float(bce), "depth": float(d)}
+    if shares:
+        scores["paint"] = float(np.mean(shares))
+    return scores
 
 
 class PerceptionTrainer:
@@ -105,6 +157,11 @@ class PerceptionTrainer:
         self._labels = torch.from_numpy(train.labels(config.min_share))
         self._depth = torch.from_numpy(train.depth.astype(np.float32))
         self._rgb = torch.from_numpy(np.ascontiguousarray(train.rgb))
+        self._paint: torch.Tensor | None = None
+        if config.invariance > 0:
+            if train.rgb_paint is None:
+                raise ValueError("an invariance weight needs frames with repainted twins")
+            self._paint = torch.from_numpy(np.ascontiguousarray(train.rgb_paint))
 
     @property
     def images_per_s(self) -> float:
@@ -149,14 +206,11 @@ class PerceptionTrainer:
         g = torch.Generator().manual_seed(cfg.seed * 1_000_003 + self.epoch)
         order = torch.randperm(len(self.train), generator=g)
         self.net.train()
-        sums, count = np.zeros(3), 0
+        sums, count = np.zeros(4), 0
         for b in range(batches):
             t0 = time.perf_counter()
             idx = order[b * cfg.batch_size : (b + 1) * cfg.batch_size]
-            x, labels, depth = augment(
-                self._rgb[idx], self._labels[idx], self._depth[idx], cfg.jitter, g
-            )
-            loss, bce, d = batch_loss(self.net, x, labels, depth, cfg.depth_weight)
+            loss, bce, d, share = self._batch(idx, g)
             for group in self.opt.param_groups:
                 group["lr"] = self.learning_rate(batches)
             self.opt.zero_grad(set_to_none=True)
@@ -164,15 +218,38 @@ class PerceptionTrainer:
             self.opt.step()
             self.train_s += time.perf_counter() - t0
             self.step += 1
-            sums += (loss.item(), bce.item(), d.item())
+            sums += (loss.item(), bce.item(), d.item(), share.item())
             count += 1
             if count == cfg.log_every or b == batches - 1:
-                loss_, bce_, d_ = (float(v) for v in sums / count)
+                loss_, bce_, d_, share_ = (float(v) for v in sums / count)
                 row = {"step": self.step, "epoch": self.epoch + (b + 1) / batches}
-                self.history["train"].append({**row, "loss": loss_, "bce": bce_, "depth": d_})
-                sums, count = np.zeros(3), 0
+                row.update(loss=loss_, bce=bce_, depth=d_)
+                if self._paint is not None:
+                    row["paint"] = share_
+                self.history["train"].append(row)
+                sums, count = np.zeros(4), 0
                 bar.set_postfix(loss=f"{loss_:.4f}", img_s=f"{self.images_per_s:.1f}")
             bar.update(1)
+
+    def _batch(
+        self, idx: torch.Tensor, g: torch.Generator
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(loss, bce, depth, paint share) of one augmented batch; the share is 0 without
+        repainted twins. A twin gets its view's augmentation (the same draws of g)."""
+        cfg = self.config
+        state = g.get_state()
+        x, labels, depth = augment(
+            self._rgb[idx], self._labels[idx], self._depth[idx], cfg.jitter, g
+        )
+        if self._paint is None:
+            loss, bce, d = batch_loss(self.net, x, labels, depth, cfg.depth_weight)
+            return loss, bce, d, torch.zeros(())
+        after = g.get_state()
+        g.set_state(state)
+        xb, _, _ = augment(self._paint[idx], self._labels[idx], self._depth[idx], cfg.jitter, g)
+        if not torch.equal(g.get_state(), after):
+            raise RuntimeError("a twin's augmentation drew other numbers than its view's")
+        return pair_loss(self.net, x, xb, labels, depth, cfg)
 
     def save(self, path: Path) -> None:
         """Everything a resumed run needs: weights, optimiser, progress, history."""
@@ -196,6 +273,7 @@ class PerceptionTrainer:
         state = torch.load(path, weights_only=True, map_location="cpu")
         saved, now = dict(state["config"]), self.config.to_dict()
         saved.pop("epochs"), now.pop("epochs")
+        saved.setdefault("invariance", 0.0)  # states from before repainted pairs existed
         if saved != now:
             raise ValueError(f"{path} was made with other training options: {state['config']}")
         if state.get("frames") != self.train.spec.key():
@@ -222,6 +300,9 @@ def plot_losses(history: dict[str, list], path: Path, title: str) -> Path:
     if val:
         ax.plot([r["epoch"] for r in val], [r["loss"] for r in val], "o-", label="val")
         ax.plot([r["epoch"] for r in val], [r["bce"] for r in val], "s--", label="val kinds BCE")
+        if "paint" in val[0]:
+            paint = [r["paint"] for r in val]
+            ax.plot([r["epoch"] for r in val], paint, "^:", label="val paint share")
     ax.set_xlabel("epoch")
     ax.set_ylabel("loss")
     ax.set_yscale("log")
