@@ -96,6 +96,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Build the options and run the pretraining."""
+    if args.invariance < 0 or (args.invariance > 0 and not args.repaint):
+        print("error: --invariance takes a weight >= 0, and needs --repaint", file=sys.stderr)
+        return 2
     from sim_runner.learning.perception.frames import FrameSpec
     from sim_runner.learning.perception.model import Jitter
     from sim_runner.learning.perception.pipeline import PretrainOptions, pretrain
@@ -108,9 +111,6 @@ def run(args: argparse.Namespace) -> int:
         contrast=args.contrast_jitter,
         flip=0.0 if args.no_flip else 0.5,
     )
-    if args.invariance < 0 or (args.invariance > 0 and not args.repaint):
-        print("error: --invariance takes a weight >= 0, and needs --repaint", file=sys.stderr)
-        return 2
     opts = options_from(
         PretrainOptions,
         args,
