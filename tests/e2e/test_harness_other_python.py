@@ -63,7 +63,9 @@ def pip_install(vpython: Path, cwd: Path, what: str, *args: str) -> None:
     """pip install into a test venv from the package index; skips the test when the index
     cannot be reached, fails it on any other pip failure."""
     done = subprocess.run(
-        [str(vpython), "-m", "pip", "install", "-q", *args],
+        # No byte-compiling and no version check: the venv lives for one test module.
+        [str(vpython), "-m", "pip", "install", "-q", "--no-compile", "--disable-pip-version-check",
+         *args],  # fmt: skip
         cwd=cwd,
         capture_output=True,
         text=True,

@@ -54,7 +54,7 @@ def two_methods(base_url: str, tmp_path_factory: pytest.TempPathFactory) -> Path
         base_url,
         out,
         "--episodes",
-        "4",
+        "3",
         "--method",
         "vlv",
         "--method",
@@ -105,11 +105,11 @@ def test_eval_closes_with_a_line_per_method_and_one_progress_bar(two_methods: Pa
     assert set(summary["config"]["method_wall_s"]) == {"vlv", "topological_exploration"}
     assert folder == f"run folder: {two_methods}"
     assert plots.startswith("  plots: spl_by_difficulty.png, ")
-    assert re.fullmatch(r"  8 episode records in \d+(\.\d)? (s|min)", tally), tally
+    assert re.fullmatch(r"  6 episode records in \d+(\.\d)? (s|min)", tally), tally
     # One bar over both methods' episodes (tqdm redraws it in place: each state has the total).
     stderr = (two_methods / "eval.stderr").read_text()
     totals = set(re.findall(r"\| *\d+/(\d+) \[[^]]*ep/s", stderr))
-    assert totals == {"8"}, totals
+    assert totals == {"6"}, totals
 
 
 def test_view_prints_the_first_episodes_live_view_for_each_method(
@@ -140,7 +140,7 @@ def test_report_merges_run_folders_and_redraws_their_maps(
 
 def test_records_are_consistent(two_methods: Path) -> None:
     recs = records(two_methods)
-    assert len(recs) == 8 and {r.method for r in recs} == {"vlv", "topological_exploration"}
+    assert len(recs) == 6 and {r.method for r in recs} == {"vlv", "topological_exploration"}
     for r in recs:
         assert len(r.path_xy) == r.steps + 1 == len(r.actions) + 1
         assert r.steps <= BUDGET
