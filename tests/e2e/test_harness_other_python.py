@@ -62,10 +62,10 @@ def index_unreachable(stderr: str) -> bool:
 def pip_install(vpython: Path, cwd: Path, what: str, *args: str) -> None:
     """pip install into a test venv from the package index; skips the test when the index
     cannot be reached, fails it on any other pip failure."""
+    # No byte-compiling and no version check: the venv lives for one test module.
+    quiet = ("-q", "--no-compile", "--disable-pip-version-check")
     done = subprocess.run(
-        # No byte-compiling and no version check: the venv lives for one test module.
-        [str(vpython), "-m", "pip", "install", "-q", "--no-compile", "--disable-pip-version-check",
-         *args],  # fmt: skip
+        [str(vpython), "-m", "pip", "install", *quiet, *args],
         cwd=cwd,
         capture_output=True,
         text=True,
