@@ -73,6 +73,7 @@ _OPTIONS: tuple[tuple[str, Any, Any, str], ...] = (
     ("--contrast-jitter", float, 0.3, "contrast x 1 +- c"),
     ("--no-flip", bool, False, "no left-right flips"),
     ("--probe-frames", int, 2000, "training views the linear probe fits on (0: no probe)"),
+    ("--init", Path, None, "start from this trunk file (or torchvision's) and its kind head"),
     ("--seed", int, 0, "random seed (views and training)"),
     ("--threads", int, None, "torch threads (default: torch's)"),
     ("--resume", bool, False, "continue OUT/state.pt"),
@@ -99,6 +100,13 @@ def run(args: argparse.Namespace) -> int:
     if args.invariance < 0 or (args.invariance > 0 and not args.repaint):
         print("error: --invariance takes a weight >= 0, and needs --repaint", file=sys.stderr)
         return 2
+    if args.init is not None:
+        from sim_runner.learning.perception.weights import trunk_file_error
+
+        problem = trunk_file_error(args.init)
+        if problem:
+            print(f"error: --init {problem}", file=sys.stderr)
+            return 2
     from sim_runner.learning.perception.frames import FrameSpec
     from sim_runner.learning.perception.model import Jitter
     from sim_runner.learning.perception.pipeline import PretrainOptions, pretrain

@@ -24,14 +24,20 @@ from sim_runner.embedded.looks import KINDS
 from sim_runner.learning.formats import write_csv
 from sim_runner.learning.perception.frames import FrameSet, FrameSpec, cached_frames
 from sim_runner.learning.perception.linear_probe import probe_trunk
-from sim_runner.learning.perception.model import seeded_net
+from sim_runner.learning.perception.model import PerceptionNet, seeded_net
 from sim_runner.learning.perception.training import (
     PerceptionTrainer,
     TrainConfig,
     evaluate,
     plot_losses,
 )
-from sim_runner.learning.perception.weights import save_trunk
+from sim_runner.learning.perception.weights import (
+    TrunkWeightsError,
+    read_kind_head,
+    read_trunk_weights,
+    save_trunk,
+    weights_record,
+)
 from sim_runner.machine import cpu_name
 
 TRUNK_FILE = "trunk.pt"
@@ -41,7 +47,9 @@ TRUNK_FILE = "trunk.pt"
 class PretrainOptions:
     """One run. train / val: the frame sets (train houses to learn from, val houses for the
     val loss and the probe); probe_frames: train frames the probe fits on (0: no probe);
-    cache_dir: where frame sets are kept (None: out); threads: torch threads (None: as set)."""
+    cache_dir: where frame sets are kept (None: out); threads: torch threads (None: as set);
+    init: a trunk file (or torchvision's ResNet-18 file) the network starts from instead of
+    its seeded initialisation, with the file's kind head when it has one."""
 
     out: Path
     train: FrameSpec = field(default_factory=FrameSpec)
@@ -51,6 +59,7 @@ class PretrainOptions:
     cache_dir: Path | None = None
     resume: bool = False
     threads: int | None = None
+    init: Path | None = None
     progress: bool = True
     command: str = ""
 
@@ -79,6 +88,8 @@ def pretrain(opts: PretrainOptions) -> dict[str, Any]:
         "epochs_done": trainer.epoch,
         "command": opts.command,
     }
+    if opts.init is not None:
+        info["init"] = weights_record(opts.init)
     trunk_path = save_trunk(out / TRUNK_FILE, trainer.net.trunk, info, trainer.net.kinds)
     plot_losses(trainer.history, out / "loss.png", "perception pretraining")
     write_csv(out / "loss.csv", trainer.history["train"])
@@ -102,6 +113,8 @@ def _train(
 ) -> PerceptionTrainer:
     cfg = opts.config
     net = seeded_net(len(train.kinds), depth_head=cfg.depth_weight > 0, seed=cfg.seed)
+    if opts.init is not None:
+        start_from(net, opts.init, train.kinds)
     trainer = PerceptionTrainer(net, train, val, cfg)
     state = Path(opts.out) / "state.pt"
     if opts.resume and state.is_file():
@@ -111,6 +124,21 @@ def _train(
     trainer.fit(progress=opts.progress, checkpoint=state)
     timings["train_s"] = time.perf_counter() - t
     return trainer
+
+
+def start_from(net: PerceptionNet, path: Path, kinds: tuple[str, ...]) -> bool:
+    """Load a trunk file's (or torchvision's file's) trunk into net, and its kind head when it
+    has one naming every kind (True then); TrunkWeightsError for another file."""
+    state, _ = read_trunk_weights(path)  # every key checked; num_batches_tracked may be absent
+    net.trunk.load_state_dict(state, strict=False)
+    try:
+        weight, bias = read_kind_head(path, kinds)
+    except TrunkWeightsError:
+        return False
+    with torch.no_grad():
+        net.kinds.weight.copy_(weight)
+        net.kinds.bias.copy_(bias)
+    return True
 
 
 def _frozen_trunks(trunk_path: Path, train: FrameSet, opts: PretrainOptions) -> dict[str, Any]:

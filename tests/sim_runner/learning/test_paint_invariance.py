@@ -1,6 +1,6 @@
 """Perception pretraining that learns to ignore the paint: repainted twins of every frame, the
 paint share of a trunk's features, and the loss that lowers it (train-trunk --repaint
---invariance)."""
+--invariance); and a run that starts from a trained trunk (--init) to add it."""
 
 from __future__ import annotations
 
@@ -25,13 +25,19 @@ from sim_runner.learning.perception.frames import (
     render_frames,
 )
 from sim_runner.learning.perception.model import Jitter, seeded_net
-from sim_runner.learning.perception.pipeline import trunk_paint_share
+from sim_runner.learning.perception.pipeline import (
+    PretrainOptions,
+    pretrain,
+    start_from,
+    trunk_paint_share,
+)
 from sim_runner.learning.perception.training import (
     PerceptionTrainer,
     TrainConfig,
     paint_share,
     pair_loss,
 )
+from sim_runner.learning.perception.weights import file_sha256, read_trunk_weights, save_trunk
 from sim_runner.nav_env import SimCamera
 
 CAM = SimCamera(width=96, height=96)
@@ -137,3 +143,39 @@ def test_an_invariance_weight_needs_twins_and_the_command_says_so(
         assert main(["train-trunk", "--out", str(tmp_path), *extra]) == 2
         assert "needs --repaint" in capsys.readouterr().err
         assert not (tmp_path / "trunk.pt").exists()
+    notes = tmp_path / "notes.txt"
+    notes.write_text("not weights")
+    assert main(["train-trunk", "--out", str(tmp_path), "--init", str(notes)]) == 2
+    assert "error: --init" in capsys.readouterr().err
+    assert not list(tmp_path.glob("frames-*"))  # refused before any frame was rendered
+
+
+def test_a_run_can_start_from_a_trunk_file_or_torchvisions(tmp_path: Path) -> None:
+    donor = seeded_net(len(KINDS), depth_head=True, seed=3)
+    path = save_trunk(tmp_path / "trunk.pt", donor.trunk, {"kinds": list(KINDS)}, donor.kinds)
+    net = seeded_net(len(KINDS), depth_head=True, seed=0)
+    assert start_from(net, path, KINDS)
+    for key, value in donor.trunk.state_dict().items():
+        assert torch.equal(net.trunk.state_dict()[key], value), key
+    assert torch.equal(net.kinds.weight, donor.kinds.weight)
+    # torchvision's layout (no kind head): the trunk only, the seeded kind head kept.
+    plain = tmp_path / "resnet18.pth"
+    torch.save({k: v for k, v in donor.trunk.state_dict().items()}, plain)
+    fresh, seeded = (seeded_net(len(KINDS), depth_head=True, seed=0) for _ in range(2))
+    assert not start_from(fresh, plain, KINDS)
+    assert torch.equal(fresh.trunk.conv1.weight, donor.trunk.conv1.weight)
+    assert torch.equal(fresh.kinds.weight, seeded.kinds.weight)
+    # A run started from it records where it started.
+    spec = dataclasses.replace(TINY, frames=8, houses=2)
+    opts = PretrainOptions(
+        out=tmp_path / "run",
+        train=spec,
+        val=dataclasses.replace(spec, split="val", frames=4),
+        config=TrainConfig(epochs=1, batch_size=4, jitter=Jitter.none()),
+        probe_frames=0,
+        init=path,
+        progress=False,
+    )
+    pretrain(opts)
+    _, identity = read_trunk_weights(tmp_path / "run" / "trunk.pt")
+    assert identity["info"]["init"]["weights_source"]["sha256"] == file_sha256(path)
