@@ -32,24 +32,16 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from sim_runner.learning.perception.frames import load_frames
-    from sim_runner.learning.perception.pipeline import trunk_paint_share
-    from sim_runner.learning.training.features import TrunkSpec, make_network
+    from sim_runner.learning.perception.pipeline import frozen_trunk, trunk_paint_share
     from sim_runner.machine import cpu_name
 
     torch.set_num_threads(args.threads)
     train, val = load_frames(args.train), load_frames(args.val)
     if val.rgb_paint is None:
         parser.error(f"{args.val} has no repainted twins (train-trunk --repaint writes them)")
-    size = (val.spec.input_size, val.spec.input_size)
     shares: dict[str, float] = {}
     for weights in [None, *args.trunks]:
-        spec = TrunkSpec(
-            seed=args.seed,
-            input_size=size,
-            weights=None if weights is None else str(weights),
-            bn_images=min(4096, len(train)),
-        )
-        trunk = make_network(spec, iter(train.rgb)).trunk
+        trunk = frozen_trunk(weights, train, val.spec.input_size, args.seed)
         name = "random" if weights is None else str(weights)
         shares[name] = trunk_paint_share(trunk, val)
         print(f"{name}: paint share {shares[name]}", flush=True)

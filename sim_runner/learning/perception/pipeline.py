@@ -141,19 +141,29 @@ def start_from(net: PerceptionNet, path: Path, kinds: tuple[str, ...]) -> bool:
     return True
 
 
-def _frozen_trunks(trunk_path: Path, train: FrameSet, opts: PretrainOptions) -> dict[str, Any]:
-    """The random and the learned trunk as the training pipeline makes its frozen trunk
-    (training.features.make_network: seeded, the learned one loaded from trunk_path,
-    BatchNorm statistics re-estimated on train frames)."""
+def frozen_trunk(
+    weights: Path | str | None, train: FrameSet, input_size: int, seed: int = 0
+) -> torch.nn.Module:
+    """A trunk as the training pipeline freezes it (training.features.make_network: seeded,
+    weights loaded when given, BatchNorm statistics re-estimated on train's frames)."""
     from sim_runner.learning.training.features import TrunkSpec, make_network
 
-    size = (opts.train.input_size, opts.train.input_size)
-    bn = min(4096, len(train))
-    nets = {}
-    for name, weights in (("random", None), ("learned", str(trunk_path))):
-        spec = TrunkSpec(seed=opts.config.seed, input_size=size, weights=weights, bn_images=bn)
-        nets[name] = make_network(spec, iter(train.rgb)).trunk
-    return nets
+    spec = TrunkSpec(
+        seed=seed,
+        input_size=(input_size, input_size),
+        weights=None if weights is None else str(weights),
+        bn_images=min(4096, len(train)),
+    )
+    return make_network(spec, iter(train.rgb)).trunk
+
+
+def _frozen_trunks(trunk_path: Path, train: FrameSet, opts: PretrainOptions) -> dict[str, Any]:
+    """The random and the learned trunk, each as the training pipeline freezes it."""
+    size, seed = opts.train.input_size, opts.config.seed
+    return {
+        name: frozen_trunk(weights, train, size, seed)
+        for name, weights in (("random", None), ("learned", trunk_path))
+    }
 
 
 def compare_paint(
