@@ -10,6 +10,7 @@ must answer False instead of raising.
 from __future__ import annotations
 
 import asyncio
+import re
 import socket
 import threading
 import time
@@ -74,9 +75,29 @@ def silent(conn: socket.socket) -> None:
     _read_head(conn)
 
 
+def _read_request(conn: socket.socket) -> None:
+    """Reads one whole request, head and body (by its Content-Length)."""
+    data = b""
+    while b"\r\n\r\n" not in data:
+        chunk = conn.recv(65536)
+        if not chunk:
+            return
+        data += chunk
+    head, _, body = data.partition(b"\r\n\r\n")
+    found = re.search(rb"(?im)^content-length:\s*(\d+)", head)
+    missing = (int(found.group(1)) if found else 0) - len(body)
+    while missing > 0:
+        chunk = conn.recv(65536)
+        if not chunk:
+            return
+        missing -= len(chunk)
+
+
 def hangs_up(conn: socket.socket) -> None:
-    """Reads the request, then closes the connection without a word."""
-    _read_head(conn)
+    """Reads the whole request, then closes the connection without a word. Reading the body
+    first matters: a socket closed with unread bytes sends a reset, not an end, and the client
+    would see a reset (ReadError) or an end (RemoteProtocolError) by the timing."""
+    _read_request(conn)
     conn.close()
 
 
