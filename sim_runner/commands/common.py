@@ -186,7 +186,10 @@ def add_scene_options(parser: argparse.ArgumentParser) -> None:
         help="the houses' looks (classic: each room type has its own walls and floor, "
         "each furniture kind its own colours; contents: walls, floors and furniture colours "
         "from pools shared by every type, so rooms are told by their furniture and furniture by "
-        "its shape and texture; the same houses, furniture footprints and episodes)",
+        "its shape and texture; the same houses, furniture footprints and episodes; spare: the "
+        "contents world's looks in other houses, where a room's type does not promise its "
+        "target: some bedrooms are studies, some bathrooms have no toilet, some living rooms no "
+        "couch)",
     )
     habitat.add_argument(
         "--category-table",

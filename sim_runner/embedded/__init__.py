@@ -2,9 +2,10 @@
 
 It is the default simulator where habitat-sim is absent; nothing here needs torch. The
 raycaster is sim_runner.embedded.render.render (not re-exported here: the name would shadow
-the module). The houses come in two worlds (WORLDS, sim_runner.embedded.looks): "classic",
-the default, where each room type has its own paint, and "contents", where rooms are told by
-their furniture and furniture by its shape and texture.
+the module). The houses come in three worlds (WORLDS, sim_runner.embedded.looks): "classic",
+the default, where each room type has its own paint; "contents", where rooms are told by their
+furniture and furniture by its shape and texture; and "spare", the contents world's looks with
+rooms whose type does not promise their target (sim_runner.embedded.spare).
 """
 
 from sim_runner.embedded.generate import generate_house

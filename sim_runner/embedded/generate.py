@@ -25,6 +25,7 @@ from sim_runner.embedded.house import (
 )
 from sim_runner.embedded.layout import Layout, Rect, shared_wall
 from sim_runner.embedded.looks import (
+    CONTENTS_WORLDS,
     DEFAULT_WORLD,
     ContentsLooks,
     LookNoise,
@@ -33,6 +34,7 @@ from sim_runner.embedded.looks import (
     hsv,
     room_look,
 )
+from sim_runner.embedded.spare import SpareFurnisher
 
 
 def generate_house(
@@ -53,6 +55,8 @@ def generate_house(
     whatever the room's type, builds each piece from its kind's parts and textures, and draws
     every kind's colours from one shared pool (sim_runner.embedded.looks). The cells every
     piece occupies, so the navigable space and the episodes, are the same in both worlds.
+    "spare" has the contents world's looks, and some rooms do not hold their type's target
+    (sim_runner.embedded.furnish.Furnisher: spare rooms), so its houses are other houses.
     look_noise applies to the classic world only.
 
     Tries successive attempts of the same seed until one passes every check (a layout with
@@ -66,10 +70,12 @@ def generate_house(
     for attempt in range(200):
         rng = np.random.default_rng([seed, attempt])
         looks = LookNoise(look_noise, np.random.default_rng([seed, attempt, 1]))
-        contents = None
-        if world == "contents":  # its looks from a stream of their own: the same cells
+        contents = spare = None
+        if world in CONTENTS_WORLDS:  # its looks from a stream of their own: the same cells
             contents = ContentsLooks(np.random.default_rng([seed, attempt, 2]))
-        house = _attempt(seed, rng, resolution_m, looks, contents)
+        if world == "spare":  # which rooms are spare, from a stream of its own
+            spare = np.random.default_rng([seed, attempt, 3])
+        house = _attempt(seed, rng, resolution_m, looks, contents, spare)
         if house is not None:
             return house
     raise RuntimeError(f"no valid house for seed {seed} in 200 attempts")
@@ -81,9 +87,11 @@ def _attempt(
     res: float,
     looks: LookNoise,
     contents: ContentsLooks | None = None,
+    spare: np.random.Generator | None = None,
 ) -> House | None:
     """One try at a house; None when it fails a check. contents: the contents world's looks
-    (the classic looks are drawn all the same, so that the layout's draws do not change)."""
+    (the classic looks are drawn all the same, so that the layout's draws do not change);
+    spare: the spare world's stream of spare rooms (Furnisher)."""
     layout = Layout(rng, res)
     hubs = layout.public_wing()
     if not hubs:
@@ -127,8 +135,12 @@ def _attempt(
         _carve(house, layout, rects, a, b, kind == "open")
 
     if contents is not None:
-        house.world = "contents"
-    if not Furnisher(house, rects, rng, contents).furnish():
+        house.world = "contents" if spare is None else "spare"
+    if spare is None:
+        furnisher = Furnisher(house, rects, rng, contents)
+    else:
+        furnisher = SpareFurnisher(house, rects, rng, contents, spare)
+    if not furnisher.furnish():
         return None
     if not _connected(house):
         return None

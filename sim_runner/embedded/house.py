@@ -23,7 +23,15 @@ from client.grid import OccupancyGrid
 from client.vocabulary import CATEGORIES
 from sim_runner.embedded.furniture_shapes import detail_parts
 from sim_runner.embedded.layout import Rect
-from sim_runner.embedded.looks import DEFAULT_WORLD, RGB, RoomLook, house_tints, kind_rgb, room_look
+from sim_runner.embedded.looks import (
+    CONTENTS_WORLDS,
+    DEFAULT_WORLD,
+    RGB,
+    RoomLook,
+    house_tints,
+    kind_rgb,
+    room_look,
+)
 
 ROOM_TYPES = ("bedroom", "bathroom", "kitchen", "dining", "living", "hallway")
 WALL_HEIGHT_M = 2.5
@@ -73,7 +81,8 @@ KIND_HEIGHT_M = {
 class Room:
     """A rectangular room. bbox_rc = (row0, col0, row1, col1) half-open cells of its floor;
     bbox_xy = (x0, y0, x1, y1) metres. tag refines the kind: "entry", "master", "ensuite",
-    "powder", "eat-in" or ""."""
+    "powder", "eat-in", a spare room's "study", "wet room" or "lounge" (the spare world:
+    sim_runner.embedded.spare) or ""."""
 
     index: int
     kind: str
@@ -304,7 +313,7 @@ class House:
         rooms = self.room[r0:r1, c0:c1]
         room = int(np.bincount(rooms[rooms >= 0]).argmax()) if (rooms >= 0).any() else -1
         parts = [((r0, c0, r1, c1), height, SURFACE_MAIN)]
-        if self.world == "contents":
+        if self.world in CONTENTS_WORLDS:
             pieces = detail_parts(kind, Rect(c0, r0, c1, r1), facing, res)
             parts = [((p.y0, p.x0, p.y1, p.x1), h, surface) for p, h, surface in pieces]
         for cells, h, surface in parts:

@@ -1,12 +1,13 @@
 """Looks of the embedded houses: wall colour families, floor patterns, furniture colours.
 
-Two worlds (WORLDS) differ in their looks. In the classic world each room type has a wall
+The worlds (WORLDS) differ in their looks. In the classic world each room type has a wall
 colour family (tinted once per house by house_tints, jittered per room by room_look) and a
 floor pattern (FLOOR_PATTERNS: planks, tiles, checker, carpet), held in a RoomLook, and each
 furniture kind (KINDS) has a main and an accent colour family (KIND_LOOK). In the contents
 world (ContentsLooks) walls and floors come from one pool per house whatever the room's type,
 and each kind's colours from one pool of materials shared by every kind: a room is told by its
-furniture, and a piece of furniture by its shape and texture. Colours are RGB in 0-1, made from
+furniture, and a piece of furniture by its shape and texture; the spare world looks the same
+and furnishes its rooms with less certainty. Colours are RGB in 0-1, made from
 HSV with the hue in degrees (hsv). Nothing here knows about grids.
 """
 
@@ -18,8 +19,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 #: The worlds of the embedded houses; "classic" is the default (see the module's docstring).
-WORLDS = ("classic", "contents")
+#: "spare" has the contents world's looks, and a room's type does not promise its target
+#: (sim_runner.embedded.furnish: studies, bathrooms whose toilet is elsewhere, living rooms
+#: without a couch).
+WORLDS = ("classic", "contents", "spare")
 DEFAULT_WORLD = "classic"
+#: The worlds with the contents world's looks (ContentsLooks, textured furniture parts).
+CONTENTS_WORLDS = ("contents", "spare")
 
 #: Floor patterns, by the id in RoomLook.floor_pattern_id.
 FLOOR_PATTERNS = ("planks", "tiles", "checker", "carpet")

@@ -33,6 +33,7 @@ from sim_runner.embedded.house import (
     WALL_HEIGHT_M,
     House,
 )
+from sim_runner.embedded.looks import CONTENTS_WORLDS
 from sim_runner.embedded.textures import FALLBACK_RGB, TEXELS, FurnitureTextures, floor_texture
 from sim_runner.nav_env import Observation, SimCamera
 
@@ -125,7 +126,7 @@ def _tables(house: House) -> _Tables:
         base_floor=base_frame + 3,
         period_x=np.array([p[0] for p in periods], np.float32),
         period_y=np.array([p[1] for p in periods], np.float32),
-        textures=FurnitureTextures(house.objects) if house.world == "contents" else None,
+        textures=FurnitureTextures(house.objects) if house.world in CONTENTS_WORLDS else None,
     )
     house.render_cache = tables
     return tables

@@ -35,7 +35,13 @@ import numpy as np
 
 from client.vocabulary import CATEGORIES
 from sim_runner.embedded.house import ROOM_TYPES, SURFACE_FLOOR, House, HouseObject
-from sim_runner.embedded.looks import ContentsLooks, house_tints, kind_rgb, room_look
+from sim_runner.embedded.looks import (
+    CONTENTS_WORLDS,
+    ContentsLooks,
+    house_tints,
+    kind_rgb,
+    room_look,
+)
 
 WORLD_CONTROLS: tuple[str, ...] = ("paint-swap", "recolour-target")
 #: eval --world-control's help.
@@ -113,7 +119,7 @@ def repaint(house: House) -> House:
     """The house with other walls and floors, furniture untouched: paint_swap in the classic
     world; in the contents world new wall and floor pools (ContentsLooks, from the control's
     own stream), each room taking one of each at random as generation does."""
-    if house.world != "contents":
+    if house.world not in CONTENTS_WORLDS:
         return paint_swap(house)
     seed = 0 if house.seed is None else int(house.seed)
     looks = ContentsLooks(np.random.default_rng([seed, _PAINT_STREAM, 2]))
