@@ -1,7 +1,7 @@
-"""Benchmark the two worlds of the embedded houses: render time, and contact sheets to look at.
+"""Benchmark the worlds of the embedded houses: render time, and contact sheets to look at.
 
     python benchmarks/bench_worlds.py [--houses 6] [--poses 30] [--repeats 11]
-        [--json benchmarks/results/worlds.json] [--pictures benchmarks/results]
+        [--json benchmarks/results/worlds.json] [--pictures benchmarks/results] [--spare-only]
 
 Render time: the same val houses (seeds) and the same random poses in the classic and the
 contents world (the same cells, so the same poses are free in both), the colour image made
@@ -11,7 +11,9 @@ per frame of each world and the ratio contents / classic.
 
 With --pictures: worlds-classic.png and worlds-contents.png, six views per room type (rows) at
 the same poses in both worlds, and kinds-classic.png and kinds-contents.png, two views of each
-furniture kind at the same poses (the kind written in the corner).
+furniture kind at the same poses (the kind written in the corner); and spare-rooms.png, six
+views each of the spare world's bedrooms, studies, bathrooms, wet rooms, living rooms and
+lounges (its houses are other houses, so it is not timed beside the two).
 """
 
 from __future__ import annotations
@@ -25,11 +27,23 @@ from pathlib import Path
 
 import numpy as np
 
-from sim_runner.embedded import ROOM_TYPES, WORLDS, EmbeddedEnv, generate_house, split_seeds
+from sim_runner.embedded import ROOM_TYPES, EmbeddedEnv, generate_house, split_seeds
 from sim_runner.embedded.looks import KINDS
 from sim_runner.embedded.render import render, render_surfaces
 from sim_runner.machine import cpu_name
 from sim_runner.nav_env import SimCamera
+
+#: The worlds whose furniture stands on the same cells, so the same poses serve both.
+WORLDS = ("classic", "contents")
+#: The spare world's contact sheet: (room kind, tag) rows, each room labelled by its tag.
+SPARE_ROWS = (
+    ("bedroom", ""),
+    ("bedroom", "study"),
+    ("bathroom", ""),
+    ("bathroom", "wet room"),
+    ("living", ""),
+    ("living", "lounge"),
+)
 
 
 def render_times(houses: int, poses: int, repeats: int, size: int) -> dict[str, float]:
@@ -80,11 +94,11 @@ def _pieces(objects: np.ndarray) -> float:
     return float((counts >= 30).sum() + min(share, 1.0 - share))
 
 
-def _val_houses(size: int) -> Iterator[tuple[EmbeddedEnv, SimCamera, int]]:
+def _val_houses(size: int, world: str = "classic") -> Iterator[tuple[EmbeddedEnv, SimCamera, int]]:
     """(env with the house loaded, its square camera, the house's seed) of each val house in
     turn, for the pose searches below."""
     cam = SimCamera(width=size, height=size)
-    env = EmbeddedEnv(camera=cam, cache_houses=1)
+    env = EmbeddedEnv(camera=cam, cache_houses=1, world=world)
     for scene in env.scenes("val"):
         env.load(scene)
         yield env, cam, env.scene_seed(scene)
@@ -109,6 +123,28 @@ def room_poses(per_type: int, size: int) -> list[tuple[int, str, tuple[float, fl
         if all(len(v) >= per_type for v in found.values()):
             break
     return [(s, t, pose) for t in ROOM_TYPES for s, pose in found[t]]
+
+
+def spare_poses(per_row: int, size: int) -> list[tuple[int, str, tuple[float, float, float]]]:
+    """(seed, row label, pose) of spare-world views, per_row for each of SPARE_ROWS, chosen as
+    room_poses chooses them (a regular room's label is its kind, a spare room's its tag)."""
+    rows = {row: [] for row in SPARE_ROWS}
+    rng = np.random.default_rng(9)
+    for env, cam, seed in _val_houses(size, "spare"):
+        house = env.house
+        for _ in range(40):
+            x, y = env.sample_navigable(rng)
+            room = house.rooms[int(house.room[house.world_to_cell(x, y)])]
+            tag = room.tag if room.tag in ("study", "wet room", "lounge") else ""
+            found = rows.get((room.kind, tag))
+            if found is None or len(found) >= per_row or any(s == seed for s, _ in found):
+                continue
+            headings = rng.uniform(-math.pi, math.pi, 8)
+            shown = [_pieces(render_surfaces(house, x, y, h, cam)[1]) for h in headings]
+            found.append((seed, (x, y, float(headings[int(np.argmax(shown))]))))
+        if all(len(v) >= per_row for v in rows.values()):
+            break
+    return [(s, tag or kind, pose) for (kind, tag), found in rows.items() for s, pose in found]
 
 
 def kind_poses(per_kind: int, size: int) -> list[tuple[int, str, tuple[float, float, float]]]:
@@ -158,10 +194,20 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=11, help="passes; each world keeps its best")
     parser.add_argument("--json", type=Path, default=Path("benchmarks/results/worlds.json"))
     parser.add_argument("--pictures", type=Path, default=None, help="folder for the PNGs")
+    parser.add_argument(
+        "--spare-only",
+        action="store_true",
+        help="only the spare world's contact sheet (no timing, no other pictures)",
+    )
     args = parser.parse_args()
+    if args.spare_only and args.pictures is None:
+        parser.error("--spare-only needs --pictures")
 
-    times = [render_times(args.houses, args.poses, args.repeats, s) for s in (96, 128)]
-    print("| size | classic ms/frame | contents ms/frame | contents / classic |\n|---|---|---|---|")
+    sizes = () if args.spare_only else (96, 128)
+    times = [render_times(args.houses, args.poses, args.repeats, s) for s in sizes]
+    if times:
+        print("| size | classic ms/frame | contents ms/frame | contents / classic |")
+        print("|---|---|---|---|")
     for t in times:
         print(
             f"| {t['size']} | {t['classic_ms']:.2f} | {t['contents_ms']:.2f} | {t['ratio']:.2f} |"
@@ -169,11 +215,15 @@ def main() -> None:
     result = {"cpu": cpu_name(), "config": {**vars(args), "json": str(args.json)}, "render": times}
     if args.pictures is not None:
         args.pictures.mkdir(parents=True, exist_ok=True)
-        rooms, kinds = room_poses(6, 128), kind_poses(2, 128)
-        for world in WORLDS:
-            contact_sheet(rooms, world, 6, 128, args.pictures / f"worlds-{world}.png")
-            contact_sheet(kinds, world, 8, 128, args.pictures / f"kinds-{world}.png")
-        result["pictures"] = [f"{n}-{w}.png" for n in ("worlds", "kinds") for w in WORLDS]
+        result["pictures"] = []
+        if not args.spare_only:
+            rooms, kinds = room_poses(6, 128), kind_poses(2, 128)
+            for world in WORLDS:
+                contact_sheet(rooms, world, 6, 128, args.pictures / f"worlds-{world}.png")
+                contact_sheet(kinds, world, 8, 128, args.pictures / f"kinds-{world}.png")
+            result["pictures"] = [f"{n}-{w}.png" for n in ("worlds", "kinds") for w in WORLDS]
+        contact_sheet(spare_poses(6, 128), "spare", 6, 128, args.pictures / "spare-rooms.png")
+        result["pictures"].append("spare-rooms.png")
         result["config"]["pictures"] = str(args.pictures)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2) + "\n")
