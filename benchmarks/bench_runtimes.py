@@ -9,7 +9,9 @@ pass kept and the spread printed.
 Agreement: the shipped model on panoramas rendered fresh from val houses (a seed the shipped
 runtime panoramas did not use, so the INT8 calibration images are not among them): the largest
 value difference from fp32 torch, and the share of (panorama, class) pairs with the same best of
-12 directions; then what ``auto`` chooses here, and why.
+12 directions (the old value-level bar, 0.02 and 97%, reported, no longer deciding); then
+``auto``'s decision check on the shipped situations (the same decision, the ranking kept), what
+it chooses here, and why.
 
     python benchmarks/bench_runtimes.py [--sizes 96 128 224] [--panoramas 48] [--seconds 2]
         [--passes 3] [--json benchmarks/results/runtimes.json]
@@ -112,10 +114,18 @@ def main() -> None:
         ]
         print(f"| {side} | " + " | ".join(spread) + " |")
     print(f"\nAgreement with fp32 torch, shipped model, {len(fresh)} fresh val panoramas:")
-    print("| runtime | max abs diff | same best direction | passes |")
+    print("| runtime | max abs diff | same best direction | passes the value bar |")
     print("|---|---|---|---|")
     for name, a in agree.items():
         print(f"| {name} | {a['max_abs_diff']:.4f} | {a['best_agreement']:.1%} | {a['passes']} |")
+    print(f"\nDecisions against fp32 on the {selection.situations} shipped situations:")
+    print("| runtime | same decision | ranking kept | navigation here | passes |")
+    print("|---|---|---|---|---|")
+    for c in selection.candidates:
+        if c.decisions is not None:
+            d = c.decisions
+            line = f"| {c.name} | {d.same_decision:.0%} | {d.ranking:.0%} | {c.navigation} |"
+            print(f"{line} {c.passed} |")
     print(f"\nauto: {selection.reason} ({selection.seconds:.1f} s)")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     result = {

@@ -53,8 +53,8 @@ def load_runtime(
 ) -> LoadedModel:
     """The checkpoint (``service.model.loading.load_network``'s rules) on the runtime named.
 
-    runtime is one of ``names.RUNTIME_CHOICES``: a runtime, or "auto", the fastest that agrees
-    with fp32 on this CPU (:func:`~service.inference.runtimes.choice.choose_runtime`). Raises
+    runtime is one of ``names.RUNTIME_CHOICES``: a runtime, or "auto", the fastest that decides
+    as fp32 does on this CPU (:func:`~service.inference.runtimes.choice.choose_runtime`). Raises
     ``CheckpointError`` (a ValueError) for an unusable checkpoint and
     ``RuntimeUnavailableError`` for a runtime not installed.
     """

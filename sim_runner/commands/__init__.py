@@ -43,6 +43,7 @@ COMMANDS: dict[str, str] = {
     "probe": "sim_runner.commands.probe",
     "videos": "sim_runner.commands.videos",
     "runtime-panoramas": "sim_runner.commands.runtime_panoramas",
+    "runtime-situations": "sim_runner.commands.runtime_situations",
     "semantic-checks": "sim_runner.commands.semantic_checks",
     "train-trunk": "sim_runner.commands.train_trunk",
 }

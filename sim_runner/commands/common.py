@@ -24,7 +24,7 @@ from sim_runner.simulators import SIMULATORS, SimOptions
 
 RUNTIME_HELP = (
     "model runtime of a spawned server (auto: VLV_RUNTIME if set, else the server measures "
-    "the runtimes at start-up and serves the fastest that agrees with fp32)"
+    "the runtimes at start-up and serves the fastest that decides as fp32)"
 )
 SERVER_HELP = (
     "URL of a running server (default: spawn one); a server with API keys on takes the key from "

@@ -1,7 +1,8 @@
 """Commands no other test runs, each once on tiny inputs, their output read back by the code
 that consumes it: `episodes` by `eval --episodes-file`, `calibrate`'s stop distances by the
-server's reader, `runtime-panoramas` by the server's runtime check, `probe`'s JSON by its
-statistics. In-process (sim_runner.commands.main), against the session's real server."""
+server's reader, `runtime-panoramas` by the server's runtime check, `runtime-situations` by
+the decision check, `probe`'s JSON by its statistics. In-process (sim_runner.commands.main),
+against the session's real server."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import numpy as np
 import pytest
 
 from service.inference.runtimes.agreement import load_panoramas
+from service.inference.runtimes.decisions import decision_agreement, load_situations
 from service.policy.calibration import read_stop_distances, served_stop_distances
 from sim_runner.commands import main
 from sim_runner.episodes import load_episodes
@@ -60,6 +62,22 @@ def test_runtime_panoramas_load_in_the_servers_check(tmp_path: Path) -> None:
     panoramas = load_panoramas(out)
     assert panoramas.shape[0] == 3 and panoramas.shape[-3:] == (32, 32, 3)
     assert panoramas.dtype == np.uint8 and panoramas.std() > 0  # rendered, not blank
+
+
+def test_runtime_situations_replay_in_the_servers_decision_check(tmp_path: Path) -> None:
+    out = tmp_path / "situations.npz"
+    argv = ["runtime-situations", "--split", "val", "--episodes", "2", "--max-calls", "2"]
+    assert main([*argv, "--resolution", "32", "--out", str(out)]) == 0
+    situations = load_situations(out)
+    assert len(situations.episodes) == 2 and 2 <= situations.count <= 4
+    assert situations.panoramas.shape[1:] == (12, 32, 32, 3) and situations.panoramas.std() > 0
+    assert all(
+        e.calls[0].panorama >= 0 and e.calls[0].grid is not None for e in situations.episodes
+    )
+    classes = ("bed", "chair", "couch", "dining_table", "toilet")
+    ref = np.random.default_rng(0).uniform(size=(len(situations.panoramas), 12, len(classes)))
+    same = decision_agreement(situations, classes, ref, ref)
+    assert same.situations == situations.count and same.same_decision == 1.0
 
 
 def test_probe_writes_its_statistics(tmp_path: Path) -> None:

@@ -70,12 +70,14 @@ def test_start_up_logs_each_step_until_ready(tmp_path: Path) -> None:
     chose = first("runtime auto chose")
     ready = first("model ready in")
     assert loading < network < measuring < chose < ready
-    # Every candidate is named with its result: not tried (and why), or its agreement with
-    # fp32 and its speed, each before the choice.
+    # Every candidate is named with its result: not tried (and why), or its decisions against
+    # fp32's and its speed, each before the choice.
     for name in ("torch", "onnx", "bf16", "int8"):
         if f"; {name} not tried: " in lines[measuring]:
             continue
-        checked = first_match(lines, rf"runtime auto: {name}: (agrees|disagrees) with fp32 on \d+ ")
+        checked = first_match(
+            lines, rf"runtime auto: {name}: (decides|does not decide) as fp32 in \d+ situations"
+        )
         timed = first_match(lines, rf"runtime auto: {name}: \d+ images/s")
         assert measuring < checked < timed < chose, name
 

@@ -1,10 +1,12 @@
-"""Does a runtime score as fp32 does? Agreement on a fixed set of panoramas.
+"""Does a runtime score as fp32 does? Value-level agreement, and the runtime panoramas.
 
-A runtime that computes in lower precision (bf16, INT8) serves only if, on the panoramas that
-ship beside the default model (12 views each, rendered from validation houses), its values
-f(I, c) = max over actions of Q stay within ``VALUE_TOLERANCE`` of fp32 torch's on every view
-and class, and it picks the same best of the 12 directions for at least ``BEST_AGREEMENT`` of
-the (panorama, class) pairs: the heap of directions, and so the robot's next goal, is unchanged.
+The figures here compare a runtime's values f(I, c) = max over actions of Q with fp32 torch's:
+the largest difference over every view and class, and the share of (panorama, class) pairs whose
+best of the 12 directions is fp32's. They no longer decide whether a runtime serves (the
+decision check does: :mod:`.decisions`); ``auto`` and the runtime benchmark report them beside
+it. ``VALUE_TOLERANCE`` and ``BEST_AGREEMENT`` are the old bar, kept for the benchmark's
+tables. The panoramas that ship beside the default model (12 views each, rendered from
+validation houses) calibrate INT8's activation ranges.
 """
 
 from __future__ import annotations

@@ -39,7 +39,7 @@ def choose_runtime(
 ) -> RuntimeChoice:
     """The runtime ``name`` asks for, started on model: one of ``names.RUNTIME_CHOICES``.
 
-    ``auto`` measures the runtimes this CPU runs and serves the fastest that agrees with fp32
+    ``auto`` measures the runtimes this CPU runs and serves the fastest that decides as fp32
     (:func:`~service.inference.runtimes.auto.select_runtime`, logged); any other name builds
     that runtime (:func:`~service.inference.runtimes.build.make_runtime`, whose errors it
     raises). Either way the runtime has run one warm-up pass, so the first request pays no

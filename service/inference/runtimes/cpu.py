@@ -34,10 +34,24 @@ class CpuInfo:
     def vnni(self) -> bool:
         return any(f in self.flags for f in VNNI_FLAGS)
 
+    @property
+    def kind(self) -> str:
+        """What the runtimes' speed and numerics depend on, as one name: "amx" (AMX tiles),
+        "avx512-vnni-bf16", "avx512-vnni", "avx512", "avx2" or "other". Navigation records
+        (:mod:`.navigation`) are kept per kind."""
+        if "amx_bf16" in self.flags or "amx_int8" in self.flags:
+            return "amx"
+        if "avx512f" in self.flags:
+            if self.vnni and self.native_bf16:
+                return "avx512-vnni-bf16"
+            return "avx512-vnni" if self.vnni else "avx512"
+        return "avx2" if "avx2" in self.flags else "other"
+
     def summary(self) -> dict[str, object]:
-        """JSON-able: name, the reported flags it has, and the two verdicts."""
+        """JSON-able: name, kind, the reported flags it has, and the two verdicts."""
         return {
             "name": self.name,
+            "kind": self.kind,
             "flags": [f for f in REPORTED_FLAGS if f in self.flags],
             "native_bf16": self.native_bf16,
             "vnni": self.vnni,

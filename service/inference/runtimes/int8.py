@@ -8,8 +8,8 @@ format (QLinearConv). The first convolution and the head (the 3x3 conv and the t
 connected layers) stay fp32: they cost little and carry the most error. Where the CPU lacks
 VNNI, weights use 7 bits (``reduce_range``) so the 8-bit products cannot saturate.
 
-Whether INT8 is close enough to serve is the agreement check's call
-(:mod:`service.inference.runtimes.agreement`): ``auto`` serves it only if it passes.
+Whether INT8 is close enough to serve is the decision check's call
+(:mod:`service.inference.runtimes.decisions`): ``auto`` serves it only if it passes.
 """
 
 from __future__ import annotations

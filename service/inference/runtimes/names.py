@@ -12,7 +12,7 @@ from typing import Literal, get_args
 #: runtimes are listed most exact first: fp32 torch (the reference), fp32 ONNX Runtime, bf16
 #: torch, INT8 ONNX Runtime; of two near-equally fast ones, auto serves the earlier.
 RuntimeName = Literal["auto", "torch", "onnx", "bf16", "int8"]
-#: Measure the runtimes this CPU runs at start-up and serve the fastest that agrees with fp32.
+#: Measure the runtimes this CPU runs at start-up and serve the fastest that decides as fp32.
 AUTO = "auto"
 #: Every value ``VLV_RUNTIME`` takes, "auto" first.
 RUNTIME_CHOICES: tuple[str, ...] = get_args(RuntimeName)

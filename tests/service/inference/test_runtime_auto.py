@@ -1,4 +1,4 @@
-"""The bf16 and INT8 runtimes, the agreement check and ``VLV_RUNTIME=auto``."""
+"""The bf16 and INT8 runtimes, the decision check and ``VLV_RUNTIME=auto``."""
 
 from __future__ import annotations
 
@@ -23,10 +23,12 @@ from service.inference.runtimes.agreement import (
 )
 from service.inference.runtimes.build import make_runtime
 from service.inference.runtimes.cpu import CpuInfo, parse_cpuinfo
+from service.inference.runtimes.decisions import DecisionAgreement, Situations, load_situations
 from service.inference.runtimes.int8 import RANGE_PANORAMAS, Int8Runtime, quantize
+from service.inference.runtimes.navigation import NavigationRecord
 from service.inference.runtimes.onnx_cpu import export_onnx
 from service.inference.runtimes.torch_cpu import Bf16Runtime
-from service.model import untrained_model, values
+from service.model import untrained_model
 from service.model.preprocess import preprocess
 
 SMALL = (64, 64)
@@ -47,6 +49,24 @@ def small():
 @pytest.fixture(scope="module")
 def panoramas() -> np.ndarray:
     return load_panoramas()
+
+
+@pytest.fixture(scope="module")
+def situations() -> Situations:
+    whole = load_situations()
+    # A few sessions keep the test quick: the first four, with their panoramas renumbered.
+    return _first_sessions(whole, 4)
+
+
+def _first_sessions(whole: Situations, count: int) -> Situations:
+    episodes = whole.episodes[:count]
+    used = sorted({c.panorama for e in episodes for c in e.calls if c.panorama >= 0})
+    index = {old: new for new, old in enumerate(used)}
+    renumbered = tuple(
+        replace(e, calls=tuple(replace(c, panorama=index.get(c.panorama, -1)) for c in e.calls))
+        for e in episodes
+    )
+    return Situations(whole.panoramas[used], renumbered, whole.source)
 
 
 def _images(panoramas: np.ndarray, count: int) -> np.ndarray:
@@ -130,22 +150,39 @@ def test_int8_runtime_scores_near_fp32(small, panoramas):
     assert runtime.predict(x[:0]).shape == (0, 5, 3)
 
 
-def test_choose_takes_the_fastest_that_passes_and_prefers_exact_on_near_ties():
+def _decisions(same: float, ranking: float = 1.0) -> DecisionAgreement:
+    return DecisionAgreement(
+        situations=40, same_decision=same, ranking=ranking, relative_change_p95=0.1
+    )
+
+
+def test_choose_takes_the_fastest_that_decides_as_fp32_and_prefers_exact_on_near_ties():
     ok = Agreement(panoramas=4, max_abs_diff=0.0, best_agreement=1.0)
-    bad = Agreement(panoramas=4, max_abs_diff=0.3, best_agreement=0.6)
+    off = Agreement(panoramas=4, max_abs_diff=0.3, best_agreement=0.6)
     candidates = [
-        auto.Candidate("torch", 100.0, ok),
-        auto.Candidate("onnx", 130.0, ok),
+        auto.Candidate("torch", 100.0, ok, decisions=_decisions(1.0)),
+        auto.Candidate("onnx", 130.0, ok, decisions=_decisions(1.0)),
         auto.Candidate("bf16", skipped="emulated on this CPU"),
-        auto.Candidate("int8", 300.0, bad),
+        auto.Candidate("int8", 300.0, off, decisions=_decisions(0.90, 0.7)),
     ]
     name, reason = auto._choose(candidates)
     assert name == "onnx"
-    assert "int8 300 img/s but disagrees (max diff 0.300, same best direction 60%)" in reason
+    assert "int8 300 img/s but decides otherwise (same decision 90%, ranking kept 70%)" in reason
     assert "bf16 not tried (emulated on this CPU)" in reason
     candidates[0] = replace(candidates[0], images_per_s=126.0)  # within 5% of onnx: torch serves
     name, reason = auto._choose(candidates)
     assert name == "torch" and "near the fastest, more exact" in reason
+    # Values far from fp32's do not matter where the decisions are fp32's: int8 serves.
+    candidates[3] = replace(candidates[3], decisions=_decisions(0.96, 0.95))
+    name, reason = auto._choose(candidates)
+    assert name == "int8" and "navigation not validated on this CPU kind" in reason
+    # ... unless its recorded navigation check failed on this CPU kind.
+    assert not replace(candidates[3], navigation="failed").passed
+    # Below either share it does not serve.
+    assert not replace(candidates[3], decisions=_decisions(0.94, 1.0)).passed
+    assert not replace(candidates[3], decisions=_decisions(1.0, 0.94)).passed
+    # Without situations only the exact runtimes serve.
+    assert auto.Candidate("onnx", 1.0).passed and not auto.Candidate("bf16", 1.0).passed
 
 
 class NoisyRuntime:
@@ -162,33 +199,35 @@ class NoisyRuntime:
         return q + rng.uniform(-self.noise, self.noise, q.shape).astype(np.float32)
 
 
-def test_the_check_stops_at_the_first_chunk_that_exceeds_the_tolerance(small, panoramas):
+def test_the_check_scores_the_situations_against_the_torch_reference(small, situations):
     model, metadata = small
     torch_rt = make_runtime("torch", model, metadata)
-    checker = auto._Checker(panoramas[RANGE_PANORAMAS:], metadata)
+    checker = auto._Checker(situations, metadata)
     with pytest.raises(RuntimeError, match="torch reference must be checked first"):
         checker.check(NoisyRuntime(torch_rt, noise=0.0))
-    reference = checker.check(torch_rt)
-    assert reference.max_abs_diff == 0.0 and reference.panoramas == len(panoramas) - 8
+    values_check, reference = checker.check(torch_rt)
+    assert values_check.max_abs_diff == 0.0 and values_check.panoramas == len(situations.panoramas)
+    assert reference.same_decision == 1.0 and reference.situations == situations.count
     noisy = NoisyRuntime(torch_rt, noise=1.0)
-    failed = checker.check(noisy)
-    assert not failed.passes() and failed.panoramas == auto.CHUNK and noisy.calls == 1
-    quiet = NoisyRuntime(torch_rt, noise=1e-4)
-    passed = checker.check(quiet)
-    assert passed.passes() and 0 < passed.max_abs_diff < 1e-3
-    assert quiet.calls == -(-reference.panoramas // auto.CHUNK)
-    assert passed.panoramas == reference.panoramas
-    one_step = NoisyRuntime(torch_rt, noise=1e-4)
-    assert checker.check(one_step, steps=1).panoramas == auto.CHUNK and one_step.calls == 1
+    values_noisy, decisions_noisy = checker.check(noisy)
+    assert values_noisy.max_abs_diff > 0.5 and not decisions_noisy.passes()
+    assert noisy.calls == -(-len(situations.panoramas) // auto.CHUNK)
+    quiet = NoisyRuntime(torch_rt, noise=1e-7)
+    values_quiet, decisions_quiet = checker.check(quiet)
+    assert decisions_quiet.passes() and 0 < values_quiet.max_abs_diff < 1e-6
 
 
-def test_select_runtime_serves_a_runtime_that_agrees(small, panoramas, monkeypatch):
+def test_select_runtime_serves_a_runtime_that_decides_as_fp32(
+    small, panoramas, situations, monkeypatch
+):
     model, metadata = small
     # Claim native bf16, so that every runtime is tried (on a CPU without it bf16 is emulated,
     # slow but correct).
     amx = parse_cpuinfo(CPUINFO)
     monkeypatch.setattr(auto, "cpu_info", lambda: amx)
-    runtime, selection = auto.select_runtime(model, metadata, panoramas=panoramas, timing_s=0.05)
+    runtime, selection = auto.select_runtime(
+        model, metadata, panoramas=panoramas, situations=situations, timing_s=0.05
+    )
     report = selection.to_dict()
     names = [c["name"] for c in report["candidates"]]
     assert names == ["torch", "onnx", "bf16", "int8"]
@@ -197,20 +236,40 @@ def test_select_runtime_serves_a_runtime_that_agrees(small, panoramas, monkeypat
     assert chosen["passed"] and runtime.name == selection.chosen
     fastest_passing = max(c["images_per_s"] for c in report["candidates"] if c["passed"])
     assert chosen["images_per_s"] * auto.TIE_MARGIN >= fastest_passing
-    assert report["tolerance"] == {"max_abs_diff": 0.02, "best_agreement": 0.97}
+    acceptance = report["acceptance"]
+    assert acceptance["same_decision"] == 0.95 and acceptance["ranking"] == 0.95
+    assert acceptance["relative_tolerance"] == 0.25
+    assert acceptance["situations"] == situations.count > 10
     assert selection.chosen in selection.reason
-    x = preprocess(list(panoramas[-1]), SMALL, metadata.mean, metadata.std)
-    ref = values(make_runtime("torch", model, metadata).predict(x))
-    assert np.abs(values(runtime.predict(x)) - ref).max() <= 0.02
+    assert chosen["decisions"]["same_decision"] >= 0.95 and chosen["decisions"]["ranking"] >= 0.95
+    assert all(c["navigation"] == "not validated" for c in report["candidates"])
+    assert report["cpu"]["kind"] == "amx"
 
 
-def test_without_panoramas_only_fp32_runtimes_compete(small, monkeypatch, tmp_path):
+def test_without_situations_only_fp32_runtimes_compete(small, monkeypatch, tmp_path):
     model, metadata = small
-    monkeypatch.setattr(auto, "DEFAULT_PANORAMAS", tmp_path / "absent.npz")
+    monkeypatch.setattr(auto, "DEFAULT_SITUATIONS", tmp_path / "absent.npz")
     runtime, selection = auto.select_runtime(model, metadata, timing_s=0.05)
     skipped = {c.name: c.skipped for c in selection.candidates}
-    assert skipped["int8"] == "no runtime panoramas to check it on"
-    assert runtime.name in ("torch", "onnx")
+    assert skipped["int8"] == "no decision situations to check it on"
+    assert runtime.name in ("torch", "onnx") and selection.situations == 0
+
+
+def test_a_runtime_whose_navigation_check_failed_here_is_not_tried(small, situations, monkeypatch):
+    model, metadata = small
+    amx = parse_cpuinfo(CPUINFO)
+    monkeypatch.setattr(auto, "cpu_info", lambda: amx)
+    lost = NavigationRecord("bf16", "amx", "Xeon", 200, -0.03, (-0.06, -0.002), "eval ...")
+    elsewhere = NavigationRecord("int8", "avx2", "EPYC", 200, -0.05, (-0.08, -0.02))
+    _, selection = auto.select_runtime(
+        model, metadata, situations=situations, records=[lost, elsewhere], timing_s=0.05
+    )
+    by_name = {c.name: c for c in selection.candidates}
+    assert by_name["bf16"].navigation == "failed" and not by_name["bf16"].passed
+    assert "its navigation check failed on this CPU kind (SPL -0.030" in by_name["bf16"].skipped
+    assert by_name["int8"].navigation == "not validated"  # its record is of another CPU kind
+    assert by_name["int8"].skipped is None and by_name["int8"].decisions is not None
+    assert selection.chosen != "bf16"
 
 
 def test_v1_model_reports_the_auto_selection():
