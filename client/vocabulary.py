@@ -12,6 +12,9 @@
   of directions each node of the topological graph scores.
 - ``STOP_SCORE_THRESHOLD``: detections of the target count for Policy Stop above this score
   (the server's stop rule and the harness's calibration of stop distances both use it).
+- ``METHOD_LAMBDAS``: the scoring presets a session is created with (``method``), as the
+  weights (value, detection, spatial) of a direction's score; the two baselines weigh the
+  value by zero, so a robot running one need not have its panoramas scored.
 
 The robot, the server and the evaluation harness all import these from here (the client
 package, which each of them has), so none of them reaches into another's code for them.
@@ -38,6 +41,13 @@ DIRECTION_STEP_RAD = 2.0 * math.pi / DIRECTIONS
 
 #: Detections count for Policy Stop above this score.
 STOP_SCORE_THRESHOLD = 0.75
+
+#: The methods of the paper as presets: (value, detection, spatial) weights of f_comb.
+METHOD_LAMBDAS: dict[str, tuple[float, float, float]] = {
+    "vlv": (1.0, 1.0, 1.0),
+    "detection_seeker": (0.0, 1.0, 1.0),
+    "topological_exploration": (0.0, 0.0, 1.0),
+}
 
 
 def is_category_name(name: object) -> bool:

@@ -32,7 +32,7 @@ from client.mapping import (
     MapperConfig,
     OccupancyMapper,
 )
-from client.vocabulary import DIRECTIONS, FORWARD_STEP_M, TURN_RAD
+from client.vocabulary import DIRECTIONS, FORWARD_STEP_M, METHOD_LAMBDAS, TURN_RAD
 from service.planning import segment_is_traversible, traversible_mask
 from sim_runner.detector import GroundTruthDetector, ModuleDetector
 from sim_runner.episode_log import EpisodeLog
@@ -80,6 +80,11 @@ class AgentConfig:
     # Where /v1/value is asked under a control (the untrained control's server); None: the
     # server the sessions run on.
     value_server: str | None = None
+    # A method that weighs the value by zero (the two baselines) sends 12 zero values instead
+    # of its images, so the server runs no model for it: its decisions are the same either
+    # way. True: it sends the images all the same (the server scores them for nothing but the
+    # live view's thumbnails). The watched episode (view_episode) always sends its images.
+    images_for_baselines: bool = False
 
 
 class EpisodeOver(Exception):
@@ -279,8 +284,11 @@ class EpisodeController:
         return changed
 
     def panorama(self, images: list[np.ndarray] | None) -> dict[str, Any]:
-        """next_goal's panorama: the images, or under a value control its 12 values."""
+        """next_goal's panorama: the images; under a value control its 12 values; for a
+        method that weighs the value by zero, 12 zeros (AgentConfig.images_for_baselines)."""
         control = self.cfg.value_control
+        if images is not None and control is None and self.value_unused():
+            return {"values": [0.0] * DIRECTIONS}
         if images is None or control is None:
             return {"images": images}
         t0 = time.perf_counter()
@@ -288,6 +296,14 @@ class EpisodeController:
         self.log.add_time("http_value", t0)
         values = control_values(control, result, self.episode.category, self.control_rng)
         return {"values": values.tolist()}
+
+    def value_unused(self) -> bool:
+        """Whether this episode's sessions weigh the value by zero and need no images scored."""
+        cfg = self.cfg
+        if cfg.images_for_baselines or cfg.view_episode == self.episode.episode_id:
+            return False
+        preset = cfg.preset or cfg.method
+        return preset in METHOD_LAMBDAS and METHOD_LAMBDAS[preset][0] == 0.0
 
     def scan(self) -> tuple[list[np.ndarray], list[list[Detection]]]:
         """12 images at heading + i * 30 degrees (turning left), back to the start heading."""

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from client.vocabulary import DIRECTION_STEP_RAD, DIRECTIONS
+from client.vocabulary import METHOD_LAMBDAS as VOCABULARY_LAMBDAS
 
 
 @dataclass(frozen=True)
@@ -37,12 +38,8 @@ class ScoreWeights:
     spatial_horizon_m: float = 10.0  # max(10 - d, 0) is zero beyond this
 
 
-#: The seed's methods (S2.4 item 1) as lambda presets.
-METHOD_LAMBDAS: dict[str, tuple[float, float, float]] = {
-    "vlv": (1.0, 1.0, 1.0),
-    "detection_seeker": (0.0, 1.0, 1.0),
-    "topological_exploration": (0.0, 0.0, 1.0),
-}
+#: The seed's methods (S2.4 item 1) as lambda presets: the shared vocabulary's.
+METHOD_LAMBDAS: dict[str, tuple[float, float, float]] = VOCABULARY_LAMBDAS
 
 
 class TopologicalGraph:

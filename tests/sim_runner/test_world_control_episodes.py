@@ -4,7 +4,9 @@ Detection Seeker and Topological Exploration score with detections (from the sem
 and the map (from depth), never with colour, so under ``paint-swap`` and ``recolour-target``
 they take the same actions, step for step, as in the plain houses, while the frames they were
 shown differ. The agent runs against the server in this process (an untrained network: these
-methods give the value no weight).
+methods give the value no weight), sending its images (``images_for_baselines``) so that what
+differs reaches the server. And these methods act the same, step for step, whether their
+images are scored or they send 12 zero values instead, which is what the agent does by default.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from client import Client
 from client.vocabulary import DIRECTIONS
 from service.app import create_app
 from service.config import Settings
-from sim_runner.agent import AgentConfig
+from sim_runner.agent import AgentConfig, EpisodeController
 from sim_runner.embedded import EmbeddedEnv
 from sim_runner.episodes import generate_episodes, start_state
 from sim_runner.nav_env import SimCamera
@@ -56,7 +58,7 @@ def episodes():
 def test_geometry_methods_act_the_same_under_a_world_control(
     client: Client, episodes, method: str, control: str, looks: str
 ) -> None:
-    config = AgentConfig(method=method, max_steps=MAX_STEPS)
+    config = AgentConfig(method=method, max_steps=MAX_STEPS, images_for_baselines=True)
     plain = EpisodeRunner(EmbeddedEnv(camera=CAM, world=looks), client, config)
     world = EpisodeRunner(
         EmbeddedEnv(camera=CAM, world=looks, world_control=control), client, config
@@ -80,3 +82,35 @@ def test_geometry_methods_act_the_same_under_a_world_control(
             target = [o for o in world.env.house.objects if o.category == episode.category]
             plain_rgb = {o.id: o.rgb for o in plain.env.house.objects}
             assert target and all(o.rgb != plain_rgb[o.id] for o in target)
+
+
+@pytest.mark.parametrize("method", ["detection_seeker", "topological_exploration"])
+def test_a_method_that_weighs_no_value_acts_the_same_without_its_images_scored(
+    client: Client, episodes, method: str
+) -> None:
+    scored = AgentConfig(method=method, max_steps=MAX_STEPS, images_for_baselines=True)
+    unscored = AgentConfig(method=method, max_steps=MAX_STEPS)
+    with_images = EpisodeRunner(EmbeddedEnv(camera=CAM), client, scored)
+    with_zeros = EpisodeRunner(EmbeddedEnv(camera=CAM), client, unscored)
+    for episode in episodes:
+        a, b = with_images.run(episode), with_zeros.run(episode)
+        assert len(a.actions) > DIRECTIONS and a.actions == b.actions
+        assert a.path_xy == b.path_xy and a.goals_xy == b.goals_xy
+        # The server ran its model for the images; for the zeros its model phase only reads
+        # the 12 numbers (microseconds, against a forward pass per panorama).
+        assert b.timings_s.get("model", 0.0) < 0.01 * a.timings_s["model"]
+
+
+def test_vlv_still_sends_its_images() -> None:
+    episode = generate_episodes(EmbeddedEnv(camera=CAM), "val", 1, seed=3)[0]
+
+    class Probe:
+        cfg = AgentConfig(method="vlv")
+
+    for method, unused in [("vlv", False), ("detection_seeker", True), ("vlv+shuffled", False)]:
+        probe = Probe()
+        probe.cfg = AgentConfig(method=method)
+        probe.episode = episode
+        assert EpisodeController.value_unused(probe) is unused, method  # type: ignore[arg-type]
+    probe.cfg = AgentConfig(method="detection_seeker", view_episode=episode.episode_id)
+    assert not EpisodeController.value_unused(probe)  # type: ignore[arg-type]
