@@ -201,8 +201,9 @@ class ModelInfo(BaseModel):
     runtime: str
     runtime_selection: dict | None = Field(
         None,
-        description="with VLV_RUNTIME=auto: the runtime chosen and why, each candidate's "
-        "images/s and agreement with fp32, and the CPU; null where a runtime was named",
+        description="with VLV_RUNTIME=auto: the runtime chosen and why, the acceptance bars, "
+        "each candidate's images/s, decisions against fp32's on the recorded situations, value "
+        "agreement and navigation verdict, and the CPU; null where a runtime was named",
     )
     metadata: dict = Field(description="everything the checkpoint records")
     stop_distances: dict[str, dict[str, float]] = Field(
