@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -102,15 +103,18 @@ def test_a_method_that_weighs_no_value_acts_the_same_without_its_images_scored(
 
 
 def test_vlv_still_sends_its_images() -> None:
-    episode = generate_episodes(EmbeddedEnv(camera=CAM), "val", 1, seed=3)[0]
-
-    class Probe:
-        cfg = AgentConfig(method="vlv")
-
-    for method, unused in [("vlv", False), ("detection_seeker", True), ("vlv+shuffled", False)]:
-        probe = Probe()
-        probe.cfg = AgentConfig(method=method)
-        probe.episode = episode
-        assert EpisodeController.value_unused(probe) is unused, method  # type: ignore[arg-type]
-    probe.cfg = AgentConfig(method="detection_seeker", view_episode=episode.episode_id)
-    assert not EpisodeController.value_unused(probe)  # type: ignore[arg-type]
+    # value_unused reads only the config and the episode's id: a stand-in for the controller.
+    episode = SimpleNamespace(episode_id="val-00000")
+    cases = [
+        (AgentConfig(method="vlv"), False),
+        (AgentConfig(method="detection_seeker"), True),
+        (AgentConfig(method="topological_exploration"), True),
+        # eval's labels under a world control name the server preset separately
+        (AgentConfig(method="detection_seeker@paint-swap", preset="detection_seeker"), True),
+        (AgentConfig(method="vlv+shuffled", value_control="shuffled"), False),
+        (AgentConfig(method="detection_seeker", images_for_baselines=True), False),
+        (AgentConfig(method="detection_seeker", view_episode="val-00000"), False),
+    ]
+    for cfg, unused in cases:
+        probe = SimpleNamespace(cfg=cfg, episode=episode)
+        assert EpisodeController.value_unused(probe) is unused, cfg  # type: ignore[arg-type]

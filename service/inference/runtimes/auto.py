@@ -61,6 +61,7 @@ from service.inference.runtimes.navigation import (
     DEFAULT_RECORDS,
     NavigationFileError,
     NavigationRecord,
+    Verdict,
     load_records,
     verdict,
 )
@@ -92,7 +93,7 @@ class Candidate:
     agreement: Agreement | None = None
     skipped: str | None = None
     decisions: DecisionAgreement | None = None
-    navigation: str = "not validated"
+    navigation: Verdict = "not validated"
     navigation_record: NavigationRecord | None = None
 
     @property
@@ -236,7 +237,7 @@ def select_runtime(
 def _not_tried(
     names: list[tuple[str, str | None]],
     checked: bool,
-    navigation: dict[str, tuple[str, NavigationRecord | None]],
+    navigation: dict[str, tuple[Verdict, NavigationRecord | None]],
     has_ranges: bool,
 ) -> dict[str, str]:
     """Why each runtime auto will not try is not tried: not on this machine (names), no

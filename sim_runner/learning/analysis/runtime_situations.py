@@ -13,6 +13,7 @@ client that keeps every ``next_goal`` call it makes and the config of every sess
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -124,7 +125,7 @@ def record_situations(
                     if panorama is not None:
                         index = len(panoramas)
                         panoramas.append(panorama)
-                    kept.append(Call(call.pose, index, call.detections, call.grid, call.feedback))
+                    kept.append(dataclasses.replace(call, panorama=index))
                 recorded.append(RecordedEpisode(config_from_record(config), tuple(kept)))
     if not panoramas:
         raise RuntimeError("the episodes made no next_goal call with a panorama")
