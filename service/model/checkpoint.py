@@ -33,7 +33,9 @@ FORMAT_VERSION = 1
 ARCHITECTURE = "qnet-resnet18"
 #: The same network with the object head (QNetwork(object_head=True)).
 ARCHITECTURE_OBJECTS = "qnet-resnet18-objects"
-ARCHITECTURES = (ARCHITECTURE, ARCHITECTURE_OBJECTS)
+#: The network whose Q is its best cell's score (QNetwork(cell_head=True)).
+ARCHITECTURE_CELLS = "qnet-resnet18-cells"
+ARCHITECTURES = (ARCHITECTURE, ARCHITECTURE_OBJECTS, ARCHITECTURE_CELLS)
 # The model shipped with the package (made by `python -m sim_runner train`, see its MODEL_CARD).
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "default" / "vlv-qnet.pt"
 
@@ -160,6 +162,8 @@ def check_compatible(model: QNetwork, metadata: ModelMetadata) -> None:
 
 def architecture_of(model: QNetwork) -> str:
     """The metadata's name of model's architecture."""
+    if model.cell_head:
+        return ARCHITECTURE_CELLS
     return ARCHITECTURE_OBJECTS if model.object_head else ARCHITECTURE
 
 
@@ -171,6 +175,7 @@ def network_for(metadata: ModelMetadata) -> QNetwork:
         metadata.input_size,
         metadata.classes,
         object_head=metadata.architecture == ARCHITECTURE_OBJECTS,
+        cell_head=metadata.architecture == ARCHITECTURE_CELLS,
     )
 
 

@@ -10,6 +10,12 @@ pretraining, ``train-trunk``) and adds a learned weight per class, action and ce
 chance to Q. The class's head then has a direct path from "a bed is there, left of centre" to
 "turn left is worth more for bed", which the FC layers would otherwise have to find among
 everything else the features hold (wall paint included).
+
+With ``cell_head`` the layers after the trunk are per cell instead: two 1x1 convs score every
+cell of the stride-32 grid for each class and action, a learned offset per class, action and
+cell adds where the cell lies, and Q is the largest cell's score. One cell that shows a bed can
+then carry the bed head's value on its own, as the kind head's chance of a bed does, instead of
+being one small part of a fully connected layer's input (the default head's).
 """
 
 from __future__ import annotations
@@ -31,6 +37,8 @@ IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
 
 HEAD_CHANNELS = 64
+#: The cell head's hidden channels (per cell, a 1x1 conv).
+CELL_CHANNELS = 128
 
 ArrayT = TypeVar("ArrayT", np.ndarray, torch.Tensor)
 
@@ -52,6 +60,7 @@ class QNetwork(nn.Module):
         input_size: tuple[int, int] = (128, 128),
         classes: Sequence[str] = CLASSES,
         object_head: bool = False,
+        cell_head: bool = False,
     ) -> None:
         super().__init__()
         h, w = (int(v) for v in input_size)
@@ -69,10 +78,21 @@ class QNetwork(nn.Module):
         # image features are, which a global pool would throw away.
         self.feature_size = self.trunk.output_size(self.input_size)  # (h/32, w/32), rounded up
         fh, fw = self.feature_size
-        self.conv = nn.Conv2d(TRUNK_CHANNELS, HEAD_CHANNELS, kernel_size=3, padding=1)
-        self.fc1 = nn.Linear(HEAD_CHANNELS * fh * fw, 512)
-        self.fc2 = nn.Linear(512, 256)
-        self.fc3 = nn.Linear(256, self.num_classes * self.num_actions)
+        if object_head and cell_head:
+            raise ValueError("a Q-network has the object head or the cell head, not both")
+        ca = self.num_classes * self.num_actions
+        self.cell1: nn.Conv2d | None = None
+        self.cell2: nn.Conv2d | None = None
+        self.cell_offset: nn.Parameter | None = None
+        if cell_head:
+            self.cell1 = nn.Conv2d(TRUNK_CHANNELS, CELL_CHANNELS, kernel_size=1)
+            self.cell2 = nn.Conv2d(CELL_CHANNELS, ca, kernel_size=1)
+            self.cell_offset = nn.Parameter(torch.zeros(self.num_classes, self.num_actions, fh, fw))
+        else:
+            self.conv = nn.Conv2d(TRUNK_CHANNELS, HEAD_CHANNELS, kernel_size=3, padding=1)
+            self.fc1 = nn.Linear(HEAD_CHANNELS * fh * fw, 512)
+            self.fc2 = nn.Linear(512, 256)
+            self.fc3 = nn.Linear(256, ca)
         # Made after the layers above, so a seed gives those the same weights either way.
         self.kinds: nn.Conv2d | None = None
         self.object_q: nn.Parameter | None = None
@@ -85,6 +105,11 @@ class QNetwork(nn.Module):
     def object_head(self) -> bool:
         """Whether Q also reads the trunk's per-cell object chances (see the module doc)."""
         return self.kinds is not None
+
+    @property
+    def cell_head(self) -> bool:
+        """Whether Q is the best cell's score (see the module doc), not the FC layers'."""
+        return self.cell1 is not None
 
     def set_kind_head(self, weight: torch.Tensor, bias: torch.Tensor) -> None:
         """Give the object head its per-cell kind logits: weight (C, 512) or (C, 512, 1, 1) and
@@ -112,6 +137,10 @@ class QNetwork(nn.Module):
 
         Training on cached trunk features (a frozen trunk) runs only this part.
         """
+        if self.cell1 is not None and self.cell2 is not None and self.cell_offset is not None:
+            cells = self.cell2(torch.relu(self.cell1(features)))  # (B, C * 3, h/32, w/32)
+            cells = cells.unflatten(1, (self.num_classes, self.num_actions)) + self.cell_offset
+            return cells.flatten(3).amax(dim=-1)  # (B, C, 3): the best cell's score
         x = torch.relu(self.conv(features))  # (B, 64, h/32, w/32)
         x = x.flatten(1)  # (B, 64 * h/32 * w/32)
         x = torch.relu(self.fc1(x))  # (B, 512)

@@ -112,6 +112,13 @@ def _add_learning_options(p: argparse.ArgumentParser) -> None:
         help="the network also reads the trunk's per-cell chance of each class's object (the "
         "kind head that --trunk-weights, a train-trunk file, carries)",
     )
+    learning.add_argument(
+        "--cell-head",
+        action="store_true",
+        help="the network scores each cell of the trunk's grid and takes the best cell's score, "
+        "so that one cell showing the object can carry the value (default: fully connected "
+        "layers over the whole grid)",
+    )
     learning.add_argument("--bn-images", type=int, default=4096, help="frames for BN statistics")
     learning.add_argument("--inverse-epochs", type=int, default=10, help="inverse model epochs")
     learning.add_argument(
@@ -175,6 +182,8 @@ def train_options(args: argparse.Namespace) -> TrainOptions:
 
     if args.supervision != "vlv" and args.returns != "double_dqn":
         raise SystemExit("error: --returns is for Q-learning; --supervision strong regresses")
+    if args.object_head and args.cell_head:
+        raise SystemExit("error: --object-head and --cell-head are two heads; choose one")
     if args.object_head:
         _check_kind_head(args.trunk_weights)
     return options_from(TrainOptions, args)

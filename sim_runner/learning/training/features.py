@@ -43,7 +43,8 @@ class TrunkSpec:
     file, or None for the seeded initialisation; bn_images: frames used to re-estimate the
     BatchNorm statistics (0 keeps them as loaded); object_head: the network also reads the
     trunk's per-cell chances of each class's object (QNetwork's object head), whose kind head
-    weights must then come in the trunk file (``train-trunk`` writes them).
+    weights must then come in the trunk file (``train-trunk`` writes them); cell_head: Q is the
+    best cell's score (QNetwork's cell head) instead of the fully connected layers'.
     """
 
     seed: int = 0
@@ -51,6 +52,7 @@ class TrunkSpec:
     weights: str | None = None
     bn_images: int = 4096
     object_head: bool = False
+    cell_head: bool = False
 
 
 def make_network(
@@ -61,7 +63,12 @@ def make_network(
     (H, W, 3) RGB images, any size)."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(spec.seed)
-        net = QNetwork(tuple(spec.input_size), classes, object_head=spec.object_head)
+        net = QNetwork(
+            tuple(spec.input_size),
+            classes,
+            object_head=spec.object_head,
+            cell_head=spec.cell_head,
+        )
     if spec.object_head and not spec.weights:
         raise ValueError("an object head needs a trunk file with a kind head (train-trunk's)")
     if spec.weights:  # a train-trunk file or torchvision's ResNet-18 state dict
@@ -88,7 +95,9 @@ def trained_metadata(net: QNetwork, training: dict[str, Any]) -> ModelMetadata:
 
 def save_half(path: Path, net: QNetwork, metadata: ModelMetadata) -> Path:
     """save_checkpoint with float16 weights (half the size; loading casts back to float32)."""
-    half = QNetwork(net.input_size, net.classes, object_head=net.object_head)
+    half = QNetwork(
+        net.input_size, net.classes, object_head=net.object_head, cell_head=net.cell_head
+    )
     half.load_state_dict(net.state_dict())
     half.half()
     return save_checkpoint(path, half, metadata)

@@ -93,6 +93,7 @@ class TrainOptions:
     resume: bool
     semantic_checks: int = 0
     returns: str = "double_dqn"
+    cell_head: bool = False
 
 
 def bn_frames(tours: Any, limit: int, stride: int = 7) -> Iterator[np.ndarray]:
@@ -267,6 +268,7 @@ def _trunk_and_features(run: _Run) -> _Inputs:
         weights=str(options.trunk_weights) if options.trunk_weights else None,
         bn_images=options.bn_images,
         object_head=options.object_head,
+        cell_head=options.cell_head,
     )
     classes = {d.classes for d in (tours, videos) if d is not None}
     if len(classes) > 1:
