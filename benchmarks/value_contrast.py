@@ -20,6 +20,10 @@ and class, over the steps:
 
     python benchmarks/value_contrast.py --world spare --tours runs/contrast-tours \\
         runs/train-a/vlv-qnet.pt runs/train-b/vlv-qnet.pt --out benchmarks/results/x
+    # the training houses' own tours, on train's cached features, 4,000 steps of them
+    python benchmarks/value_contrast.py --tours data/tours --sample 4000 \\
+        --features data/work/features-tours-FINGERPRINT.npy \\
+        runs/train-a/vlv-qnet.pt --out runs/contrast-train
 """
 
 from __future__ import annotations
@@ -45,6 +49,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--tours", type=Path, required=True, help="tours folder (made if absent)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--gamma", type=float, default=0.99, help="the true values' discount")
+    parser.add_argument(
+        "--features",
+        type=Path,
+        default=None,
+        help="cached trunk features of these tours to use for every model (train's "
+        "features-tours-*.npy in its --work folder: its full-precision trunk, of which a "
+        "checkpoint keeps a float16 copy); default: each model's own, made in the tours folder",
+    )
+    parser.add_argument(
+        "--sample", type=int, default=0, help="measure this many random steps (default all)"
+    )
     parser.add_argument("--out", type=Path, required=True, help="JSON, CSV and plot go here")
     args = parser.parse_args(argv)
 
@@ -67,15 +82,22 @@ def main(argv: list[str] | None = None) -> int:
         )
     tours = load_tours(args.tours)
     classes = manifest_classes(tours.manifest)
-    truth = np.power(args.gamma, np.asarray(tours.geodesic_view, np.float64) / 0.25)
-    visible = np.asarray(tours.visible)
+    steps = len(tours.action)
+    picked = np.arange(steps)
+    if 0 < args.sample < steps:
+        picked = np.sort(np.random.default_rng(0).choice(steps, args.sample, replace=False))
+    truth = np.power(args.gamma, np.asarray(tours.geodesic_view, np.float64)[picked] / 0.25)
+    visible = np.asarray(tours.visible)[picked]
     rows: list[dict[str, Any]] = []
     for ck in args.checkpoints:
         net, meta = load_checkpoint(ck)
         net.eval()
-        # Models on one frozen trunk share its features (named by the trunk's fingerprint).
-        feats = extract_features(net, tours, args.tours / f"features-{trunk_fingerprint(net)}.npy")
-        values = _values(net, feats, torch)
+        # Models on one frozen trunk share its features (named as train names its cache).
+        cache = args.tours / f"features-tours-{trunk_fingerprint(net)}.npy"
+        feats = _given(args.features, steps) if args.features else None
+        if feats is None:
+            feats = extract_features(net, tours, cache)
+        values = _values(net, feats[picked], torch)
         names = meta.classes
         for c, name in enumerate(classes):
             if name in names:
@@ -87,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     report = {
         "command": "python benchmarks/value_contrast.py " + " ".join(argv or _argv()),
         "cpu": cpu_name(),
-        "tours": {"split": args.split, "houses": args.houses, "steps": len(tours.action)},
+        "tours": {"folder": str(args.tours), "steps": steps, "measured": len(picked)},
         "rows": rows,
     }
     (args.out / "value-contrast.json").write_text(json.dumps(report, indent=2) + "\n")
@@ -109,6 +131,14 @@ def _argv() -> list[str]:
     import sys
 
     return sys.argv[1:]
+
+
+def _given(path: Path, steps: int) -> np.ndarray:
+    """The features file at path, memory-mapped; SystemExit unless it has a row per step."""
+    feats = np.load(path, mmap_mode="r")
+    if feats.ndim != 5 or len(feats) != steps:
+        raise SystemExit(f"error: {path} holds {feats.shape}, not ({steps}, views, 512, h, w)")
+    return feats
 
 
 def _values(net: Any, feats: np.ndarray, torch: Any) -> np.ndarray:
