@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     from sim_runner.learning.tours.data import load_tours, manifest_classes
     from sim_runner.learning.tours.walker import generate_tours
     from sim_runner.learning.training.features import extract_features, trunk_fingerprint
+    from sim_runner.learning.training.qlearning import discount_value
     from sim_runner.machine import cpu_name
 
     torch.set_num_threads(args.threads)
@@ -86,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     picked = np.arange(steps)
     if 0 < args.sample < steps:
         picked = np.sort(np.random.default_rng(0).choice(steps, args.sample, replace=False))
-    truth = np.power(args.gamma, np.asarray(tours.geodesic_view, np.float64)[picked] / 0.25)
+    truth = discount_value(np.asarray(tours.geodesic_view)[picked], args.gamma, dtype=np.float64)
     visible = np.asarray(tours.visible)[picked]
     rows: list[dict[str, Any]] = []
     for ck in args.checkpoints:
@@ -103,11 +105,12 @@ def main(argv: list[str] | None = None) -> int:
             if name in names:
                 rows.append(
                     {"model": ck.parent.name, "class": name}
-                    | _measures(values[..., names.index(name)], values, truth, visible, c, names)
+                    | _measures(values[..., names.index(name)], values, truth, visible, c)
                 )
     args.out.mkdir(parents=True, exist_ok=True)
     report = {
-        "command": "python benchmarks/value_contrast.py " + " ".join(argv or _argv()),
+        "command": "python benchmarks/value_contrast.py "
+        + " ".join(sys.argv[1:] if argv is None else argv),
         "cpu": cpu_name(),
         "tours": {"folder": str(args.tours), "steps": steps, "measured": len(picked)},
         "rows": rows,
@@ -127,12 +130,6 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _argv() -> list[str]:
-    import sys
-
-    return sys.argv[1:]
-
-
 def _given(path: Path, steps: int) -> np.ndarray:
     """The features file at path, memory-mapped; SystemExit unless it has a row per step."""
     feats = np.load(path, mmap_mode="r")
@@ -148,7 +145,7 @@ def _values(net: Any, feats: np.ndarray, torch: Any) -> np.ndarray:
     with torch.inference_mode():
         for i in range(0, n, 256):
             f = torch.from_numpy(np.asarray(feats[i : i + 256], np.float32)).flatten(0, 1)
-            out[i : i + 256] = net.head(f).amax(-1).reshape(-1, v, net.num_classes).numpy()
+            out[i : i + 256] = net.values(net.head(f)).reshape(-1, v, net.num_classes).numpy()
     return out
 
 
@@ -158,12 +155,13 @@ def _measures(
     truth: np.ndarray,
     visible: np.ndarray,
     c: int,
-    names: tuple[str, ...],
 ) -> dict[str, Any]:
     """The rank, best and contrast measures of one class (own: (N, V) its values)."""
+    from sim_runner.learning.analysis.value_map import spearman
+
     t = truth[..., c]
     varied = np.ptp(t, axis=1) > 1e-6
-    ranks = [_spearman(own[i], t[i]) for i in np.where(varied)[0]]
+    ranks = [spearman(own[i], t[i]) for i in np.where(varied)[0]]
     best = np.isclose(t[np.arange(len(t)), own.argmax(1)], t.max(1))[varied]
     share = visible[..., c]
     small, none = (share >= SMALL[0]) & (share <= SMALL[1]), share == 0
@@ -174,7 +172,7 @@ def _measures(
         return float(np.mean([a[i][small[i]].mean() - a[i][none[i]].mean() for i in places]))
 
     return {
-        "rank": float(np.mean(ranks)),
+        "rank": float(np.nanmean(ranks)),  # nan where the model's views tie
         "best": float(best.mean()),
         "contrast": diff(own),
         "true_contrast": diff(t),
@@ -182,25 +180,6 @@ def _measures(
         "places": len(places),
         "steps": int(varied.sum()),
     }
-
-
-def _ranks(x: np.ndarray) -> np.ndarray:
-    """Ranks of x, ties given their mean rank."""
-    order = np.argsort(x, kind="stable")
-    r = np.empty(len(x))
-    r[order] = np.arange(len(x), dtype=float)
-    for value in np.unique(x):
-        tied = x == value
-        r[tied] = r[tied].mean()
-    return r
-
-
-def _spearman(a: np.ndarray, b: np.ndarray) -> float:
-    """Spearman's rank correlation of a and b (b not constant; 0 where a is)."""
-    ra, rb = _ranks(np.asarray(a)), _ranks(np.asarray(b))
-    ra, rb = ra - ra.mean(), rb - rb.mean()
-    den = float(np.sqrt((ra**2).sum() * (rb**2).sum()))
-    return float((ra * rb).sum() / den) if den > 0 else 0.0
 
 
 def _plot(rows: list[dict[str, Any]], path: Path) -> None:
