@@ -13,7 +13,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sim_runner.commands.common import option_group
+from sim_runner.commands.common import option_group, positive_int
 from sim_runner.options import options_from
 
 if TYPE_CHECKING:
@@ -34,7 +34,7 @@ REQUIRES = ("torch",)
 #: --supervision: vlv, Q-learning from the videos; strong, the strong-supervision baseline.
 SUPERVISION = ("vlv", "strong")
 #: --returns: the learning targets of vlv supervision (sim_runner.learning.training.qlearning).
-RETURNS = ("double_dqn", "td0", "mc")
+RETURNS = ("double_dqn", "td0", "nstep", "mc")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -130,8 +130,15 @@ def _add_learning_options(p: argparse.ArgumentParser) -> None:
         choices=RETURNS,
         default="double_dqn",
         help="what the head learns from the pseudo-labelled transitions: double_dqn, the "
-        "paper's Q-learning; td0, the value of the tours' own driving, bootstrapped; mc, the "
+        "paper's Q-learning; td0, the value of the tours' own driving, bootstrapped; nstep, "
+        "the same over the tour's next --n-step steps, then bootstrapped; mc, the "
         "discounted return to the class's first reward along the tour (0 where none)",
+    )
+    learning.add_argument(
+        "--n-step",
+        type=positive_int,
+        default=8,
+        help="steps of the tour before --returns nstep bootstraps (1: td0)",
     )
     learning.add_argument(
         "--lr", type=float, default=1e-4, help="Adam learning rate of the Q-network"
@@ -180,6 +187,8 @@ def train_options(args: argparse.Namespace) -> TrainOptions:
     """The TrainOptions of the parsed options (each field is the option of its name)."""
     from sim_runner.learning.training.pipeline import TrainOptions
 
+    if args.returns != "nstep" and args.n_step != 8:
+        raise SystemExit("error: --n-step is for --returns nstep")
     if args.supervision != "vlv" and args.returns != "double_dqn":
         raise SystemExit("error: --returns is for Q-learning; --supervision strong regresses")
     if args.object_head and args.cell_head:

@@ -9,8 +9,9 @@ Stages, each cached in the work folder so a rerun picks up where it stopped:
 2. the inverse model, trained on the active frames' true actions; its held-out accuracy;
 3. pseudo-labels for the tours: actions from the inverse model, rewards from the detector on
    the after-frame, terminal = reward (Table S6's switches replace any of them by the truth);
-4. offline Q-learning of the head (double DQN; ``--returns``: TD(0) or Monte Carlo), or with
-   ``--supervision strong`` a regression on gamma^(d / 0.25) from the labeled maps (a baseline);
+4. offline Q-learning of the head (double DQN; ``--returns``: TD(0), n-step or Monte
+   Carlo), or with ``--supervision strong`` a regression on gamma^(d / 0.25) from the
+   labeled maps (a baseline);
 5. the checkpoint (the whole Q-network, float16 weights), a learning curve, a report;
 6. the checkpoint's semantic checks (``--semantic-checks HOUSES``; training.checks).
 """
@@ -93,6 +94,7 @@ class TrainOptions:
     resume: bool
     semantic_checks: int = 0
     returns: str = "double_dqn"
+    n_step: int = 8
     cell_head: bool = False
 
 

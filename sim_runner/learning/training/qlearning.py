@@ -19,6 +19,8 @@ Modes (``QConfig.mode``):
   (1 - term), V = the mean over actions of the net's output; the loss is on every action
   (a state value, as TD(0) learns).
 - ``mc``: y = the Monte-Carlo return, every action.
+- ``nstep``: TD(0) unrolled over the stream's next ``n_step`` transitions, then one bootstrap
+  from V_target, every action (``sim_runner.learning.training.nstep``; needs ``stream``).
 - ``regress``: y = the given target (strong supervision), every action.
 
 Loss: 0.5 * (Q - y)^2 averaged over the batch and the 5 class heads (and the actions it covers).
@@ -39,9 +41,10 @@ from torch import nn
 from tqdm import tqdm
 
 from sim_runner.learning.formats import config_from_dict, config_to_dict
+from sim_runner.learning.training.nstep import nstep_data
 
-Mode = Literal["double_dqn", "td0", "mc", "regress"]
-MODES: tuple[str, ...] = ("double_dqn", "td0", "mc", "regress")
+Mode = Literal["double_dqn", "td0", "mc", "nstep", "regress"]
+MODES: tuple[str, ...] = ("double_dqn", "td0", "mc", "nstep", "regress")
 TRAINER_FORMAT = "vlv-qtrainer"
 
 
@@ -62,13 +65,15 @@ class QConfig:
     seed: int = 0
     log_every: int = 500
     checkpoint_every: int = 20_000
+    n_step: int = 8  # the nstep mode's window
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError(f"gamma must be in [0, 1], got {self.gamma}")
-        for name in ("batch_size", "steps", "target_sync", "log_every", "checkpoint_every"):
+        names = ("batch_size", "steps", "target_sync", "log_every", "checkpoint_every", "n_step")
+        for name in names:
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.lr <= 0 or self.eps <= 0:
@@ -177,7 +182,7 @@ class QTrainer:
         self.model = model
         self.inputs = inputs
         self.config = config
-        self.data = _tensors(data, config.mode)
+        self.data = _tensors(data, config)
         if len(self.data["before"]) == 0:
             raise ValueError("no transitions to train on")
         rows = int(inputs.shape[0])
@@ -228,6 +233,12 @@ class QTrainer:
                 y = td0_targets(
                     self.target(nxt), d["reward"][batch], d["terminal"][batch], c.gamma, c.clamp
                 )
+            return q_loss(q, y, None), y
+        if c.mode == "nstep":
+            with torch.no_grad():
+                boot = self.target(self._rows(d["boot_after"][batch])).mean(dim=-1)
+                y = d["reward_sum"][batch] + d["boot_scale"][batch] * boot
+                y = y if c.clamp is None else y.clamp(c.clamp[0], c.clamp[1])
             return q_loss(q, y, None), y
         y = d["target"][batch]
         return q_loss(q, y, None), y
@@ -351,7 +362,9 @@ class QTrainer:
         )
 
 
-def _tensors(data: Any, mode: str) -> dict[str, torch.Tensor]:
+def _tensors(data: Any, config: QConfig) -> dict[str, torch.Tensor]:
+    mode = config.mode
+
     def get(name: str, dtype: torch.dtype) -> torch.Tensor:
         value = getattr(data, name, None)
         if value is None and isinstance(data, dict):
@@ -372,6 +385,19 @@ def _tensors(data: Any, mode: str) -> dict[str, torch.Tensor]:
         out["target"] = get("mc_return", torch.float32)
     if mode == "regress":
         out["target"] = get("target", torch.float32)
+    if mode == "nstep":
+        windows = nstep_data(
+            out["before"].numpy(),
+            get("after", torch.int64).numpy(),
+            get("reward", torch.float32).numpy(),
+            get("terminal", torch.float32).numpy(),
+            get("stream", torch.int64).numpy(),
+            config.gamma,
+            config.n_step,
+        )
+        out["boot_after"] = torch.as_tensor(windows.boot_after)
+        out["reward_sum"] = torch.as_tensor(windows.reward_sum)
+        out["boot_scale"] = torch.as_tensor(windows.boot_scale)
     m = len(out["before"])
     source = {"target": "mc_return" if mode == "mc" else "target"}
     for key, value in out.items():

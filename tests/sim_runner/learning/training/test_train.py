@@ -115,19 +115,26 @@ def test_strong_supervision_regresses_the_geodesic_values(
 def test_returns_picks_what_the_head_learns(
     datasets: tuple[Path, Path], trained: Path, tmp_path: Path
 ) -> None:
-    """--returns mc and td0 train on the same transitions with their own targets: the mode is
-    recorded and the heads differ from double DQN's; strong supervision refuses the option."""
+    """--returns mc, td0 and nstep train on the same transitions with their own targets: the
+    mode is recorded and the heads differ from double DQN's and from each other; strong
+    supervision refuses the option, and --n-step belongs to nstep."""
     heads = {"double_dqn": load_checkpoint(trained / "vlv-qnet.pt")[0].state_dict()}
-    for mode in ("mc", "td0"):
+    modes = {"mc": (), "td0": (), "nstep": ("--n-step", "5")}
+    for mode, extra in modes.items():
         out = tmp_path / mode
-        _train(*datasets, out, "--returns", mode)
+        _train(*datasets, out, "--returns", mode, *extra)
         model, meta = load_checkpoint(out / "vlv-qnet.pt")
         assert meta.training["mode"] == mode and meta.training["supervision"] == "vlv"
         heads[mode] = model.state_dict()
-    for mode in ("mc", "td0"):
+    assert meta.training["q_config"]["n_step"] == 5
+    for mode in modes:
         assert not torch.equal(heads[mode]["fc3.weight"], heads["double_dqn"]["fc3.weight"])
+    assert not torch.equal(heads["nstep"]["fc3.weight"], heads["td0"]["fc3.weight"])
+    assert not torch.equal(heads["nstep"]["fc3.weight"], heads["mc"]["fc3.weight"])
     with pytest.raises(SystemExit, match="--returns is for Q-learning"):
         _train(*datasets, tmp_path / "refused", "--supervision", "strong", "--returns", "mc")
+    with pytest.raises(SystemExit, match="--n-step is for --returns nstep"):
+        _train(*datasets, tmp_path / "refused", "--n-step", "4")
 
 
 def test_true_actions_ablation_skips_the_inverse_model(
