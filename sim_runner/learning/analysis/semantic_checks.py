@@ -78,6 +78,8 @@ EFFECTS = (
     "paint_target",
     "paint_others",
     "contents_target",
+    "object_specific_sd",
+    "paint_target_sd",
 )
 
 
@@ -192,7 +194,9 @@ def view_effects(values: np.ndarray, categories: Sequence[str]) -> dict[str, np.
     """Per view (EFFECTS): the target head's change with minus without its object, the mean
     change of the other heads, their difference; the absolute change of the target head when
     the paint is swapped, and the other heads' mean absolute change; the target head's change
-    with the room's contents minus without them."""
+    with the room's contents minus without them. The two ``_sd`` effects are the class-specific
+    and the paint effect with each head's changes in units of that head's standard deviation
+    over these views as they are: comparable between models whose values have other scales."""
     n = len(categories)
     target = np.zeros((n, values.shape[2]), bool)
     target[np.arange(n), [CATEGORIES.index(c) for c in categories]] = True
@@ -200,6 +204,10 @@ def view_effects(values: np.ndarray, categories: Sequence[str]) -> dict[str, np.
     paint = np.abs(values[:, 2] - values[:, 0])
     others = values.shape[2] - 1
     t_obj, o_obj = obj[target], (obj * ~target).sum(axis=1) / others
+    spread = values[:, 0].std(axis=0) if n > 1 else np.ones(values.shape[2])
+    spread = np.where(spread > 0, spread, 1.0)  # a constant head: its changes as they are
+    obj_sd = obj / spread
+    specific_sd = obj_sd[target] - (obj_sd * ~target).sum(axis=1) / others
     return {
         "object_target": t_obj,
         "object_others": o_obj,
@@ -207,6 +215,8 @@ def view_effects(values: np.ndarray, categories: Sequence[str]) -> dict[str, np.
         "paint_target": paint[target],
         "paint_others": (paint * ~target).sum(axis=1) / others,
         "contents_target": (values[:, 0] - values[:, 3])[target],
+        "object_specific_sd": specific_sd,
+        "paint_target_sd": (paint / spread)[target],
     }
 
 
@@ -262,9 +272,17 @@ def verdict(overall: dict[str, Any]) -> str:
     contents = ""
     if "contents_target" in overall:
         contents = f"; contents effect {_fmt(overall['contents_target'])}"
+    spread = ""
+    if "object_specific_sd" in overall:
+        spread = (
+            f"; in each head's spread over these views: class-specific "
+            f"{_fmt(overall['object_specific_sd'])}, paint "
+            f"{_fmt(overall['paint_target_sd'], signed=False)}"
+        )
     return (
         f"object effect {_fmt(overall['object_target'])} (target head minus the others "
-        f"{_fmt(spec)}) vs paint effect {_fmt(paint, signed=False)}{share}{contents}: {reads}"
+        f"{_fmt(spec)}) vs paint effect {_fmt(paint, signed=False)}{share}{contents}{spread}: "
+        f"{reads}"
     )
 
 

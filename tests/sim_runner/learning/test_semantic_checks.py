@@ -162,6 +162,26 @@ def test_a_value_reading_paint_sees_the_paint_not_the_object(views_and_houses) -
     assert "(the class-specific part is 0% of it)" in verdict(overall)
 
 
+def test_the_spread_figures_do_not_change_with_a_heads_scale(views_and_houses) -> None:
+    """A model whose heads read the same things on other scales (one head x 40, another
+    offset) has other raw effects and the same effects in units of each head's spread."""
+    views, values, summary = checks(views_and_houses, object_reader)
+    scale = np.array([40.0, 1.0, 0.2, 3.0, 1.0])
+    rescaled = summarise(views, values * scale + np.array([0, 0.5, 0, 0, 0]), resamples=500)
+    for name in ("object_specific_sd", "paint_target_sd"):
+        assert rescaled["overall"][name]["mean"] == pytest.approx(
+            summary["overall"][name]["mean"], abs=1e-9
+        )
+    raw, same = summary["overall"]["object_specific"], rescaled["overall"]["object_specific"]
+    assert abs(raw["mean"] - same["mean"]) > 1e-3  # the raw effect does move with the scale
+    assert summary["overall"]["object_specific_sd"]["lo"] > 0  # and it still sees the object
+    assert "in each head's spread over these views: class-specific +" in verdict(summary["overall"])
+    # The paint reader's heads move with the paint by a whole spread's share, not by nothing.
+    _, _, paint = checks(views_and_houses, paint_reader)
+    assert paint["overall"]["paint_target_sd"]["lo"] > 0.05
+    assert paint["overall"]["object_specific_sd"]["mean"] == pytest.approx(0.0, abs=1e-9)
+
+
 def test_a_value_reading_the_rooms_contents_drops_when_they_go(views_and_houses) -> None:
     views, values, summary = checks(views_and_houses, contents_reader)
     heads = np.array([CATEGORIES.index(v.category) for v in views])
