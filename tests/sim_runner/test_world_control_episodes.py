@@ -54,7 +54,13 @@ def episodes():
 @pytest.mark.parametrize("method", ["detection_seeker", "topological_exploration"])
 @pytest.mark.parametrize(
     ("control", "looks"),
-    [("paint-swap", "classic"), ("recolour-target", "classic"), ("paint-swap", "contents")],
+    [
+        ("paint-swap", "classic"),
+        ("recolour-target", "classic"),
+        ("paint-swap", "contents"),
+        ("paint-swap", "spare"),
+        ("recolour-target", "spare"),
+    ],
 )
 def test_geometry_methods_act_the_same_under_a_world_control(
     client: Client, episodes, method: str, control: str, looks: str
