@@ -35,6 +35,8 @@ REQUIRES = ("torch",)
 SUPERVISION = ("vlv", "strong")
 #: --returns: the learning targets of vlv supervision (sim_runner.learning.training.qlearning).
 RETURNS = ("double_dqn", "td0", "nstep", "mc")
+#: --n-step's default: the steps of the tour before --returns nstep bootstraps.
+N_STEP = 8
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -137,8 +139,7 @@ def _add_learning_options(p: argparse.ArgumentParser) -> None:
     learning.add_argument(
         "--n-step",
         type=positive_int,
-        default=8,
-        help="steps of the tour before --returns nstep bootstraps (1: td0)",
+        help=f"steps of the tour before --returns nstep bootstraps (1: td0; default {N_STEP})",
     )
     learning.add_argument(
         "--lr", type=float, default=1e-4, help="Adam learning rate of the Q-network"
@@ -187,7 +188,7 @@ def train_options(args: argparse.Namespace) -> TrainOptions:
     """The TrainOptions of the parsed options (each field is the option of its name)."""
     from sim_runner.learning.training.pipeline import TrainOptions
 
-    if args.returns != "nstep" and args.n_step != 8:
+    if args.returns != "nstep" and args.n_step is not None:
         raise SystemExit("error: --n-step is for --returns nstep")
     if args.supervision != "vlv" and args.returns != "double_dqn":
         raise SystemExit("error: --returns is for Q-learning; --supervision strong regresses")
@@ -195,7 +196,7 @@ def train_options(args: argparse.Namespace) -> TrainOptions:
         raise SystemExit("error: --object-head and --cell-head are two heads; choose one")
     if args.object_head:
         _check_kind_head(args.trunk_weights)
-    return options_from(TrainOptions, args)
+    return options_from(TrainOptions, args, n_step=args.n_step or N_STEP)
 
 
 def _check_kind_head(trunk_weights: Path | None) -> None:

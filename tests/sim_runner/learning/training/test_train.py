@@ -133,8 +133,9 @@ def test_returns_picks_what_the_head_learns(
     assert not torch.equal(heads["nstep"]["fc3.weight"], heads["mc"]["fc3.weight"])
     with pytest.raises(SystemExit, match="--returns is for Q-learning"):
         _train(*datasets, tmp_path / "refused", "--supervision", "strong", "--returns", "mc")
-    with pytest.raises(SystemExit, match="--n-step is for --returns nstep"):
-        _train(*datasets, tmp_path / "refused", "--n-step", "4")
+    for given in ("4", "8"):  # the default's value given is refused as well
+        with pytest.raises(SystemExit, match="--n-step is for --returns nstep"):
+            _train(*datasets, tmp_path / "refused", "--n-step", given)
 
 
 def test_true_actions_ablation_skips_the_inverse_model(
