@@ -90,15 +90,14 @@ def main(argv: list[str] | None = None) -> int:
         picked = np.sort(np.random.default_rng(0).choice(steps, args.sample, replace=False))
     truth = discount_value(np.asarray(tours.geodesic_view)[picked], args.gamma, dtype=np.float64)
     visible = np.asarray(tours.visible)[picked]
+    given = _given(args.features, steps) if args.features else None
     rows: list[dict[str, Any]] = []
     for ck in args.checkpoints:
         net, meta = load_checkpoint(ck)
         net.eval()
         # Models on one frozen trunk share its features (named as train names its cache).
         cache = args.tours / f"features-tours-{trunk_fingerprint(net)}.npy"
-        feats = _given(args.features, steps) if args.features else None
-        if feats is None:
-            feats = extract_features(net, tours, cache)
+        feats = given if given is not None else extract_features(net, tours, cache)
         values = _values(net, feats[picked], torch)
         names = meta.classes
         for c, name in enumerate(classes):

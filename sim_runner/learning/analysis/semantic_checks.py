@@ -204,7 +204,7 @@ def view_effects(values: np.ndarray, categories: Sequence[str]) -> dict[str, np.
     paint = np.abs(values[:, 2] - values[:, 0])
     others = values.shape[2] - 1
     t_obj, o_obj = obj[target], (obj * ~target).sum(axis=1) / others
-    spread = values[:, 0].std(axis=0) if n > 1 else np.ones(values.shape[2])
+    spread = values[:, 0].std(axis=0) if n else np.ones(values.shape[2])
     spread = np.where(spread > 0, spread, 1.0)  # a constant head: its changes as they are
     obj_sd = obj / spread
     specific_sd = obj_sd[target] - (obj_sd * ~target).sum(axis=1) / others

@@ -94,7 +94,7 @@ class TrainOptions:
     resume: bool
     semantic_checks: int = 0
     returns: str = "double_dqn"
-    n_step: int = 8
+    n_step: int = QConfig.n_step
     cell_head: bool = False
 
 

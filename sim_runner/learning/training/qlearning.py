@@ -139,6 +139,18 @@ def td0_targets(
     return bootstrap_targets(reward, q_next_target.mean(dim=-1), terminal, gamma, clamp)
 
 
+def nstep_targets(
+    q_boot_target: torch.Tensor,
+    reward_sum: torch.Tensor,
+    boot_scale: torch.Tensor,
+    clamp: tuple[float, float] | None = (0.0, 1.0),
+) -> torch.Tensor:
+    """y (B, C) = the window's discounted rewards + its bootstrap factor * V_target at the
+    window's last after-frame, V = the mean over actions of q (B, C, A), clamped (nstep.py)."""
+    y = reward_sum + boot_scale * q_boot_target.mean(dim=-1)
+    return y if clamp is None else y.clamp(clamp[0], clamp[1])
+
+
 def q_loss(q: torch.Tensor, y: torch.Tensor, action: torch.Tensor | None) -> torch.Tensor:
     """0.5 * (Q - y)^2 averaged over the batch and the class heads.
 
@@ -236,9 +248,8 @@ class QTrainer:
             return q_loss(q, y, None), y
         if c.mode == "nstep":
             with torch.no_grad():
-                boot = self.target(self._rows(d["boot_after"][batch])).mean(dim=-1)
-                y = d["reward_sum"][batch] + d["boot_scale"][batch] * boot
-                y = y if c.clamp is None else y.clamp(c.clamp[0], c.clamp[1])
+                boot = self.target(self._rows(d["boot_after"][batch]))
+                y = nstep_targets(boot, d["reward_sum"][batch], d["boot_scale"][batch], c.clamp)
             return q_loss(q, y, None), y
         y = d["target"][batch]
         return q_loss(q, y, None), y

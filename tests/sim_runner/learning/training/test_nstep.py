@@ -8,8 +8,9 @@ import pytest
 import torch
 from torch import nn
 
+from sim_runner.commands.train import N_STEP
 from sim_runner.learning.training.nstep import nstep_data
-from sim_runner.learning.training.qlearning import QConfig, QTrainer
+from sim_runner.learning.training.qlearning import QConfig, QTrainer, nstep_targets
 
 GAMMA = 0.9
 
@@ -115,6 +116,16 @@ def test_bad_input_is_refused_and_empty_data_is_empty() -> None:
     assert got.reward_sum.shape == (0, 3) and got.boot_after.shape == (0,)
     with pytest.raises(ValueError, match="n_step must be >= 1"):
         QConfig(mode="nstep", n_step=0)
+
+
+def test_the_target_adds_the_scaled_mean_bootstrap_and_clamps() -> None:
+    q = torch.tensor([[[0.2, 0.4, 0.6], [1.0, 1.0, 1.0]]])  # V = 0.4 and 1.0
+    reward_sum, scale = torch.tensor([[0.1, 0.9]]), torch.tensor([[0.5, 0.5]])
+    unclamped = nstep_targets(q, reward_sum, scale, None)
+    torch.testing.assert_close(unclamped, torch.tensor([[0.3, 1.4]]))
+    torch.testing.assert_close(nstep_targets(q, reward_sum, scale), torch.tensor([[0.3, 1.0]]))
+    # The command line's default window is the trainer's.
+    assert QConfig().n_step == N_STEP
 
 
 class Table(nn.Module):
