@@ -48,6 +48,10 @@ _INVARIANCE_HELP = (
     "weight of the paint loss: how far the walls' and floors' paint moves the trunk's features "
     "(needs --repaint; 0: none)"
 )
+_BALANCE_HELP = (
+    "weigh a kind's cells by ((1 - p) / p) ** B in the kinds loss, p its share of the "
+    "training cells, so rare kinds count (0: all alike; 0.5: a toilet in 0.5%% of cells x14)"
+)
 #: (flag, type, default, help) of each option after --out; type bool: a switch.
 _OPTIONS: tuple[tuple[str, Any, Any, str], ...] = (
     ("--cache", Path, None, "folder of the rendered frame sets (default OUT)"),
@@ -67,6 +71,7 @@ _OPTIONS: tuple[tuple[str, Any, Any, str], ...] = (
     ("--depth-weight", float, 0.5, "weight of the depth loss (0: none)"),
     ("--repaint", bool, False, "render every view again with other walls and floors"),
     ("--invariance", float, 0.0, _INVARIANCE_HELP),
+    ("--balance", float, 0.0, _BALANCE_HELP),
     ("--hue-jitter", float, 180.0, "hue turns by up to this (degrees)"),
     ("--saturation-jitter", float, 0.8, "saturation x 1 +- s"),
     ("--brightness-jitter", float, 0.3, "brightness x 1 +- b"),
@@ -99,6 +104,9 @@ def run(args: argparse.Namespace) -> int:
     """Build the options and run the pretraining."""
     if args.invariance < 0 or (args.invariance > 0 and not args.repaint):
         print("error: --invariance takes a weight >= 0, and needs --repaint", file=sys.stderr)
+        return 2
+    if args.balance < 0:
+        print("error: --balance takes an exponent >= 0", file=sys.stderr)
         return 2
     if args.init is not None:
         from sim_runner.learning.perception.weights import trunk_file_error

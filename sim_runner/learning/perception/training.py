@@ -6,6 +6,11 @@ weight, each step also sees every view's repainted twin, augmented the same way,
 paint share of the trunk's features (paint_share: how far the paint moves each cell's feature
 vector, against how far two unrelated cells lie apart) to the loss, so the trunk learns to see
 furniture and ignore the paint.
+
+With a balance exponent b > 0 a kind's positive cells weigh ((1 - p) / p) ** b in the kinds
+BCE, p the share of training cells that show it (at most MAX_KIND_WEIGHT): rare kinds (a toilet
+is in under 1% of cells, a chair in 5%) are not learned as "never there". The val losses stay
+unweighted, so runs with other balances compare.
 """
 
 from __future__ import annotations
@@ -36,8 +41,9 @@ class TrainConfig:
     """Options of the loop. lr: Adam's rate at the start, falling along a cosine to
     final_lr_share of it at the last step; min_share: a kind is in a cell when it covers at
     least this share of it; depth_weight: the depth loss's weight (0: no depth head);
-    invariance: the paint share's weight (0: repainted twins unused); log_every: steps per
-    row of the training history."""
+    invariance: the paint share's weight (0: repainted twins unused); balance: the exponent
+    of the kinds' positive weights (0: every cell weighs the same); log_every: steps per row
+    of the training history."""
 
     epochs: int = 2
     batch_size: int = 64
@@ -47,6 +53,7 @@ class TrainConfig:
     min_share: float = 0.1
     depth_weight: float = 0.5
     invariance: float = 0.0
+    balance: float = 0.0
     seed: int = 0
     jitter: Jitter = field(default_factory=Jitter)
     log_every: int = 10
@@ -55,16 +62,42 @@ class TrainConfig:
         return asdict(self)
 
 
+#: The largest positive weight balance gives a kind (a kind almost never seen stays bounded).
+MAX_KIND_WEIGHT = 50.0
+
+
+def kind_weights(labels: torch.Tensor, balance: float) -> torch.Tensor | None:
+    """Per-kind positive weights of a training set's labels (N, K, gh, gw), shaped (K, 1, 1)
+    for the BCE: ((1 - p) / p) ** balance, clipped to [1, MAX_KIND_WEIGHT], p a kind's share
+    of cells (a kind never seen gets the maximum); None when balance is 0."""
+    if balance < 0:
+        raise ValueError(f"balance must be >= 0, got {balance}")
+    if balance == 0:
+        return None
+    p = labels.float().mean(dim=(0, 2, 3)).clamp(min=1e-6, max=1.0)
+    w = ((1.0 - p) / p).clamp(min=0.0).pow(balance).clamp(min=1.0, max=MAX_KIND_WEIGHT)
+    return w.view(-1, 1, 1)
+
+
+def kinds_bce(
+    logits: torch.Tensor, labels: torch.Tensor, pos_weight: torch.Tensor | None = None
+) -> torch.Tensor:
+    """The kinds' BCE over every cell, positives weighted by pos_weight (K, 1, 1) if given."""
+    return F.binary_cross_entropy_with_logits(logits, labels, pos_weight=pos_weight)
+
+
 def batch_loss(
     net: PerceptionNet,
     x: torch.Tensor,
     labels: torch.Tensor,
     depth_m: torch.Tensor,
     depth_weight: float,
+    pos_weight: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(loss, kinds BCE, depth smooth L1) of a normalised batch; depth is 0 without a head."""
+    """(loss, kinds BCE, depth smooth L1) of a normalised batch; depth is 0 without a head;
+    pos_weight: the kinds' positive weights (kind_weights), None for the plain BCE."""
     logits, pred_depth = net(x)
-    bce = F.binary_cross_entropy_with_logits(logits, labels)
+    bce = kinds_bce(logits, labels, pos_weight)
     if pred_depth is None or depth_weight <= 0:
         zero = torch.zeros((), dtype=bce.dtype)
         return bce, bce, zero
@@ -91,13 +124,14 @@ def pair_loss(
     labels: torch.Tensor,
     depth_m: torch.Tensor,
     config: TrainConfig,
+    pos_weight: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """(loss, kinds BCE, depth smooth L1, paint share) of views xa and their repainted twins
     xb (the same labels): the supervised losses over both, plus invariance x paint share."""
     f = net.trunk(torch.cat([xa, xb]))
     logits = net.kinds(f)
     both = torch.cat([labels, labels])
-    bce = F.binary_cross_entropy_with_logits(logits, both)
+    bce = kinds_bce(logits, both, pos_weight)
     share = paint_share(*f.chunk(2))
     loss = bce + config.invariance * share
     d = torch.zeros((), dtype=bce.dtype)
@@ -155,6 +189,7 @@ class PerceptionTrainer:
         self.train_s = 0.0
         self.history: dict[str, list[dict[str, float]]] = {"train": [], "val": []}
         self._labels = torch.from_numpy(train.labels(config.min_share))
+        self._pos_weight = kind_weights(self._labels, config.balance)
         self._depth = torch.from_numpy(train.depth.astype(np.float32))
         self._rgb = torch.from_numpy(np.ascontiguousarray(train.rgb))
         self._paint: torch.Tensor | None = None
@@ -242,14 +277,16 @@ class PerceptionTrainer:
             self._rgb[idx], self._labels[idx], self._depth[idx], cfg.jitter, g
         )
         if self._paint is None:
-            loss, bce, d = batch_loss(self.net, x, labels, depth, cfg.depth_weight)
+            loss, bce, d = batch_loss(
+                self.net, x, labels, depth, cfg.depth_weight, self._pos_weight
+            )
             return loss, bce, d, torch.zeros(())
         after = g.get_state()
         g.set_state(state)
         xb, _, _ = augment(self._paint[idx], self._labels[idx], self._depth[idx], cfg.jitter, g)
         if not torch.equal(g.get_state(), after):
             raise RuntimeError("a twin's augmentation drew other numbers than its view's")
-        return pair_loss(self.net, x, xb, labels, depth, cfg)
+        return pair_loss(self.net, x, xb, labels, depth, cfg, self._pos_weight)
 
     def save(self, path: Path) -> None:
         """Everything a resumed run needs: weights, optimiser, progress, history."""
@@ -274,6 +311,7 @@ class PerceptionTrainer:
         saved, now = dict(state["config"]), self.config.to_dict()
         saved.pop("epochs"), now.pop("epochs")
         saved.setdefault("invariance", 0.0)  # states from before repainted pairs existed
+        saved.setdefault("balance", 0.0)  # states from before balanced kinds existed
         if saved != now:
             raise ValueError(f"{path} was made with other training options: {state['config']}")
         if state.get("frames") != self.train.spec.key():

@@ -34,7 +34,12 @@ from sim_runner.learning.perception.linear_probe import (
     roc_auc,
 )
 from sim_runner.learning.perception.model import Jitter, augment, seeded_net, to_input
-from sim_runner.learning.perception.training import PerceptionTrainer, TrainConfig
+from sim_runner.learning.perception.training import (
+    MAX_KIND_WEIGHT,
+    PerceptionTrainer,
+    TrainConfig,
+    kind_weights,
+)
 from sim_runner.nav_env import SimCamera
 
 CAM = SimCamera(width=96, height=96, hfov_deg=90.0)
@@ -155,6 +160,38 @@ def test_a_few_steps_on_a_tiny_set_lower_the_loss(tiny: object, tmp_path: Path) 
     assert trainer.images_per_s > 0
 
 
+def test_kind_weights_by_their_definition() -> None:
+    labels = torch.zeros(10, 3, 2, 5)  # 100 cells per kind
+    labels[:, 0, 0, :] = 1  # kind 0 in half the cells: weight 1
+    labels[0, 1, 0, 0] = 1  # kind 1 in 1 cell of 100: (99 / 1) ** b
+    w = kind_weights(labels, 0.5)
+    assert w.shape == (3, 1, 1)
+    assert w[0].item() == pytest.approx(1.0)
+    assert w[1].item() == pytest.approx(99**0.5, rel=1e-4)
+    assert w[2].item() == MAX_KIND_WEIGHT  # never seen: bounded
+    assert kind_weights(labels, 1.0)[1].item() == MAX_KIND_WEIGHT  # 99 clipped to the bound
+    assert kind_weights(labels, 0.0) is None
+    with pytest.raises(ValueError, match="balance"):
+        kind_weights(labels, -0.5)
+
+
+def test_balanced_kinds_raise_the_rare_kinds_scores_where_they_are(tiny: object) -> None:
+    """The same net, views and steps with and without balance: weighted positives end with
+    higher scores on the cells that show a kind, and the val loss is the plain BCE both ways."""
+    labels = torch.from_numpy(tiny.labels(0.1))
+    x = to_input(torch.from_numpy(np.ascontiguousarray(tiny.rgb)))
+    scores = []
+    for balance in (0.0, 1.0):
+        config = TrainConfig(epochs=3, batch_size=8, balance=balance, jitter=Jitter.none())
+        trainer = PerceptionTrainer(seeded_net(len(KINDS), True, 0), tiny, tiny, config)
+        trainer.fit(progress=False)
+        with torch.inference_mode():
+            logits, _ = trainer.net(x)
+        scores.append(torch.sigmoid(logits)[labels > 0].mean().item())
+        assert trainer.history["val"][-1]["bce"] > 0
+    assert scores[1] > scores[0] + 0.05
+
+
 def test_training_resumes_where_it_stopped(tiny: object, tmp_path: Path) -> None:
     def config(epochs: int) -> TrainConfig:
         return TrainConfig(epochs=epochs, batch_size=8, jitter=Jitter(), log_every=1)
@@ -252,6 +289,12 @@ def test_the_command_writes_a_trunk_train_can_load_and_a_report(tmp_path: Path) 
     assert len(cached) == 2
     assert main([*argv, "--resume", "--probe-frames", "0"]) == 0
     assert sorted(p.name for p in out.glob("frames-*.npz")) == cached
+    # The kinds' balance is an option of the loop: it is recorded and a bad one is refused.
+    assert (
+        main([*argv, "--out", str(tmp_path / "b"), "--balance", "0.5", "--probe-frames", "0"]) == 0
+    )
+    assert json.loads((tmp_path / "b" / "report.json").read_text())["config"]["balance"] == 0.5
+    assert main([*argv, "--balance", "-1"]) == 2
 
 
 def test_frames_of_the_contents_world_come_from_its_houses() -> None:
