@@ -8,6 +8,7 @@ prints the summary of the dataset load_tours (sim_runner.learning.tours.data) re
     python -m sim_runner tours --sim habitat --episodes-file .../train/train.json.gz \
         --scenes-dir data/scene_datasets --out data/tours-hm3d
     python -m sim_runner tours --sim habitat --classes dataset ...   # HM3D's six classes
+    python -m sim_runner tours --world spare --world-control paint-swap --out data/tours-twins
 """
 
 from __future__ import annotations
@@ -21,7 +22,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from client.vocabulary import MOVE_ACTIONS
-from sim_runner.commands.common import add_camera_options, add_walk_options, walk_sim_options
+from sim_runner.commands.common import (
+    add_camera_options,
+    add_walk_options,
+    option_group,
+    walk_sim_options,
+)
+from sim_runner.embedded.world_controls import WORLD_CONTROLS
 from sim_runner.options import options_from
 from sim_runner.simulators import env_factory, read_habitat_split
 
@@ -67,6 +74,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_walk_options(
         p, "the tours walk its scenes (the main floor of each), --houses the first N of them"
     )
+    option_group(p, "embedded").add_argument(
+        "--world-control",
+        choices=[c for c in WORLD_CONTROLS if c == "paint-swap"],
+        help="draw the houses differently with the same geometry: the same tours, step for "
+        "step, in other looks (paint-swap: other walls and floors; train --twins learns from "
+        "both so the value cannot lean on a house's paint)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
 
     sim = walk_sim_options(args)  # --classes dataset: the classes the tours and model have
     world, info = None, None
+    if args.world_control is not None and sim.sim != "embedded":
+        raise SystemExit("error: --world-control draws the embedded houses: --sim embedded")
     if sim.sim == "habitat":
         world = functools.partial(habitat_world, env_factory(sim, read_habitat_split(sim)))
         info = {

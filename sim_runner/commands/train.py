@@ -67,6 +67,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "settings, e.g. '18,yuv420p' (what a phone writes), so it labels compressed videos "
         "as it labels clean frames (needs the videos extra)",
     )
+    p.add_argument(
+        "--twins",
+        type=Path,
+        help="the --tours drawn again in other walls and floors (tours --world-control "
+        "paint-swap with the tours' options): every transition also learned from its twin's "
+        "frames, so the value cannot tell a house by its paint",
+    )
     p.add_argument("--out", type=Path, required=True, help="output folder (checkpoint, report)")
     p.add_argument("--work", type=Path, help="cache of features/inverse (default OUT/work)")
     p.add_argument("--log-every", type=int, default=500, help="steps between progress lines")

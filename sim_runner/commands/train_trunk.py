@@ -49,8 +49,9 @@ _INVARIANCE_HELP = (
     "(needs --repaint; 0: none)"
 )
 _BALANCE_HELP = (
-    "weigh a kind's cells by ((1 - p) / p) ** B in the kinds loss, p its share of the "
-    "training cells, so rare kinds count (0: all alike; 0.5: a toilet in 0.5%% of cells x14)"
+    "how much more a rare kind's cells weigh in the kinds loss: ((1 - share) / share) to this "
+    "power, share the kind's part of the training cells (0: all alike; 0.5: a toilet in 0.5%% "
+    "of the cells weighs 14 times)"
 )
 #: (flag, type, default, help) of each option after --out; type bool: a switch.
 _OPTIONS: tuple[tuple[str, Any, Any, str], ...] = (

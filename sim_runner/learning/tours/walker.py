@@ -64,7 +64,9 @@ _PLAN_OPENING = 5  # cells: navigable slivers narrower than this are not planned
 @dataclass(frozen=True)
 class TourConfig(HouseViews):
     """Every option of a generation run (recorded in manifest["config"]): the houses
-    (HouseViews; look_noise and world: the embedded houses'), then the tours' own."""
+    (HouseViews; look_noise and world: the embedded houses'), then the tours' own;
+    world_control: the embedded houses drawn under a world control (the same tours, step for
+    step, in other looks: sim_runner.embedded.world_controls)."""
 
     split: str = "video"
     tours_per_house: int = 4
@@ -75,6 +77,7 @@ class TourConfig(HouseViews):
     camera: SimCamera = DEFAULT_CAMERA
     goal_radius_m: float = GOAL_RADIUS_M
     max_pair_tries: int = 100
+    world_control: str | None = None
 
 
 # ---- one tour ---------------------------------------------------------------------------------
@@ -313,6 +316,7 @@ def embedded_world(config: TourConfig) -> Callable[[], TourWorld]:
         cache_houses=1,
         look_noise=config.look_noise,
         world=config.world,
+        world_control=config.world_control,
     )
 
 

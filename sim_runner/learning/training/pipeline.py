@@ -5,7 +5,8 @@ Stages, each cached in the work folder so a rerun picks up where it stopped:
 
 1. the frozen trunk (seeded initialisation or ``--trunk-weights``; BatchNorm statistics
    re-estimated on the tours) and its features for every view of every step of the tours
-   (V_syn, E_video) and of the active frames (E_train);
+   (V_syn, E_video), of the active frames (E_train) and of the tours' repainted twins
+   (``--twins``, the learned views only; training.twins);
 2. the inverse model, trained on the active frames' true actions; its held-out accuracy;
 3. pseudo-labels for the tours: actions from the inverse model, rewards from the detector on
    the after-frame, terminal = reward (Table S6's switches replace any of them by the truth);
@@ -44,7 +45,7 @@ from sim_runner.learning.training.features import (
     trained_metadata,
     trunk_fingerprint,
 )
-from sim_runner.learning.training.provenance import command_line, git_commit
+from sim_runner.learning.training.provenance import command_line, git_commit, video_sources
 from sim_runner.learning.training.qlearning import (
     HeadOnly,
     QConfig,
@@ -53,6 +54,7 @@ from sim_runner.learning.training.qlearning import (
     head_parameters,
     plot_learning_curve,
 )
+from sim_runner.learning.training.twins import check_twins, twin_transitions
 from sim_runner.options import options_from
 
 #: The ablations' switches (TrainOptions fields): each replaces a label by the tours' ground truth.
@@ -96,6 +98,7 @@ class TrainOptions:
     returns: str = "double_dqn"
     n_step: int = QConfig.n_step
     cell_head: bool = False
+    twins: Path | None = None
 
 
 def bn_frames(tours: Any, limit: int, stride: int = 7) -> Iterator[np.ndarray]:
@@ -155,11 +158,13 @@ class _Inputs:
     active_features: np.ndarray | None = None
     videos: Any = None
     video_features: np.ndarray | None = None
+    twin_features: np.ndarray | None = None
 
     def table(self) -> torch.Tensor:
         """Every frame's features as one (rows, C, fh, fw) table: the tours' (step-major, all
-        views), then the videos'; transitions index its rows."""
-        parts = [f for f in (self.features, self.video_features) if f is not None]
+        views), then the videos', then the twins'; transitions index its rows."""
+        feats = (self.features, self.video_features, self.twin_features)
+        parts = [f for f in feats if f is not None]
         flat = [np.asarray(f).reshape(-1, *f.shape[2:]) for f in parts]
         # A copy either way: the features are read-only memory maps of the cache files.
         return torch.from_numpy(np.array(flat[0]) if len(flat) == 1 else np.concatenate(flat))
@@ -167,6 +172,11 @@ class _Inputs:
     def tour_rows(self) -> int:
         """The table's rows from the tours (the videos' start there)."""
         return 0 if self.features is None else int(np.prod(self.features.shape[:2]))
+
+    def twin_offset(self) -> int:
+        """The table's first row of the twins (after the tours' and the videos')."""
+        videos = self.video_features
+        return self.tour_rows() + (0 if videos is None else int(np.prod(videos.shape[:2])))
 
 
 def train(options: TrainOptions) -> dict:
@@ -227,6 +237,10 @@ def _check_sources(options: TrainOptions) -> None:
         raise SystemExit("error: --active-codec trains the inverse model, which this run has not")
     if options.trunk_weights is not None and (why := trunk_file_error(options.trunk_weights)):
         raise SystemExit(f"error: --trunk-weights: {why}")
+    if options.twins is not None and (options.tours is None or options.videos is not None):
+        raise SystemExit("error: --twins are the --tours drawn again: give --tours, no --videos")
+    if options.twins is not None and options.supervision != "vlv":
+        raise SystemExit("error: --twins is for value learning (--supervision vlv)")
     if options.video_share is not None:
         if options.tours is None or options.videos is None:
             raise SystemExit("error: --video-share mixes --tours and --videos: give both")
@@ -291,6 +305,16 @@ def _trunk_and_features(run: _Run) -> _Inputs:
             inputs.video_features = extract_features(
                 net, videos, work / f"features-videos-{fingerprint}.npy"
             )
+    if options.twins is not None:
+        twins = _open_dataset(options.twins, videos=False)
+        try:
+            run.report["twins"] = check_twins(tours, twins)
+        except ValueError as exc:
+            raise SystemExit(f"error: --twins: {exc}") from exc
+        with run.timed("features_twins_s"):
+            inputs.twin_features = extract_features(
+                net, twins, work / f"features-twins-{fingerprint}.npy", views=options.views
+            )
     if options.supervision == "vlv" and not options.true_actions:
         if options.active is None:
             raise SystemExit("--active is needed for the inverse model (or --true-actions)")
@@ -343,6 +367,9 @@ def _training_data(run: _Run, inputs: _Inputs) -> tuple[Any, str, dict[str, Any]
         from_tours = build_transitions(inputs.tours, pseudo, label_cfg)
         labels_info["report"] = label_report(from_tours, inputs.tours)
         parts.append((from_tours, 0))
+        if inputs.twin_features is not None:
+            v, offset = int(inputs.tours.manifest["views"]), inputs.twin_offset()
+            parts.append((twin_transitions(from_tours, v, options.views, offset), 0))
     if inputs.videos is not None:
         video_cfg = LabelConfig(gamma=options.gamma, views=(0,))
         from_videos = build_transitions(inputs.videos, pseudo_videos, video_cfg)
@@ -441,6 +468,7 @@ def _training_metadata(
         if tours is None
         else {k: tours.manifest.get(k) for k in ("split", "seed", "tours", "steps", "views")},
         "videos": None if inputs.videos is None else video_sources(inputs.videos),
+        "twins": report.get("twins"),
         "transitions": int(len(data["before"]) if isinstance(data, dict) else len(data.before)),
         "labels": labels_info.get("config"),
         "inverse_heldout_accuracy": report.get("inverse", {}).get("heldout_accuracy"),
@@ -450,30 +478,6 @@ def _training_metadata(
         "command": report["command"],
         "host": f"{platform.machine()} {platform.processor() or platform.system()}",
         "torch": torch.__version__,
-    }
-
-
-def video_sources(videos: Any) -> dict[str, Any]:
-    """What a checkpoint records of the videos it learned from: each file, its length and
-    segments, and the reward rule and decoding the dataset was made with."""
-    m = videos.manifest
-    files = [
-        {
-            "file": shard["scene"],
-            "duration_s": shard["source"].get("duration_s"),
-            "segments": len(shard["segments"]),
-            "frames": shard["steps"],
-            "detections": shard.get("detections"),
-        }
-        for shard in m.get("videos", m["shards"])  # before "videos": one shard per video
-    ]
-    return {
-        "dataset": str(videos.root),
-        "files": files,
-        "steps": m["steps"],
-        "segments": m["tours"],
-        "decoding": {k: m["config"].get(k) for k in ("fps", "size", "decoder", "crop")},
-        "reward_rule": m["detections"],
     }
 
 

@@ -1,10 +1,12 @@
-"""Where a trained model came from: the command that made it and the commit of the code."""
+"""Where a trained model came from: the command that made it, the commit of the code and the
+videos it learned from."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 
 def command_line() -> str:
@@ -29,3 +31,27 @@ def git_commit() -> str | None:
         return out.stdout.strip() or None
     except (OSError, subprocess.SubprocessError):
         return None
+
+
+def video_sources(videos: Any) -> dict[str, Any]:
+    """What a checkpoint records of the videos it learned from: each file, its length and
+    segments, and the reward rule and decoding the dataset was made with."""
+    m = videos.manifest
+    files = [
+        {
+            "file": shard["scene"],
+            "duration_s": shard["source"].get("duration_s"),
+            "segments": len(shard["segments"]),
+            "frames": shard["steps"],
+            "detections": shard.get("detections"),
+        }
+        for shard in m.get("videos", m["shards"])  # before "videos": one shard per video
+    ]
+    return {
+        "dataset": str(videos.root),
+        "files": files,
+        "steps": m["steps"],
+        "segments": m["tours"],
+        "decoding": {k: m["config"].get(k) for k in ("fps", "size", "decoder", "crop")},
+        "reward_rule": m["detections"],
+    }
