@@ -63,10 +63,8 @@ _PLAN_OPENING = 5  # cells: navigable slivers narrower than this are not planned
 
 @dataclass(frozen=True)
 class TourConfig(HouseViews):
-    """Every option of a generation run (recorded in manifest["config"]): the houses
-    (HouseViews; look_noise and world: the embedded houses'), then the tours' own;
-    world_control: the embedded houses drawn under a world control (the same tours, step for
-    step, in other looks: sim_runner.embedded.world_controls)."""
+    """Every option of a generation run (recorded in manifest["config"]): the houses (HouseViews;
+    look_noise, world, world_control: the embedded houses'), then the tours' own."""
 
     split: str = "video"
     tours_per_house: int = 4
