@@ -28,7 +28,6 @@ from sim_runner.commands.common import (
     option_group,
     walk_sim_options,
 )
-from sim_runner.embedded.world_controls import WORLD_CONTROLS
 from sim_runner.options import options_from
 from sim_runner.simulators import env_factory, read_habitat_split
 
@@ -76,7 +75,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     option_group(p, "embedded").add_argument(
         "--world-control",
-        choices=[c for c in WORLD_CONTROLS if c == "paint-swap"],
+        choices=["paint-swap"],  # recolour-target is per episode; a tour has none
         help="draw the houses differently with the same geometry: the same tours, step for "
         "step, in other looks (paint-swap: other walls and floors; train --twins learns from "
         "both so the value cannot lean on a house's paint)",
