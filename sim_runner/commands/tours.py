@@ -9,6 +9,7 @@ prints the summary of the dataset load_tours (sim_runner.learning.tours.data) re
         --scenes-dir data/scene_datasets --out data/tours-hm3d
     python -m sim_runner tours --sim habitat --classes dataset ...   # HM3D's six classes
     python -m sim_runner tours --world spare --world-control paint-swap --out data/tours-twins
+    python -m sim_runner tours --world spare --world-control paint-swap --paint-draw 1 --out ...
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from sim_runner.commands.common import (
     option_group,
     walk_sim_options,
 )
+from sim_runner.embedded.world_controls import check_paint_draw
 from sim_runner.options import options_from
 from sim_runner.simulators import env_factory, read_habitat_split
 
@@ -73,13 +75,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_walk_options(
         p, "the tours walk its scenes (the main floor of each), --houses the first N of them"
     )
-    option_group(p, "embedded").add_argument(
+    embedded = option_group(p, "embedded")
+    embedded.add_argument(
         "--world-control",
         choices=["paint-swap"],  # recolour-target is per episode; a tour has none
         help="draw the houses differently with the same geometry: the same tours, step for "
         "step, in other looks (paint-swap: other walls and floors; train --twins learns from "
         "both so the value cannot lean on a house's paint)",
     )
+    embedded.add_argument(
+        "--paint-draw",
+        type=_paint_draw,
+        default=0,
+        metavar="K",
+        help="with --world-control paint-swap: which repaint of each house (0, the default: the "
+        "one eval --world-control paint-swap draws; every other number another paint, for a "
+        "further set of twins)",
+    )
+
+
+def _paint_draw(text: str) -> int:
+    """--paint-draw's value: a whole number >= 0."""
+    try:
+        return check_paint_draw(int(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -92,6 +112,8 @@ def run(args: argparse.Namespace) -> int:
     world, info = None, None
     if args.world_control is not None and sim.sim != "embedded":
         raise SystemExit("error: --world-control draws the embedded houses: --sim embedded")
+    if args.paint_draw and args.world_control != "paint-swap":
+        raise SystemExit("error: --paint-draw chooses a repaint: give --world-control paint-swap")
     if sim.sim == "habitat":
         world = functools.partial(habitat_world, env_factory(sim, read_habitat_split(sim)))
         info = {

@@ -70,9 +70,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--twins",
         type=Path,
+        nargs="+",
+        default=(),
+        metavar="DIR",
         help="the --tours drawn again in other walls and floors (tours --world-control "
-        "paint-swap with the tours' options): every transition also learned from its twin's "
-        "frames, so the value cannot tell a house by its paint",
+        "paint-swap with the tours' options; further sets with --paint-draw 1, 2, ...): every "
+        "transition also learned from its twin's frames in each set, so the value cannot tell "
+        "a house by its paint",
     )
     p.add_argument("--out", type=Path, required=True, help="output folder (checkpoint, report)")
     p.add_argument("--work", type=Path, help="cache of features/inverse (default OUT/work)")
@@ -203,7 +207,7 @@ def train_options(args: argparse.Namespace) -> TrainOptions:
         raise SystemExit("error: --object-head and --cell-head are two heads; choose one")
     if args.object_head:
         _check_kind_head(args.trunk_weights)
-    return options_from(TrainOptions, args, n_step=args.n_step or N_STEP)
+    return options_from(TrainOptions, args, n_step=args.n_step or N_STEP, twins=tuple(args.twins))
 
 
 def _check_kind_head(trunk_weights: Path | None) -> None:

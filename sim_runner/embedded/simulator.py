@@ -25,6 +25,7 @@ from sim_runner.embedded.looks import DEFAULT_WORLD, check_world
 from sim_runner.embedded.render import render
 from sim_runner.embedded.world_controls import (
     apply_world_control,
+    check_paint_draw,
     check_world_control,
     recolour_target,
 )
@@ -132,7 +133,8 @@ class EmbeddedEnv:
     look_noise: the probability that a room looks like a random room type (generate_house);
     world: which looks the houses have, one of WORLDS ("classic": each room type its own paint,
     "contents": rooms told by their furniture; generate_house); world_control: one of
-    sim_runner.embedded.world_controls.WORLD_CONTROLS, or None.
+    sim_runner.embedded.world_controls.WORLD_CONTROLS, or None; paint_draw: which repaint
+    ``paint-swap`` draws (0: the evaluation's; others: the repainted twins' further paints).
     """
 
     name = "embedded"
@@ -149,6 +151,7 @@ class EmbeddedEnv:
         look_noise: float = 0.0,
         world: str = DEFAULT_WORLD,
         world_control: str | None = None,
+        paint_draw: int = 0,
     ):
         if not (math.isfinite(agent_radius_m) and agent_radius_m > 0):
             raise ValueError(f"agent_radius_m must be > 0, got {agent_radius_m}")
@@ -167,6 +170,9 @@ class EmbeddedEnv:
         if world != "classic" and look_noise > 0:
             raise ValueError("look_noise applies to the classic world only")
         self.world_control = check_world_control(world_control)
+        self.paint_draw = check_paint_draw(paint_draw)
+        if self.paint_draw and self.world_control != "paint-swap":
+            raise ValueError("paint_draw chooses a repaint: it needs world_control 'paint-swap'")
         self.cache_houses = max(1, int(cache_houses))
         self._cache: OrderedDict[str, _Scene] = OrderedDict()
         self._scene: _Scene | None = None
@@ -213,14 +219,14 @@ class EmbeddedEnv:
         if scene is None:
             seed = self.scene_seed(scene_id)
             house = generate_house(seed, self.resolution_m, self.look_noise, self.world)
-            house = apply_world_control(house, self.world_control)
+            house = apply_world_control(house, self.world_control, self.paint_draw)
             scene = _Scene(scene_id, house, self.agent_radius_m)
         self._remember(scene)
 
     def load_house(self, house: House, scene_id: str = "embedded/custom") -> None:
         """Make a given house current (tests, hand-made rooms); replaces a cached scene_id."""
         self._cache.pop(scene_id, None)
-        house = apply_world_control(house, self.world_control)
+        house = apply_world_control(house, self.world_control, self.paint_draw)
         self._remember(_Scene(scene_id, house, self.agent_radius_m))
 
     def set_episode_target(self, category: str) -> None:

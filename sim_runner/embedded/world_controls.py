@@ -104,25 +104,44 @@ def _copy(house: House, **changes: object) -> House:
     return dataclasses.replace(house, **fields)
 
 
-def paint_swap(house: House) -> House:
+def _paint_stream(house: House, part: int, draw: int) -> list[int]:
+    """The seed words of a control's random stream: draw 0 is the evaluation's paint-swap."""
+    words = [0 if house.seed is None else int(house.seed), _PAINT_STREAM, part]
+    return words if draw == 0 else [*words, check_paint_draw(draw)]
+
+
+def check_paint_draw(draw: int) -> int:
+    """draw if it is a whole number >= 0 (which repaint; 0: eval's paint-swap); else ValueError."""
+    if isinstance(draw, bool) or not isinstance(draw, (int, np.integer)) or draw < 0:
+        raise ValueError(f"paint draw must be a whole number >= 0, got {draw!r}")
+    return int(draw)
+
+
+def paint_swap(house: House, draw: int = 0) -> House:
     """The house with every room of type A in a look of type s(A) (room_type_derangement of
     its seed): looks drawn as generation draws them (that family, one tint per house, jittered
-    per room), from the control's own random stream. Geometry arrays are shared, not copied."""
-    swap = room_type_derangement(house.seed)
-    rng = np.random.default_rng([0 if house.seed is None else int(house.seed), _PAINT_STREAM, 1])
+    per room), from the control's own random stream. Geometry arrays are shared, not copied.
+    draw > 0: another swap and other looks, from a stream of their own (repainted twins)."""
+    if draw == 0:
+        swap = room_type_derangement(house.seed)
+    else:
+        swap = room_type_derangement(
+            int(np.random.default_rng(_paint_stream(house, 0, draw)).integers(2**62))
+        )
+    rng = np.random.default_rng(_paint_stream(house, 1, draw))
     tints = house_tints(rng)
     rooms = [dataclasses.replace(r, look=room_look(rng, swap[r.kind], tints)) for r in house.rooms]
     return _copy(house, rooms=rooms)
 
 
-def repaint(house: House) -> House:
+def repaint(house: House, draw: int = 0) -> House:
     """The house with other walls and floors, furniture untouched: paint_swap in the classic
     world; in the contents world new wall and floor pools (ContentsLooks, from the control's
-    own stream), each room taking one of each at random as generation does."""
+    own stream), each room taking one of each at random as generation does. draw: which
+    repaint (0: the evaluation's paint-swap; each other number another paint of the house)."""
     if house.world not in CONTENTS_WORLDS:
-        return paint_swap(house)
-    seed = 0 if house.seed is None else int(house.seed)
-    looks = ContentsLooks(np.random.default_rng([seed, _PAINT_STREAM, 2]))
+        return paint_swap(house, draw)
+    looks = ContentsLooks(np.random.default_rng(_paint_stream(house, 2, draw)))
     return _copy(house, rooms=[dataclasses.replace(r, look=looks.room_look()) for r in house.rooms])
 
 
@@ -164,8 +183,8 @@ def remove_objects(house: House, object_ids: set[int] | frozenset[int]) -> House
     return _copy(house, height=height, surface=surface, instance=instance, semantic=semantic)
 
 
-def apply_world_control(house: House, control: str | None) -> House:
+def apply_world_control(house: House, control: str | None, draw: int = 0) -> House:
     """The house a simulator under control loads: repainted for ``paint-swap`` (repaint: the
-    paint swap, or new wall and floor pools in the contents world); as it is otherwise
-    (``recolour-target`` recolours per episode: recolour_target)."""
-    return repaint(house) if check_world_control(control) == "paint-swap" else house
+    paint swap, or new wall and floor pools in the contents world; draw: which repaint); as it
+    is otherwise (``recolour-target`` recolours per episode: recolour_target)."""
+    return repaint(house, draw) if check_world_control(control) == "paint-swap" else house

@@ -13,11 +13,9 @@ back, right) and the ground truth beside it: detections, visible fractions, geod
 distances. With random_action_prob 0.5 in E_train houses the same generator gives the active
 frames, with their true actions, for the inverse model.
 
-This module holds the walker (planner_action, walk_tour), what each step records (panorama,
-view_distances, detections) and the generation (generate_tours, or write_tours of a TourConfig;
-one worker job per house). The dataset's files (shards, manifest) and load_tours live in
-sim_runner.learning.tours.data, the ``tours`` command in sim_runner.commands.tours.
-"""
+Here: the walker (planner_action, walk_tour), each step's records (panorama, view_distances,
+detections), the generation (generate_tours, write_tours of a TourConfig; a job per house).
+Files and load_tours: sim_runner.learning.tours.data; the command: sim_runner.commands.tours."""
 
 from __future__ import annotations
 
@@ -64,7 +62,7 @@ _PLAN_OPENING = 5  # cells: navigable slivers narrower than this are not planned
 @dataclass(frozen=True)
 class TourConfig(HouseViews):
     """Every option of a generation run (recorded in manifest["config"]): the houses (HouseViews;
-    look_noise, world, world_control: the embedded houses'), then the tours' own."""
+    look_noise, world, world_control, paint_draw: the embedded houses'), then the tours' own."""
 
     split: str = "video"
     tours_per_house: int = 4
@@ -76,6 +74,7 @@ class TourConfig(HouseViews):
     goal_radius_m: float = GOAL_RADIUS_M
     max_pair_tries: int = 100
     world_control: str | None = None
+    paint_draw: int = 0
 
 
 # ---- one tour ---------------------------------------------------------------------------------
@@ -315,6 +314,7 @@ def embedded_world(config: TourConfig) -> Callable[[], TourWorld]:
         look_noise=config.look_noise,
         world=config.world,
         world_control=config.world_control,
+        paint_draw=config.paint_draw,
     )
 
 

@@ -54,7 +54,7 @@ from sim_runner.learning.training.qlearning import (
     head_parameters,
     plot_learning_curve,
 )
-from sim_runner.learning.training.twins import check_twins, twin_transitions
+from sim_runner.learning.training.twins import check_twin_sets, twin_cache, twin_transitions
 from sim_runner.options import options_from
 
 #: The ablations' switches (TrainOptions fields): each replaces a label by the tours' ground truth.
@@ -98,7 +98,7 @@ class TrainOptions:
     returns: str = "double_dqn"
     n_step: int = QConfig.n_step
     cell_head: bool = False
-    twins: Path | None = None
+    twins: tuple[Path, ...] = ()
 
 
 def bn_frames(tours: Any, limit: int, stride: int = 7) -> Iterator[np.ndarray]:
@@ -158,12 +158,12 @@ class _Inputs:
     active_features: np.ndarray | None = None
     videos: Any = None
     video_features: np.ndarray | None = None
-    twin_features: np.ndarray | None = None
+    twin_features: list[np.ndarray] = field(default_factory=list)
 
     def table(self) -> torch.Tensor:
         """Every frame's features as one (rows, C, fh, fw) table: the tours' (step-major, all
-        views), then the videos', then the twins'; transitions index its rows."""
-        feats = (self.features, self.video_features, self.twin_features)
+        views), then the videos', then each twin set's; transitions index its rows."""
+        feats = (self.features, self.video_features, *self.twin_features)
         parts = [f for f in feats if f is not None]
         flat = [np.asarray(f).reshape(-1, *f.shape[2:]) for f in parts]
         # A copy either way: the features are read-only memory maps of the cache files.
@@ -173,10 +173,10 @@ class _Inputs:
         """The table's rows from the tours (the videos' start there)."""
         return 0 if self.features is None else int(np.prod(self.features.shape[:2]))
 
-    def twin_offset(self) -> int:
-        """The table's first row of the twins (after the tours' and the videos')."""
-        videos = self.video_features
-        return self.tour_rows() + (0 if videos is None else int(np.prod(videos.shape[:2])))
+    def twin_offset(self, k: int = 0) -> int:
+        """The table's first row of twin set k (after the tours', the videos' and sets < k)."""
+        before = [f for f in (self.video_features, *self.twin_features[:k]) if f is not None]
+        return self.tour_rows() + sum(int(np.prod(f.shape[:2])) for f in before)
 
 
 def train(options: TrainOptions) -> dict:
@@ -237,9 +237,9 @@ def _check_sources(options: TrainOptions) -> None:
         raise SystemExit("error: --active-codec trains the inverse model, which this run has not")
     if options.trunk_weights is not None and (why := trunk_file_error(options.trunk_weights)):
         raise SystemExit(f"error: --trunk-weights: {why}")
-    if options.twins is not None and (options.tours is None or options.videos is not None):
+    if options.twins and (options.tours is None or options.videos is not None):
         raise SystemExit("error: --twins are the --tours drawn again: give --tours, no --videos")
-    if options.twins is not None and options.supervision != "vlv":
+    if options.twins and options.supervision != "vlv":
         raise SystemExit("error: --twins is for value learning (--supervision vlv)")
     if options.video_share is not None:
         if options.tours is None or options.videos is None:
@@ -305,16 +305,22 @@ def _trunk_and_features(run: _Run) -> _Inputs:
             inputs.video_features = extract_features(
                 net, videos, work / f"features-videos-{fingerprint}.npy"
             )
-    if options.twins is not None:
-        twins = _open_dataset(options.twins, videos=False)
+    if options.twins:
+        sets = [_open_dataset(path, videos=False) for path in options.twins]
         try:
-            run.report["twins"] = check_twins(tours, twins)
+            run.report["twins"] = check_twin_sets(tours, sets)
         except ValueError as exc:
             raise SystemExit(f"error: --twins: {exc}") from exc
         with run.timed("features_twins_s"):
-            inputs.twin_features = extract_features(
-                net, twins, work / f"features-twins-{fingerprint}.npy", views=options.views
-            )
+            inputs.twin_features = [
+                extract_features(
+                    net,
+                    twins,
+                    work / twin_cache(fingerprint, info["paint_draw"]),
+                    views=options.views,
+                )
+                for twins, info in zip(sets, run.report["twins"])
+            ]
     if options.supervision == "vlv" and not options.true_actions:
         if options.active is None:
             raise SystemExit("--active is needed for the inverse model (or --true-actions)")
@@ -367,8 +373,9 @@ def _training_data(run: _Run, inputs: _Inputs) -> tuple[Any, str, dict[str, Any]
         from_tours = build_transitions(inputs.tours, pseudo, label_cfg)
         labels_info["report"] = label_report(from_tours, inputs.tours)
         parts.append((from_tours, 0))
-        if inputs.twin_features is not None:
-            v, offset = int(inputs.tours.manifest["views"]), inputs.twin_offset()
+        v = int(inputs.tours.manifest["views"])
+        for k in range(len(inputs.twin_features)):
+            offset = inputs.twin_offset(k)
             parts.append((twin_transitions(from_tours, v, options.views, offset), 0))
     if inputs.videos is not None:
         video_cfg = LabelConfig(gamma=options.gamma, views=(0,))

@@ -2,11 +2,12 @@
 cannot tell a house, or where in it a target lies, by its paint.
 
 ``tours --world-control paint-swap`` walks the same tours step for step (the walker's draws do
-not depend on the pixels) in the houses repainted; ``train --twins DIR`` takes that dataset
-beside ``--tours``. Every transition of the tours then has a twin: the same labels (pseudo-
-actions, rewards, returns: they come from the tours, the twins only change what the network
-sees), its frames looked up in the twins' features. Minibatches are drawn uniformly over both,
-so half of what the head learns from shows a house in paint it has not seen it in.
+not depend on the pixels) in the houses repainted; ``train --twins DIR [DIR ...]`` takes such
+datasets beside ``--tours``, each a repaint of its own (``tours --paint-draw K``). Every
+transition of the tours then has a twin in each set: the same labels (pseudo-actions, rewards,
+returns: they come from the tours, the twins only change what the network sees), its frames
+looked up in that set's features. Minibatches are drawn uniformly over all of them, so with K
+sets K of every K + 1 transitions the head learns from show a house in another paint.
 
 The twins' features hold only the views the run learns from (``--views``), so their table
 rows are laid out (step, chosen view) where the tours' are (step, every view): twin_rows maps
@@ -45,7 +46,37 @@ def check_twins(tours: Any, twins: Any) -> dict[str, Any]:
                 f"{twins.root} is not the tours {tours.root} step for step ({key} differs): "
                 "make it with the tours' seed, houses and options"
             )
-    return {"dataset": str(twins.root), "world_control": control, "steps": int(mw["steps"])}
+    draw = int((mw.get("config") or {}).get("paint_draw", 0))
+    return {
+        "dataset": str(twins.root),
+        "world_control": control,
+        "paint_draw": draw,
+        "steps": int(mw["steps"]),
+    }
+
+
+def check_twin_sets(tours: Any, sets: list[Any]) -> list[dict[str, Any]]:
+    """check_twins for each set, and ValueError when two sets are one repaint (the same paint
+    draw): a second copy of a paint teaches nothing a first did not. Their records, in order."""
+    infos = [check_twins(tours, twins) for twins in sets]
+    draws = [info["paint_draw"] for info in infos]
+    for k, draw in enumerate(draws):
+        if draw in draws[:k]:
+            raise ValueError(
+                f"{sets[k].root} is the same repaint as {sets[draws.index(draw)].root} "
+                f"(paint draw {draw}): draw further twins with tours --paint-draw and another K"
+            )
+    return infos
+
+
+def twin_cache(fingerprint: str, draw: int) -> str:
+    """The features cache file of a twin set (trunk fingerprint, paint draw): draw 0's name
+    is the one a single set always had."""
+    return (
+        f"features-twins-{fingerprint}.npy"
+        if draw == 0
+        else f"features-twins{draw}-{fingerprint}.npy"
+    )
 
 
 def twin_rows(rows: np.ndarray, all_views: int, views: tuple[int, ...], offset: int) -> np.ndarray:

@@ -163,3 +163,27 @@ def test_repaint_in_the_contents_world_changes_walls_and_floors_only() -> None:
     assert changed > 24 * CAM.width * CAM.height // 4
     classic = generate_house(SEED)
     assert [r.look for r in repaint(classic).rooms] == [r.look for r in paint_swap(classic).rooms]
+
+
+@pytest.mark.parametrize("world", ["classic", "spare"])
+def test_each_paint_draw_is_another_repaint_of_the_same_house(world: str) -> None:
+    """Draw 0 is the evaluation's paint-swap; every other draw other walls and floors, the
+    same each time it is drawn, the furniture and geometry untouched; a simulator draws the
+    repaint it was given and refuses one without paint-swap or below zero."""
+    base = generate_house(SEED, world=world)
+    first, second, third = repaint(base), repaint(base, 1), repaint(base, 2)
+    assert repaint(base, 0).rooms == first.rooms and repaint(base, 1).rooms == second.rooms
+    looks = [{r.look for r in h.rooms} for h in (base, first, second, third)]
+    assert all(a.isdisjoint(b) for k, a in enumerate(looks) for b in looks[k + 1 :])
+    assert second.objects == base.objects
+    np.testing.assert_array_equal(second.height, base.height)
+    env = EmbeddedEnv(camera=CAM, world=world, world_control="paint-swap", paint_draw=1)
+    env.load("embedded/val/0002")
+    plain = EmbeddedEnv(camera=CAM, world=world)
+    plain.load("embedded/val/0002")
+    assert env.house.rooms == repaint(plain.house, 1).rooms != repaint(plain.house).rooms
+    with pytest.raises(ValueError, match="needs world_control 'paint-swap'"):
+        EmbeddedEnv(paint_draw=1)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="paint draw"):
+            repaint(base, bad)  # type: ignore[arg-type]

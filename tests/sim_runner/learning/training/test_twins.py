@@ -12,7 +12,12 @@ import pytest
 from sim_runner.learning.labels.pseudo_labels import Transitions
 from sim_runner.learning.tours.data import load_tours
 from sim_runner.learning.tours.walker import TourConfig, write_tours
-from sim_runner.learning.training.twins import check_twins, twin_rows, twin_transitions
+from sim_runner.learning.training.twins import (
+    check_twin_sets,
+    check_twins,
+    twin_rows,
+    twin_transitions,
+)
 from sim_runner.nav_env import SimCamera
 from tests.sim_runner.learning.tiny_training import train_tiny
 
@@ -32,6 +37,7 @@ def datasets(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {
         "tours": _tours(root, "tours"),
         "twins": _tours(root, "twins", world_control="paint-swap"),
+        "twins1": _tours(root, "twins1", world_control="paint-swap", paint_draw=1),
         "other": _tours(root, "other", world_control="paint-swap", seed=1),
     }
 
@@ -67,7 +73,12 @@ def test_paint_swapped_tours_are_the_tours_step_for_step_in_other_pixels(
 ) -> None:
     tours, twins = load_tours(datasets["tours"]), load_tours(datasets["twins"])
     info = check_twins(tours, twins)
-    assert info == {"dataset": str(twins.root), "world_control": "paint-swap", "steps": len(tours)}
+    assert info == {
+        "dataset": str(twins.root),
+        "world_control": "paint-swap",
+        "paint_draw": 0,
+        "steps": len(tours),
+    }
     a = np.concatenate([rgb for _, rgb in tours.iter_rgb(64)])
     b = np.concatenate([rgb for _, rgb in twins.iter_rgb(64)])
     assert a.shape == b.shape
@@ -90,7 +101,7 @@ def test_train_learns_from_the_tours_and_their_twins(
         datasets["tours"], tmp_path / "both", "--views", "0", "--twins", str(datasets["twins"])
     )
     assert both["training"]["transitions"] == 2 * alone["training"]["transitions"]
-    assert both["training"]["twins"]["world_control"] == "paint-swap"
+    assert [t["world_control"] for t in both["training"]["twins"]] == ["paint-swap"]
     assert both["timings_s"]["features_twins_s"] > 0
     (features,) = (tmp_path / "both" / "work").glob("features-twins-*.npy")
     table = np.load(features, mmap_mode="r")
@@ -119,10 +130,41 @@ def test_twin_rows_find_each_twin_frame_in_the_training_table() -> None:
     tours = rng.normal(size=(6, 4, 2, 1, 1)).astype(np.float16)  # 6 steps, 4 views
     videos = rng.normal(size=(3, 1, 2, 1, 1)).astype(np.float16)
     twins = rng.normal(size=(6, 2, 2, 1, 1)).astype(np.float16)  # views (1, 3)
-    inputs = _Inputs(None, None, None, "", tours, video_features=videos, twin_features=twins)
+    second = rng.normal(size=(6, 2, 2, 1, 1)).astype(np.float16)  # another repaint
+    inputs = _Inputs(
+        None, None, None, "", tours, video_features=videos, twin_features=[twins, second]
+    )
     table = inputs.table().numpy()
-    assert inputs.twin_offset() == 6 * 4 + 3 and len(table) == 24 + 3 + 12
+    assert inputs.twin_offset() == 6 * 4 + 3 and len(table) == 24 + 3 + 12 + 12
+    assert inputs.twin_offset(1) == 24 + 3 + 12
+    later = twin_rows((np.arange(6) * 4 + 3), 4, (1, 3), inputs.twin_offset(1))
+    assert np.array_equal(table[later], second[:, 1])
     steps, views = np.meshgrid(np.arange(6), [1, 3], indexing="ij")
     rows = twin_rows((steps * 4 + views).ravel(), 4, (1, 3), inputs.twin_offset())
     assert np.array_equal(table[rows], twins.reshape(12, 2, 1, 1))
     assert np.array_equal(table[(steps * 4 + views).ravel()], tours[:, [1, 3]].reshape(12, 2, 1, 1))
+
+
+def test_further_repaints_are_twins_of_their_own(datasets: dict[str, Path]) -> None:
+    """tours --paint-draw 1 walks the same steps in a third paint; two sets of one draw are
+    refused (the second would teach nothing the first did not)."""
+    tours = load_tours(datasets["tours"])
+    first, second = load_tours(datasets["twins"]), load_tours(datasets["twins1"])
+    infos = check_twin_sets(tours, [first, second])
+    assert [i["paint_draw"] for i in infos] == [0, 1]
+    a, b = (np.concatenate([rgb for _, rgb in d.iter_rgb(64)]) for d in (first, second))
+    assert (a != b).any(axis=-1).mean() > 0.2
+    with pytest.raises(ValueError, match="same repaint"):
+        check_twin_sets(tours, [first, load_tours(datasets["twins"])])
+
+
+def test_train_learns_from_every_twin_set(datasets: dict[str, Path], tmp_path: Path) -> None:
+    alone = train_tiny(datasets["tours"], tmp_path / "alone", "--views", "0")
+    sets = [str(datasets["twins"]), str(datasets["twins1"])]
+    three = train_tiny(datasets["tours"], tmp_path / "three", "--views", "0", "--twins", *sets)
+    assert three["training"]["transitions"] == 3 * alone["training"]["transitions"]
+    assert [t["paint_draw"] for t in three["training"]["twins"]] == [0, 1]
+    caches = sorted(p.name for p in (tmp_path / "three" / "work").glob("features-twins*.npy"))
+    assert len(caches) == 2 and caches[1].startswith("features-twins1-")
+    with pytest.raises(SystemExit, match="same repaint"):
+        train_tiny(datasets["tours"], tmp_path / "twice", "--twins", sets[0], sets[0])
