@@ -51,7 +51,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--input-size", type=int, help="the trunk's input side with --perception (default: 96)"
     )
     parser.add_argument(
-        "--split", choices=("val", "train"), default="val", help="houses (never test)"
+        "--split",
+        type=_split,
+        default="val",
+        help="houses: val, train, or seeds:START:COUNT with START from 5000000 on (houses of no "
+        "split, that nobody tuned on); never the test houses",
     )
     parser.add_argument("--houses", type=int, help="the split's first houses (default: all)")
     parser.add_argument("--points-per-house", type=int, default=16, help="panoramas per house")
@@ -74,6 +78,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", type=Path, help="folder of semantic-checks.json, views.csv and the plots"
     )
+
+
+def _split(text: str) -> str:
+    """--split's value, checked (check_split)."""
+    from sim_runner.learning.analysis.semantic_checks import check_split
+
+    try:
+        return check_split(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def command_line(args: argparse.Namespace) -> str:

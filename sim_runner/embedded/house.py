@@ -51,6 +51,8 @@ SURFACE_TRIM = 5  # a part in its third colour (the contents world): pillows, la
 #: The first house seed of each split (one of sim_runner.nav_env.SPLITS).
 #: Seeds from 5_000_000 on belong to no split: "seeds:START:COUNT" houses nobody has tuned on.
 SPLIT_BASES = {"train": 1_000_000, "test": 2_000_000, "video": 3_000_000, "val": 4_000_000}
+#: The first seed of no split.
+NO_SPLIT_SEED = 5_000_000
 
 #: Default box heights (metres) of objects added by hand (House.add_object).
 KIND_HEIGHT_M = {

@@ -49,16 +49,18 @@ from tqdm import tqdm
 from client.vocabulary import CATEGORIES, DIRECTION_STEP_RAD, DIRECTIONS
 from sim_runner.detector import GroundTruthDetector
 from sim_runner.embedded import EmbeddedEnv, House, generate_house
+from sim_runner.embedded.house import NO_SPLIT_SEED
 from sim_runner.embedded.render import render
 from sim_runner.embedded.world_controls import remove_objects, repaint
 from sim_runner.learning.house_views import HouseViews
 from sim_runner.machine import cpu_model
-from sim_runner.nav_env import Observation, SimCamera
+from sim_runner.nav_env import Observation, SimCamera, seed_range
 from sim_runner.paired import FEW_HOUSES, cluster_interval
 
 #: Images -> (B, len(CATEGORIES)) values f(I, c), classes in CATEGORIES order.
 ValueFn = Callable[[Sequence[np.ndarray]], np.ndarray]
-#: The splits the checks may draw views from: never the test houses.
+#: The splits the checks may draw views from: never the test houses (besides these, houses of no
+#: split: "seeds:START:COUNT" from NO_SPLIT_SEED on, which nobody has tuned on; check_split).
 CHECK_SPLITS = ("val", "train")
 #: The score at which the server's score counts a detection (1[D >= 0.5]; the harness does not
 #: import the policy, a test holds the two equal).
@@ -345,12 +347,25 @@ class CheckSettings(HouseViews):
     resamples: int = 5000
 
 
+def check_split(split: str) -> str:
+    """split if the checks may draw views from it: one of CHECK_SPLITS, or "seeds:START:COUNT"
+    with every seed from NO_SPLIT_SEED on; ValueError otherwise (never the test houses)."""
+    seeds = seed_range(split)
+    if (seeds is None and split in CHECK_SPLITS) or (
+        seeds is not None and seeds.start >= NO_SPLIT_SEED
+    ):
+        return split
+    raise ValueError(
+        f"the checks draw views from {', '.join(CHECK_SPLITS)} or seeds:START:COUNT with START "
+        f"from {NO_SPLIT_SEED} on (houses of no split), never {split!r}"
+    )
+
+
 def run_checks(
     value_fn: ValueFn, settings: CheckSettings = CheckSettings(), progress: bool = False
 ) -> tuple[list[View], np.ndarray, dict[str, Any]]:
     """The views, their (V, len(VARIANTS), classes) values and the summary (its verdict)."""
-    if settings.split not in CHECK_SPLITS:
-        raise ValueError(f"the checks draw views from {CHECK_SPLITS}, never {settings.split!r}")
+    check_split(settings.split)
     camera = SimCamera(width=settings.resolution, height=settings.resolution)
     env = EmbeddedEnv(camera=camera, resolution_m=RESOLUTION_M)
     scenes = env.scenes(settings.split)

@@ -211,9 +211,15 @@ def test_the_stripped_view_shows_the_target_and_nothing_else(views_and_houses) -
             assert {category[i] for i in shown} == {v.category}  # ...and only its class
 
 
-def test_the_checks_refuse_test_houses() -> None:
+def test_the_checks_refuse_test_houses_and_take_houses_of_no_split() -> None:
     with pytest.raises(ValueError, match="never 'test'"):
         run_checks(object_reader, CheckSettings(split="test"))
+    with pytest.raises(ValueError, match="never 'seeds:2000000:2'"):  # the test houses by seed
+        run_checks(object_reader, CheckSettings(split="seeds:2000000:2"))
+    settings = CheckSettings(split="seeds:5000000:1", points_per_house=6, resamples=100)
+    views, values, _ = run_checks(object_reader, settings)
+    assert views and {v.scene_id for v in views} == {"embedded/seed/5000000"}
+    assert len(values) == len(views)
 
 
 def test_the_command_writes_its_files_from_the_shipped_model(tmp_path: Path) -> None:
