@@ -168,3 +168,26 @@ def test_train_learns_from_every_twin_set(datasets: dict[str, Path], tmp_path: P
     assert len(caches) == 2 and caches[1].startswith("features-twins1-")
     with pytest.raises(SystemExit, match="same repaint"):
         train_tiny(datasets["tours"], tmp_path / "twice", "--twins", sets[0], sets[0])
+
+
+def test_the_contact_sheet_shows_each_step_in_each_paint(
+    datasets: dict[str, Path], tmp_path: Path
+) -> None:
+    """benchmarks/twins_sheet.py: one row per step spread over the tours, one column per paint;
+    a set that is not the tours' twins is refused."""
+    import importlib.util
+
+    import matplotlib.image
+
+    path = Path(__file__).resolve().parents[4] / "benchmarks" / "twins_sheet.py"
+    spec = importlib.util.spec_from_file_location("twins_sheet", path)
+    assert spec is not None and spec.loader is not None
+    sheet = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sheet)
+    assert sheet.sheet_steps(100, 5).tolist() == [0, 25, 50, 74, 99]
+    assert sheet.sheet_steps(3, 6).tolist() == [0, 1, 2]
+    sets = [datasets["tours"], datasets["twins"], datasets["twins1"]]
+    out = sheet.draw_sheet(sets, 3, 0, tmp_path / "sheet.png")
+    image = matplotlib.image.imread(out)
+    assert image.shape[1] > image.shape[0] * 0.8  # three columns of three rows, square cells
+    assert sheet.main([str(datasets["tours"]), str(datasets["other"]), "--out", str(out)]) == 2
