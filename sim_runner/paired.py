@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import json
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -256,7 +257,10 @@ def _plot(path: Path, result: dict[str, Any], label_a: str, label_b: str) -> boo
     import matplotlib.pyplot as plt
 
     names = list(result["groups"])
-    fig, axes = plt.subplots(1, len(METRICS), figsize=(4.5 * len(METRICS), 0.5 * len(names) + 1.6))
+    width = 4.5 * len(METRICS)
+    fig, axes = plt.subplots(
+        1, len(METRICS), figsize=(width, 0.5 * len(names) + 1.8), layout="constrained"
+    )
     for k, metric in enumerate(METRICS):
         ax = np.atleast_1d(axes)[k]
         y = np.arange(len(names))[::-1]
@@ -267,12 +271,11 @@ def _plot(path: Path, result: dict[str, Any], label_a: str, label_b: str) -> boo
         ax.axvline(0.0, color="grey", lw=0.8)
         ax.set_yticks(y, [f"{n} ({result['groups'][n]['episodes']})" for n in names])
         ax.set_xlabel(f"{metric}: B - A")
-    fig.suptitle(
+    title = (
         f"B = {label_b} minus A = {label_a}, {round(100 * result['level'])}% intervals "
-        f"resampling {result['houses']} houses",
-        fontsize=9,
-    )
-    fig.tight_layout()
+        f"resampling {result['houses']} houses"
+    )  # wrapped to the figure's width (about 14 characters an inch at this size)
+    fig.suptitle(textwrap.fill(title, int(14 * width)), fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return True
