@@ -80,10 +80,11 @@ def base_method(label: str) -> str:
     return method
 
 
-def room_type_derangement(seed: int | None) -> dict[str, str]:
+def room_type_derangement(seed: int | None, draw: int = 0) -> dict[str, str]:
     """The paint swap of a house seed: room type -> the type whose look it takes, no type
-    keeping its own (a uniformly drawn derangement of ROOM_TYPES)."""
-    rng = np.random.default_rng([0 if seed is None else int(seed), _PAINT_STREAM])
+    keeping its own (a uniformly drawn derangement of ROOM_TYPES); draw > 0: another one."""
+    words = [0 if seed is None else int(seed), _PAINT_STREAM]
+    rng = np.random.default_rng(words if draw == 0 else [*words, check_paint_draw(draw)])
     types = list(ROOM_TYPES)
     while True:
         order = rng.permutation(len(types))
@@ -122,12 +123,7 @@ def paint_swap(house: House, draw: int = 0) -> House:
     its seed): looks drawn as generation draws them (that family, one tint per house, jittered
     per room), from the control's own random stream. Geometry arrays are shared, not copied.
     draw > 0: another swap and other looks, from a stream of their own (repainted twins)."""
-    if draw == 0:
-        swap = room_type_derangement(house.seed)
-    else:
-        swap = room_type_derangement(
-            int(np.random.default_rng(_paint_stream(house, 0, draw)).integers(2**62))
-        )
+    swap = room_type_derangement(house.seed, draw)
     rng = np.random.default_rng(_paint_stream(house, 1, draw))
     tints = house_tints(rng)
     rooms = [dataclasses.replace(r, look=room_look(rng, swap[r.kind], tints)) for r in house.rooms]
